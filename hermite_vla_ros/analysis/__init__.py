@@ -1,0 +1,1 @@
+"""Seam analysis from bags: metrics, reading, plots, Rerun, counterfactual replay (no rclpy)."""

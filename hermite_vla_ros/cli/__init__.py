@@ -1,0 +1,1 @@
+"""The ``hermite-vla`` command line: one module per subcommand, imported on demand."""

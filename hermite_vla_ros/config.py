@@ -1,0 +1,127 @@
+"""Platform configuration: one YAML per platform in ROS ``ros__parameters`` layout.
+
+Layout of ``config/<platform>.yaml`` (every node reads the wildcard section)::
+
+    /**:
+      ros__parameters:
+        chunk: {T: 50, W: 20, K: 2, rate_hz: 30.0, arms: [arm]}
+        executor: {...}
+        model: {...}
+        policy: {...}
+        server: {...}
+        driver: {...}
+        recorder: {...}
+        run: {...}
+
+Missing keys take documented defaults; a bad key or value raises :class:`ConfigError` naming
+the file, the dotted key, the value and what is allowed. Nodes get the same values through
+``--ros-args --params-file`` as flat dotted parameters (``chunk.T``), which
+:func:`from_ros_parameters` folds back into the same dataclasses.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from hermite_vla_ros.config_schema import ConfigError, build, to_mapping
+from hermite_vla_ros.executor.config import ExecutorConfig
+from hermite_vla_ros.recorder.config import RecorderConfig
+from hermite_vla_ros.stack.config import PolicyNodeConfig, RunConfig
+from policy_server.chunk_spec import ChunkSpec
+from policy_server.models.config import ModelConfig
+from policy_server.server.config import ServerConfig
+from robot_drivers.config import DriverConfig
+
+__all__ = ["StackConfig", "ConfigError", "load_config", "from_ros_parameters", "flat_parameters"]
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
+
+
+@dataclass(frozen=True)
+class StackConfig:
+    """Everything one platform needs, validated."""
+
+    chunk: ChunkSpec = field(default_factory=ChunkSpec)
+    executor: ExecutorConfig = field(default_factory=ExecutorConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    policy: PolicyNodeConfig = field(default_factory=PolicyNodeConfig)
+    server: ServerConfig = field(default_factory=ServerConfig)
+    driver: DriverConfig = field(default_factory=DriverConfig)
+    recorder: RecorderConfig = field(default_factory=RecorderConfig)
+    run: RunConfig = field(default_factory=RunConfig)
+
+
+def resolve_config_path(path: str | Path) -> Path:
+    """Accept a path, or a bare platform name (``franka_sim``) found in ``config/``."""
+    p = Path(path)
+    if p.exists():
+        return p
+    candidate = CONFIG_DIR / f"{p.stem}.yaml"
+    if p.parent == Path(".") and candidate.exists():
+        return candidate
+    known = sorted(q.stem for q in CONFIG_DIR.glob("*.yaml"))
+    raise ConfigError(f"config file {str(path)!r} not found; bundled platforms: {known}")
+
+
+def from_mapping(params: dict[str, Any] | None, source: str = "<config>") -> StackConfig:
+    """Build a StackConfig from the ``ros__parameters`` mapping (nested dicts)."""
+    try:
+        return build(StackConfig, params or {}, "")
+    except ConfigError as exc:
+        msg = str(exc).removeprefix(".")
+        raise ConfigError(f"{source}: {msg}") from None
+
+
+def load_config(path: str | Path) -> StackConfig:
+    """Read ``config/<platform>.yaml`` (or any path) into a validated StackConfig."""
+    p = resolve_config_path(path)
+    try:
+        doc = yaml.safe_load(p.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{p}: not valid YAML: {exc}") from None
+    if not isinstance(doc, dict) or "/**" not in doc:
+        raise ConfigError(f"{p}: expected a top-level '/**:' section (ROS params-file layout)")
+    section = doc["/**"]
+    if not isinstance(section, dict) or "ros__parameters" not in section:
+        raise ConfigError(f"{p}: expected '/**: ros__parameters:'")
+    return from_mapping(section["ros__parameters"], str(p))
+
+
+def _unflatten(flat: dict[str, Any]) -> dict[str, Any]:
+    tree: dict[str, Any] = {}
+    for key, value in flat.items():
+        node = tree
+        *parents, leaf = key.split(".")
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[leaf] = value
+    return tree
+
+
+def from_ros_parameters(flat: dict[str, Any], source: str = "<ros parameters>") -> StackConfig:
+    """Fold flat dotted ROS parameters (``chunk.T``) into a StackConfig.
+
+    Keys outside the StackConfig sections (``use_sim_time``, ...) are ignored.
+    """
+    sections = {f for f in StackConfig.__dataclass_fields__}
+    mine = {k: v for k, v in flat.items() if k.split(".", 1)[0] in sections}
+    return from_mapping(_unflatten(mine), source)
+
+
+def flat_parameters(cfg: StackConfig) -> dict[str, Any]:
+    """StackConfig -> flat dotted parameters (for ``declare_parameter``); empty lists and
+    None values are left out because ROS parameters cannot hold them untyped."""
+    out: dict[str, Any] = {}
+
+    def walk(prefix: str, value: Any) -> None:
+        if isinstance(value, dict):
+            for k, v in value.items():
+                walk(f"{prefix}.{k}" if prefix else k, v)
+        elif value is not None and value != []:
+            out[prefix] = value
+
+    walk("", to_mapping(cfg))
+    return out

@@ -1,0 +1,1 @@
+"""Process launcher for the full stack (``hermite-vla stack``)."""

@@ -1,0 +1,102 @@
+"""Layout of an action chunk: T steps x D channels, per-arm channel names, control period.
+
+Conventions (shared by models, executor, drivers and analysis):
+- Smooth channels per arm are EE deltas in the base frame ``header.frame_id``:
+  ``dx, dy, dz`` in metres per step and ``droll, dpitch, dyaw`` in radians per step, composed
+  as the left-multiplied rotation ``R_{i+1} = Rotation.from_euler("xyz", [droll, dpitch, dyaw])
+  * R_i`` (never by adding Euler angles).
+- The non-smooth channel ``gripper`` is an absolute target in [0, 1]: 0 = open, 1 = closed.
+- A bimanual chunk is the left arm's 7 channels then the right arm's.
+- ``joint_names`` of an ``/action_chunk`` message are ``<arm>_<channel>``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+SMOOTH_CHANNELS: tuple[str, ...] = ("dx", "dy", "dz", "droll", "dpitch", "dyaw")
+GRIPPER_CHANNEL = "gripper"
+DEFAULT_CHANNELS: tuple[str, ...] = SMOOTH_CHANNELS + (GRIPPER_CHANNEL,)
+
+
+@dataclass(frozen=True)
+class ChunkSpec:
+    """Chunk geometry and timing.
+
+    Attributes:
+        T: predicted steps per chunk.
+        W: steps executed per chunk before the next one takes over (receding horizon).
+        K: Hermite segments per chunk.
+        rate_hz: chunk step rate (one step every ``1 / rate_hz`` seconds).
+        arms: arm prefixes, ``("arm",)`` or ``("left", "right")``.
+        channels: per-arm channel names, smooth ones first, then ``gripper``.
+        frame_id: frame the EE deltas are expressed in.
+    """
+
+    T: int = 50
+    W: int = 20
+    K: int = 2
+    rate_hz: float = 30.0
+    arms: tuple[str, ...] = ("arm",)
+    channels: tuple[str, ...] = DEFAULT_CHANNELS
+    frame_id: str = "base"
+
+    def __post_init__(self) -> None:
+        if self.T < 2:
+            raise ValueError(f"chunk.T must be >= 2 steps, got {self.T}")
+        if not 1 <= self.W <= self.T:
+            raise ValueError(f"chunk.W must be in [1, T={self.T}], got {self.W}")
+        if not 1 <= self.K <= self.T - 1:
+            raise ValueError(f"chunk.K must be in [1, T-1={self.T - 1}], got {self.K}")
+        if not self.rate_hz > 0:
+            raise ValueError(f"chunk.rate_hz must be > 0 Hz, got {self.rate_hz}")
+        if not self.arms or len(set(self.arms)) != len(self.arms):
+            raise ValueError(f"chunk.arms must be non-empty and unique, got {list(self.arms)}")
+        if tuple(self.channels) != DEFAULT_CHANNELS:
+            raise ValueError(
+                f"chunk.channels must be {list(DEFAULT_CHANNELS)} (6 EE deltas then gripper), "
+                f"got {list(self.channels)}"
+            )
+
+    @property
+    def dt(self) -> float:
+        """Control period of one chunk step, seconds."""
+        return 1.0 / self.rate_hz
+
+    @property
+    def channels_per_arm(self) -> int:
+        return len(self.channels)
+
+    @property
+    def D(self) -> int:
+        """Total channels (7 per arm)."""
+        return len(self.arms) * len(self.channels)
+
+    @property
+    def D_c(self) -> int:
+        """Smooth channels (6 per arm)."""
+        return len(self.arms) * len(SMOOTH_CHANNELS)
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        """Names of the D channels as published in ``/action_chunk`` (``<arm>_<channel>``)."""
+        return tuple(f"{arm}_{ch}" for arm in self.arms for ch in self.channels)
+
+    @property
+    def smooth_index(self) -> tuple[int, ...]:
+        """Column indices of the smooth channels in a T x D chunk."""
+        n = len(self.channels)
+        return tuple(a * n + c for a in range(len(self.arms)) for c in range(len(SMOOTH_CHANNELS)))
+
+    @property
+    def gripper_index(self) -> tuple[int, ...]:
+        """Column index of each arm's gripper channel in a T x D chunk."""
+        n = len(self.channels)
+        return tuple(a * n + len(SMOOTH_CHANNELS) for a in range(len(self.arms)))
+
+    def arm_slice(self, arm: str) -> slice:
+        """Columns of one arm's 7 channels."""
+        if arm not in self.arms:
+            raise ValueError(f"unknown arm {arm!r}; configured arms: {list(self.arms)}")
+        n = len(self.channels)
+        a = self.arms.index(arm)
+        return slice(a * n, (a + 1) * n)

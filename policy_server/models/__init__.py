@@ -1,0 +1,1 @@
+"""Hermite-VLA models: observation encoder, action expert, flow / reg / ch / dh heads."""

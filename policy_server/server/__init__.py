@@ -1,0 +1,1 @@
+"""openpi-compatible websocket policy server and client (msgpack + numpy, never pickle)."""

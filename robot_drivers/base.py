@@ -1,0 +1,114 @@
+"""The ``Driver`` interface every arm backend implements, and the state types it exchanges.
+
+Units: metres, radians, seconds; quaternions are ``x, y, z, w``; gripper 0 = open, 1 = closed.
+"""
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Pose:
+    """EE pose in the arm's base frame: ``position`` (3,) m, ``quat_xyzw`` (4,) unit."""
+
+    position: np.ndarray
+    quat_xyzw: np.ndarray
+
+
+@dataclass(frozen=True)
+class ArmState:
+    """One arm's measured state."""
+
+    joint_names: tuple[str, ...]
+    joint_positions: np.ndarray  # rad (or m for prismatic)
+    joint_velocities: np.ndarray  # rad/s
+    ee_pose: Pose
+    ee_twist: np.ndarray  # (6,) linear m/s then angular rad/s, base frame
+    gripper: float  # 0 open .. 1 closed
+
+
+@dataclass(frozen=True)
+class RobotState:
+    """State of every arm at one instant of the driver's clock (``stamp``, seconds)."""
+
+    stamp: float
+    arms: Mapping[str, ArmState]
+
+
+@dataclass(frozen=True)
+class EETarget:
+    """Absolute EE target for one control tick."""
+
+    pose: Pose
+    gripper: float
+
+
+@dataclass(frozen=True)
+class CameraFrame:
+    """One RGB frame: ``rgb`` uint8 (H, W, 3), ``stamp`` seconds on the driver's clock."""
+
+    name: str
+    stamp: float
+    rgb: np.ndarray
+
+
+@dataclass(frozen=True)
+class Fault:
+    """Why the driver stopped accepting commands (``code`` is machine-readable)."""
+
+    code: str
+    reason: str
+    stamp: float = 0.0
+
+
+class DriverError(RuntimeError):
+    """A backend could not be created, connected or commanded."""
+
+
+@dataclass
+class Driver(ABC):
+    """An arm (or a pair of arms) under absolute EE-target control.
+
+    Lifecycle: ``connect()`` -> per tick ``read_state()`` / ``command()`` -> ``close()``.
+    On a fault, ``command`` is ignored (the arm holds) until ``recover()`` succeeds.
+    """
+
+    arms: tuple[str, ...] = ("arm",)
+    _fault: Fault | None = field(default=None, init=False, repr=False)
+
+    @abstractmethod
+    def connect(self) -> None:
+        """Open the connection / load the model. Raises DriverError with the reason."""
+
+    @abstractmethod
+    def close(self) -> None:
+        """Release hardware/simulator resources (idempotent)."""
+
+    @abstractmethod
+    def read_state(self) -> RobotState:
+        """Measured state of every arm."""
+
+    @abstractmethod
+    def command(self, targets: Mapping[str, EETarget]) -> None:
+        """Command absolute EE targets (one per arm) for this tick."""
+
+    def camera_names(self) -> tuple[str, ...]:
+        """Names of the cameras this driver renders or reads (none by default)."""
+        return ()
+
+    def read_cameras(self) -> dict[str, CameraFrame]:
+        """Latest frame of every camera."""
+        return {}
+
+    @property
+    def fault(self) -> Fault | None:
+        """The active fault, or None when the driver accepts commands."""
+        return self._fault
+
+    def recover(self) -> None:
+        """Clear the fault and resume accepting commands (backends override to reset HW)."""
+        self._fault = None
