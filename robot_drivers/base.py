@@ -112,3 +112,44 @@ class Driver(ABC):
     def recover(self) -> None:
         """Clear the fault and resume accepting commands (backends override to reset HW)."""
         self._fault = None
+
+
+@dataclass(frozen=True)
+class TaskStatus:
+    """Progress of the scene's staged task (``stages_done`` of ``n_stages``)."""
+
+    stages_done: int
+    n_stages: int
+    success: bool
+    stage_names: tuple[str, ...] = ()
+
+
+class SimulatedDriver(Driver):
+    """A driver whose world is simulated: it owns a clock, steps on demand and runs episodes.
+
+    ``step()`` advances exactly one control period (``1 / control_hz`` seconds of sim time),
+    applying the last commanded targets; with the same seed and the same command sequence a
+    lock-step run is bit-for-bit repeatable.
+    """
+
+    @property
+    @abstractmethod
+    def sim_time(self) -> float:
+        """Seconds of simulated time since the last reset."""
+
+    @property
+    @abstractmethod
+    def control_period(self) -> float:
+        """Seconds of sim time one ``step()`` advances."""
+
+    @abstractmethod
+    def step(self) -> None:
+        """Advance one control period."""
+
+    @abstractmethod
+    def reset_episode(self, seed: int | None = None) -> str:
+        """Randomise the scene for a new episode; return its language instruction."""
+
+    @abstractmethod
+    def task_status(self) -> TaskStatus:
+        """Stage-wise progress of the current episode."""
