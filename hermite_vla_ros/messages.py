@@ -1,0 +1,108 @@
+"""numpy <-> ROS message conversions for the stack's contracts (DESIGN.md).
+
+Uses the message packages only (no rclpy), so node shells and tests share one definition of
+``/action_chunk``, poses and stamps. Times are float seconds in the node's clock domain.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from builtin_interfaces.msg import Duration, Time
+from geometry_msgs.msg import PoseStamped
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from policy_server.chunk_spec import ChunkSpec
+from robot_drivers.base import Pose
+
+
+class ChunkFormatError(ValueError):
+    """An ``/action_chunk`` message does not match the configured chunk layout."""
+
+
+def to_stamp(sec: float) -> Time:
+    """Float seconds -> builtin_interfaces/Time (non-negative)."""
+    if not math.isfinite(sec) or sec < 0:
+        raise ValueError(f"stamp must be a finite non-negative number of seconds, got {sec!r}")
+    ns = int(round(sec * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def from_stamp(t: Time) -> float:
+    """builtin_interfaces/Time -> float seconds."""
+    return t.sec + t.nanosec * 1e-9
+
+
+def _duration(sec: float) -> Duration:
+    ns = int(round(sec * 1e9))
+    return Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def chunk_to_msg(chunk: np.ndarray, stamp_s: float, spec: ChunkSpec) -> JointTrajectory:
+    """T x D chunk -> JointTrajectory (stamp = observation stamp, time_from_start=(i+1) dt)."""
+    chunk = np.asarray(chunk, dtype=np.float64)
+    if chunk.shape != (spec.T, spec.D):
+        raise ChunkFormatError(f"chunk must have shape (T={spec.T}, D={spec.D}), got {chunk.shape}")
+    msg = JointTrajectory()
+    msg.header.stamp = to_stamp(stamp_s)
+    msg.header.frame_id = spec.frame_id
+    msg.joint_names = list(spec.joint_names)
+    msg.points = [
+        JointTrajectoryPoint(positions=row.tolist(), time_from_start=_duration((i + 1) * spec.dt))
+        for i, row in enumerate(chunk)
+    ]
+    return msg
+
+
+def msg_to_chunk(msg: JointTrajectory, spec: ChunkSpec) -> tuple[np.ndarray, float]:
+    """JointTrajectory -> (T x D float64 chunk, observation stamp in seconds).
+
+    Raises:
+        ChunkFormatError: wrong joint names, step count, row width, or non-finite values;
+            the message says what was expected.
+    """
+    names = tuple(msg.joint_names)
+    if names != spec.joint_names:
+        raise ChunkFormatError(
+            f"joint_names {list(names)} do not match the configured channels {list(spec.joint_names)}"
+        )
+    if len(msg.points) != spec.T:
+        raise ChunkFormatError(f"chunk has {len(msg.points)} points, expected T={spec.T}")
+    widths = {len(p.positions) for p in msg.points}
+    if widths != {spec.D}:
+        raise ChunkFormatError(f"every point needs D={spec.D} positions, got widths {sorted(widths)}")
+    chunk = np.array([p.positions for p in msg.points], dtype=np.float64)
+    if not np.all(np.isfinite(chunk)):
+        bad = np.argwhere(~np.isfinite(chunk))[0]
+        raise ChunkFormatError(
+            f"non-finite value at step {bad[0]}, channel {spec.joint_names[bad[1]]!r}"
+        )
+    return chunk, from_stamp(msg.header.stamp)
+
+
+def pose_to_msg(pose: Pose, stamp_s: float, frame_id: str) -> PoseStamped:
+    """Pose (position m, quaternion xyzw) -> PoseStamped."""
+    msg = PoseStamped()
+    msg.header.stamp = to_stamp(stamp_s)
+    msg.header.frame_id = frame_id
+    p, q = np.asarray(pose.position, float), np.asarray(pose.quat_xyzw, float)
+    msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(v) for v in p)
+    o = msg.pose.orientation
+    o.x, o.y, o.z, o.w = (float(v) for v in q)
+    return msg
+
+
+def msg_to_pose(msg: PoseStamped) -> tuple[Pose, float]:
+    """PoseStamped -> (Pose, stamp seconds). The quaternion is normalised.
+
+    Raises:
+        ValueError: non-finite values or a zero quaternion.
+    """
+    p = msg.pose.position
+    o = msg.pose.orientation
+    pos = np.array([p.x, p.y, p.z], dtype=np.float64)
+    quat = np.array([o.x, o.y, o.z, o.w], dtype=np.float64)
+    norm = float(np.linalg.norm(quat))
+    if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(quat))) or norm < 1e-9:
+        raise ValueError(f"invalid pose: position {pos.tolist()}, quaternion {quat.tolist()}")
+    return Pose(pos, quat / norm), from_stamp(msg.header.stamp)
