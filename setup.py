@@ -34,7 +34,6 @@ setup(
     maintainer_email="maintainers@hermite-vla-ros.dev",
     description="ROS 2 stack for chunked VLA policies with Hermite trajectory priors",
     license="Apache-2.0",
-    tests_require=["pytest"],
     entry_points={
         "console_scripts": [f"{name} = {target}" for name, target in NODES.items()]
         + ["hermite-vla = hermite_vla_ros.cli.main:main"],

@@ -1,0 +1,94 @@
+"""Platform YAMLs load into frozen dataclasses; bad keys/values fail naming key, value, allowed."""
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import pytest
+
+from hermite_vla_ros.config import (
+    CONFIG_DIR,
+    ConfigError,
+    flat_parameters,
+    from_ros_parameters,
+    load_config,
+)
+
+
+def _write(tmp_path: Path, body: str) -> Path:
+    p = tmp_path / "cfg.yaml"
+    p.write_text("/**:\n  ros__parameters:\n" + body)
+    return p
+
+
+def test_franka_sim_yaml():
+    cfg = load_config(CONFIG_DIR / "franka_sim.yaml")
+    c = cfg.chunk
+    assert (c.T, c.W, c.K, c.rate_hz, c.D, c.D_c) == (50, 20, 2, 30.0, 7, 6)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        c.T = 10  # type: ignore[misc]
+
+
+def test_bimanual_sim_yaml():
+    c = load_config("bimanual_sim").chunk
+    assert (c.D, c.D_c) == (14, 12)
+    assert c.joint_names[7] == "right_dx" and c.gripper_index == (6, 13)
+
+
+def test_every_bundled_config_loads():
+    paths = sorted(CONFIG_DIR.glob("*.yaml"))
+    assert len(paths) >= 2
+    for p in paths:
+        load_config(p)
+
+
+def test_unknown_key_names_known_keys(tmp_path):
+    p = _write(tmp_path, "    chunk:\n      T: 10\n      Wx: 5\n")
+    with pytest.raises(ConfigError) as e:
+        load_config(p)
+    msg = str(e.value)
+    assert "chunk" in msg and "Wx" in msg and "known keys" in msg and "'W'" in msg
+
+
+def test_wrong_type_names_key_and_value(tmp_path):
+    p = _write(tmp_path, "    chunk:\n      T: ten\n")
+    with pytest.raises(ConfigError, match=r"chunk\.T = 'ten': must be an integer"):
+        load_config(p)
+
+
+def test_range_check_names_allowed_range(tmp_path):
+    p = _write(tmp_path, "    chunk:\n      T: 10\n      W: 12\n")
+    with pytest.raises(ConfigError, match=r"chunk.*W must be in \[1, T=10\], got 12"):
+        load_config(p)
+
+
+def test_literal_lists_allowed_values(tmp_path):
+    p = _write(tmp_path, "    executor:\n      blend: magic\n")
+    with pytest.raises(ConfigError, match=r"executor\.blend = 'magic': must be one of \['none', 'ruckig'"):
+        load_config(p)
+
+
+def test_unknown_section(tmp_path):
+    p = _write(tmp_path, "    chunks: {T: 10}\n")
+    with pytest.raises(ConfigError, match="unknown key.*chunks.*known keys"):
+        load_config(p)
+
+
+def test_layout_errors(tmp_path):
+    p = tmp_path / "bad.yaml"
+    p.write_text("chunk: {T: 10}\n")
+    with pytest.raises(ConfigError, match=r"'/\*\*:'"):
+        load_config(p)
+    p.write_text("/**: [unclosed\n")
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        load_config(p)
+    with pytest.raises(ConfigError, match="bundled platforms"):
+        load_config("no_such_platform")
+
+
+def test_ros_parameter_roundtrip():
+    cfg = load_config("bimanual_sim")
+    flat = flat_parameters(cfg)
+    assert flat["chunk.T"] == 50 and flat["chunk.arms"] == ["left", "right"]
+    flat["use_sim_time"] = True  # ROS's own parameters are ignored
+    assert from_ros_parameters(flat) == cfg
