@@ -7,13 +7,68 @@ from typing import Literal
 
 @dataclass(frozen=True)
 class PolicyNodeConfig:
-    """Placeholder: the stack issue fills in backend, checkpoint, url, max observation age, ..."""
+    """How ``policy_node`` gets its chunks.
+
+    Attributes:
+        backend: ``local`` (checkpoint loaded in-process) or ``remote`` (policy server URL).
+        checkpoint: checkpoint path for ``local``; "" = an untrained checkpoint of the
+            configured model created on the fly (said loudly in the log and diagnostics).
+        url: policy server address for ``remote`` (``ws://host:port``).
+        device: torch device for ``local`` (``cpu``, ``cuda``, ``cuda:0``).
+        cameras: camera names fed to the policy; empty = the policy's own list (metadata
+            ``cameras``), else every camera the driver is configured with.
+        max_obs_age_s: an observation part older than this (s, node clock) is rejected.
+        default_instruction: prompt until one arrives on ``/instruction`` ("" = wait).
+        seed: seed of the untrained checkpoint and of the sampler noise.
+    """
 
     backend: Literal["local", "remote"] = "local"
+    checkpoint: str = ""
+    url: str = "ws://127.0.0.1:8000"
+    device: str = "cpu"
+    cameras: tuple[str, ...] = ()
+    max_obs_age_s: float = 0.5
+    default_instruction: str = ""
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not self.max_obs_age_s > 0:
+            raise ValueError(f"policy.max_obs_age_s must be > 0 s, got {self.max_obs_age_s}")
+        if self.backend == "remote" and not self.url.startswith(("ws://", "wss://")):
+            raise ValueError(f"policy.url must start with ws:// or wss://, got {self.url!r}")
 
 
 @dataclass(frozen=True)
 class RunConfig:
-    """Placeholder: episodes, episode timeout, instruction, lock-step, ..."""
+    """How ``hermite-vla stack`` runs episodes.
+
+    Attributes:
+        episodes: episodes to run.
+        episode_timeout_s: an episode ends as a failure after this much sim time (s).
+        instruction: language instruction sent at the start of every episode.
+        ready_timeout_s: wall time (s) the nodes get to come up.
+        settle_s: wall time (s) between "all nodes ready" and the first episode (DDS
+            discovery between every publisher and the recorder).
+        shutdown_timeout_s: wall time (s) a node gets to exit after SIGINT before SIGTERM,
+            and again before SIGKILL.
+        stop_on_success: end an episode as soon as the task reports success.
+    """
 
     episodes: int = 1
+    episode_timeout_s: float = 30.0
+    instruction: str = "pick up the red cube"
+    ready_timeout_s: float = 90.0
+    settle_s: float = 1.0
+    shutdown_timeout_s: float = 10.0
+    stop_on_success: bool = True
+
+    def __post_init__(self) -> None:
+        if self.episodes < 1:
+            raise ValueError(f"run.episodes must be >= 1, got {self.episodes}")
+        for name in ("episode_timeout_s", "ready_timeout_s", "shutdown_timeout_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"run.{name} must be > 0 s, got {getattr(self, name)}")
+        if self.settle_s < 0:
+            raise ValueError(f"run.settle_s must be >= 0 s, got {self.settle_s}")
+        if not self.instruction:
+            raise ValueError("run.instruction must be a non-empty string")
