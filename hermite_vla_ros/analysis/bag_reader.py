@@ -1,0 +1,240 @@
+"""Decode the stack's contract topics from a bag into numpy arrays (no rclpy).
+
+Reads ``/<arm>/ee_command`` and ``/<arm>/ee_pose`` (PoseStamped), ``/executor/seam`` (Header),
+``/episode`` (String), optionally ``/action_chunk`` (JointTrajectory), ``/<arm>/ee_pose``,
+``/<arm>/gripper_state`` and ``/diagnostics`` (for the seam strategy label). Header stamps are
+kept as integer nanoseconds in the publisher's clock; ``log_ns`` is the recorder's clock.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from hermite_vla_ros import topics as T
+from hermite_vla_ros.analysis.bag_source import (BagError, MissingTopicError, ReadNotes,
+                                                 UnknownTypeError, iter_raw, list_topics)
+from hermite_vla_ros.analysis.cdr_fast import decode_header, decode_pose_stamped
+
+POSE_TYPE = "geometry_msgs/msg/PoseStamped"
+HEADER_TYPE = "std_msgs/msg/Header"
+STRING_TYPE = "std_msgs/msg/String"
+CHUNK_TYPE = "trajectory_msgs/msg/JointTrajectory"
+FLOAT_TYPE = "std_msgs/msg/Float64"
+DIAG_TYPE = "diagnostic_msgs/msg/DiagnosticArray"
+STRATEGY_KEYS = ("blend", "strategy", "seam_strategy")
+
+__all__ = ["BagData", "PoseSeries", "ChunkRecord", "read_bag", "find_arms", "BagError",
+           "MissingTopicError", "UnknownTypeError"]
+
+
+@dataclass(frozen=True)
+class PoseSeries:
+    """A PoseStamped stream sorted by header stamp.
+
+    Attributes:
+        stamp_ns: (N,) int64 header stamps, ns.
+        log_ns: (N,) int64 recorder receive times, ns.
+        pos: (N, 3) float64 positions, m.
+        quat: (N, 4) float64 orientations, xyzw.
+        frame_id: frame of the first message.
+    """
+
+    stamp_ns: np.ndarray
+    log_ns: np.ndarray
+    pos: np.ndarray
+    quat: np.ndarray
+    frame_id: str
+
+    def __len__(self) -> int:
+        return int(self.stamp_ns.shape[0])
+
+    def select(self, mask: np.ndarray) -> PoseSeries:
+        return PoseSeries(self.stamp_ns[mask], self.log_ns[mask], self.pos[mask],
+                          self.quat[mask], self.frame_id)
+
+
+@dataclass(frozen=True)
+class ChunkRecord:
+    """One ``/action_chunk`` message: ``actions`` (T x D), observation ``stamp_ns``,
+    recorder ``log_ns``, ``joint_names`` and ``frame_id`` as published."""
+
+    stamp_ns: int
+    log_ns: int
+    actions: np.ndarray
+    joint_names: tuple[str, ...]
+    frame_id: str
+    step_ns: int
+
+
+@dataclass
+class BagData:
+    """Everything seam analysis reads from one bag."""
+
+    path: str
+    arm: str
+    arms: list[str]
+    topics: dict[str, str]
+    command: PoseSeries
+    measured: PoseSeries | None
+    seam_stamp_ns: np.ndarray
+    seam_log_ns: np.ndarray
+    episodes: list[tuple[int, str]]
+    chunks: list[ChunkRecord] = field(default_factory=list)
+    gripper_state: tuple[np.ndarray, np.ndarray] | None = None  # (log_ns, value)
+    strategy_events: list[tuple[int, str]] = field(default_factory=list)  # (log_ns, label)
+    notes: ReadNotes = field(default_factory=ReadNotes)
+
+
+def find_arms(topics: dict[str, str]) -> list[str]:
+    """Arm prefixes with an ``/<arm>/ee_command`` topic, ``arm``/``left``/``right`` first."""
+    arms = [t.split("/")[1] for t in topics if t.startswith("/") and t.endswith("/ee_command")
+            and t.count("/") == 2]
+    order = {"arm": 0, "left": 1, "right": 2}
+    return sorted(arms, key=lambda a: (order.get(a, 3), a))
+
+
+def _check_type(topic: str, got: str, want: str) -> None:
+    if got != want:
+        raise UnknownTypeError(f"topic {topic!r} has type {got!r}; seam analysis expects {want!r}")
+
+
+class _PoseAcc:
+    def __init__(self) -> None:
+        self.stamp: list[int] = []
+        self.log: list[int] = []
+        self.vals: list[tuple[float, ...]] = []
+        self.frame = ""
+
+    def add(self, log_ns: int, data: bytes, decode) -> None:
+        fast = decode_pose_stamped(data)
+        if fast is None:
+            m = decode(data)
+            p, q = m.pose.position, m.pose.orientation
+            fast = (m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec,
+                    m.header.frame_id, (p.x, p.y, p.z, q.x, q.y, q.z, q.w))
+        stamp, frame, vals = fast
+        if not self.stamp:
+            self.frame = frame
+        self.stamp.append(stamp)
+        self.log.append(log_ns)
+        self.vals.append(vals)
+
+    def series(self) -> PoseSeries:
+        stamp = np.asarray(self.stamp, dtype=np.int64)
+        log = np.asarray(self.log, dtype=np.int64)
+        vals = np.asarray(self.vals, dtype=np.float64).reshape(-1, 7)
+        order = np.argsort(stamp, kind="stable")
+        return PoseSeries(stamp[order], log[order], vals[order, :3], vals[order, 3:], self.frame)
+
+
+def _chunk(log_ns: int, m) -> ChunkRecord:
+    pts = m.points
+    actions = np.array([list(p.positions) for p in pts], dtype=np.float64)
+    step_ns = 0
+    if pts:
+        tfs = pts[0].time_from_start
+        step_ns = int(tfs.sec) * 1_000_000_000 + int(tfs.nanosec)
+    return ChunkRecord(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, log_ns,
+                       actions, tuple(m.joint_names), m.header.frame_id, step_ns)
+
+
+def _strategy(m) -> str | None:
+    for status in m.status:
+        for kv in status.values:
+            if kv.key in STRATEGY_KEYS and kv.value:
+                return str(kv.value)
+    return None
+
+
+def read_bag(path: str | Path, arm: str | None = None, *, chunks: bool = False,
+             measured: bool = True) -> BagData:
+    """Read one arm's seam-analysis topics from a bag.
+
+    Args:
+        path: rosbag2 directory or bare ``.mcap`` file.
+        arm: arm prefix (``arm``, ``left``, ``right``); default the first one found.
+        chunks: also decode ``/action_chunk`` (needed by replay and view).
+        measured: also decode ``/<arm>/ee_pose`` and ``/<arm>/gripper_state``.
+
+    Raises:
+        MissingTopicError: no ``/<arm>/ee_command`` (names the topics the bag holds), or
+            ``chunks=True`` and no ``/action_chunk``.
+        UnknownTypeError: a contract topic has another type than the contract's.
+        BagError: the path is not a readable bag.
+    """
+    path = Path(path)
+    topics = list_topics(path)
+    arms = find_arms(topics)
+    if not arms:
+        raise MissingTopicError(f"{path}: no /<arm>/ee_command topic; the bag holds "
+                                f"{sorted(topics) or 'no topics'}")
+    if arm is None:
+        arm = arms[0]
+    elif arm not in arms:
+        raise MissingTopicError(f"{path}: no {T.ee_command(arm)!r}; arms in this bag: {arms}")
+    if chunks and T.ACTION_CHUNK not in topics:
+        raise MissingTopicError(f"{path}: replay needs {T.ACTION_CHUNK!r}; the bag holds "
+                                f"{sorted(topics)}")
+    expect = {T.ee_command(arm): POSE_TYPE, T.SEAM: HEADER_TYPE, T.EPISODE: STRING_TYPE,
+              T.DIAGNOSTICS: DIAG_TYPE}
+    if measured:
+        expect[T.ee_pose(arm)] = POSE_TYPE
+        expect[T.gripper_state(arm)] = FLOAT_TYPE
+    if chunks:
+        expect[T.ACTION_CHUNK] = CHUNK_TYPE
+    wanted = {t: ty for t, ty in expect.items() if t in topics}
+    for t, ty in wanted.items():
+        _check_type(t, topics[t], ty)
+
+    notes = ReadNotes()
+    cmd, meas = _PoseAcc(), _PoseAcc()
+    seam_stamp: list[int] = []
+    seam_log: list[int] = []
+    episodes: list[tuple[int, str]] = []
+    chunk_list: list[ChunkRecord] = []
+    grip_log: list[int] = []
+    grip_val: list[float] = []
+    strategy: list[tuple[int, str]] = []
+    cmd_topic, pose_topic = T.ee_command(arm), T.ee_pose(arm)
+    for raw in iter_raw(path, wanted, notes):
+        if raw.topic == cmd_topic:
+            cmd.add(raw.log_ns, raw.data, raw.decode)
+        elif raw.topic == pose_topic:
+            meas.add(raw.log_ns, raw.data, raw.decode)
+        elif raw.topic == T.SEAM:
+            h = decode_header(raw.data)
+            if h is None:
+                m = raw.decode(raw.data)
+                h = (m.stamp.sec * 1_000_000_000 + m.stamp.nanosec, m.frame_id)
+            seam_stamp.append(h[0])
+            seam_log.append(raw.log_ns)
+        elif raw.topic == T.EPISODE:
+            episodes.append((raw.log_ns, str(raw.decode(raw.data).data)))
+        elif raw.topic == T.ACTION_CHUNK:
+            chunk_list.append(_chunk(raw.log_ns, raw.decode(raw.data)))
+        elif raw.topic == T.gripper_state(arm):
+            grip_log.append(raw.log_ns)
+            grip_val.append(float(raw.decode(raw.data).data))
+        elif raw.topic == T.DIAGNOSTICS:
+            label = _strategy(raw.decode(raw.data))
+            if label is not None:
+                strategy.append((raw.log_ns, label))
+    if not cmd.stamp:
+        raise MissingTopicError(f"{path}: {cmd_topic!r} is declared but holds no readable "
+                                f"messages ({'; '.join(notes.messages) or 'empty'})")
+    order = np.argsort(np.asarray(seam_stamp, dtype=np.int64), kind="stable")
+    grip = None
+    if grip_log:
+        g_order = np.argsort(np.asarray(grip_log), kind="stable")
+        grip = (np.asarray(grip_log, dtype=np.int64)[g_order], np.asarray(grip_val)[g_order])
+    return BagData(
+        path=str(path), arm=arm, arms=arms, topics=topics, command=cmd.series(),
+        measured=meas.series() if meas.stamp else None,
+        seam_stamp_ns=np.asarray(seam_stamp, dtype=np.int64)[order],
+        seam_log_ns=np.asarray(seam_log, dtype=np.int64)[order],
+        episodes=sorted(episodes, key=lambda e: e[0]),
+        chunks=sorted(chunk_list, key=lambda c: c.log_ns),
+        gripper_state=grip, strategy_events=sorted(strategy), notes=notes,
+    )
