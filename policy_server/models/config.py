@@ -1,14 +1,186 @@
-"""Model configuration (section ``model`` of config/*.yaml)."""
+"""Model and training configuration (section ``model`` of config/*.yaml).
+
+The chunk geometry (T, K, D) comes from the ``chunk`` section (:class:`ChunkSpec`); this
+section holds the network sizes, the variant and its loss weights, the trajectory basis, the
+cameras and image size, and (nested ``model.train``) the optimiser schedule.
+"""
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Literal
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, Literal
 
 Variant = Literal["flow", "reg", "ch", "dh"]
+BasisName = Literal["hermite", "poly", "bernstein", "bspline"]
+VARIANTS: tuple[str, ...] = ("flow", "reg", "ch", "dh")
+BASES: tuple[str, ...] = ("hermite", "poly", "bernstein", "bspline")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Optimiser and loop settings for ``hermite-vla train`` (section ``model.train``).
+
+    Attributes:
+        steps: optimiser steps in total.
+        batch_size: chunks per step.
+        lr: peak learning rate after warm-up (AdamW).
+        min_lr: learning rate at the end of the cosine decay.
+        warmup_steps: linear warm-up steps from 0 to ``lr``.
+        weight_decay: AdamW decoupled weight decay.
+        grad_clip: global gradient-norm clip (0 disables).
+        val_fraction: fraction of episodes held out for validation (at least one episode is
+            kept for training).
+        val_every: steps between validation passes (0 disables).
+        ckpt_every: steps between checkpoints (0: only the final one).
+        log_every: steps between progress-bar loss updates.
+        seed: seeds parameter init, batch order, flow noise and flow times.
+        num_threads: torch CPU threads (0 keeps torch's default).
+    """
+
+    steps: int = 3000
+    batch_size: int = 32
+    lr: float = 3e-4
+    min_lr: float = 3e-5
+    warmup_steps: int = 100
+    weight_decay: float = 1e-4
+    grad_clip: float = 1.0
+    val_fraction: float = 0.1
+    val_every: int = 250
+    ckpt_every: int = 1000
+    log_every: int = 10
+    seed: int = 0
+    num_threads: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("steps", "batch_size"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"model.train.{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("warmup_steps", "val_every", "ckpt_every", "num_threads"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"model.train.{name} must be >= 0, got {getattr(self, name)}")
+        if self.log_every < 1:
+            raise ValueError(f"model.train.log_every must be >= 1, got {self.log_every}")
+        if not 0 < self.min_lr <= self.lr:
+            raise ValueError(
+                f"model.train needs 0 < min_lr <= lr, got min_lr={self.min_lr}, lr={self.lr}"
+            )
+        if not 0.0 <= self.val_fraction < 1.0:
+            raise ValueError(f"model.train.val_fraction must be in [0, 1), got {self.val_fraction}")
+        if self.weight_decay < 0 or self.grad_clip < 0:
+            raise ValueError("model.train.weight_decay and grad_clip must be >= 0")
 
 
 @dataclass(frozen=True)
 class ModelConfig:
-    """Placeholder: the models issue fills in sizes, lambda, bins, basis, ..."""
+    """Network sizes, variant and loss settings.
+
+    Attributes:
+        variant: ``flow`` (baseline flow matching), ``reg`` (baseline + training-only
+            auxiliary Hermite head), ``ch`` (Hermite scaffold + residual, x0-prediction) or
+            ``dh`` (quantised Hermite tokens, segment-level autoregression).
+        basis: trajectory basis used by reg / ch / dh: ``hermite`` or the paper's ablation
+            bases ``poly`` (global cubic), ``bernstein`` (per-segment cubic), ``bspline``
+            (uniform cubic B-spline with K spans).
+        cameras: camera names the policy consumes (observation ``images`` keys).
+        image_size: ``(height, width)`` pixels the encoder sees; other sizes are resized.
+        d_model: width of context tokens and action-expert features ``h``.
+        cnn_channels: channels of the stride-2 conv stages of the image encoder.
+        image_tokens: the last conv map is average-pooled to ``image_tokens x image_tokens``
+            tokens per camera.
+        expert_layers: transformer decoder layers of the action expert.
+        heads: attention heads (``d_model`` must be divisible by it).
+        ff_mult: feed-forward width as a multiple of ``d_model``.
+        vocab_size: hashed word-piece buckets of the learned instruction embedding.
+        max_prompt_tokens: instruction words kept.
+        lambda_hermite: weight of the auxiliary Hermite loss (reg).
+        aux_hidden: hidden width of the two-layer auxiliary / scaffold MLPs.
+        bins: quantisation bins per coordinate (dh).
+        flow_steps: Euler steps of the flow sampler (flow / reg / ch).
+        t_min: smallest flow time drawn in training (keeps ``v = (a_t - a0) / t`` finite).
+        train: optimiser settings.
+    """
 
     variant: Variant = "reg"
+    basis: BasisName = "hermite"
+    cameras: tuple[str, ...] = ("scene", "wrist")
+    image_size: tuple[int, int] = (96, 96)
+    d_model: int = 128
+    cnn_channels: tuple[int, ...] = (16, 32, 64, 128)
+    image_tokens: int = 2
+    expert_layers: int = 3
+    heads: int = 4
+    ff_mult: int = 2
+    vocab_size: int = 1024
+    max_prompt_tokens: int = 16
+    lambda_hermite: float = 10.0
+    aux_hidden: int = 512
+    bins: int = 256
+    flow_steps: int = 10
+    t_min: float = 1e-3
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+    def __post_init__(self) -> None:
+        if self.variant not in VARIANTS:
+            raise ValueError(f"model.variant = {self.variant!r}: must be one of {list(VARIANTS)}")
+        if self.basis not in BASES:
+            raise ValueError(f"model.basis = {self.basis!r}: must be one of {list(BASES)}")
+        if not self.cameras or len(set(self.cameras)) != len(self.cameras):
+            raise ValueError(f"model.cameras must be non-empty and unique, got {self.cameras}")
+        if len(self.image_size) != 2 or min(self.image_size) < 16:
+            raise ValueError(f"model.image_size must be (H, W) >= 16 px, got {self.image_size}")
+        if not self.cnn_channels:
+            raise ValueError("model.cnn_channels must list at least one conv stage")
+        positive = ("d_model", "image_tokens", "expert_layers", "heads", "ff_mult",
+                    "vocab_size", "max_prompt_tokens", "aux_hidden", "flow_steps")
+        for name in positive:
+            if getattr(self, name) < 1:
+                raise ValueError(f"model.{name} must be >= 1, got {getattr(self, name)}")
+        if self.d_model % self.heads:
+            raise ValueError(f"model.d_model={self.d_model} must be divisible by heads={self.heads}")
+        if self.lambda_hermite < 0:
+            raise ValueError(f"model.lambda_hermite must be >= 0, got {self.lambda_hermite}")
+        if self.bins < 2:
+            raise ValueError(f"model.bins must be >= 2, got {self.bins}")
+        if not 0 < self.t_min < 1:
+            raise ValueError(f"model.t_min must be in (0, 1), got {self.t_min}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-able mapping (tuples become lists)."""
+
+        def plain(v: Any) -> Any:
+            if dataclasses.is_dataclass(v):
+                return {f.name: plain(getattr(v, f.name)) for f in dataclasses.fields(v)}
+            if isinstance(v, tuple):
+                return [plain(x) for x in v]
+            return v
+
+        return plain(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "ModelConfig":
+        """Inverse of :meth:`to_dict`.
+
+        Raises:
+            ValueError: an unknown key (the known ones are listed) or an invalid value.
+        """
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"unknown model key(s) {unknown}; known keys: {sorted(known)}")
+        kw = dict(data)
+        for name in ("cameras", "image_size", "cnn_channels"):
+            if name in kw:
+                kw[name] = tuple(kw[name])
+        if "train" in kw:
+            tknown = {f.name for f in dataclasses.fields(TrainConfig)}
+            tunknown = sorted(set(kw["train"]) - tknown)
+            if tunknown:
+                raise ValueError(
+                    f"unknown model.train key(s) {tunknown}; known keys: {sorted(tknown)}"
+                )
+            kw["train"] = TrainConfig(**kw["train"])
+        return cls(**kw)
+
+    def replace(self, **changes: Any) -> "ModelConfig":
+        """Copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)

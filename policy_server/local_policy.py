@@ -1,0 +1,146 @@
+"""In-process :class:`~policy_server.policy.Policy` backed by a checkpoint (all four variants).
+
+Inference runs under ``torch.inference_mode``; the flow sampler's noise comes from a private
+``torch.Generator`` seeded at construction and on :meth:`LocalPolicy.reset`, so the same
+seed and observations give the same chunks.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from policy_server.checkpoint import load_checkpoint
+from policy_server.chunk_spec import ChunkSpec
+from policy_server.models.config import ModelConfig
+from policy_server.models.inputs import ObservationBatcher, observation_spec
+from policy_server.models.nets import PolicyNet
+from policy_server.normalization import Stats
+
+DEVICES = ("cpu", "cuda")
+
+
+def resolve_device(device: str | torch.device) -> torch.device:
+    """Validate a device name.
+
+    Raises:
+        ValueError: not cpu / cuda[:n], or CUDA requested but unavailable.
+    """
+    dev = torch.device(device)
+    if dev.type not in DEVICES:
+        raise ValueError(f"device {str(device)!r} not supported; use one of {list(DEVICES)}")
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError("device 'cuda' requested but torch sees no CUDA device; use 'cpu'")
+    return dev
+
+
+class LocalPolicy:
+    """One checkpoint, served in-process.
+
+    Args:
+        net: inference network (eval mode, on ``device``).
+        spec: chunk layout.
+        model: model configuration (variant, cameras, image size, ...).
+        stats: normalisation statistics.
+        device: torch device.
+        seed: seed of the sampler's noise generator.
+        compile: wrap the network's sampler in ``torch.compile``.
+        checkpoint: where it came from (reported in metadata).
+    """
+
+    def __init__(self, net: PolicyNet, spec: ChunkSpec, model: ModelConfig, stats: Stats,
+                 device: str | torch.device = "cpu", seed: int = 0, compile: bool = False,
+                 checkpoint: str | Path | None = None) -> None:
+        self.device = resolve_device(device)
+        self.net = net.to(self.device).eval()
+        self.spec, self.model, self.stats = spec, model, stats
+        self.seed = int(seed)
+        self._batcher = ObservationBatcher(spec, model, stats.state, self.device)
+        self._sample = torch.compile(self.net.sample) if compile else self.net.sample
+        self._generator = torch.Generator(device="cpu")
+        self._generator.manual_seed(self.seed)
+        self._metadata = {
+            "variant": model.variant,
+            "basis": model.basis,
+            "action_spec": {"T": spec.T, "D": spec.D, "channels": list(spec.joint_names),
+                            "dt": spec.dt, "variant": model.variant},
+            "observation_spec": observation_spec(spec, model),
+            "chunk": {"T": spec.T, "W": spec.W, "K": spec.K, "rate_hz": spec.rate_hz,
+                      "arms": list(spec.arms), "frame_id": spec.frame_id},
+            "device": str(self.device),
+            "checkpoint": str(checkpoint) if checkpoint is not None else None,
+            "num_parameters": sum(p.numel() for p in self.net.parameters()),
+        }
+
+    @classmethod
+    def from_checkpoint(cls, path: str | Path, device: str = "cpu", compile: bool = False,
+                        warmup: bool = True, seed: int = 0) -> "LocalPolicy":
+        """Load a checkpoint directory; optionally run one warm-up inference.
+
+        Raises:
+            CheckpointError: the checkpoint is missing, corrupt or mismatched.
+            ValueError: bad device.
+        """
+        dev = resolve_device(device)
+        ck = load_checkpoint(path, dev)
+        policy = cls(ck.net, ck.spec, ck.model, ck.stats, dev, seed, compile, ck.path)
+        if warmup:
+            policy.warmup()
+        return policy
+
+    @property
+    def metadata(self) -> dict[str, Any]:
+        return self._metadata
+
+    def dummy_observation(self) -> dict[str, Any]:
+        """A valid observation (grey images, zero state) for warm-up and benchmarks."""
+        h, w = self.model.image_size
+        state = np.zeros(8 * len(self.spec.arms), dtype=np.float32)
+        state[6::8] = 1.0  # identity quaternions (w = 1)
+        return {"images": {c: np.full((h, w, 3), 127, np.uint8) for c in self.model.cameras},
+                "state": state, "prompt": "warm up"}
+
+    def warmup(self, n: int = 2) -> None:
+        """Run ``n`` inferences (compiles / allocates), then restore the noise generator."""
+        for _ in range(n):
+            self.infer(self.dummy_observation())
+        self.reset()
+
+    def reset(self) -> None:
+        """Reseed the sampler's noise generator (no other per-episode state)."""
+        self._generator.manual_seed(self.seed)
+
+    def infer(self, observation: dict[str, Any]) -> dict[str, Any]:
+        """One chunk: ``{"actions": float32 (T, D), "policy_timing": {"infer_ms": ...}}``.
+
+        Raises:
+            ObservationError: the observation does not match ``metadata["observation_spec"]``.
+        """
+        return self.infer_batch([observation])[0]
+
+    def infer_batch(self, observations: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        """Chunks for several observations in one forward pass (server micro-batching).
+
+        Noise is drawn for the whole batch from the one generator, so a batch of one and a
+        single :meth:`infer` give the same chunk for the same generator state.
+        """
+        if not observations:
+            return []
+        t0 = time.perf_counter()
+        with torch.inference_mode():
+            images, state, tokens = self._batcher(list(observations))
+            t1 = time.perf_counter()
+            ctx = self.net.context(images, state, tokens)
+            normed = self._sample(ctx, self._generator)
+            actions = self.stats.action.denormalize(normed.double().cpu().numpy())
+        actions = actions.astype(np.float32)
+        grip = list(self.spec.gripper_index)
+        actions[..., grip] = np.clip(actions[..., grip], 0.0, 1.0)
+        t2 = time.perf_counter()
+        timing = {"infer_ms": (t2 - t0) * 1e3, "preprocess_ms": (t1 - t0) * 1e3,
+                  "model_ms": (t2 - t1) * 1e3, "batch_size": len(observations)}
+        return [{"actions": actions[i], "policy_timing": dict(timing)}
+                for i in range(len(observations))]
