@@ -1,26 +1,117 @@
 """Configuration of the hardware backends (sections ``driver.franka``, ``driver.arx``,
-``driver.ros2_control``)."""
+``driver.ros2_control``). Each carries its own workspace box because each arm has its own base
+frame."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Literal
+
+from robot_drivers.workspace import WorkspaceBox
+
+
+def _positive(section: str, **values: float) -> None:
+    for name, value in values.items():
+        if not value > 0:
+            raise ValueError(f"{section}.{name} = {value}: must be > 0")
 
 
 @dataclass(frozen=True)
 class FrankaConfig:
-    """Placeholder: franky-control backend settings."""
+    """franky-control backend (libfranka underneath).
+
+    Attributes:
+        host: FCI hostname / IP of the robot (franky-sim: its loopback address).
+        realtime: libfranka realtime policy: ``enforce`` (real robot with an RT kernel),
+            or ``ignore`` (franky-sim, desktops without an RT kernel).
+        relative_dynamics_factor: fraction (0, 1] of the robot's velocity/acceleration/jerk
+            limits franky's planner may use.
+        gripper: whether a Franka Hand is attached (franky.Gripper on the same host).
+        gripper_speed: finger speed for gripper moves (m/s).
+        gripper_force: grasp force when closing (N).
+        gripper_deadband: a gripper command (0..1) must change by more than this before a new
+            gripper motion is sent (the hand takes one command at a time).
+        workspace: EE target positions outside this box fault the driver.
+    """
 
     host: str = "127.0.0.1"
+    realtime: Literal["enforce", "ignore"] = "ignore"
+    relative_dynamics_factor: float = 0.3
+    gripper: bool = True
+    gripper_speed: float = 0.05
+    gripper_force: float = 20.0
+    gripper_deadband: float = 0.05
+    workspace: WorkspaceBox = field(default_factory=WorkspaceBox)
+
+    def __post_init__(self) -> None:
+        _positive("franka", gripper_speed=self.gripper_speed, gripper_force=self.gripper_force)
+        if not 0.0 < self.relative_dynamics_factor <= 1.0:
+            raise ValueError(
+                f"franka.relative_dynamics_factor = {self.relative_dynamics_factor}: "
+                "must be in (0, 1]"
+            )
+        if not 0.0 <= self.gripper_deadband < 1.0:
+            raise ValueError(f"franka.gripper_deadband = {self.gripper_deadband}: must be in [0, 1)")
 
 
 @dataclass(frozen=True)
 class ArxConfig:
-    """Placeholder: ARX vendor SDK backend settings."""
+    """ARX arms on the vendor SDK (``arx5-interface``, Arx5CartesianController).
+
+    Attributes:
+        model: SDK robot model name (``X5``, ``L5``, ...; the SDK's RobotConfigFactory knows them).
+        interfaces: CAN interface per arm, in the order of ``chunk.arms`` (``can0`` for a single
+            arm, ``can0``/``can1`` for the dual-arm platform).
+        preview_time_s: how far ahead of the controller clock each EE command is stamped (s);
+            the SDK interpolates from the present to it.
+        reset_to_home_on_connect: drive to the SDK's home pose after connecting.
+        workspace: EE target positions outside this box fault the driver.
+    """
 
     model: str = "X5"
+    interfaces: tuple[str, ...] = ("can0",)
+    preview_time_s: float = 0.05
+    reset_to_home_on_connect: bool = True
+    workspace: WorkspaceBox = field(
+        default_factory=lambda: WorkspaceBox(lower=(0.0, -0.45, -0.15), upper=(0.6, 0.45, 0.55))
+    )
+
+    def __post_init__(self) -> None:
+        _positive("arx", preview_time_s=self.preview_time_s)
+        if not self.interfaces:
+            raise ValueError("arx.interfaces: needs one CAN interface per arm, e.g. ['can0']")
 
 
 @dataclass(frozen=True)
 class Ros2ControlConfig:
-    """Placeholder: ros2_control bridge settings."""
+    """Bridge to arms that already run ros2_control (Cybopal, or any arm under it).
+
+    Attributes:
+        controller_topic: JointTrajectory command topic of the arm's trajectory controller;
+            ``{arm}`` is replaced by the arm prefix (``/{arm}/joint_trajectory_controller/...``).
+        joint_states_topic: where the arm's joint_state_broadcaster publishes.
+        urdf_path: URDF of the arm for pinocchio IK (empty: the 6-DoF kinematic stand-in).
+        ee_frame: URDF frame whose pose is the EE pose (empty: the model's last frame).
+        joint_prefix: per-arm joint-name prefix in /joint_states (``{arm}`` is replaced; empty
+            for a single arm whose joints are unprefixed).
+        gripper_topic: std_msgs/Float64 gripper command topic (``{arm}`` replaced; empty: no
+            gripper).
+        point_time_s: ``time_from_start`` of the single trajectory point sent each tick (s).
+        state_timeout_s: no /joint_states for this long is a fault (s).
+        workspace: EE target positions outside this box fault the driver.
+    """
 
     controller_topic: str = "/joint_trajectory_controller/joint_trajectory"
+    joint_states_topic: str = "/joint_states"
+    urdf_path: str = ""
+    ee_frame: str = ""
+    joint_prefix: str = ""
+    gripper_topic: str = ""
+    point_time_s: float = 0.1
+    state_timeout_s: float = 0.5
+    workspace: WorkspaceBox = field(
+        default_factory=lambda: WorkspaceBox(lower=(-0.8, -0.8, 0.0), upper=(0.8, 0.8, 1.0))
+    )
+
+    def __post_init__(self) -> None:
+        _positive("ros2_control", point_time_s=self.point_time_s,
+                  state_timeout_s=self.state_timeout_s)

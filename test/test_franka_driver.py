@@ -1,0 +1,168 @@
+"""Franka backend on franky-control against franky-sim over loopback (the real libfranka
+protocol: the code path a real robot sees). One simulator for the module; each test leaves the
+driver recovered."""
+from __future__ import annotations
+
+import os
+import random
+import time
+
+import numpy as np
+import pytest
+
+franky = pytest.importorskip("franky")
+franky_sim = pytest.importorskip("franky_sim")
+from franky_sim.mujoco_simulator import MujocoSimulator  # noqa: E402
+
+from robot_drivers.backend_configs import FrankaConfig  # noqa: E402
+from robot_drivers.base import DriverError, EETarget, Pose  # noqa: E402
+from robot_drivers.config import DriverConfig  # noqa: E402
+from robot_drivers.registry import create_driver  # noqa: E402
+from robot_drivers.workspace import WorkspaceBox  # noqa: E402
+
+pytestmark = pytest.mark.timeout(120)
+
+DT = 1.0 / 30.0
+
+
+@pytest.fixture(scope="module")
+def sim_host():
+    """franky-sim (MuJoCo FR3) serving libfranka's protocol on a private 127.x address."""
+    rng = random.Random(os.getpid())
+    candidates = [f"127.0.{rng.randint(1, 250)}.{rng.randint(2, 250)}" for _ in range(20)]
+    sim = MujocoSimulator()
+    sim.init()
+    robot = sim.add_robot()
+    server = franky_sim.SimulationServer(sim, hostname_candidates=candidates)
+    server.init()
+    server.run_async()
+    try:
+        yield robot.hostname
+    finally:
+        server.cleanup()
+        sim.cleanup()
+
+
+def _driver(host: str, workspace: WorkspaceBox | None = None):
+    cfg = FrankaConfig(host=host, relative_dynamics_factor=0.4,
+                       workspace=workspace or WorkspaceBox())
+    drv = create_driver(DriverConfig(backend="franka", franka=cfg), ("arm",))
+    drv.connect()
+    return drv
+
+
+def _track(drv, pos, quat, gripper=0.0, seconds=2.5, tol=0.002):
+    """Command the same target each tick until reached (or ``seconds`` pass); return error (m)."""
+    err = np.inf
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        drv.command({"arm": EETarget(Pose(np.asarray(pos), np.asarray(quat)), gripper)})
+        time.sleep(DT)
+        err = float(np.linalg.norm(drv.read_state().arms["arm"].ee_pose.position - pos))
+        if err < tol:
+            break
+    return err
+
+
+def _quat_angle(q1, q2):
+    return 2.0 * np.arccos(min(1.0, abs(float(np.dot(q1, q2)))))
+
+
+@pytest.fixture(scope="module")
+def driver(sim_host):
+    drv = _driver(sim_host)
+    try:
+        yield drv
+    finally:
+        drv.close()
+
+
+def test_cartesian_path_reaches_pose(driver):
+    s0 = driver.read_state().arms["arm"]
+    assert s0.joint_positions.shape == (7,) and s0.joint_names[0] == "fr3_joint1"
+    p0, q0 = s0.ee_pose.position.copy(), s0.ee_pose.quat_xyzw.copy()
+    goal = p0 + np.array([0.03, 0.05, -0.04])
+    # a short straight Cartesian path streamed at 30 Hz, then held at the goal
+    for s in np.linspace(0.0, 1.0, 30)[1:]:
+        driver.command({"arm": EETarget(Pose(p0 + s * (goal - p0), q0), 0.0)})
+        time.sleep(DT)
+    err = _track(driver, goal, q0)
+    st = driver.read_state().arms["arm"]
+    assert driver.fault is None
+    assert err < 0.002, f"reached {st.ee_pose.position}, goal {goal}, error {err * 1e3:.2f} mm"
+    assert _quat_angle(st.ee_pose.quat_xyzw, q0) < 0.01
+    assert np.linalg.norm(st.joint_positions - s0.joint_positions) > 0.01
+
+
+def test_gripper_closes_and_opens(driver):
+    st = driver.read_state().arms["arm"]
+    pos, quat = st.ee_pose.position, st.ee_pose.quat_xyzw
+    closed = opened = None
+    for target in (1.0, 0.0):
+        deadline = time.monotonic() + 4.0
+        while time.monotonic() < deadline:
+            driver.command({"arm": EETarget(Pose(pos, quat), target)})
+            time.sleep(DT)
+            g = driver.read_state().arms["arm"].gripper
+            if abs(g - target) < 0.1:
+                break
+        if target == 1.0:
+            closed = g
+        else:
+            opened = g
+    assert closed > 0.9 and opened < 0.1, (closed, opened)
+
+
+def test_workspace_violation_faults_then_recovery_resumes(driver):
+    st = driver.read_state().arms["arm"]
+    p0, q0 = st.ee_pose.position.copy(), st.ee_pose.quat_xyzw.copy()
+    outside = np.array([p0[0], p0[1], 1.5])  # z above the default box's 0.8 m
+    driver.command({"arm": EETarget(Pose(outside, q0), 0.0)})
+    assert driver.fault is not None and driver.fault.code == "workspace"
+    assert "z=1.5000" in driver.fault.reason and "outside" in driver.fault.reason
+    # while faulted, commands are ignored: the arm holds
+    inside = p0 + np.array([0.0, -0.04, 0.0])
+    for _ in range(15):
+        driver.command({"arm": EETarget(Pose(inside, q0), 0.0)})
+        time.sleep(DT)
+    held = driver.read_state().arms["arm"].ee_pose.position
+    assert np.linalg.norm(held - p0) < 0.003
+    driver.recover()
+    assert driver.fault is None
+    err = _track(driver, inside, q0)
+    assert err < 0.002 and driver.fault is None
+
+
+def test_planner_rejection_becomes_fault_and_recovery_resumes(sim_host, driver):
+    driver.close()  # one libfranka client at a time; reconnect with the box disabled
+    free = _driver(sim_host, WorkspaceBox(enabled=False))
+    try:
+        st = free.read_state().arms["arm"]
+        p0, q0 = st.ee_pose.position.copy(), st.ee_pose.quat_xyzw.copy()
+        absurd = np.array([1.0e5, 0.0, 0.5])  # Ruckig: trajectory duration out of range
+        deadline = time.monotonic() + 3.0
+        while free.fault is None and time.monotonic() < deadline:
+            free.command({"arm": EETarget(Pose(absurd, q0), 0.0)})
+            time.sleep(DT)
+        assert free.fault is not None, "franky accepted a 100 km motion"
+        assert free.fault.code == "franka_motion"
+        assert "Motion planner failed" in free.fault.reason
+        assert np.linalg.norm(free.read_state().arms["arm"].ee_pose.position - p0) < 0.003
+        free.recover()
+        goal = p0 + np.array([0.0, 0.03, 0.0])
+        assert _track(free, goal, q0) < 0.002 and free.fault is None
+    finally:
+        free.close()
+        driver.connect()
+
+
+def test_unreachable_host_is_a_clear_error():
+    drv = create_driver(DriverConfig(backend="franka", franka=FrankaConfig(host="127.0.0.254")),
+                        ("arm",))
+    with pytest.raises(DriverError, match="127.0.0.254"):
+        drv.connect()
+
+
+def test_two_arms_rejected():
+    with pytest.raises(DriverError, match="exactly one arm"):
+        create_driver(DriverConfig(backend="franka"), ("left", "right"))
