@@ -1,0 +1,274 @@
+"""Websocket client implementing :class:`policy_server.policy.Policy` (the ``remote`` backend).
+
+Talks to this project's server and to any openpi server (same wire protocol). Unlike
+openpi's client it never retries forever: connecting makes ``1 + connect_retries`` attempts
+with exponential back-off, then raises :class:`ServerUnavailableError`. A connection lost
+between or during requests (server restarted) is re-opened on the next request and the
+request is sent once more (inference has no side effects). A reply slower than
+``request_timeout_s`` raises :class:`RequestTimeoutError` and drops the connection.
+
+Every result carries ``client_timing`` (``round_trip_ms``, ``encode_ms``, ``decode_ms``) next
+to the server's ``server_timing``.
+"""
+from __future__ import annotations
+
+import collections
+import logging
+import threading
+import time
+from typing import Any
+
+import numpy as np
+import websockets
+from websockets.exceptions import InvalidHandshake, InvalidStatus
+from websockets.sync.client import ClientConnection, connect
+
+from policy_server.policy import Observation
+from policy_server.server.auth import authorization_header, resolve_api_key
+from policy_server.server.codec import packb, unpackb
+from policy_server.server.config import ClientConfig
+from policy_server.server.errors import (AuthError, RemotePolicyError, RequestTimeoutError,
+                                         ServerUnavailableError)
+from policy_server.server.keymap import KeyMap
+
+__all__ = ["WebsocketClientPolicy", "normalize_url"]
+
+logger = logging.getLogger("policy_server.client")
+
+# close codes after which the server has refused *this request*: do not resend it
+_REFUSAL_CODES = {1003, 1007, 1008, 1009, 1011}
+_MAX_REPLY_BYTES = 64 * 1024 * 1024
+_OURS = "openpi-msgpack-numpy/1"
+
+
+def normalize_url(url: str) -> str:
+    """``host:port`` -> ``ws://host:port``; ``ws://`` / ``wss://`` URLs unchanged."""
+    url = url.strip()
+    if url.startswith(("ws://", "wss://")):
+        return url
+    if "://" in url:
+        raise ValueError(f"policy server url {url!r}: scheme must be ws:// or wss://")
+    return f"ws://{url}"
+
+
+def _percentile(values: list[float], q: float) -> float:
+    return float(np.percentile(np.asarray(values), q)) if values else float("nan")
+
+
+class WebsocketClientPolicy:
+    """Remote policy over the openpi websocket protocol.
+
+    Args:
+        config: connection settings (url, timeouts, retries, key map).
+        api_key: overrides the key read from ``config.api_key_env``.
+        connect_now: connect (with the bounded retries) in the constructor so ``metadata``
+            is available at once; False defers it to the first use.
+
+    Raises:
+        ServerUnavailableError: (when ``connect_now``) no server after all retries.
+        AuthError: the server refused the API key.
+    """
+
+    def __init__(self, config: ClientConfig | None = None, *, api_key: str | None = None,
+                 connect_now: bool = True) -> None:
+        self._cfg = config or ClientConfig()
+        self._url = normalize_url(self._cfg.url)
+        key = resolve_api_key(self._cfg.api_key_env, api_key)
+        self._headers = authorization_header(key) if key else None
+        self._keymap = KeyMap.parse(self._cfg.key_map)
+        self._ws: ClientConnection | None = None
+        self._metadata: dict[str, Any] | None = None
+        self._lock = threading.Lock()
+        self.reconnects = 0
+        self.round_trips_ms: collections.deque[float] = collections.deque(maxlen=10_000)
+        self.last_timing: dict[str, Any] = {}
+        if connect_now:
+            with self._lock:
+                self._ensure_connected()
+
+    # ----------------------------------------------------------------- Policy protocol
+    @property
+    def metadata(self) -> dict[str, Any]:
+        """The server's handshake metadata (connects first if needed)."""
+        with self._lock:
+            self._ensure_connected()
+            assert self._metadata is not None
+            return self._metadata
+
+    def infer(self, observation: Observation) -> dict[str, Any]:
+        """Send one observation, return the server's reply plus ``client_timing``.
+
+        Raises:
+            ValueError: the observation cannot be encoded, lacks a key-mapped key, or is
+                larger than the server's ``max_frame_bytes`` (nothing is sent).
+            RemotePolicyError: the server refused the request (its reason is included).
+            RequestTimeoutError: no reply within ``request_timeout_s``.
+            ServerUnavailableError: the server is gone and did not come back within the
+                retries.
+        """
+        with self._lock:
+            t0 = time.perf_counter()
+            try:
+                payload = packb(self._keymap.apply(observation))
+            except KeyError as exc:
+                raise ValueError(str(exc.args[0])) from None
+            encode_ms = (time.perf_counter() - t0) * 1e3
+            reply, rtt_ms = self._round_trip(payload)
+            t1 = time.perf_counter()
+            result = self._decode_reply(reply)
+            decode_ms = (time.perf_counter() - t1) * 1e3
+            timing = {"round_trip_ms": rtt_ms, "encode_ms": encode_ms, "decode_ms": decode_ms}
+            result["client_timing"] = timing
+            self.round_trips_ms.append(rtt_ms)
+            self.last_timing = {"client": timing, "server": result.get("server_timing", {})}
+            return result
+
+    def reset(self) -> None:
+        """Tell this project's server to reset this client's session (openpi servers have no
+        control frames, so nothing is sent to them)."""
+        with self._lock:
+            self._ensure_connected()
+            assert self._metadata is not None
+            if self._metadata.get("server", {}).get("protocol") != _OURS:
+                return
+            reply, _ = self._round_trip(packb({"__ctrl__": "reset"}))
+            ack = unpackb(reply)
+            if not isinstance(ack, dict) or ack.get("__ack__") != "reset":
+                raise RemotePolicyError(f"unexpected reply to reset: {ack!r}")
+
+    # ----------------------------------------------------------------- extras
+    def latency_summary(self) -> dict[str, float]:
+        """Client-side round trip over the requests so far: count, p50, p99 (ms)."""
+        values = list(self.round_trips_ms)
+        return {"n": len(values), "p50_ms": _percentile(values, 50),
+                "p99_ms": _percentile(values, 99)}
+
+    def close(self) -> None:
+        with self._lock:
+            self._drop()
+
+    def __enter__(self) -> WebsocketClientPolicy:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ----------------------------------------------------------------- internals
+    def _drop(self) -> None:
+        if self._ws is not None:
+            try:
+                self._ws.close()
+            except (OSError, websockets.ConnectionClosed):
+                pass
+            self._ws = None
+
+    def _open_once(self) -> tuple[ClientConnection, dict[str, Any]]:
+        timeout = self._cfg.connect_timeout_s
+        ws = connect(self._url, open_timeout=timeout, additional_headers=self._headers,
+                     compression=None, max_size=_MAX_REPLY_BYTES, close_timeout=1.0)
+        try:
+            first = ws.recv(timeout=timeout)
+        except BaseException:
+            ws.close()
+            raise
+        if isinstance(first, str):
+            ws.close()
+            raise RemotePolicyError(first)
+        meta = unpackb(first)
+        if not isinstance(meta, dict):
+            ws.close()
+            raise RemotePolicyError(f"handshake metadata must be a map, got {type(meta).__name__}")
+        return ws, meta
+
+    def _ensure_connected(self) -> ClientConnection:
+        if self._ws is not None:
+            return self._ws
+        delay, last = self._cfg.backoff_s, None
+        attempts = self._cfg.connect_retries + 1
+        for attempt in range(attempts):
+            try:
+                ws, meta = self._open_once()
+                break
+            except InvalidStatus as exc:
+                status = exc.response.status_code
+                body = exc.response.body.decode("utf-8", "replace").strip() if \
+                    exc.response.body else ""
+                if status == 401:
+                    raise AuthError(body or "missing or wrong API key", None) from None
+                if status != 503:
+                    raise RemotePolicyError(f"HTTP {status} at handshake: {body}") from None
+                last = f"HTTP 503 {body}"
+            except (OSError, TimeoutError, InvalidHandshake, websockets.ConnectionClosed) as exc:
+                last = f"{type(exc).__name__}: {exc}"
+            if attempt + 1 < attempts:
+                time.sleep(delay)
+                delay = min(2 * delay if delay > 0 else self._cfg.backoff_max_s,
+                            self._cfg.backoff_max_s)
+        else:
+            raise ServerUnavailableError(
+                f"no policy server at {self._url} after {attempts} attempts "
+                f"(connect_retries={self._cfg.connect_retries}); last error: {last}")
+        self._check_same_policy(meta)
+        self._ws, self._metadata = ws, meta
+        return ws
+
+    def _check_same_policy(self, meta: dict[str, Any]) -> None:
+        if self._metadata is None:
+            return
+        for key in ("action_spec", "observation_spec"):
+            if self._metadata.get(key) != meta.get(key):
+                raise RemotePolicyError(f"the server came back with a different {key} "
+                                        f"(another checkpoint?); refusing to mix chunks")
+
+    def _round_trip(self, payload: bytes) -> tuple[bytes, float]:
+        for attempt in (0, 1):
+            ws = self._ensure_connected()
+            limit = (self._metadata or {}).get("server", {}).get("max_frame_bytes")
+            if limit is not None and len(payload) > limit:
+                raise ValueError(f"observation frame is {len(payload)} bytes, over the "
+                                 f"server's max_frame_bytes={limit}; send smaller images")
+            t0 = time.perf_counter()
+            try:
+                ws.send(payload)
+                reply = ws.recv(timeout=self._cfg.request_timeout_s)
+            except TimeoutError:
+                self._drop()
+                raise RequestTimeoutError(f"no reply from {self._url} within "
+                                          f"{self._cfg.request_timeout_s} s") from None
+            except websockets.ConnectionClosed as exc:
+                self._drop()
+                if exc.rcvd is not None and exc.rcvd.code in _REFUSAL_CODES:
+                    raise RemotePolicyError(exc.rcvd.reason or "connection closed",
+                                            exc.rcvd.code) from None
+                if attempt == 0:
+                    logger.warning("connection to %s lost (%s); reconnecting", self._url, exc)
+                    self.reconnects += 1
+                    continue
+                raise ServerUnavailableError(f"connection to {self._url} lost twice in one "
+                                             f"request: {exc}") from None
+            except OSError as exc:
+                self._drop()
+                if attempt == 0:
+                    self.reconnects += 1
+                    continue
+                raise ServerUnavailableError(f"{self._url}: {exc}") from None
+            rtt_ms = (time.perf_counter() - t0) * 1e3
+            if isinstance(reply, str):
+                self._drop()  # the server closes after a text frame
+                raise RemotePolicyError(reply, 1011)
+            return reply, rtt_ms
+        raise AssertionError("unreachable")
+
+    def _decode_reply(self, reply: bytes) -> dict[str, Any]:
+        result = unpackb(reply)
+        key = self._cfg.action_key
+        if not isinstance(result, dict) or key not in result:
+            got = sorted(result) if isinstance(result, dict) else type(result).__name__
+            raise RemotePolicyError(f"reply has no {key!r} (got {got}); set client.action_key")
+        actions = np.asarray(result.pop(key))
+        spec = (self._metadata or {}).get("action_spec")
+        if actions.ndim != 2 or (spec and tuple(actions.shape) != (spec["T"], spec["D"])):
+            want = f"({spec['T']}, {spec['D']})" if spec else "(T, D)"
+            raise RemotePolicyError(f"reply actions have shape {actions.shape}, expected {want}")
+        result["actions"] = actions
+        return result

@@ -1,0 +1,295 @@
+"""openpi-compatible websocket policy server (asyncio, ``websockets``), safe by default.
+
+Protocol (what openpi's ``WebsocketClientPolicy`` expects):
+1. HTTP upgrade; ``GET /healthz`` answers ``200 OK`` instead. When an API key is configured,
+   ``Authorization: Api-Key <key>`` is checked here (constant time); a wrong or missing key
+   gets HTTP 401 and the client never sends a frame.
+2. The server sends the policy metadata as one binary msgpack frame (``variant``,
+   ``action_spec``, ``observation_spec``, plus a ``server`` block with the limits).
+3. Each client frame is one msgpack-numpy observation; each reply one msgpack-numpy dict:
+   the policy's result (``actions`` T x D, ``policy_timing``) plus ``server_timing``
+   (``infer_ms``, ``queue_ms``, ``decode_ms``, ``batch_size``, ``prev_total_ms``).
+   ``{"__ctrl__": "reset" | "episode_start" | "episode_end"}`` frames are acknowledged with
+   ``{"__ack__": <ctrl>}`` and reset only this client's session record.
+4. A bad frame (malformed msgpack, refused dtype, schema mismatch, failed inference) gets one
+   text frame with a short reason, then close 1011; a frame over ``max_frame_bytes`` is
+   refused by the websocket layer with close 1009 before it is buffered. Other clients are
+   unaffected.
+
+Inference runs on worker threads (:class:`InferenceEngine`), never on the event loop.
+"""
+from __future__ import annotations
+
+import asyncio
+import http
+import itertools
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import websockets
+from websockets.asyncio.server import Request, Response, Server, ServerConnection, serve
+from websockets.frames import CloseCode
+
+from policy_server.policy import Policy
+from policy_server.server.auth import key_matches
+from policy_server.server.codec import packb, unpackb
+from policy_server.server.config import ServerConfig
+from policy_server.server.engine import InferenceEngine
+from policy_server.server.errors import CodecError, SchemaError
+from policy_server.server.schema import check_observation, validate_spec
+
+__all__ = ["PolicyServer", "ServerThread", "PROTOCOL", "CTRL_KEY"]
+
+PROTOCOL = "openpi-msgpack-numpy/1"
+CTRL_KEY = "__ctrl__"
+CTRL_COMMANDS = ("reset", "episode_start", "episode_end")
+
+logger = logging.getLogger("policy_server.server")
+
+
+@dataclass
+class ClientSession:
+    """Per-connection state (never shared between clients)."""
+
+    client_id: int
+    remote: str
+    requests: int = 0
+    prev_total_ms: float | None = None
+    episode: dict[str, Any] = field(default_factory=dict)
+
+
+def _close_reason(text: str) -> str:
+    return text.encode("utf-8")[:120].decode("utf-8", "ignore")
+
+
+class PolicyServer:
+    """Serve one :class:`Policy` to many clients over the openpi websocket protocol.
+
+    Args:
+        policy: the policy; its ``metadata`` must carry an ``observation_spec``.
+        config: limits, batching and binding (``host`` defaults to 127.0.0.1).
+        api_key: key clients must present (None: no authentication).
+
+    Raises:
+        SchemaError: the policy's ``observation_spec`` is missing or malformed.
+    """
+
+    def __init__(self, policy: Policy, config: ServerConfig | None = None,
+                 api_key: str | None = None) -> None:
+        self._policy = policy
+        self._cfg = config or ServerConfig()
+        self._api_key = api_key or None
+        meta = dict(policy.metadata)
+        if "observation_spec" not in meta:
+            raise SchemaError("policy metadata has no 'observation_spec'; the server checks "
+                              "every observation against it and cannot serve without one")
+        validate_spec(meta["observation_spec"])
+        self._spec = meta["observation_spec"]
+        meta["server"] = {
+            "protocol": PROTOCOL,
+            "max_frame_bytes": self._cfg.max_frame_bytes,
+            "max_batch": self._cfg.max_batch,
+            "auth": self._api_key is not None,
+        }
+        self._metadata_frame = packb(meta)
+        self._engine = InferenceEngine(policy, self._cfg.inference_threads, self._cfg.max_batch,
+                                       self._cfg.max_wait_ms / 1e3)
+        self._ids = itertools.count(1)
+        self._sessions: dict[int, ClientSession] = {}
+        self._server: Server | None = None
+        self.refusals = 0  # frames refused since start (for tests and logs)
+
+    @property
+    def port(self) -> int:
+        """The bound TCP port (after :meth:`start`)."""
+        if self._server is None:
+            raise RuntimeError("PolicyServer.port: the server is not started")
+        return self._server.sockets[0].getsockname()[1]
+
+    @property
+    def engine(self) -> InferenceEngine:
+        return self._engine
+
+    @property
+    def sessions(self) -> dict[int, ClientSession]:
+        return self._sessions
+
+    async def start(self) -> None:
+        """Bind and start accepting connections."""
+        await self._engine.start()
+        self._server = await serve(
+            self._handler, self._cfg.host, self._cfg.port,
+            process_request=self._process_request, max_size=self._cfg.max_frame_bytes,
+            compression=None)
+        logger.info("policy server on ws://%s:%d (auth %s, max_batch %d)", self._cfg.host,
+                    self.port, "on" if self._api_key else "off", self._cfg.max_batch)
+
+    async def close(self) -> None:
+        """Close every connection (1001 going away) and stop the workers."""
+        if self._server is not None:
+            self._server.close()
+            await self._server.wait_closed()
+        await self._engine.stop()
+
+    async def serve_forever(self) -> None:
+        await self.start()
+        try:
+            await asyncio.Future()
+        finally:
+            await self.close()
+
+    def _process_request(self, connection: ServerConnection, request: Request) -> Response | None:
+        if request.path == "/healthz":
+            return connection.respond(http.HTTPStatus.OK, "OK\n")
+        if self._api_key is not None and not key_matches(
+                request.headers.get("Authorization"), self._api_key):
+            logger.warning("refused %s: missing or wrong API key", connection.remote_address)
+            return connection.respond(http.HTTPStatus.UNAUTHORIZED,
+                                      "missing or wrong API key; send "
+                                      "'Authorization: Api-Key <key>'\n")
+        if len(self._sessions) >= self._cfg.max_clients:
+            return connection.respond(http.HTTPStatus.SERVICE_UNAVAILABLE,
+                                      f"server busy: {len(self._sessions)} clients connected "
+                                      f"(max_clients={self._cfg.max_clients})\n")
+        return None
+
+    async def _refuse(self, ws: ServerConnection, session: ClientSession, reason: str) -> None:
+        self.refusals += 1
+        logger.warning("client %d (%s) refused: %s", session.client_id, session.remote, reason)
+        try:
+            await ws.send(reason)
+            await ws.close(CloseCode.INTERNAL_ERROR, _close_reason(reason))
+        except websockets.ConnectionClosed:
+            pass
+
+    async def _handler(self, ws: ServerConnection) -> None:
+        session = ClientSession(next(self._ids), str(ws.remote_address))
+        self._sessions[session.client_id] = session
+        try:
+            await ws.send(self._metadata_frame)
+            async for message in ws:
+                reply = await self._answer(message, session)
+                if isinstance(reply, str):
+                    await self._refuse(ws, session, reply)
+                    return
+                await ws.send(reply[0])
+                session.prev_total_ms = (time.perf_counter() - reply[1]) * 1e3
+        except websockets.ConnectionClosed as exc:
+            logger.info("client %d closed: %s", session.client_id, exc)
+        finally:
+            self._sessions.pop(session.client_id, None)
+
+    async def _answer(self, message: str | bytes,
+                      session: ClientSession) -> tuple[bytes, float] | str:
+        """One request -> (reply frame, start time), or a short refusal reason."""
+        t0 = time.perf_counter()
+        if isinstance(message, str):
+            return "expected a binary msgpack frame, got a text frame"
+        try:
+            obs = unpackb(message)
+        except CodecError as exc:
+            return f"bad frame: {exc}"
+        if isinstance(obs, dict) and CTRL_KEY in obs:
+            return self._control(obs, session, t0)
+        try:
+            check_observation(obs, self._spec, allow_extra=self._cfg.allow_extra_keys,
+                              reject_nonfinite=self._cfg.reject_nonfinite)
+        except SchemaError as exc:
+            return f"bad observation: {exc}"
+        decode_ms = (time.perf_counter() - t0) * 1e3
+        try:
+            result, timing = await self._engine.infer(obs)
+        except Exception as exc:  # the policy's failure: log it here, tell the client briefly
+            logger.error("client %d: inference failed", session.client_id, exc_info=True)
+            return f"inference failed ({type(exc).__name__})"
+        if not isinstance(result, dict) or "actions" not in result:
+            return "inference failed (policy returned no 'actions')"
+        reply = dict(result)
+        reply["server_timing"] = {"infer_ms": timing.infer_ms, "queue_ms": timing.queue_ms,
+                                  "decode_ms": decode_ms, "batch_size": timing.batch_size}
+        if session.prev_total_ms is not None:
+            reply["server_timing"]["prev_total_ms"] = session.prev_total_ms
+        try:
+            frame = packb(reply)
+        except CodecError as exc:
+            logger.error("client %d: result not encodable: %s", session.client_id, exc)
+            return "inference failed (result could not be encoded)"
+        session.requests += 1
+        return frame, t0
+
+    def _control(self, msg: dict, session: ClientSession, t0: float) -> tuple[bytes, float] | str:
+        cmd = msg[CTRL_KEY]
+        if cmd not in CTRL_COMMANDS:
+            return f"unknown control command {cmd!r}; allowed: {list(CTRL_COMMANDS)}"
+        session.requests = 0
+        session.prev_total_ms = None
+        session.episode = {str(k): v for k, v in msg.items() if k != CTRL_KEY
+                           and isinstance(v, (str, int, float, bool))}
+        return packb({"__ack__": cmd}), t0
+
+
+class ServerThread:
+    """Run a :class:`PolicyServer` on its own event loop in a background thread.
+
+    Used by tests, benchmarks and embedding; ``hermite-vla serve`` runs the loop in the main
+    thread instead. Use as a context manager, or call :meth:`start` / :meth:`stop`.
+    """
+
+    def __init__(self, policy: Policy, config: ServerConfig | None = None,
+                 api_key: str | None = None) -> None:
+        self.server = PolicyServer(policy, config, api_key)
+        self._cfg = config or ServerConfig()
+        self._thread: threading.Thread | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._stop: asyncio.Event | None = None
+        self._ready = threading.Event()
+        self._error: BaseException | None = None
+        self.port = 0
+
+    @property
+    def url(self) -> str:
+        return f"ws://{self._cfg.host}:{self.port}"
+
+    def start(self, timeout_s: float = 10.0) -> ServerThread:
+        self._thread = threading.Thread(target=self._run, name="policy-server", daemon=True)
+        self._thread.start()
+        if not self._ready.wait(timeout_s):
+            raise TimeoutError(f"policy server did not start within {timeout_s} s")
+        if self._error is not None:
+            raise self._error
+        return self
+
+    def _run(self) -> None:
+        asyncio.run(self._main())
+
+    async def _main(self) -> None:
+        self._loop = asyncio.get_running_loop()
+        self._stop = asyncio.Event()
+        try:
+            await self.server.start()
+        except OSError as exc:
+            self._error = exc
+            self._ready.set()
+            await self.server.close()
+            return
+        self.port = self.server.port
+        self._ready.set()
+        await self._stop.wait()
+        await self.server.close()
+
+    def stop(self, timeout_s: float = 10.0) -> None:
+        if self._thread is None:
+            return
+        if self._loop is not None and self._stop is not None:
+            self._loop.call_soon_threadsafe(self._stop.set)
+        self._thread.join(timeout_s)
+        self._thread = None
+
+    def __enter__(self) -> ServerThread:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
