@@ -1,12 +1,10 @@
 """Configuration of the hardware backends (sections ``driver.franka``, ``driver.arx``,
-``driver.ros2_control``). Each carries its own workspace box because each arm has its own base
-frame."""
+``driver.ros2_control``). The workspace box is shared by all backends:
+``driver.workspace_min`` / ``driver.workspace_max`` (see robot_drivers/workspace.py)."""
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Literal
-
-from robot_drivers.workspace import WorkspaceBox
 
 
 def _positive(section: str, **values: float) -> None:
@@ -30,7 +28,6 @@ class FrankaConfig:
         gripper_force: grasp force when closing (N).
         gripper_deadband: a gripper command (0..1) must change by more than this before a new
             gripper motion is sent (the hand takes one command at a time).
-        workspace: EE target positions outside this box fault the driver.
     """
 
     host: str = "127.0.0.1"
@@ -40,7 +37,6 @@ class FrankaConfig:
     gripper_speed: float = 0.05
     gripper_force: float = 20.0
     gripper_deadband: float = 0.05
-    workspace: WorkspaceBox = field(default_factory=WorkspaceBox)
 
     def __post_init__(self) -> None:
         _positive("franka", gripper_speed=self.gripper_speed, gripper_force=self.gripper_force)
@@ -64,16 +60,12 @@ class ArxConfig:
         preview_time_s: how far ahead of the controller clock each EE command is stamped (s);
             the SDK interpolates from the present to it.
         reset_to_home_on_connect: drive to the SDK's home pose after connecting.
-        workspace: EE target positions outside this box fault the driver.
     """
 
     model: str = "X5"
     interfaces: tuple[str, ...] = ("can0",)
     preview_time_s: float = 0.05
     reset_to_home_on_connect: bool = True
-    workspace: WorkspaceBox = field(
-        default_factory=lambda: WorkspaceBox(lower=(0.0, -0.45, -0.15), upper=(0.6, 0.45, 0.55))
-    )
 
     def __post_init__(self) -> None:
         _positive("arx", preview_time_s=self.preview_time_s)
@@ -97,7 +89,6 @@ class Ros2ControlConfig:
             gripper).
         point_time_s: ``time_from_start`` of the single trajectory point sent each tick (s).
         state_timeout_s: no /joint_states for this long is a fault (s).
-        workspace: EE target positions outside this box fault the driver.
     """
 
     controller_topic: str = "/joint_trajectory_controller/joint_trajectory"
@@ -108,9 +99,6 @@ class Ros2ControlConfig:
     gripper_topic: str = ""
     point_time_s: float = 0.1
     state_timeout_s: float = 0.5
-    workspace: WorkspaceBox = field(
-        default_factory=lambda: WorkspaceBox(lower=(-0.8, -0.8, 0.0), upper=(0.8, 0.8, 1.0))
-    )
 
     def __post_init__(self) -> None:
         _positive("ros2_control", point_time_s=self.point_time_s,

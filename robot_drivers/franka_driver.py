@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from robot_drivers.base import ArmState, Driver, DriverError, EETarget, Fault, Pose, RobotState
+from robot_drivers.workspace import WorkspaceBox
 
 if TYPE_CHECKING:
     from robot_drivers.backend_configs import FrankaConfig
@@ -53,11 +54,13 @@ class FrankaDriver(Driver):
     """One Franka arm (FR3 / Panda) under franky-control.
 
     Args:
-        config: the ``driver.franka`` section (host, dynamics factor, gripper, workspace box).
+        config: the ``driver.franka`` section (host, dynamics factor, gripper).
+        workspace: targets outside this box fault the driver (``driver.workspace_min/max``).
         arms: exactly one arm prefix.
     """
 
     config: "FrankaConfig | None" = None
+    workspace: WorkspaceBox = field(default_factory=WorkspaceBox)
     _robot: Any = field(default=None, init=False, repr=False)
     _gripper: Any = field(default=None, init=False, repr=False)
     _franky: Any = field(default=None, init=False, repr=False)
@@ -188,7 +191,7 @@ class FrankaDriver(Driver):
             self._poll()
             if self._fault is not None:
                 return
-            why = self.config.workspace.violation(target.pose.position)
+            why = self.workspace.violation(target.pose.position)
             if why is not None:
                 self._set_fault("workspace", why)
                 self._stop_locked()
@@ -264,4 +267,5 @@ class FrankaDriver(Driver):
 
 def create(config: "DriverConfig", arms: tuple[str, ...]) -> FrankaDriver:
     """Registry factory (``driver.backend: franka``)."""
-    return FrankaDriver(arms=tuple(arms), config=config.franka)
+    return FrankaDriver(arms=tuple(arms), config=config.franka,
+                        workspace=WorkspaceBox.from_driver_config(config))

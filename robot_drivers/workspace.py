@@ -1,12 +1,17 @@
-"""Workspace box shared by the hardware backends: EE targets outside it become a fault.
+"""Workspace box shared by the backends: an EE target outside it becomes a fault.
 
-The box is axis-aligned in the arm's base frame (metres). Pure numpy, no ROS.
+The box is axis-aligned in the arm's base frame (metres); its corners are
+``driver.workspace_min`` / ``driver.workspace_max`` (robot_drivers/config.py). Pure numpy.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from robot_drivers.config import DriverConfig
 
 _AXES = ("x", "y", "z")
 
@@ -18,13 +23,10 @@ class WorkspaceBox:
     Attributes:
         lower: minimum x, y, z (m).
         upper: maximum x, y, z (m); every component must exceed ``lower``'s.
-        enabled: false turns the check off (e.g. for a protocol test that wants the robot's own
-            planner to reject a target).
     """
 
-    lower: tuple[float, float, float] = (0.2, -0.5, 0.02)
-    upper: tuple[float, float, float] = (0.8, 0.5, 0.8)
-    enabled: bool = True
+    lower: tuple[float, float, float] = (-0.9, -0.9, -0.05)
+    upper: tuple[float, float, float] = (0.9, 0.9, 1.0)
 
     def __post_init__(self) -> None:
         for axis, lo, hi in zip(_AXES, self.lower, self.upper):
@@ -36,13 +38,11 @@ class WorkspaceBox:
     def violation(self, position: np.ndarray) -> str | None:
         """Why ``position`` (3,) m is outside the box, or None when it is inside.
 
-        Non-finite positions are always a violation, even with the check disabled.
+        Non-finite or wrongly shaped positions are always a violation.
         """
         p = np.asarray(position, dtype=float).reshape(-1)
         if p.shape != (3,) or not np.all(np.isfinite(p)):
             return f"target position {p.tolist()} is not 3 finite numbers"
-        if not self.enabled:
-            return None
         bad = [
             f"{axis}={v:.4f} outside [{lo}, {hi}]"
             for axis, v, lo, hi in zip(_AXES, p, self.lower, self.upper)
@@ -51,6 +51,11 @@ class WorkspaceBox:
         if not bad:
             return None
         return f"target outside workspace box: {', '.join(bad)} (m, base frame)"
+
+    @classmethod
+    def from_driver_config(cls, config: "DriverConfig") -> "WorkspaceBox":
+        """The box of ``driver.workspace_min`` / ``driver.workspace_max``."""
+        return cls(lower=tuple(config.workspace_min), upper=tuple(config.workspace_max))
 
     def contains(self, position: np.ndarray) -> bool:
         """True when ``position`` passes :meth:`violation`."""

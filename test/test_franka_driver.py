@@ -18,7 +18,6 @@ from robot_drivers.backend_configs import FrankaConfig  # noqa: E402
 from robot_drivers.base import DriverError, EETarget, Pose  # noqa: E402
 from robot_drivers.config import DriverConfig  # noqa: E402
 from robot_drivers.registry import create_driver  # noqa: E402
-from robot_drivers.workspace import WorkspaceBox  # noqa: E402
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -43,10 +42,11 @@ def sim_host():
         sim.cleanup()
 
 
-def _driver(host: str, workspace: WorkspaceBox | None = None):
-    cfg = FrankaConfig(host=host, relative_dynamics_factor=0.4,
-                       workspace=workspace or WorkspaceBox())
-    drv = create_driver(DriverConfig(backend="franka", franka=cfg), ("arm",))
+def _driver(host: str, box: float | None = None):
+    """A connected driver; ``box`` (m) replaces the workspace box by +-box on every axis."""
+    cfg = FrankaConfig(host=host, relative_dynamics_factor=0.4)
+    extra = {} if box is None else {"workspace_min": (-box,) * 3, "workspace_max": (box,) * 3}
+    drv = create_driver(DriverConfig(backend="franka", franka=cfg, **extra), ("arm",))
     drv.connect()
     return drv
 
@@ -116,7 +116,7 @@ def test_gripper_closes_and_opens(driver):
 def test_workspace_violation_faults_then_recovery_resumes(driver):
     st = driver.read_state().arms["arm"]
     p0, q0 = st.ee_pose.position.copy(), st.ee_pose.quat_xyzw.copy()
-    outside = np.array([p0[0], p0[1], 1.5])  # z above the default box's 0.8 m
+    outside = np.array([p0[0], p0[1], 1.5])  # z above the default box's 1.0 m
     driver.command({"arm": EETarget(Pose(outside, q0), 0.0)})
     assert driver.fault is not None and driver.fault.code == "workspace"
     assert "z=1.5000" in driver.fault.reason and "outside" in driver.fault.reason
@@ -135,7 +135,7 @@ def test_workspace_violation_faults_then_recovery_resumes(driver):
 
 def test_planner_rejection_becomes_fault_and_recovery_resumes(sim_host, driver):
     driver.close()  # one libfranka client at a time; reconnect with the box disabled
-    free = _driver(sim_host, WorkspaceBox(enabled=False))
+    free = _driver(sim_host, box=1.0e7)
     try:
         st = free.read_state().arms["arm"]
         p0, q0 = st.ee_pose.position.copy(), st.ee_pose.quat_xyzw.copy()
