@@ -13,7 +13,8 @@ class PolicyNodeConfig:
         backend: ``local`` (checkpoint loaded in-process) or ``remote`` (policy server URL).
         checkpoint: checkpoint path for ``local``; "" = an untrained checkpoint of the
             configured model created on the fly (said loudly in the log and diagnostics).
-        url: policy server address for ``remote`` (``ws://host:port``).
+        url: policy server address for ``remote`` (``ws://host:port``); "" = the
+            ``server.client.url`` of the same config (timeouts and retries come from there).
         device: torch device for ``local`` (``cpu``, ``cuda``, ``cuda:0``).
         cameras: camera names fed to the policy; empty = the policy's own list (metadata
             ``cameras``), else every camera the driver is configured with.
@@ -24,7 +25,7 @@ class PolicyNodeConfig:
 
     backend: Literal["local", "remote"] = "local"
     checkpoint: str = ""
-    url: str = "ws://127.0.0.1:8000"
+    url: str = ""
     device: str = "cpu"
     cameras: tuple[str, ...] = ()
     max_obs_age_s: float = 0.5
@@ -34,7 +35,7 @@ class PolicyNodeConfig:
     def __post_init__(self) -> None:
         if not self.max_obs_age_s > 0:
             raise ValueError(f"policy.max_obs_age_s must be > 0 s, got {self.max_obs_age_s}")
-        if self.backend == "remote" and not self.url.startswith(("ws://", "wss://")):
+        if self.url and not self.url.startswith(("ws://", "wss://")):
             raise ValueError(f"policy.url must start with ws:// or wss://, got {self.url!r}")
 
 

@@ -1,0 +1,193 @@
+"""``policy_node``: observations in, ``/action_chunk`` out, on request of the executor.
+
+Thin shell: subscribes the driver's camera images, ``/<arm>/ee_pose``, ``/<arm>/gripper_state``
+and ``/instruction`` into an :class:`~hermite_vla_ros.observation.ObservationAssembler`; on
+each ``/executor/chunk_request`` it assembles the latest observation (rejecting parts older
+than ``policy.max_obs_age_s``, reported on ``/diagnostics``) and hands it to an
+:class:`~hermite_vla_ros.stack.inference.InferenceWorker` thread, so no ROS callback ever
+waits for inference. Each chunk is published with ``header.stamp`` = the observation stamp
+(:func:`hermite_vla_ros.messages.chunk_to_msg`), and ``/diagnostics`` gets its timing:
+``infer_ms`` (policy call), ``e2e_ms`` (request received -> chunk published, wall clock),
+``obs_age_ms`` (node clock).
+
+Parameters: the platform YAML (``--ros-args --params-file config/<platform>.yaml``).
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from sensor_msgs.msg import Image
+from std_msgs.msg import Float64, Header, String
+from trajectory_msgs.msg import JointTrajectory
+
+from hermite_vla_ros import topics as T
+from hermite_vla_ros.config import StackConfig, from_ros_parameters
+from hermite_vla_ros.messages import chunk_to_msg, from_stamp, msg_to_pose
+from hermite_vla_ros.observation import ObservationAssembler, StaleObservation
+from hermite_vla_ros.stack.inference import InferenceRequest, InferenceResult, InferenceWorker
+from hermite_vla_ros.stack.policy_backend import create_policy, policy_cameras
+from policy_server.policy import Policy
+
+
+def image_to_rgb(msg: Image) -> np.ndarray:
+    """sensor_msgs/Image (rgb8 or bgr8) -> uint8 (H, W, 3) RGB.
+
+    Raises:
+        ValueError: another encoding (lists the supported ones) or a size mismatch.
+    """
+    if msg.encoding not in ("rgb8", "bgr8"):
+        raise ValueError(f"image encoding {msg.encoding!r} not supported; use 'rgb8' or 'bgr8'")
+    buf = np.frombuffer(bytes(msg.data), dtype=np.uint8)
+    if msg.step < msg.width * 3 or buf.size != msg.step * msg.height:
+        raise ValueError(f"image data of {buf.size} bytes does not match {msg.height} rows x step {msg.step}")
+    rgb = buf.reshape(msg.height, msg.step)[:, : msg.width * 3].reshape(msg.height, msg.width, 3)
+    return rgb[..., ::-1].copy() if msg.encoding == "bgr8" else rgb.copy()
+
+
+class PolicyNode(Node):
+    """Answers chunk requests with chunks computed off the callback threads."""
+
+    def __init__(self, policy: Policy | None = None, **kwargs) -> None:
+        super().__init__("policy_node", automatically_declare_parameters_from_overrides=True, **kwargs)
+        flat = {name: self.get_parameter(name).value for name in self._parameters}
+        self.cfg: StackConfig = from_ros_parameters(flat, "policy_node parameters")
+        if policy is None:
+            policy, self.backend = create_policy(self.cfg)
+        else:
+            self.backend = f"in-process {type(policy).__name__}"
+        self.policy = policy
+        self.spec = self.cfg.chunk
+        cameras = policy_cameras(policy.metadata, self.cfg)
+        self.assembler = ObservationAssembler(self.spec.arms, cameras, self.cfg.policy.max_obs_age_s,
+                                              self.cfg.policy.default_instruction)
+        self.worker = InferenceWorker(policy, (self.spec.T, self.spec.D), self._on_chunk, self._on_error)
+        self.requests = 0
+        self.published = 0
+        self.stale = 0
+        self._last_problem = ""
+        self._sensors = MutuallyExclusiveCallbackGroup()
+        self._control = MutuallyExclusiveCallbackGroup()
+        self._chunk_pub = self.create_publisher(JointTrajectory, T.ACTION_CHUNK, QoSProfile(depth=10))
+        self._diag_pub = self.create_publisher(DiagnosticArray, T.DIAGNOSTICS, 10)
+        for cam in cameras:
+            self.create_subscription(Image, T.camera_image(cam), self._image_cb(cam),
+                                     qos_profile_sensor_data, callback_group=self._sensors)
+        for arm in self.spec.arms:
+            self.create_subscription(PoseStamped, T.ee_pose(arm), self._pose_cb(arm),
+                                     qos_profile_sensor_data, callback_group=self._sensors)
+            self.create_subscription(Float64, T.gripper_state(arm), self._gripper_cb(arm),
+                                     qos_profile_sensor_data, callback_group=self._sensors)
+        self.create_subscription(String, T.INSTRUCTION, self._instruction_cb, 10,
+                                 callback_group=self._control)
+        self.create_subscription(String, T.EPISODE, self._episode_cb, 10, callback_group=self._control)
+        self.create_subscription(Header, T.CHUNK_REQUEST, self._request_cb, 10,
+                                 callback_group=self._control)
+        self.get_logger().info(f"policy backend: {self.backend}; cameras {list(cameras)}")
+
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    # -- sensor callbacks (cheap: store the latest) -----------------------------------------
+    def _image_cb(self, cam: str):
+        def cb(msg: Image) -> None:
+            try:
+                rgb = image_to_rgb(msg)
+            except ValueError as exc:
+                self._report(DiagnosticStatus.WARN, f"camera {cam}: {exc}")
+                return
+            self.assembler.update_image(cam, from_stamp(msg.header.stamp), rgb)
+        return cb
+
+    def _pose_cb(self, arm: str):
+        def cb(msg: PoseStamped) -> None:
+            try:
+                pose, stamp = msg_to_pose(msg)
+            except ValueError as exc:
+                self._report(DiagnosticStatus.WARN, f"{arm} ee_pose: {exc}")
+                return
+            self.assembler.update_pose(arm, stamp, pose)
+        return cb
+
+    def _gripper_cb(self, arm: str):
+        def cb(msg: Float64) -> None:
+            self.assembler.update_gripper(arm, self._now(), msg.data)
+        return cb
+
+    def _instruction_cb(self, msg: String) -> None:
+        self.assembler.set_instruction(msg.data)
+
+    def _episode_cb(self, msg: String) -> None:
+        if msg.data.startswith("start"):
+            self.policy.reset()
+
+    # -- chunk requests ---------------------------------------------------------------------
+    def _request_cb(self, msg: Header) -> None:
+        self.requests += 1
+        received = time.perf_counter()
+        try:
+            obs = self.assembler.assemble(self._now())
+        except StaleObservation as exc:
+            self.stale += 1
+            self._report(DiagnosticStatus.WARN, str(exc), [("stale_observations", self.stale)])
+            return
+        self.worker.submit(InferenceRequest(obs.observation, obs.stamp, received, from_stamp(msg.stamp)))
+
+    def _on_chunk(self, res: InferenceResult) -> None:
+        self._chunk_pub.publish(chunk_to_msg(res.actions, res.request.obs_stamp, self.spec))
+        self.published += 1
+        e2e_ms = (time.perf_counter() - res.request.received_wall) * 1e3
+        obs_age_ms = (self._now() - res.request.obs_stamp) * 1e3
+        self._report(DiagnosticStatus.OK, f"chunk {res.seq} published", [
+            ("seq", res.seq), ("infer_ms", f"{res.infer_ms:.2f}"), ("e2e_ms", f"{e2e_ms:.2f}"),
+            ("queue_ms", f"{res.queue_ms:.2f}"), ("obs_age_ms", f"{obs_age_ms:.1f}"),
+            ("requests", self.requests), ("published", self.published),
+            ("stale_observations", self.stale), ("superseded", self.worker.superseded),
+            ("backend", self.backend),
+        ])
+
+    def _on_error(self, req: InferenceRequest, exc: Exception) -> None:
+        self._report(DiagnosticStatus.ERROR, f"inference failed: {type(exc).__name__}: {exc}",
+                     [("failed", self.worker.failed)])
+        self.get_logger().error(f"inference failed: {exc}")
+
+    def _report(self, level: int, message: str, values: list[tuple[str, object]] = ()) -> None:
+        st = DiagnosticStatus(level=level, name="policy_node", message=message,
+                              hardware_id=self.backend,
+                              values=[KeyValue(key=k, value=str(v)) for k, v in values])
+        msg = DiagnosticArray(status=[st])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._diag_pub.publish(msg)
+
+    def destroy_node(self) -> None:
+        self.worker.close()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = PolicyNode()
+        executor = MultiThreadedExecutor(num_threads=2)
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,126 @@
+"""Inference off the ROS callback thread. Pure core: no rclpy.
+
+:class:`InferenceWorker` owns one thread that calls ``policy.infer``. ``submit`` never blocks:
+it puts the request in a one-slot mailbox (a newer request replaces one not started yet, and
+the replaced one is counted in ``superseded``), so chunk requests that arrive while a chunk is
+being computed are answered with the freshest observation, never queued up behind it.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from policy_server.policy import Policy
+
+
+@dataclass(frozen=True)
+class InferenceRequest:
+    """One chunk to compute: the observation, its stamp (s, node clock), and when the
+    request arrived (``received_wall``, ``time.perf_counter()`` seconds)."""
+
+    observation: dict[str, Any]
+    obs_stamp: float
+    received_wall: float
+    request_stamp: float = 0.0
+
+
+@dataclass(frozen=True)
+class InferenceResult:
+    """A computed chunk and its timing: ``infer_ms`` (policy call, wall), ``queue_ms``
+    (request arrival to inference start, wall), ``policy_timing`` (the backend's own)."""
+
+    request: InferenceRequest
+    actions: np.ndarray
+    infer_ms: float
+    queue_ms: float
+    seq: int
+    policy_timing: dict[str, Any] = field(default_factory=dict)
+
+
+class InferenceWorker:
+    """Run ``policy.infer`` on a dedicated thread.
+
+    Args:
+        policy: the backend.
+        expected_shape: (T, D) every chunk must have.
+        on_result: called on the worker thread with each :class:`InferenceResult`.
+        on_error: called on the worker thread with (request, exception) when the backend
+            raises or returns a malformed chunk; the worker keeps serving later requests
+            (each failure is reported, none is silently retried).
+    """
+
+    def __init__(self, policy: Policy, expected_shape: tuple[int, int],
+                 on_result: Callable[[InferenceResult], None],
+                 on_error: Callable[[InferenceRequest, Exception], None]) -> None:
+        self.policy = policy
+        self.expected_shape = tuple(expected_shape)
+        self.on_result, self.on_error = on_result, on_error
+        self.superseded = 0
+        self.completed = 0
+        self.failed = 0
+        self._cv = threading.Condition()
+        self._pending: InferenceRequest | None = None
+        self._busy = False
+        self._stop = False
+        self._thread = threading.Thread(target=self._run, name="policy-inference", daemon=True)
+        self._thread.start()
+
+    @property
+    def busy(self) -> bool:
+        """True while a chunk is being computed or one is waiting."""
+        with self._cv:
+            return self._busy or self._pending is not None
+
+    def submit(self, request: InferenceRequest) -> None:
+        """Hand a request to the worker (never blocks)."""
+        with self._cv:
+            if self._pending is not None:
+                self.superseded += 1
+            self._pending = request
+            self._cv.notify()
+
+    def close(self, timeout_s: float = 10.0) -> None:
+        """Stop after the chunk in progress (a pending one is dropped)."""
+        with self._cv:
+            self._stop = True
+            self._pending = None
+            self._cv.notify()
+        self._thread.join(timeout_s)
+
+    def _run(self) -> None:
+        while True:
+            with self._cv:
+                while self._pending is None and not self._stop:
+                    self._cv.wait()
+                if self._stop:
+                    return
+                req, self._pending = self._pending, None
+                self._busy = True
+            try:
+                self._infer(req)
+            finally:
+                with self._cv:
+                    self._busy = False
+
+    def _infer(self, req: InferenceRequest) -> None:
+        t0 = time.perf_counter()
+        try:
+            out = self.policy.infer(req.observation)
+            actions = np.asarray(out["actions"], dtype=np.float64)
+            if actions.shape != self.expected_shape:
+                raise ValueError(f"policy returned actions of shape {actions.shape}, "
+                                 f"expected (T, D) = {self.expected_shape}")
+            if not np.all(np.isfinite(actions)):
+                raise ValueError("policy returned non-finite actions")
+        except Exception as exc:  # noqa: BLE001 - reported to the node, which publishes it
+            self.failed += 1
+            self.on_error(req, exc)
+            return
+        t1 = time.perf_counter()
+        self.completed += 1
+        self.on_result(InferenceResult(req, actions, (t1 - t0) * 1e3, (t0 - req.received_wall) * 1e3,
+                                       self.completed, dict(out.get("policy_timing", {}))))
