@@ -1,0 +1,204 @@
+"""The training loop: AdamW, warm-up + cosine, seeded, validation, checkpoints, resume.
+
+Randomness is derived from ``(seed, step)`` (batch indices from a numpy generator, flow noise
+and times from ``torch.manual_seed``), so a run resumed from a checkpoint at step s draws the
+same batches and noise as an uninterrupted run would from step s on.
+
+Output directory layout::
+
+    <out>/checkpoints/step_<n>/   training checkpoints (weights + train state, resumable)
+    <out>/final/                  inference export of the last step (no train state; for Reg
+                                  no auxiliary head)
+    <out>/history.jsonl           one JSON line per logged / validated step
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from policy_server.checkpoint import (
+    CheckpointError,
+    export_inference,
+    load_checkpoint,
+    read_train_state,
+    save_checkpoint,
+)
+from policy_server.chunk_spec import ChunkSpec
+from policy_server.data.chunks import ChunkDataset, check_episodes, compute_stats
+from policy_server.data.episodes import Episode
+from policy_server.models.config import ModelConfig
+from policy_server.models.losses import TrainingModel
+from policy_server.models.nets import DHNet
+from policy_server.normalization import Stats
+from policy_server.training.schedule import lr_at
+
+VAL_BATCHES = 4
+
+
+@dataclass
+class TrainResult:
+    """Where the run ended."""
+
+    final: Path
+    last_checkpoint: Path
+    step: int
+    history: list[dict] = field(default_factory=list)
+
+
+def split_episodes(episodes: Sequence[Episode], val_fraction: float):
+    """Last ``ceil(val_fraction * n)`` episodes for validation, at least one for training."""
+    n = len(episodes)
+    n_val = min(n - 1, math.ceil(val_fraction * n)) if val_fraction > 0 else 0
+    return list(episodes[: n - n_val]), list(episodes[n - n_val:])
+
+
+def _step_seed(seed: int, step: int) -> int:
+    return (seed * 1_000_003 + step * 7919 + 17) % (2 ** 63)
+
+
+def _optimizer_tensors(opt: torch.optim.Optimizer) -> tuple[dict[str, torch.Tensor], list]:
+    sd = opt.state_dict()
+    tensors = {f"opt.{i}.{k}": v for i, st in sd["state"].items() for k, v in st.items()}
+    return tensors, sd["param_groups"]
+
+
+def _restore_optimizer(opt: torch.optim.Optimizer, tensors: dict[str, torch.Tensor],
+                       groups: list) -> None:
+    state: dict[int, dict[str, torch.Tensor]] = {}
+    for key, v in tensors.items():
+        if key.startswith("opt."):
+            _, i, name = key.split(".", 2)
+            state.setdefault(int(i), {})[name] = v
+    opt.load_state_dict({"state": state, "param_groups": groups})
+
+
+class Trainer:
+    """One training run of one variant (see module docstring)."""
+
+    def __init__(self, spec: ChunkSpec, model: ModelConfig, episodes: Sequence[Episode],
+                 out_dir: str | Path, resume: str | Path | None = None,
+                 device: str | torch.device = "cpu", progress: bool = True,
+                 log: Callable[[str], None] = print) -> None:
+        self.spec, self.cfg, self.tc = spec, model, model.train
+        self.out = Path(out_dir)
+        self.device = torch.device(device)
+        self.progress, self.log = progress, log
+        if self.tc.num_threads:
+            torch.set_num_threads(self.tc.num_threads)
+        check_episodes(episodes, spec, model)
+        train_eps, val_eps = split_episodes(episodes, self.tc.val_fraction)
+        self.start_step = 0
+        torch.manual_seed(self.tc.seed)
+        self.model = TrainingModel(spec, model).to(self.device)
+        train_meta = None
+        if resume is not None:
+            ck = load_checkpoint(resume)
+            mine = {k: v for k, v in model.to_dict().items() if k != "train"}
+            theirs = {k: v for k, v in ck.model.to_dict().items() if k != "train"}
+            if mine != theirs or ck.spec != spec:
+                raise CheckpointError(f"{resume}: its chunk/model config (apart from "
+                                      "model.train) differs from the one given; resume with "
+                                      "the checkpoint's own config")
+            tensors, train_meta = read_train_state(resume)
+            self.model.net.load_state_dict(ck.net.state_dict())
+            if self.model.aux is not None:
+                aux = {k[4:]: v for k, v in tensors.items() if k.startswith("aux.")}
+                self.model.aux.load_state_dict(aux)
+            self.stats: Stats = ck.stats
+            self.start_step = int(train_meta["step"])
+        else:
+            self.stats = compute_stats(train_eps, spec, model, seed=self.tc.seed)
+        if isinstance(self.model.net, DHNet):
+            self.model.net.set_ranges(self.stats.theta_lo, self.stats.theta_hi)
+        self.train_set = ChunkDataset(train_eps, spec, model, self.stats)
+        self.val_set = ChunkDataset(val_eps, spec, model, self.stats) if val_eps else None
+        self.opt = torch.optim.AdamW(self.model.parameters(), lr=self.tc.lr,
+                                     weight_decay=self.tc.weight_decay)
+        if train_meta is not None:
+            _restore_optimizer(self.opt, tensors, train_meta["param_groups"])
+        self.history: list[dict] = []
+
+    def _batch_index(self, step: int) -> np.ndarray:
+        rng = np.random.default_rng(_step_seed(self.tc.seed, step))
+        return rng.integers(0, len(self.train_set), size=self.tc.batch_size)
+
+    def validate(self) -> dict[str, float] | None:
+        """Mean loss terms over up to VAL_BATCHES fixed validation batches (no grad)."""
+        if self.val_set is None:
+            return None
+        self.model.eval()
+        sums: dict[str, float] = {}
+        n = len(self.val_set)
+        chunks = np.array_split(np.arange(n), min(VAL_BATCHES, max(1, n // self.tc.batch_size)))
+        with torch.no_grad(), torch.random.fork_rng(devices=[]):
+            torch.manual_seed(self.tc.seed + 12345)
+            for idx in chunks:
+                _, terms = self.model.loss(self.val_set.batch(idx[: self.tc.batch_size],
+                                                              self.device))
+                for k, v in terms.items():
+                    sums[k] = sums.get(k, 0.0) + v / len(chunks)
+        self.model.train()
+        return sums
+
+    def save(self, step: int, path: Path) -> Path:
+        """Training checkpoint after ``step`` optimiser steps (resumable)."""
+        tensors, groups = _optimizer_tensors(self.opt)
+        if self.model.aux is not None:
+            tensors.update({f"aux.{k}": v for k, v in self.model.aux.state_dict().items()})
+        meta = {"step": step, "param_groups": groups, "seed": self.tc.seed}
+        return save_checkpoint(path, self.model.net, self.spec, self.cfg, self.stats, step,
+                               tensors, meta)
+
+    def _record(self, entry: dict) -> None:
+        self.history.append(entry)
+        self.out.mkdir(parents=True, exist_ok=True)
+        with open(self.out / "history.jsonl", "a") as f:
+            f.write(json.dumps(entry) + "\n")
+
+    def run(self) -> TrainResult:
+        """Train from ``start_step`` to ``train.steps``; returns the final export's path."""
+        tc = self.tc
+        self.model.train()
+        bar = tqdm(range(self.start_step, tc.steps), initial=self.start_step, total=tc.steps,
+                   disable=not self.progress, desc=f"train {self.cfg.variant}", dynamic_ncols=True)
+        last_ckpt = None
+        for step in bar:
+            lr = lr_at(step, tc.steps, tc.lr, tc.min_lr, tc.warmup_steps)
+            for g in self.opt.param_groups:
+                g["lr"] = lr
+            torch.manual_seed(_step_seed(tc.seed, step))
+            batch = self.train_set.batch(self._batch_index(step), self.device)
+            loss, terms = self.model.loss(batch)
+            if not math.isfinite(terms["total"]):
+                raise FloatingPointError(f"loss became {terms['total']} at step {step}; "
+                                         f"terms {terms}; lower model.train.lr")
+            self.opt.zero_grad(set_to_none=True)
+            loss.backward()
+            if tc.grad_clip > 0:
+                torch.nn.utils.clip_grad_norm_(self.model.parameters(), tc.grad_clip)
+            self.opt.step()
+            done = step + 1
+            if done % tc.log_every == 0 or done == tc.steps:
+                bar.set_postfix({k: f"{v:.4f}" for k, v in terms.items()}, refresh=False)
+                self._record({"step": done, "lr": lr, **{f"train_{k}": v
+                                                         for k, v in terms.items()}})
+            if tc.val_every and (done % tc.val_every == 0 or done == tc.steps):
+                val = self.validate()
+                if val is not None:
+                    self._record({"step": done, **{f"val_{k}": v for k, v in val.items()}})
+                    bar.write(f"step {done}: val " + " ".join(f"{k}={v:.4f}"
+                                                              for k, v in val.items()))
+            if tc.ckpt_every and done % tc.ckpt_every == 0:
+                last_ckpt = self.save(done, self.out / "checkpoints" / f"step_{done:06d}")
+        bar.close()
+        if last_ckpt is None or not last_ckpt.name.endswith(f"{tc.steps:06d}"):
+            last_ckpt = self.save(tc.steps, self.out / "checkpoints" / f"step_{tc.steps:06d}")
+        final = export_inference(last_ckpt, self.out / "final")
+        return TrainResult(final, last_ckpt, tc.steps, self.history)
