@@ -14,11 +14,21 @@ class DriverConfig:
     Attributes:
         backend: ``mujoco`` (stand-in), ``franka``, ``arx`` or ``ros2_control``.
         command_timeout_s: a command older than this makes the driver hold position (s).
+        workspace_min: lower corner of the allowed EE position box, arm base frame (m).
+        workspace_max: upper corner of the allowed EE position box, arm base frame (m).
+            A target outside the box is a fault (code ``workspace``), never clipped silently.
     """
 
     backend: str = "mujoco"
     command_timeout_s: float = 0.25
+    workspace_min: tuple[float, float, float] = (-0.9, -0.9, -0.05)
+    workspace_max: tuple[float, float, float] = (0.9, 0.9, 1.0)
     mujoco: MujocoConfig = field(default_factory=MujocoConfig)
     franka: FrankaConfig = field(default_factory=FrankaConfig)
     arx: ArxConfig = field(default_factory=ArxConfig)
     ros2_control: Ros2ControlConfig = field(default_factory=Ros2ControlConfig)
+
+    def __post_init__(self) -> None:
+        if any(lo >= hi for lo, hi in zip(self.workspace_min, self.workspace_max)):
+            raise ValueError(f"driver.workspace_min {list(self.workspace_min)} must be below "
+                             f"workspace_max {list(self.workspace_max)} on every axis")
