@@ -8,3 +8,19 @@
       rate_hz: 30.0
       arms: [left, right]
       frame_id: base
+    model:
+      variant: reg
+      basis: hermite
+      cameras: [scene, wrist]
+      image_size: [96, 96]
+      d_model: 128
+      expert_layers: 3
+      lambda_hermite: 10.0
+      bins: 256
+      flow_steps: 10
+      train:
+        steps: 3000
+        batch_size: 32
+        lr: 0.0003
+        warmup_steps: 100
+        seed: 0
