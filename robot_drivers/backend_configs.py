@@ -59,13 +59,11 @@ class ArxConfig:
             arm, ``can0``/``can1`` for the dual-arm platform).
         preview_time_s: how far ahead of the controller clock each EE command is stamped (s);
             the SDK interpolates from the present to it.
-        reset_to_home_on_connect: drive to the SDK's home pose after connecting.
     """
 
     model: str = "X5"
     interfaces: tuple[str, ...] = ("can0",)
     preview_time_s: float = 0.05
-    reset_to_home_on_connect: bool = True
 
     def __post_init__(self) -> None:
         _positive("arx", preview_time_s=self.preview_time_s)
