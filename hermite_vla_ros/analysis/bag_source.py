@@ -190,6 +190,13 @@ def _has_index(stream: io.BufferedReader) -> bool:
     return summary is not None and len(summary.chunk_indexes) > 0
 
 
+def _check_magic(f: Path, stream: io.BufferedReader) -> None:
+    magic = stream.read(8)
+    stream.seek(0)
+    if magic[:5] != b"\x89MCAP":
+        raise BagError(f"{f}: not an MCAP file (bad magic {magic!r})")
+
+
 def iter_raw(path: str | Path, topics: Iterable[str] | None = None,
              notes: ReadNotes | None = None) -> Iterator[RawMessage]:
     """Yield the wanted topics' messages from every file of a bag (file order, then the
@@ -208,12 +215,7 @@ def iter_raw(path: str | Path, topics: Iterable[str] | None = None,
     for f in bag_files(path):
         notes.files.append(str(f))
         with open(f, "rb") as stream:
-            try:
-                magic = stream.read(8)
-            finally:
-                stream.seek(0)
-            if magic[:5] != b"\x89MCAP":
-                raise BagError(f"{f}: not an MCAP file (bad magic {magic!r})")
+            _check_magic(f, stream)
             decoders = _Decoders()
             if _has_index(stream):
                 buffered: list[RawMessage] = []
@@ -235,6 +237,7 @@ def list_topics(path: str | Path) -> dict[str, str]:
     out: dict[str, str] = {}
     for f in bag_files(path):
         with open(f, "rb") as stream:
+            _check_magic(f, stream)
             summary = None
             try:
                 summary = SeekingReader(stream).get_summary()

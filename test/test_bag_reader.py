@@ -1,0 +1,151 @@
+"""Bag reading without ROS: rosbag2 dirs, bare .mcap, truncation recovery, clear errors."""
+from __future__ import annotations
+
+import os
+import shutil
+
+import numpy as np
+import pytest
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+
+from hermite_vla_ros.analysis.analyze import analyze, analyze_bag
+from hermite_vla_ros.analysis.bag_reader import read_bag
+from hermite_vla_ros.analysis.bag_source import (BagError, MissingTopicError, UnknownTypeError,
+                                                 iter_raw)
+from hermite_vla_ros.analysis.bag_synth import seam_stream, write_bag
+from hermite_vla_ros.analysis.cdr_fast import decode_header, decode_pose_stamped
+
+TS = get_typestore(Stores.ROS2_JAZZY)
+
+
+@pytest.fixture(scope="module")
+def rec():
+    return seam_stream(12, 10, 1e-4, 4.0, n_episodes=2, measured_lag=1, image_hz=10.0)
+
+
+@pytest.fixture(scope="module")
+def bag_dir(tmp_path_factory, rec):
+    return write_bag(tmp_path_factory.mktemp("b") / "run", rec)
+
+
+def test_dir_and_bare_mcap_read_the_same(tmp_path, rec, bag_dir):
+    bare = write_bag(tmp_path / "run.mcap", rec, bare_mcap=True)
+    assert bare.is_file() and bare.suffix == ".mcap"
+    a, b = read_bag(bag_dir, chunks=True), read_bag(bare, chunks=True)
+    for d in (a, b):
+        np.testing.assert_array_equal(d.command.stamp_ns, rec.tick_ns)
+        np.testing.assert_allclose(d.command.pos, rec.cmd_pos, atol=0)
+        np.testing.assert_array_equal(d.seam_stamp_ns, rec.seam_ns)
+        np.testing.assert_allclose(d.measured.pos, rec.meas_pos)
+        assert [e[1] for e in d.episodes] == ["start 0", "end 0 success stages=1", "start 1",
+                                              "end 1 success stages=1"]
+        assert len(d.chunks) == 12 and d.chunks[0].actions.shape == (20, 7)
+        assert d.chunks[0].joint_names[0] == "arm_dx" and d.chunks[0].step_ns == rec.dt_ns
+        assert d.strategy_events and d.strategy_events[0][1] == "none"
+        assert not d.notes.truncated
+    assert a.command.frame_id == "base"
+    assert "/camera/wrist/image_raw" in a.topics  # present, but never decoded
+
+
+def test_fast_cdr_matches_generic_decoder(bag_dir):
+    n = 0
+    for raw in iter_raw(bag_dir, ["/arm/ee_command", "/executor/seam"]):
+        m = raw.decode(raw.data)
+        if raw.msgtype.endswith("PoseStamped"):
+            stamp, frame, vals = decode_pose_stamped(raw.data)
+            p, q = m.pose.position, m.pose.orientation
+            assert vals == (p.x, p.y, p.z, q.x, q.y, q.z, q.w)
+        else:
+            stamp, frame = decode_header(raw.data)
+            assert frame == m.frame_id
+            m = m  # header itself
+        hdr = m.header if hasattr(m, "header") else m
+        assert stamp == hdr.stamp.sec * 1_000_000_000 + hdr.stamp.nanosec
+        n += 1
+    assert n == 120 + 11
+    assert decode_pose_stamped(b"\x00\x00\x00\x00" + bytes(80)) is None  # big-endian -> generic
+
+
+def test_truncated_file_recovers_what_is_readable(tmp_path):
+    rec = seam_stream(150, 20, 1e-4, 4.0, image_hz=30.0)  # ~3000 ticks, several MCAP chunks
+    full = write_bag(tmp_path / "full.mcap", rec, bare_mcap=True)
+    cut = tmp_path / "cut.mcap"
+    size = os.path.getsize(full)
+    with open(full, "rb") as src, open(cut, "wb") as dst:
+        dst.write(src.read(int(size * 0.6)))
+    d = read_bag(cut)
+    assert d.notes.truncated
+    assert 0 < len(d.command) < len(rec.tick_ns)
+    np.testing.assert_allclose(d.command.pos, rec.cmd_pos[:len(d.command)])
+    assert any("recovered" in n and "truncated" in n for n in d.notes.messages)
+    m = analyze(d).metrics
+    assert m["truncated"] and m["n_steps"] == len(d.command)
+    assert m["rho"] == pytest.approx(4.0, rel=1e-6)
+
+
+def test_missing_topics_and_wrong_arm_are_named(tmp_path, bag_dir):
+    with pytest.raises(MissingTopicError, match=r"arms in this bag: \['arm'\]"):
+        read_bag(bag_dir, "left")
+    path = tmp_path / "nocmd"
+    with Writer(path, version=8, storage_plugin=StoragePlugin.MCAP) as w:
+        c = w.add_connection("/chatter", "std_msgs/msg/String", typestore=TS)
+        w.write(c, 1, TS.serialize_cdr(TS.types["std_msgs/msg/String"](data="hi"),
+                                       "std_msgs/msg/String"))
+    with pytest.raises(MissingTopicError, match=r"no /<arm>/ee_command.*'/chatter'"):
+        read_bag(path)
+    with pytest.raises(MissingTopicError, match="/action_chunk"):
+        seam_only = tmp_path / "seam_only"
+        r = seam_stream(3, 10, 1e-4, 2.0)
+        r.chunks = []
+        write_bag(seam_only, r)
+        read_bag(seam_only, chunks=True)
+
+
+def test_unknown_type_on_contract_topic(tmp_path):
+    path = tmp_path / "badtype"
+    with Writer(path, version=8, storage_plugin=StoragePlugin.MCAP) as w:
+        c = w.add_connection("/arm/ee_command", "std_msgs/msg/String", typestore=TS)
+        w.write(c, 1, TS.serialize_cdr(TS.types["std_msgs/msg/String"](data="x"),
+                                       "std_msgs/msg/String"))
+    with pytest.raises(UnknownTypeError, match="expects 'geometry_msgs/msg/PoseStamped'"):
+        read_bag(path)
+
+
+def test_not_a_bag(tmp_path):
+    with pytest.raises(BagError, match="not found"):
+        read_bag(tmp_path / "nope")
+    fake = tmp_path / "fake.mcap"
+    fake.write_text("hello")
+    with pytest.raises(BagError, match="not an MCAP file"):
+        read_bag(fake)
+    (tmp_path / "sq").mkdir()
+    (tmp_path / "sq" / "x.db3").write_bytes(b"")
+    with pytest.raises(BagError, match="sqlite3"):
+        read_bag(tmp_path / "sq")
+    txt = tmp_path / "notes.txt"
+    txt.write_text("x")
+    with pytest.raises(BagError, match="not a .mcap file"):
+        read_bag(txt)
+
+
+def test_split_bag_directory_without_metadata(tmp_path, rec):
+    a = seam_stream(6, 10, 1e-4, 3.0)
+    b = seam_stream(6, 10, 1e-4, 3.0, start_ns=a.tick_ns[-1] + a.dt_ns)
+    d = tmp_path / "split"
+    d.mkdir()
+    write_bag(d / "run_0.mcap", a, bare_mcap=True)
+    write_bag(d / "run_1.mcap", b, bare_mcap=True)
+    data = read_bag(d)
+    assert len(data.command) == 120 and len(data.notes.files) == 2
+
+
+def test_episode_events_split_and_bad_events_noted(tmp_path):
+    r = seam_stream(12, 10, 1e-4, 3.0, n_episodes=3)
+    r.episodes.append((r.episodes[-1][0] + 1, "reboot now"))
+    m = analyze_bag(write_bag(tmp_path / "ep", r)).metrics
+    assert [e["index"] for e in m["episodes"]] == [0, 1, 2]
+    assert all(e["outcome"] == "success" and e["stages"] == 1 for e in m["episodes"])
+    assert any("reboot now" in n for n in m["notes"])
+    assert sum(e["n_steps"] for e in m["episodes"]) == m["n_steps"] == 120
+    shutil.rmtree(tmp_path / "ep")
