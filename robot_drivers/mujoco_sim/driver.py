@@ -49,6 +49,7 @@ from robot_drivers.kinematics import ArmKinematics, IKSettings, pose_to_se3  # n
 from robot_drivers.mujoco_sim import task  # noqa: E402
 from robot_drivers.mujoco_sim.mjcf import FINGER_OPEN, ArmSpec, scene_xml  # noqa: E402
 from robot_drivers.mujoco_sim.presets import get_preset  # noqa: E402
+from robot_drivers.workspace import WorkspaceBox  # noqa: E402
 
 __all__ = ["MujocoDriver", "create"]
 
@@ -231,7 +232,7 @@ class MujocoDriver(SimulatedDriver):
                               f"{list(self.arms)}")
         if self._fault is not None:
             return
-        lo, hi = np.array(self.config.workspace_min), np.array(self.config.workspace_max)
+        box = WorkspaceBox.from_driver_config(self.config)
         for arm, t in targets.items():
             p, q = np.asarray(t.pose.position, float), np.asarray(t.pose.quat_xyzw, float)
             if (p.shape != (3,) or q.shape != (4,) or not np.all(np.isfinite(p))
@@ -241,10 +242,9 @@ class MujocoDriver(SimulatedDriver):
                                     f"position (3,), a unit quaternion xyzw (4,) and a gripper "
                                     f"in [0, 1]; got {p}, {q}, {t.gripper}", self.sim_time)
                 return
-            if np.any(p < lo) or np.any(p > hi):
-                self._fault = Fault("workspace", f"arm {arm!r}: target position "
-                                    f"{np.round(p, 4).tolist()} m is outside the workspace box "
-                                    f"{list(lo)} .. {list(hi)}", self.sim_time)
+            why = box.violation(p)
+            if why is not None:
+                self._fault = Fault("workspace", f"arm {arm!r}: {why}", self.sim_time)
                 return
         self._target.update(targets)
 

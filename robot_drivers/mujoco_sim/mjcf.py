@@ -86,8 +86,12 @@ def arm_xml(arm: ArmSpec) -> str:
                      f'fullinertia="{_vec(full)}"/>')
         lines.append(f'<joint name="{p}{m.names[j]}" type="{jtype}" axis="{_vec(_axis(kin, j))}" '
                      f'range="{_f(lo)} {_f(hi)}" armature="0.1" damping="0.5"/>')
-        child = m.jointPlacements[j + 1].translation if j + 1 < m.njoints else \
-            m.frames[kin.frame_id].placement.translation
+        if j + 1 < m.njoints:
+            child = m.jointPlacements[j + 1].translation
+        else:  # last link: stop short of the palm so the wrist camera sees past it
+            child = m.frames[kin.frame_id].placement.translation
+            length = float(np.linalg.norm(child))
+            child = child * max(0.0, 1.0 - 0.11 / length) if length > 0 else child
         if np.linalg.norm(child) > 1e-4:
             lines.append(f'<geom class="visual" type="capsule" fromto="0 0 0 {_vec(child)}" '
                          f'size="0.035" rgba="0.85 0.85 0.88 1"/>')
@@ -107,7 +111,7 @@ def arm_xml(arm: ArmSpec) -> str:
         f'<geom class="visual" type="cylinder" pos="0 0 {_f(PALM_Z - 0.03)}" size="0.03 0.02" '
         f'rgba="0.9 0.9 0.9 1"/>',
         f'<camera name="{arm.wrist_camera}" pos="0.06 0 {_f(PALM_Z - 0.02)}" '
-        f'xyaxes="0 -1 0 -0.5 0 -0.866" fovy="75"/>',
+        f'xyaxes="0 -1 0 -0.966 0 -0.259" fovy="75"/>',
         f'<body name="{p}finger_l" gravcomp="1">',
         f'<joint name="{p}finger_l" type="slide" axis="0 1 0" range="0 {_f(FINGER_OPEN)}" '
         f'damping="5" armature="0.01"/>',
@@ -160,7 +164,7 @@ def _look_at(pos: np.ndarray, target: np.ndarray) -> str:
 def scene_xml(arms: list[ArmSpec], physics_hz: float, kp: float, kv: float,
               gripper_force: float, width: int, height: int) -> str:
     """The whole MJCF document as a string."""
-    cam_pos = np.array([1.25, 0.0, 0.65])
+    cam_pos = np.array([1.0, 0.0, 0.55])
     outer = task.POT_INNER + task.POT_WALL
     fields = dict(
         timestep=_f(1.0 / physics_hz), offwidth=max(width, 640), offheight=max(height, 480),

@@ -36,7 +36,7 @@ CLOSE_TILT = 0.15  # rad
 # placement region of pot and block centres on the table (x range, y range), m, world frame
 POT_REGION = ((0.40, 0.48), (-0.14, -0.06))
 BLOCK_REGION = ((0.34, 0.46), (0.08, 0.16))
-LID_PARK_OFFSET = (-0.14, -0.10)  # where the expert parks the lid, relative to the pot (m)
+LID_PARK_OFFSET = (-0.04, -0.17)  # where the expert parks the lid, relative to the pot (m)
 
 
 def _tilt(quat_wxyz: np.ndarray) -> float:

@@ -1,0 +1,163 @@
+"""Scripted expert for "open the pot, put the block in, close the pot" (single arm).
+
+It plans absolute TCP waypoints (arm base frame) from the object positions, interpolates them
+with minimum-jerk profiles at the control rate, and hands out EE-delta chunks in the ChunkSpec
+conventions (per step ``dx dy dz`` m, ``droll dpitch dyaw`` rad left-multiplied, absolute
+gripper 0 open .. 1 closed). The orientation is the one the arm starts with (tool pointing
+down); fingers close along the tool y axis, which suits the square handle and block.
+
+The task has three phases, each planned when it starts from the objects' poses at that moment
+(closed loop between phases): take the lid off and park it beside the pot; carry the block into
+the pot; put the lid back.
+
+Use::
+
+    expert = ScriptedExpert(spec)
+    chunk = expert.chunk(commanded_pose, objects)   # (T, 7); the caller executes spec.W steps
+    expert.done                                      # every phase planned and handed out
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from policy_server.chunk_spec import ChunkSpec
+from robot_drivers.base import Pose
+from robot_drivers.mujoco_sim import task
+
+__all__ = ["ScriptedExpert", "ExpertSettings", "min_jerk"]
+
+GRASP_DZ = -0.01  # TCP height relative to the grasped part's centre (m)
+
+
+@dataclass(frozen=True)
+class ExpertSettings:
+    """Motion parameters (m, m/s, s)."""
+
+    speed: float = 0.15
+    min_move_s: float = 0.5
+    grip_s: float = 0.5
+    clearance: float = 0.08
+    lift: float = 0.10
+
+
+def min_jerk(s: np.ndarray) -> np.ndarray:
+    """Minimum-jerk time scaling on s in [0, 1]."""
+    return 10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5
+
+
+class ScriptedExpert:
+    """Chunked scripted expert; one instance per episode (or call :meth:`reset`)."""
+
+    PHASES = ("remove lid", "block into pot", "replace lid")
+
+    def __init__(self, spec: ChunkSpec, settings: ExpertSettings | None = None) -> None:
+        if len(spec.arms) != 1:
+            raise ValueError(f"the scripted expert drives one arm; chunk.arms = {list(spec.arms)}")
+        self.spec = spec
+        self.s = settings or ExpertSettings()
+        self.reset()
+
+    def reset(self) -> None:
+        self._phase = 0
+        self._plan_pos: np.ndarray | None = None
+        self._plan_grip: np.ndarray | None = None
+        self._i = 0
+        self._quat: np.ndarray | None = None
+
+    @property
+    def phase(self) -> str:
+        return self.PHASES[min(self._phase, len(self.PHASES)) - 1] if self._phase else "idle"
+
+    @property
+    def done(self) -> bool:
+        """All phases planned and their last step handed out."""
+        return (self._phase >= len(self.PHASES) and self._plan_pos is not None
+                and self._i >= len(self._plan_pos) - 1)
+
+    # ---- planning ------------------------------------------------------------------------
+    def _segments(self, start: np.ndarray, grip0: float,
+                  waypoints: list[tuple[np.ndarray, float]]) -> tuple[np.ndarray, np.ndarray]:
+        """Min-jerk segments through waypoints (pos, gripper); a gripper change is a dwell."""
+        dt = self.spec.dt
+        pos, grip = [start[None]], [np.array([grip0])]
+        cur, g = start, grip0
+        for wp, wg in waypoints:
+            if wg != g:
+                n = max(1, int(round(self.s.grip_s / dt)))
+                pos.append(np.repeat(cur[None], n, axis=0))
+                grip.append(np.full(n, wg))
+                g = wg
+            dist = float(np.linalg.norm(wp - cur))
+            if dist > 1e-6:
+                n = max(2, int(np.ceil(max(dist / self.s.speed, self.s.min_move_s) / dt)))
+                sc = min_jerk(np.arange(1, n + 1) / n)[:, None]
+                pos.append(cur + sc * (wp - cur))
+                grip.append(np.full(n, g))
+                cur = wp
+        return np.concatenate(pos), np.concatenate(grip)
+
+    def _pick_place(self, start: np.ndarray, grip0: float, pick: np.ndarray,
+                    place: np.ndarray, carry_z: float) -> tuple[np.ndarray, np.ndarray]:
+        up = lambda p, z: np.array([p[0], p[1], z])  # noqa: E731
+        c = self.s.clearance
+        wps = [(up(pick, max(pick[2] + c, start[2])), 0.0), (pick, 0.0), (pick, 1.0),
+               (up(pick, carry_z), 1.0), (up(place, carry_z), 1.0), (place, 1.0),
+               (place, 0.0), (up(place, place[2] + c), 0.0)]
+        return self._segments(start, grip0, wps)
+
+    def _plan(self, start: np.ndarray, grip0: float, objects: dict[str, np.ndarray]) -> None:
+        pot, lid, block = objects["pot"], objects["lid"], objects["block"]
+        handle = lambda lid_c: lid_c + np.array([0, 0, task.HANDLE_CENTER_Z + GRASP_DZ])  # noqa
+        park = np.array([pot[0] + task.LID_PARK_OFFSET[0], pot[1] + task.LID_PARK_OFFSET[1],
+                         pot[2] + task.LID_THICK + 0.003])
+        rim = pot[2] + task.POT_HEIGHT
+        if self._phase == 0:
+            pick, place = handle(lid), handle(park)
+            carry = rim + task.LID_THICK + task.HANDLE_CENTER_Z + self.s.lift
+        elif self._phase == 1:
+            pick = block + np.array([0, 0, GRASP_DZ + 0.005])
+            place = np.array([pot[0], pot[1], pot[2] + 0.01 + task.BLOCK_HALF + 0.02 + GRASP_DZ])
+            carry = rim + 2 * task.BLOCK_HALF + 0.04
+        else:
+            pick = handle(lid)
+            place = handle(np.array([pot[0], pot[1], pot[2] + task.LID_REST_Z + 0.003]))
+            carry = rim + task.LID_THICK + task.HANDLE_CENTER_Z + self.s.lift
+        self._plan_pos, self._plan_grip = self._pick_place(start, grip0, pick, place, carry)
+        self._i = 0
+        self._phase += 1
+
+    # ---- chunks --------------------------------------------------------------------------
+    def chunk(self, commanded: Pose, objects: dict[str, np.ndarray],
+              gripper: float = 0.0) -> np.ndarray:
+        """Next (T, 7) chunk from the currently commanded pose (arm base frame).
+
+        Args:
+            commanded: the EE target the arm is commanded to now (base frame).
+            objects: ``pot`` (base of the pot), ``lid`` and ``block`` centre positions in the
+                arm base frame (m).
+            gripper: the gripper target commanded now (0..1).
+
+        The internal clock advances by ``spec.W`` steps (the caller executes W of T).
+        """
+        if self._quat is None:
+            self._quat = np.asarray(commanded.quat_xyzw, dtype=float)
+        start = np.asarray(commanded.position, dtype=float)
+        if self._plan_pos is None or (self._i >= len(self._plan_pos) - 1
+                                      and self._phase < len(self.PHASES)):
+            self._plan(start, gripper, objects)
+        T = self.spec.T
+        idx = np.minimum(np.arange(self._i + 1, self._i + T + 1), len(self._plan_pos) - 1)
+        targets = self._plan_pos[idx]
+        grips = self._plan_grip[np.minimum(np.arange(self._i, self._i + T),
+                                           len(self._plan_pos) - 1)]
+        out = np.zeros((T, 7), dtype=np.float64)
+        out[0, :3] = targets[0] - start
+        out[1:, :3] = targets[1:] - targets[:-1]
+        r_cur = Rotation.from_quat(commanded.quat_xyzw)
+        out[0, 3:6] = (Rotation.from_quat(self._quat) * r_cur.inv()).as_euler("xyz")
+        out[:, 6] = grips
+        self._i = min(self._i + self.spec.W, len(self._plan_pos) - 1)
+        return out.astype(np.float32)
