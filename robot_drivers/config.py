@@ -17,12 +17,19 @@ class DriverConfig:
         workspace_min: lower corner of the allowed EE position box, arm base frame (m).
         workspace_max: upper corner of the allowed EE position box, arm base frame (m).
             A target outside the box is a fault (code ``workspace``), never clipped silently.
+        real_time_factor: driver_node, simulated backends in lock-step: at most this many
+            seconds of sim time per wall second (0 = as fast as commands arrive).
+        lockstep_wait_s: driver_node, lock-step: how long a tick waits for the executor's
+            command before stepping anyway (wall s).
     """
 
     backend: str = "mujoco"
     command_timeout_s: float = 0.25
     workspace_min: tuple[float, float, float] = (-0.9, -0.9, -0.05)
     workspace_max: tuple[float, float, float] = (0.9, 0.9, 1.0)
+    # driver_node settings (added by the driver_node engineer, issue 7 part 2)
+    real_time_factor: float = 1.0
+    lockstep_wait_s: float = 0.1
     mujoco: MujocoConfig = field(default_factory=MujocoConfig)
     franka: FrankaConfig = field(default_factory=FrankaConfig)
     arx: ArxConfig = field(default_factory=ArxConfig)
@@ -32,3 +39,8 @@ class DriverConfig:
         if any(lo >= hi for lo, hi in zip(self.workspace_min, self.workspace_max)):
             raise ValueError(f"driver.workspace_min {list(self.workspace_min)} must be below "
                              f"workspace_max {list(self.workspace_max)} on every axis")
+        if self.real_time_factor < 0 or self.lockstep_wait_s < 0 or self.command_timeout_s <= 0:
+            raise ValueError(
+                f"driver.real_time_factor ({self.real_time_factor}) and lockstep_wait_s "
+                f"({self.lockstep_wait_s}) must be >= 0, command_timeout_s "
+                f"({self.command_timeout_s}) > 0")
