@@ -46,7 +46,8 @@ class RunConfig:
     Attributes:
         episodes: episodes to run.
         episode_timeout_s: an episode ends as a failure after this much sim time (s).
-        instruction: language instruction sent at the start of every episode.
+        instruction: language instruction sent at the start of every episode; "" = the one
+            the driver's ``/driver/reset_episode`` reply carries (the scene's task).
         ready_timeout_s: wall time (s) the nodes get to come up.
         settle_s: wall time (s) between "all nodes ready" and the first episode (DDS
             discovery between every publisher and the recorder).
@@ -57,7 +58,7 @@ class RunConfig:
 
     episodes: int = 1
     episode_timeout_s: float = 30.0
-    instruction: str = "pick up the red cube"
+    instruction: str = ""
     ready_timeout_s: float = 90.0
     settle_s: float = 1.0
     shutdown_timeout_s: float = 10.0
@@ -71,5 +72,3 @@ class RunConfig:
                 raise ValueError(f"run.{name} must be > 0 s, got {getattr(self, name)}")
         if self.settle_s < 0:
             raise ValueError(f"run.settle_s must be >= 0 s, got {self.settle_s}")
-        if not self.instruction:
-            raise ValueError("run.instruction must be a non-empty string")

@@ -1,0 +1,88 @@
+"""``hermite-vla stack --config config/franka_sim.yaml [--duration S] [--episodes N] [--bag DIR]``
+
+Starts driver, policy, executor and recorder nodes as processes, waits until they are ready,
+runs the episodes, stops everything (Ctrl-C ends the running episode first) and prints a
+per-episode summary (stages reached, success, seam rho) and, when a bag was recorded, the
+seam report of ``hermite-vla analyze``. Exit code 0 only if every node exited 0.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", default="config/franka_sim.yaml",
+                        help="platform YAML (or a bundled platform name, e.g. franka_sim)")
+    parser.add_argument("--duration", type=float, default=None,
+                        help="sim-time budget per episode, s (default: run.episode_timeout_s)")
+    parser.add_argument("--episodes", type=int, default=None, help="episodes (default: run.episodes)")
+    parser.add_argument("--bag", default="", help="bag directory to create "
+                        "(default: <recorder.bag_dir>/run_<UTC time>)")
+    parser.add_argument("--no-record", action="store_true", help="do not start the recorder")
+    parser.add_argument("--checkpoint", default="", help="policy checkpoint (overrides policy.checkpoint)")
+    parser.add_argument("--untrained", action="store_true",
+                        help="create an untrained checkpoint (random seeded weights) for this run")
+    parser.add_argument("--no-stop-on-success", action="store_true",
+                        help="run every episode for its full duration")
+    parser.add_argument("--log-dir", default="", help="node logs (default: next to the bag)")
+    parser.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    parser.add_argument("--no-report", action="store_true", help="skip the seam report")
+
+
+def run(args: argparse.Namespace) -> int:
+    from hermite_vla_ros.config import ConfigError, load_config, resolve_config_path
+    from hermite_vla_ros.stack.episode import format_summary
+    from hermite_vla_ros.stack.launcher import StackOptions, run_stack
+
+    if args.episodes is not None and args.episodes < 1:
+        print(f"error: --episodes must be >= 1, got {args.episodes}")
+        return 2
+    if args.duration is not None and not (args.duration > 0 and math.isfinite(args.duration)):
+        print(f"error: --duration must be a positive number of seconds, got {args.duration}")
+        return 2
+    try:
+        path = resolve_config_path(args.config)
+        cfg = load_config(path)
+    except ConfigError as exc:
+        print(f"error: {exc}")
+        return 2
+    checkpoint = args.checkpoint
+    if args.untrained or (cfg.policy.backend == "local" and not checkpoint and not cfg.policy.checkpoint):
+        from hermite_vla_ros.stack.policy_backend import untrained_checkpoint
+
+        out = Path(args.log_dir or "runs") / "checkpoints"
+        checkpoint = str(untrained_checkpoint(cfg, out))
+        print(f"[stack] NOTE: no trained checkpoint configured; using an UNTRAINED one "
+              f"(random weights, seed {cfg.policy.seed}): {checkpoint}")
+    opts = StackOptions(config_path=str(path), episodes=args.episodes, duration_s=args.duration,
+                        bag=args.bag, record=not args.no_record, log_dir=args.log_dir,
+                        checkpoint=checkpoint,
+                        stop_on_success=False if args.no_stop_on_success else None)
+    result = run_stack(cfg, opts, log=print)
+    if args.json:
+        print(json.dumps(result.as_dict()))
+    else:
+        print("\n" + format_summary(result.episodes))
+        print(f"exit codes: {result.exit_codes}")
+        if result.bag:
+            print(f"bag: {result.bag}")
+    if result.bag and not args.no_report and result.episodes and not args.json:
+        _seam_report(result.bag)
+    if result.error:
+        return 1
+    return 0 if result.clean_exit else 1
+
+
+def _seam_report(bag: str) -> None:
+    from hermite_vla_ros.analysis.analyze import analyze_bag
+    from hermite_vla_ros.analysis.bag_source import BagError
+    from hermite_vla_ros.cli.analyze import print_text
+
+    print("\nseam report (hermite-vla analyze):")
+    try:
+        print_text(analyze_bag(bag).metrics)
+    except (BagError, ValueError) as exc:
+        print(f"seam report unavailable: {exc}")

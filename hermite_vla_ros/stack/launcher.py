@@ -1,0 +1,197 @@
+"""``hermite-vla stack``: start the nodes as processes (the way a launch file would), wait
+until they are ready, run episodes, stop everything cleanly, return a summary.
+
+Start order: recorder (so it is subscribed before anything is published), driver, policy,
+executor. Stop order: executor, policy, driver, recorder (last, after the others' final
+messages arrived). Every child gets ``ros_environment()`` (localhost discovery, the private
+domain id, ROS_LOG_DIR) and runs in its own session; Ctrl-C (SIGINT) or SIGTERM reaches only
+the launcher, which ends the running episode and stops the children (SIGINT, then SIGTERM,
+then SIGKILL after ``run.shutdown_timeout_s`` each).
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from hermite_vla_ros.config import StackConfig
+from hermite_vla_ros.ros_env import ros_environment
+from hermite_vla_ros.stack.episode import EpisodeRecord
+from hermite_vla_ros.stack.processes import ProcessGroup, node_command
+from hermite_vla_ros.stack.runner import StackError
+
+START_ORDER = ["recorder_node", "driver_node", "policy_node", "chunk_executor_node"]
+STOP_ORDER = ["chunk_executor_node", "policy_node", "driver_node", "recorder_node"]
+
+
+@dataclass
+class StackOptions:
+    """One ``hermite-vla stack`` invocation.
+
+    Attributes:
+        config_path: platform YAML (also the nodes' ``--params-file``).
+        episodes: episodes to run (overrides ``run.episodes`` when set).
+        duration_s: sim-time budget per episode (overrides ``run.episode_timeout_s``).
+        bag: bag directory to create ("" = ``<recorder.bag_dir>/run_<UTC time>``; None with
+            ``record=False`` = no recorder).
+        record: start the recorder (``recorder.enabled`` unless overridden).
+        log_dir: where the children's logs go.
+        checkpoint: ``policy.checkpoint`` override passed to policy_node ("" = keep).
+        stop_on_success: overrides ``run.stop_on_success`` when not None.
+        domain_id: ROS_DOMAIN_ID for the children (None = from the environment / pid).
+    """
+
+    config_path: str
+    episodes: int | None = None
+    duration_s: float | None = None
+    bag: str = ""
+    record: bool = True
+    log_dir: str = ""
+    checkpoint: str = ""
+    stop_on_success: bool | None = None
+    domain_id: int | None = None
+
+
+@dataclass
+class StackResult:
+    """What a run produced."""
+
+    episodes: list[EpisodeRecord] = field(default_factory=list)
+    exit_codes: dict[str, int] = field(default_factory=dict)
+    bag: str | None = None
+    recorder: dict | None = None  # the recorder's final per-topic counts
+    published: dict[str, int] = field(default_factory=dict)  # by the runner, per topic
+    interrupted: bool = False
+    error: str = ""
+    escalated: dict[str, list[str]] = field(default_factory=dict)
+
+    @property
+    def clean_exit(self) -> bool:
+        return bool(self.exit_codes) and all(c == 0 for c in self.exit_codes.values())
+
+    def as_dict(self) -> dict:
+        return {"episodes": [e.as_dict() for e in self.episodes], "exit_codes": self.exit_codes,
+                "bag": self.bag, "recorder": self.recorder, "published": self.published,
+                "interrupted": self.interrupted, "error": self.error, "escalated": self.escalated}
+
+
+def _recorder_summary(log: Path) -> dict | None:
+    if not log.exists():
+        return None
+    for line in reversed(log.read_text(errors="replace").splitlines()):
+        if line.startswith("RECORDER_SUMMARY "):
+            return json.loads(line.removeprefix("RECORDER_SUMMARY "))
+    return None
+
+
+def run_stack(cfg: StackConfig, opts: StackOptions, log=print) -> StackResult:
+    """Run the whole stack; returns a :class:`StackResult` (never leaves children behind)."""
+    import rclpy  # the launcher's own node; imported here so `--help` stays light
+    from rclpy.signals import SignalHandlerOptions
+
+    from hermite_vla_ros.stack.runner import StackRunner
+
+    sim = cfg.driver.backend == "mujoco"
+    episodes = opts.episodes or cfg.run.episodes
+    duration = opts.duration_s or cfg.run.episode_timeout_s
+    stop_on_success = cfg.run.stop_on_success if opts.stop_on_success is None else opts.stop_on_success
+    record = opts.record and cfg.recorder.enabled
+    stamp = time.strftime("%Y%m%d_%H%M%S", time.gmtime())
+    bag = opts.bag or str(Path(cfg.recorder.bag_dir) / f"run_{stamp}")
+    log_dir = Path(opts.log_dir or (Path(bag).parent / f"{Path(bag).name}_logs"))
+    env = ros_environment(domain_id=opts.domain_id, log_dir=log_dir / "ros")
+    result = StackResult(bag=bag if record else None)
+    group = ProcessGroup(env, log_dir)
+    stop = {"flag": False}
+
+    def on_signal(signum, _frame):
+        stop["flag"] = True
+        log(f"[stack] {signal.Signals(signum).name} received: ending the episode and stopping nodes")
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
+                                           "RMW_IMPLEMENTATION", "ROS_LOG_DIR")})
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=int(env["ROS_DOMAIN_ID"]),
+               signal_handler_options=SignalHandlerOptions.NO)
+    runner = StackRunner(cfg, use_sim_time=sim, context=ctx)
+    try:
+        overrides_all: dict[str, object] = {}
+        nodes = [n for n in START_ORDER if record or n != "recorder_node"]
+        for name in nodes:
+            overrides = dict(overrides_all)
+            if sim and name != "driver_node":
+                overrides["use_sim_time"] = True
+            if name == "recorder_node":
+                overrides["bag_path"] = bag
+            if name == "policy_node" and opts.checkpoint:
+                overrides["policy.checkpoint"] = opts.checkpoint
+            group.start(name, node_command(name, opts.config_path, overrides))
+            if name == "recorder_node":  # subscribed before anything else publishes
+                _wait(lambda: "recorder_node" in runner.get_node_names(), group, 30.0, "recorder_node")
+        log(f"[stack] started {', '.join(nodes)} (ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, logs in {log_dir})")
+        missing = _wait_ready(runner, group, nodes, record, cfg.run.ready_timeout_s, stop)
+        if missing:
+            raise StackError("stack not ready after "
+                             f"{cfg.run.ready_timeout_s:g} s; still missing: {missing}")
+        time.sleep(cfg.run.settle_s)
+        log(f"[stack] ready; running {episodes} episode(s) of up to {duration:g} s sim time")
+        for i in range(episodes):
+            if stop["flag"]:
+                break
+            rec = runner.run_episode(i, duration, stop_on_success, lambda: stop["flag"] or bool(group.exited()))
+            result.episodes.append(rec)
+            log(f"[stack] episode {i}: {'success' if rec.success else 'failure'}, "
+                f"stages {rec.stages}/{rec.n_stages or '?'}, {rec.duration_s:.1f} s, {rec.chunks} chunks, "
+                f"{len(rec.seam_stamps)} seams ({rec.reason})")
+            died = group.exited()
+            if died:
+                raise StackError(f"node(s) exited during the episode: {died}; "
+                                 + "; ".join(f"{n}: {group.log_tail(n, 5)}" for n in died))
+    except StackError as exc:
+        result.error = str(exc)
+        log(f"[stack] error: {exc}")
+    finally:
+        result.interrupted = stop["flag"]
+        result.published = dict(runner.published)
+        runner.close()
+        rclpy.try_shutdown(context=ctx)
+        result.exit_codes = group.stop_all(STOP_ORDER, cfg.run.shutdown_timeout_s, pause_s=0.5)
+        result.escalated = {n: c.escalated for n, c in group.children.items() if c.escalated}
+        if record:
+            result.recorder = _recorder_summary(log_dir / "recorder_node.log")
+        for s, h in old.items():
+            signal.signal(s, h)
+    bad = {n: c for n, c in result.exit_codes.items() if c != 0}
+    if bad:
+        log(f"[stack] non-zero exit codes: {bad}; see {log_dir}/<node>.log")
+    return result
+
+
+def _wait(pred, group: ProcessGroup, timeout_s: float, what: str) -> None:
+    end = time.monotonic() + timeout_s
+    while not pred():
+        died = group.exited()
+        if died:
+            name = next(iter(died))
+            raise StackError(f"{name} exited with code {died[name]} while starting:\n{group.log_tail(name)}")
+        if time.monotonic() > end:
+            raise StackError(f"{what} did not come up within {timeout_s:g} s")
+        time.sleep(0.05)
+
+
+def _wait_ready(runner, group: ProcessGroup, nodes: list[str], record: bool, timeout_s: float,
+                stop: dict) -> list[str]:
+    end = time.monotonic() + timeout_s
+    missing = runner.readiness(nodes, record)
+    while missing and time.monotonic() < end and not stop["flag"]:
+        died = group.exited()
+        if died:
+            name = next(iter(died))
+            raise StackError(f"{name} exited with code {died[name]} while starting:\n{group.log_tail(name)}")
+        time.sleep(0.1)
+        missing = runner.readiness(nodes, record)
+    return missing

@@ -1,0 +1,182 @@
+"""The launcher's own ROS node: waits for the stack to be ready and runs episodes.
+
+An episode: ``/driver/reset_episode`` (its reply message is the scene's instruction),
+``/executor/reset``, ``/instruction`` + ``/episode "start <n>"``, ``/executor/start``; then
+until the task reports success on ``/task/status`` (``run.stop_on_success``) or the episode's
+sim-time budget is spent: ``/executor/stop`` and ``/episode "end <n> success|failure
+stages=<k>"``. Commanded ticks, seams and chunks are tallied per episode
+(:class:`~hermite_vla_ros.stack.episode.EpisodeRecord`).
+"""
+from __future__ import annotations
+
+import threading
+import time
+from collections import Counter
+
+import rclpy
+from geometry_msgs.msg import PoseStamped
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from std_msgs.msg import Header, String
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
+
+from hermite_vla_ros import topics as T
+from hermite_vla_ros.config import StackConfig
+from hermite_vla_ros.messages import from_stamp
+from hermite_vla_ros.recorder.topic_table import stack_topics
+from hermite_vla_ros.stack.episode import EpisodeRecord
+
+
+class StackError(RuntimeError):
+    """The stack did not come up, a node died, or a service call failed."""
+
+
+class StackRunner(Node):
+    """Drives episodes through the stack's topics and services."""
+
+    SERVICES = (T.DRIVER_RESET, T.EXECUTOR_START, T.EXECUTOR_STOP)
+
+    def __init__(self, cfg: StackConfig, use_sim_time: bool, context=None) -> None:
+        super().__init__("stack_runner", context=context,
+                         parameter_overrides=[Parameter("use_sim_time", value=use_sim_time)])
+        self.cfg = cfg
+        self.use_sim_time = use_sim_time
+        self._lock = threading.Lock()
+        self.episode: EpisodeRecord | None = None
+        self.published: Counter[str] = Counter()  # what this node published, per topic
+        self.last_status = ""
+        self._instruction = self.create_publisher(String, T.INSTRUCTION, 10)
+        self._episode = self.create_publisher(String, T.EPISODE, 10)
+        self.create_subscription(String, T.TASK_STATUS, self._on_status, 10)
+        self.create_subscription(Header, T.SEAM, self._on_seam, 50)
+        self.create_subscription(JointTrajectory, T.ACTION_CHUNK, self._on_chunk, 10)
+        for arm in cfg.chunk.arms:
+            self.create_subscription(PoseStamped, T.ee_command(arm), self._tick_cb(arm), 100)
+        self._clients = {name: self.create_client(Trigger, name) for name in
+                         self.SERVICES + (T.EXECUTOR_RESET,)}
+        self._executor = MultiThreadedExecutor(num_threads=2, context=context)
+        self._executor.add_node(self)
+        self._spin = threading.Thread(target=self._executor.spin, name="stack-runner", daemon=True)
+        self._spin.start()
+
+    # -- callbacks ---------------------------------------------------------------------------
+    def _on_status(self, msg: String) -> None:
+        with self._lock:
+            self.last_status = msg.data
+            if self.episode is not None:
+                self.episode.add_status(msg.data)
+
+    def _on_seam(self, msg: Header) -> None:
+        with self._lock:
+            if self.episode is not None:
+                self.episode.seam_stamps.append(from_stamp(msg.stamp))
+
+    def _on_chunk(self, msg: JointTrajectory) -> None:
+        with self._lock:
+            if self.episode is not None:
+                self.episode.chunks += 1
+
+    def _tick_cb(self, arm: str):
+        def cb(msg: PoseStamped) -> None:
+            p = msg.pose.position
+            with self._lock:
+                if self.episode is not None:
+                    self.episode.add_tick(arm, from_stamp(msg.header.stamp), (p.x, p.y, p.z))
+        return cb
+
+    # -- helpers -----------------------------------------------------------------------------
+    def now(self) -> float:
+        """Stack clock (sim time under use_sim_time), seconds."""
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def readiness(self, nodes: list[str], recorder: bool) -> list[str]:
+        """What is still missing before episodes can start (empty = ready)."""
+        missing = []
+        present = set(self.get_node_names())
+        missing += [f"node {n}" for n in nodes if n not in present]
+        missing += [f"service {s}" for s in self.SERVICES if not self._clients[s].service_is_ready()]
+        chunk_pubs = {p.node_name for p in self.get_publishers_info_by_topic(T.ACTION_CHUNK)}
+        if "policy_node" in nodes and "policy_node" not in chunk_pubs:
+            missing.append("policy_node's /action_chunk publisher (policy still loading)")
+        if self.use_sim_time and self.now() <= 0.0:
+            missing.append("/clock (no sim time yet)")
+        if recorder:
+            for topic in stack_topics(self.cfg.chunk.arms):
+                if not self.get_publishers_info_by_topic(topic):
+                    continue
+                subs = {s.node_name for s in self.get_subscriptions_info_by_topic(topic)}
+                if "recorder_node" not in subs:
+                    missing.append(f"recorder subscription to {topic}")
+        return missing
+
+    def call(self, service: str, timeout_s: float = 10.0) -> Trigger.Response:
+        """Call a Trigger service; raises StackError on timeout or ``success=False``."""
+        client = self._clients[service]
+        if not client.wait_for_service(timeout_sec=timeout_s):
+            raise StackError(f"service {service} is not available")
+        future = client.call_async(Trigger.Request())
+        end = time.monotonic() + timeout_s
+        while not future.done():
+            if time.monotonic() > end:
+                raise StackError(f"service {service} did not answer within {timeout_s} s")
+            time.sleep(0.005)
+        res = future.result()
+        if not res.success:
+            raise StackError(f"service {service} refused: {res.message}")
+        return res
+
+    def publish(self, topic: str, text: str) -> None:
+        pub = {T.INSTRUCTION: self._instruction, T.EPISODE: self._episode}[topic]
+        pub.publish(String(data=text))
+        self.published[topic] += 1
+
+    # -- episodes ----------------------------------------------------------------------------
+    def run_episode(self, index: int, duration_s: float, stop_on_success: bool,
+                    should_stop, stall_timeout_s: float = 20.0) -> EpisodeRecord:
+        """Run one episode; ``should_stop()`` (e.g. Ctrl-C seen) ends it early."""
+        reply = self.call(T.DRIVER_RESET)
+        instruction = self.cfg.run.instruction or reply.message
+        if not instruction:
+            raise StackError("no instruction: run.instruction is empty and the driver's reset "
+                             "reply carried none")
+        if self._clients[T.EXECUTOR_RESET].service_is_ready():
+            self.call(T.EXECUTOR_RESET)
+        self.publish(T.INSTRUCTION, instruction)
+        with self._lock:
+            self.episode = rec = EpisodeRecord(index, instruction, self.now())
+        self.publish(T.EPISODE, f"start {index}")
+        self.call(T.EXECUTOR_START)
+        last_t, last_wall = self.now(), time.monotonic()
+        try:
+            while True:
+                time.sleep(0.02)
+                t = self.now()
+                if t != last_t:
+                    last_t, last_wall = t, time.monotonic()
+                elif time.monotonic() - last_wall > stall_timeout_s:
+                    rec.reason = f"stack clock stalled for {stall_timeout_s:.0f} s"
+                    break
+                if should_stop():
+                    rec.reason = "interrupted"
+                    break
+                if stop_on_success and rec.success:
+                    rec.reason = "task success"
+                    break
+                if t - rec.start_s >= duration_s:
+                    rec.reason = f"time limit {duration_s:g} s"
+                    break
+        finally:
+            self.call(T.EXECUTOR_STOP)
+            with self._lock:
+                rec.end_s = self.now()
+                self.episode = None
+            result = "success" if rec.success else "failure"
+            self.publish(T.EPISODE, f"end {index} {result} stages={rec.stages}")
+        return rec
+
+    def close(self) -> None:
+        self._executor.shutdown()
+        self._spin.join(5)
+        self.destroy_node()
