@@ -24,3 +24,18 @@
         lr: 0.0003
         warmup_steps: 100
         seed: 0
+    driver:
+      backend: mujoco
+      workspace_min: [0.15, -0.6, -0.02]
+      workspace_max: [0.85, 0.6, 0.8]
+      mujoco:
+        robot: panda
+        physics_hz: 600.0
+        control_hz: 30.0
+        clock: lockstep
+        seed: 0
+        cameras: [scene, wrist]
+        camera_width: 96
+        camera_height: 96
+        camera_hz: 10.0
+        grasp_assist: true
