@@ -159,4 +159,4 @@ def _torch_matrix(name: str, T: int, K: int, device: str, dtype: torch.dtype) ->
         from policy_server.hermite.operator_torch import basis_matrices
 
         return basis_matrices(T, K, device, dtype)[0]
-    return torch.as_tensor(make_basis(name, T, K).B, dtype=dtype, device=device)
+    return torch.tensor(np.array(make_basis(name, T, K).B), dtype=dtype, device=device)

@@ -13,6 +13,7 @@ first instant every needed stream has a message:
 """
 from __future__ import annotations
 
+import warnings
 from bisect import bisect_right
 from pathlib import Path
 from typing import Sequence
@@ -98,7 +99,9 @@ def _pose(msg) -> np.ndarray:
 
 
 def _read(path: Path, arms: Sequence[str], cameras: Sequence[str]) -> dict[str, _Stream]:
-    from mcap_ros2.reader import read_ros2_messages
+    with warnings.catch_warnings():  # the module warns on import that it is "high level"
+        warnings.simplefilter("ignore", DeprecationWarning)
+        from mcap_ros2.reader import read_ros2_messages
 
     wanted = {EPISODE_TOPIC, INSTRUCTION_TOPIC}
     for arm in arms:

@@ -1,0 +1,127 @@
+"""Episodes imported from a stack-style bag (rosbag2 + MCAP written with rosbags)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+from scipy.spatial.transform import Rotation
+
+from hermite_vla_ros import topics
+from policy_server.data import bags
+from policy_server.data.bags import episodes_from_bag
+from policy_server.data.episodes import EpisodeFormatError
+
+TS = get_typestore(Stores.ROS2_JAZZY)
+M = TS.types
+DT_NS = 100_000_000  # 10 Hz chunk rate
+TICK_NS = 25_000_000  # 40 Hz control ticks
+
+
+def _stamp(ns):
+    return M["builtin_interfaces/msg/Time"](sec=ns // 10 ** 9, nanosec=ns % 10 ** 9)
+
+
+def _pose(ns, p, q):
+    g = "geometry_msgs/msg/"
+    return M[g + "PoseStamped"](
+        header=M["std_msgs/msg/Header"](stamp=_stamp(ns), frame_id="base"),
+        pose=M[g + "Pose"](position=M[g + "Point"](x=p[0], y=p[1], z=p[2]),
+                           orientation=M[g + "Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3])))
+
+
+def cmd_pose(ns):
+    s = ns / 1e9
+    p = np.array([0.4 + 0.05 * s, 0.02 * np.sin(s), 0.3])
+    q = Rotation.from_euler("xyz", [np.pi, 0.0, 0.2 * s]).as_quat()
+    return p, q
+
+
+def write_stack_bag(path: Path, episodes=((1_000_000_000, 3_000_000_000), (4_000_000_000, 5_500_000_000))):
+    """Commands at 40 Hz, measured pose / images at 20 Hz, two episodes with instructions."""
+    types = {"pose": "geometry_msgs/msg/PoseStamped", "f": "std_msgs/msg/Float64",
+             "s": "std_msgs/msg/String", "img": "sensor_msgs/msg/Image"}
+    out = []
+    with Writer(path, version=8, storage_plugin=StoragePlugin.MCAP) as w:
+        c = {name: w.add_connection(topic, types[kind], typestore=TS) for name, topic, kind in [
+            ("cmd", topics.ee_command("arm"), "pose"), ("pose", topics.ee_pose("arm"), "pose"),
+            ("gc", topics.gripper_command("arm"), "f"), ("gs", topics.gripper_state("arm"), "f"),
+            ("ep", topics.EPISODE, "s"), ("ins", topics.INSTRUCTION, "s"),
+            ("img", topics.camera_image("scene"), "img")]}
+
+        def put(ns, key, msg):
+            out.append((ns, c[key], TS.serialize_cdr(msg, c[key].msgtype)))
+
+        for n, (t0, t1) in enumerate(episodes):
+            put(t0 - 1000, "ins", M[types["s"]](data=f"stack block {n}"))
+            put(t0, "ep", M[types["s"]](data=f"start {n}"))
+            put(t1 + 1000, "ep", M[types["s"]](data=f"end {n} success stages=1"))
+            for ns in range(t0, t1 + 1, TICK_NS):
+                p, q = cmd_pose(ns)
+                put(ns, "cmd", _pose(ns, p, q))
+                put(ns, "gc", M[types["f"]](data=float(ns - t0 > 1e9)))
+                if (ns // TICK_NS) % 2 == 0:
+                    put(ns + 10, "pose", _pose(ns, p - 0.001, q))
+                    put(ns + 10, "gs", M[types["f"]](data=0.5))
+                    pix = np.full((8, 8, 3), (ns // DT_NS) % 250, np.uint8)
+                    pix[..., 2] = 7
+                    put(ns + 20, "img", M[types["img"]](
+                        header=M["std_msgs/msg/Header"](stamp=_stamp(ns), frame_id="scene"),
+                        height=8, width=8, encoding="rgb8", is_bigendian=0, step=24,
+                        data=pix.reshape(-1)))
+        out.sort(key=lambda e: e[0])
+        for ns, conn, data in out:
+            w.write(conn, ns, data)
+    return path
+
+
+def test_topic_copies_match_the_stack_constants():
+    assert bags.EPISODE_TOPIC == topics.EPISODE and bags.INSTRUCTION_TOPIC == topics.INSTRUCTION
+    for arm in ("arm", "left"):
+        assert bags.ee_command_topic(arm) == topics.ee_command(arm)
+        assert bags.gripper_command_topic(arm) == topics.gripper_command(arm)
+        assert bags.ee_pose_topic(arm) == topics.ee_pose(arm)
+        assert bags.gripper_state_topic(arm) == topics.gripper_state(arm)
+    assert bags.camera_topic("wrist") == topics.camera_image("wrist")
+
+
+def test_bag_is_cut_into_episodes_of_chunk_rate_deltas(tmp_path):
+    bag = write_stack_bag(tmp_path / "run")
+    eps = episodes_from_bag(bag, ["arm"], ["scene"], dt=0.1)
+    assert len(eps) == 2
+    e0 = eps[0]
+    assert e0.prompt == "stack block 0" and e0.dt == 0.1
+    # first grid point is where every stream has data (images start 20 ns in)
+    assert e0.length == 21 and e0.images["scene"].shape == (21, 8, 8, 3)
+    t0 = e0.meta["start_ns"]
+    grid = t0 + DT_NS * np.arange(e0.length)
+    # actions are deltas between commanded poses one chunk period apart
+    p_prev, q_prev = cmd_pose(int(grid[3]) - (int(grid[3]) % TICK_NS))
+    p_next, q_next = cmd_pose(int(grid[4]) - (int(grid[4]) % TICK_NS))
+    assert np.allclose(e0.actions[3, :3], p_next - p_prev, atol=1e-9)
+    d = Rotation.from_euler("xyz", e0.actions[3, 3:6].astype(float)) * Rotation.from_quat(q_prev)
+    assert np.allclose(np.abs(np.dot(d.as_quat(), q_next)), 1.0, atol=1e-6)
+    assert np.all(e0.actions[-1, :6] == 0)
+    assert e0.actions[0, 6] == 0.0 and e0.actions[-1, 6] == 1.0
+    assert np.allclose(e0.state[:, 7], 0.5) and np.allclose(e0.state[:, 2], 0.299, atol=1e-6)
+    assert np.all(e0.images["scene"][..., 2] == 7)
+    assert eps[1].prompt == "stack block 1" and eps[1].length == 16
+
+
+def test_bare_mcap_file_reads_the_same(tmp_path):
+    bag = write_stack_bag(tmp_path / "run")
+    mcap = next(bag.glob("*.mcap"))
+    a = episodes_from_bag(bag, ["arm"], ["scene"], 0.1)
+    b = episodes_from_bag(mcap, ["arm"], ["scene"], 0.1)
+    assert [e.length for e in a] == [e.length for e in b]
+    assert np.array_equal(a[1].actions, b[1].actions)
+
+
+def test_missing_topics_are_named(tmp_path):
+    bag = write_stack_bag(tmp_path / "run")
+    with pytest.raises(EpisodeFormatError, match=r"/camera/wrist/image_raw.*found"):
+        episodes_from_bag(bag, ["arm"], ["scene", "wrist"], 0.1)
+    with pytest.raises(EpisodeFormatError, match="neither a .mcap"):
+        episodes_from_bag(tmp_path, ["arm"], ["scene"], 0.1)
