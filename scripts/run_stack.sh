@@ -1,13 +1,14 @@
 #!/usr/bin/env bash
-# The main job: the full stack on the MuJoCo Franka stand-in with the bundled model, a bag
-# recorded under bags/, then the summary and the seam report. Extra arguments go to
-# `hermite-vla stack`.
+# The main job: the full stack on the MuJoCo Franka stand-in with the best available policy
+# (policy.checkpoint from the config; until a trained checkpoint is bundled, an UNTRAINED one
+# is created on the fly and the output says so), a bag recorded under bags/, then the
+# per-episode summary and the seam report. Extra arguments go to `hermite-vla stack`
+# (e.g. --duration 30 --episodes 2 --bag bags/my_run).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup_env.sh
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST MUJOCO_GL=egl PYOPENGL_PLATFORM=egl
-if .venv/bin/hermite-vla --help | grep -q ' stack '; then
-  exec .venv/bin/hermite-vla stack --config config/franka_sim.yaml "$@"
-fi
-echo "[run_stack] the stack command is not available yet; showing the operator instead"
-exec .venv/bin/hermite-vla spectrum --T 50 --K 2
+export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$(( $$ % 90 + 5 ))}
+mkdir -p bags
+exec .venv/bin/hermite-vla stack --config config/franka_sim.yaml \
+  --bag "bags/run_$(date -u +%Y%m%d_%H%M%S)" --log-dir "runs/stack_logs_$(date -u +%Y%m%d_%H%M%S)" "$@"
