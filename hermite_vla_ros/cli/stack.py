@@ -53,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
     if args.untrained or (cfg.policy.backend == "local" and not checkpoint and not cfg.policy.checkpoint):
         from hermite_vla_ros.stack.policy_backend import untrained_checkpoint
 
-        out = Path(args.log_dir or "runs") / "checkpoints"
+        out = Path("runs") / "checkpoints"
         checkpoint = str(untrained_checkpoint(cfg, out))
         print(f"[stack] NOTE: no trained checkpoint configured; using an UNTRAINED one "
               f"(random weights, seed {cfg.policy.seed}): {checkpoint}")

@@ -23,7 +23,7 @@ def untrained_checkpoint(cfg: StackConfig, directory: str | Path | None = None) 
     from policy_server.checkpoint import create_untrained_checkpoint
 
     root = Path(directory) if directory is not None else Path(tempfile.mkdtemp(prefix="hvr_untrained_"))
-    path = root / f"untrained_{cfg.model.variant}_T{cfg.chunk.T}_D{cfg.chunk.D}"
+    path = root / f"untrained_{cfg.model.variant}_T{cfg.chunk.T}_D{cfg.chunk.D}_seed{cfg.policy.seed}"
     if not path.exists():
         create_untrained_checkpoint(path, cfg.chunk, cfg.model, seed=cfg.policy.seed)
     return path
