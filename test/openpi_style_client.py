@@ -67,7 +67,8 @@ class OpenpiStyleClient:
         headers = {"Authorization": f"Api-Key {api_key}"} if api_key else None
         self._packer = Packer()
         self.ws = websockets.sync.client.connect(uri, compression=None, max_size=None,
-                                                 additional_headers=headers, open_timeout=5)
+                                                 additional_headers=headers, open_timeout=5,
+                                                 legacy=True)  # direct connection object
         self.metadata = unpackb(self.ws.recv(timeout=5))
 
     def send_raw(self, data: bytes | str) -> Any:

@@ -79,7 +79,8 @@ class WebsocketClientPolicy:
         self._ws: ClientConnection | None = None
         self._metadata: dict[str, Any] | None = None
         self._lock = threading.Lock()
-        self.reconnects = 0
+        self.reconnects = 0  # connections lost mid-session and re-opened
+        self.connect_failures = 0  # failed connection attempts (each followed by back-off)
         self.round_trips_ms: collections.deque[float] = collections.deque(maxlen=10_000)
         self.last_timing: dict[str, Any] = {}
         if connect_now:
@@ -165,7 +166,8 @@ class WebsocketClientPolicy:
     def _open_once(self) -> tuple[ClientConnection, dict[str, Any]]:
         timeout = self._cfg.connect_timeout_s
         ws = connect(self._url, open_timeout=timeout, additional_headers=self._headers,
-                     compression=None, max_size=_MAX_REPLY_BYTES, close_timeout=1.0)
+                     compression=None, max_size=_MAX_REPLY_BYTES, close_timeout=1.0,
+                     legacy=True)  # returns the connection itself (we manage its lifetime)
         try:
             first = ws.recv(timeout=timeout)
         except BaseException:
@@ -200,6 +202,7 @@ class WebsocketClientPolicy:
                 last = f"HTTP 503 {body}"
             except (OSError, TimeoutError, InvalidHandshake, websockets.ConnectionClosed) as exc:
                 last = f"{type(exc).__name__}: {exc}"
+            self.connect_failures += 1
             if attempt + 1 < attempts:
                 time.sleep(delay)
                 delay = min(2 * delay if delay > 0 else self._cfg.backoff_max_s,

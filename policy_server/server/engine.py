@@ -67,6 +67,11 @@ class InferenceEngine:
         self.batches_run = 0
 
     @property
+    def pending(self) -> int:
+        """Requests waiting for a batch (0 without batching)."""
+        return self._queue.qsize() if self._queue is not None else 0
+
+    @property
     def batching(self) -> bool:
         return self._max_batch > 1
 

@@ -46,6 +46,7 @@ __all__ = ["PolicyServer", "ServerThread", "PROTOCOL", "CTRL_KEY"]
 PROTOCOL = "openpi-msgpack-numpy/1"
 CTRL_KEY = "__ctrl__"
 CTRL_COMMANDS = ("reset", "episode_start", "episode_end")
+_CLOSE_TIMEOUT_S = 1.0  # a peer that ignores our close frame is dropped after this long
 
 logger = logging.getLogger("policy_server.server")
 
@@ -101,6 +102,7 @@ class PolicyServer:
         self._sessions: dict[int, ClientSession] = {}
         self._server: Server | None = None
         self.refusals = 0  # frames refused since start (for tests and logs)
+        self.accepted = 0  # websocket connections that passed the handshake checks
 
     @property
     def port(self) -> int:
@@ -123,7 +125,7 @@ class PolicyServer:
         self._server = await serve(
             self._handler, self._cfg.host, self._cfg.port,
             process_request=self._process_request, max_size=self._cfg.max_frame_bytes,
-            compression=None)
+            compression=None, close_timeout=_CLOSE_TIMEOUT_S)
         logger.info("policy server on ws://%s:%d (auth %s, max_batch %d)", self._cfg.host,
                     self.port, "on" if self._api_key else "off", self._cfg.max_batch)
 
@@ -167,6 +169,7 @@ class PolicyServer:
 
     async def _handler(self, ws: ServerConnection) -> None:
         session = ClientSession(next(self._ids), str(ws.remote_address))
+        self.accepted += 1
         self._sessions[session.client_id] = session
         try:
             await ws.send(self._metadata_frame)
@@ -175,16 +178,19 @@ class PolicyServer:
                 if isinstance(reply, str):
                     await self._refuse(ws, session, reply)
                     return
-                await ws.send(reply[0])
-                session.prev_total_ms = (time.perf_counter() - reply[1]) * 1e3
+                frame, t_start = reply
+                await ws.send(frame)
+                if t_start is not None:  # an inference (not a control ack)
+                    session.prev_total_ms = (time.perf_counter() - t_start) * 1e3
         except websockets.ConnectionClosed as exc:
             logger.info("client %d closed: %s", session.client_id, exc)
         finally:
             self._sessions.pop(session.client_id, None)
 
     async def _answer(self, message: str | bytes,
-                      session: ClientSession) -> tuple[bytes, float] | str:
-        """One request -> (reply frame, start time), or a short refusal reason."""
+                      session: ClientSession) -> tuple[bytes, float | None] | str:
+        """One request -> (reply frame, start time or None for a control ack), or a short
+        refusal reason."""
         t0 = time.perf_counter()
         if isinstance(message, str):
             return "expected a binary msgpack frame, got a text frame"
@@ -193,7 +199,7 @@ class PolicyServer:
         except CodecError as exc:
             return f"bad frame: {exc}"
         if isinstance(obs, dict) and CTRL_KEY in obs:
-            return self._control(obs, session, t0)
+            return self._control(obs, session)
         try:
             check_observation(obs, self._spec, allow_extra=self._cfg.allow_extra_keys,
                               reject_nonfinite=self._cfg.reject_nonfinite)
@@ -220,7 +226,7 @@ class PolicyServer:
         session.requests += 1
         return frame, t0
 
-    def _control(self, msg: dict, session: ClientSession, t0: float) -> tuple[bytes, float] | str:
+    def _control(self, msg: dict, session: ClientSession) -> tuple[bytes, None] | str:
         cmd = msg[CTRL_KEY]
         if cmd not in CTRL_COMMANDS:
             return f"unknown control command {cmd!r}; allowed: {list(CTRL_COMMANDS)}"
@@ -228,7 +234,7 @@ class PolicyServer:
         session.prev_total_ms = None
         session.episode = {str(k): v for k, v in msg.items() if k != CTRL_KEY
                            and isinstance(v, (str, int, float, bool))}
-        return packb({"__ack__": cmd}), t0
+        return packb({"__ack__": cmd}), None
 
 
 class ServerThread:
