@@ -25,3 +25,24 @@
         camera_height: 96
         camera_hz: 10.0
         grasp_assist: true
+    policy:                  # policy_node (hermite_vla_ros/stack/config.py: PolicyNodeConfig)
+      backend: local         # local (checkpoint in-process) | remote (policy server)
+      checkpoint: ""         # "" = untrained checkpoint created on the fly (said in the output)
+      device: cpu
+      max_obs_age_s: 0.5     # reject observation parts older than this (s, sim time)
+      seed: 0
+    recorder:                # recorder_node (hermite_vla_ros/recorder/config.py)
+      enabled: true
+      bag_dir: bags
+      split_size_mb: 512.0   # new .mcap file every 512 MiB (0 = off)
+      split_duration_s: 0.0  # new .mcap file every N s of message time (0 = off)
+      flush_interval_s: 1.0  # a crash loses at most this much (wall s)
+      max_queue_mb: 256.0    # memory bound of the writer queue; overflow is dropped and counted
+    run:                     # hermite-vla stack (hermite_vla_ros/stack/config.py: RunConfig)
+      episodes: 1
+      episode_timeout_s: 30.0  # sim s
+      instruction: ""        # "" = the scene's instruction from /driver/reset_episode
+      ready_timeout_s: 120.0
+      settle_s: 1.0
+      shutdown_timeout_s: 10.0
+      stop_on_success: true

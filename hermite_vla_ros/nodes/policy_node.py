@@ -79,7 +79,8 @@ class PolicyNode(Node):
         self._chunk_pub = self.create_publisher(JointTrajectory, T.ACTION_CHUNK, QoSProfile(depth=10))
         self._diag_pub = self.create_publisher(DiagnosticArray, T.DIAGNOSTICS, 10)
         for cam in cameras:
-            self.create_subscription(Image, T.camera_image(cam), self._image_cb(cam),
+            self.create_subscription(Image, T.camera_image(self.cfg.policy.camera_source(cam)),
+                                     self._image_cb(cam),
                                      qos_profile_sensor_data, callback_group=self._sensors)
         for arm in self.spec.arms:
             self.create_subscription(PoseStamped, T.ee_pose(arm), self._pose_cb(arm),

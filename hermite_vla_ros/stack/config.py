@@ -18,6 +18,9 @@ class PolicyNodeConfig:
         device: torch device for ``local`` (``cpu``, ``cuda``, ``cuda:0``).
         cameras: camera names fed to the policy; empty = the policy's own list (metadata
             ``cameras``), else every camera the driver is configured with.
+        camera_map: ``policy_name=driver_name`` entries feeding a driver camera to the
+            policy under another name (e.g. ``wrist=left_wrist`` on the dual-arm stand-in,
+            whose wrist cameras are ``<arm>_wrist``); unmapped cameras keep their name.
         max_obs_age_s: an observation part older than this (s, node clock) is rejected.
         default_instruction: prompt until one arrives on ``/instruction`` ("" = wait).
         seed: seed of the untrained checkpoint and of the sampler noise.
@@ -28,6 +31,7 @@ class PolicyNodeConfig:
     url: str = ""
     device: str = "cpu"
     cameras: tuple[str, ...] = ()
+    camera_map: tuple[str, ...] = ()
     max_obs_age_s: float = 0.5
     default_instruction: str = ""
     seed: int = 0
@@ -35,8 +39,17 @@ class PolicyNodeConfig:
     def __post_init__(self) -> None:
         if not self.max_obs_age_s > 0:
             raise ValueError(f"policy.max_obs_age_s must be > 0 s, got {self.max_obs_age_s}")
+        for entry in self.camera_map:
+            if entry.count("=") != 1 or not all(entry.split("=")):
+                raise ValueError(f"policy.camera_map entry {entry!r} must look like "
+                                 "'policy_name=driver_name'")
         if self.url and not self.url.startswith(("ws://", "wss://")):
             raise ValueError(f"policy.url must start with ws:// or wss://, got {self.url!r}")
+
+
+    def camera_source(self, name: str) -> str:
+        """Driver camera feeding the policy camera ``name``."""
+        return dict(e.split("=") for e in self.camera_map).get(name, name)
 
 
 @dataclass(frozen=True)
