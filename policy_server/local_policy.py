@@ -29,8 +29,11 @@ def resolve_device(device: str | torch.device) -> torch.device:
     Raises:
         ValueError: not cpu / cuda[:n], or CUDA requested but unavailable.
     """
-    dev = torch.device(device)
-    if dev.type not in DEVICES:
+    try:
+        dev = torch.device(device)
+    except RuntimeError:
+        dev = None
+    if dev is None or dev.type not in DEVICES:
         raise ValueError(f"device {str(device)!r} not supported; use one of {list(DEVICES)}")
     if dev.type == "cuda" and not torch.cuda.is_available():
         raise ValueError("device 'cuda' requested but torch sees no CUDA device; use 'cpu'")

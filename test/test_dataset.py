@@ -15,7 +15,7 @@ from policy_server.data.episodes import (
     load_episodes,
     save_episode,
 )
-from test_models_fixtures import SPEC, synthetic_episodes, tiny_model
+from test_models_fixtures import SPEC, one_torch_thread, synthetic_episodes, tiny_model  # noqa: F401
 
 
 def test_episode_round_trips_through_npz(tmp_path):

@@ -2,12 +2,24 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
+import torch
 
 from policy_server.chunk_spec import ChunkSpec
 from policy_server.data.episodes import Episode
 from policy_server.models.config import ModelConfig, TrainConfig
 
 SPEC = ChunkSpec(T=10, W=5, K=2, rate_hz=10.0)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def one_torch_thread():
+    """Tiny models run fastest on one thread when the 2 cores are shared (import this
+    fixture into a test module to apply it there); restores the previous setting."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
 
 
 def tiny_model(variant: str = "reg", **kw) -> ModelConfig:
