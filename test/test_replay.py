@@ -1,0 +1,84 @@
+"""Counterfactual replay through the real executor core on a recorded executor run."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from hermite_vla_ros.analysis.analyze import analyze_bag
+from hermite_vla_ros.analysis.bag_reader import read_bag
+from hermite_vla_ros.analysis.bag_source import MissingTopicError
+from hermite_vla_ros.analysis.bag_synth import seam_stream, write_bag
+from hermite_vla_ros.analysis.replay import ReplayError, infer_spec, replay, write_replay_bag
+from hermite_vla_ros.analysis.sim_record import record_bag
+from hermite_vla_ros.cli.main import main as cli
+
+
+@pytest.fixture(scope="module")
+def none_bag(tmp_path_factory):
+    return record_bag(tmp_path_factory.mktemp("rec") / "none", "none", T=20, W=8,
+                      duration_s=6.0, n_episodes=2, seed=3)
+
+
+def test_replay_none_reproduces_recorded_commands(none_bag):
+    rec = read_bag(none_bag, chunks=True)
+    res = replay(none_bag, "none")
+    r = res.report
+    assert r["spec"]["W"] == 8 and r["spec"]["T"] == 20
+    assert r["chunks"] == {"accepted": len(rec.chunks)}
+    assert r["ticks_replayed"] == len(rec.command)
+    # stamps are integer ns in the bag, float s in the executor: ~1e-9 m of round-off
+    assert r["deviation"]["max_m"] < 1e-6
+    np.testing.assert_array_equal(res.data.seam_stamp_ns, rec.seam_stamp_ns)
+    assert r["rho"] == pytest.approx(r["recorded"]["rho"], rel=1e-5)
+    assert r["recorded"]["rho"] > 3  # the none run has real seams
+
+
+def test_replay_ruckig_lowers_rho_and_jerk(none_bag):
+    r = replay(none_bag, "ruckig").report
+    assert r["rho"] < 0.5 * r["recorded"]["rho"]
+    assert r["jerk_si"]["rms"] < r["recorded"]["jerk_si"]["rms"]
+    assert r["n_seams"] > 0 and r["deviation"]["max_m"] > 1e-4  # it did change the path
+
+
+def test_replay_bag_out_is_analysable(none_bag, tmp_path):
+    res = replay(none_bag, "hermite", overrides={"blend_steps": "4"})
+    assert res.report["executor"]["blend_steps"] == 4
+    out = write_replay_bag(res, tmp_path / "hermite")
+    m = analyze_bag(out).metrics
+    assert m["strategy"] == "hermite"
+    assert m["rho"] == pytest.approx(res.report["rho"], rel=1e-9)
+    assert m["n_seams"] == res.report["n_seams"]
+    assert m["measured"] is not None and len(read_bag(out, chunks=True).chunks) > 0
+
+
+def test_replay_errors_are_clear(tmp_path, none_bag):
+    r = seam_stream(4, 10, 1e-4, 2.0)
+    r.chunks = []
+    with pytest.raises(MissingTopicError, match="/action_chunk"):
+        replay(write_bag(tmp_path / "nochunks", r), "none")
+    with pytest.raises(ReplayError, match="unknown executor parameter 'blend_stepz'.*blend_steps"):
+        replay(none_bag, "none", overrides={"blend_stepz": "3"})
+    with pytest.raises(ReplayError, match="not a valid int"):
+        replay(none_bag, "none", overrides={"blend_steps": "three"})
+
+
+def test_infer_spec_from_synthetic_stream(tmp_path):
+    data = read_bag(write_bag(tmp_path / "s", seam_stream(6, 10, 1e-4, 2.0, T_steps=25)),
+                    chunks=True)
+    spec = infer_spec(data)
+    assert (spec.T, spec.W, spec.arms) == (25, 10, ("arm",))
+    assert spec.rate_hz == pytest.approx(30.0, rel=1e-6)
+
+
+def test_replay_cli_json_and_bad_blend(none_bag, capsys, tmp_path):
+    assert cli(["replay", str(none_bag), "--blend", "crossfade", "--json",
+                "--bag-out", str(tmp_path / "x.mcap")]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["blend"] == "crossfade" and {"seam", "interior", "rho", "jerk", "sparc",
+                                            "n_seams", "n_steps", "deviation"} <= set(out)
+    assert (tmp_path / "x.mcap").is_file()
+    with pytest.raises(SystemExit):
+        cli(["replay", str(none_bag), "--blend", "magic"])
+    assert "invalid choice: 'magic'" in capsys.readouterr().err
