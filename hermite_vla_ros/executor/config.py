@@ -1,14 +1,157 @@
-"""Executor configuration (section ``executor`` of config/*.yaml)."""
+"""Executor configuration (section ``executor`` of config/*.yaml).
+
+Every choice the chunk executor makes is a field here with a documented default. Units:
+metres, radians, seconds; per-axis limit tuples are ``(x, y, z, roll, pitch, yaw)`` in the
+arm's base frame (translation m/s, m/s^2, m/s^3; rotation rad/s, rad/s^2, rad/s^3).
+"""
 from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import Literal
 
 BlendStrategy = Literal["none", "ruckig", "hermite", "crossfade", "ensemble"]
+BLEND_STRATEGIES: tuple[str, ...] = ("none", "ruckig", "hermite", "crossfade", "ensemble")
+
+Vec6 = tuple[float, float, float, float, float, float]
+Vec3 = tuple[float, float, float]
+
+MAX_CONTROL_RATE_HZ = 250.0
 
 
 @dataclass(frozen=True)
 class ExecutorConfig:
-    """Placeholder: the executor issue fills in every parameter with documented defaults."""
+    """Chunk scheduling, latency alignment, seam blending, limits and watchdog.
+
+    Attributes:
+        blend: seam strategy: ``none`` (plain concatenation), ``ruckig`` (jerk-limited
+            transition onto the new chunk reaching it ``blend_steps`` later), ``hermite``
+            (cubic Hermite bridge matching position and velocity at both ends),
+            ``crossfade`` (linear weight from old to new chunk over ``blend_steps``) or
+            ``ensemble`` (ACT-style exponential temporal ensembling of every chunk covering
+            a step).
+        blend_steps: length of a seam transition in chunk steps (ruckig, hermite,
+            crossfade); ruckig takes longer only when the limits force it.
+        ensemble_decay: ACT weight exponent m per chunk of age: chunk i (0 = oldest
+            covering the step) weighs ``exp(-m * i)``; 0 = plain mean.
+        blend_from: state a ruckig/hermite transition starts from: the executor's own last
+            ``commanded`` pose, or the latest ``measured`` pose (velocity and acceleration are
+            always the commanded ones).
+        control_rate_hz: control ticks per second; 0 = the chunk rate. Up to 250 Hz; between
+            chunk steps poses are interpolated (linear translation, geodesic rotation).
+        autostart: start executing as soon as the first measured pose has been seen (the
+            node); otherwise wait for the start service.
+        latency_initial_s: inference latency assumed before any chunk has been measured (s).
+        latency_warmup_samples: the first this many latencies after a reset are not used
+            (model warm-up, first CUDA graphs); the initial value stands in until then.
+        latency_window: number of recent request->chunk latencies the estimate looks at;
+            older samples (warm-up spikes) are forgotten.
+        latency_quantile: quantile of that window used as the estimate (0.5 = median).
+        request_margin_s: extra lead on top of the latency estimate (s) when asking for the
+            next chunk, so that it arrives before the current one has run ``chunk.W`` steps.
+        request_timeout_s: a request unanswered this long is repeated (s).
+        max_chunk_age_s: a chunk whose observation stamp is older than this at arrival is
+            rejected as ``stale`` (s).
+        future_tolerance_s: a chunk stamped more than this after the executor's clock is
+            rejected as ``future_stamp`` (s); catches clock-domain mix-ups.
+        min_remaining_steps: a chunk with fewer unelapsed steps than this at arrival (or at
+            takeover) is rejected as ``too_late``.
+        max_step_translation_m: largest allowed per-step translation delta norm (m); a chunk
+            with a larger step is rejected as ``delta_too_large``.
+        max_step_rotation_rad: largest allowed per-step rotation angle (rad).
+        max_velocity: per-axis command velocity limits.
+        max_acceleration: per-axis command acceleration limits.
+        max_jerk: per-axis command jerk limits. Seam transitions and the limiter obey all
+            three; a ruckig seam lowers jerk per axis to the least that finishes in
+            ``blend_steps`` (a smooth S-curve rather than a full-jerk bang-bang).
+        stop_max_acceleration: per-axis acceleration limit of the watchdog/stop deceleration.
+        stop_max_jerk: per-axis jerk limit of the watchdog/stop deceleration.
+        workspace_min: lower corner of the commanded EE position box (m, arm base frame).
+        workspace_max: upper corner of the commanded EE position box (m, arm base frame).
+        history_s: how long commanded poses are kept for anchoring chunks at their stamps (s).
+        diagnostics_period_s: the node publishes ``/diagnostics`` this often (s).
+    """
 
     blend: BlendStrategy = "ruckig"
+    blend_steps: int = 5
+    ensemble_decay: float = 0.1
+    blend_from: Literal["commanded", "measured"] = "commanded"
+    control_rate_hz: float = 0.0
+    autostart: bool = True
+    latency_initial_s: float = 0.1
+    latency_warmup_samples: int = 1
+    latency_window: int = 10
+    latency_quantile: float = 0.5
+    request_margin_s: float = 0.02
+    request_timeout_s: float = 1.0
+    max_chunk_age_s: float = 1.0
+    future_tolerance_s: float = 0.05
+    min_remaining_steps: int = 2
+    max_step_translation_m: float = 0.02
+    max_step_rotation_rad: float = 0.1
+    max_velocity: Vec6 = (1.0, 1.0, 1.0, 2.0, 2.0, 2.0)
+    max_acceleration: Vec6 = (8.0, 8.0, 8.0, 16.0, 16.0, 16.0)
+    max_jerk: Vec6 = (3000.0, 3000.0, 3000.0, 6000.0, 6000.0, 6000.0)
+    stop_max_acceleration: Vec6 = (1.0, 1.0, 1.0, 2.0, 2.0, 2.0)
+    stop_max_jerk: Vec6 = (10.0, 10.0, 10.0, 20.0, 20.0, 20.0)
+    workspace_min: Vec3 = (-0.9, -0.9, -0.05)
+    workspace_max: Vec3 = (0.9, 0.9, 1.0)
+    history_s: float = 5.0
+    diagnostics_period_s: float = 0.5
+
+    def __post_init__(self) -> None:
+        if self.blend_steps < 1:
+            raise ValueError(f"executor.blend_steps must be >= 1 chunk step, got {self.blend_steps}")
+        if self.ensemble_decay < 0:
+            raise ValueError(f"executor.ensemble_decay must be >= 0, got {self.ensemble_decay}")
+        if not (self.control_rate_hz == 0 or 0 < self.control_rate_hz <= MAX_CONTROL_RATE_HZ):
+            raise ValueError(
+                f"executor.control_rate_hz must be 0 (= chunk rate) or in (0, "
+                f"{MAX_CONTROL_RATE_HZ:g}] Hz, got {self.control_rate_hz}"
+            )
+        if self.latency_warmup_samples < 0:
+            raise ValueError(f"executor.latency_warmup_samples must be >= 0, got "
+                             f"{self.latency_warmup_samples}")
+        if self.latency_window < 1:
+            raise ValueError(f"executor.latency_window must be >= 1, got {self.latency_window}")
+        if not 0 <= self.latency_quantile <= 1:
+            raise ValueError(
+                f"executor.latency_quantile must be in [0, 1], got {self.latency_quantile}"
+            )
+        for name in ("latency_initial_s", "request_margin_s", "future_tolerance_s"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"executor.{name} must be >= 0 s, got {getattr(self, name)}")
+        for name in ("request_timeout_s", "max_chunk_age_s", "history_s", "diagnostics_period_s",
+                     "max_step_translation_m", "max_step_rotation_rad"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"executor.{name} must be > 0, got {getattr(self, name)}")
+        if self.min_remaining_steps < 1:
+            raise ValueError(
+                f"executor.min_remaining_steps must be >= 1, got {self.min_remaining_steps}"
+            )
+        for name in ("max_velocity", "max_acceleration", "max_jerk", "stop_max_acceleration",
+                     "stop_max_jerk"):
+            if any(not v > 0 for v in getattr(self, name)):
+                raise ValueError(
+                    f"executor.{name} must be 6 positive per-axis limits (x y z roll pitch yaw),"
+                    f" got {list(getattr(self, name))}"
+                )
+        if any(lo >= hi for lo, hi in zip(self.workspace_min, self.workspace_max)):
+            raise ValueError(
+                f"executor.workspace_min {list(self.workspace_min)} must be below "
+                f"workspace_max {list(self.workspace_max)} on every axis"
+            )
+
+    def control_rate(self, chunk_rate_hz: float) -> float:
+        """Effective control rate (Hz) for a chunk step rate ``chunk_rate_hz``.
+
+        Raises:
+            ValueError: the configured rate is below the chunk rate.
+        """
+        rate = chunk_rate_hz if self.control_rate_hz == 0 else self.control_rate_hz
+        if rate < chunk_rate_hz - 1e-9:
+            raise ValueError(
+                f"executor.control_rate_hz = {self.control_rate_hz} Hz is below the chunk rate "
+                f"{chunk_rate_hz} Hz; allowed: 0 (= chunk rate) or [{chunk_rate_hz}, "
+                f"{MAX_CONTROL_RATE_HZ:g}] Hz"
+            )
+        return rate

@@ -1,0 +1,258 @@
+"""Seam transitions and stops in a local 6-D chart per arm (numpy + ruckig, no ROS).
+
+Chart: per arm ``x = (px, py, pz, rx, ry, rz)``: position (m) and the rotation vector ``r``
+(rad) with ``q = exp(r) * q_ref`` around the orientation ``q_ref`` at the transition start;
+chart velocity ``(linear m/s, angular rad/s)``. Rotations during a seam are small, so the
+chart's velocity equals the base-frame angular velocity to second order.
+
+Both transitions are planned in *error space*: command = new path + e(t), e going from the
+start's error (position, velocity, acceleration w.r.t. the new path) to zero.
+
+- :class:`RuckigBlend`: Ruckig (community features only, never intermediate waypoints) drives
+  the error to rest ``blend_steps`` later using ``minimum_duration``. Jerk is lowered per axis
+  to the least value that still finishes in time (bisection on
+  ``independent_min_durations``), so the seam is a smooth S-curve, not a full-jerk
+  bang-bang; the configured limits can only make it longer.
+- :class:`HermiteBlend`: cubic Hermite bridge (spec/hermite.md basis) for the error, so
+  position and velocity match at both ends.
+- :class:`StopTrajectory`: Ruckig velocity interface to zero velocity and acceleration.
+Constructors raise :class:`BlendError` when Ruckig fails; callers then stop or hold.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+import ruckig
+
+from hermite_vla_ros.executor.path import PoseSample
+from hermite_vla_ros.executor.rotations import from_rel_rotvec, rel_rotvec
+from policy_server.hermite.basis import hermite_basis
+
+
+class BlendError(RuntimeError):
+    """Ruckig returned an error or a negative result for a transition."""
+
+
+class Path(Protocol):
+    def sample(self, t: float) -> PoseSample: ...
+    def velocity(self, t: float) -> np.ndarray: ...
+
+
+@dataclass
+class MotionState:
+    """Commanded motion at time ``t``: position (n, 3), quat (n, 4), velocity and
+    acceleration (n, 6) (linear then angular, base frame), gripper (n,)."""
+
+    t: float
+    position: np.ndarray
+    quat: np.ndarray
+    velocity: np.ndarray
+    acceleration: np.ndarray
+    gripper: np.ndarray
+
+
+def to_chart(position: np.ndarray, quat: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
+    """Pose (n, 3) / (n, 4) -> flat chart vector (6n,) around ``q_ref``."""
+    return np.concatenate([position, rel_rotvec(quat, q_ref)], axis=-1).reshape(-1)
+
+
+def from_chart(x: np.ndarray, q_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Flat chart vector (6n,) -> position (n, 3), quat (n, 4)."""
+    x = np.asarray(x, dtype=np.float64).reshape(-1, 6)
+    return x[:, :3].copy(), from_rel_rotvec(x[:, 3:], q_ref)
+
+
+def _ruckig_input(n_dof: int, x0, v0, a0, vmax, amax, jmax) -> ruckig.InputParameter:
+    inp = ruckig.InputParameter(n_dof)
+    amax = np.maximum(amax, np.abs(a0) * (1 + 1e-9))
+    inp.current_position = list(map(float, x0))
+    inp.current_velocity = list(map(float, v0))
+    inp.current_acceleration = list(map(float, a0))
+    inp.max_velocity = list(map(float, np.maximum(vmax, np.abs(v0) * (1 + 1e-9))))
+    inp.max_acceleration = list(map(float, amax))
+    inp.max_jerk = list(map(float, jmax))
+    return inp
+
+
+def _calculate(otg: ruckig.Ruckig, inp: ruckig.InputParameter, what: str) -> ruckig.Trajectory:
+    traj = ruckig.Trajectory(inp.degrees_of_freedom)
+    try:
+        result = otg.calculate(inp, traj)
+    except (ruckig.RuckigError, ValueError) as exc:  # ValueError: result code unknown to the enum
+        raise BlendError(f"ruckig failed to plan the {what}: {exc}") from None
+    if result.value < 0:
+        raise BlendError(f"ruckig failed to plan the {what}: {result}")
+    return traj
+
+
+def _start_error(start: MotionState, path: Path,
+                 start_pose: tuple[np.ndarray, np.ndarray] | None) -> tuple[np.ndarray, ...]:
+    """Error of the start state w.r.t. ``path`` at ``start.t``: flat (6n,) position (chart
+    around the path's orientation), velocity and acceleration."""
+    p0, q0 = start_pose if start_pose is not None else (start.position, start.quat)
+    ref = path.sample(start.t)
+    e0 = to_chart(p0, q0, ref.quat) - to_chart(ref.position, ref.quat, ref.quat)
+    de0 = (start.velocity - path.velocity(start.t)).reshape(-1)
+    dde0 = start.acceleration.reshape(-1)
+    return e0, de0, dde0
+
+
+def _add_error(path: Path, t: float, e: np.ndarray) -> PoseSample:
+    ref = path.sample(t)
+    e = np.asarray(e, dtype=np.float64).reshape(-1, 6)
+    return PoseSample(ref.position + e[:, :3], from_rel_rotvec(e[:, 3:], ref.quat), ref.gripper)
+
+
+class RuckigBlend:
+    """Jerk-limited transition from ``start`` onto ``path``, arriving ``duration_s`` later.
+
+    Planned in error space: the command is ``path(t) + e(t)`` with ``e`` a Ruckig trajectory
+    from the start's position/velocity/acceleration error to zero error, velocity and
+    acceleration (a target at rest: every duration above the minimum is reachable), with
+    ``minimum_duration = duration_s``; jerk lowered per axis to the least that finishes in
+    time. Longer than ``duration_s`` only when the limits force it.
+
+    Args:
+        start: current commanded motion (``t`` = time of the last command).
+        path: the new chunk's path (absolute time).
+        duration_s: requested transition length (s).
+        vmax, amax, jmax: per-DOF limits (6n,); the error's velocity limit is what the
+            path's velocity at the start leaves of ``vmax``.
+        start_pose: start from this pose (e.g. measured) instead of the commanded one.
+    """
+
+    def __init__(self, start: MotionState, path: Path, duration_s: float, vmax: np.ndarray,
+                 amax: np.ndarray, jmax: np.ndarray, start_pose: tuple[np.ndarray, np.ndarray]
+                 | None = None) -> None:
+        self.t0 = start.t
+        self.path = path
+        e0, de0, dde0 = _start_error(start, path, start_pose)
+        n_dof = e0.size
+        otg = ruckig.Ruckig(n_dof)
+        v_room = np.maximum(vmax - np.abs(path.velocity(start.t).reshape(-1)), 0.05 * vmax)
+        inp = _ruckig_input(n_dof, e0, de0, np.clip(dde0, -amax, amax), v_room, amax, jmax)
+        inp.target_position = [0.0] * n_dof
+        inp.target_velocity = [0.0] * n_dof
+        inp.target_acceleration = [0.0] * n_dof
+        want = float(duration_s)
+        jerk = self._soft_jerk(otg, inp, jmax, want)
+        inp.minimum_duration = want
+        while True:  # should a synchronised duration be blocked for some axis: raise its jerk
+            inp.max_jerk = list(map(float, jerk))
+            self.traj = _calculate(otg, inp, "seam transition")
+            if self.traj.duration <= want + 1e-9 or np.all(jerk >= jmax):
+                break
+            jerk = np.minimum(jerk * 4.0, jmax)
+        self.duration = self.traj.duration
+
+    @staticmethod
+    def _soft_jerk(otg: ruckig.Ruckig, inp: ruckig.InputParameter, jmax: np.ndarray,
+                   want: float, iterations: int = 8) -> np.ndarray:
+        """Per-DOF smallest jerk (bracketed within a factor ~1.06) whose time-optimal
+        duration is still <= ``want``; DOFs that cannot make it keep ``jmax``."""
+        def durations(jerk: np.ndarray) -> np.ndarray:
+            inp.max_jerk = list(map(float, jerk))
+            try:
+                traj = _calculate(otg, inp, "seam transition")
+            except BlendError:  # e.g. too low a jerk for the current acceleration: too slow
+                return np.full(jerk.shape, np.inf)
+            return np.asarray(traj.independent_min_durations)
+
+        lo = jmax * 1e-5
+        hi = jmax.astype(np.float64).copy()
+        d_lo = durations(lo)
+        hi = np.where(d_lo <= want, lo, hi)  # already fast enough at the lowest jerk
+        open_ = d_lo > want
+        for _ in range(iterations):
+            if not open_.any():
+                break
+            mid = np.where(open_, np.sqrt(lo * hi), hi)
+            ok = durations(mid) <= want
+            hi = np.where(open_ & ok, mid, hi)
+            lo = np.where(open_ & ~ok, mid, lo)
+        return hi
+
+    def done(self, t: float) -> bool:
+        return t - self.t0 >= self.duration - 1e-9
+
+    def sample(self, t: float) -> PoseSample:
+        tau = min(max(t - self.t0, 0.0), self.duration)
+        e, _, _ = self.traj.at_time(tau)
+        return _add_error(self.path, t, np.asarray(e))
+
+
+class HermiteBlend:
+    """Cubic Hermite bridge over ``[t0, t0 + duration_s]``: the command is ``path(t) + e(t)``
+    with ``e`` the cubic Hermite curve (spec/hermite.md basis) from the start's position and
+    velocity error to zero, so position and velocity match at both ends (no limits here;
+    the executor's limiter checks every command)."""
+
+    def __init__(self, start: MotionState, path: Path, duration_s: float,
+                 start_pose: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+        self.t0 = start.t
+        self.path = path
+        self.duration = float(duration_s)
+        e0, de0, _ = _start_error(start, path, start_pose)
+        self.e0 = e0
+        self.m0 = de0 * self.duration
+
+    def done(self, t: float) -> bool:
+        return t - self.t0 >= self.duration - 1e-9
+
+    def sample(self, t: float) -> PoseSample:
+        u = min(max((t - self.t0) / self.duration, 0.0), 1.0)
+        h00, h10, _, _ = hermite_basis(np.asarray(u))
+        return _add_error(self.path, t, h00 * self.e0 + h10 * self.m0)
+
+
+class StopTrajectory:
+    """Jerk-limited deceleration to rest (Ruckig velocity interface), then standstill."""
+
+    def __init__(self, start: MotionState, amax: np.ndarray, jmax: np.ndarray) -> None:
+        self.t0 = start.t
+        self.q_ref = start.quat.copy()
+        self.gripper = start.gripper.copy()
+        n_dof = start.position.size * 2
+        x0 = to_chart(start.position, start.quat, self.q_ref)
+        v0 = start.velocity.reshape(-1)
+        inp = _ruckig_input(n_dof, x0, v0, start.acceleration.reshape(-1),
+                            np.maximum(np.abs(v0), 1e-3) * 2, amax, jmax)
+        inp.control_interface = ruckig.ControlInterface.Velocity
+        inp.target_velocity = [0.0] * n_dof
+        inp.target_acceleration = [0.0] * n_dof
+        self.traj = _calculate(ruckig.Ruckig(n_dof), inp, "stop")
+        self.duration = self.traj.duration
+
+    def done(self, t: float) -> bool:
+        return t - self.t0 >= self.duration - 1e-9
+
+    def sample(self, t: float) -> PoseSample:
+        tau = min(max(t - self.t0, 0.0), self.duration)
+        x, _, _ = self.traj.at_time(tau)
+        p, q = from_chart(np.asarray(x), self.q_ref)
+        return PoseSample(p, q, self.gripper.copy())
+
+
+def track_step(last: MotionState, desired: PoseSample, desired_velocity: np.ndarray, h: float,
+               vmax: np.ndarray, amax: np.ndarray, jmax: np.ndarray) -> PoseSample:
+    """One step of jerk-limited tracking (the limiter): Ruckig from the last command towards
+    the desired pose/velocity with the full limits, sampled ``h`` seconds later.
+
+    Raises:
+        BlendError: Ruckig failed.
+    """
+    n_dof = last.position.size * 2
+    x0 = to_chart(last.position, last.quat, last.quat)
+    x1 = to_chart(desired.position, desired.quat, last.quat)
+    inp = _ruckig_input(n_dof, x0, last.velocity.reshape(-1),
+                        np.clip(last.acceleration.reshape(-1), -amax, amax), vmax, amax, jmax)
+    inp.target_position = list(map(float, x1))
+    inp.target_velocity = list(map(float, np.clip(desired_velocity.reshape(-1), -0.999 * vmax,
+                                                  0.999 * vmax)))
+    inp.target_acceleration = [0.0] * n_dof
+    traj = _calculate(ruckig.Ruckig(n_dof), inp, "limited tracking step")
+    x, _, _ = traj.at_time(min(h, traj.duration))
+    p, q = from_chart(np.asarray(x), last.quat)
+    return PoseSample(p, q, desired.gripper)

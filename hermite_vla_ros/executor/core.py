@@ -1,0 +1,446 @@
+"""The chunk executor core: one absolute EE command per control tick from a stream of chunks.
+
+Pure numpy/ruckig (no rclpy); the node, ``hermite-vla replay`` and the benchmark drive it.
+All times are seconds in one clock domain (the node's clock; sim time under use_sim_time).
+
+Usage::
+
+    ex = ChunkExecutor(spec, cfg)
+    ex.reset({"arm": pose}, {"arm": 0.0}, now)    # first measured pose: hold it
+    ex.start(now)
+    res = ex.submit(chunk, stamp, now)            # chunk T x D, stamp = its observation stamp
+    cmd = ex.tick(now, measured={"arm": pose})    # every control tick; cmd.targets per arm
+
+Semantics:
+- **Integration**: a chunk stamped ``s`` is anchored on the executor's own *commanded* pose at
+  ``s`` (from a short history), its per-step deltas summed (translation) and composed on
+  SO(3) (rotation); step ``i`` is scheduled at ``s + (i + 1) dt``. Grippers are absolute.
+- **Receding horizon**: a chunk starts at the first tick after it is accepted (if nothing
+  else runs) or when the running chunk has run ``W`` steps (``t_start + W dt``); a later
+  chunk that is not there yet lets the running one continue up to its last step.
+- **Latency alignment**: a chunk takes over at its scheduled time, so the steps that
+  elapsed since its stamp are skipped (``SubmitResult.skipped_steps``, ``TickCommand.
+  skipped_steps`` at the seam). Discarded with a counted reason: malformed (``bad_shape``,
+  ``non_finite``, ``delta_too_large``, ``gripper_out_of_range``), ``not_running``,
+  ``older_than_current`` (stamp <= running chunk's), ``out_of_order`` (stamp <= the waiting
+  chunk's), ``stale`` (older than ``max_chunk_age_s``), ``future_stamp``, ``too_late``
+  (fewer than ``min_remaining_steps`` left, at arrival or at takeover). A newer chunk
+  replaces a waiting one.
+- **Requests**: ``TickCommand.request_chunk`` turns true once per chunk at
+  ``t_start + W dt - (latency estimate + request_margin_s)``, immediately while running with
+  nothing to execute, and again after ``request_timeout_s`` without an answer. The latency
+  estimate is a windowed quantile of request->arrival times (forgets warm-up spikes).
+- **Seams** (``blend``): ``none``, ``ruckig``, ``hermite``, ``crossfade``, ``ensemble`` (see
+  :mod:`hermite_vla_ros.executor.config`). ``ensemble`` mixes every chunk that covers the
+  tick (each new chunk joins at once; ``W`` only paces the requests). ``is_seam`` marks the
+  first tick taken from each new chunk, including the first chunk after rest.
+- **Limits**: every command is checked by finite differences against per-axis velocity,
+  acceleration and jerk limits; a violating command is replaced by a Ruckig transition onto
+  the same reference (counted in ``stats.limit_hits``); positions are then clipped to the
+  workspace box (hard clip, counted).
+- **Watchdog / stop**: when the running chunk is exhausted with nothing waiting, or on
+  ``stop()``, the command decelerates to rest with Ruckig (velocity interface, stop limits),
+  then holds. Chunks resume from rest through the seam strategy. A Ruckig failure stops.
+"""
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Mapping
+
+import numpy as np
+
+from hermite_vla_ros.executor.blend import (BlendError, HermiteBlend, MotionState,
+                                            RuckigBlend, StopTrajectory)
+from hermite_vla_ros.executor.config import ExecutorConfig
+from hermite_vla_ros.executor.history import PoseHistory
+from hermite_vla_ros.executor.latency import LatencyEstimator
+from hermite_vla_ros.executor.mixing import FunctionPath, crossfade, ensemble_weights, weighted_mean
+from hermite_vla_ros.executor.path import ChunkPath, HoldPath, PoseSample
+from hermite_vla_ros.executor.rotations import quat_normalize, rel_rotvec
+from hermite_vla_ros.executor.types import (ExecutorState, ExecutorStats, SubmitResult,
+                                            TickCommand)
+from hermite_vla_ros.executor.validate import check_chunk
+from policy_server.chunk_spec import ChunkSpec
+from robot_drivers.base import EETarget, Pose
+
+_LIMIT_TOL = 1e-3  # relative slack on finite-difference limit checks (sampling round-off)
+
+
+class ChunkExecutor:
+    """Chunk scheduler + seam blender + limiter for ``spec.arms`` (see module docstring).
+
+    Args:
+        spec: chunk layout and step rate.
+        config: executor parameters.
+
+    Raises:
+        ValueError: the configuration is inconsistent with the chunk spec.
+    """
+
+    def __init__(self, spec: ChunkSpec, config: ExecutorConfig) -> None:
+        self.spec = spec
+        self.cfg = config
+        self.dt = spec.dt
+        self.control_rate_hz = config.control_rate(spec.rate_hz)
+        self.control_period = 1.0 / self.control_rate_hz
+        self.arms = tuple(spec.arms)
+        n = len(self.arms)
+        self._vmax = np.tile(config.max_velocity, n).astype(float)
+        self._amax = np.tile(config.max_acceleration, n).astype(float)
+        self._jmax = np.tile(config.max_jerk, n).astype(float)
+        self._stop_amax = np.minimum(np.tile(config.stop_max_acceleration, n), self._amax)
+        self._stop_jmax = np.minimum(np.tile(config.stop_max_jerk, n), self._jmax)
+        self._box_lo = np.asarray(config.workspace_min, float)
+        self._box_hi = np.asarray(config.workspace_max, float)
+        self.latency = LatencyEstimator(config.latency_initial_s, config.latency_window,
+                                        config.latency_quantile, config.latency_warmup_samples)
+        self._history = PoseHistory(max(config.history_s, config.max_chunk_age_s + spec.T * spec.dt))
+        self.stats = ExecutorStats()
+        self.recent_rejections: deque[tuple[str, str]] = deque(maxlen=20)
+        self._last: MotionState | None = None
+        self._started = False
+        self._state: ExecutorState = "idle"
+        self._seq = 0
+        self._clear_chunks()
+
+    # ------------------------------------------------------------------ lifecycle
+    def _clear_chunks(self) -> None:
+        self._active: ChunkPath | None = None
+        self._pending: ChunkPath | None = None
+        self._ensemble: list[ChunkPath] = []
+        self._fade: tuple[object, float, float] | None = None  # (old path, t_from, duration)
+        self._transition: RuckigBlend | HermiteBlend | StopTrajectory | None = None
+        self._request_time: float | None = None
+        self._requested_for = -1
+        self._desired_prev: PoseSample | None = None
+
+    def reset(self, poses: Mapping[str, Pose], grippers: Mapping[str, float], now: float) -> None:
+        """Forget all chunks and counters; hold ``poses`` (and ``grippers``), not started.
+
+        Raises:
+            ValueError: an arm is missing or unknown, or a quaternion is zero.
+        """
+        if set(poses) != set(self.arms) or set(grippers) != set(self.arms):
+            raise ValueError(f"reset needs a pose and a gripper for exactly the arms "
+                             f"{list(self.arms)}; got poses for {sorted(poses)}, grippers for "
+                             f"{sorted(grippers)}")
+        p = np.array([np.asarray(poses[a].position, float) for a in self.arms])
+        q = quat_normalize(np.array([np.asarray(poses[a].quat_xyzw, float) for a in self.arms]))
+        g = np.clip(np.array([float(grippers[a]) for a in self.arms]), 0.0, 1.0)
+        n = len(self.arms)
+        self._last = MotionState(float(now), p, q, np.zeros((n, 6)), np.zeros((n, 6)), g)
+        self._history.clear()
+        self._history.add(now, p, q)
+        self._clear_chunks()
+        self.latency.clear()
+        self.stats = ExecutorStats()
+        self._started = False
+        self._state = "holding"
+
+    def start(self, now: float) -> None:
+        """Begin executing (and requesting) chunks.
+
+        Raises:
+            RuntimeError: ``reset`` has not been called (no pose seen yet).
+        """
+        if self._last is None:
+            raise RuntimeError("ChunkExecutor.start before reset: no pose has been seen yet")
+        self._started = True
+
+    def stop(self, now: float) -> None:
+        """Drop all chunks, decelerate to rest (jerk-limited) and hold; no more requests."""
+        self._started = False
+        if self._last is not None:
+            self._begin_stop(watchdog=False)
+
+    @property
+    def state(self) -> ExecutorState:
+        return self._state
+
+    @property
+    def started(self) -> bool:
+        return self._started
+
+    @property
+    def chunk_seq(self) -> int:
+        """Sequence number of the chunk in use (0 = none)."""
+        return self._active.seq if self._active is not None else 0
+
+    # ------------------------------------------------------------------ chunks in
+    def note_rejection(self, reason: str, detail: str) -> SubmitResult:
+        """Count a chunk rejected before :meth:`submit` (e.g. ``malformed_msg`` in the node)."""
+        self.stats.rejections[reason] = self.stats.rejections.get(reason, 0) + 1
+        self.stats.last_reject = f"{reason}: {detail}"
+        self.recent_rejections.append((reason, detail))
+        return SubmitResult(False, reason, detail)
+
+    def submit(self, chunk: np.ndarray, stamp: float, now: float) -> SubmitResult:
+        """Offer a chunk conditioned on an observation stamped ``stamp`` (s), at time ``now``."""
+        reason, detail = check_chunk(chunk, self.spec, self.cfg)
+        if reason:
+            return self.note_rejection(reason, detail)
+        if self._last is None or not self._started:
+            return self.note_rejection("not_running", "executor is not started (call start / the "
+                                       "start service after a pose has been seen)")
+        if stamp > now + self.cfg.future_tolerance_s:
+            return self.note_rejection("future_stamp", f"stamp {stamp:.4f} s is "
+                                       f"{stamp - now:.4f} s after now; allowed <= "
+                                       f"executor.future_tolerance_s = {self.cfg.future_tolerance_s} s")
+        if now - stamp > self.cfg.max_chunk_age_s:
+            return self.note_rejection("stale", f"observation is {now - stamp:.4f} s old; allowed "
+                                       f"<= executor.max_chunk_age_s = {self.cfg.max_chunk_age_s} s")
+        newest = self._ensemble[-1] if self._ensemble else self._active
+        if newest is not None and stamp <= newest.stamp:
+            return self.note_rejection("older_than_current", f"stamp {stamp:.4f} s <= stamp "
+                                       f"{newest.stamp:.4f} s of chunk {newest.seq} in use")
+        if self._pending is not None and stamp <= self._pending.stamp:
+            return self.note_rejection("out_of_order", f"stamp {stamp:.4f} s <= stamp "
+                                       f"{self._pending.stamp:.4f} s of the waiting chunk")
+        skipped = int(min(max(np.ceil((now - stamp) / self.dt - 1e-6) - 1, 0), self.spec.T))
+        if self.spec.T - skipped < self.cfg.min_remaining_steps:
+            return self.note_rejection("too_late", f"{skipped} of {self.spec.T} steps already "
+                                       f"elapsed; need >= executor.min_remaining_steps = "
+                                       f"{self.cfg.min_remaining_steps} left")
+        anchor_p, anchor_q = self._history.at(stamp)
+        self._seq += 1
+        path = ChunkPath.integrate(self._seq, np.asarray(chunk, float), stamp, self.dt,
+                                   anchor_p, anchor_q)
+        if self._request_time is not None:
+            self.latency.add(now - self._request_time)
+            self._request_time = None
+        self._pending = path
+        self.stats.chunks_accepted += 1
+        return SubmitResult(True, skipped_steps=skipped, seq=path.seq)
+
+    # ------------------------------------------------------------------ ticks
+    def tick(self, now: float, measured: Mapping[str, Pose] | None = None) -> TickCommand:
+        """Compute the command for the control tick at ``now`` (s).
+
+        Args:
+            now: tick time; a tick not after the previous one repeats the previous command.
+            measured: latest measured pose per arm (used when ``blend_from: measured``).
+        """
+        if self._last is None:
+            return TickCommand(now, "idle", None)
+        last = self._last
+        if now <= last.t + 1e-9:
+            return TickCommand(now, self._state, self._targets(last), chunk_seq=self.chunk_seq)
+        seam, skipped = self._schedule(now, measured)
+        if self._started and self._state == "running" and self._exhausted(now):
+            self._begin_stop(watchdog=True)
+        desired = self._desired(now)
+        cmd, limited = self._limit(desired, now, measured)
+        self._desired_prev = desired
+        self._last = cmd
+        self._history.add(now, cmd.position, cmd.quat)
+        if seam:
+            self.stats.seams += 1
+            self.stats.last_skipped_steps = skipped
+            self.stats.skipped_steps_total += skipped
+        request = self._want_request(now)
+        return TickCommand(now, self._state, self._targets(cmd), seam, now if seam else None,
+                           request, self.chunk_seq, skipped if seam else 0, limited)
+
+    def _targets(self, m: MotionState) -> dict[str, EETarget]:
+        return {a: EETarget(Pose(m.position[i].copy(), m.quat[i].copy()), float(m.gripper[i]))
+                for i, a in enumerate(self.arms)}
+
+    def _schedule(self, now: float, measured: Mapping[str, Pose] | None) -> tuple[bool, int]:
+        """Hand over to the waiting chunk when it is due. Returns (is_seam, skipped steps)."""
+        pending = self._pending
+        if not self._started or pending is None:
+            return False, 0
+        active = self._active
+        if self.cfg.blend != "ensemble" and active is not None and self._state == "running":
+            horizon_end = active.t_start + self.spec.W * self.dt
+            if now < horizon_end - 0.5 * self.control_period and now <= active.end_time:
+                return False, 0
+        self._pending = None
+        skipped = pending.steps_before(now)
+        if pending.T - skipped < self.cfg.min_remaining_steps:
+            self.note_rejection("too_late", f"chunk {pending.seq}: {skipped} of {pending.T} steps "
+                                f"elapsed at takeover; need >= executor.min_remaining_steps = "
+                                f"{self.cfg.min_remaining_steps} left")
+            return False, 0
+        self._handover(pending, now, measured)
+        return True, skipped
+
+    def _handover(self, new: ChunkPath, now: float, measured: Mapping[str, Pose] | None) -> None:
+        old = self._active
+        start = self._last
+        start_pose = None
+        if self.cfg.blend_from == "measured" and measured is not None and set(measured) >= set(self.arms):
+            start_pose = (np.array([measured[a].position for a in self.arms], float),
+                          quat_normalize(np.array([measured[a].quat_xyzw for a in self.arms], float)))
+        new.t_start = now
+        self._active = new
+        self.stats.chunks_executed += 1
+        self._state = "running"
+        self._transition = None
+        self._fade = None
+        duration = self.cfg.blend_steps * self.dt
+        blend = self.cfg.blend
+        if blend == "ensemble":
+            self._ensemble.append(new)
+        elif blend == "crossfade":
+            old_path = old if old is not None else HoldPath(self._pose_of(start))
+            self._fade = (old_path, start.t, duration)
+        elif blend == "hermite":
+            self._transition = HermiteBlend(start, new, duration, start_pose)
+        elif blend == "ruckig":
+            try:
+                self._transition = RuckigBlend(start, new, duration, self._vmax, self._amax,
+                                               self._jmax, start_pose)
+            except BlendError as exc:
+                self._ruckig_failed(exc)
+
+    def _ruckig_failed(self, exc: BlendError) -> None:
+        self.stats.ruckig_errors += 1
+        self.stats.last_reject = f"ruckig: {exc}"
+        self._begin_stop(watchdog=False)
+
+    def _exhausted(self, now: float) -> bool:
+        if self.cfg.blend == "ensemble":
+            self._ensemble = [c for c in self._ensemble if now <= c.end_time + 1e-9]
+            if not self._ensemble:
+                self._active = None
+                return True
+            return False
+        return self._active is None or (now > self._active.end_time + 1e-9
+                                        and self._transition is None)
+
+    def _begin_stop(self, watchdog: bool) -> None:
+        self._active = None
+        self._pending = None if not self._started else self._pending
+        self._ensemble = []
+        self._fade = None
+        self.stats.watchdog_stops += int(watchdog)
+        try:
+            self._transition = StopTrajectory(self._last, self._stop_amax, self._stop_jmax)
+            self._state = "stopping"
+        except BlendError as exc:  # hold where we are: the only remaining safe command
+            self.stats.ruckig_errors += 1
+            self.stats.last_reject = f"ruckig: {exc}"
+            self._transition = None
+            self._state = "holding"
+
+    @staticmethod
+    def _pose_of(m: MotionState) -> PoseSample:
+        return PoseSample(m.position.copy(), m.quat.copy(), m.gripper.copy())
+
+    def _follow(self, t: float) -> PoseSample:
+        """The reference pose at ``t`` without transitions (path, crossfade or ensemble)."""
+        if self.cfg.blend == "ensemble":
+            live = [c for c in self._ensemble if t <= c.end_time + 1e-9] or self._ensemble[-1:]
+            samples = [c.sample(t) for c in live]
+            return samples[0] if len(samples) == 1 else weighted_mean(
+                samples, ensemble_weights(len(samples), self.cfg.ensemble_decay))
+        new = self._active.sample(t)
+        if self._fade is not None:
+            old, t_from, duration = self._fade
+            w = (t - t_from) / duration
+            if w >= 1.0:
+                self._fade = None
+            else:
+                return crossfade(old.sample(t), new, max(w, 0.0))
+        return new
+
+    def _desired(self, now: float) -> PoseSample:
+        tr = self._transition
+        if tr is not None:
+            if isinstance(tr, StopTrajectory):
+                s = tr.sample(now)
+                if tr.done(now):
+                    self._transition = None
+                    self._state = "holding"
+                return s
+            if not tr.done(now):
+                return tr.sample(now)
+            self._transition = None
+        if self._state == "running" and (self._active is not None or self._ensemble):
+            return self._follow(now)
+        return self._pose_of(self._last)
+
+    def unblended(self, t: float) -> PoseSample | None:
+        """Pose of the newest chunk in use at ``t`` without any seam treatment or limits (the
+        path ``none`` would follow from the same history); None when no chunk is in use."""
+        newest = self._ensemble[-1] if self._ensemble else self._active
+        return newest.sample(t) if newest is not None else None
+
+    # ------------------------------------------------------------------ limits
+    def _fd(self, p: np.ndarray, q: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        last = self._last
+        v = np.concatenate([(p - last.position) / h, rel_rotvec(q, last.quat) / h], axis=-1)
+        a = (v - last.velocity) / h
+        j = (a - last.acceleration) / h
+        return v, a, j
+
+    def _limit(self, desired: PoseSample, now: float,
+               measured: Mapping[str, Pose] | None) -> tuple[MotionState, bool]:
+        h = now - self._last.t
+        p = np.clip(desired.position, self._box_lo, self._box_hi)
+        q, g = desired.quat, desired.gripper
+        v, a, j = self._fd(p, q, h)
+        n = len(self.arms)
+        hits = {"velocity": np.any(np.abs(v).reshape(-1) > self._vmax * (1 + _LIMIT_TOL)),
+                "acceleration": np.any(np.abs(a).reshape(-1) > self._amax * (1 + _LIMIT_TOL)),
+                "jerk": np.any(np.abs(j).reshape(-1) > self._jmax * (1 + _LIMIT_TOL))}
+        limited = False
+        if any(hits.values()) and self._state == "running":
+            limited = True
+            for k, hit in hits.items():
+                self.stats.limit_hits[k] += int(hit)
+            ref = FunctionPath(self._follow) if (self._active is not None or self._ensemble) \
+                else HoldPath(self._pose_of(self._last))
+            try:
+                self._transition = RuckigBlend(self._last, ref, self.cfg.blend_steps * self.dt,
+                                               self._vmax, self._amax, self._jmax)
+                s = self._transition.sample(now)
+            except BlendError as exc:
+                self._ruckig_failed(exc)
+                s = self._transition.sample(now) if self._transition else self._pose_of(self._last)
+            p = np.clip(s.position, self._box_lo, self._box_hi)
+            q = s.quat
+            v, a, _ = self._fd(p, q, h)
+        if np.any(p != desired.position) and not limited:
+            self.stats.limit_hits["workspace"] += 1
+            limited = True
+        return MotionState(now, p, q, v.reshape(n, 6), a.reshape(n, 6), np.asarray(g, float)), limited
+
+    # ------------------------------------------------------------------ requests
+    def _want_request(self, now: float) -> bool:
+        if not self._started or self._pending is not None:
+            return False
+        newest = self._ensemble[-1] if self._ensemble else self._active
+        if newest is None or self._state != "running":
+            want = True
+        else:
+            lead = self.latency.estimate + self.cfg.request_margin_s
+            want = (newest.seq != self._requested_for and
+                    now >= newest.t_start + self.spec.W * self.dt - lead - 1e-9)
+        if not want:
+            return False
+        if self._request_time is not None and now - self._request_time < self.cfg.request_timeout_s:
+            return False
+        self._request_time = now
+        if newest is not None:
+            self._requested_for = newest.seq
+        self.stats.requests += 1
+        return True
+
+    # ------------------------------------------------------------------ diagnostics
+    def diagnostics(self) -> dict[str, str]:
+        """Flat key/value status for ``/diagnostics`` (values as strings)."""
+        s = self.stats
+        out = {"state": self._state, "blend": self.cfg.blend, "chunk_seq": str(self.chunk_seq),
+               "chunks_accepted": str(s.chunks_accepted), "chunks_executed": str(s.chunks_executed),
+               "seams": str(s.seams), "requests": str(s.requests),
+               "latency_estimate_s": f"{self.latency.estimate:.4f}",
+               "latency_samples": str(self.latency.count),
+               "last_skipped_steps": str(s.last_skipped_steps),
+               "skipped_steps_total": str(s.skipped_steps_total),
+               "watchdog_stops": str(s.watchdog_stops), "ruckig_errors": str(s.ruckig_errors),
+               "last_reject": s.last_reject}
+        out.update({f"rejected.{k}": str(v) for k, v in s.rejections.items()})
+        out.update({f"limit_hits.{k}": str(v) for k, v in s.limit_hits.items()})
+        return out

@@ -1,0 +1,58 @@
+"""Short history of commanded poses, for anchoring a chunk at its observation stamp."""
+from __future__ import annotations
+
+import bisect
+from collections import deque
+
+import numpy as np
+
+from hermite_vla_ros.executor.rotations import from_rel_rotvec, rel_rotvec
+
+
+class PoseHistory:
+    """Commanded poses ``(t, position (n, 3), quat (n, 4))`` of the last ``horizon_s`` seconds."""
+
+    def __init__(self, horizon_s: float) -> None:
+        self._horizon = float(horizon_s)
+        self._t: deque[float] = deque()
+        self._p: deque[np.ndarray] = deque()
+        self._q: deque[np.ndarray] = deque()
+
+    def clear(self) -> None:
+        self._t.clear()
+        self._p.clear()
+        self._q.clear()
+
+    def add(self, t: float, position: np.ndarray, quat: np.ndarray) -> None:
+        """Append a commanded pose at time ``t`` (s, non-decreasing)."""
+        self._t.append(float(t))
+        self._p.append(position.copy())
+        self._q.append(quat.copy())
+        while len(self._t) > 2 and self._t[1] < t - self._horizon:
+            self._t.popleft()
+            self._p.popleft()
+            self._q.popleft()
+
+    @property
+    def oldest(self) -> float | None:
+        return self._t[0] if self._t else None
+
+    def at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Pose at time ``t``: interpolated between records, clamped to the first/last one.
+
+        Raises:
+            LookupError: the history is empty.
+        """
+        if not self._t:
+            raise LookupError("no commanded pose recorded yet")
+        ts = self._t
+        if t <= ts[0]:
+            return self._p[0].copy(), self._q[0].copy()
+        if t >= ts[-1]:
+            return self._p[-1].copy(), self._q[-1].copy()
+        k = bisect.bisect_right(ts, t)
+        t0, t1 = ts[k - 1], ts[k]
+        f = (t - t0) / (t1 - t0) if t1 > t0 else 1.0
+        p = self._p[k - 1] + f * (self._p[k] - self._p[k - 1])
+        q = from_rel_rotvec(f * rel_rotvec(self._q[k], self._q[k - 1]), self._q[k - 1])
+        return p, q

@@ -1,0 +1,121 @@
+"""Absolute EE paths the executor follows: an integrated chunk, or a constant hold pose.
+
+A chunk conditioned on an observation stamped ``s`` (seconds) has step ``i`` scheduled at
+``s + (i + 1) * dt``. Integrated from an anchor pose ``(p_0, q_0)`` at time ``s``:
+``p_{i+1} = p_i + d_i`` and ``q_{i+1} = from_euler("xyz", r_i) * q_i`` (chunk_spec.py).
+Between step times the path is linear in translation and geodesic in rotation; before ``s``
+it is the anchor, after the last step it is the last pose. Shapes use ``n`` = number of arms.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hermite_vla_ros.executor.rotations import euler_xyz_to_quat, quat_from_rotvec, quat_mul, quat_to_rotvec
+
+
+@dataclass
+class PoseSample:
+    """Poses of every arm at one instant: position (n, 3) m, quat (n, 4) xyzw, gripper (n,)."""
+
+    position: np.ndarray
+    quat: np.ndarray
+    gripper: np.ndarray
+
+
+@dataclass
+class ChunkPath:
+    """One accepted chunk integrated into absolute poses.
+
+    Attributes:
+        seq: acceptance sequence number (1, 2, ...).
+        stamp: observation stamp the chunk was conditioned on (s).
+        dt: chunk step period (s).
+        positions: (T + 1, n, 3) poses at ``stamp + j * dt``, j = 0 (anchor) .. T.
+        quats: (T + 1, n, 4).
+        step_rotvecs: (T, n, 3) rotation of each step as a rotation vector (rad).
+        grippers: (T, n) absolute gripper target of each step.
+        t_start: time of the first tick taken from this chunk (None until it is used).
+    """
+
+    seq: int
+    stamp: float
+    dt: float
+    positions: np.ndarray
+    quats: np.ndarray
+    step_rotvecs: np.ndarray
+    grippers: np.ndarray
+    t_start: float | None = field(default=None)
+
+    @classmethod
+    def integrate(cls, seq: int, chunk: np.ndarray, stamp: float, dt: float,
+                  anchor_pos: np.ndarray, anchor_quat: np.ndarray) -> "ChunkPath":
+        """Integrate a validated chunk (T, 7n) from an anchor (n, 3) / (n, 4) at ``stamp``."""
+        T = chunk.shape[0]
+        n = anchor_pos.shape[0]
+        per_arm = chunk.reshape(T, n, 7)
+        d_pos = per_arm[:, :, 0:3]
+        step_q = euler_xyz_to_quat(per_arm[:, :, 3:6])
+        positions = np.empty((T + 1, n, 3))
+        positions[0] = anchor_pos
+        positions[1:] = anchor_pos[None] + np.cumsum(d_pos, axis=0)
+        quats = np.empty((T + 1, n, 4))
+        quats[0] = anchor_quat
+        for i in range(T):
+            quats[i + 1] = quat_mul(step_q[i], quats[i])
+        return cls(seq, float(stamp), float(dt), positions, quats, quat_to_rotvec(step_q),
+                   np.clip(per_arm[:, :, 6], 0.0, 1.0))
+
+    @property
+    def T(self) -> int:
+        return self.grippers.shape[0]
+
+    @property
+    def end_time(self) -> float:
+        """Time of the last step (s)."""
+        return self.stamp + self.T * self.dt
+
+    def steps_before(self, t: float) -> int:
+        """Number of steps scheduled strictly before time ``t`` (elapsed steps)."""
+        u = (t - self.stamp) / self.dt
+        return int(min(max(math.ceil(u - 1e-6) - 1, 0), self.T))
+
+    def sample(self, t: float) -> PoseSample:
+        """Pose of every arm at time ``t`` (s)."""
+        u = (t - self.stamp) / self.dt
+        j = int(min(max(math.floor(u), 0), self.T - 1))
+        f = min(max(u - j, 0.0), 1.0)
+        pos = self.positions[j] + f * (self.positions[j + 1] - self.positions[j])
+        quat = quat_mul(quat_from_rotvec(f * self.step_rotvecs[j]), self.quats[j]) if f > 0 \
+            else self.quats[j].copy()
+        g = int(min(max(math.ceil(u - 1e-6) - 1, 0), self.T - 1))
+        return PoseSample(pos, quat, self.grippers[g].copy())
+
+    def velocity(self, t: float) -> np.ndarray:
+        """Chart velocity (n, 6) at time ``t``: linear m/s then angular rad/s (base frame).
+
+        At a step time the outgoing step's velocity is returned; outside the chunk, zero.
+        """
+        u = (t - self.stamp) / self.dt
+        if u < -1e-9 or u >= self.T - 1e-9:
+            return np.zeros((self.positions.shape[1], 6))
+        j = int(min(max(math.floor(u + 1e-9), 0), self.T - 1))
+        lin = (self.positions[j + 1] - self.positions[j]) / self.dt
+        return np.concatenate([lin, self.step_rotvecs[j] / self.dt], axis=-1)
+
+
+@dataclass
+class HoldPath:
+    """A constant pose (used when holding and as the old side of a seam from rest)."""
+
+    pose: PoseSample
+    seq: int = 0
+
+    def sample(self, t: float) -> PoseSample:
+        return PoseSample(self.pose.position.copy(), self.pose.quat.copy(),
+                          self.pose.gripper.copy())
+
+    def velocity(self, t: float) -> np.ndarray:
+        return np.zeros((self.pose.position.shape[0], 6))

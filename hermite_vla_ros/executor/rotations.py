@@ -1,0 +1,76 @@
+"""Vectorised unit-quaternion helpers (``x, y, z, w``, scipy's convention), numpy only.
+
+``quat_mul(a, b)`` is the quaternion of ``Rotation(a) * Rotation(b)`` (apply ``b`` first).
+All functions broadcast over leading axes.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+
+def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product ``a * b`` of quaternions (..., 4) xyzw."""
+    ax, ay, az, aw = np.moveaxis(a, -1, 0)
+    bx, by, bz, bw = np.moveaxis(b, -1, 0)
+    return np.stack([
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+        aw * bw - ax * bx - ay * by - az * bz,
+    ], axis=-1)
+
+
+def quat_conj(q: np.ndarray) -> np.ndarray:
+    """Inverse of a unit quaternion (..., 4)."""
+    return q * np.array([-1.0, -1.0, -1.0, 1.0])
+
+
+def quat_from_rotvec(r: np.ndarray) -> np.ndarray:
+    """Rotation vectors (..., 3) rad -> unit quaternions (..., 4)."""
+    r = np.asarray(r, dtype=np.float64)
+    angle = np.linalg.norm(r, axis=-1, keepdims=True)
+    half = 0.5 * angle
+    # sin(half)/angle with its Taylor series near 0
+    small = angle < 1e-8
+    scale = np.where(small, 0.5 - angle**2 / 48.0, np.sin(half) / np.where(small, 1.0, angle))
+    return np.concatenate([r * scale, np.cos(half)], axis=-1)
+
+
+def quat_to_rotvec(q: np.ndarray) -> np.ndarray:
+    """Unit quaternions (..., 4) -> rotation vectors (..., 3) rad, angle in [0, pi]."""
+    q = np.asarray(q, dtype=np.float64)
+    q = np.where(q[..., 3:4] < 0, -q, q)
+    v = q[..., :3]
+    s = np.linalg.norm(v, axis=-1, keepdims=True)
+    angle = 2.0 * np.arctan2(s, q[..., 3:4])
+    small = s < 1e-8
+    scale = np.where(small, 2.0 / np.maximum(q[..., 3:4], 1e-12), angle / np.where(small, 1.0, s))
+    return v * scale
+
+
+def quat_normalize(q: np.ndarray) -> np.ndarray:
+    """Normalise quaternions (..., 4); raises ValueError on a zero quaternion."""
+    q = np.asarray(q, dtype=np.float64)
+    n = np.linalg.norm(q, axis=-1, keepdims=True)
+    if np.any(n < 1e-9):
+        raise ValueError("quaternion of zero norm; expected a unit quaternion x, y, z, w")
+    return q / n
+
+
+def euler_xyz_to_quat(euler: np.ndarray) -> np.ndarray:
+    """Per-step ``(droll, dpitch, dyaw)`` (..., 3) rad -> quaternion of
+    ``Rotation.from_euler("xyz", ...)`` (the chunk convention, policy_server/chunk_spec.py)."""
+    e = np.asarray(euler, dtype=np.float64)
+    flat = Rotation.from_euler("xyz", e.reshape(-1, 3)).as_quat()
+    return flat.reshape(e.shape[:-1] + (4,))
+
+
+def rel_rotvec(q: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
+    """Chart coordinate of ``q`` around ``q_ref``: ``r`` with ``q = exp(r) * q_ref`` (rad)."""
+    return quat_to_rotvec(quat_mul(q, quat_conj(q_ref)))
+
+
+def from_rel_rotvec(r: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`rel_rotvec`: ``exp(r) * q_ref``."""
+    return quat_mul(quat_from_rotvec(r), q_ref)

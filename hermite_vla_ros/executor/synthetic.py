@@ -1,0 +1,182 @@
+"""Synthetic chunk streams with jumping seams, the seam ratio rho, and a fake-clock runner.
+
+Used by ``hermite-vla bench-executor`` and the executor tests (no ROS, no policy).
+
+A *flat policy* stand-in: each chunk predicts per-step deltas of a smooth base motion (a
+circle in x/y plus a slow yaw) with a per-chunk velocity bias (independent per chunk, so
+consecutive chunks disagree and their seams jump) and small per-step noise. Chunk ``k``
+answers the executor's ``k``-th request; it is conditioned on the observation at the
+request time and arrives ``latency_s`` later (``warmup_latency_s`` for the first one). The
+randomness of chunk ``k`` depends only on ``(seed, k)``, so runs with different strategies
+see the same chunks.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hermite_vla_ros.executor.config import ExecutorConfig
+from hermite_vla_ros.executor.core import ChunkExecutor
+from policy_server.chunk_spec import ChunkSpec
+from robot_drivers.base import Pose
+
+HOME = Pose(np.array([0.45, 0.0, 0.35]), np.array([1.0, 0.0, 0.0, 0.0]))
+
+
+@dataclass(frozen=True)
+class FlatPolicy:
+    """Chunk generator (see module docstring). Units: m, rad, s.
+
+    Attributes:
+        radius_m: radius of the base circle.
+        period_s: period of the base circle.
+        yaw_rate: base yaw rate (rad/s).
+        sigma_bias: per-chunk translation velocity bias, std per axis (m per step).
+        sigma_noise: per-step translation noise, std per axis (m per step).
+        sigma_rot_bias: per-chunk rotation bias, std per axis (rad per step).
+        seed: base seed.
+    """
+
+    radius_m: float = 0.08
+    period_s: float = 8.0
+    yaw_rate: float = 0.05
+    sigma_bias: float = 4e-4
+    sigma_noise: float = 1e-4
+    sigma_rot_bias: float = 5e-4
+    seed: int = 0
+
+    def chunk(self, k: int, stamp: float, spec: ChunkSpec) -> np.ndarray:
+        """Chunk number ``k`` conditioned at ``stamp`` (s): (T, D)."""
+        rng = np.random.default_rng([self.seed, k])
+        n = len(spec.arms)
+        w = 2 * np.pi / self.period_s
+        t = stamp + (np.arange(spec.T) + 1) * spec.dt
+        base = np.stack([-np.sin(w * t), np.cos(w * t), np.zeros_like(t)], axis=-1) * (
+            w * self.radius_m * spec.dt)
+        out = np.zeros((spec.T, n, 7))
+        for a in range(n):
+            out[:, a, 0:3] = base + rng.normal(0, self.sigma_bias, 3) + rng.normal(
+                0, self.sigma_noise, (spec.T, 3))
+            out[:, a, 3:6] = rng.normal(0, self.sigma_rot_bias, 3)
+            out[:, a, 5] += self.yaw_rate * spec.dt
+            out[:, a, 6] = 1.0 if stamp > 2.0 else 0.0
+        return out.reshape(spec.T, spec.D)
+
+
+@dataclass
+class StreamResult:
+    """Everything a fake-clock run produced.
+
+    Attributes:
+        times: tick times (N,) s.
+        positions: commanded positions (N, n_arms, 3) m.
+        quats: commanded orientations (N, n_arms, 4).
+        seams: (N,) True on the first tick of each new chunk.
+        running: (N,) True while the executor state was ``running``.
+        unblended: (N, n_arms, 3) position of the newest chunk's own path at each tick (nan
+            when no chunk is in use): the un-blended path.
+        tick_s: wall-clock compute time of each ``tick`` call (N,) s.
+        executor: the executor after the run (stats, latency estimate).
+    """
+
+    times: np.ndarray
+    positions: np.ndarray
+    quats: np.ndarray
+    seams: np.ndarray
+    running: np.ndarray
+    unblended: np.ndarray
+    tick_s: np.ndarray
+    executor: ChunkExecutor
+    submits: list = field(default_factory=list)
+
+
+def run_stream(spec: ChunkSpec, cfg: ExecutorConfig, duration_s: float,
+               policy: FlatPolicy | None = None, latency_s: float = 0.1,
+               warmup_latency_s: float | None = None, max_chunks: int | None = None,
+               home: Pose = HOME) -> StreamResult:
+    """Run the executor on a fake clock against :class:`FlatPolicy` answering its requests.
+
+    Args:
+        spec: chunk layout.
+        cfg: executor config (strategy, rate, limits).
+        duration_s: simulated time (s).
+        policy: chunk generator (default :class:`FlatPolicy`).
+        latency_s: request -> chunk latency (s).
+        warmup_latency_s: latency of the first chunk (default ``latency_s``).
+        max_chunks: stop answering requests after this many chunks (watchdog scenarios).
+        home: initial pose of every arm.
+    """
+    policy = policy or FlatPolicy()
+    ex = ChunkExecutor(spec, cfg)
+    h = ex.control_period
+    ex.reset({a: home for a in spec.arms}, {a: 0.0 for a in spec.arms}, 0.0)
+    ex.start(0.0)
+    inflight: list[tuple[float, float, int]] = []  # (arrival, stamp, k)
+    k = 0
+    n = int(round(duration_s / h))
+    times, pos, quat, seams, running, tick_s, submits = [], [], [], [], [], [], []
+    unblended = []
+    for i in range(1, n + 1):
+        now = i * h
+        while inflight and inflight[0][0] <= now + 1e-9:
+            _, stamp, kk = inflight.pop(0)
+            submits.append(ex.submit(policy.chunk(kk, stamp, spec), stamp, now))
+        t0 = time.perf_counter()
+        cmd = ex.tick(now)
+        tick_s.append(time.perf_counter() - t0)
+        if cmd.request_chunk and (max_chunks is None or k < max_chunks):
+            lat = warmup_latency_s if (k == 0 and warmup_latency_s is not None) else latency_s
+            inflight.append((now + lat, now, k))
+            inflight.sort()
+            k += 1
+        times.append(now)
+        pos.append(np.array([cmd.targets[a].pose.position for a in spec.arms]))
+        quat.append(np.array([cmd.targets[a].pose.quat_xyzw for a in spec.arms]))
+        seams.append(cmd.is_seam)
+        running.append(cmd.state == "running")
+        ref = ex.unblended(now)
+        unblended.append(ref.position if ref is not None else np.full((len(spec.arms), 3), np.nan))
+    return StreamResult(np.array(times), np.array(pos), np.array(quat), np.array(seams),
+                        np.array(running), np.array(unblended), np.array(tick_s), ex, submits)
+
+
+def seam_ratio(positions: np.ndarray, seams: np.ndarray,
+               mask: np.ndarray | None = None) -> tuple[float, float, float]:
+    """Seam ratio of a commanded translation stream (spec/hermite.md section 6).
+
+    ``a_t = p_t - p_{t-1}`` per tick, ``Delta_t = ||a_t - a_{t-1}||`` (per arm, pooled);
+    rho = median over seam ticks / median over the other ticks (where ``mask`` is true).
+
+    Args:
+        positions: (N, n_arms, 3) or (N, 3) commanded positions at consecutive ticks.
+        seams: (N,) bool, first tick of a new chunk.
+        mask: (N,) bool ticks to consider (default all).
+
+    Returns:
+        ``(rho, median_seam, median_interior)``; rho is nan without seams or interior ticks.
+    """
+    p = np.asarray(positions, float)
+    if p.ndim == 2:
+        p = p[:, None, :]
+    a = np.diff(p, axis=0)
+    d = np.linalg.norm(np.diff(a, axis=0), axis=-1)  # (N-2, n): Delta at tick t = 2..N-1
+    s = np.asarray(seams, bool)[2:]
+    m = np.ones_like(s) if mask is None else np.asarray(mask, bool)[2:]
+    m = m & np.asarray(np.ones_like(s) if mask is None else np.asarray(mask, bool)[1:-1])
+    seam_vals = d[s & m].reshape(-1)
+    inner = d[~s & m].reshape(-1)
+    if seam_vals.size == 0 or inner.size == 0:
+        return float("nan"), float("nan"), float("nan")
+    ms, mi = float(np.median(seam_vals)), float(np.median(inner))
+    return (ms / mi if mi > 0 else float("inf")), ms, mi
+
+
+def mean_deviation(positions: np.ndarray, reference: np.ndarray,
+                   mask: np.ndarray | None = None) -> float:
+    """Mean per-tick distance (m) between two commanded streams (N, n_arms, 3)."""
+    d = np.linalg.norm(np.asarray(positions) - np.asarray(reference), axis=-1)
+    if mask is not None:
+        d = d[np.asarray(mask, bool)]
+    return float(np.nanmean(d))

@@ -1,0 +1,83 @@
+"""Result and command types of the chunk executor core (pure Python / numpy)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+from robot_drivers.base import EETarget
+
+ExecutorState = Literal["idle", "running", "stopping", "holding"]
+"""``idle``: no pose seen yet (reset not called), nothing is commanded; ``running``: executing
+chunks (including seam transitions); ``stopping``: jerk-limited deceleration to rest (watchdog
+or stop request); ``holding``: at rest on the last commanded pose."""
+
+REJECT_REASONS: tuple[str, ...] = (
+    "bad_shape", "non_finite", "delta_too_large", "gripper_out_of_range", "not_running",
+    "older_than_current", "out_of_order", "stale", "future_stamp", "too_late", "malformed_msg",
+)
+"""Every reason a chunk can be discarded for (``ChunkExecutor.rejections`` keys)."""
+
+
+@dataclass(frozen=True)
+class SubmitResult:
+    """What happened to a submitted chunk.
+
+    Attributes:
+        accepted: the chunk will be (or is being) executed.
+        reason: "" when accepted, else one of :data:`REJECT_REASONS`.
+        detail: human-readable explanation naming the bad value and what is allowed.
+        skipped_steps: steps already elapsed at submission (scheduled before ``now``).
+        seq: sequence number given to an accepted chunk (0 when rejected).
+    """
+
+    accepted: bool
+    reason: str = ""
+    detail: str = ""
+    skipped_steps: int = 0
+    seq: int = 0
+
+
+@dataclass(frozen=True)
+class TickCommand:
+    """The executor's output for one control tick.
+
+    Attributes:
+        stamp: tick time (s).
+        state: see :data:`ExecutorState`.
+        targets: per-arm absolute EE target (pose in base frame, gripper 0..1); None while
+            ``idle`` (nothing may be commanded before a pose has been seen).
+        is_seam: this is the first tick taken from a new chunk (a handover).
+        seam_stamp: stamp of that tick (= ``stamp``) when ``is_seam``, else None.
+        request_chunk: the caller should ask the policy for a new chunk now.
+        chunk_seq: sequence number of the newest chunk in use (0 = none).
+        skipped_steps: at a seam, steps of the new chunk skipped by latency alignment.
+        limited: a velocity/acceleration/jerk or workspace limit altered this command.
+    """
+
+    stamp: float
+    state: ExecutorState
+    targets: dict[str, EETarget] | None
+    is_seam: bool = False
+    seam_stamp: float | None = None
+    request_chunk: bool = False
+    chunk_seq: int = 0
+    skipped_steps: int = 0
+    limited: bool = False
+
+
+@dataclass
+class ExecutorStats:
+    """Counters and estimates for diagnostics (all since the last ``reset``)."""
+
+    chunks_accepted: int = 0
+    chunks_executed: int = 0
+    seams: int = 0
+    requests: int = 0
+    skipped_steps_total: int = 0
+    last_skipped_steps: int = 0
+    rejections: dict[str, int] = field(default_factory=lambda: {r: 0 for r in REJECT_REASONS})
+    limit_hits: dict[str, int] = field(default_factory=lambda: {
+        "velocity": 0, "acceleration": 0, "jerk": 0, "workspace": 0})
+    watchdog_stops: int = 0
+    ruckig_errors: int = 0
+    last_reject: str = ""
