@@ -149,3 +149,30 @@ def test_episode_events_split_and_bad_events_noted(tmp_path):
     assert any("reboot now" in n for n in m["notes"])
     assert sum(e["n_steps"] for e in m["episodes"]) == m["n_steps"] == 120
     shutil.rmtree(tmp_path / "ep")
+
+
+def test_reads_the_stack_recorders_split_bag_including_an_unclosed_split(tmp_path):
+    """Bags written by the recorder core (SplitBagWriter, raw CDR) - also after a crash."""
+    from hermite_vla_ros.recorder.bag_writer import SplitBagWriter
+
+    r = seam_stream(30, 10, 1e-4, 3.0)
+    ps = "geometry_msgs/msg/PoseStamped"
+    w = SplitBagWriter(tmp_path / "rec", split_duration_ns=4_000_000_000, chunk_bytes=4096)
+    w.add_topic("/arm/ee_command", ps)
+    w.add_topic("/executor/seam", "std_msgs/msg/Header")
+    from hermite_vla_ros.analysis.bag_synth import _header, _pose_stamped
+
+    seams = set(int(s) for s in r.seam_ns)
+    for ns, p in zip(r.tick_ns, r.cmd_pos):
+        w.write("/arm/ee_command", int(ns), TS.serialize_cdr(
+            _pose_stamped(int(ns), p, np.array([0, 0, 0, 1.0])), ps))
+        if int(ns) in seams:
+            w.write("/executor/seam", int(ns), TS.serialize_cdr(_header(int(ns)),
+                                                                "std_msgs/msg/Header"))
+    w.flush()  # no close(): the recorder was killed; the last split stays in .open_<k>/
+    assert list((tmp_path / "rec").glob(".open_*/*.mcap"))
+    d = read_bag(tmp_path / "rec")
+    assert len(d.notes.files) >= 3
+    assert any("left open" in n for n in d.notes.messages)
+    np.testing.assert_array_equal(d.command.stamp_ns, r.tick_ns)
+    assert analyze(d).metrics["rho"] == pytest.approx(3.0, rel=1e-6)

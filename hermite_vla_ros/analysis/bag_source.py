@@ -112,12 +112,20 @@ def bag_files(path: str | Path) -> list[Path]:
         files = [p / rel for rel in info.get("relative_file_paths", []) if (p / rel).exists()]
     if not files:
         files = sorted(p.glob("*.mcap"))
+    # a recorder that did not shut down cleanly leaves its last split in .open_<k>/
+    opened = sorted(p.glob(".open_*/*.mcap"), key=lambda f: _open_index(f.parent.name))
+    files += [f for f in opened if f not in files]
     if not files:
         db3 = sorted(p.glob("*.db3"))
         kind = "sqlite3 (.db3) files, which are not supported; record with MCAP storage" if db3 \
             else "no .mcap files"
         raise BagError(f"bag directory {str(p)!r} holds {kind}")
     return files
+
+
+def _open_index(name: str) -> int:
+    tail = name.removeprefix(".open_")
+    return int(tail) if tail.isdigit() else 1 << 30
 
 
 def _schema_name(schema: Schema | None) -> str:
@@ -214,6 +222,9 @@ def iter_raw(path: str | Path, topics: Iterable[str] | None = None,
     wanted = set(topics) if topics is not None else None
     for f in bag_files(path):
         notes.files.append(str(f))
+        if f.parent.name.startswith(".open_"):
+            notes.note(f"{f.parent.name}/{f.name}: split left open by the recorder (not closed "
+                       "cleanly); reading what it holds")
         with open(f, "rb") as stream:
             _check_magic(f, stream)
             decoders = _Decoders()
