@@ -39,7 +39,7 @@
         camera_width: 96
         camera_height: 96
         camera_hz: 10.0
-        grasp_assist: true
+        grasp_assist: false
     policy:                  # policy_node (hermite_vla_ros/stack/config.py: PolicyNodeConfig)
       backend: local         # local (checkpoint in-process) | remote (policy server)
       checkpoint: ""         # "" = untrained checkpoint created on the fly (said in the output)
@@ -47,6 +47,23 @@
       max_obs_age_s: 0.5     # reject observation parts older than this (s, sim time)
       seed: 0
       camera_map: [wrist=left_wrist]   # the dual-arm stand-in names its wrist cameras <arm>_wrist
+    server:                  # hermite-vla serve + remote client (policy_server/server/config.py)
+      host: 127.0.0.1        # loopback unless told otherwise
+      port: 8000
+      api_key_env: HERMITE_VLA_API_KEY   # auth on when this env var holds a key
+      max_frame_bytes: 8388608           # larger requests refused (close 1009), bytes
+      max_clients: 8
+      max_batch: 1           # micro-batch concurrent requests into one forward pass (1 = off)
+      max_wait_ms: 2.0
+      inference_threads: 1
+      client:                # policy_node's remote backend
+        url: ws://127.0.0.1:8000
+        connect_timeout_s: 5.0
+        connect_retries: 5   # bounded, exponential back-off from backoff_s to backoff_max_s
+        backoff_s: 0.1
+        backoff_max_s: 2.0
+        request_timeout_s: 5.0
+        # key_map: [images/scene=observation/image, state=observation/state]  # openpi servers
     recorder:                # recorder_node (hermite_vla_ros/recorder/config.py)
       enabled: true
       bag_dir: bags
