@@ -100,3 +100,21 @@ def test_bench_analysis_reports_realtime_factor(capsys):
     assert rc == 0
     assert out["ticks"] == 450 and out["realtime_factor_median"] > 1
     assert re.match(r"^\d", str(out["analysis_s_median"]))
+
+
+def test_bimanual_bag_per_arm_analysis_and_view(tmp_path, capsys):
+    left = seam_stream(12, 10, 1e-4, 4.0, arm="left", measured_lag=1)
+    right = seam_stream(12, 10, 2e-4, 2.0, arm="right", measured_lag=1)
+    bag = write_bag(tmp_path / "bi", left, more_arms=(right,))
+    assert cli(["analyze", str(bag), "--json"]) == 0
+    m = _json(capsys)
+    assert m["arm"] == "left" and m["arms"] == ["left", "right"]
+    assert m["rho"] == pytest.approx(4.0, rel=1e-6)
+    assert cli(["analyze", str(bag), "--arm", "right", "--json"]) == 0
+    m = _json(capsys)
+    assert m["arm"] == "right" and m["interior"]["median"] == pytest.approx(2e-4, rel=1e-6)
+    # right's seams are the executor's (left's stream of this synthetic bag): same ticks
+    assert m["rho"] == pytest.approx(2.0, rel=1e-6)
+    assert cli(["view", str(bag), "--out", str(tmp_path / "bi.rrd")]) == 0
+    text = capsys.readouterr().out
+    assert text.startswith("left: 120 command ticks") and "right: 120 command ticks" in text

@@ -93,8 +93,12 @@ def _diag(label: str):
     return _t[d + "DiagnosticArray"](header=_header(0), status=[status])
 
 
-def write_bag(path: str | Path, rec: Recording, *, bare_mcap: bool = False) -> Path:
+def write_bag(path: str | Path, rec: Recording, *, bare_mcap: bool = False,
+              more_arms: tuple[Recording, ...] = ()) -> Path:
     """Write ``rec`` as a rosbag2 directory (or, with ``bare_mcap``, a single ``.mcap`` file).
+
+    ``more_arms`` adds other arms' ``ee_command`` / ``ee_pose`` streams (their seams, chunks,
+    episodes and diagnostics are not written: a run has one executor).
 
     Returns:
         The path written (directory, or the ``.mcap`` file).
@@ -119,6 +123,18 @@ def write_bag(path: str | Path, rec: Recording, *, bare_mcap: bool = False) -> P
             ident = np.array([0.0, 0.0, 0.0, 1.0])
             for ns, p in zip(rec.meas_ns, rec.meas_pos):
                 out.append((int(ns) + off, c_meas, ser(_pose_stamped(int(ns), p, ident), pose_t)))
+        for other in more_arms:
+            c_o = w.add_connection(T.ee_command(other.arm), pose_t, typestore=_TS)
+            q_o = other.cmd_quat if other.cmd_quat is not None else np.tile(
+                [0.0, 0.0, 0.0, 1.0], (len(other.tick_ns), 1))
+            for ns, p, q in zip(other.tick_ns, other.cmd_pos, q_o):
+                out.append((int(ns) + off, c_o, ser(_pose_stamped(int(ns), p, q), pose_t)))
+            if other.meas_ns is not None:
+                c_om = w.add_connection(T.ee_pose(other.arm), pose_t, typestore=_TS)
+                ident = np.array([0.0, 0.0, 0.0, 1.0])
+                for ns, p in zip(other.meas_ns, other.meas_pos):
+                    out.append((int(ns) + off, c_om,
+                                ser(_pose_stamped(int(ns), p, ident), pose_t)))
         if rec.chunks:
             jt = "trajectory_msgs/msg/JointTrajectory"
             c_chunk = w.add_connection(T.ACTION_CHUNK, jt, typestore=_TS)
