@@ -84,3 +84,29 @@ def test_task_status_and_summary():
     assert d["ticks"] == {"arm": 200}
     text = format_summary([rec])
     assert "success" in text and "3/3" in text and f"arm={rho:.2f}" in text
+
+
+def test_launch_file_compiles_and_starts_every_node():
+    """launch/stack.launch.py needs ROS 2 launch (absent here): compile it, do not import it."""
+    from pathlib import Path
+
+    from hermite_vla_ros.stack.launcher import START_ORDER
+    from hermite_vla_ros.stack.processes import NODE_MODULES
+
+    src = (Path(__file__).resolve().parent.parent / "launch" / "stack.launch.py").read_text()
+    compile(src, "stack.launch.py", "exec")
+    assert "def generate_launch_description" in src
+    assert set(START_ORDER) == set(NODE_MODULES)
+    for name in NODE_MODULES:
+        assert f'"{name}"' in src, name
+
+
+def test_cli_rejects_bad_arguments_before_starting_anything(capsys):
+    from hermite_vla_ros.cli.main import main
+
+    assert main(["stack", "--config", "no_such_platform"]) == 2
+    assert "bundled platforms: [" in capsys.readouterr().out
+    assert main(["stack", "--episodes", "0"]) == 2
+    assert "--episodes must be >= 1" in capsys.readouterr().out
+    assert main(["stack", "--duration", "-3"]) == 2
+    assert "--duration must be a positive number" in capsys.readouterr().out

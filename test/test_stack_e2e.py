@@ -1,0 +1,194 @@
+"""End to end: `hermite-vla stack` runs driver (MuJoCo stand-in, lock-step /clock), policy
+(real untrained checkpoint), executor and recorder as separate processes over FastDDS on
+localhost (private domain id) for >= 20 s of sim time, single arm (D=7) and bimanual (D=14).
+
+Checks: chunks flow at the receding-horizon rate, the executor commands every tick (no gap,
+so it never starved while inference ran), seams are published, every process exits 0, and
+the bag reads back with both mcap_ros2 and rosbags with per-topic counts that match what was
+published (publisher-side counts from policy_node's diagnostics and the runner, and an
+independent counting subscriber started before the stack).
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile, qos_profile_sensor_data
+
+from hermite_vla_ros import topics as T
+from hermite_vla_ros.config import load_config
+from hermite_vla_ros.recorder.topic_table import stack_topics
+from hermite_vla_ros.stack.policy_backend import untrained_checkpoint
+from test_recorder_core import read_both
+
+ROOT = Path(__file__).resolve().parent.parent
+SIM_S = 20.0
+pytestmark = pytest.mark.timeout(600)
+
+
+def _camera_topics(cfg) -> list[str]:
+    names = []
+    for cam in cfg.driver.mujoco.cameras:
+        if cam == "wrist" and len(cfg.chunk.arms) > 1:
+            names += [f"{arm}_wrist" for arm in cfg.chunk.arms]
+        else:
+            names.append(cam)
+    return [T.camera_image(n) for n in names]
+
+
+class Counter:
+    """Independent subscriber (started before the stack): header stamps per topic."""
+
+    STAMPED = ("geometry_msgs/msg/PoseStamped", "std_msgs/msg/Header", "sensor_msgs/msg/Image",
+               "trajectory_msgs/msg/JointTrajectory", "sensor_msgs/msg/JointState")
+
+    def __init__(self, cfg):
+        from hermite_vla_ros.nodes.recorder_node import get_message
+
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx)
+        self.node = rclpy.create_node("e2e_counter", context=self.ctx)
+        self.stamps: dict[str, list[int]] = defaultdict(list)
+        table = stack_topics(cfg.chunk.arms)
+        table.update({t: "sensor_msgs/msg/Image" for t in _camera_topics(cfg)})
+        self.types = table
+        for topic, msgtype in table.items():
+            if msgtype not in self.STAMPED:
+                continue
+            qos = qos_profile_sensor_data if msgtype == "sensor_msgs/msg/Image" else QoSProfile(depth=200)
+            self.node.create_subscription(get_message(msgtype), topic, self._cb(topic), qos)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+        self.thread = threading.Thread(target=self.ex.spin, daemon=True)
+        self.thread.start()
+
+    def _cb(self, topic):
+        def cb(msg):
+            s = msg.header.stamp
+            self.stamps[topic].append(s.sec * 1_000_000_000 + s.nanosec)
+        return cb
+
+    def close(self):
+        self.ex.shutdown()
+        self.thread.join(5)
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.ctx)
+
+
+def _stamp_ns(msg) -> int:
+    h = msg.header.stamp
+    return h.sec * 1_000_000_000 + h.nanosec
+
+
+def run_stack_cli(config: str, tmp_path: Path, checkpoint: Path) -> tuple[dict, str]:
+    bag = tmp_path / "bag"
+    cmd = [sys.executable, "-m", "hermite_vla_ros.cli.main", "stack", "--config", config,
+           "--duration", str(SIM_S), "--episodes", "1", "--bag", str(bag), "--checkpoint",
+           str(checkpoint), "--no-stop-on-success", "--log-dir", str(tmp_path / "logs"), "--json"]
+    proc = subprocess.run(cmd, cwd=ROOT, env=dict(os.environ), capture_output=True, text=True,
+                          timeout=480)
+    out = proc.stdout.strip().splitlines()
+    assert proc.returncode == 0, f"stack failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}"
+    return json.loads(out[-1]), proc.stdout
+
+
+def _policy_published(diags) -> int:
+    best = 0
+    for d in diags:
+        for st in d.status:
+            if st.name == "policy_node":
+                vals = {kv.key: kv.value for kv in st.values}
+                if "published" in vals:
+                    best = max(best, int(vals["published"]))
+    return best
+
+
+def check_run(config: str, tmp_path: Path) -> None:
+    cfg = load_config(config)
+    ckpt = untrained_checkpoint(cfg, tmp_path / "ckpt")
+    counter = Counter(cfg)
+    try:
+        time.sleep(0.5)
+        result, stdout = run_stack_cli(config, tmp_path, ckpt)
+    finally:
+        time.sleep(0.5)
+        counter.close()
+    spec = cfg.chunk
+    # -- process lifecycle ------------------------------------------------------------------
+    assert result["error"] == "", stdout
+    assert set(result["exit_codes"]) == {"driver_node", "policy_node", "chunk_executor_node", "recorder_node"}
+    assert all(c == 0 for c in result["exit_codes"].values()), result["exit_codes"]
+    assert result["escalated"] == {}, result["escalated"]
+    ep = result["episodes"][0]
+    assert ep["duration_s"] >= SIM_S
+    # -- chunks at the receding-horizon rate, seams published --------------------------------
+    expected_chunks = ep["duration_s"] * spec.rate_hz / spec.W
+    assert 0.8 * expected_chunks <= ep["chunks"] <= 1.5 * expected_chunks + 2, ep
+    assert ep["seams"] >= 0.8 * expected_chunks, ep
+    for arm in spec.arms:
+        assert ep["ticks"][arm] >= 0.95 * ep["duration_s"] * spec.rate_hz, ep
+    # -- the bag: both readers, every topic, counts match -----------------------------------
+    bag = Path(result["bag"])
+    by_mcap, by_rosbags = read_both(bag)
+    rec = result["recorder"]["topics"]
+    for topic, c in rec.items():
+        assert c["dropped"] == 0, (topic, c)
+        assert len(by_rosbags.get(topic, [])) == c["received"], topic
+        assert len(by_mcap.get(topic, [])) == c["received"], topic
+    must = [T.ACTION_CHUNK, T.SEAM, T.EPISODE, T.INSTRUCTION, T.DIAGNOSTICS, T.CHUNK_REQUEST,
+            T.JOINT_STATES, T.CLOCK] + _camera_topics(cfg)
+    for arm in spec.arms:
+        must += [T.ee_command(arm), T.gripper_command(arm), T.ee_pose(arm), T.gripper_state(arm)]
+    missing = [t for t in must if not by_rosbags.get(t)]
+    assert not missing, f"topics missing from the bag: {missing}"
+    # publisher-side counts
+    assert len(by_rosbags[T.EPISODE]) == result["published"][T.EPISODE] == 2
+    assert len(by_rosbags[T.INSTRUCTION]) == result["published"][T.INSTRUCTION] == 1
+    assert len(by_rosbags[T.ACTION_CHUNK]) == _policy_published(by_rosbags[T.DIAGNOSTICS]) > 0
+    for arm in spec.arms:
+        assert len(by_rosbags[T.gripper_command(arm)]) == len(by_rosbags[T.ee_command(arm)])
+    # independent subscriber: same stamps over the window both saw
+    for topic, stamps in counter.stamps.items():
+        bag_stamps = sorted(_stamp_ns(m) for m in by_rosbags.get(topic, []))
+        ref = sorted(stamps)
+        if not ref or not bag_stamps:
+            assert not ref and not bag_stamps, topic
+            continue
+        lo, hi = max(ref[0], bag_stamps[0]), min(ref[-1], bag_stamps[-1])
+        a = [s for s in bag_stamps if lo <= s <= hi]
+        b = [s for s in ref if lo <= s <= hi]
+        assert a == b, f"{topic}: bag has {len(a)} messages in the window, subscriber saw {len(b)}"
+    # no gaps: every control tick commanded, the clock advanced evenly
+    for arm in spec.arms:
+        ticks = np.array(sorted(_stamp_ns(m) for m in by_rosbags[T.ee_command(arm)])) * 1e-9
+        gaps = np.diff(ticks)
+        assert np.allclose(gaps, spec.dt, atol=1e-4), f"command gaps: {gaps[np.abs(gaps - spec.dt) > 1e-4][:5]}"
+    chunks = by_rosbags[T.ACTION_CHUNK]
+    period = np.median(np.diff(sorted(_stamp_ns(c) for c in chunks))) * 1e-9
+    assert period == pytest.approx(spec.W * spec.dt, rel=0.2), f"chunk period {period:.3f} s"
+    # the executor never ran dry: no watchdog stop while running
+    ex_diag = [{kv.key: kv.value for kv in st.values} for d in by_rosbags[T.DIAGNOSTICS]
+               for st in d.status if st.name.startswith("chunk_executor")]
+    assert ex_diag, "no executor diagnostics in the bag"
+    assert int(ex_diag[-1]["watchdog_stops"]) == 0, ex_diag[-1]
+    assert {len(c.points) for c in chunks} == {spec.T}
+    assert {len(c.points[0].positions) for c in chunks} == {spec.D}
+    assert list(chunks[0].joint_names) == list(spec.joint_names)
+
+
+def test_stack_single_arm(tmp_path):
+    check_run("config/franka_sim.yaml", tmp_path)
+
+
+def test_stack_bimanual(tmp_path):
+    check_run("config/bimanual_sim.yaml", tmp_path)
