@@ -1,6 +1,7 @@
 """The launcher's own ROS node: waits for the stack to be ready and runs episodes.
 
-An episode: ``/driver/reset_episode`` (its reply message is the scene's instruction),
+An episode: ``/driver/reset_episode`` (simulated drivers only; its reply message is the
+scene's instruction),
 ``/executor/reset``, ``/instruction`` + ``/episode "start <n>"``, ``/executor/start``; then
 until the task reports success on ``/task/status`` (``run.stop_on_success``) or the episode's
 sim-time budget is spent: ``/executor/stop`` and ``/episode "end <n> success|failure
@@ -36,7 +37,7 @@ class StackError(RuntimeError):
 class StackRunner(Node):
     """Drives episodes through the stack's topics and services."""
 
-    SERVICES = (T.DRIVER_RESET, T.EXECUTOR_START, T.EXECUTOR_STOP)
+    SERVICES = (T.EXECUTOR_START, T.EXECUTOR_STOP)
 
     def __init__(self, cfg: StackConfig, use_sim_time: bool, context=None) -> None:
         super().__init__("stack_runner", context=context,
@@ -55,7 +56,7 @@ class StackRunner(Node):
         for arm in cfg.chunk.arms:
             self.create_subscription(PoseStamped, T.ee_command(arm), self._tick_cb(arm), 100)
         self._clients = {name: self.create_client(Trigger, name) for name in
-                         self.SERVICES + (T.EXECUTOR_RESET,)}
+                         self.SERVICES + (T.EXECUTOR_RESET, T.DRIVER_RESET)}
         self._executor = MultiThreadedExecutor(num_threads=2, context=context)
         self._executor.add_node(self)
         self._spin = threading.Thread(target=self._executor.spin, name="stack-runner", daemon=True)
@@ -96,7 +97,8 @@ class StackRunner(Node):
         missing = []
         present = set(self.get_node_names())
         missing += [f"node {n}" for n in nodes if n not in present]
-        missing += [f"service {s}" for s in self.SERVICES if not self._clients[s].service_is_ready()]
+        services = self.SERVICES + ((T.DRIVER_RESET,) if self.use_sim_time else ())
+        missing += [f"service {s}" for s in services if not self._clients[s].service_is_ready()]
         chunk_pubs = {p.node_name for p in self.get_publishers_info_by_topic(T.ACTION_CHUNK)}
         if "policy_node" in nodes and "policy_node" not in chunk_pubs:
             missing.append("policy_node's /action_chunk publisher (policy still loading)")
@@ -136,11 +138,13 @@ class StackRunner(Node):
     def run_episode(self, index: int, duration_s: float, stop_on_success: bool,
                     should_stop, stall_timeout_s: float = 20.0) -> EpisodeRecord:
         """Run one episode; ``should_stop()`` (e.g. Ctrl-C seen) ends it early."""
-        reply = self.call(T.DRIVER_RESET)
-        instruction = self.cfg.run.instruction or reply.message
+        scene = ""
+        if self.use_sim_time:  # a simulated scene to reset; real hardware has none
+            scene = self.call(T.DRIVER_RESET).message
+        instruction = self.cfg.run.instruction or scene
         if not instruction:
-            raise StackError("no instruction: run.instruction is empty and the driver's reset "
-                             "reply carried none")
+            raise StackError("no instruction: run.instruction is empty and the driver gave none "
+                             "(real hardware needs run.instruction)")
         if self._clients[T.EXECUTOR_RESET].service_is_ready():
             self.call(T.EXECUTOR_RESET)
         self.publish(T.INSTRUCTION, instruction)
