@@ -248,3 +248,39 @@ def test_max_clients_refused_at_handshake():
         first.close()
         _wait_until(lambda: not srv.server.sessions)
         OpenpiStyleClient(srv.url).close()
+
+
+class GatedExplodingPolicy(GatedPolicy):
+    def infer_batch(self, observations):
+        out = super().infer_batch(observations)
+        if any(o["prompt"] == "explode" for o in observations):
+            raise RuntimeError("secret internal detail")
+        return out
+
+
+def test_batch_failure_refuses_only_the_culprit():
+    policy = GatedExplodingPolicy()
+    with ServerThread(policy, _cfg(max_batch=4, max_wait_ms=5.0)) as srv:
+        a, b, c = (OpenpiStyleClient(srv.url) for _ in range(3))
+        obs_a, obs_c = make_obs(policy, 30), make_obs(policy, 31)
+        replies: dict = {}
+        threads = [threading.Thread(target=lambda: replies.__setitem__("a", a.infer(obs_a)))]
+        threads[0].start()
+        policy.wait_inside(1)
+        threads.append(threading.Thread(target=lambda: replies.__setitem__(
+            "b", b.send_raw(packb(dict(obs_a, prompt="explode"))))))
+        threads.append(threading.Thread(target=lambda: replies.__setitem__("c", c.infer(obs_c))))
+        for t in threads[1:]:
+            t.start()
+        _wait_until(lambda: srv.server.engine.pending == 2)
+        policy.gate.set()
+        for t in threads:
+            t.join(10)
+        assert policy.batch_sizes[:2] == [1, 2]  # b and c shared a forward pass that failed
+        assert replies["b"] == "inference failed (RuntimeError)"
+        reference = TinyTorchPolicy()
+        np.testing.assert_array_equal(replies["a"]["actions"], reference.infer(obs_a)["actions"])
+        np.testing.assert_allclose(replies["c"]["actions"], reference.infer(obs_c)["actions"],
+                                   rtol=1e-6, atol=1e-7)
+        for cl in (a, c):
+            cl.close()

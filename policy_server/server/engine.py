@@ -98,13 +98,30 @@ class InferenceEngine:
         result = self._policy.infer(obs)
         return result, (time.perf_counter() - t0) * 1e3
 
-    def _run_batch(self, batch: list[Observation]) -> tuple[list[dict[str, Any]], float]:
+    def _run_each(self, batch: list[Observation]) -> list[dict[str, Any] | BaseException]:
+        out: list[dict[str, Any] | BaseException] = []
+        for obs in batch:
+            try:
+                out.append(self._policy.infer(obs))
+            except Exception as exc:  # handed to that request's waiter, which refuses it
+                out.append(exc)
+        return out
+
+    def _run_batch(self, batch: list[Observation]
+                   ) -> tuple[list[dict[str, Any] | BaseException], float]:
+        """One forward pass; if it fails and holds several requests, each is re-run alone so
+        only the request that breaks the policy is refused."""
         t0 = time.perf_counter()
         infer_batch = getattr(self._policy, "infer_batch", None)
-        if infer_batch is not None:
-            results = _split_batch(infer_batch(batch), len(batch))
+        if infer_batch is None:
+            results = self._run_each(batch)
+        elif len(batch) == 1:
+            results = _split_batch(infer_batch(batch), 1)
         else:
-            results = [self._policy.infer(obs) for obs in batch]
+            try:
+                results = _split_batch(infer_batch(batch), len(batch))
+            except Exception:
+                results = self._run_each(batch)
         return results, (time.perf_counter() - t0) * 1e3
 
     async def infer(self, obs: Observation) -> tuple[dict[str, Any], InferTiming]:
@@ -148,6 +165,10 @@ class InferenceEngine:
                 continue
             self.batches_run += 1
             for (_, fut, t_enq), result in zip(live, results):
-                if not fut.done():
+                if fut.done():
+                    continue
+                if isinstance(result, BaseException):
+                    fut.set_exception(result)
+                else:
                     queue_ms = (t_start - t_enq) * 1e3
                     fut.set_result((result, InferTiming(queue_ms, infer_ms, len(live))))

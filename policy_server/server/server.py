@@ -47,6 +47,9 @@ PROTOCOL = "openpi-msgpack-numpy/1"
 CTRL_KEY = "__ctrl__"
 CTRL_COMMANDS = ("reset", "episode_start", "episode_end")
 _CLOSE_TIMEOUT_S = 1.0  # a peer that ignores our close frame is dropped after this long
+# frames buffered per connection; the protocol is request/reply, so a client never needs
+# more, and memory stays bounded by max_clients * _MAX_QUEUE * max_frame_bytes
+_MAX_QUEUE = 2
 
 logger = logging.getLogger("policy_server.server")
 
@@ -125,7 +128,7 @@ class PolicyServer:
         self._server = await serve(
             self._handler, self._cfg.host, self._cfg.port,
             process_request=self._process_request, max_size=self._cfg.max_frame_bytes,
-            compression=None, close_timeout=_CLOSE_TIMEOUT_S)
+            compression=None, close_timeout=_CLOSE_TIMEOUT_S, max_queue=_MAX_QUEUE)
         logger.info("policy server on ws://%s:%d (auth %s, max_batch %d)", self._cfg.host,
                     self.port, "on" if self._api_key else "off", self._cfg.max_batch)
 
