@@ -185,3 +185,30 @@ def test_image_conversion_rejects_unknown_encoding():
         image_to_rgb(img)
     bgr = Image(height=1, width=2, encoding="bgr8", step=6, data=bytes([1, 2, 3, 4, 5, 6]))
     assert image_to_rgb(bgr).tolist() == [[[3, 2, 1], [6, 5, 4]]]
+
+
+def test_remote_backend_through_a_real_policy_server(checkpoint):
+    """policy.backend=remote: the node's chunks come from a websocket policy server."""
+    from policy_server.local_policy import LocalPolicy
+    from policy_server.server.config import ServerConfig
+    from policy_server.server.server import ServerThread
+
+    served = LocalPolicy.from_checkpoint(checkpoint, warmup=False)
+    with ServerThread(served, ServerConfig(host="127.0.0.1", port=0)) as server:
+        cfg = replace(CFG, policy=replace(CFG.policy, backend="remote", url=server.url))
+        policy, desc = create_policy(cfg)
+        assert desc == f"remote policy server {server.url}"
+        h = Harness(checkpoint, policy=policy)
+        try:
+            h.publish_observation(h.now())
+            assert wait_for(lambda: "arm" in h.node.assembler._poses and h.node.assembler.instruction
+                            and len(h.node.assembler._images) == 2)
+            h.request.publish(Header(stamp=to_stamp(h.now())))
+            assert wait_for(lambda: h.chunks, 10.0)
+            chunk, _ = msg_to_chunk(h.chunks[0], CFG.chunk)
+            assert chunk.shape == (50, 7)
+        finally:
+            h.close()
+            policy.close()
+    with pytest.raises(ValueError, match="must start with ws:// or wss://"):
+        replace(CFG.policy, backend="remote", url="http://x")
