@@ -24,7 +24,7 @@
         camera_width: 96
         camera_height: 96
         camera_hz: 10.0
-        grasp_assist: true
+        grasp_assist: false
     policy:                  # policy_node (hermite_vla_ros/stack/config.py: PolicyNodeConfig)
       backend: local         # local (checkpoint in-process) | remote (policy server)
       checkpoint: ""         # "" = untrained checkpoint created on the fly (said in the output)

@@ -24,7 +24,8 @@ stamped with the sim time of the state they show. ``clock: lockstep`` makes a ru
 repeatable for the same seed and command sequence; ``realtime`` paces ``step()`` to the wall
 clock.
 
-Grasp assist (``grasp_assist``, on by default, labelled): while an arm's gripper command is
+Grasping is plain MuJoCo contact friction (finger pads, elliptic cones). Optional grasp assist
+(``grasp_assist``, off by default, labelled): while an arm's gripper command is
 >= 0.5 and both of its fingers touch the lid or the block, that object is welded to the hand
 at its current relative pose; opening the gripper releases it.
 """

@@ -1,0 +1,98 @@
+"""``hermite-vla demos --config config/franka_sim.yaml --episodes N --out DIR``: record
+scripted-expert demonstrations in the MuJoCo stand-in as ``policy_server.data.episodes`` files.
+
+Episodes use seeds ``--seed``, ``--seed + 1``, ...; failed rollouts are skipped (or kept with
+``--keep-failed``) and more seeds are tried, up to ``2 N`` attempts. Cameras render at every
+control step (the configured ``camera_hz`` is raised to the control rate for recording).
+Prints one line per episode and a summary with the median step and render times.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+
+import numpy as np
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", required=True, help="platform YAML (e.g. config/franka_sim.yaml)")
+    parser.add_argument("--episodes", type=int, required=True, help="successful episodes to write")
+    parser.add_argument("--out", required=True, help="output directory (created if missing)")
+    parser.add_argument("--seed", type=int, default=None,
+                        help="first scene seed (default: driver.mujoco.seed)")
+    parser.add_argument("--keep-failed", action="store_true",
+                        help="also write episodes whose task did not succeed (meta.success=false)")
+    parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+
+
+def run(args: argparse.Namespace) -> int:
+    from hermite_vla_ros.config import ConfigError, load_config
+    from policy_server.data.episodes import Episode, save_episode
+    from robot_drivers.base import DriverError
+    from robot_drivers.registry import create_driver
+    from robot_drivers.mujoco_sim.rollout import run_expert_episode
+
+    if args.episodes < 1:
+        print(f"error: --episodes must be >= 1, got {args.episodes}")
+        return 2
+    try:
+        cfg = load_config(args.config)
+    except ConfigError as exc:
+        print(f"error: {exc}")
+        return 2
+    if cfg.driver.backend != "mujoco":
+        print(f"error: demos run in the MuJoCo stand-in; {args.config} has driver.backend = "
+              f"{cfg.driver.backend!r} (use a *_sim config with backend: mujoco)")
+        return 2
+    if len(cfg.chunk.arms) != 1:
+        print(f"error: the scripted expert drives one arm; {args.config} has chunk.arms = "
+              f"{list(cfg.chunk.arms)}")
+        return 2
+    mj = dataclasses.replace(cfg.driver.mujoco, clock="lockstep",
+                             camera_hz=max(cfg.driver.mujoco.camera_hz, cfg.chunk.rate_hz))
+    driver = create_driver(dataclasses.replace(cfg.driver, mujoco=mj), cfg.chunk.arms)
+    try:
+        driver.connect()
+        if abs(driver.control_period - cfg.chunk.dt) > 1e-9:
+            print(f"error: chunk.rate_hz ({cfg.chunk.rate_hz}) must equal "
+                  f"driver.mujoco.control_hz ({mj.control_hz})")
+            return 2
+        seed0 = mj.seed if args.seed is None else args.seed
+        written, tried, step_ms, render_ms, stages = 0, 0, [], [], []
+        while written < args.episodes and tried < 2 * args.episodes:
+            seed = seed0 + tried
+            tried += 1
+            rec = run_expert_episode(driver, cfg.chunk, seed, cameras=bool(mj.cameras))
+            step_ms.append(rec.step_ms)
+            render_ms.append(rec.render_ms)
+            stages.append(rec.status.stages_done)
+            ok = rec.status.success
+            line = (f"seed {seed}: {'success' if ok else 'FAILED'} stages={rec.status.stages_done}"
+                    f"/{rec.status.n_stages} steps={len(rec.actions)}")
+            if ok or args.keep_failed:
+                ep = Episode(images=rec.images, state=rec.state, actions=rec.actions,
+                             prompt=rec.prompt, dt=rec.dt,
+                             meta={"source": "scripted_expert", "seed": seed, "success": ok,
+                                   "stages_done": rec.status.stages_done,
+                                   "robot": mj.robot, "grasp_assist": mj.grasp_assist})
+                path = save_episode(args.out, ep)
+                written += 1
+                line += f" -> {path}"
+            if not args.json:
+                print(line)
+    except DriverError as exc:
+        print(f"error: {exc}")
+        return 1
+    finally:
+        driver.close()
+    summary = {"written": written, "tried": tried, "successes": int(sum(s == 3 for s in stages)),
+               "median_step_ms": float(np.median(step_ms)),
+               "median_render_ms": float(np.median(render_ms)), "out": str(args.out)}
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"{written} episode(s) written to {args.out} ({summary['successes']}/{tried} "
+              f"succeeded); median step {summary['median_step_ms']:.2f} ms, render "
+              f"{summary['median_render_ms']:.2f} ms")
+    return 0 if written == args.episodes else 1

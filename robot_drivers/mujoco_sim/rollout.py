@@ -1,0 +1,127 @@
+"""Run the scripted expert in the stand-in and collect one episode (no ROS).
+
+Per step i the record holds the camera frames and measured state *before* the action, and the
+action in ChunkSpec conventions: the EE delta from commanded pose i to commanded pose i + 1
+(base frame) and the absolute gripper target, i.e. the format of
+:mod:`policy_server.data.episodes`. The expert's chunks are executed W steps at a time, like
+the chunk executor's receding horizon. After the expert finishes, the pose is held for
+``settle_steps`` (zero deltas) so the scene comes to rest before the task is scored.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from policy_server.chunk_spec import ChunkSpec
+from robot_drivers.base import EETarget, Pose, RobotState, TaskStatus
+from robot_drivers.expert import ScriptedExpert
+from robot_drivers.mujoco_sim.driver import MujocoDriver
+
+__all__ = ["EpisodeRecord", "run_expert_episode", "state_vector"]
+
+
+@dataclass
+class EpisodeRecord:
+    """What one expert rollout produced.
+
+    Attributes:
+        images: camera name -> uint8 (N, H, W, 3) (empty when recorded without cameras).
+        state: float32 (N, 8 * n_arms) measured EE pose xyz + quat xyzw + gripper.
+        actions: float32 (N, 7 * n_arms) EE deltas + absolute gripper per step.
+        prompt: the task instruction.
+        dt: control period (s).
+        status: task status at the end.
+        seed: scene seed.
+        step_ms: median wall time of one control step incl. IK and physics, without
+            rendering (ms).
+        render_ms: median wall time of rendering all cameras once (ms; 0 without cameras).
+    """
+
+    images: dict[str, np.ndarray]
+    state: np.ndarray
+    actions: np.ndarray
+    prompt: str
+    dt: float
+    status: TaskStatus
+    seed: int
+    step_ms: float = 0.0
+    render_ms: float = 0.0
+    meta: dict = field(default_factory=dict)
+
+
+def state_vector(state: RobotState, arms: tuple[str, ...]) -> np.ndarray:
+    """Policy observation state: per arm EE position (3), quaternion xyzw (4), gripper (1)."""
+    parts = []
+    for arm in arms:
+        a = state.arms[arm]
+        parts += [a.ee_pose.position, a.ee_pose.quat_xyzw, [a.gripper]]
+    return np.concatenate(parts).astype(np.float32)
+
+
+def _apply(delta: np.ndarray, pose: Pose) -> Pose:
+    rot = Rotation.from_euler("xyz", delta[3:6]) * Rotation.from_quat(pose.quat_xyzw)
+    return Pose(position=pose.position + delta[:3], quat_xyzw=rot.as_quat())
+
+
+def run_expert_episode(driver: MujocoDriver, spec: ChunkSpec, seed: int,
+                       cameras: bool = True, max_steps: int = 1500,
+                       settle_steps: int = 15) -> EpisodeRecord:
+    """Reset the scene with ``seed`` and let the scripted expert do the task.
+
+    Args:
+        driver: a connected single-arm MujocoDriver.
+        spec: chunk layout (T, W, arms); ``spec.dt`` must equal the driver's control period.
+        seed: scene seed.
+        cameras: record the driver's cameras at every step.
+        max_steps: give up after this many control steps.
+        settle_steps: zero-delta steps appended after the expert is done.
+
+    Raises:
+        ValueError: the chunk rate and the driver's control rate differ, or more than one arm.
+    """
+    if abs(spec.dt - driver.control_period) > 1e-9:
+        raise ValueError(f"chunk.rate_hz ({spec.rate_hz}) must equal the driver's control rate "
+                         f"({1 / driver.control_period} Hz)")
+    (arm,) = spec.arms if len(spec.arms) == 1 else (None,)
+    if arm is None:
+        raise ValueError(f"run_expert_episode drives one arm; chunk.arms = {list(spec.arms)}")
+    prompt = driver.reset_episode(seed)
+    expert = ScriptedExpert(spec)
+    base = driver.base_position(arm)
+    cmd = driver.read_state().arms[arm].ee_pose
+    grip = 0.0
+    frames: dict[str, list[np.ndarray]] = {}
+    states, actions, step_t, render_t = [], [], [], []
+    queue: list[np.ndarray] = []
+    settle = 0
+    while len(actions) < max_steps and settle < settle_steps:
+        if not queue:
+            if expert.done:
+                queue = [np.concatenate([np.zeros(6), [grip]]).astype(np.float32)]
+                settle += 1
+            else:
+                objects = {n: p.position - base for n, p in driver.object_poses().items()}
+                queue = list(expert.chunk(cmd, objects, grip)[:spec.W])
+        a = queue.pop(0)
+        if cameras:
+            t0 = time.perf_counter()
+            for name, f in driver.read_cameras().items():
+                frames.setdefault(name, []).append(f.rgb)
+            render_t.append(time.perf_counter() - t0)
+        states.append(state_vector(driver.read_state(), spec.arms))
+        actions.append(a)
+        cmd, grip = _apply(a.astype(np.float64), cmd), float(a[6])
+        t0 = time.perf_counter()
+        driver.command({arm: EETarget(cmd, grip)})
+        driver.step()
+        step_t.append(time.perf_counter() - t0)
+    acts = np.stack(actions).astype(np.float32)
+    acts[-1, :6] = 0.0
+    return EpisodeRecord(
+        images={k: np.stack(v) for k, v in frames.items()}, state=np.stack(states),
+        actions=acts, prompt=prompt, dt=spec.dt, status=driver.task_status(), seed=seed,
+        step_ms=float(np.median(step_t) * 1e3),
+        render_ms=float(np.median(render_t) * 1e3) if render_t else 0.0)
