@@ -26,7 +26,7 @@ from trajectory_msgs.msg import JointTrajectory
 from hermite_vla_ros import topics as T
 from hermite_vla_ros.config import StackConfig
 from hermite_vla_ros.messages import from_stamp
-from hermite_vla_ros.recorder.topic_table import stack_topics
+from hermite_vla_ros.recorder.topic_table import stack_topics, wanted
 from hermite_vla_ros.stack.episode import EpisodeRecord
 
 
@@ -105,7 +105,10 @@ class StackRunner(Node):
         if self.use_sim_time and self.now() <= 0.0:
             missing.append("/clock (no sim time yet)")
         if recorder:
+            rc = self.cfg.recorder
             for topic in stack_topics(self.cfg.chunk.arms):
+                if not wanted(topic, rc.topics, self.cfg.chunk.arms, rc.all_topics):
+                    continue
                 if not self.get_publishers_info_by_topic(topic):
                     continue
                 subs = {s.node_name for s in self.get_subscriptions_info_by_topic(topic)}
