@@ -176,3 +176,18 @@ def test_reads_the_stack_recorders_split_bag_including_an_unclosed_split(tmp_pat
     assert any("left open" in n for n in d.notes.messages)
     np.testing.assert_array_equal(d.command.stamp_ns, r.tick_ns)
     assert analyze(d).metrics["rho"] == pytest.approx(3.0, rel=1e-6)
+
+
+def test_unparseable_schema_is_an_unknown_type_not_a_truncation(tmp_path):
+    from mcap.writer import Writer as McapWriter
+
+    path = tmp_path / "weird.mcap"
+    with open(path, "wb") as f:
+        w = McapWriter(f)
+        w.start(profile="ros2")
+        sid = w.register_schema("geometry_msgs/msg/PoseStamped", "ros2msg", b"this is not msg {")
+        cid = w.register_channel("/arm/ee_command", "cdr", sid)
+        w.add_message(cid, log_time=1, publish_time=1, data=b"\x00\x01\x00\x00" + bytes(80))
+        w.finish()
+    with pytest.raises(UnknownTypeError, match="/arm/ee_command"):
+        read_bag(path)

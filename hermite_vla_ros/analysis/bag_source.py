@@ -146,9 +146,10 @@ class _Decoders:
 
         try:
             dec = self._factory.decoder_for(channel.message_encoding, schema)
-        except McapError as exc:
+        except Exception as exc:  # noqa: BLE001 - any parser failure becomes one clear error
             raise UnknownTypeError(f"topic {channel.topic!r}: schema {_schema_name(schema)!r} "
-                                   f"cannot be parsed: {exc}") from None
+                                   f"cannot be parsed ({type(exc).__name__}: {exc}); "
+                                   "supported: ros2msg schemas") from exc
         return dec if dec is not None else fail
 
 
@@ -182,6 +183,8 @@ def _iter_linear(stream: io.BufferedReader, topics: set[str] | None, decoders: _
                 last_ns = record.log_time
                 yield RawMessage(channel.topic, _schema_name(schema), record.log_time,
                                  record.data, decoders.get(channel, schema))
+    except BagError:
+        raise
     except _DAMAGE as exc:
         notes.truncated = True
         where = f"up to log time {last_ns / 1e9:.3f} s" if last_ns is not None else "none"
@@ -232,6 +235,8 @@ def iter_raw(path: str | Path, topics: Iterable[str] | None = None,
                 buffered: list[RawMessage] = []
                 try:
                     buffered.extend(_iter_indexed(stream, wanted, decoders))
+                except BagError:
+                    raise
                 except _DAMAGE as exc:
                     notes.note(f"{f.name}: index unusable ({type(exc).__name__}: {exc}); "
                                "scanning linearly")
