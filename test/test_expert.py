@@ -1,0 +1,128 @@
+"""Scripted expert: chunk conventions, full episodes in the stand-in (Franka and the 6-DoF arm,
+friction grasping and the weld assist), and the demos command writing loadable episodes."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from hermite_vla_ros.cli.main import main as cli_main
+from hermite_vla_ros.config import load_config
+from policy_server.chunk_spec import ChunkSpec
+from policy_server.data.actions import integrate_deltas
+from policy_server.data.episodes import load_episodes
+from robot_drivers.base import Pose
+from robot_drivers.expert import ScriptedExpert
+from robot_drivers.mujoco_sim.rollout import run_expert_episode
+from robot_drivers.registry import create_driver
+
+DOWN = np.array([1.0, 0.0, 0.0, 0.0])  # xyzw: tool z pointing down
+
+
+def _objects():
+    return {"pot": np.array([0.45, -0.1, 0.0]), "lid": np.array([0.45, -0.1, 0.075]),
+            "block": np.array([0.4, 0.12, 0.02])}
+
+
+def test_chunks_follow_the_chunk_conventions():
+    spec = ChunkSpec(T=50, W=20)
+    ex = ScriptedExpert(spec)
+    cmd = Pose(np.array([0.45, 0.0, 0.3]), DOWN)
+    chunks, poses = [], [cmd.position]
+    for _ in range(4):
+        ch = ex.chunk(cmd, _objects(), 0.0)
+        assert ch.shape == (spec.T, 7) and ch.dtype == np.float32
+        assert np.all((ch[:, 6] >= 0) & (ch[:, 6] <= 1))
+        pos, quat = integrate_deltas(cmd.position, cmd.quat_xyzw, ch[:spec.W])
+        np.testing.assert_allclose(np.abs(quat @ DOWN)[-1], 1.0, atol=1e-6)  # orientation kept
+        assert np.max(np.linalg.norm(np.diff(pos, axis=0), axis=1)) < 0.02  # <= 0.6 m/s
+        cmd = Pose(pos[-1], quat[-1])
+        poses.append(cmd.position)
+        chunks.append(ch)
+    # the first phase goes to the lid handle: the TCP ends up above the lid, then descends
+    assert np.linalg.norm(poses[-1][:2] - _objects()["lid"][:2]) < 0.01
+    assert poses[-1][2] < 0.3
+
+
+def test_expert_rejects_bimanual_specs():
+    with pytest.raises(ValueError, match="one arm"):
+        ScriptedExpert(ChunkSpec(arms=("left", "right")))
+
+
+@pytest.mark.parametrize("platform,seed,assist", [("franka_sim", 7, False),
+                                                  ("cybopal_sim", 8, False),
+                                                  ("franka_sim", 9, True)])
+def test_expert_completes_all_three_stages(platform, seed, assist):
+    cfg = load_config(platform)
+    mj = dataclasses.replace(cfg.driver.mujoco, cameras=(), grasp_assist=assist)
+    drv = create_driver(dataclasses.replace(cfg.driver, mujoco=mj), cfg.chunk.arms)
+    drv.connect()
+    try:
+        rec = run_expert_episode(drv, cfg.chunk, seed, cameras=False)
+        assert rec.status.success and rec.status.stages_done == 3, rec.status
+        assert drv.fault is None
+        # the recorded actions replay to the commanded poses; the measured EE followed them
+        pos, _ = integrate_deltas(rec.state[0, :3], rec.state[0, 3:7], rec.actions[:-1])
+        err = np.linalg.norm(pos[1:] - rec.state[1:, :3], axis=1)
+        assert np.sqrt(np.mean(err ** 2)) < 0.004, np.sqrt(np.mean(err ** 2))
+        assert np.all(rec.actions[-1, :6] == 0)
+    finally:
+        drv.close()
+
+
+def test_demos_command_writes_loadable_episodes(tmp_path, capsys):
+    out = tmp_path / "demos"
+    rc = cli_main(["demos", "--config", "config/franka_sim.yaml", "--episodes", "1",
+                   "--out", str(out), "--seed", "3"])
+    assert rc == 0, capsys.readouterr().out
+    (ep,) = load_episodes(out)
+    assert ep.meta["success"] and ep.meta["seed"] == 3
+    assert set(ep.images) == {"scene", "wrist"}
+    assert ep.images["scene"].shape[1:] == (96, 96, 3)
+    assert ep.state.shape == (ep.length, 8) and ep.actions.shape == (ep.length, 7)
+    assert ep.prompt == "open the pot, put the block in, close the pot"
+    # the wrist view changes over the episode (frames are rendered each step, not repeated)
+    assert not np.array_equal(ep.images["wrist"][0], ep.images["wrist"][60])
+    assert "1 episode(s) written" in capsys.readouterr().out
+
+
+def test_demos_command_rejects_a_bimanual_config(capsys):
+    rc = cli_main(["demos", "--config", "config/bimanual_sim.yaml", "--episodes", "1",
+                   "--out", "/tmp/never_written"])
+    assert rc == 2 and "one arm" in capsys.readouterr().out
+
+
+def test_grasp_assist_welds_without_a_jump_and_releases():
+    cfg = load_config("franka_sim")
+    mj = dataclasses.replace(cfg.driver.mujoco, cameras=(), grasp_assist=True)
+    drv = create_driver(dataclasses.replace(cfg.driver, mujoco=mj), cfg.chunk.arms)
+    drv.connect()
+    try:
+        from robot_drivers.base import EETarget
+
+        drv.reset_episode(2)
+        quat = drv.read_state().arms["arm"].ee_pose.quat_xyzw
+        block = drv.object_poses()["block"].position
+        welds = list(drv._welds["arm"].values())
+
+        def go(p, g, n):
+            for _ in range(n):
+                drv.command({"arm": EETarget(Pose(np.asarray(p, float), quat), g)})
+                drv.step()
+
+        above = block + [0, 0, 0.1]
+        for s in np.linspace(0, 1, 30):  # glide over, then down (no contact on the way)
+            go(drv.read_state().arms["arm"].ee_pose.position * (1 - s) + above * s, 0.0, 1)
+        go(block + [0, 0, -0.005], 0.0, 30)
+        before = drv.object_poses()["block"].position
+        go(block + [0, 0, -0.005], 1.0, 20)
+        assert any(drv.data.eq_active[w] for w in welds)  # both fingers touch -> welded
+        np.testing.assert_allclose(drv.object_poses()["block"].position, before, atol=2e-3)
+        go(block + [0, 0, 0.05], 1.0, 30)
+        assert drv.object_poses()["block"].position[2] > before[2] + 0.04  # carried
+        go(block + [0, 0, 0.05], 0.0, 30)
+        assert not any(drv.data.eq_active[w] for w in welds)
+        assert drv.object_poses()["block"].position[2] < before[2] + 0.005  # dropped
+    finally:
+        drv.close()
