@@ -91,7 +91,8 @@ def save_checkpoint(path: str | Path, net: PolicyNet, spec: ChunkSpec, model: Mo
     out.mkdir(parents=True, exist_ok=True)
     state = {k: v.detach().to("cpu").contiguous() for k, v in net.state_dict().items()}
     save_torch(state, str(out / MODEL_FILE), metadata={"format": FORMAT})
-    save_np(stats.to_arrays(), str(out / STATS_FILE), metadata={"format": FORMAT})
+    arrays = {k: np.ascontiguousarray(v) for k, v in stats.to_arrays().items()}
+    save_np(arrays, str(out / STATS_FILE), metadata={"format": FORMAT})
     config = {
         "format": FORMAT, "format_version": FORMAT_VERSION, "variant": model.variant,
         "chunk": spec_to_dict(spec), "model": model.to_dict(), "params": param_shapes(net),

@@ -132,7 +132,8 @@ class Stats:
         out = {**self.action.to_arrays("action"), **self.state.to_arrays("state")}
         out["theta.lo"] = np.asarray(self.theta_lo, dtype=np.float64)
         out["theta.hi"] = np.asarray(self.theta_hi, dtype=np.float64)
-        return out
+        # safetensors.numpy writes the raw buffer: non-contiguous arrays would be scrambled
+        return {k: np.ascontiguousarray(v) for k, v in out.items()}
 
     @classmethod
     def from_arrays(cls, arrays: dict[str, np.ndarray]) -> "Stats":
