@@ -52,14 +52,15 @@ def test_tracks_ee_circle_within_2mm_rms(platform, plane):
         drv.close()
 
 
-def test_dual_arm_scene_drives_both_arms_from_one_config():
-    drv, cfg = _driver("bimanual_sim", cameras=("scene", "wrist"))
+@pytest.mark.parametrize("platform", ["bimanual_sim", "arx_sim"])
+def test_dual_arm_scene_drives_both_arms_from_one_config(platform):
+    drv, cfg = _driver(platform, cameras=("scene", "wrist"))
     try:
         assert drv.arms == ("left", "right")
         state = drv.read_state()
         names = state.arms["left"].joint_names + state.arms["right"].joint_names
         assert len(set(names)) == len(names) and names[0].startswith("left_")
-        rms = _circle(drv, ("left", "right"), radius=0.05, period=4.0, n_ticks=90, plane="yz")
+        rms = _circle(drv, ("left", "right"), radius=0.05, period=4.0, n_ticks=90, plane="xy")
         assert np.all(rms < 0.002), rms
         moved = drv.read_state()
         for a in ("left", "right"):  # both really moved (half a circle away from the start)
@@ -183,3 +184,18 @@ def test_bad_config_values_are_rejected_with_the_allowed_values():
         from_mapping({"driver": {"mujoco": {"cameras": ["top"]}}})
     with pytest.raises(DriverError, match="supported layouts"):
         create_driver(load_config("franka_sim").driver, ("a", "b", "c"))
+
+
+def test_realtime_clock_paces_steps_to_the_wall_clock():
+    import time
+
+    drv, _ = _driver("franka_sim", cameras=(), clock="realtime")
+    try:
+        drv.reset_episode(0)
+        t0 = time.monotonic()
+        for _ in range(6):
+            drv.step()
+        assert time.monotonic() - t0 >= 6 * drv.control_period - 0.01
+        assert drv.sim_time == pytest.approx(6 * drv.control_period)
+    finally:
+        drv.close()
