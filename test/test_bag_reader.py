@@ -63,7 +63,7 @@ def test_fast_cdr_matches_generic_decoder(bag_dir):
         hdr = m.header if hasattr(m, "header") else m
         assert stamp == hdr.stamp.sec * 1_000_000_000 + hdr.stamp.nanosec
         n += 1
-    assert n == 120 + 11
+    assert n == 120 + 12  # 12 chunks, each takeover (the first too) is a seam
     assert decode_pose_stamped(b"\x00\x00\x00\x00" + bytes(80)) is None  # big-endian -> generic
 
 

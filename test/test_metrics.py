@@ -114,3 +114,16 @@ def test_mann_whitney_two_sided():
     assert M.mann_whitney(a, b)["p"] < 1e-6
     assert M.mann_whitney(a, a)["p"] > 0.9
     assert np.isnan(M.mann_whitney(a, [])["p"])
+
+
+def test_leading_hold_before_the_first_chunk_is_left_out():
+    rec = seam_stream(20, 10, 2e-4, 3.0)
+    hold = 30
+    dt_ns = rec.dt_ns
+    rec.cmd_pos = np.concatenate([np.repeat(rec.cmd_pos[:1], hold, axis=0), rec.cmd_pos])
+    rec.tick_ns = rec.tick_ns[0] - dt_ns * hold + dt_ns * np.arange(len(rec.cmd_pos))
+    m = analyze(_data(rec)).metrics
+    assert m["episodes"][0]["leading_hold_ticks"] == hold - 2
+    assert m["n_steps"] == 200 + 2
+    assert m["interior"]["median"] == pytest.approx(2e-4, rel=1e-6)
+    assert m["rho"] == pytest.approx(3.0, rel=1e-6)

@@ -3,6 +3,13 @@
 :func:`analyze` turns a :class:`BagData` into a JSON-ready dict (``result["metrics"]``) plus
 per-episode arrays for plots (``result["arrays"]``). Commanded motion is ``/<arm>/ee_command``,
 handovers ``/executor/seam``, measured motion ``/<arm>/ee_pose``.
+
+Each episode's analysis window starts two ticks before its first handover: until its first
+chunk the executor holds still, and those zero-motion ticks would otherwise pull the interior
+median (and jerk statistics) towards zero (``leading_hold_ticks`` says how many were left
+out). Seams of the measured stream are taken at the same stamps as the commanded ones; an arm
+that lags its command spreads a seam over the following steps, so measured ``rho`` is a
+lower bound of the seam's effect.
 """
 from __future__ import annotations
 
@@ -121,8 +128,16 @@ def stream_analysis(series: PoseSeries, seam_ns: np.ndarray, episodes: list[Epis
         half = int(0.5 * dt * 1e9)
         in_ep = seam_ns[(seam_ns >= sel.stamp_ns[0] - half) & (seam_ns <= sel.stamp_ns[-1] + half)]
         idx = match_seams(sel.stamp_ns, in_ep, notes, label)
+        lead = int(max(idx[0] - 2, 0)) if idx.size else 0
+        if lead and len(sel) - lead >= 4:
+            # the executor holds still until its first chunk: those ticks are not motion
+            sel = sel.select(np.arange(len(sel)) >= lead)
+            idx = idx - lead
+        else:
+            lead = 0
         block, raw = _block(sel.pos, idx, dt)
         block.update({"index": ep.index, "outcome": ep.outcome, "stages": ep.stages,
+                      "leading_hold_ticks": lead,
                       "t_start_s": (sel.stamp_ns[0] - t0_ns) * 1e-9,
                       "t_end_s": (sel.stamp_ns[-1] - t0_ns) * 1e-9})
         ep_metrics.append(block)

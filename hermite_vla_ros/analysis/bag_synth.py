@@ -215,7 +215,8 @@ def seam_stream(n_chunks: int, W: int, c: float, ratio: float, *, dt: float = 1 
         stamp = int(tick_ns[k * W]) - 3 * dt_ns
         chunks.append((stamp, int(tick_ns[k * W]) - dt_ns // 2, actions))
     pos = np.array([0.4, 0.0, 0.4]) + np.cumsum(deltas, axis=0)
-    rec = Recording(arm=arm, tick_ns=tick_ns, cmd_pos=pos, seam_ns=tick_ns[W::W].copy(),
+    # like the executor, the first chunk's takeover (tick 0) is a seam too
+    rec = Recording(arm=arm, tick_ns=tick_ns, cmd_pos=pos, seam_ns=tick_ns[::W].copy(),
                     chunks=chunks, strategy=strategy, image_hz=image_hz, dt_ns=dt_ns,
                     log_offset_ns=2_000_000)
     if measured_lag > 0:
