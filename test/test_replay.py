@@ -82,3 +82,21 @@ def test_replay_cli_json_and_bad_blend(none_bag, capsys, tmp_path):
     with pytest.raises(SystemExit):
         cli(["replay", str(none_bag), "--blend", "magic"])
     assert "invalid choice: 'magic'" in capsys.readouterr().err
+
+
+def test_replay_none_reproduces_despite_recorder_jitter(tmp_path):
+    """Chunks logged up to a few ms late (recorder receive jitter) still take over where
+    they did."""
+    from hermite_vla_ros.analysis.bag_synth import write_bag as wb
+    from hermite_vla_ros.analysis.sim_record import simulate
+    from hermite_vla_ros.executor.config import ExecutorConfig
+    from policy_server.chunk_spec import ChunkSpec
+
+    rec = simulate(ChunkSpec(T=20, W=8, K=2, rate_hz=30.0), ExecutorConfig(blend="none"), 5.0,
+                   latency_jitter_s=0.03, seed=7)
+    rng = np.random.default_rng(1)
+    rec.chunks = [(s, log + int(rng.uniform(0, 3e6)), a) for s, log, a in rec.chunks]
+    bag = wb(tmp_path / "jitter", rec)
+    r = replay(bag, "none").report
+    assert r["deviation"]["max_m"] < 1e-6
+    assert r["n_seams_replayed"] == r["n_seams_recorded"]

@@ -10,9 +10,9 @@ What is replayed, per episode:
 - every chunk is submitted with its recorded observation stamp, at its arrival time mapped
   from the recorder's clock into the executor's (piecewise-linear through the command
   stream's (receive time, stamp) pairs, which also absorbs sim-time drift). A chunk whose
-  estimated arrival falls less than half a control period after a recorded handover is moved
-  just before that tick: receive-time jitter in the recorder must not delay a takeover that
-  really happened.
+  estimated arrival falls less than half a control period after a recorded handover, with no
+  other chunk received since the handover before, is moved just before that tick: the
+  recorder's receive-time jitter must not delay a takeover that really happened.
 
 The result holds the replayed stream's metrics (the same as ``analyze``), the recorded ones,
 and the per-tick deviation of the replayed path from the recorded one.
@@ -175,9 +175,16 @@ def replay(path: str | Path, blend: str, *, arm: str | None = None,
     period_ns = int(round(1e9 / tick_rate))
     arrival = _exec_time(cmd, np.array([c.log_ns for c in main.chunks]))
     seams = main.seam_stamp_ns
-    for i, a in enumerate(arrival):  # pin arrivals that jitter just past a real handover
+    raw_arrival = arrival.copy()
+    for i, a in enumerate(raw_arrival):  # pin arrivals that jitter just past a real handover
         k = int(np.searchsorted(seams, a, side="right")) - 1
-        if k >= 0 and 0 <= a - seams[k] < period_ns // 2:
+        if k < 0 or not 0 <= a - seams[k] < period_ns // 2:
+            continue
+        # only if no other chunk arrived since the previous handover (that one was taken)
+        lo = seams[k - 1] if k > 0 else np.iinfo(np.int64).min
+        others = (raw_arrival > lo) & (raw_arrival <= seams[k])
+        others[i] = False
+        if not np.any(others):
             arrival[i] = seams[k] - 1000
     chunk_log = np.array([c.log_ns for c in main.chunks])
 
