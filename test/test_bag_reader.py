@@ -191,3 +191,12 @@ def test_unparseable_schema_is_an_unknown_type_not_a_truncation(tmp_path):
         w.finish()
     with pytest.raises(UnknownTypeError, match="/arm/ee_command"):
         read_bag(path)
+
+
+def test_repeated_command_stamps_are_collapsed_and_noted(tmp_path):
+    r = seam_stream(5, 10, 1e-4, 2.0)
+    r.tick_ns = np.concatenate([r.tick_ns[:20], r.tick_ns[19:20], r.tick_ns[20:]])
+    r.cmd_pos = np.concatenate([r.cmd_pos[:20], r.cmd_pos[19:20], r.cmd_pos[20:]])
+    d = read_bag(write_bag(tmp_path / "dup", r))
+    assert len(d.command) == 50 and np.all(np.diff(d.command.stamp_ns) > 0)
+    assert any("repeat an earlier stamp" in n for n in d.notes.messages)

@@ -106,6 +106,7 @@ class _PoseAcc:
         self.log: list[int] = []
         self.vals: list[tuple[float, ...]] = []
         self.frame = ""
+        self.duplicates = 0
 
     def add(self, log_ns: int, data: bytes, decode) -> None:
         fast = decode_pose_stamped(data)
@@ -126,7 +127,11 @@ class _PoseAcc:
         log = np.asarray(self.log, dtype=np.int64)
         vals = np.asarray(self.vals, dtype=np.float64).reshape(-1, 7)
         order = np.argsort(stamp, kind="stable")
-        return PoseSeries(stamp[order], log[order], vals[order, :3], vals[order, 3:], self.frame)
+        stamp, log, vals = stamp[order], log[order], vals[order]
+        keep = np.ones(len(stamp), dtype=bool)
+        keep[:-1] = stamp[1:] != stamp[:-1]  # repeated stamp: the later message wins
+        self.duplicates = int((~keep).sum())
+        return PoseSeries(stamp[keep], log[keep], vals[keep, :3], vals[keep, 3:], self.frame)
 
 
 def _chunk(log_ns: int, m) -> ChunkRecord:
@@ -224,13 +229,17 @@ def read_bag(path: str | Path, arm: str | None = None, *, chunks: bool = False,
     if not cmd.stamp:
         raise MissingTopicError(f"{path}: {cmd_topic!r} is declared but holds no readable "
                                 f"messages ({'; '.join(notes.messages) or 'empty'})")
+    command = cmd.series()
+    if cmd.duplicates:
+        notes.note(f"{cmd_topic}: {cmd.duplicates} messages repeat an earlier stamp; kept the "
+                   "last of each")
     order = np.argsort(np.asarray(seam_stamp, dtype=np.int64), kind="stable")
     grip = None
     if grip_log:
         g_order = np.argsort(np.asarray(grip_log), kind="stable")
         grip = (np.asarray(grip_log, dtype=np.int64)[g_order], np.asarray(grip_val)[g_order])
     return BagData(
-        path=str(path), arm=arm, arms=arms, topics=topics, command=cmd.series(),
+        path=str(path), arm=arm, arms=arms, topics=topics, command=command,
         measured=meas.series() if meas.stamp else None,
         seam_stamp_ns=np.asarray(seam_stamp, dtype=np.int64)[order],
         seam_log_ns=np.asarray(seam_log, dtype=np.int64)[order],
