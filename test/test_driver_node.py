@@ -1,0 +1,202 @@
+"""driver_node over the MuJoCo stand-in, in-process: real rclpy nodes over FastDDS on
+localhost, a private context, one executor spinning the driver node and a small client node
+that plays the executor (commands stamped with the /clock it receives)."""
+from __future__ import annotations
+
+import dataclasses
+import threading
+import time
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
+from geometry_msgs.msg import PoseStamped  # noqa: E402
+from rclpy.executors import MultiThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from sensor_msgs.msg import Image, JointState  # noqa: E402
+from std_msgs.msg import Float64, String  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+
+from hermite_vla_ros import topics as T  # noqa: E402
+from hermite_vla_ros.config import flat_parameters, load_config  # noqa: E402
+from hermite_vla_ros.messages import from_stamp, msg_to_pose, pose_to_msg  # noqa: E402
+from hermite_vla_ros.nodes.driver_node import DriverNode  # noqa: E402
+from robot_drivers.base import Pose  # noqa: E402
+
+pytestmark = pytest.mark.timeout(120)
+
+
+def _cfg(**driver):
+    cfg = load_config("franka_sim")
+    mj = dataclasses.replace(cfg.driver.mujoco, camera_width=64, camera_height=48,
+                             camera_hz=10.0, cameras=("scene",))
+    drv = dataclasses.replace(cfg.driver, mujoco=mj, real_time_factor=0.0,
+                              command_timeout_s=0.2, lockstep_wait_s=0.05, **driver)
+    return dataclasses.replace(cfg, driver=drv)
+
+
+class Client:
+    """Plays the executor: records what driver_node publishes, commands on each /clock tick."""
+
+    def __init__(self, ctx, frame_id="base"):
+        self.node = rclpy.create_node("driver_node_test_client", context=ctx)
+        self.lock = threading.RLock()
+        self.clock, self.poses, self.images, self.task, self.diag, self.joints = [], [], [], [], [], []
+        self.target: Pose | None = None  # None: send nothing (a stalled executor)
+        self.frame_id = frame_id
+        n = self.node
+        self.pub = n.create_publisher(PoseStamped, T.ee_command("arm"), 10)
+        self.grip = n.create_publisher(Float64, T.gripper_command("arm"), 10)
+        n.create_subscription(Clock, T.CLOCK, self._on_clock, 10)
+        n.create_subscription(PoseStamped, T.ee_pose("arm"), lambda m: self._add(self.poses, m), 10)
+        n.create_subscription(Image, T.camera_image("scene"), lambda m: self._add(self.images, m), 10)
+        n.create_subscription(String, T.TASK_STATUS, lambda m: self._add(self.task, m.data), 10)
+        n.create_subscription(DiagnosticArray, T.DIAGNOSTICS, lambda m: self._add(self.diag, m), 10)
+        n.create_subscription(JointState, T.JOINT_STATES, lambda m: self._add(self.joints, m), 10)
+        self.reset = n.create_client(Trigger, T.DRIVER_RESET)
+        self.recover = n.create_client(Trigger, T.DRIVER_RECOVER)
+
+    def _add(self, lst, item):
+        with self.lock:
+            lst.append(item)
+
+    def _on_clock(self, msg):
+        t = from_stamp(msg.clock)
+        self._add(self.clock, t)
+        if self.target is not None:
+            self.pub.publish(pose_to_msg(self.target, t, self.frame_id))
+
+    def latest_pose(self) -> Pose:
+        with self.lock:
+            return msg_to_pose(self.poses[-1])[0]
+
+    def wait(self, pred, timeout=20.0):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with self.lock:
+                if pred():
+                    return True
+            time.sleep(0.01)
+        return False
+
+    def call(self, client, timeout=10.0):
+        assert client.wait_for_service(timeout_sec=timeout)
+        fut = client.call_async(Trigger.Request())
+        deadline = time.monotonic() + timeout
+        while not fut.done() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        return fut.result()
+
+    def last_diag(self) -> DiagnosticStatus:
+        with self.lock:
+            return self.diag[-1].status[0]
+
+
+@pytest.fixture
+def stack(request):
+    cfg = request.param if hasattr(request, "param") else _cfg()
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    params = [Parameter(k, value=list(v) if isinstance(v, tuple) else v)
+              for k, v in flat_parameters(cfg).items()]
+    node = DriverNode(context=ctx, parameter_overrides=params)
+    client = Client(ctx)
+    ex = MultiThreadedExecutor(num_threads=2, context=ctx)
+    ex.add_node(node)
+    ex.add_node(client.node)
+    th = threading.Thread(target=ex.spin, daemon=True)
+    th.start()
+    try:
+        yield node, client
+    finally:
+        node.close()
+        ex.shutdown()
+        client.node.destroy_node()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+        th.join(timeout=5)
+
+
+def test_lockstep_tracks_commands_and_publishes_state(stack):
+    node, c = stack
+    assert c.wait(lambda: len(c.poses) > 0)
+    p0 = c.latest_pose()
+    goal = Pose(p0.position + np.array([0.0, 0.04, -0.03]), p0.quat_xyzw)
+    c.target = goal
+    assert c.wait(lambda: len(c.clock) > 5)
+    released, timeouts = node.gate_released, node.gate_timeouts
+    assert c.wait(lambda: len(c.clock) > 65)
+    c.target = None
+    # the gate opened on the executor's command each tick, not on the lockstep_wait_s timeout
+    assert node.gate_released - released >= 55 and node.gate_timeouts - timeouts <= 2
+    with c.lock:
+        ticks = np.array(c.clock)
+    # lock-step: /clock advances in exact control periods, one per tick, never skipping
+    d = np.diff(ticks[ticks > 0])
+    assert np.allclose(d[d > 0], 1 / 30, atol=1e-6) and np.all(d >= 0)
+    err = np.linalg.norm(c.latest_pose().position - goal.position)
+    assert err < 0.003, f"EE {err * 1e3:.2f} mm from the commanded target"
+    with c.lock:
+        js, img, task = c.joints[-1], c.images[-1], c.task[-1]
+    assert len(js.name) == 7 and len(js.position) == 7
+    assert (img.encoding, img.height, img.width, img.step, len(img.data)) == ("rgb8", 48, 64, 192, 48 * 64 * 3)
+    assert task.startswith("stages=0/3 success=false")
+    assert c.last_diag().level == DiagnosticStatus.OK
+
+
+def test_stale_command_holds_position(stack):
+    node, c = stack
+    assert c.wait(lambda: len(c.poses) > 0)
+    p0 = c.latest_pose()
+    c.target = Pose(p0.position + np.array([0.0, 0.0, 0.05]), p0.quat_xyzw)
+    assert c.wait(lambda: len(c.clock) > 10)
+    c.target = None  # executor stalls; the last command was moving the arm up
+    assert c.wait(lambda: c.diag and c.diag[-1].status[0].level == DiagnosticStatus.WARN, 10)
+    assert "holding position" in c.last_diag().message
+    held = c.latest_pose().position
+    n = len(c.clock)
+    assert c.wait(lambda: len(c.clock) > n + 20)  # lock-step keeps stepping after lockstep_wait_s
+    assert np.linalg.norm(c.latest_pose().position - held) < 0.003
+    # commands resume -> OK again
+    c.target = Pose(held, p0.quat_xyzw)
+    assert c.wait(lambda: c.diag[-1].status[0].level == DiagnosticStatus.OK, 10)
+
+
+def test_workspace_fault_recover_and_reset_episode(stack):
+    node, c = stack
+    assert c.wait(lambda: len(c.poses) > 0)
+    p0 = c.latest_pose()
+    c.target = Pose(np.array([p0.position[0], p0.position[1], 1.2]), p0.quat_xyzw)  # z > 0.8
+    assert c.wait(lambda: c.diag and c.diag[-1].status[0].level == DiagnosticStatus.ERROR, 10)
+    st = c.last_diag()
+    assert "workspace" in st.message and {kv.key: kv.value for kv in st.values}["fault_code"] == "workspace"
+    c.target = Pose(p0.position + np.array([0.0, 0.02, 0.0]), p0.quat_xyzw)
+    resp = c.call(c.recover)
+    assert resp.success, resp.message
+    assert c.wait(lambda: c.diag[-1].status[0].level == DiagnosticStatus.OK, 10)
+    assert c.wait(lambda: np.linalg.norm(c.latest_pose().position - c.target.position) < 0.003)
+    c.target = None
+    resp = c.call(c.reset)
+    assert resp.success and "pot" in resp.message.lower(), resp.message
+    n = len(c.clock)
+    assert c.wait(lambda: len(c.clock) > n + 3)
+    with c.lock:
+        assert min(c.clock[n:]) < 0.2  # sim time restarted with the episode
+
+
+def test_bad_commands_rejected_with_reason(stack):
+    node, c = stack
+    assert c.wait(lambda: len(c.poses) > 0)
+    p0 = c.latest_pose()
+    c.frame_id = "world"
+    c.target = Pose(p0.position + np.array([0.0, 0.05, 0.0]), p0.quat_xyzw)
+    c.grip.publish(Float64(data=3.0))
+    def rejected():
+        return int({kv.key: kv.value for kv in c.diag[-1].status[0].values}["rejected_commands"])
+
+    assert c.wait(lambda: c.diag and rejected() >= 2, 10)
+    c.target = None
+    assert np.linalg.norm(c.latest_pose().position - p0.position) < 0.003  # nothing applied
