@@ -16,7 +16,7 @@
       workspace_max: [0.7, 0.9, 0.6]
       mujoco:
         robot: z1
-        arm_spacing_m: 0.6
+        arm_spacing_m: 0.4
         physics_hz: 600.0
         control_hz: 30.0
         clock: lockstep

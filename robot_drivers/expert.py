@@ -1,4 +1,4 @@
-"""Scripted expert for "open the pot, put the block in, close the pot" (single arm).
+"""Scripted expert for "open the pot, put the block in, close the pot" (one arm, or two).
 
 It plans absolute TCP waypoints (arm base frame) from the object positions, interpolates them
 with minimum-jerk profiles at the control rate, and hands out EE-delta chunks in the ChunkSpec
@@ -8,7 +8,8 @@ down); fingers close along the tool y axis, which suits the square handle and bl
 
 The task has three phases, each planned when it starts from the objects' poses at that moment
 (closed loop between phases): take the lid off and park it beside the pot; carry the block into
-the pot; put the lid back.
+the pot; put the lid back. With two arms (``left``, ``right``) the right arm does the lid
+phases and the left arm the block phase; the idle arm holds its pose.
 
 Use::
 
@@ -18,6 +19,7 @@ Use::
 """
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -54,8 +56,9 @@ class ScriptedExpert:
     PHASES = ("remove lid", "block into pot", "replace lid")
 
     def __init__(self, spec: ChunkSpec, settings: ExpertSettings | None = None) -> None:
-        if len(spec.arms) != 1:
-            raise ValueError(f"the scripted expert drives one arm; chunk.arms = {list(spec.arms)}")
+        if tuple(spec.arms) not in (tuple(spec.arms[:1]), ("left", "right")):
+            raise ValueError(f"the scripted expert drives one arm or the pair ('left', "
+                             f"'right'); chunk.arms = {list(spec.arms)}")
         self.spec = spec
         self.s = settings or ExpertSettings()
         self.reset()
@@ -65,7 +68,8 @@ class ScriptedExpert:
         self._plan_pos: np.ndarray | None = None
         self._plan_grip: np.ndarray | None = None
         self._i = 0
-        self._quat: np.ndarray | None = None
+        self._quat: dict[str, np.ndarray] | None = None
+        self._active = ""
 
     @property
     def phase(self) -> str:
@@ -106,6 +110,8 @@ class ScriptedExpert:
         wps = [(up(pick, max(pick[2] + c, start[2])), 0.0), (pick, 0.0), (pick, 1.0),
                (up(pick, carry_z), 1.0), (up(place, carry_z), 1.0), (place, 1.0),
                (place, 0.0), (up(place, place[2] + c), 0.0)]
+        if len(self.spec.arms) > 1:  # get out of the other arm's way
+            wps.append((start, 0.0))
         return self._segments(start, grip0, wps)
 
     def _plan(self, start: np.ndarray, grip0: float, objects: dict[str, np.ndarray]) -> None:
@@ -130,9 +136,16 @@ class ScriptedExpert:
         self._phase += 1
 
     # ---- chunks --------------------------------------------------------------------------
+    def phase_arm(self, phase: int) -> str:
+        """The arm that does phase ``phase`` (two arms: ``right`` handles the lid, ``left``
+        the block; the other arm holds still)."""
+        if len(self.spec.arms) == 1:
+            return self.spec.arms[0]
+        return "left" if self.PHASES[phase] == "block into pot" else "right"
+
     def chunk(self, commanded: Pose, objects: dict[str, np.ndarray],
               gripper: float = 0.0) -> np.ndarray:
-        """Next (T, 7) chunk from the currently commanded pose (arm base frame).
+        """Single arm: next (T, 7) chunk from the currently commanded pose (arm base frame).
 
         Args:
             commanded: the EE target the arm is commanded to now (base frame).
@@ -142,22 +155,46 @@ class ScriptedExpert:
 
         The internal clock advances by ``spec.W`` steps (the caller executes W of T).
         """
+        (arm,) = self.spec.arms
+        return self.chunk_arms({arm: commanded}, {arm: objects}, {arm: gripper})
+
+    def chunk_arms(self, commanded: Mapping[str, Pose],
+                   objects: Mapping[str, Mapping[str, np.ndarray]],
+                   grippers: Mapping[str, float]) -> np.ndarray:
+        """Next (T, 7 * n_arms) chunk, arms in ``spec.arms`` order (bimanual: left, right).
+
+        Args:
+            commanded: per arm, the EE target commanded now (that arm's base frame).
+            objects: per arm, ``pot`` / ``lid`` / ``block`` positions in that arm's base frame.
+            grippers: per arm, the gripper target commanded now.
+        """
+        missing = [a for a in self.spec.arms if a not in commanded or a not in objects
+                   or a not in grippers]
+        if missing:
+            raise ValueError(f"chunk_arms needs commanded/objects/grippers for arms "
+                             f"{list(self.spec.arms)}; missing {missing}")
         if self._quat is None:
-            self._quat = np.asarray(commanded.quat_xyzw, dtype=float)
-        start = np.asarray(commanded.position, dtype=float)
+            self._quat = {a: np.asarray(commanded[a].quat_xyzw, float) for a in self.spec.arms}
         if self._plan_pos is None or (self._i >= len(self._plan_pos) - 1
                                       and self._phase < len(self.PHASES)):
-            self._plan(start, gripper, objects)
-        T = self.spec.T
-        idx = np.minimum(np.arange(self._i + 1, self._i + T + 1), len(self._plan_pos) - 1)
-        targets = self._plan_pos[idx]
-        grips = self._plan_grip[np.minimum(np.arange(self._i, self._i + T),
-                                           len(self._plan_pos) - 1)]
-        out = np.zeros((T, 7), dtype=np.float64)
-        out[0, :3] = targets[0] - start
-        out[1:, :3] = targets[1:] - targets[:-1]
-        r_cur = Rotation.from_quat(commanded.quat_xyzw)
-        out[0, 3:6] = (Rotation.from_quat(self._quat) * r_cur.inv()).as_euler("xyz")
-        out[:, 6] = grips
+            arm = self.phase_arm(self._phase)
+            self._active = arm
+            self._plan(np.asarray(commanded[arm].position, float), float(grippers[arm]),
+                       objects[arm])
+        T, n = self.spec.T, len(self.spec.channels)
+        out = np.zeros((T, n * len(self.spec.arms)), dtype=np.float64)
+        for k, arm in enumerate(self.spec.arms):
+            r_cur = Rotation.from_quat(commanded[arm].quat_xyzw)
+            out[0, k * n + 3:k * n + 6] = (Rotation.from_quat(self._quat[arm])
+                                           * r_cur.inv()).as_euler("xyz")
+            if arm != self._active:
+                out[:, k * n + 6] = grippers[arm]
+                continue
+            idx = np.minimum(np.arange(self._i + 1, self._i + T + 1), len(self._plan_pos) - 1)
+            targets = self._plan_pos[idx]
+            out[0, k * n:k * n + 3] = targets[0] - np.asarray(commanded[arm].position, float)
+            out[1:, k * n:k * n + 3] = targets[1:] - targets[:-1]
+            out[:, k * n + 6] = self._plan_grip[np.minimum(np.arange(self._i, self._i + T),
+                                                           len(self._plan_pos) - 1)]
         self._i = min(self._i + self.spec.W, len(self._plan_pos) - 1)
         return out.astype(np.float32)

@@ -45,14 +45,19 @@ def test_chunks_follow_the_chunk_conventions():
     assert poses[-1][2] < 0.3
 
 
-def test_expert_rejects_bimanual_specs():
-    with pytest.raises(ValueError, match="one arm"):
-        ScriptedExpert(ChunkSpec(arms=("left", "right")))
+def test_expert_rejects_other_arm_layouts():
+    with pytest.raises(ValueError, match="one arm or the pair"):
+        ScriptedExpert(ChunkSpec(arms=("right", "left")))
+    ex = ScriptedExpert(ChunkSpec(arms=("left", "right")))
+    with pytest.raises(ValueError, match="missing \\['right'\\]"):
+        ex.chunk_arms({"left": Pose(np.zeros(3), DOWN)}, {"left": _objects()}, {"left": 0.0})
 
 
 @pytest.mark.parametrize("platform,seed,assist", [("franka_sim", 7, False),
                                                   ("cybopal_sim", 8, False),
-                                                  ("franka_sim", 9, True)])
+                                                  ("franka_sim", 9, True),
+                                                  ("bimanual_sim", 10, False),
+                                                  ("arx_sim", 11, False)])
 def test_expert_completes_all_three_stages(platform, seed, assist):
     cfg = load_config(platform)
     mj = dataclasses.replace(cfg.driver.mujoco, cameras=(), grasp_assist=assist)
@@ -63,10 +68,13 @@ def test_expert_completes_all_three_stages(platform, seed, assist):
         assert rec.status.success and rec.status.stages_done == 3, rec.status
         assert drv.fault is None
         # the recorded actions replay to the commanded poses; the measured EE followed them
-        pos, _ = integrate_deltas(rec.state[0, :3], rec.state[0, 3:7], rec.actions[:-1])
-        err = np.linalg.norm(pos[1:] - rec.state[1:, :3], axis=1)
-        assert np.sqrt(np.mean(err ** 2)) < 0.004, np.sqrt(np.mean(err ** 2))
-        assert np.all(rec.actions[-1, :6] == 0)
+        for k, arm in enumerate(cfg.chunk.arms):
+            s, a = rec.state[:, 8 * k:8 * k + 8], rec.actions[:, cfg.chunk.arm_slice(arm)]
+            pos, _ = integrate_deltas(s[0, :3], s[0, 3:7], a[:-1])
+            err = np.linalg.norm(pos[1:] - s[1:, :3], axis=1)
+            assert np.sqrt(np.mean(err ** 2)) < 0.004, (arm, np.sqrt(np.mean(err ** 2)))
+            assert np.all(a[-1, :6] == 0)
+            assert np.ptp(s[:, 2]) > 0.05  # every arm did some of the work
     finally:
         drv.close()
 
@@ -87,10 +95,13 @@ def test_demos_command_writes_loadable_episodes(tmp_path, capsys):
     assert "1 episode(s) written" in capsys.readouterr().out
 
 
-def test_demos_command_rejects_a_bimanual_config(capsys):
-    rc = cli_main(["demos", "--config", "config/bimanual_sim.yaml", "--episodes", "1",
-                   "--out", "/tmp/never_written"])
-    assert rc == 2 and "one arm" in capsys.readouterr().out
+def test_demos_command_rejects_a_hardware_config(tmp_path, capsys):
+    cfg = tmp_path / "franka_real.yaml"
+    cfg.write_text("/**:\n  ros__parameters:\n    driver:\n      backend: franka\n")
+    out = tmp_path / "never_written"
+    rc = cli_main(["demos", "--config", str(cfg), "--episodes", "1", "--out", str(out)])
+    assert rc == 2 and "backend: mujoco" in capsys.readouterr().out
+    assert not out.exists()
 
 
 def test_grasp_assist_welds_without_a_jump_and_releases():

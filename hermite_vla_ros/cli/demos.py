@@ -1,7 +1,8 @@
 """``hermite-vla demos --config config/franka_sim.yaml --episodes N --out DIR``: record
 scripted-expert demonstrations in the MuJoCo stand-in as ``policy_server.data.episodes`` files.
 
-Episodes use seeds ``--seed``, ``--seed + 1``, ...; failed rollouts are skipped (or kept with
+Single-arm configs use one arm for all three phases; dual-arm configs (``arms: [left, right]``)
+use the right arm for the lid and the left arm for the block. Episodes use seeds ``--seed``, ``--seed + 1``, ...; failed rollouts are skipped (or kept with
 ``--keep-failed``) and more seeds are tried, up to ``2 N`` attempts. Cameras render at every
 control step (the configured ``camera_hz`` is raised to the control rate for recording).
 Prints one line per episode and a summary with the median step and render times.
@@ -44,10 +45,6 @@ def run(args: argparse.Namespace) -> int:
     if cfg.driver.backend != "mujoco":
         print(f"error: demos run in the MuJoCo stand-in; {args.config} has driver.backend = "
               f"{cfg.driver.backend!r} (use a *_sim config with backend: mujoco)")
-        return 2
-    if len(cfg.chunk.arms) != 1:
-        print(f"error: the scripted expert drives one arm; {args.config} has chunk.arms = "
-              f"{list(cfg.chunk.arms)}")
         return 2
     mj = dataclasses.replace(cfg.driver.mujoco, clock="lockstep",
                              camera_hz=max(cfg.driver.mujoco.camera_hz, cfg.chunk.rate_hz))

@@ -67,12 +67,12 @@ def _apply(delta: np.ndarray, pose: Pose) -> Pose:
 
 
 def run_expert_episode(driver: MujocoDriver, spec: ChunkSpec, seed: int,
-                       cameras: bool = True, max_steps: int = 1500,
+                       cameras: bool = True, max_steps: int = 2500,
                        settle_steps: int = 15) -> EpisodeRecord:
     """Reset the scene with ``seed`` and let the scripted expert do the task.
 
     Args:
-        driver: a connected single-arm MujocoDriver.
+        driver: a connected MujocoDriver with the arms of ``spec``.
         spec: chunk layout (T, W, arms); ``spec.dt`` must equal the driver's control period.
         seed: scene seed.
         cameras: record the driver's cameras at every step.
@@ -80,19 +80,20 @@ def run_expert_episode(driver: MujocoDriver, spec: ChunkSpec, seed: int,
         settle_steps: zero-delta steps appended after the expert is done.
 
     Raises:
-        ValueError: the chunk rate and the driver's control rate differ, or more than one arm.
+        ValueError: the chunk rate and the driver's control rate differ, or the arms differ.
     """
     if abs(spec.dt - driver.control_period) > 1e-9:
         raise ValueError(f"chunk.rate_hz ({spec.rate_hz}) must equal the driver's control rate "
                          f"({1 / driver.control_period} Hz)")
-    (arm,) = spec.arms if len(spec.arms) == 1 else (None,)
-    if arm is None:
-        raise ValueError(f"run_expert_episode drives one arm; chunk.arms = {list(spec.arms)}")
+    if tuple(spec.arms) != tuple(driver.arms):
+        raise ValueError(f"chunk.arms {list(spec.arms)} differ from the driver's arms "
+                         f"{list(driver.arms)}")
     prompt = driver.reset_episode(seed)
     expert = ScriptedExpert(spec)
-    base = driver.base_position(arm)
-    cmd = driver.read_state().arms[arm].ee_pose
-    grip = 0.0
+    arms, n = spec.arms, len(spec.channels)
+    st = driver.read_state()
+    cmd = {a: st.arms[a].ee_pose for a in arms}
+    grip = {a: 0.0 for a in arms}
     frames: dict[str, list[np.ndarray]] = {}
     states, actions, step_t, render_t = [], [], [], []
     queue: list[np.ndarray] = []
@@ -100,26 +101,32 @@ def run_expert_episode(driver: MujocoDriver, spec: ChunkSpec, seed: int,
     while len(actions) < max_steps and settle < settle_steps:
         if not queue:
             if expert.done:
-                queue = [np.concatenate([np.zeros(6), [grip]]).astype(np.float32)]
+                hold = np.zeros(n * len(arms), dtype=np.float32)
+                hold[list(spec.gripper_index)] = [grip[a] for a in arms]
+                queue = [hold]
                 settle += 1
             else:
-                objects = {n: p.position - base for n, p in driver.object_poses().items()}
-                queue = list(expert.chunk(cmd, objects, grip)[:spec.W])
+                world = driver.object_poses()
+                objects = {a: {k: p.position - driver.base_position(a) for k, p in world.items()}
+                           for a in arms}
+                queue = list(expert.chunk_arms(cmd, objects, grip)[:spec.W])
         a = queue.pop(0)
         if cameras:
             t0 = time.perf_counter()
             for name, f in driver.read_cameras().items():
                 frames.setdefault(name, []).append(f.rgb)
             render_t.append(time.perf_counter() - t0)
-        states.append(state_vector(driver.read_state(), spec.arms))
+        states.append(state_vector(driver.read_state(), arms))
         actions.append(a)
-        cmd, grip = _apply(a.astype(np.float64), cmd), float(a[6])
+        for k, arm in enumerate(arms):
+            row = a[k * n:(k + 1) * n].astype(np.float64)
+            cmd[arm], grip[arm] = _apply(row, cmd[arm]), float(row[6])
         t0 = time.perf_counter()
-        driver.command({arm: EETarget(cmd, grip)})
+        driver.command({arm: EETarget(cmd[arm], grip[arm]) for arm in arms})
         driver.step()
         step_t.append(time.perf_counter() - t0)
     acts = np.stack(actions).astype(np.float32)
-    acts[-1, :6] = 0.0
+    acts[-1, list(spec.smooth_index)] = 0.0
     return EpisodeRecord(
         images={k: np.stack(v) for k, v in frames.items()}, state=np.stack(states),
         actions=acts, prompt=prompt, dt=spec.dt, status=driver.task_status(), seed=seed,
