@@ -23,13 +23,14 @@ def test_serve_refuses_bad_server_setting(tmp_path, capsys):
 
 def test_bench_server_reports_latency_and_throughput(capsys):
     rc = main(["bench-server", "--image-size", "32", "--requests", "4", "--per-client", "2",
-               "--clients", "1,2", "--json"])
+               "--clients", "1,2", "--rounds", "1", "--json"])
     assert rc == 0
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert out["images"] == {"scene": [32, 32, 3], "wrist": [32, 32, 3]}
     lat = out["latency"]
     for key in ("bare", "round_trip"):
         assert lat[key]["n"] == 4 and 0 < lat[key]["p50_ms"] <= lat[key]["p99_ms"]
+    assert lat["paired_overhead"]["n"] == 4 and lat["paired_overhead"]["p50_ms"] > 0
     assert lat["ratio_p50"] == pytest.approx(lat["round_trip"]["p50_ms"] / lat["bare"]["p50_ms"])
     runs = {(t["clients"], t["max_batch"]): t for t in out["throughput"]}
     assert sorted(runs) == [(1, 1), (1, 2), (2, 1), (2, 2)]

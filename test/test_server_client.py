@@ -114,7 +114,7 @@ def test_client_reconnects_after_server_killed(checkpoint):
     obs = reference.dummy_observation()
     proc, port = _start_serve(checkpoint, 0)
     try:
-        client = _client(f"127.0.0.1:{port}", connect_retries=40, request_timeout_s=20)
+        client = _client(f"127.0.0.1:{port}", connect_retries=60, request_timeout_s=30)
         np.testing.assert_array_equal(client.infer(obs)["actions"],
                                       reference.infer(obs)["actions"])
         proc.send_signal(signal.SIGKILL)

@@ -5,7 +5,11 @@ Measures, for a 2-camera 224x224 observation over loopback:
    websocket server (p50 / p99, ms, the two measured alternately) and the overhead
    (difference and ratio of the medians);
 2. throughput (requests/s) and per-request latency with 1, 4 and 8 concurrent clients,
-   with micro-batching off and on.
+   with micro-batching off and on (``--rounds`` repetitions, the modes interleaved).
+
+On a shared machine the difference of two medians is noisy; the per-request paired
+overhead (client round trip minus the server's inference time of the same request) is the
+steadier figure for what the server adds.
 
 Without ``--checkpoint`` a seeded untrained checkpoint of the configured variant is written to
 a temporary directory (inference cost is the same as a trained one's).
@@ -35,6 +39,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--per-client", type=int, default=6,
                         help="requests per client in each throughput run")
     parser.add_argument("--clients", default="1,4,8", help="concurrent client counts")
+    parser.add_argument("--rounds", type=int, default=2,
+                        help="throughput runs are repeated this many times, interleaving "
+                        "batching off/on so background load hits both alike")
     parser.add_argument("--max-wait-ms", type=float, default=5.0, help="batching wait, ms")
     parser.add_argument("--device", default="cpu", help="torch device: cpu or cuda[:n]")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -66,7 +73,7 @@ def _latency(policy, obs: dict, n: int) -> dict[str, Any]:
         for _ in range(3):
             policy.infer(obs)
             client.infer(obs)
-        bare, rtt, server_infer, decode, enc = [], [], [], [], []
+        bare, rtt, server_infer, decode, enc, wire = [], [], [], [], [], []
         for _ in range(n):  # interleaved, so background load hits both alike
             t0 = time.perf_counter()
             policy.infer(obs)
@@ -76,11 +83,13 @@ def _latency(policy, obs: dict, n: int) -> dict[str, Any]:
             enc.append(r["client_timing"]["encode_ms"])
             server_infer.append(r["server_timing"]["infer_ms"])
             decode.append(r["server_timing"]["decode_ms"])
+            wire.append(rtt[-1] - r["server_timing"]["infer_ms"])  # same request: paired
         client.close()
     b, r = _stats(bare), _stats(rtt)
     return {"bare": b, "round_trip": r, "overhead_p50_ms": r["p50_ms"] - b["p50_ms"],
             "ratio_p50": r["p50_ms"] / b["p50_ms"], "server_infer": _stats(server_infer),
-            "server_decode_check": _stats(decode), "client_encode": _stats(enc)}
+            "server_decode_check": _stats(decode), "client_encode": _stats(enc),
+            "paired_overhead": _stats(wire)}
 
 
 def _throughput(policy, obs: dict, clients: int, per_client: int, max_batch: int,
@@ -119,8 +128,16 @@ def _throughput(policy, obs: dict, clients: int, per_client: int, max_batch: int
         wall = time.perf_counter() - t0
         for c in conns:
             c.close()
-    return {"clients": clients, "max_batch": max_batch, "requests": len(lat),
-            "throughput_rps": len(lat) / wall, "latency": _stats(lat),
+    return {"clients": clients, "max_batch": max_batch, "lat": lat, "sizes": sizes,
+            "wall_s": wall}
+
+
+def _merge(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    lat = [x for r in runs for x in r["lat"]]
+    sizes = [x for r in runs for x in r["sizes"]]
+    wall = sum(r["wall_s"] for r in runs)
+    return {"clients": runs[0]["clients"], "max_batch": runs[0]["max_batch"],
+            "requests": len(lat), "throughput_rps": len(lat) / wall, "latency": _stats(lat),
             "mean_batch": float(np.mean(sizes))}
 
 
@@ -139,8 +156,13 @@ def run(args: argparse.Namespace) -> int:
                          for i, (k, v) in enumerate(obs["images"].items())}
         meta = policy.metadata
         lat = _latency(policy, obs, args.requests)
-        tput = [_throughput(policy, obs, n, args.per_client, mb, args.max_wait_ms)
-                for n in counts for mb in (1, max(n, 2))]
+        runs: dict[tuple[int, int], list] = {}
+        for _ in range(args.rounds):
+            for n in counts:
+                for mb in (1, max(n, 2)):
+                    runs.setdefault((n, mb), []).append(
+                        _throughput(policy, obs, n, args.per_client, mb, args.max_wait_ms))
+        tput = [_merge(r) for r in runs.values()]
     shapes = {k: list(v.shape) for k, v in obs["images"].items()}
     out = {"variant": meta["variant"], "T": meta["action_spec"]["T"],
            "D": meta["action_spec"]["D"], "images": shapes, "device": args.device,
@@ -157,6 +179,9 @@ def run(args: argparse.Namespace) -> int:
           f"{lat['ratio_p50']:.3f}x  (server infer p50 {lat['server_infer']['p50_ms']:.2f} ms, "
           f"decode+check p50 {lat['server_decode_check']['p50_ms']:.2f} ms, client encode "
           f"p50 {lat['client_encode']['p50_ms']:.2f} ms)")
+    w = lat["paired_overhead"]
+    print(f"round trip - server infer, per request: p50 {w['p50_ms']:.2f} ms   p99 "
+          f"{w['p99_ms']:.2f} ms  (codec + checks + websocket + thread hand-off)")
     print("clients  batching  requests  throughput(req/s)  latency p50/p99 (ms)  mean batch")
     base = {t["clients"]: t["throughput_rps"] for t in tput if t["max_batch"] == 1}
     for t in tput:

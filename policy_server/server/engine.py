@@ -13,7 +13,7 @@ import asyncio
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Callable
 
 from policy_server.policy import Observation, Policy
 
@@ -53,11 +53,16 @@ class InferenceEngine:
         threads: worker threads (>= 1).
         max_batch: largest batch (1 disables batching).
         max_wait_s: how long a batch's first request waits for company, seconds.
+        max_waiting: how many requests can be outstanding at most (the server passes its
+            number of connected clients: each has at most one request in flight); a batch
+            that already holds that many starts without waiting out ``max_wait_s``.
     """
 
     def __init__(self, policy: Policy, threads: int = 1, max_batch: int = 1,
-                 max_wait_s: float = 0.002) -> None:
+                 max_wait_s: float = 0.002,
+                 max_waiting: Callable[[], int] | None = None) -> None:
         self._policy = policy
+        self._max_waiting = max_waiting
         self._threads = threads
         self._max_batch = max_batch
         self._max_wait_s = max_wait_s
@@ -144,6 +149,8 @@ class InferenceEngine:
             batch = [await self._queue.get()]
             deadline = loop.time() + self._max_wait_s
             while len(batch) < self._max_batch:
+                if self._max_waiting is not None and len(batch) >= self._max_waiting():
+                    break  # everyone who could send a request already has
                 remaining = deadline - loop.time()
                 if remaining <= 0:
                     break

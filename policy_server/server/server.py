@@ -99,10 +99,11 @@ class PolicyServer:
             "auth": self._api_key is not None,
         }
         self._metadata_frame = packb(meta)
-        self._engine = InferenceEngine(policy, self._cfg.inference_threads, self._cfg.max_batch,
-                                       self._cfg.max_wait_ms / 1e3)
         self._ids = itertools.count(1)
         self._sessions: dict[int, ClientSession] = {}
+        self._engine = InferenceEngine(policy, self._cfg.inference_threads, self._cfg.max_batch,
+                                       self._cfg.max_wait_ms / 1e3,
+                                       max_waiting=lambda: len(self._sessions))
         self._server: Server | None = None
         self.refusals = 0  # frames refused since start (for tests and logs)
         self.accepted = 0  # websocket connections that passed the handshake checks
