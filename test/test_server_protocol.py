@@ -284,3 +284,13 @@ def test_batch_failure_refuses_only_the_culprit():
                                    rtol=1e-6, atol=1e-7)
         for cl in (a, c):
             cl.close()
+
+
+def test_batching_does_not_wait_when_no_other_client_can_send():
+    policy = TinyTorchPolicy()
+    with ServerThread(policy, _cfg(max_batch=8, max_wait_ms=1000.0)) as srv:
+        client = OpenpiStyleClient(srv.url)  # the only client: nobody to wait for
+        reply = client.infer(make_obs(policy, 40))
+        assert reply["server_timing"]["batch_size"] == 1
+        assert reply["server_timing"]["queue_ms"] < 500.0  # max_wait_ms (1 s) not waited out
+        client.close()

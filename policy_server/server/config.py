@@ -82,7 +82,9 @@ class ServerConfig:
             pass (1 = off).
         max_wait_ms: micro-batching: how long the first request of a batch waits for others,
             milliseconds.
-        inference_threads: worker threads running inference (off the event loop).
+        inference_threads: worker threads running inference (off the event loop); more
+            than 1 only for a policy whose ``infer`` is thread-safe (``LocalPolicy`` shares
+            one noise generator, so keep 1 and use micro-batching for concurrency).
         allow_extra_keys: accept observation keys the policy's observation_spec lacks.
         reject_nonfinite: refuse float observation arrays holding NaN/inf.
         client: the matching client settings.
