@@ -24,10 +24,8 @@ stamped with the sim time of the state they show. ``clock: lockstep`` makes a ru
 repeatable for the same seed and command sequence; ``realtime`` paces ``step()`` to the wall
 clock.
 
-Grasping is plain MuJoCo contact friction (finger pads, elliptic cones). Optional grasp assist
-(``grasp_assist``, off by default, labelled): while an arm's gripper command is
->= 0.5 and both of its fingers touch the lid or the block, that object is welded to the hand
-at its current relative pose; opening the gripper releases it.
+Grasping is plain MuJoCo contact friction (finger pads, elliptic cones); an optional, labelled
+weld assist lives in :mod:`robot_drivers.mujoco_sim.grasp` (``grasp_assist``, off by default).
 """
 from __future__ import annotations
 
@@ -48,6 +46,7 @@ from robot_drivers.base import (  # noqa: E402
 from robot_drivers.config import DriverConfig  # noqa: E402
 from robot_drivers.kinematics import ArmKinematics, IKSettings, pose_to_se3  # noqa: E402
 from robot_drivers.mujoco_sim import task  # noqa: E402
+from robot_drivers.mujoco_sim.grasp import update_grasp_assist  # noqa: E402
 from robot_drivers.mujoco_sim.mjcf import FINGER_OPEN, ArmSpec, scene_xml  # noqa: E402
 from robot_drivers.mujoco_sim.presets import get_preset  # noqa: E402
 from robot_drivers.workspace import WorkspaceBox  # noqa: E402
@@ -266,7 +265,8 @@ class MujocoDriver(SimulatedDriver):
             ff[arm] = (goals[arm] - self._q_ref[arm]) / dt * (self.mj.kv / self.mj.kp)
             d.ctrl[self._grip_act[arm]] = FINGER_OPEN * (1.0 - self._target[arm].gripper)
             if self.mj.grasp_assist:
-                self._grasp_assist(arm)
+                update_grasp_assist(m, d, self._target[arm].gripper, self._welds[arm],
+                                    self._obj_body, self._finger_geoms[arm], self._tcp_body[arm])
         for s in range(1, n + 1):
             for arm in self.arms:
                 ref = self._q_ref[arm] + (s / n) * (goals[arm] - self._q_ref[arm])
@@ -279,36 +279,6 @@ class MujocoDriver(SimulatedDriver):
             lag = self._wall0 + self.sim_time - time.monotonic()
             if lag > 0:
                 time.sleep(lag)
-
-    def _grasp_assist(self, arm: str) -> None:
-        m, d = self.model, self.data
-        welds = self._welds[arm]
-        if self._target[arm].gripper < 0.5:
-            for eq in welds.values():
-                d.eq_active[eq] = 0
-            return
-        if any(d.eq_active[eq] for eq in welds.values()):
-            return
-        fl, fr = self._finger_geoms[arm]
-        for obj, eq in welds.items():
-            body = self._obj_body[obj]
-            touch = {fl: False, fr: False}
-            for c in d.contact[:d.ncon]:
-                for g, other in ((c.geom1, c.geom2), (c.geom2, c.geom1)):
-                    if g in touch and m.geom_bodyid[other] == body:
-                        touch[g] = True
-            if all(touch.values()):
-                b1 = self._tcp_body[arm]
-                r1 = d.xmat[b1].reshape(3, 3)
-                rel_pos = r1.T @ (d.xpos[body] - d.xpos[b1])
-                q1inv = np.zeros(4)
-                mujoco.mju_negQuat(q1inv, d.xquat[b1])
-                rel_q = np.zeros(4)
-                mujoco.mju_mulQuat(rel_q, q1inv, d.xquat[body])
-                m.eq_data[eq, 3:6] = rel_pos
-                m.eq_data[eq, 6:10] = rel_q
-                d.eq_active[eq] = 1
-                return
 
     # ---- state ---------------------------------------------------------------------------
     def read_state(self) -> RobotState:

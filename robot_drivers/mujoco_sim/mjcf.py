@@ -105,7 +105,7 @@ def arm_xml(arm: ArmSpec) -> str:
     lines += [
         f'<body name="{p}tcp" pos="{_vec(tcp.placement.translation)}" '
         f'quat="{_quat_wxyz(tcp.placement.rotation)}" gravcomp="1">',
-        f'<site name="{p}tcp" size="0.005" rgba="1 0 0 1"/>',
+        f'<site name="{p}tcp" size="0.005" rgba="1 0 0 1" group="4"/>',
         f'<geom name="{p}palm" type="box" pos="0 0 {_f(PALM_Z)}" size="0.02 0.06 0.012" '
         f'mass="0.4" rgba="0.9 0.9 0.9 1"/>',
         f'<geom class="visual" type="cylinder" pos="0 0 {_f(PALM_Z - 0.03)}" size="0.03 0.02" '
