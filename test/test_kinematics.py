@@ -32,7 +32,8 @@ def test_jacobian_matches_finite_differences(kin):
         dq = np.zeros(k.nq)
         dq[i] = eps
         num = pin.log6(k.fk_se3(q).actInv(k.fk_se3(q + dq))).vector / eps  # local twist
-        local = np.concatenate([k.fk_se3(q).rotation.T @ J[:3, i], k.fk_se3(q).rotation.T @ J[3:, i]])
+        R = k.fk_se3(q).rotation
+        local = np.concatenate([R.T @ J[:3, i], R.T @ J[3:, i]])
         np.testing.assert_allclose(num, local, atol=1e-4)
 
 
@@ -64,7 +65,8 @@ def test_ik_step_respects_limits_and_velocity(kin):
 
 def test_nullspace_posture_does_not_move_the_ee():
     p = get_preset("panda")
-    k = ArmKinematics.from_urdf(p.urdf_path(), p.ee_frame, posture=np.array(p.home) + np.array([0.4, 0, 0, 0, 0, 0, 0]),
+    posture = np.array(p.home) + np.array([0.4, 0, 0, 0, 0, 0, 0])
+    k = ArmKinematics.from_urdf(p.urdf_path(), p.ee_frame, posture=posture,
                                 settings=IKSettings(posture_gain=0.2))
     q = np.array(p.home)
     target = k.fk(q)

@@ -2,8 +2,9 @@
 scripted-expert demonstrations in the MuJoCo stand-in as ``policy_server.data.episodes`` files.
 
 Single-arm configs use one arm for all three phases; dual-arm configs (``arms: [left, right]``)
-use the right arm for the lid and the left arm for the block. Episodes use seeds ``--seed``, ``--seed + 1``, ...; failed rollouts are skipped (or kept with
-``--keep-failed``) and more seeds are tried, up to ``2 N`` attempts. Cameras render at every
+use the right arm for the lid and the left arm for the block. Episodes use seeds ``--seed``,
+``--seed + 1``, ...; failed rollouts are skipped (or kept with ``--keep-failed``) and more
+seeds are tried, up to ``2 N`` attempts. Cameras render at every
 control step (the configured ``camera_hz`` is raised to the control rate for recording).
 Prints one line per episode and a summary with the median step and render times.
 """
@@ -17,7 +18,8 @@ import numpy as np
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--config", required=True, help="platform YAML (e.g. config/franka_sim.yaml)")
+    parser.add_argument("--config", required=True,
+                        help="platform YAML (e.g. config/franka_sim.yaml)")
     parser.add_argument("--episodes", type=int, required=True, help="successful episodes to write")
     parser.add_argument("--out", required=True, help="output directory (created if missing)")
     parser.add_argument("--seed", type=int, default=None,

@@ -38,7 +38,6 @@ from collections.abc import Mapping  # noqa: E402
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
-import pinocchio as pin  # noqa: E402
 
 from robot_drivers.base import (  # noqa: E402
     ArmState, CameraFrame, DriverError, EETarget, Fault, Pose, RobotState, SimulatedDriver,
@@ -138,7 +137,7 @@ class MujocoDriver(SimulatedDriver):
         body = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n)  # noqa: E731
         self._obj_body = {"lid": body("lid"), "block": body("block")}
         self._pot_body = body("pot")
-        self._free = {"lid": m.jnt_qposadr[jid("lid_free")], "block": m.jnt_qposadr[jid("block_free")]}
+        self._free = {o: m.jnt_qposadr[jid(f"{o}_free")] for o in ("lid", "block")}
         self._cam_names = tuple(
             c for c in self._camera_list()
             if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, c) >= 0)

@@ -67,8 +67,9 @@ def arm_xml(arm: ArmSpec) -> str:
         if m.parents[j] != j - 1:
             raise ValueError(f"arm {p!r}: only serial chains are supported "
                              f"(joint {m.names[j]!r} has parent {m.names[m.parents[j]]!r})")
+    pedestal = max(arm.base_pos[2], 0.02) / 2
     lines = [f'<body name="{p}base" pos="{_vec(arm.base_pos)}">',
-             f'<geom class="visual" type="cylinder" size="0.07 {_f(max(arm.base_pos[2], 0.02) / 2)}" '
+             f'<geom class="visual" type="cylinder" size="0.07 {_f(pedestal)}" '
              f'pos="0 0 {_f(-arm.base_pos[2] / 2)}" rgba="0.2 0.2 0.22 1"/>']
     depth = 1
     for j in range(1, m.njoints):
