@@ -79,14 +79,17 @@ class Ros2ControlConfig:
         controller_topic: JointTrajectory command topic of the arm's trajectory controller;
             ``{arm}`` is replaced by the arm prefix (``/{arm}/joint_trajectory_controller/...``).
         joint_states_topic: where the arm's joint_state_broadcaster publishes.
-        urdf_path: URDF of the arm for pinocchio IK (empty: the 6-DoF kinematic stand-in).
-        ee_frame: URDF frame whose pose is the EE pose (empty: the model's last frame).
+        urdf_path: URDF of the arm for pinocchio IK (empty: the stand-in's ``z1`` preset, a
+            labelled 6-DoF kinematic stand-in for Cybopal).
+        ee_frame: URDF frame whose pose is the EE pose (required with ``urdf_path``; empty
+            with the preset: its TCP).
         joint_prefix: per-arm joint-name prefix in /joint_states (``{arm}`` is replaced; empty
             for a single arm whose joints are unprefixed).
         gripper_topic: std_msgs/Float64 gripper command topic (``{arm}`` replaced; empty: no
             gripper).
         point_time_s: ``time_from_start`` of the single trajectory point sent each tick (s).
         state_timeout_s: no /joint_states for this long is a fault (s).
+        connect_timeout_s: connect() waits this long for the first /joint_states (s).
     """
 
     controller_topic: str = "/joint_trajectory_controller/joint_trajectory"
@@ -97,7 +100,11 @@ class Ros2ControlConfig:
     gripper_topic: str = ""
     point_time_s: float = 0.1
     state_timeout_s: float = 0.5
+    connect_timeout_s: float = 5.0
 
     def __post_init__(self) -> None:
         _positive("ros2_control", point_time_s=self.point_time_s,
-                  state_timeout_s=self.state_timeout_s)
+                  state_timeout_s=self.state_timeout_s, connect_timeout_s=self.connect_timeout_s)
+        if self.urdf_path and not self.ee_frame:
+            raise ValueError("ros2_control.ee_frame: required when urdf_path is set (the URDF "
+                             "link whose pose is the EE pose)")

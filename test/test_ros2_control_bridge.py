@@ -1,0 +1,172 @@
+"""ros2_control bridge through driver_node, in-process over FastDDS on localhost.
+
+ros2_control itself is not installed here (no controller_manager), so a small node stands in
+for the arm's ``joint_trajectory_controller`` + ``joint_state_broadcaster`` at exactly their
+ROS interface: it takes ``trajectory_msgs/JointTrajectory`` on the controller topic,
+interpolates to the point over its ``time_from_start`` and publishes ``/joint_states`` at
+100 Hz. IK is the real pinocchio DLS on the Z1 URDF (the Cybopal stand-in)."""
+from __future__ import annotations
+
+import dataclasses
+import threading
+import time
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
+from geometry_msgs.msg import PoseStamped  # noqa: E402
+from rclpy.executors import MultiThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+from trajectory_msgs.msg import JointTrajectory  # noqa: E402
+
+from hermite_vla_ros import topics as T  # noqa: E402
+from hermite_vla_ros.config import flat_parameters, load_config  # noqa: E402
+from hermite_vla_ros.messages import msg_to_pose, pose_to_msg  # noqa: E402
+from hermite_vla_ros.nodes.driver_node import DriverNode  # noqa: E402
+from robot_drivers.base import Pose  # noqa: E402
+from robot_drivers.mujoco_sim.presets import get_preset  # noqa: E402
+
+pytestmark = pytest.mark.timeout(90)
+TOPIC = "/arm_controller/joint_trajectory"
+
+
+class ControllerStandIn:
+    """joint_trajectory_controller + joint_state_broadcaster at their topic interface."""
+
+    def __init__(self, ctx, joints, q0):
+        self.node = rclpy.create_node("ros2_control_stand_in", context=ctx)
+        self.joints, self.q = list(joints), np.array(q0, dtype=float)
+        self.seg = None  # (t0, q_start, q_goal, duration)
+        self.received: list[JointTrajectory] = []
+        self.publishing = True
+        self.lock = threading.Lock()
+        self.pub = self.node.create_publisher(JointState, T.JOINT_STATES, 10)
+        self.node.create_subscription(JointTrajectory, TOPIC, self._on_traj, 10)
+        self.node.create_timer(0.01, self._tick)
+
+    def _on_traj(self, msg):
+        with self.lock:
+            self.received.append(msg)
+            idx = [msg.joint_names.index(j) for j in self.joints]
+            p = msg.points[0]
+            dur = p.time_from_start.sec + p.time_from_start.nanosec * 1e-9
+            self.seg = (time.monotonic(), self.q.copy(), np.array(p.positions)[idx], dur)
+
+    def _tick(self):
+        with self.lock:
+            if self.seg is not None:
+                t0, qa, qb, dur = self.seg
+                a = min(1.0, (time.monotonic() - t0) / max(dur, 1e-3))
+                self.q = qa + a * (qb - qa)
+            if not self.publishing:
+                return
+            msg = JointState(name=self.joints, position=[float(v) for v in self.q],
+                             velocity=[0.0] * len(self.joints))
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        self.pub.publish(msg)
+
+
+@pytest.fixture
+def bridge():
+    cfg = load_config("cybopal_sim")
+    rc = dataclasses.replace(cfg.driver.ros2_control, controller_topic=TOPIC,
+                             state_timeout_s=0.3, point_time_s=0.1)
+    cfg = dataclasses.replace(cfg, driver=dataclasses.replace(
+        cfg.driver, backend="ros2_control", ros2_control=rc, command_timeout_s=0.3))
+    preset = get_preset("z1")
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    from robot_drivers.kinematics import ArmKinematics
+
+    kin = ArmKinematics.from_urdf(preset.urdf_path(), preset.ee_frame)
+    ctrl = ControllerStandIn(ctx, kin.joint_names, preset.home)
+    ex = MultiThreadedExecutor(num_threads=3, context=ctx)
+    ex.add_node(ctrl.node)
+    th = threading.Thread(target=ex.spin, daemon=True)
+    th.start()
+    params = [Parameter(k, value=list(v) if isinstance(v, tuple) else v)
+              for k, v in flat_parameters(cfg).items()]
+    node = DriverNode(context=ctx, parameter_overrides=params)  # connect() waits for state
+    ex.add_node(node)
+    client = rclpy.create_node("bridge_test_client", context=ctx)
+    ex.add_node(client)
+    seen = {"pose": [], "diag": []}
+    client.create_subscription(PoseStamped, T.ee_pose("arm"), lambda m: seen["pose"].append(m), 10)
+    client.create_subscription(DiagnosticArray, T.DIAGNOSTICS, lambda m: seen["diag"].append(m), 10)
+    cmd = client.create_publisher(PoseStamped, T.ee_command("arm"), 10)
+    target = {"pose": None}
+
+    def send():
+        if target["pose"] is not None:
+            cmd.publish(pose_to_msg(target["pose"], client.get_clock().now().nanoseconds * 1e-9, "base"))
+
+    client.create_timer(1 / 30, send)
+    try:
+        yield node, ctrl, client, seen, target
+    finally:
+        node.close()
+        ex.shutdown()
+        for n in (client, node, ctrl.node):
+            n.destroy_node()
+        rclpy.shutdown(context=ctx)
+        th.join(timeout=5)
+
+
+def _wait(pred, timeout=15.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def _call(client, name):
+    cli = client.create_client(Trigger, name)
+    assert cli.wait_for_service(timeout_sec=5)
+    fut = cli.call_async(Trigger.Request())
+    assert _wait(fut.done, 5)
+    return fut.result()
+
+
+def test_ik_to_joint_trajectory_reaches_ee_target(bridge):
+    node, ctrl, client, seen, target = bridge
+    assert _wait(lambda: len(seen["pose"]) > 0)
+    p0 = msg_to_pose(seen["pose"][-1])[0]
+    goal = Pose(p0.position + np.array([0.03, -0.04, 0.02]), p0.quat_xyzw)
+    target["pose"] = goal
+    ok = _wait(lambda: np.linalg.norm(msg_to_pose(seen["pose"][-1])[0].position - goal.position) < 0.003)
+    err = np.linalg.norm(msg_to_pose(seen["pose"][-1])[0].position - goal.position)
+    assert ok, f"EE {err * 1e3:.1f} mm from target"
+    with ctrl.lock:
+        msg = ctrl.received[-1]
+    assert list(msg.joint_names) == list(ctrl.joints) and len(msg.points) == 1
+    assert msg.points[0].time_from_start.nanosec == 100_000_000
+    # driver_node does not echo /joint_states: the arm's own broadcaster is the only publisher
+    assert node.count_publishers(T.JOINT_STATES) == 1
+    assert _wait(lambda: len(seen["diag"]) > 0, 3.0)
+    assert seen["diag"][-1].status[0].level == DiagnosticStatus.OK
+
+
+def test_workspace_fault_recover_and_state_timeout(bridge):
+    node, ctrl, client, seen, target = bridge
+    assert _wait(lambda: len(seen["pose"]) > 0)
+    p0 = msg_to_pose(seen["pose"][-1])[0]
+    n_before = len(ctrl.received)
+    target["pose"] = Pose(np.array([0.9, 0.0, 0.2]), p0.quat_xyzw)  # x > 0.7
+    assert _wait(lambda: seen["diag"] and seen["diag"][-1].status[0].level == DiagnosticStatus.ERROR)
+    assert "workspace" in seen["diag"][-1].status[0].message
+    assert len(ctrl.received) == n_before  # nothing reached the controller
+    target["pose"] = Pose(p0.position + np.array([0.0, 0.02, 0.0]), p0.quat_xyzw)
+    assert _call(client, T.DRIVER_RECOVER).success
+    assert _wait(lambda: np.linalg.norm(msg_to_pose(seen["pose"][-1])[0].position
+                                        - target["pose"].position) < 0.003)
+    resp = _call(client, T.DRIVER_RESET)
+    assert not resp.success and "no episode" in resp.message
+    ctrl.publishing = False  # the arm's driver died
+    assert _wait(lambda: seen["diag"][-1].status[0].level == DiagnosticStatus.ERROR)
+    assert "state_timeout" in seen["diag"][-1].status[0].message
