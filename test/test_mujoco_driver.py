@@ -52,6 +52,42 @@ def test_tracks_ee_circle_within_2mm_rms(platform, plane):
         drv.close()
 
 
+def test_tracks_ee_circle_with_the_ur5_preset():
+    drv, _ = _driver("cybopal_sim", cameras=(), robot="ur5")
+    try:
+        assert drv.kin["arm"].joint_names[0] == "shoulder_pan_joint"
+        rms = _circle(drv, ("arm",), radius=0.06, period=4.0, n_ticks=150, plane="yz")
+        assert np.all(rms < 0.002), rms
+    finally:
+        drv.close()
+
+
+def test_urdf_path_points_at_another_arm(tmp_path):
+    """A user's own URDF (here: a copy of the Z1's) with its frame, home and TCP."""
+    import shutil
+
+    from robot_drivers.mujoco_sim.presets import get_preset
+
+    z1 = get_preset("z1")
+    vendor = tmp_path / "vendor_arm.urdf"
+    shutil.copy(z1.urdf_path(), vendor)
+    drv, _ = _driver("franka_sim", cameras=(), urdf_path=str(vendor), ee_frame="link06",
+                     home=z1.home, tcp_xyz=(0.051 + 0.09, 0.0, 0.0), tcp_rpy=z1.tool_rpy)
+    try:
+        st = drv.read_state().arms["arm"]
+        assert st.joint_names == ("joint1", "joint2", "joint3", "joint4", "joint5", "joint6")
+        ref, _ = _driver("cybopal_sim", cameras=())
+        # same arm, same TCP (link06 + 0.051 m is the Z1's gripperStator frame): same pose
+        np.testing.assert_allclose(st.ee_pose.position,
+                                   ref.read_state().arms["arm"].ee_pose.position, atol=1e-9)
+        ref.close()
+        with pytest.raises(DriverError, match="7 joints|6 joints"):
+            bad, _ = _driver("franka_sim", cameras=(), urdf_path=str(vendor),
+                             ee_frame="link06", home=(0.0,) * 7)
+    finally:
+        drv.close()
+
+
 @pytest.mark.parametrize("platform", ["bimanual_sim", "arx_sim"])
 def test_dual_arm_scene_drives_both_arms_from_one_config(platform):
     drv, cfg = _driver(platform, cameras=("scene", "wrist"))

@@ -12,11 +12,14 @@ class MujocoConfig:
     """Robot model, physics and clock, cameras and task scene of the stand-in.
 
     Attributes:
-        robot: arm preset: ``panda`` (Franka, 7-DoF) or ``z1`` (6-DoF, a labelled kinematic
-            stand-in for Cybopal / ARX); see :mod:`robot_drivers.mujoco_sim.presets`.
+        robot: arm preset: ``panda`` (Franka, 7-DoF), ``z1`` or ``ur5`` (6-DoF, labelled
+            kinematic stand-ins for Cybopal / ARX); see :mod:`robot_drivers.mujoco_sim.presets`.
         urdf_path: replace the preset's URDF with this file (e.g. the vendor's); empty = preset.
         ee_frame: replace the preset's controlled link (with ``urdf_path``); empty = preset.
         home: home joint positions (rad), one per arm joint; empty = preset's.
+        tcp_xyz: TCP offset from ``ee_frame`` in its axes (m); unset = preset's.
+        tcp_rpy: TCP rotation from ``ee_frame`` (rad, xyz Euler; TCP z = approach axis,
+            fingers close along TCP y); unset = preset's.
         physics_hz: physics rate (Hz); must be an integer multiple of ``control_hz``.
         control_hz: rate of ``step()`` / EE commands (Hz).
         clock: ``lockstep`` (step() returns at once; deterministic) or ``realtime`` (step()
@@ -40,10 +43,12 @@ class MujocoConfig:
         randomize: randomise pot and block placement per episode.
     """
 
-    robot: Literal["panda", "z1"] = "panda"
+    robot: Literal["panda", "z1", "ur5"] = "panda"
     urdf_path: str = ""
     ee_frame: str = ""
     home: tuple[float, ...] = ()
+    tcp_xyz: tuple[float, float, float] | None = None
+    tcp_rpy: tuple[float, float, float] | None = None
     physics_hz: float = 600.0
     control_hz: float = 30.0
     clock: Literal["lockstep", "realtime"] = "lockstep"

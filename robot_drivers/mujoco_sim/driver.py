@@ -85,8 +85,10 @@ class MujocoDriver(SimulatedDriver):
         home = np.array(self.mj.home or preset.home, dtype=float)
         settings = IKSettings(damping=self.mj.ik_damping, posture_gain=self.mj.posture_gain)
         try:
-            kin = ArmKinematics.from_urdf(urdf, ee, posture=home, settings=settings,
-                                          tcp_xyz=preset.tool_xyz, tcp_rpy=preset.tool_rpy)
+            kin = ArmKinematics.from_urdf(
+                urdf, ee, posture=home, settings=settings,
+                tcp_xyz=self.mj.tcp_xyz if self.mj.tcp_xyz is not None else preset.tool_xyz,
+                tcp_rpy=self.mj.tcp_rpy if self.mj.tcp_rpy is not None else preset.tool_rpy)
         except ValueError as exc:
             raise DriverError(f"mujoco stand-in: cannot load robot {self.mj.robot!r}: {exc}") \
                 from exc

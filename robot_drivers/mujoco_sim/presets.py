@@ -78,6 +78,15 @@ PRESETS: dict[str, RobotPreset] = {
         home=(0.0, 2.1076272399192435, -1.6549386066128295, 1.1180946830713658, 0.0, 0.0),
         base_height=0.15,  # TCP at (0.40, 0, 0.10) m in the base frame, pointing down
     ),
+    "ur5": RobotPreset(
+        name="ur5",
+        label="Universal Robots UR5 (6-DoF): kinematic stand-in for Cybopal / ARX arms",
+        urdf="ur_description/urdf/ur5_robot.urdf",
+        ee_frame="ee_link",
+        tool_xyz=(0.09, 0.0, 0.0),
+        tool_rpy=(0.0, 1.5707963267948966, 0.0),
+        home=(0.0, -1.57, 1.57, -1.57, -1.57, 0.0),  # TCP near (0.49, 0.11, 0.34) m, down
+    ),
 }
 
 
