@@ -31,6 +31,12 @@ from hermite_vla_ros.executor.rotations import from_rel_rotvec, rel_rotvec
 from policy_server.hermite.basis import hermite_basis
 
 
+PATH_SHARE = 0.9
+"""Fraction of the acceleration/jerk limits a seam transition's error trajectory may use
+(acceleration: minus the path's own acceleration at the start); the rest is left for the
+path it lands on (command = path + error)."""
+
+
 class BlendError(RuntimeError):
     """Ruckig returned an error or a negative result for a transition."""
 
@@ -42,8 +48,11 @@ class Path(Protocol):
 
 @dataclass
 class MotionState:
-    """Commanded motion at time ``t``: position (n, 3), quat (n, 4), velocity and
-    acceleration (n, 6) (linear then angular, base frame), gripper (n,)."""
+    """Commanded motion at time ``t``: position (n, 3), quat (n, 4), backward finite-
+    difference velocity and acceleration (n, 6) (linear then angular, base frame), gripper
+    (n,), and, when the command came from a planned trajectory, its exact continuous velocity
+    and acceleration (``cont_*``), which a following transition starts from (so that the
+    two join with continuous acceleration)."""
 
     t: float
     position: np.ndarray
@@ -51,6 +60,14 @@ class MotionState:
     velocity: np.ndarray
     acceleration: np.ndarray
     gripper: np.ndarray
+    cont_velocity: np.ndarray | None = None
+    cont_acceleration: np.ndarray | None = None
+
+    def start_velocity(self) -> np.ndarray:
+        return self.velocity if self.cont_velocity is None else self.cont_velocity
+
+    def start_acceleration(self) -> np.ndarray:
+        return self.acceleration if self.cont_acceleration is None else self.cont_acceleration
 
 
 def to_chart(position: np.ndarray, quat: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
@@ -87,16 +104,50 @@ def _calculate(otg: ruckig.Ruckig, inp: ruckig.InputParameter, what: str) -> ruc
     return traj
 
 
-def _start_error(start: MotionState, path: Path,
-                 start_pose: tuple[np.ndarray, np.ndarray] | None) -> tuple[np.ndarray, ...]:
-    """Error of the start state w.r.t. ``path`` at ``start.t``: flat (6n,) position (chart
-    around the path's orientation), velocity and acceleration."""
+def path_fd_state(path: Path, t: float, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Backward finite-difference velocity and acceleration (n, 6) of ``path`` at ``t`` with
+    step ``h`` (s): the same differences the executor keeps for its own commands, so a path
+    identical to the commanded one has exactly zero error state."""
+    s0, s1, s2 = path.sample(t), path.sample(t - h), path.sample(t - 2 * h)
+    v0 = np.concatenate([(s0.position - s1.position) / h, rel_rotvec(s0.quat, s1.quat) / h], -1)
+    v1 = np.concatenate([(s1.position - s2.position) / h, rel_rotvec(s1.quat, s2.quat) / h], -1)
+    return v0, (v0 - v1) / h
+
+
+def start_error(start: MotionState, path: Path, h: float,
+                start_pose: tuple[np.ndarray, np.ndarray] | None = None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Error of the start state w.r.t. ``path`` at ``start.t``, flat (6n,) each: position
+    (chart around the path's orientation), velocity, acceleration, and the velocity error
+    against the path's backward difference (zero iff the path continues the commanded motion
+    exactly).
+
+    Velocities are estimated *at* ``start.t`` to second order from finite differences with
+    step ``h``: the command's backward difference plus ``h/2`` times its acceleration, the
+    path's forward difference minus ``h/2`` times its forward acceleration (or the command's
+    exact continuous state when it came from a planned trajectory). So a path through the
+    commanded motion has (to O(h^2)) zero error and the command's velocity and acceleration
+    stay continuous through the seam."""
     p0, q0 = start_pose if start_pose is not None else (start.position, start.quat)
     ref = path.sample(start.t)
     e0 = to_chart(p0, q0, ref.quat) - to_chart(ref.position, ref.quat, ref.quat)
-    de0 = (start.velocity - path.velocity(start.t)).reshape(-1)
-    dde0 = start.acceleration.reshape(-1)
-    return e0, de0, dde0
+    v_fwd, _ = path_fd_state(path, start.t + h, h)
+    _, a_fwd = path_fd_state(path, start.t + 2 * h, h)
+    if start.cont_velocity is not None:
+        v_cmd, a_cmd = start.cont_velocity, start.cont_acceleration
+    else:
+        v_cmd, a_cmd = start.velocity + 0.5 * h * start.acceleration, start.acceleration
+    de0 = (v_cmd - (v_fwd - 0.5 * h * a_fwd)).reshape(-1)
+    dde0 = (a_cmd - a_fwd).reshape(-1)
+    v_back, _ = path_fd_state(path, start.t, h)
+    return e0, de0, dde0, (start.velocity - v_back).reshape(-1)
+
+
+def continues(start: MotionState, path: Path, h: float, tol: float = 1e-9) -> bool:
+    """True when ``path`` passes through the last commanded pose with the same (finite-
+    difference) velocity: the new chunk continues the motion exactly and needs no seam."""
+    e0, _, _, dv = start_error(start, path, h)
+    return bool(np.all(np.abs(e0) < tol) and np.all(np.abs(dv) * h < tol))
 
 
 def _add_error(path: Path, t: float, e: np.ndarray) -> PoseSample:
@@ -118,21 +169,27 @@ class RuckigBlend:
         start: current commanded motion (``t`` = time of the last command).
         path: the new chunk's path (absolute time).
         duration_s: requested transition length (s).
+        h: control period (s) of the finite differences in ``start``.
         vmax, amax, jmax: per-DOF limits (6n,); the error's velocity limit is what the
-            path's velocity at the start leaves of ``vmax``.
+            path's velocity at the start leaves of ``vmax``, its acceleration limit what the
+            path's acceleration leaves of ``PATH_SHARE * amax``, its jerk limit
+            ``PATH_SHARE * jmax``.
         start_pose: start from this pose (e.g. measured) instead of the commanded one.
     """
 
-    def __init__(self, start: MotionState, path: Path, duration_s: float, vmax: np.ndarray,
-                 amax: np.ndarray, jmax: np.ndarray, start_pose: tuple[np.ndarray, np.ndarray]
-                 | None = None) -> None:
+    def __init__(self, start: MotionState, path: Path, duration_s: float, h: float,
+                 vmax: np.ndarray, amax: np.ndarray, jmax: np.ndarray,
+                 start_pose: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         self.t0 = start.t
         self.path = path
-        e0, de0, dde0 = _start_error(start, path, start_pose)
+        e0, de0, dde0, _ = start_error(start, path, h, start_pose)
         n_dof = e0.size
         otg = ruckig.Ruckig(n_dof)
         v_room = np.maximum(vmax - np.abs(path.velocity(start.t).reshape(-1)), 0.05 * vmax)
-        inp = _ruckig_input(n_dof, e0, de0, np.clip(dde0, -amax, amax), v_room, amax, jmax)
+        _, a_path = path_fd_state(path, start.t + 2 * h, h)  # leave room for the path's own
+        amax = np.maximum(PATH_SHARE * amax - np.abs(a_path.reshape(-1)), 0.1 * amax)
+        jmax = PATH_SHARE * jmax
+        inp = _ruckig_input(n_dof, e0, de0, dde0, v_room, amax, jmax)
         inp.target_position = [0.0] * n_dof
         inp.target_velocity = [0.0] * n_dof
         inp.target_acceleration = [0.0] * n_dof
@@ -182,6 +239,14 @@ class RuckigBlend:
         e, _, _ = self.traj.at_time(tau)
         return _add_error(self.path, t, np.asarray(e))
 
+    def state(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Continuous velocity and acceleration (n, 6) of the command at ``t``."""
+        tau = min(max(t - self.t0, 0.0), self.duration)
+        _, de, dde = self.traj.at_time(tau)
+        n = len(de) // 6
+        return (self.path.velocity(t) + np.asarray(de).reshape(n, 6),
+                np.asarray(dde).reshape(n, 6))
+
 
 class HermiteBlend:
     """Cubic Hermite bridge over ``[t0, t0 + duration_s]``: the command is ``path(t) + e(t)``
@@ -189,12 +254,12 @@ class HermiteBlend:
     velocity error to zero, so position and velocity match at both ends (no limits here;
     the executor's limiter checks every command)."""
 
-    def __init__(self, start: MotionState, path: Path, duration_s: float,
+    def __init__(self, start: MotionState, path: Path, duration_s: float, h: float,
                  start_pose: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         self.t0 = start.t
         self.path = path
         self.duration = float(duration_s)
-        e0, de0, _ = _start_error(start, path, start_pose)
+        e0, de0, _, _ = start_error(start, path, h, start_pose)
         self.e0 = e0
         self.m0 = de0 * self.duration
 
@@ -216,8 +281,8 @@ class StopTrajectory:
         self.gripper = start.gripper.copy()
         n_dof = start.position.size * 2
         x0 = to_chart(start.position, start.quat, self.q_ref)
-        v0 = start.velocity.reshape(-1)
-        inp = _ruckig_input(n_dof, x0, v0, start.acceleration.reshape(-1),
+        v0 = start.start_velocity().reshape(-1)
+        inp = _ruckig_input(n_dof, x0, v0, start.start_acceleration().reshape(-1),
                             np.maximum(np.abs(v0), 1e-3) * 2, amax, jmax)
         inp.control_interface = ruckig.ControlInterface.Velocity
         inp.target_velocity = [0.0] * n_dof
@@ -234,25 +299,9 @@ class StopTrajectory:
         p, q = from_chart(np.asarray(x), self.q_ref)
         return PoseSample(p, q, self.gripper.copy())
 
-
-def track_step(last: MotionState, desired: PoseSample, desired_velocity: np.ndarray, h: float,
-               vmax: np.ndarray, amax: np.ndarray, jmax: np.ndarray) -> PoseSample:
-    """One step of jerk-limited tracking (the limiter): Ruckig from the last command towards
-    the desired pose/velocity with the full limits, sampled ``h`` seconds later.
-
-    Raises:
-        BlendError: Ruckig failed.
-    """
-    n_dof = last.position.size * 2
-    x0 = to_chart(last.position, last.quat, last.quat)
-    x1 = to_chart(desired.position, desired.quat, last.quat)
-    inp = _ruckig_input(n_dof, x0, last.velocity.reshape(-1),
-                        np.clip(last.acceleration.reshape(-1), -amax, amax), vmax, amax, jmax)
-    inp.target_position = list(map(float, x1))
-    inp.target_velocity = list(map(float, np.clip(desired_velocity.reshape(-1), -0.999 * vmax,
-                                                  0.999 * vmax)))
-    inp.target_acceleration = [0.0] * n_dof
-    traj = _calculate(ruckig.Ruckig(n_dof), inp, "limited tracking step")
-    x, _, _ = traj.at_time(min(h, traj.duration))
-    p, q = from_chart(np.asarray(x), last.quat)
-    return PoseSample(p, q, desired.gripper)
+    def state(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Continuous velocity and acceleration (n, 6) at ``t``."""
+        tau = min(max(t - self.t0, 0.0), self.duration)
+        _, v, a = self.traj.at_time(tau)
+        n = len(v) // 6
+        return np.asarray(v).reshape(n, 6), np.asarray(a).reshape(n, 6)

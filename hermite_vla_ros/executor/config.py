@@ -30,7 +30,8 @@ class ExecutorConfig:
             ``ensemble`` (ACT-style exponential temporal ensembling of every chunk covering
             a step).
         blend_steps: length of a seam transition in chunk steps (ruckig, hermite,
-            crossfade); ruckig takes longer only when the limits force it.
+            crossfade), capped at ``chunk.W``; ruckig takes longer only when the limits
+            force it.
         ensemble_decay: ACT weight exponent m per chunk of age: chunk i (0 = oldest
             covering the step) weighs ``exp(-m * i)``; 0 = plain mean.
         blend_from: state a ruckig/hermite transition starts from: the executor's own last

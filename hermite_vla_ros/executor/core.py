@@ -34,10 +34,12 @@ Semantics:
   :mod:`hermite_vla_ros.executor.config`). ``ensemble`` mixes every chunk that covers the
   tick (each new chunk joins at once; ``W`` only paces the requests). ``is_seam`` marks the
   first tick taken from each new chunk, including the first chunk after rest.
-- **Limits**: every command is checked by finite differences against per-axis velocity,
-  acceleration and jerk limits; a violating command is replaced by a Ruckig transition onto
-  the same reference (counted in ``stats.limit_hits``); positions are then clipped to the
-  workspace box (hard clip, counted).
+- **Limits**: every command that is not already a Ruckig transition or stop (planned within
+  the limits) is checked by finite differences against per-axis velocity, acceleration and
+  jerk limits; a violating command is replaced by a Ruckig transition onto the same
+  reference (counted in ``stats.limit_hits``); positions are then clipped to the workspace
+  box (hard clip, counted). Plain ``none``/``crossfade``/``ensemble`` seams that jump harder
+  than the limits allow are therefore smoothed by the limiter (visible in the counters).
 - **Watchdog / stop**: when the running chunk is exhausted with nothing waiting, or on
   ``stop()``, the command decelerates to rest with Ruckig (velocity interface, stop limits),
   then holds. Chunks resume from rest through the seam strategy. A Ruckig failure stops.
@@ -50,7 +52,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from hermite_vla_ros.executor.blend import (BlendError, HermiteBlend, MotionState,
-                                            RuckigBlend, StopTrajectory)
+                                            RuckigBlend, StopTrajectory, continues)
 from hermite_vla_ros.executor.config import ExecutorConfig
 from hermite_vla_ros.executor.history import PoseHistory
 from hermite_vla_ros.executor.latency import LatencyEstimator
@@ -113,6 +115,7 @@ class ChunkExecutor:
         self._request_time: float | None = None
         self._requested_for = -1
         self._desired_prev: PoseSample | None = None
+        self._finished: RuckigBlend | StopTrajectory | None = None
 
     def reset(self, poses: Mapping[str, Pose], grippers: Mapping[str, float], now: float) -> None:
         """Forget all chunks and counters; hold ``poses`` (and ``grippers``), not started.
@@ -278,19 +281,25 @@ class ChunkExecutor:
         self._state = "running"
         self._transition = None
         self._fade = None
-        duration = self.cfg.blend_steps * self.dt
+        duration = min(self.cfg.blend_steps, self.spec.W) * self.dt
         blend = self.cfg.blend
+        if blend in ("ruckig", "hermite") and start_pose is None and \
+                continues(start, new, self.control_period):
+            return  # the new chunk continues the commanded motion exactly: nothing to blend
         if blend == "ensemble":
             self._ensemble.append(new)
         elif blend == "crossfade":
             old_path = old if old is not None else HoldPath(self._pose_of(start))
-            self._fade = (old_path, start.t, duration)
+            if old is not None:  # fade only over the steps the old chunk still covers
+                duration = min(duration, old.end_time - start.t)
+            if duration > self.control_period:
+                self._fade = (old_path, start.t, duration)
         elif blend == "hermite":
-            self._transition = HermiteBlend(start, new, duration, start_pose)
+            self._transition = HermiteBlend(start, new, duration, self.control_period, start_pose)
         elif blend == "ruckig":
             try:
-                self._transition = RuckigBlend(start, new, duration, self._vmax, self._amax,
-                                               self._jmax, start_pose)
+                self._transition = RuckigBlend(start, new, duration, self.control_period,
+                                               self._vmax, self._amax, self._jmax, start_pose)
             except BlendError as exc:
                 self._ruckig_failed(exc)
 
@@ -346,12 +355,14 @@ class ChunkExecutor:
         return new
 
     def _desired(self, now: float) -> PoseSample:
+        self._finished = None
         tr = self._transition
         if tr is not None:
             if isinstance(tr, StopTrajectory):
                 s = tr.sample(now)
                 if tr.done(now):
                     self._transition = None
+                    self._finished = tr
                     self._state = "holding"
                 return s
             if not tr.done(now):
@@ -386,15 +397,16 @@ class ChunkExecutor:
                 "acceleration": np.any(np.abs(a).reshape(-1) > self._amax * (1 + _LIMIT_TOL)),
                 "jerk": np.any(np.abs(j).reshape(-1) > self._jmax * (1 + _LIMIT_TOL))}
         limited = False
-        if any(hits.values()) and self._state == "running":
+        planned = isinstance(self._transition, (RuckigBlend, StopTrajectory))
+        if any(hits.values()) and self._state == "running" and not planned:
             limited = True
             for k, hit in hits.items():
                 self.stats.limit_hits[k] += int(hit)
             ref = FunctionPath(self._follow) if (self._active is not None or self._ensemble) \
                 else HoldPath(self._pose_of(self._last))
             try:
-                self._transition = RuckigBlend(self._last, ref, self.cfg.blend_steps * self.dt,
-                                               self._vmax, self._amax, self._jmax)
+                self._transition = RuckigBlend(self._last, ref, min(self.cfg.blend_steps, self.spec.W) * self.dt,
+                                               self.control_period, self._vmax, self._amax, self._jmax)
                 s = self._transition.sample(now)
             except BlendError as exc:
                 self._ruckig_failed(exc)
@@ -405,7 +417,12 @@ class ChunkExecutor:
         if np.any(p != desired.position) and not limited:
             self.stats.limit_hits["workspace"] += 1
             limited = True
-        return MotionState(now, p, q, v.reshape(n, 6), a.reshape(n, 6), np.asarray(g, float)), limited
+        out = MotionState(now, p, q, v.reshape(n, 6), a.reshape(n, 6), np.asarray(g, float))
+        tr = self._transition if self._transition is not None else self._finished
+        if isinstance(tr, (RuckigBlend, StopTrajectory)) and np.all(p == desired.position) \
+                and not (limited and tr is not self._transition):
+            out.cont_velocity, out.cont_acceleration = tr.state(now)
+        return out, limited
 
     # ------------------------------------------------------------------ requests
     def _want_request(self, now: float) -> bool:
