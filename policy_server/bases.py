@@ -155,8 +155,7 @@ def make_basis(name: str, T: int, K: int) -> LinearBasis:
 
 @lru_cache(maxsize=64)
 def _torch_matrix(name: str, T: int, K: int, device: str, dtype: torch.dtype) -> torch.Tensor:
-    if name == "hermite":
-        from policy_server.hermite.operator_torch import basis_matrices
-
-        return basis_matrices(T, K, device, dtype)[0]
-    return torch.tensor(np.array(make_basis(name, T, K).B), dtype=dtype, device=device)
+    # Built outside inference mode even when first requested inside it: a cached inference
+    # tensor could not be used by a later training step (autograd refuses them).
+    with torch.inference_mode(False):
+        return torch.tensor(np.array(make_basis(name, T, K).B), dtype=dtype, device=device)

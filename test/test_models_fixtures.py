@@ -29,7 +29,8 @@ def tiny_model(variant: str = "reg", **kw) -> ModelConfig:
                                         ckpt_every=0, log_every=5))
     base = dict(variant=variant, cameras=("scene",), image_size=(16, 16), d_model=32,
                 cnn_channels=(8, 16), image_tokens=1, expert_layers=1, heads=2, ff_mult=2,
-                aux_hidden=64, bins=64, vocab_size=64, max_prompt_tokens=4, train=train)
+                aux_hidden=64, bins=64, text_encoder="hashed", vocab_size=64,
+                max_prompt_tokens=4, train=train)
     base.update(kw)
     return ModelConfig(**base)
 

@@ -26,6 +26,7 @@ TINY_YAML = """/**:
       heads: 2
       aux_hidden: 32
       bins: 32
+      text_encoder: hashed
       train: {{steps: 6, batch_size: 8, warmup_steps: 2, val_every: 3, ckpt_every: 3,
                val_fraction: 0.3, log_every: 1, num_threads: 1}}
 """

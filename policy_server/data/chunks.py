@@ -17,7 +17,7 @@ from policy_server.chunk_spec import ChunkSpec
 from policy_server.data.episodes import Episode, EpisodeFormatError
 from policy_server.models.config import ModelConfig
 from policy_server.models.inputs import images_to_tensor
-from policy_server.models.text import tokenize
+from policy_server.models.text import prompt_features
 from policy_server.normalization import QuantileNormalizer, Stats
 
 DT_TOLERANCE = 1e-3  # relative
@@ -111,11 +111,13 @@ class ChunkDataset:
             cut = np.stack([cut_chunk(ep.actions, i, spec.T, spec.gripper_index)
                             for i in range(ep.length)])
             chunks.append(stats.action.normalize(cut.astype(np.float64)))
-            tokens += [tokenize(ep.prompt, cfg.vocab_size, cfg.max_prompt_tokens)] * ep.length
+            feats = prompt_features(ep.prompt, cfg.text_encoder, cfg.vocab_size,
+                                    cfg.max_prompt_tokens)
+            tokens += [feats] * ep.length
         self.images = {c: torch.cat(v) for c, v in imgs.items()}
         self.state = torch.as_tensor(np.concatenate(states), dtype=torch.float32)
         self.actions = torch.as_tensor(np.concatenate(chunks), dtype=torch.float32)
-        self.tokens = torch.tensor(tokens, dtype=torch.long)
+        self.tokens = torch.as_tensor(np.stack(tokens))
 
     def __len__(self) -> int:
         return int(self.state.shape[0])

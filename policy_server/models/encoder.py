@@ -45,7 +45,7 @@ class ObservationEncoder(nn.Module):
         self.camera_embed = nn.Parameter(torch.zeros(len(self.cameras), 1, cfg.d_model))
         self.state = nn.Sequential(nn.Linear(state_dim, cfg.d_model), nn.GELU(),
                                    nn.Linear(cfg.d_model, cfg.d_model))
-        self.text = TextEncoder(cfg.vocab_size, cfg.d_model)
+        self.text = TextEncoder(cfg.text_encoder, cfg.vocab_size, cfg.d_model)
         self.norm = nn.LayerNorm(cfg.d_model)
 
     @property

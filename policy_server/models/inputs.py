@@ -14,7 +14,7 @@ import torch.nn.functional as F
 
 from policy_server.chunk_spec import ChunkSpec
 from policy_server.models.config import ModelConfig
-from policy_server.models.text import tokenize
+from policy_server.models.text import prompt_features
 from policy_server.normalization import QuantileNormalizer
 from policy_server.policy import STATE_PER_ARM
 
@@ -82,18 +82,21 @@ class ObservationBatcher:
     def __init__(self, spec: ChunkSpec, cfg: ModelConfig, state_norm: QuantileNormalizer,
                  device: torch.device) -> None:
         self.spec, self.cfg, self.state_norm, self.device = spec, cfg, state_norm, device
-        self._tokens: dict[str, list[int]] = {}
+        self._prompts: dict[str, np.ndarray] = {}
 
-    def tokens(self, prompt: str) -> list[int]:
-        if prompt not in self._tokens:
-            if len(self._tokens) > 4096:
-                self._tokens.clear()
-            self._tokens[prompt] = tokenize(prompt, self.cfg.vocab_size,
-                                            self.cfg.max_prompt_tokens)
-        return self._tokens[prompt]
+    def prompt(self, prompt: str) -> np.ndarray:
+        """Prompt features, computed once per distinct prompt (ids or sentence embedding)."""
+        if prompt not in self._prompts:
+            if len(self._prompts) > 4096:
+                self._prompts.clear()
+            self._prompts[prompt] = prompt_features(prompt, self.cfg.text_encoder,
+                                                    self.cfg.vocab_size,
+                                                    self.cfg.max_prompt_tokens)
+        return self._prompts[prompt]
 
     def __call__(self, observations: list[dict[str, Any]]):
-        """Return ``(images {cam: (B, 3, h, w)}, state (B, S), tokens (B, L))`` on device."""
+        """Return ``(images {cam: (B, 3, h, w)}, state (B, S), prompt features)`` on device
+        (prompt features: (B, L) int64 ids or (B, 384) float32 embeddings)."""
         for obs in observations:
             check_observation(obs, self.spec, self.cfg)
         images = {}
@@ -103,5 +106,5 @@ class ObservationBatcher:
             images[cam] = torch.cat(per, 0).to(self.device)
         state = np.stack([np.asarray(o["state"], dtype=np.float64) for o in observations])
         state_t = torch.as_tensor(self.state_norm.normalize(state), dtype=torch.float32)
-        tokens = torch.tensor([self.tokens(o["prompt"]) for o in observations], dtype=torch.long)
+        tokens = torch.as_tensor(np.stack([self.prompt(o["prompt"]) for o in observations]))
         return images, state_t.to(self.device), tokens.to(self.device)

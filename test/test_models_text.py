@@ -1,0 +1,62 @@
+"""Instruction encoders: the pretrained MiniLM sentence embedding and the hashed tokenizer."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from policy_server.checkpoint import create_untrained_checkpoint
+from policy_server.local_policy import LocalPolicy
+from policy_server.models.config import ModelConfig
+from policy_server.models.text import minilm_embedding, prompt_features, tokenize
+from test_models_fixtures import SPEC, one_torch_thread, tiny_model  # noqa: F401
+
+
+def test_minilm_is_a_real_pretrained_sentence_encoder():
+    a = minilm_embedding("pick up the red block")
+    assert a.shape == (384,) and a.dtype == np.float32
+    assert np.linalg.norm(a) == pytest.approx(1.0, abs=1e-5)
+    assert minilm_embedding("pick up the red block") is a  # computed once per prompt
+    near = float(a @ minilm_embedding("grab the red cube"))
+    far = float(a @ minilm_embedding("what is the weather in Paris tomorrow"))
+    assert near > far + 0.2, (near, far)
+
+
+def test_default_model_uses_minilm_and_prompts_change_chunks(tmp_path):
+    assert ModelConfig().text_encoder == "minilm"
+    cfg = tiny_model("dh", text_encoder="minilm")
+    create_untrained_checkpoint(tmp_path, SPEC, cfg, seed=1)
+    p = LocalPolicy.from_checkpoint(tmp_path)
+    obs = p.dummy_observation()
+    a = p.infer({**obs, "prompt": "stack the blue block"})["actions"]
+    b = p.infer({**obs, "prompt": "open the gripper and retreat"})["actions"]
+    assert not np.array_equal(a, b)
+
+
+def test_hashed_tokenizer_is_stable_and_padded():
+    ids = tokenize("Pick up the RED block!", 64, 8)
+    assert ids == tokenize("pick up the red block", 64, 8)
+    assert len(ids) == 8 and ids[5:] == [0, 0, 0] and all(0 < i < 64 for i in ids[:5])
+    assert prompt_features("a b", "hashed", 64, 4).dtype == np.int64
+    with pytest.raises(ValueError, match="available: \\['minilm', 'hashed'\\]"):
+        prompt_features("a", "bert", 64, 4)
+    with pytest.raises(ValueError, match="text_encoder"):
+        ModelConfig(text_encoder="bert")  # type: ignore[arg-type]
+
+
+def test_inference_first_then_training_in_one_process(tmp_path):
+    """Caches filled under inference mode must not break a later training step."""
+    import torch
+
+    from policy_server.models.losses import TrainingModel
+    from test_models_fixtures import synthetic_episodes
+    from policy_server.data.chunks import ChunkDataset, compute_stats
+
+    cfg = tiny_model("ch", basis="poly")
+    create_untrained_checkpoint(tmp_path, SPEC, cfg)
+    LocalPolicy.from_checkpoint(tmp_path).infer(
+        LocalPolicy.from_checkpoint(tmp_path, warmup=False).dummy_observation())
+    eps = synthetic_episodes(1, steps=12)
+    model = TrainingModel(SPEC, cfg)
+    loss, _ = model.loss(ChunkDataset(eps, SPEC, cfg, compute_stats(eps, SPEC, cfg)).batch([0]))
+    loss.backward()
+    assert torch.isfinite(loss)
