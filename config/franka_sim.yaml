@@ -8,6 +8,33 @@
       rate_hz: 30.0
       arms: [arm]
       frame_id: base
+    executor:                # chunk_executor_node (hermite_vla_ros/executor/config.py)
+      blend: ruckig          # none | ruckig | hermite | crossfade | ensemble
+      blend_steps: 5         # seam transition length, chunk steps (capped at chunk.W)
+      ensemble_decay: 0.1    # ACT weight exp(-m * i) per chunk of age (ensemble only)
+      blend_from: commanded  # commanded | measured: where a ruckig/hermite seam starts
+      control_rate_hz: 0.0   # 0 = chunk rate; up to 250 Hz (interpolates between steps)
+      autostart: true        # start once the first measured pose is seen
+      latency_initial_s: 0.1
+      latency_warmup_samples: 1   # first request->chunk latencies ignored (warm-up)
+      latency_window: 10
+      latency_quantile: 0.5
+      request_margin_s: 0.02
+      request_timeout_s: 1.0
+      max_chunk_age_s: 1.0   # older observation stamp at arrival: rejected (stale)
+      future_tolerance_s: 0.05
+      min_remaining_steps: 2 # fewer unelapsed steps: rejected (too_late)
+      max_step_translation_m: 0.02
+      max_step_rotation_rad: 0.1
+      max_velocity: [1.0, 1.0, 1.0, 2.0, 2.0, 2.0]          # x y z (m/s) roll pitch yaw (rad/s)
+      max_acceleration: [8.0, 8.0, 8.0, 16.0, 16.0, 16.0]
+      max_jerk: [3000.0, 3000.0, 3000.0, 6000.0, 6000.0, 6000.0]
+      stop_max_acceleration: [1.0, 1.0, 1.0, 2.0, 2.0, 2.0]  # watchdog / stop deceleration
+      stop_max_jerk: [10.0, 10.0, 10.0, 20.0, 20.0, 20.0]
+      workspace_min: [0.155, -0.595, -0.015]    # 5 mm inside driver.workspace_min
+      workspace_max: [0.845, 0.595, 0.795]    # 5 mm inside driver.workspace_max
+      history_s: 5.0
+      diagnostics_period_s: 0.5
     model:
       variant: reg
       basis: hermite

@@ -273,16 +273,26 @@ class HermiteBlend:
 
 
 class StopTrajectory:
-    """Jerk-limited deceleration to rest (Ruckig velocity interface), then standstill."""
+    """Jerk-limited deceleration to rest (Ruckig velocity interface), then standstill.
 
-    def __init__(self, start: MotionState, amax: np.ndarray, jmax: np.ndarray) -> None:
+    Args:
+        start: current commanded motion.
+        amax, jmax: per-DOF stop limits (6n,).
+        h: control period (s) of the finite differences in ``start``.
+    """
+
+    def __init__(self, start: MotionState, amax: np.ndarray, jmax: np.ndarray, h: float) -> None:
         self.t0 = start.t
         self.q_ref = start.quat.copy()
         self.gripper = start.gripper.copy()
         n_dof = start.position.size * 2
         x0 = to_chart(start.position, start.quat, self.q_ref)
-        v0 = start.start_velocity().reshape(-1)
-        inp = _ruckig_input(n_dof, x0, v0, start.start_acceleration().reshape(-1),
+        if start.cont_velocity is not None:
+            v0, a0 = start.cont_velocity.reshape(-1), start.cont_acceleration.reshape(-1)
+        else:  # backward differences -> state at start.t (second order)
+            v0 = (start.velocity + 0.5 * h * start.acceleration).reshape(-1)
+            a0 = start.acceleration.reshape(-1)
+        inp = _ruckig_input(n_dof, x0, v0, a0,
                             np.maximum(np.abs(v0), 1e-3) * 2, amax, jmax)
         inp.control_interface = ruckig.ControlInterface.Velocity
         inp.target_velocity = [0.0] * n_dof

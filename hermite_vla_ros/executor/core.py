@@ -325,7 +325,8 @@ class ChunkExecutor:
         self._fade = None
         self.stats.watchdog_stops += int(watchdog)
         try:
-            self._transition = StopTrajectory(self._last, self._stop_amax, self._stop_jmax)
+            self._transition = StopTrajectory(self._last, self._stop_amax, self._stop_jmax,
+                                              self.control_period)
             self._state = "stopping"
         except BlendError as exc:  # hold where we are: the only remaining safe command
             self.stats.ruckig_errors += 1
