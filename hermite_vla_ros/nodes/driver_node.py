@@ -248,7 +248,10 @@ class DriverNode(Node):
                 with self._lock:
                     self._apply(state, sim_now)
                 next_tick += self.period
-                self._stop.wait(max(0.0, next_tick - time.monotonic()))
+                now = time.monotonic()
+                if next_tick < now:  # overran: skip missed ticks instead of spinning to catch up
+                    next_tick = now + self.period
+                self._stop.wait(next_tick - now)
                 continue
             if last_sim is None or sim_now < last_sim:  # start or a new episode: re-anchor pacing
                 anchor_sim, anchor_wall = sim_now, time.monotonic()
