@@ -55,7 +55,7 @@ class StackRunner(Node):
         self.create_subscription(JointTrajectory, T.ACTION_CHUNK, self._on_chunk, 10)
         for arm in cfg.chunk.arms:
             self.create_subscription(PoseStamped, T.ee_command(arm), self._tick_cb(arm), 100)
-        self._clients = {name: self.create_client(Trigger, name) for name in
+        self._triggers = {name: self.create_client(Trigger, name) for name in
                          self.SERVICES + (T.EXECUTOR_RESET, T.DRIVER_RESET)}
         self._executor = MultiThreadedExecutor(num_threads=2, context=context)
         self._executor.add_node(self)
@@ -98,7 +98,7 @@ class StackRunner(Node):
         present = set(self.get_node_names())
         missing += [f"node {n}" for n in nodes if n not in present]
         services = self.SERVICES + ((T.DRIVER_RESET,) if self.use_sim_time else ())
-        missing += [f"service {s}" for s in services if not self._clients[s].service_is_ready()]
+        missing += [f"service {s}" for s in services if not self._triggers[s].service_is_ready()]
         chunk_pubs = {p.node_name for p in self.get_publishers_info_by_topic(T.ACTION_CHUNK)}
         if "policy_node" in nodes and "policy_node" not in chunk_pubs:
             missing.append("policy_node's /action_chunk publisher (policy still loading)")
@@ -118,7 +118,7 @@ class StackRunner(Node):
 
     def call(self, service: str, timeout_s: float = 10.0) -> Trigger.Response:
         """Call a Trigger service; raises StackError on timeout or ``success=False``."""
-        client = self._clients[service]
+        client = self._triggers[service]
         if not client.wait_for_service(timeout_sec=timeout_s):
             raise StackError(f"service {service} is not available")
         future = client.call_async(Trigger.Request())
@@ -148,7 +148,7 @@ class StackRunner(Node):
         if not instruction:
             raise StackError("no instruction: run.instruction is empty and the driver gave none "
                              "(real hardware needs run.instruction)")
-        if self._clients[T.EXECUTOR_RESET].service_is_ready():
+        if self._triggers[T.EXECUTOR_RESET].service_is_ready():
             self.call(T.EXECUTOR_RESET)
         self.publish(T.INSTRUCTION, instruction)
         with self._lock:
