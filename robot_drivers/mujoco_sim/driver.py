@@ -275,6 +275,10 @@ class MujocoDriver(SimulatedDriver):
             mujoco.mj_step(m, d)
         self._q_ref = goals
         self._ticks += 1
+        if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
+            self._fault = Fault("simulation", "physics diverged (non-finite state); call "
+                                "reset_episode()", self.sim_time)
+            return
         self._update_status()
         if self.mj.clock == "realtime":
             lag = self._wall0 + self.sim_time - time.monotonic()
