@@ -275,8 +275,9 @@ class MujocoDriver(SimulatedDriver):
             mujoco.mj_step(m, d)
         self._q_ref = goals
         self._ticks += 1
-        if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
-            self._fault = Fault("simulation", "physics diverged (non-finite state); call "
+        bad = d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0  # MuJoCo reset itself
+        if bad or not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
+            self._fault = Fault("simulation", "physics diverged (bad accelerations); call "
                                 "reset_episode()", self.sim_time)
             return
         self._update_status()
