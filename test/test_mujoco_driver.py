@@ -235,3 +235,16 @@ def test_realtime_clock_paces_steps_to_the_wall_clock():
         assert drv.sim_time == pytest.approx(6 * drv.control_period)
     finally:
         drv.close()
+
+
+def test_diverged_physics_is_a_fault_until_reset():
+    drv, _ = _driver("franka_sim", cameras=())
+    try:
+        drv.data.qvel[5] = float("inf")  # what an exploding contact would leave behind
+        drv.step()
+        assert drv.fault is not None and drv.fault.code == "simulation"
+        drv.reset_episode(0)
+        drv.step()
+        assert drv.fault is None
+    finally:
+        drv.close()

@@ -53,6 +53,8 @@ from robot_drivers.workspace import WorkspaceBox  # noqa: E402
 __all__ = ["MujocoDriver", "create"]
 
 SUPPORTED_ARMS = (("arm",), ("left", "right"))
+_DIVERGED = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
+             mujoco.mjtWarning.mjWARN_BADQACC)
 
 
 def create(config: DriverConfig, arms: tuple[str, ...]) -> "MujocoDriver":
@@ -275,7 +277,7 @@ class MujocoDriver(SimulatedDriver):
             mujoco.mj_step(m, d)
         self._q_ref = goals
         self._ticks += 1
-        bad = d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0  # MuJoCo reset itself
+        bad = any(d.warning[w].number > 0 for w in _DIVERGED)  # MuJoCo reset itself
         if bad or not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
             self._fault = Fault("simulation", "physics diverged (bad accelerations); call "
                                 "reset_episode()", self.sim_time)
