@@ -104,9 +104,9 @@ class MujocoDriver(SimulatedDriver):
             specs.append(ArmSpec(f"{arm}_", k, (0.0, y, preset.base_height), cam))
         self._base = {s.prefix[:-1]: np.array(s.base_pos) for s in specs}
         self._home = home
-        xml = scene_xml(specs, self.mj.physics_hz, self.mj.kp, self.mj.kv,
-                        self.mj.gripper_force, self.mj.camera_width, self.mj.camera_height)
         try:
+            xml = scene_xml(specs, self.mj.physics_hz, self.mj.kp, self.mj.kv,
+                            self.mj.gripper_force, self.mj.camera_width, self.mj.camera_height)
             self.model = mujoco.MjModel.from_xml_string(xml)
         except ValueError as exc:
             raise DriverError(f"mujoco stand-in: model does not compile: {exc}") from exc
