@@ -33,8 +33,9 @@ def _cfg(**driver):
     cfg = load_config("franka_sim")
     mj = dataclasses.replace(cfg.driver.mujoco, camera_width=64, camera_height=48,
                              camera_hz=10.0, cameras=("scene",))
-    drv = dataclasses.replace(cfg.driver, mujoco=mj, real_time_factor=0.0,
-                              command_timeout_s=0.2, lockstep_wait_s=0.05, **driver)
+    settings = {"real_time_factor": 0.0, "command_timeout_s": 0.2, "lockstep_wait_s": 0.05,
+                **driver}
+    drv = dataclasses.replace(cfg.driver, mujoco=mj, **settings)
     return dataclasses.replace(cfg, driver=drv)
 
 
@@ -120,6 +121,8 @@ def stack(request):
         th.join(timeout=5)
 
 
+# a long lock-step wait: a tick only steps without its command if that command never came
+@pytest.mark.parametrize("stack", [_cfg(lockstep_wait_s=2.0)], indirect=True)
 def test_lockstep_tracks_commands_and_publishes_state(stack):
     node, c = stack
     assert c.wait(lambda: len(c.poses) > 0)
