@@ -78,6 +78,7 @@ class StreamResult:
         unblended: (N, n_arms, 3) position of the newest chunk's own path at each tick (nan
             when no chunk is in use): the un-blended path.
         tick_s: wall-clock compute time of each ``tick`` call (N,) s.
+        submit_s: wall-clock compute time of each ``submit`` call (M,) s.
         executor: the executor after the run (stats, latency estimate).
     """
 
@@ -88,6 +89,7 @@ class StreamResult:
     running: np.ndarray
     unblended: np.ndarray
     tick_s: np.ndarray
+    submit_s: np.ndarray
     executor: ChunkExecutor
     submits: list = field(default_factory=list)
 
@@ -117,12 +119,15 @@ def run_stream(spec: ChunkSpec, cfg: ExecutorConfig, duration_s: float,
     k = 0
     n = int(round(duration_s / h))
     times, pos, quat, seams, running, tick_s, submits = [], [], [], [], [], [], []
-    unblended = []
+    unblended, submit_s = [], []
     for i in range(1, n + 1):
         now = i * h
         while inflight and inflight[0][0] <= now + 1e-9:
             _, stamp, kk = inflight.pop(0)
-            submits.append(ex.submit(policy.chunk(kk, stamp, spec), stamp, now))
+            chunk = policy.chunk(kk, stamp, spec)
+            t0 = time.perf_counter()
+            submits.append(ex.submit(chunk, stamp, now))
+            submit_s.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
         cmd = ex.tick(now)
         tick_s.append(time.perf_counter() - t0)
@@ -139,7 +144,8 @@ def run_stream(spec: ChunkSpec, cfg: ExecutorConfig, duration_s: float,
         ref = ex.unblended(now)
         unblended.append(ref.position if ref is not None else np.full((len(spec.arms), 3), np.nan))
     return StreamResult(np.array(times), np.array(pos), np.array(quat), np.array(seams),
-                        np.array(running), np.array(unblended), np.array(tick_s), ex, submits)
+                        np.array(running), np.array(unblended), np.array(tick_s),
+                        np.array(submit_s), ex, submits)
 
 
 def seam_ratio(positions: np.ndarray, seams: np.ndarray,

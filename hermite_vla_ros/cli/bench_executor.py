@@ -1,0 +1,130 @@
+"""``hermite-vla bench-executor``: per-tick compute time of each seam strategy, and seam ratios.
+
+Runs the real executor core on a fake clock against the synthetic flat-policy stream
+(:mod:`hermite_vla_ros.executor.synthetic`: chunks whose seams jump) for every strategy at
+every control rate, timing each ``tick`` and ``submit`` call with ``time.perf_counter``
+(all strategies in one run, so the ratios compare like with like). At the chunk rate it
+also reports the seam ratio rho (median seam step / median interior step of the commanded
+translation deltas) and the mean distance from the un-blended path.
+
+Examples::
+
+    hermite-vla bench-executor                       # T=50 W=20 30 Hz, control 30 and 250 Hz
+    hermite-vla bench-executor --config franka_sim --seconds 60 --json
+    hermite-vla bench-executor --seams               # seam report only (chunk rate)
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+
+import numpy as np
+
+from hermite_vla_ros.executor.config import BLEND_STRATEGIES, ExecutorConfig
+from hermite_vla_ros.executor.synthetic import FlatPolicy, mean_deviation, run_stream, seam_ratio
+from policy_server.chunk_spec import ChunkSpec
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", default=None,
+                        help="platform YAML (path or name in config/) for chunk + executor "
+                             "settings; default: T=50 W=20 at 30 Hz and executor defaults")
+    parser.add_argument("--T", type=int, default=None, help="chunk length (overrides config)")
+    parser.add_argument("--W", type=int, default=None, help="execution window (overrides config)")
+    parser.add_argument("--rates", type=float, nargs="+", default=[0.0, 250.0],
+                        help="control rates in Hz (0 = chunk rate); default: 0 250")
+    parser.add_argument("--strategies", nargs="+", default=list(BLEND_STRATEGIES),
+                        choices=list(BLEND_STRATEGIES), help="seam strategies to run")
+    parser.add_argument("--seconds", type=float, default=30.0, help="simulated seconds per run")
+    parser.add_argument("--latency", type=float, default=0.1,
+                        help="request -> chunk latency of the synthetic policy (s)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the synthetic chunks")
+    parser.add_argument("--seams", action="store_true",
+                        help="only the seam report (rho, deviation) at the chunk rate")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def _setup(args: argparse.Namespace) -> tuple[ChunkSpec, ExecutorConfig]:
+    if args.config:
+        from hermite_vla_ros.config import load_config
+
+        cfg = load_config(args.config)
+        spec, ex = cfg.chunk, cfg.executor
+    else:
+        spec, ex = ChunkSpec(T=50, W=20, rate_hz=30.0), ExecutorConfig()
+    spec = dataclasses.replace(spec, T=args.T or spec.T, W=args.W or spec.W)
+    return spec, ex
+
+
+def _us(x: np.ndarray, q: float) -> float:
+    return float(np.quantile(x, q) * 1e6) if x.size else float("nan")
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        spec, base = _setup(args)
+        rates = [0.0] if args.seams else args.rates
+        cfgs = {(b, r): dataclasses.replace(base, blend=b, control_rate_hz=r)
+                for b in args.strategies for r in rates}
+        for (b, r), c in cfgs.items():
+            c.control_rate(spec.rate_hz)  # validate before running anything
+    except ValueError as exc:
+        print(f"error: {exc}")
+        return 2
+    policy = FlatPolicy(seed=args.seed)
+    for cfg in list(cfgs.values())[:1]:  # warm-up (imports, caches) outside the timings
+        run_stream(spec, cfg, 1.0, policy=policy, latency_s=args.latency)
+    timing, seams = [], []
+    for (blend, rate), cfg in cfgs.items():
+        r = run_stream(spec, cfg, args.seconds, policy=policy, latency_s=args.latency)
+        hz = r.executor.control_rate_hz
+        st = r.executor.stats
+        timing.append({"blend": blend, "control_hz": hz, "ticks": int(r.tick_s.size),
+                       "tick_p50_us": _us(r.tick_s, 0.5), "tick_p99_us": _us(r.tick_s, 0.99),
+                       "tick_max_us": _us(r.tick_s, 1.0), "submit_p50_us": _us(r.submit_s, 0.5),
+                       "submit_p99_us": _us(r.submit_s, 0.99), "seams": st.seams,
+                       "limit_hits": sum(st.limit_hits.values()),
+                       "rejected": sum(st.rejections.values()), "watchdog_stops": st.watchdog_stops})
+        if abs(hz - spec.rate_hz) < 1e-9:
+            rho, ms, mi = seam_ratio(r.positions, r.seams, r.running)
+            seams.append({"blend": blend, "rho": rho, "seam_median_mm": ms * 1e3,
+                          "interior_median_mm": mi * 1e3,
+                          "mean_deviation_mm": mean_deviation(r.positions, r.unblended,
+                                                              r.running) * 1e3,
+                          "n_seams": st.seams})
+    by_rate: dict[float, float] = {}
+    for t in timing:
+        if t["blend"] == "none":
+            by_rate[t["control_hz"]] = t["tick_p50_us"]
+    for t in timing:
+        ref = by_rate.get(t["control_hz"])
+        t["p50_vs_none"] = t["tick_p50_us"] / ref if ref else None
+    header = {"T": spec.T, "W": spec.W, "chunk_rate_hz": spec.rate_hz, "arms": list(spec.arms),
+              "seconds": args.seconds, "latency_s": args.latency, "seed": args.seed,
+              "blend_steps": base.blend_steps}
+    if args.json:
+        print(json.dumps({"setup": header, "timing": [] if args.seams else timing,
+                          "seams": seams}, default=float))
+        return 0
+    print(f"chunk executor on a synthetic jumping-seam stream: T={spec.T} W={spec.W} "
+          f"{spec.rate_hz:g} Hz, arms {list(spec.arms)}, {args.seconds:g} s per run, "
+          f"latency {args.latency:g} s, blend_steps {base.blend_steps}")
+    if not args.seams:
+        print(f"\n{'strategy':<10} {'ctrl Hz':>7} {'ticks':>6} {'tick p50 us':>11} "
+              f"{'p99 us':>8} {'max us':>8} {'vs none':>7} {'submit p50':>10} {'p99':>7} "
+              f"{'seams':>5} {'limit':>5}")
+        for t in timing:
+            ratio = f"{t['p50_vs_none']:.2f}x" if t["p50_vs_none"] else "-"
+            print(f"{t['blend']:<10} {t['control_hz']:>7g} {t['ticks']:>6} "
+                  f"{t['tick_p50_us']:>11.1f} {t['tick_p99_us']:>8.1f} {t['tick_max_us']:>8.1f} "
+                  f"{ratio:>7} {t['submit_p50_us']:>10.1f} {t['submit_p99_us']:>7.1f} "
+                  f"{t['seams']:>5} {t['limit_hits']:>5}")
+    print(f"\nseams at the chunk rate ({spec.rate_hz:g} Hz): rho = median seam / median interior "
+          f"step of the commanded translation deltas")
+    print(f"{'strategy':<10} {'rho':>6} {'seam mm':>8} {'interior mm':>11} {'mean dev mm':>11} "
+          f"{'seams':>5}")
+    for s in seams:
+        print(f"{s['blend']:<10} {s['rho']:>6.2f} {s['seam_median_mm']:>8.3f} "
+              f"{s['interior_median_mm']:>11.3f} {s['mean_deviation_mm']:>11.3f} {s['n_seams']:>5}")
+    return 0
