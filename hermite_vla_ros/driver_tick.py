@@ -24,6 +24,7 @@ class _Latest:
     stamp: float = -np.inf  # executor stamp (s)
     received: float = -np.inf  # wall time of arrival (s)
     gripper: float | None = None
+    gripper_fresh: bool = False  # a gripper command arrived after the latest pose
 
 
 @dataclass(frozen=True)
@@ -73,14 +74,19 @@ class CommandBuffer:
         """Store an EE command (absolute pose, base frame) stamped ``stamp_s``."""
         latest = self._arm(arm)
         latest.pose, latest.stamp, latest.received = pose, float(stamp_s), float(wall_s)
+        latest.gripper_fresh = False
 
     def put_gripper(self, arm: str, value: float) -> None:
         """Store a gripper command (0 open .. 1 closed)."""
-        self._arm(arm).gripper = float(value)
+        latest = self._arm(arm)
+        latest.gripper, latest.gripper_fresh = float(value), True
 
     def ready_for(self, sim_now: float) -> bool:
-        """Lock-step gate: every arm has a command stamped at or after ``sim_now``."""
-        return all(l.pose is not None and l.stamp >= sim_now - _EPS for l in self._latest.values())
+        """Lock-step gate: every arm has a pose command stamped at or after ``sim_now`` and,
+        once the executor has sent gripper commands at all, the gripper command that follows
+        it (the executor publishes pose then gripper each tick)."""
+        return all(l.pose is not None and l.stamp >= sim_now - _EPS
+                   and (l.gripper is None or l.gripper_fresh) for l in self._latest.values())
 
     def newest_stamp(self) -> float:
         """Latest command stamp over the arms (-inf when none)."""

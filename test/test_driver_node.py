@@ -47,6 +47,7 @@ class Client:
         self.lock = threading.RLock()
         self.clock, self.poses, self.images, self.task, self.diag, self.joints = [], [], [], [], [], []
         self.target: Pose | None = None  # None: send nothing (a stalled executor)
+        self.gripper: float | None = None  # also send this gripper command each tick
         self.frame_id = frame_id
         n = self.node
         self.pub = n.create_publisher(PoseStamped, T.ee_command("arm"), 10)
@@ -57,6 +58,9 @@ class Client:
         n.create_subscription(String, T.TASK_STATUS, lambda m: self._add(self.task, m.data), 10)
         n.create_subscription(DiagnosticArray, T.DIAGNOSTICS, lambda m: self._add(self.diag, m), 10)
         n.create_subscription(JointState, T.JOINT_STATES, lambda m: self._add(self.joints, m), 10)
+        self.grip_state = []
+        n.create_subscription(Float64, T.gripper_state("arm"),
+                              lambda m: self._add(self.grip_state, m.data), 10)
         self.reset = n.create_client(Trigger, T.DRIVER_RESET)
         self.recover = n.create_client(Trigger, T.DRIVER_RECOVER)
 
@@ -69,6 +73,8 @@ class Client:
         self._add(self.clock, t)
         if self.target is not None:
             self.pub.publish(pose_to_msg(self.target, t, self.frame_id))
+            if self.gripper is not None:
+                self.grip.publish(Float64(data=self.gripper))
 
     def latest_pose(self) -> Pose:
         with self.lock:
@@ -128,6 +134,7 @@ def test_lockstep_tracks_commands_and_publishes_state(stack):
     assert c.wait(lambda: len(c.poses) > 0)
     p0 = c.latest_pose()
     goal = Pose(p0.position + np.array([0.0, 0.04, -0.03]), p0.quat_xyzw)
+    c.gripper = 1.0
     c.target = goal
     assert c.wait(lambda: len(c.clock) > 5)
     released, timeouts = node.gate_released, node.gate_timeouts
@@ -145,6 +152,9 @@ def test_lockstep_tracks_commands_and_publishes_state(stack):
     with c.lock:
         js, img, task = c.joints[-1], c.images[-1], c.task[-1]
     assert len(js.name) == 7 and len(js.position) == 7
+    with c.lock:
+        grip = c.grip_state[-1]
+    assert grip > 0.5  # the gripper command was applied (1 = closed)
     assert (img.encoding, img.height, img.width, img.step, len(img.data)) == ("rgb8", 48, 64, 192, 48 * 64 * 3)
     assert task.startswith("stages=0/3 success=false")
     assert c.last_diag().level == DiagnosticStatus.OK
@@ -186,8 +196,9 @@ def test_workspace_fault_recover_and_reset_episode(stack):
     assert resp.success and "pot" in resp.message.lower(), resp.message
     n = len(c.clock)
     assert c.wait(lambda: len(c.clock) > n + 3)
+    assert node.driver.sim_time < 0.5  # the driver's sim time restarted with the episode ...
     with c.lock:
-        assert min(c.clock[n:]) < 0.2  # sim time restarted with the episode
+        assert np.all(np.diff(c.clock) >= 0)  # ... but /clock never runs backwards
 
 
 def test_bad_commands_rejected_with_reason(stack):

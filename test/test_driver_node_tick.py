@@ -58,6 +58,12 @@ def test_gate_and_errors():
     assert not buf.ready_for(2 / 30)
     buf.put_pose("right", _pose(0.5), 2 / 30, 0.0)
     assert buf.ready_for(2 / 30) and not buf.ready_for(3 / 30)
+    buf.put_gripper("left", 1.0)  # grippers in use: the gate also waits for each arm's gripper
+    buf.put_pose("left", _pose(0.5), 3 / 30, 0.0)
+    buf.put_pose("right", _pose(0.5), 3 / 30, 0.0)
+    assert not buf.ready_for(3 / 30)
+    buf.put_gripper("left", 1.0)
+    assert buf.ready_for(3 / 30)
     buf.clear()
     assert not buf.ready_for(0.0)
     with pytest.raises(ValueError, match=r"unknown arm 'arm'; arms: \['left', 'right'\]"):

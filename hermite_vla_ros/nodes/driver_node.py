@@ -7,8 +7,10 @@ Publishes ``/joint_states``, ``/<arm>/ee_pose``, ``/<arm>/gripper_state``,
 ``/driver/reset_episode`` and ``/driver/recover`` (std_srvs/Trigger). Parameters are the
 platform YAML's flat ``ros__parameters`` (``--params-file config/<platform>.yaml``).
 
-Clocking: a simulated backend with ``driver.mujoco.clock: lockstep`` runs lock-step: the node
-publishes ``/clock`` = sim time and the state, waits until the executor's command stamped at
+Clocking: the stack clock of a simulated backend is its sim time plus an episode offset, so
+``/clock`` never runs backwards across ``/driver/reset_episode`` (each episode starts one
+control period after the last tick of the previous one); every stamp the node publishes is on
+that clock. With ``driver.mujoco.clock: lockstep`` the node publishes ``/clock`` and the state, waits until the executor's command stamped at
 that sim time arrived for every arm (or ``driver.lockstep_wait_s`` passed), applies it and
 steps one control period, at most ``driver.real_time_factor`` x real time. With
 ``clock: realtime`` the driver paces itself and the node steps without waiting. Hardware
@@ -81,6 +83,8 @@ class DriverNode(Node):
         self._last_diag_wall = 0.0
         self._last_task = ""
         self._frame_stamps: dict[str, float] = {}
+        self._offset = 0.0  # stack time of the current episode's sim time 0 (s)
+        self._last_stack = 0.0
         self._make_io()
         self._thread = threading.Thread(target=self._loop, name="driver_tick", daemon=True)
         self._thread.start()
@@ -128,6 +132,8 @@ class DriverNode(Node):
             return
         with self._lock:
             self.buffer.put_gripper(arm, msg.data)
+        with self._cv:
+            self._cv.notify_all()
 
     def _reject(self, why: str) -> None:
         self._rejected += 1
@@ -140,6 +146,8 @@ class DriverNode(Node):
                             "reset (reset_episode needs a simulated backend such as 'mujoco')")
             return resp
         with self._lock:
+            # the stack clock stays monotonic: the new episode starts one period after the last
+            self._offset = self._last_stack + self.period
             resp.message = self.driver.reset_episode()
             self.buffer.clear()
             self._frame_stamps.clear()
@@ -179,9 +187,10 @@ class DriverNode(Node):
         for name, frame in self.driver.read_cameras().items():
             if name in self._pub_cam and self._frame_stamps.get(name) != frame.stamp:
                 self._frame_stamps[name] = frame.stamp
+                frame_stamp = frame.stamp + self._offset if self.simulated else stamp_s
                 h, w = frame.rgb.shape[:2]
                 img = Image(height=h, width=w, encoding="rgb8", is_bigendian=0, step=3 * w)
-                img.header.stamp, img.header.frame_id = to_stamp(frame.stamp), name
+                img.header.stamp, img.header.frame_id = to_stamp(frame_stamp), name
                 img.data = frame.rgb.tobytes()
                 self._pub_cam[name].publish(img)
         if self._pub_task is not None:
@@ -217,6 +226,12 @@ class DriverNode(Node):
         self._pub_diag.publish(arr)
 
     # ------------------------------------------------------------------ tick loop
+    def _stack_time(self) -> float:
+        """Stack clock (s): episode offset + sim time for simulated drivers, else ROS time."""
+        if self.simulated:
+            return self._offset + self.driver.sim_time
+        return self.get_clock().now().nanoseconds * 1e-9
+
     def _apply(self, state: RobotState, sim_now: float) -> None:
         decision = self.buffer.decide(state, sim_now, time.monotonic())
         self._holding = decision.reason
@@ -237,12 +252,13 @@ class DriverNode(Node):
                 self.driver.close()
 
     def _ticks(self) -> None:
-        anchor_sim, anchor_wall, last_sim = None, 0.0, None
+        anchor_sim, anchor_wall = None, 0.0
         next_tick = time.monotonic()
         while not self._stop.is_set():
             with self._lock:
                 state = self.driver.read_state()
-                sim_now = self.driver.sim_time if self.simulated else self.get_clock().now().nanoseconds * 1e-9
+                sim_now = self._stack_time()
+                self._last_stack = sim_now
                 self._publish(state, sim_now)
             if not self.simulated:
                 with self._lock:
@@ -253,9 +269,8 @@ class DriverNode(Node):
                     next_tick = now + self.period
                 self._stop.wait(next_tick - now)
                 continue
-            if last_sim is None or sim_now < last_sim:  # start or a new episode: re-anchor pacing
+            if anchor_sim is None:
                 anchor_sim, anchor_wall = sim_now, time.monotonic()
-            last_sim = sim_now
             if self.lockstep:
                 with self._cv:
                     ready = self._cv.wait_for(
@@ -266,14 +281,14 @@ class DriverNode(Node):
                 else:
                     self.gate_timeouts += 1
             with self._lock:
-                if self.driver.sim_time != sim_now:  # reset_episode ran meanwhile
+                if self._stack_time() != sim_now:  # reset_episode ran meanwhile
                     continue
                 self._apply(state, sim_now)
             delay = self.pacer.delay(sim_now + self.period - anchor_sim, time.monotonic() - anchor_wall)
             if delay > 0:
                 self._stop.wait(delay)
             with self._lock:
-                if self.driver.sim_time == sim_now:
+                if self._stack_time() == sim_now:
                     self.driver.step()
 
     def close(self) -> None:
