@@ -46,7 +46,6 @@ Semantics:
 """
 from __future__ import annotations
 
-from collections import deque
 from collections.abc import Mapping
 
 import numpy as np
@@ -55,17 +54,17 @@ from hermite_vla_ros.executor.blend import (BlendError, HermiteBlend, MotionStat
                                             RuckigBlend, StopTrajectory, continues)
 from hermite_vla_ros.executor.config import ExecutorConfig
 from hermite_vla_ros.executor.history import PoseHistory
-from hermite_vla_ros.executor.latency import LatencyEstimator
+from hermite_vla_ros.executor.latency import LatencyEstimator, RequestScheduler
+from hermite_vla_ros.executor.limits import finite_differences, violations
 from hermite_vla_ros.executor.mixing import FunctionPath, crossfade, ensemble_weights, weighted_mean
 from hermite_vla_ros.executor.path import ChunkPath, HoldPath, PoseSample
-from hermite_vla_ros.executor.rotations import quat_normalize, rel_rotvec
+from hermite_vla_ros.executor.rotations import quat_normalize
 from hermite_vla_ros.executor.types import (ExecutorState, ExecutorStats, SubmitResult,
                                             TickCommand)
-from hermite_vla_ros.executor.validate import check_chunk
+from hermite_vla_ros.executor.validate import check_chunk, check_timing
 from policy_server.chunk_spec import ChunkSpec
 from robot_drivers.base import EETarget, Pose
 
-_LIMIT_TOL = 1e-3  # relative slack on finite-difference limit checks (sampling round-off)
 
 
 class ChunkExecutor:
@@ -96,9 +95,10 @@ class ChunkExecutor:
         self._box_hi = np.asarray(config.workspace_max, float)
         self.latency = LatencyEstimator(config.latency_initial_s, config.latency_window,
                                         config.latency_quantile, config.latency_warmup_samples)
+        self._requests = RequestScheduler(self.latency, spec.W * spec.dt, config.request_margin_s,
+                                          config.request_timeout_s)
         self._history = PoseHistory(max(config.history_s, config.max_chunk_age_s + spec.T * spec.dt))
         self.stats = ExecutorStats()
-        self.recent_rejections: deque[tuple[str, str]] = deque(maxlen=20)
         self._last: MotionState | None = None
         self._started = False
         self._state: ExecutorState = "idle"
@@ -112,8 +112,7 @@ class ChunkExecutor:
         self._ensemble: list[ChunkPath] = []
         self._fade: tuple[object, float, float] | None = None  # (old path, t_from, duration)
         self._transition: RuckigBlend | HermiteBlend | StopTrajectory | None = None
-        self._request_time: float | None = None
-        self._requested_for = -1
+        self._requests.clear()
         self._desired_prev: PoseSample | None = None
         self._finished: RuckigBlend | StopTrajectory | None = None
 
@@ -174,7 +173,6 @@ class ChunkExecutor:
         """Count a chunk rejected before :meth:`submit` (e.g. ``malformed_msg`` in the node)."""
         self.stats.rejections[reason] = self.stats.rejections.get(reason, 0) + 1
         self.stats.last_reject = f"{reason}: {detail}"
-        self.recent_rejections.append((reason, detail))
         return SubmitResult(False, reason, detail)
 
     def submit(self, chunk: np.ndarray, stamp: float, now: float) -> SubmitResult:
@@ -185,32 +183,17 @@ class ChunkExecutor:
         if self._last is None or not self._started:
             return self.note_rejection("not_running", "executor is not started (call start / the "
                                        "start service after a pose has been seen)")
-        if stamp > now + self.cfg.future_tolerance_s:
-            return self.note_rejection("future_stamp", f"stamp {stamp:.4f} s is "
-                                       f"{stamp - now:.4f} s after now; allowed <= "
-                                       f"executor.future_tolerance_s = {self.cfg.future_tolerance_s} s")
-        if now - stamp > self.cfg.max_chunk_age_s:
-            return self.note_rejection("stale", f"observation is {now - stamp:.4f} s old; allowed "
-                                       f"<= executor.max_chunk_age_s = {self.cfg.max_chunk_age_s} s")
         newest = self._ensemble[-1] if self._ensemble else self._active
-        if newest is not None and stamp <= newest.stamp:
-            return self.note_rejection("older_than_current", f"stamp {stamp:.4f} s <= stamp "
-                                       f"{newest.stamp:.4f} s of chunk {newest.seq} in use")
-        if self._pending is not None and stamp <= self._pending.stamp:
-            return self.note_rejection("out_of_order", f"stamp {stamp:.4f} s <= stamp "
-                                       f"{self._pending.stamp:.4f} s of the waiting chunk")
-        skipped = int(min(max(np.ceil((now - stamp) / self.dt - 1e-6) - 1, 0), self.spec.T))
-        if self.spec.T - skipped < self.cfg.min_remaining_steps:
-            return self.note_rejection("too_late", f"{skipped} of {self.spec.T} steps already "
-                                       f"elapsed; need >= executor.min_remaining_steps = "
-                                       f"{self.cfg.min_remaining_steps} left")
+        reason, detail, skipped = check_timing(
+            stamp, now, self.spec, self.cfg, newest.stamp if newest is not None else None,
+            self._pending.stamp if self._pending is not None else None)
+        if reason:
+            return self.note_rejection(reason, detail)
         anchor_p, anchor_q = self._history.at(stamp)
         self._seq += 1
         path = ChunkPath.integrate(self._seq, np.asarray(chunk, float), stamp, self.dt,
                                    anchor_p, anchor_q)
-        if self._request_time is not None:
-            self.latency.add(now - self._request_time)
-            self._request_time = None
+        self._requests.answered(now)
         self._pending = path
         self.stats.chunks_accepted += 1
         return SubmitResult(True, skipped_steps=skipped, seq=path.seq)
@@ -380,85 +363,55 @@ class ChunkExecutor:
         return newest.sample(t) if newest is not None else None
 
     # ------------------------------------------------------------------ limits
-    def _fd(self, p: np.ndarray, q: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        last = self._last
-        v = np.concatenate([(p - last.position) / h, rel_rotvec(q, last.quat) / h], axis=-1)
-        a = (v - last.velocity) / h
-        j = (a - last.acceleration) / h
-        return v, a, j
-
     def _limit(self, desired: PoseSample, now: float,
                measured: Mapping[str, Pose] | None) -> tuple[MotionState, bool]:
-        h = now - self._last.t
-        p = np.clip(desired.position, self._box_lo, self._box_hi)
-        q, g = desired.quat, desired.gripper
-        v, a, j = self._fd(p, q, h)
-        n = len(self.arms)
-        hits = {"velocity": np.any(np.abs(v).reshape(-1) > self._vmax * (1 + _LIMIT_TOL)),
-                "acceleration": np.any(np.abs(a).reshape(-1) > self._amax * (1 + _LIMIT_TOL)),
-                "jerk": np.any(np.abs(j).reshape(-1) > self._jmax * (1 + _LIMIT_TOL))}
-        limited = False
-        planned = isinstance(self._transition, (RuckigBlend, StopTrajectory))
-        if any(hits.values()) and self._state == "running" and not planned:
-            limited = True
+        last, h = self._last, now - self._last.t
+        tr = self._transition if self._transition is not None else self._finished
+        source = tr if isinstance(tr, (RuckigBlend, StopTrajectory)) else None
+        s = desired
+        v, a, j = finite_differences(last, np.clip(s.position, self._box_lo, self._box_hi), s.quat, h)
+        hits = violations(v, a, j, self._vmax, self._amax, self._jmax)
+        limited = any(hits.values()) and self._state == "running" and source is None
+        if limited:  # replace by a Ruckig transition onto the same reference
             for k, hit in hits.items():
                 self.stats.limit_hits[k] += int(hit)
             ref = FunctionPath(self._follow) if (self._active is not None or self._ensemble) \
-                else HoldPath(self._pose_of(self._last))
+                else HoldPath(self._pose_of(last))
             try:
-                self._transition = RuckigBlend(self._last, ref, min(self.cfg.blend_steps, self.spec.W) * self.dt,
+                self._transition = RuckigBlend(last, ref, min(self.cfg.blend_steps, self.spec.W) * self.dt,
                                                self.control_period, self._vmax, self._amax, self._jmax)
-                s = self._transition.sample(now)
             except BlendError as exc:
                 self._ruckig_failed(exc)
-                s = self._transition.sample(now) if self._transition else self._pose_of(self._last)
-            p = np.clip(s.position, self._box_lo, self._box_hi)
-            q = s.quat
-            v, a, _ = self._fd(p, q, h)
-        if np.any(p != desired.position) and not limited:
-            self.stats.limit_hits["workspace"] += 1
-            limited = True
-        out = MotionState(now, p, q, v.reshape(n, 6), a.reshape(n, 6), np.asarray(g, float))
-        tr = self._transition if self._transition is not None else self._finished
-        if isinstance(tr, (RuckigBlend, StopTrajectory)) and np.all(p == desired.position) \
-                and not (limited and tr is not self._transition):
-            out.cont_velocity, out.cont_acceleration = tr.state(now)
-        return out, limited
+            source = self._transition
+            s = source.sample(now) if source is not None else self._pose_of(last)
+        p = np.clip(s.position, self._box_lo, self._box_hi)
+        clipped = bool(np.any(p != s.position))
+        self.stats.limit_hits["workspace"] += int(clipped)
+        v, a, _ = finite_differences(last, p, s.quat, h)
+        n = len(self.arms)
+        out = MotionState(now, p, s.quat, v.reshape(n, 6), a.reshape(n, 6),
+                          np.asarray(desired.gripper, float))
+        if source is not None and not clipped:
+            out.cont_velocity, out.cont_acceleration = source.state(now)
+        return out, limited or clipped
 
     # ------------------------------------------------------------------ requests
     def _want_request(self, now: float) -> bool:
         if not self._started or self._pending is not None:
             return False
         newest = self._ensemble[-1] if self._ensemble else self._active
-        if newest is None or self._state != "running":
-            want = True
-        else:
-            lead = self.latency.estimate + self.cfg.request_margin_s
-            want = (newest.seq != self._requested_for and
-                    now >= newest.t_start + self.spec.W * self.dt - lead - 1e-9)
-        if not want:
+        running = newest is not None and self._state == "running"
+        if not self._requests.want(now, newest.seq if running else None,
+                                   newest.t_start if running else None):
             return False
-        if self._request_time is not None and now - self._request_time < self.cfg.request_timeout_s:
-            return False
-        self._request_time = now
-        if newest is not None:
-            self._requested_for = newest.seq
         self.stats.requests += 1
         return True
 
     # ------------------------------------------------------------------ diagnostics
     def diagnostics(self) -> dict[str, str]:
         """Flat key/value status for ``/diagnostics`` (values as strings)."""
-        s = self.stats
         out = {"state": self._state, "blend": self.cfg.blend, "chunk_seq": str(self.chunk_seq),
-               "chunks_accepted": str(s.chunks_accepted), "chunks_executed": str(s.chunks_executed),
-               "seams": str(s.seams), "requests": str(s.requests),
                "latency_estimate_s": f"{self.latency.estimate:.4f}",
-               "latency_samples": str(self.latency.count),
-               "last_skipped_steps": str(s.last_skipped_steps),
-               "skipped_steps_total": str(s.skipped_steps_total),
-               "watchdog_stops": str(s.watchdog_stops), "ruckig_errors": str(s.ruckig_errors),
-               "last_reject": s.last_reject}
-        out.update({f"rejected.{k}": str(v) for k, v in s.rejections.items()})
-        out.update({f"limit_hits.{k}": str(v) for k, v in s.limit_hits.items()})
+               "latency_samples": str(self.latency.count)}
+        out.update(self.stats.as_values())
         return out

@@ -49,3 +49,52 @@ class LatencyEstimator:
     def clear(self) -> None:
         self._samples.clear()
         self._seen = 0
+
+
+class RequestScheduler:
+    """When to ask for the next chunk so that inference latency is hidden.
+
+    One request per chunk in use, at ``t_start + W dt - (latency estimate + margin)``; at
+    once when nothing is running; repeated after ``timeout_s`` without an answer. The time
+    from a request to the next accepted chunk feeds the latency estimator.
+
+    Args:
+        latency: the estimator to feed and read.
+        horizon_s: ``W * dt`` (s).
+        margin_s: extra lead (s).
+        timeout_s: a request unanswered this long is repeated (s).
+    """
+
+    def __init__(self, latency: LatencyEstimator, horizon_s: float, margin_s: float,
+                 timeout_s: float) -> None:
+        self.latency = latency
+        self._horizon = horizon_s
+        self._margin = margin_s
+        self._timeout = timeout_s
+        self.clear()
+
+    def clear(self) -> None:
+        self._request_time: float | None = None
+        self._requested_for = -1
+
+    def answered(self, now: float) -> None:
+        """A chunk was accepted at ``now``: measure the latency of the outstanding request."""
+        if self._request_time is not None:
+            self.latency.add(now - self._request_time)
+            self._request_time = None
+
+    def want(self, now: float, newest_seq: int | None, newest_start: float | None) -> bool:
+        """Whether to request now, given the newest chunk in use (None when none runs)."""
+        if newest_seq is not None:
+            lead = self.latency.estimate + self._margin
+            if now < newest_start + self._horizon - lead - 1e-9:
+                return False
+        if self._request_time is not None:  # outstanding: repeat only after the timeout
+            if now - self._request_time < self._timeout:
+                return False
+        elif newest_seq is not None and newest_seq == self._requested_for:
+            return False  # answered (the answer runs next or was rejected and re-requested)
+        self._request_time = now
+        if newest_seq is not None:
+            self._requested_for = newest_seq
+        return True

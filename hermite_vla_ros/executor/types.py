@@ -81,3 +81,15 @@ class ExecutorStats:
     watchdog_stops: int = 0
     ruckig_errors: int = 0
     last_reject: str = ""
+
+    def as_values(self) -> dict[str, str]:
+        """Counters as flat string key/values (``rejected.<reason>``, ``limit_hits.<kind>``)."""
+        out = {"chunks_accepted": str(self.chunks_accepted),
+               "chunks_executed": str(self.chunks_executed), "seams": str(self.seams),
+               "requests": str(self.requests), "last_skipped_steps": str(self.last_skipped_steps),
+               "skipped_steps_total": str(self.skipped_steps_total),
+               "watchdog_stops": str(self.watchdog_stops), "ruckig_errors": str(self.ruckig_errors),
+               "last_reject": self.last_reject}
+        out.update({f"rejected.{k}": str(v) for k, v in self.rejections.items()})
+        out.update({f"limit_hits.{k}": str(v) for k, v in self.limit_hits.items()})
+        return out

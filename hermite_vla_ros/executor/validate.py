@@ -1,4 +1,5 @@
-"""Chunk validation: shape, finiteness, per-step delta bounds, gripper range (numpy only)."""
+"""Chunk validation: shape, finiteness, per-step delta bounds, gripper range, and the timing
+checks of a chunk against the executor's clock and chunks (numpy only)."""
 from __future__ import annotations
 
 import numpy as np
@@ -51,3 +52,40 @@ def check_chunk(chunk: object, spec: ChunkSpec, cfg: ExecutorConfig) -> tuple[st
             f"step {i} of arm {spec.arms[k]!r} has gripper {g[i, k]:.4g}; allowed: [0, 1] "
             f"(0 = open, 1 = closed)")
     return "", ""
+
+
+def elapsed_steps(stamp: float, now: float, spec: ChunkSpec) -> int:
+    """Steps of a chunk stamped ``stamp`` scheduled strictly before ``now`` (step i at
+    ``stamp + (i + 1) dt``)."""
+    return int(min(max(np.ceil((now - stamp) / spec.dt - 1e-6) - 1, 0), spec.T))
+
+
+def check_timing(stamp: float, now: float, spec: ChunkSpec, cfg: ExecutorConfig,
+                 newest_stamp: float | None, pending_stamp: float | None) -> tuple[str, str, int]:
+    """Timing admission of a chunk stamped ``stamp`` (s) arriving at ``now`` (s).
+
+    Args:
+        newest_stamp: stamp of the newest chunk in use (None = none).
+        pending_stamp: stamp of the chunk waiting to take over (None = none).
+
+    Returns:
+        ``(reason, detail, elapsed_steps)``; reason "" when admissible, else one of
+        ``future_stamp``, ``stale``, ``older_than_current``, ``out_of_order``, ``too_late``.
+    """
+    skipped = elapsed_steps(stamp, now, spec)
+    if stamp > now + cfg.future_tolerance_s:
+        return "future_stamp", (f"stamp {stamp:.4f} s is {stamp - now:.4f} s after now; allowed "
+                                f"<= executor.future_tolerance_s = {cfg.future_tolerance_s} s"), skipped
+    if now - stamp > cfg.max_chunk_age_s:
+        return "stale", (f"observation is {now - stamp:.4f} s old; allowed <= "
+                         f"executor.max_chunk_age_s = {cfg.max_chunk_age_s} s"), skipped
+    if newest_stamp is not None and stamp <= newest_stamp:
+        return "older_than_current", (f"stamp {stamp:.4f} s <= stamp {newest_stamp:.4f} s of the "
+                                      f"chunk in use"), skipped
+    if pending_stamp is not None and stamp <= pending_stamp:
+        return "out_of_order", (f"stamp {stamp:.4f} s <= stamp {pending_stamp:.4f} s of the "
+                                f"waiting chunk"), skipped
+    if spec.T - skipped < cfg.min_remaining_steps:
+        return "too_late", (f"{skipped} of {spec.T} steps already elapsed; need >= "
+                            f"executor.min_remaining_steps = {cfg.min_remaining_steps} left"), skipped
+    return "", "", skipped
