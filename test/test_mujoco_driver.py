@@ -248,3 +248,24 @@ def test_diverged_physics_is_a_fault_until_reset():
         assert drv.fault is None
     finally:
         drv.close()
+
+
+def test_measured_quaternion_does_not_flip_sign_around_tool_down():
+    from scipy.spatial.transform import Rotation
+
+    drv, _ = _driver("franka_sim", cameras=())
+    try:
+        home = drv.read_state().arms["arm"].ee_pose
+        quats = []
+        for ang in np.linspace(-0.15, 0.15, 7):  # tilt through the w = 0 crossing of "down"
+            rot = Rotation.from_rotvec([ang, 0, 0]) * Rotation.from_quat(home.quat_xyzw)
+            for _ in range(15):
+                drv.command({"arm": EETarget(Pose(home.position, rot.as_quat()), 0.0)})
+                drv.step()
+            q = drv.read_state().arms["arm"].ee_pose.quat_xyzw
+            assert abs(abs(q @ rot.as_quat()) - 1) < 1e-4  # reached the commanded tilt
+            quats.append(q)
+        steps = np.linalg.norm(np.diff(quats, axis=0), axis=1)
+        assert np.all(steps < 0.1), steps  # continuous: no jump to the antipode
+    finally:
+        drv.close()

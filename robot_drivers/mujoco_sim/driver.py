@@ -104,6 +104,9 @@ class MujocoDriver(SimulatedDriver):
             specs.append(ArmSpec(f"{arm}_", k, (0.0, y, preset.base_height), cam))
         self._base = {s.prefix[:-1]: np.array(s.base_pos) for s in specs}
         self._home = home
+        # measured quaternions are reported in the hemisphere of the home orientation, so
+        # the observation never flips sign while the tool hovers around pointing down
+        self._quat_ref = {a: self.kin[a].fk(home).quat_xyzw for a in self.arms}
         try:
             xml = scene_xml(specs, self.mj.physics_hz, self.mj.kp, self.mj.kv,
                             self.mj.gripper_force, self.mj.camera_width, self.mj.camera_height)
@@ -301,8 +304,11 @@ class MujocoDriver(SimulatedDriver):
             dq = d.qvel[self._vadr[arm]].copy()
             opening = float(np.mean(d.qpos[self._fing[arm]]))
             names = tuple(f"{arm}_{n}" if multi else n for n in k.joint_names)
+            pose = k.fk(q)
+            if float(pose.quat_xyzw @ self._quat_ref[arm]) < 0:  # keep the sign continuous
+                pose = Pose(pose.position, -pose.quat_xyzw)
             arms[arm] = ArmState(joint_names=names, joint_positions=q, joint_velocities=dq,
-                                 ee_pose=k.fk(q), ee_twist=k.ee_twist(q, dq),
+                                 ee_pose=pose, ee_twist=k.ee_twist(q, dq),
                                  gripper=float(np.clip(1.0 - opening / FINGER_OPEN, 0.0, 1.0)))
         return RobotState(stamp=self.sim_time, arms=arms)
 
