@@ -183,9 +183,20 @@ class ArmKinematics:
         pin.framesForwardKinematics(self.model, self.data, q)
         return self.data.oMf[_frame_id(self.model, frame)].copy()
 
-    def fk(self, q: np.ndarray) -> Pose:
-        """EE pose in the base frame at joint positions ``q`` (rad)."""
-        return se3_to_pose(self.fk_se3(q))
+    def fk(self, q: np.ndarray, quat_ref: np.ndarray | None = None) -> Pose:
+        """EE pose in the base frame at joint positions ``q`` (rad).
+
+        Args:
+            q: joint positions (rad).
+            quat_ref: optional reference quaternion xyzw; the result is given the sign that
+                makes ``dot(quat, quat_ref) >= 0``. Without it ``w >= 0``, which flips sign
+                when the orientation crosses ``w = 0`` (e.g. a tool pointing straight down);
+                pass the home orientation to report a continuous quaternion.
+        """
+        pose = se3_to_pose(self.fk_se3(q))
+        if quat_ref is not None and float(pose.quat_xyzw @ np.asarray(quat_ref, float)) < 0:
+            pose = Pose(pose.position, -pose.quat_xyzw)
+        return pose
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """(6, nq) EE Jacobian, rows linear (m/rad) then angular (rad/rad), base-frame axes."""

@@ -304,9 +304,7 @@ class MujocoDriver(SimulatedDriver):
             dq = d.qvel[self._vadr[arm]].copy()
             opening = float(np.mean(d.qpos[self._fing[arm]]))
             names = tuple(f"{arm}_{n}" if multi else n for n in k.joint_names)
-            pose = k.fk(q)
-            if float(pose.quat_xyzw @ self._quat_ref[arm]) < 0:  # keep the sign continuous
-                pose = Pose(pose.position, -pose.quat_xyzw)
+            pose = k.fk(q, quat_ref=self._quat_ref[arm])  # sign continuous around home
             arms[arm] = ArmState(joint_names=names, joint_positions=q, joint_velocities=dq,
                                  ee_pose=pose, ee_twist=k.ee_twist(q, dq),
                                  gripper=float(np.clip(1.0 - opening / FINGER_OPEN, 0.0, 1.0)))
