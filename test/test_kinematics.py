@@ -85,3 +85,14 @@ def test_errors_name_the_problem(tmp_path):
     k = ArmKinematics.from_urdf(p.urdf_path(), p.ee_frame)
     with pytest.raises(KinematicsError, match="7 joints"):
         k.fk(np.zeros(6))
+
+
+def test_fk_quat_ref_picks_the_hemisphere():
+    p = get_preset("panda")
+    k = ArmKinematics.from_urdf(p.urdf_path(), p.ee_frame)
+    q = np.array(p.home)
+    plain = k.fk(q).quat_xyzw
+    assert plain[3] >= 0
+    flipped = k.fk(q, quat_ref=-plain).quat_xyzw
+    np.testing.assert_allclose(flipped, -plain)
+    np.testing.assert_allclose(k.fk(q, quat_ref=plain).quat_xyzw, plain)
