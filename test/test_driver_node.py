@@ -214,3 +214,12 @@ def test_bad_commands_rejected_with_reason(stack):
     assert c.wait(lambda: c.diag and rejected() >= 2, 10)
     c.target = None
     assert np.linalg.norm(c.latest_pose().position - p0.position) < 0.003  # nothing applied
+
+
+def test_unknown_backend_lists_all_including_ros2_control():
+    from hermite_vla_ros.nodes.driver_node import make_driver
+    from robot_drivers.base import DriverError
+
+    cfg = _cfg(backend="kuka")
+    with pytest.raises(DriverError, match=r"'kuka'; known backends: \['arx', 'franka', 'mujoco', 'ros2_control'\]"):
+        make_driver(None, cfg)

@@ -34,7 +34,7 @@ from std_msgs.msg import Float64, String
 from std_srvs.srv import Trigger
 
 from hermite_vla_ros import topics as T
-from hermite_vla_ros.config import from_ros_parameters
+from hermite_vla_ros.config import ConfigError, from_ros_parameters
 from hermite_vla_ros.driver_tick import CommandBuffer, Pacer, task_status_text
 from hermite_vla_ros.messages import msg_to_pose, pose_to_msg, to_stamp
 from robot_drivers.base import Driver, DriverError, RobotState, SimulatedDriver
@@ -311,7 +311,7 @@ def main(args: list[str] | None = None) -> int:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except DriverError as exc:
+    except (DriverError, ConfigError) as exc:  # bad config or unreachable arm: say which, exit 1
         print(f"driver_node: {exc}", file=sys.stderr, flush=True)
         code = 1
     finally:
