@@ -74,7 +74,8 @@ def run(args: argparse.Namespace) -> int:
                              prompt=rec.prompt, dt=rec.dt,
                              meta={"source": "scripted_expert", "seed": seed, "success": ok,
                                    "stages_done": rec.status.stages_done,
-                                   "robot": mj.robot, "grasp_assist": mj.grasp_assist})
+                                   "robot": mj.robot, "grasp_assist": mj.grasp_assist,
+                                   "config": str(args.config), "arms": list(cfg.chunk.arms)})
                 path = save_episode(args.out, ep)
                 written += 1
                 line += f" -> {path}"

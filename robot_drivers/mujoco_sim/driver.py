@@ -111,6 +111,7 @@ class MujocoDriver(SimulatedDriver):
             xml = scene_xml(specs, self.mj.physics_hz, self.mj.kp, self.mj.kv,
                             self.mj.gripper_force, self.mj.camera_width, self.mj.camera_height)
             self.model = mujoco.MjModel.from_xml_string(xml)
+            self.mjcf = xml  # the generated MJCF, for inspection (mujoco.viewer, debugging)
         except ValueError as exc:
             raise DriverError(f"mujoco stand-in: model does not compile: {exc}") from exc
         self.data = mujoco.MjData(self.model)
