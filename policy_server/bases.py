@@ -88,7 +88,7 @@ class LinearBasis:
             from policy_server.hermite import operator_torch
 
             return operator_torch.encode(a, self.K)
-        pinv = torch.as_tensor(self._pinv, dtype=a.dtype, device=a.device)
+        pinv = torch.tensor(np.array(self._pinv), dtype=a.dtype, device=a.device)
         return pinv @ a
 
 

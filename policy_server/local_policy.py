@@ -119,6 +119,8 @@ class LocalPolicy:
     def infer(self, observation: dict[str, Any]) -> dict[str, Any]:
         """One chunk: ``{"actions": float32 (T, D), "policy_timing": {"infer_ms": ...}}``.
 
+        Gripper channels are clipped to their valid range [0, 1].
+
         Raises:
             ObservationError: the observation does not match ``metadata["observation_spec"]``.
         """

@@ -87,8 +87,10 @@ class Trainer:
                  device: str | torch.device = "cpu", progress: bool = True,
                  log: Callable[[str], None] = print) -> None:
         self.spec, self.cfg, self.tc = spec, model, model.train
+        from policy_server.local_policy import resolve_device
+
         self.out = Path(out_dir)
-        self.device = torch.device(device)
+        self.device = resolve_device(device)
         self.progress, self.log = progress, log
         if self.tc.num_threads:
             torch.set_num_threads(self.tc.num_threads)
@@ -124,6 +126,8 @@ class Trainer:
         if train_meta is not None:
             _restore_optimizer(self.opt, tensors, train_meta["param_groups"])
         self.history: list[dict] = []
+        if resume is None:  # a fresh run starts a fresh history (a resumed one appends)
+            (self.out / "history.jsonl").unlink(missing_ok=True)
 
     def _batch_index(self, step: int) -> np.ndarray:
         rng = np.random.default_rng(_step_seed(self.tc.seed, step))
