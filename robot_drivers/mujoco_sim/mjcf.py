@@ -165,11 +165,11 @@ def _look_at(pos: np.ndarray, target: np.ndarray) -> str:
 def scene_xml(arms: list[ArmSpec], physics_hz: float, kp: float, kv: float,
               gripper_force: float, width: int, height: int) -> str:
     """The whole MJCF document as a string."""
-    cam_pos = np.array([1.0, 0.0, 0.55])
+    cam_pos = np.array([0.85, 0.0, 0.5])
     outer = task.POT_INNER + task.POT_WALL
     fields = dict(
         timestep=_f(1.0 / physics_hz), offwidth=max(width, 640), offheight=max(height, 480),
-        scene_cam_pos=_vec(cam_pos), scene_cam_xyaxes=_look_at(cam_pos, np.array([0.4, 0, 0.0])),
+        scene_cam_pos=_vec(cam_pos), scene_cam_xyaxes=_look_at(cam_pos, np.array([0.36, 0, 0.0])),
         pot_outer=_f(outer), wall_off=_f(task.POT_INNER + task.POT_WALL / 2),
         wall_half_t=_f(task.POT_WALL / 2), wall_z=_f(task.POT_HEIGHT / 2),
         lid_z=_f(task.LID_REST_Z), lid_half=_f(task.LID_HALF), lid_thick=_f(task.LID_THICK),
