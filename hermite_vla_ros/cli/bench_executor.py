@@ -2,7 +2,8 @@
 
 Runs the real executor core on a fake clock against the synthetic flat-policy stream
 (:mod:`hermite_vla_ros.executor.synthetic`: chunks whose seams jump) for every strategy at
-every control rate, timing each ``tick`` and ``submit`` call with ``time.perf_counter``
+every control rate, timing each ``tick`` (all ticks, and the seam ticks alone, where a
+transition is planned) and ``submit`` call with ``time.perf_counter``
 (all strategies in one run, so the ratios compare like with like). At the chunk rate it
 also reports the seam ratio rho (median seam step / median interior step of the commanded
 translation deltas) and the mean distance from the un-blended path.
@@ -82,7 +83,10 @@ def run(args: argparse.Namespace) -> int:
         st = r.executor.stats
         timing.append({"blend": blend, "control_hz": hz, "ticks": int(r.tick_s.size),
                        "tick_p50_us": _us(r.tick_s, 0.5), "tick_p99_us": _us(r.tick_s, 0.99),
-                       "tick_max_us": _us(r.tick_s, 1.0), "submit_p50_us": _us(r.submit_s, 0.5),
+                       "tick_max_us": _us(r.tick_s, 1.0),
+                       "seam_tick_p50_us": _us(r.tick_s[r.seams], 0.5),
+                       "seam_tick_p99_us": _us(r.tick_s[r.seams], 0.99),
+                       "submit_p50_us": _us(r.submit_s, 0.5),
                        "submit_p99_us": _us(r.submit_s, 0.99), "seams": st.seams,
                        "limit_hits": sum(st.limit_hits.values()),
                        "rejected": sum(st.rejections.values()), "watchdog_stops": st.watchdog_stops})
@@ -112,13 +116,14 @@ def run(args: argparse.Namespace) -> int:
           f"latency {args.latency:g} s, blend_steps {base.blend_steps}")
     if not args.seams:
         print(f"\n{'strategy':<10} {'ctrl Hz':>7} {'ticks':>6} {'tick p50 us':>11} "
-              f"{'p99 us':>8} {'max us':>8} {'vs none':>7} {'submit p50':>10} {'p99':>7} "
-              f"{'seams':>5} {'limit':>5}")
+              f"{'p99 us':>8} {'max us':>8} {'vs none':>7} {'seam p50':>8} {'p99':>7} "
+              f"{'submit p50':>10} {'p99':>7} {'seams':>5} {'limit':>5}")
         for t in timing:
             ratio = f"{t['p50_vs_none']:.2f}x" if t["p50_vs_none"] else "-"
             print(f"{t['blend']:<10} {t['control_hz']:>7g} {t['ticks']:>6} "
                   f"{t['tick_p50_us']:>11.1f} {t['tick_p99_us']:>8.1f} {t['tick_max_us']:>8.1f} "
-                  f"{ratio:>7} {t['submit_p50_us']:>10.1f} {t['submit_p99_us']:>7.1f} "
+                  f"{ratio:>7} {t['seam_tick_p50_us']:>8.1f} {t['seam_tick_p99_us']:>7.1f} "
+                  f"{t['submit_p50_us']:>10.1f} {t['submit_p99_us']:>7.1f} "
                   f"{t['seams']:>5} {t['limit_hits']:>5}")
     print(f"\nseams at the chunk rate ({spec.rate_hz:g} Hz): rho = median seam / median interior "
           f"step of the commanded translation deltas")

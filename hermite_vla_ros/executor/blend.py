@@ -104,16 +104,6 @@ def _calculate(otg: ruckig.Ruckig, inp: ruckig.InputParameter, what: str) -> ruc
     return traj
 
 
-def path_fd_state(path: Path, t: float, h: float) -> tuple[np.ndarray, np.ndarray]:
-    """Backward finite-difference velocity and acceleration (n, 6) of ``path`` at ``t`` with
-    step ``h`` (s): the same differences the executor keeps for its own commands, so a path
-    identical to the commanded one has exactly zero error state."""
-    s0, s1, s2 = path.sample(t), path.sample(t - h), path.sample(t - 2 * h)
-    v0 = np.concatenate([(s0.position - s1.position) / h, rel_rotvec(s0.quat, s1.quat) / h], -1)
-    v1 = np.concatenate([(s1.position - s2.position) / h, rel_rotvec(s1.quat, s2.quat) / h], -1)
-    return v0, (v0 - v1) / h
-
-
 def start_error(start: MotionState, path: Path, h: float,
                 start_pose: tuple[np.ndarray, np.ndarray] | None = None
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -129,17 +119,18 @@ def start_error(start: MotionState, path: Path, h: float,
     commanded motion has (to O(h^2)) zero error and the command's velocity and acceleration
     stay continuous through the seam."""
     p0, q0 = start_pose if start_pose is not None else (start.position, start.quat)
-    ref = path.sample(start.t)
+    s = [path.sample(start.t + k * h) for k in (-1, 0, 1, 2)]  # each path sample once
+    ref = s[1]
     e0 = to_chart(p0, q0, ref.quat) - to_chart(ref.position, ref.quat, ref.quat)
-    v_fwd, _ = path_fd_state(path, start.t + h, h)
-    _, a_fwd = path_fd_state(path, start.t + 2 * h, h)
+    v = [np.concatenate([(b.position - a.position) / h, rel_rotvec(b.quat, a.quat) / h], -1)
+         for a, b in zip(s[:-1], s[1:])]  # backward differences at t0, t0 + h, t0 + 2h
+    v_back, v_fwd, a_fwd = v[0], v[1], (v[2] - v[1]) / h
     if start.cont_velocity is not None:
         v_cmd, a_cmd = start.cont_velocity, start.cont_acceleration
     else:
         v_cmd, a_cmd = start.velocity + 0.5 * h * start.acceleration, start.acceleration
     de0 = (v_cmd - (v_fwd - 0.5 * h * a_fwd)).reshape(-1)
     dde0 = (a_cmd - a_fwd).reshape(-1)
-    v_back, _ = path_fd_state(path, start.t, h)
     return e0, de0, dde0, (start.velocity - v_back).reshape(-1)
 
 
@@ -186,8 +177,8 @@ class RuckigBlend:
         n_dof = e0.size
         otg = ruckig.Ruckig(n_dof)
         v_room = np.maximum(vmax - np.abs(path.velocity(start.t).reshape(-1)), 0.05 * vmax)
-        _, a_path = path_fd_state(path, start.t + 2 * h, h)  # leave room for the path's own
-        amax = np.maximum(PATH_SHARE * amax - np.abs(a_path.reshape(-1)), 0.1 * amax)
+        a_path = start.start_acceleration().reshape(-1) - dde0  # leave room for the path's own
+        amax = np.maximum(PATH_SHARE * amax - np.abs(a_path), 0.1 * amax)
         jmax = PATH_SHARE * jmax
         inp = _ruckig_input(n_dof, e0, de0, dde0, v_room, amax, jmax)
         inp.target_position = [0.0] * n_dof
