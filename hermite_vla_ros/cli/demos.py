@@ -6,7 +6,8 @@ use the right arm for the lid and the left arm for the block. Episodes use seeds
 ``--seed + 1``, ...; failed rollouts are skipped (or kept with ``--keep-failed``) and more
 seeds are tried, up to ``2 N`` attempts. Cameras render at every
 control step (the configured ``camera_hz`` is raised to the control rate for recording).
-Prints one line per episode and a summary with the median step and render times.
+Prints one line per episode and a summary: median / p99 wall time of a control step (IK +
+physics) and of rendering the cameras, and the real-time factor of the median step.
 """
 from __future__ import annotations
 
@@ -86,13 +87,23 @@ def run(args: argparse.Namespace) -> int:
         return 1
     finally:
         driver.close()
+    steps = np.concatenate(step_ms)
+    renders = np.concatenate(render_ms) if any(len(r) for r in render_ms) else np.zeros(1)
     summary = {"written": written, "tried": tried, "successes": int(sum(s == 3 for s in stages)),
-               "median_step_ms": float(np.median(step_ms)),
-               "median_render_ms": float(np.median(render_ms)), "out": str(args.out)}
+               "steps": int(steps.size),
+               "step_ms_median": float(np.median(steps)),
+               "step_ms_p99": float(np.percentile(steps, 99)),
+               "render_ms_median": float(np.median(renders)),
+               "render_ms_p99": float(np.percentile(renders, 99)),
+               "realtime_factor": float(cfg.chunk.dt * 1e3 / np.median(steps)),
+               "out": str(args.out)}
     if args.json:
         print(json.dumps(summary))
     else:
         print(f"{written} episode(s) written to {args.out} ({summary['successes']}/{tried} "
-              f"succeeded); median step {summary['median_step_ms']:.2f} ms, render "
-              f"{summary['median_render_ms']:.2f} ms")
+              f"succeeded)")
+        print(f"control step (IK + physics): median {summary['step_ms_median']:.3f} ms, p99 "
+              f"{summary['step_ms_p99']:.3f} ms over {summary['steps']} steps = "
+              f"{summary['realtime_factor']:.0f}x real time; cameras: median "
+              f"{summary['render_ms_median']:.2f} ms, p99 {summary['render_ms_p99']:.2f} ms")
     return 0 if written == args.episodes else 1

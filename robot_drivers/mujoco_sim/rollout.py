@@ -35,9 +35,10 @@ class EpisodeRecord:
         dt: control period (s).
         status: task status at the end.
         seed: scene seed.
-        step_ms: median wall time of one control step incl. IK and physics, without
-            rendering (ms).
-        render_ms: median wall time of rendering all cameras once (ms; 0 without cameras).
+        step_ms: wall time of every control step incl. IK and physics, without rendering
+            (ms, one per step).
+        render_ms: wall time of rendering all cameras at each step (ms; empty without
+            cameras).
     """
 
     images: dict[str, np.ndarray]
@@ -47,8 +48,8 @@ class EpisodeRecord:
     dt: float
     status: TaskStatus
     seed: int
-    step_ms: float = 0.0
-    render_ms: float = 0.0
+    step_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    render_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))
     meta: dict = field(default_factory=dict)
 
 
@@ -130,5 +131,4 @@ def run_expert_episode(driver: MujocoDriver, spec: ChunkSpec, seed: int,
     return EpisodeRecord(
         images={k: np.stack(v) for k, v in frames.items()}, state=np.stack(states),
         actions=acts, prompt=prompt, dt=spec.dt, status=driver.task_status(), seed=seed,
-        step_ms=float(np.median(step_t) * 1e3),
-        render_ms=float(np.median(render_t) * 1e3) if render_t else 0.0)
+        step_ms=np.asarray(step_t) * 1e3, render_ms=np.asarray(render_t) * 1e3)
