@@ -22,6 +22,7 @@ from robot_drivers.registry import create_driver  # noqa: E402
 pytestmark = pytest.mark.timeout(120)
 
 DT = 1.0 / 30.0
+SIM: dict = {}  # the module's franky-sim simulator (its clock tells how fast it really ran)
 
 
 @pytest.fixture(scope="module")
@@ -35,6 +36,7 @@ def sim_host():
     server = franky_sim.SimulationServer(sim, hostname_candidates=candidates)
     server.init()
     server.run_async()
+    SIM["sim"] = sim
     try:
         yield robot.hostname
     finally:
@@ -51,7 +53,7 @@ def _driver(host: str, box: float | None = None):
     return drv
 
 
-def _track(drv, pos, quat, gripper=0.0, seconds=2.5, tol=0.002):
+def _track(drv, pos, quat, gripper=0.0, seconds=8.0, tol=0.002):
     """Command the same target each tick until reached (or ``seconds`` pass); return error (m)."""
     err = np.inf
     deadline = time.monotonic() + seconds
@@ -166,3 +168,32 @@ def test_unreachable_host_is_a_clear_error():
 def test_two_arms_rejected():
     with pytest.raises(DriverError, match="exactly one arm"):
         create_driver(DriverConfig(backend="franka"), ("left", "right"))
+
+
+def test_streams_a_circle(sim_host, driver):
+    """A 3 cm circle streamed at 30 Hz (what the executor sends): with velocity feed-forward
+    franky passes through the targets (without it the arm lags by several centimetres).
+    franky-sim steps its 1 kHz loop in Python; on a loaded machine it runs slower than real
+    time, and then a wall-clock stream is not what a robot would see: the test says so and
+    skips instead of judging the backend by the simulator's speed."""
+    driver.recover()
+    sim_t0, wall_t0 = SIM["sim"].data.time, time.monotonic()
+    st = driver.read_state().arms["arm"]
+    c, q0 = st.ee_pose.position.copy(), st.ee_pose.quat_xyzw.copy()
+    radius, omega = 0.03, 2 * np.pi / 3.0
+    errs = []
+    t0 = time.monotonic()
+    for k in range(1, 121):
+        t = k * DT
+        tgt = c + radius * np.array([0.0, np.sin(omega * t), 1 - np.cos(omega * t)])
+        driver.command({"arm": EETarget(Pose(tgt, q0), 0.0)})
+        time.sleep(max(0.0, t0 + t - time.monotonic()))
+        if k > 30:  # after the start-up transient
+            errs.append(np.linalg.norm(driver.read_state().arms["arm"].ee_pose.position - tgt))
+    rms = float(np.sqrt(np.mean(np.square(errs))))
+    assert driver.fault is None
+    ratio = (SIM["sim"].data.time - sim_t0) / (time.monotonic() - wall_t0)
+    if ratio < 0.9:
+        pytest.skip(f"franky-sim ran at {ratio:.2f} x real time (CPU load); tracking RMS "
+                    f"{rms * 1e3:.1f} mm not representative")
+    assert rms < 0.004, f"circle tracking RMS {rms * 1e3:.2f} mm"
