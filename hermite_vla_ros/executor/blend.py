@@ -50,9 +50,9 @@ class Path(Protocol):
 class MotionState:
     """Commanded motion at time ``t``: position (n, 3), quat (n, 4), backward finite-
     difference velocity and acceleration (n, 6) (linear then angular, base frame), gripper
-    (n,), and, when the command came from a planned trajectory, its exact continuous velocity
-    and acceleration (``cont_*``), which a following transition starts from (so that the
-    two join with continuous acceleration)."""
+    (n,), and, when the command came from a planned trajectory (``cont_source``), that
+    trajectory's exact continuous velocity and acceleration (:attr:`continuous`), which a
+    following transition starts from (so that the two join with continuous acceleration)."""
 
     t: float
     position: np.ndarray
@@ -60,14 +60,23 @@ class MotionState:
     velocity: np.ndarray
     acceleration: np.ndarray
     gripper: np.ndarray
-    cont_velocity: np.ndarray | None = None
-    cont_acceleration: np.ndarray | None = None
+    cont_source: object | None = None  # planned trajectory with .state(t), evaluated lazily
+    _cont: tuple[np.ndarray, np.ndarray] | None = None
+
+    @property
+    def continuous(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(velocity, acceleration) (n, 6) of the planned trajectory at ``t``, if any."""
+        if self.cont_source is not None and self._cont is None:
+            self._cont = self.cont_source.state(self.t)
+        return self._cont
 
     def start_velocity(self) -> np.ndarray:
-        return self.velocity if self.cont_velocity is None else self.cont_velocity
+        c = self.continuous
+        return self.velocity if c is None else c[0]
 
     def start_acceleration(self) -> np.ndarray:
-        return self.acceleration if self.cont_acceleration is None else self.cont_acceleration
+        c = self.continuous
+        return self.acceleration if c is None else c[1]
 
 
 def to_chart(position: np.ndarray, quat: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
@@ -125,8 +134,8 @@ def start_error(start: MotionState, path: Path, h: float,
     v = [np.concatenate([(b.position - a.position) / h, rel_rotvec(b.quat, a.quat) / h], -1)
          for a, b in zip(s[:-1], s[1:])]  # backward differences at t0, t0 + h, t0 + 2h
     v_back, v_fwd, a_fwd = v[0], v[1], (v[2] - v[1]) / h
-    if start.cont_velocity is not None:
-        v_cmd, a_cmd = start.cont_velocity, start.cont_acceleration
+    if start.continuous is not None:
+        v_cmd, a_cmd = start.continuous
     else:
         v_cmd, a_cmd = start.velocity + 0.5 * h * start.acceleration, start.acceleration
     de0 = (v_cmd - (v_fwd - 0.5 * h * a_fwd)).reshape(-1)
@@ -278,8 +287,8 @@ class StopTrajectory:
         self.gripper = start.gripper.copy()
         n_dof = start.position.size * 2
         x0 = to_chart(start.position, start.quat, self.q_ref)
-        if start.cont_velocity is not None:
-            v0, a0 = start.cont_velocity.reshape(-1), start.cont_acceleration.reshape(-1)
+        if start.continuous is not None:
+            v0, a0 = (x.reshape(-1) for x in start.continuous)
         else:  # backward differences -> state at start.t (second order)
             v0 = (start.velocity + 0.5 * h * start.acceleration).reshape(-1)
             a0 = start.acceleration.reshape(-1)

@@ -392,7 +392,9 @@ class ChunkExecutor:
         out = MotionState(now, p, s.quat, v.reshape(n, 6), a.reshape(n, 6),
                           np.asarray(desired.gripper, float))
         if source is not None and not clipped:
-            out.cont_velocity, out.cont_acceleration = source.state(now)
+            out.cont_source = source
+            if isinstance(getattr(source, "path", None), FunctionPath):
+                out.continuous  # its reference moves with the executor's state: evaluate now
         return out, limited or clipped
 
     # ------------------------------------------------------------------ requests

@@ -34,13 +34,12 @@ class LatencyEstimator:
             if self._seen <= self._warmup:
                 return
             self._samples.append(float(latency_s))
+            self._estimate = float(np.quantile(np.fromiter(self._samples, float), self._q))
 
     @property
     def estimate(self) -> float:
         """Current estimate (s)."""
-        if not self._samples:
-            return self._initial
-        return float(np.quantile(np.fromiter(self._samples, float), self._q))
+        return self._estimate if self._samples else self._initial
 
     @property
     def count(self) -> int:
