@@ -53,6 +53,16 @@ class StackConfig:
     recorder: RecorderConfig = field(default_factory=RecorderConfig)
     run: RunConfig = field(default_factory=RunConfig)
 
+    def __post_init__(self) -> None:
+        if self.driver.backend == "mujoco":
+            control = self.executor.control_rate(self.chunk.rate_hz)
+            if abs(self.driver.mujoco.control_hz - control) > 1e-9:
+                raise ConfigError(
+                    f"driver.mujoco.control_hz = {self.driver.mujoco.control_hz:g} Hz must equal "
+                    f"the executor's control rate {control:g} Hz (executor.control_rate_hz, "
+                    f"0 = chunk.rate_hz): the stand-in steps one control period per command"
+                )
+
 
 def resolve_config_path(path: str | Path) -> Path:
     """Accept a path, or a bare platform name (``franka_sim``) found in ``config/``."""

@@ -92,3 +92,9 @@ def test_ros_parameter_roundtrip():
     assert flat["chunk.T"] == 50 and flat["chunk.arms"] == ["left", "right"]
     flat["use_sim_time"] = True  # ROS's own parameters are ignored
     assert from_ros_parameters(flat) == cfg
+
+
+def test_stand_in_rate_must_match_executor_rate(tmp_path):
+    p = _write(tmp_path, "    chunk: {rate_hz: 30.0}\n    driver:\n      mujoco: {control_hz: 50.0}\n")
+    with pytest.raises(ConfigError, match=r"driver\.mujoco\.control_hz = 50 Hz must equal .* 30 Hz"):
+        load_config(p)
