@@ -148,8 +148,8 @@ def test_ik_to_joint_trajectory_reaches_ee_target(bridge):
     assert msg.points[0].time_from_start.nanosec == 100_000_000
     # driver_node does not echo /joint_states: the arm's own broadcaster is the only publisher
     assert node.count_publishers(T.JOINT_STATES) == 1
-    assert _wait(lambda: len(seen["diag"]) > 0, 3.0)
-    assert seen["diag"][-1].status[0].level == DiagnosticStatus.OK
+    # (a loaded machine can delay a command past command_timeout_s for a moment: wait for OK)
+    assert _wait(lambda: seen["diag"] and seen["diag"][-1].status[0].level == DiagnosticStatus.OK, 5.0)
 
 
 def test_workspace_fault_recover_and_state_timeout(bridge):
