@@ -223,3 +223,60 @@ def test_unknown_backend_lists_all_including_ros2_control():
     cfg = _cfg(backend="kuka")
     with pytest.raises(DriverError, match=r"'kuka'; known backends: \['arx', 'franka', 'mujoco', 'ros2_control'\]"):
         make_driver(None, cfg)
+
+
+def test_dual_arm_lockstep_one_prefix_per_arm():
+    cfg = load_config("bimanual_sim")
+    mj = dataclasses.replace(cfg.driver.mujoco, cameras=("wrist",), camera_width=32,
+                             camera_height=32)
+    cfg = dataclasses.replace(cfg, driver=dataclasses.replace(
+        cfg.driver, mujoco=mj, real_time_factor=0.0, lockstep_wait_s=2.0))
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    params = [Parameter(k, value=list(v) if isinstance(v, tuple) else v)
+              for k, v in flat_parameters(cfg).items()]
+    node = DriverNode(context=ctx, parameter_overrides=params)
+    probe = rclpy.create_node("dual_arm_probe", context=ctx)
+    poses = {"left": [], "right": []}
+    joints, images, start = [], [], {}
+    pubs = {a: probe.create_publisher(PoseStamped, T.ee_command(a), 10) for a in poses}
+    for a in poses:
+        probe.create_subscription(PoseStamped, T.ee_pose(a), lambda m, a=a: poses[a].append(m), 10)
+    probe.create_subscription(JointState, T.JOINT_STATES, joints.append, 10)
+    probe.create_subscription(Image, T.camera_image("right_wrist"), images.append, 10)
+
+    def on_clock(msg):
+        if len(start) == 2:  # command both arms at every tick: left up, right sideways
+            t = from_stamp(msg.clock)
+            for a, d in (("left", [0.0, 0.0, 0.03]), ("right", [0.0, 0.03, 0.0])):
+                pubs[a].publish(pose_to_msg(Pose(start[a].position + d, start[a].quat_xyzw), t, "base"))
+
+    probe.create_subscription(Clock, T.CLOCK, on_clock, 10)
+    ex = MultiThreadedExecutor(num_threads=2, context=ctx)
+    ex.add_node(node)
+    ex.add_node(probe)
+    th = threading.Thread(target=ex.spin, daemon=True)
+    th.start()
+    try:
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline and not all(poses.values()):
+            time.sleep(0.01)
+        for a in poses:
+            start[a] = msg_to_pose(poses[a][-1])[0]
+        n0 = node.gate_released
+        while time.monotonic() < deadline and node.gate_released < n0 + 45:
+            time.sleep(0.01)
+        assert node.gate_released >= n0 + 45  # each tick waited for both arms' commands
+        for a, d in (("left", [0.0, 0.0, 0.03]), ("right", [0.0, 0.03, 0.0])):
+            err = np.linalg.norm(msg_to_pose(poses[a][-1])[0].position - (start[a].position + d))
+            assert err < 0.003, f"{a}: {err * 1e3:.2f} mm"
+        names = list(joints[-1].name)
+        assert len(names) == 14 and names[0].startswith("left_") and names[7].startswith("right_")
+        assert images and images[-1].width == 32
+    finally:
+        node.close()
+        ex.shutdown()
+        probe.destroy_node()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+        th.join(timeout=5)
