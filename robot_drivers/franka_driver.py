@@ -161,12 +161,18 @@ class FrankaDriver(Driver):
         robot = self._require()
         with self._lock:
             self._poll()
-            cart = robot.current_cartesian_state
-            js = robot.current_joint_state
+            try:
+                cart = robot.current_cartesian_state
+                js = robot.current_joint_state
+            except self._errors as exc:
+                raise DriverError(f"franka: cannot read the robot state: {exc}") from None
         pose = cart.pose.end_effector_pose
         twist = cart.velocity.end_effector_twist
         if self._gripper is not None:
-            self._gripper_width = float(self._gripper.width)
+            try:
+                self._gripper_width = float(self._gripper.width)
+            except (*self._errors, getattr(self._franky, "GripperException", RuntimeError)) as exc:
+                self._set_fault("franka_gripper", f"cannot read the gripper: {exc}")
         closure = float(np.clip(1.0 - self._gripper_width / self._gripper_max, 0.0, 1.0))
         arm = ArmState(
             joint_names=JOINT_NAMES,
