@@ -4,9 +4,10 @@ Each tick's absolute EE target is sent as a franky ``CartesianMotion`` with
 ``asynchronous=True``; a new motion replaces the running one, so the arm follows the stream
 with franky's jerk-limited planner. With ``velocity_feedforward`` the target also carries the
 stream's velocity (finite difference of successive targets over the smoothed command
-interval), so the planner passes through each target instead of planning to stop at it (a
-3 cm circle at 30 Hz on franky-sim: about 1 mm RMS instead of 35 mm); when the stream stops
-the robot comes to rest just past the last target. The gripper goes through ``franky.Gripper`` (one
+interval), so the planner passes through each target instead of planning to stop at it
+(measured on franky-sim, a 3 cm circle streamed at 30 Hz: 0.9-1.2 mm RMS with it, 4-35 mm
+without, depending on how close to real time the simulator ran); when the stream stops the
+robot comes to rest about 1 mm past the last target. The gripper goes through ``franky.Gripper`` (one
 asynchronous move/grasp at a time). Errors franky raises (a motion its planner rejects, a
 control exception, a reflex, a lost connection) and targets outside the configured workspace
 box latch a :class:`Fault` with the reason; commands are ignored (the arm holds) until

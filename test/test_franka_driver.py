@@ -172,7 +172,7 @@ def test_two_arms_rejected():
 
 def test_streams_a_circle(sim_host, driver):
     """A 3 cm circle streamed at 30 Hz (what the executor sends): with velocity feed-forward
-    franky passes through the targets (without it the arm lags by several centimetres).
+    franky passes through the targets (without it the arm lags by 4-35 mm RMS).
     franky-sim steps its 1 kHz loop in Python; on a loaded machine it runs slower than real
     time, and then a wall-clock stream is not what a robot would see: the test says so and
     skips instead of judging the backend by the simulator's speed."""
