@@ -14,7 +14,7 @@
       ensemble_decay: 0.1    # ACT weight exp(-m * i) per chunk of age (ensemble only)
       blend_from: commanded  # commanded | measured: where a ruckig/hermite seam starts
       control_rate_hz: 0.0   # 0 = chunk rate; up to 250 Hz (interpolates between steps)
-      autostart: true        # start once the first measured pose is seen
+      autostart: false       # true: start once the first measured pose is seen (else /executor/start)
       latency_initial_s: 0.1
       latency_warmup_samples: 1   # first request->chunk latencies ignored (warm-up)
       latency_window: 10

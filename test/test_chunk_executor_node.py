@@ -212,7 +212,7 @@ def test_node_topics_services_seams_and_sim_time(ros):
 
 def test_node_bimanual_one_chunk_drives_two_arms(ros):
     spec = ChunkSpec(T=10, W=5, rate_hz=RATE, arms=("left", "right"))
-    node, h = ros(spec, blend="hermite")
+    node, h = ros(spec, blend="hermite", autostart=True)
     _wait_discovery(node, h)
     h.publish_pose = True
     _run(h, 60)

@@ -40,7 +40,8 @@ class ExecutorConfig:
         control_rate_hz: control ticks per second; 0 = the chunk rate. Up to 250 Hz; between
             chunk steps poses are interpolated (linear translation, geodesic rotation).
         autostart: start executing as soon as the first measured pose has been seen (the
-            node); otherwise wait for the start service.
+            node); default: wait for the ``/executor/start`` service (a real arm should not
+            move just because the node came up).
         latency_initial_s: inference latency assumed before any chunk has been measured (s).
         latency_warmup_samples: the first this many latencies after a reset are not used
             (model warm-up, first CUDA graphs); the initial value stands in until then.
@@ -77,7 +78,7 @@ class ExecutorConfig:
     ensemble_decay: float = 0.1
     blend_from: Literal["commanded", "measured"] = "commanded"
     control_rate_hz: float = 0.0
-    autostart: bool = True
+    autostart: bool = False
     latency_initial_s: float = 0.1
     latency_warmup_samples: int = 1
     latency_window: int = 10
