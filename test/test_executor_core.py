@@ -136,7 +136,9 @@ def test_seam_ratio_and_deviation_on_jumping_stream():
         r = run_stream(spec, ExecutorConfig(blend=blend), 20.0, latency_s=0.1)
         rho, _, _ = seam_ratio(r.positions, r.seams, r.running)
         res[blend] = (rho, mean_deviation(r.positions, r.unblended, r.running), r)
-    assert res["none"][0] > 5.0 and res["none"][1] < 1e-3
+    # plain concatenation: every command is the chunk's own path (anchored at its stamp)
+    assert res["none"][0] > 5.0 and res["none"][1] < 1e-12
+    assert res["none"][2].executor.stats.limit_hits["acceleration"] == 0
     assert res["ruckig"][0] <= 1.5 and res["ruckig"][1] <= 2e-3
     assert res["hermite"][0] < res["none"][0] / 2
     for blend in ("ruckig", "hermite", "crossfade", "ensemble"):
