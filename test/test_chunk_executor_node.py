@@ -17,6 +17,7 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64, Header
 from std_srvs.srv import Trigger
@@ -95,6 +96,16 @@ class Harness(Node):
         if self.publish_pose:
             for a in self.spec.arms:
                 self.pose_pub[a].publish(pose_to_msg(HOME, self.sim, "base"))
+
+    def set_params(self, params: list[Parameter]):
+        client = AsyncParameterClient(self, "chunk_executor_node")
+        assert client.wait_for_services(timeout_sec=10.0)
+        fut = client.set_parameters(params)
+        deadline = time.time() + 10.0
+        while not fut.done() and time.time() < deadline:
+            time.sleep(0.01)
+        assert fut.done(), "set_parameters did not answer"
+        return fut.result().results
 
     def call(self, service: str) -> Trigger.Response:
         client = self.clients_[service]
@@ -181,6 +192,19 @@ def test_node_topics_services_seams_and_sim_time(ros):
     diag = h.diags[-1]
     assert diag["state"] == "running" and int(diag["seams"]) >= 4
     assert float(diag["latency_estimate_s"]) < 0.5
+
+    # the seam strategy switches at run time; fixed keys and bad values are refused
+    (ok,) = h.set_params([Parameter("executor.blend", value="hermite")])
+    assert ok.successful
+    (bad,) = h.set_params([Parameter("executor.blend", value="smooth")])
+    assert not bad.successful and "'crossfade'" in bad.reason
+    (fixed,) = h.set_params([Parameter("chunk.T", value=20)])
+    assert not fixed.successful and "restart" in fixed.reason
+    (fixed,) = h.set_params([Parameter("executor.control_rate_hz", value=250.0)])
+    assert not fixed.successful and "blend_steps" in fixed.reason
+    n_seams = len(h.seams)
+    _run(h, 30)
+    assert h.diags[-1]["blend"] == "hermite" and len(h.seams) > n_seams
 
     # a malformed chunk is rejected with a counted reason, nothing executed from it
     bad = chunk_to_msg(h.chunk(), h.sim, spec)

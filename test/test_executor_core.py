@@ -245,3 +245,30 @@ def test_measured_blend_start():
     for i in range(3, 12):
         cmd = ex.tick(i * DT, measured={"arm": off})
     assert cmd.targets["arm"].pose.position[1] == pytest.approx(0.0, abs=1e-9)
+
+
+@pytest.mark.parametrize("order", [("ruckig", "ensemble", "crossfade"), ("ensemble", "none", "hermite")])
+def test_strategy_switch_at_run_time(order):
+    spec = ChunkSpec(T=50, W=20, rate_hz=30.0)
+    ex = ChunkExecutor(spec, ExecutorConfig(blend=order[0]))
+    ex.reset({"arm": HOME}, {"arm": 0.0}, 0.0)
+    ex.start(0.0)
+    pol, inflight, pos = FlatPolicy(), [], []
+    for i in range(1, 300):
+        now = i * spec.dt
+        if i in (100, 200):
+            ex.reconfigure(blend=order[i // 100], blend_steps=4)
+        while inflight and inflight[0][0] <= now + 1e-9:
+            _, st, k = inflight.pop(0)
+            assert ex.submit(pol.chunk(k, st, spec), st, now).accepted
+        cmd = ex.tick(now)
+        if cmd.request_chunk:
+            inflight.append((now + 0.1, now, len(inflight) + i))
+        pos.append(cmd.targets["arm"].pose.position)
+    assert ex.cfg.blend == order[2] and ex.stats.watchdog_stops == 0 and ex.state == "running"
+    step = np.linalg.norm(np.diff(pos, axis=0), axis=-1)
+    assert step.max() < 0.02  # no jump at the switches
+    with pytest.raises(ValueError, match="cannot change at run time"):
+        ex.reconfigure(control_rate_hz=250.0)
+    with pytest.raises(ValueError, match="must be one of"):
+        ex.reconfigure(blend="smooth")

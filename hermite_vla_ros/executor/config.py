@@ -17,6 +17,10 @@ Vec3 = tuple[float, float, float]
 
 MAX_CONTROL_RATE_HZ = 250.0
 
+RUNTIME_KEYS: tuple[str, ...] = ("blend", "blend_steps", "ensemble_decay", "blend_from")
+"""Executor parameters that may change while running (``ros2 param set``); the others need a
+restart."""
+
 
 @dataclass(frozen=True)
 class ExecutorConfig:

@@ -10,7 +10,10 @@ alignment, blending, limits and the watchdog live there):
   ``/<arm>/gripper_command`` (Float64), ``/executor/seam`` (Header, stamp = the first tick
   from a new chunk), ``/executor/chunk_request`` (Header, stamp = now) when the core asks,
   and ``/diagnostics`` every ``executor.diagnostics_period_s``;
-- services ``/executor/start``, ``/executor/stop``, ``/executor/reset`` (std_srvs/Trigger).
+- services ``/executor/start``, ``/executor/stop``, ``/executor/reset`` (std_srvs/Trigger);
+- ``ros2 param set`` of ``executor.blend``, ``blend_steps``, ``ensemble_decay``,
+  ``blend_from`` at run time (validated; they apply from the next handover and show in
+  ``/diagnostics`` key ``blend``); other sections and keys are refused with the reason.
 
 Nothing is commanded before a measured pose of every arm has been seen: the core is reset
 onto the first complete set of measured poses (and started then when ``executor.autostart``).
@@ -22,10 +25,12 @@ Parameters: the platform YAML (``--ros-args --params-file config/<platform>.yaml
 """
 from __future__ import annotations
 
+import dataclasses
 import sys
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import SetParametersResult
 from geometry_msgs.msg import PoseStamped
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -35,7 +40,8 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from hermite_vla_ros import topics as T
-from hermite_vla_ros.config import StackConfig, from_ros_parameters
+from hermite_vla_ros.config import ConfigError, StackConfig, flat_parameters, from_ros_parameters
+from hermite_vla_ros.executor.config import RUNTIME_KEYS
 from hermite_vla_ros.executor.core import ChunkExecutor
 from hermite_vla_ros.messages import ChunkFormatError, msg_to_chunk, msg_to_pose, pose_to_msg, to_stamp
 from robot_drivers.base import Pose
@@ -49,6 +55,9 @@ class ChunkExecutorNode(Node):
                          automatically_declare_parameters_from_overrides=True, **kwargs)
         flat = {name: self.get_parameter(name).value for name in self._parameters}
         self.cfg: StackConfig = from_ros_parameters(flat, "chunk_executor_node parameters")
+        for name, value in flat_parameters(self.cfg).items():  # every effective value visible
+            if name.split(".", 1)[0] in ("chunk", "executor") and not self.has_parameter(name):
+                self.declare_parameter(name, value)
         self.spec = self.cfg.chunk
         self.core = ChunkExecutor(self.spec, self.cfg.executor)
         self.arms = tuple(self.spec.arms)
@@ -75,6 +84,7 @@ class ChunkExecutorNode(Node):
         self.create_service(Trigger, T.EXECUTOR_STOP, self._on_stop)
         self.create_service(Trigger, T.EXECUTOR_RESET, self._on_reset)
         self._timer = self.create_timer(self.core.control_period, self._on_tick)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(
             f"chunk executor: blend={self.cfg.executor.blend} arms={list(self.arms)} "
             f"T={self.spec.T} W={self.spec.W} chunk {self.spec.rate_hz:g} Hz, control "
@@ -162,6 +172,29 @@ class ChunkExecutorNode(Node):
         msg = DiagnosticArray(status=[st])
         msg.header.stamp = to_stamp(now)
         self._pub_diag.publish(msg)
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        """Run-time ``executor.*`` changes (seam strategy and its settings; they apply from
+        the next handover); anything that shapes the chunk or the control loop is refused."""
+        changes, fixed = {}, []
+        for p in params:
+            section, _, key = p.name.partition(".")
+            if section == "executor":
+                changes[key] = p.value
+            elif section in StackConfig.__dataclass_fields__:
+                fixed.append(p.name)
+        if fixed:
+            return SetParametersResult(successful=False, reason=(
+                f"{fixed} cannot change while the node runs (restart it); changeable: "
+                f"{['executor.' + k for k in RUNTIME_KEYS]}"))
+        if changes:
+            try:
+                self.core.reconfigure(**changes)
+            except ConfigError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+            self.cfg = dataclasses.replace(self.cfg, executor=self.core.cfg)
+            self.get_logger().info(f"executor reconfigured: {changes}")
+        return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------------ services
     def _on_start(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
