@@ -23,8 +23,6 @@ class FrankaConfig:
             or ``ignore`` (franky-sim, desktops without an RT kernel).
         relative_dynamics_factor: fraction (0, 1] of the robot's velocity/acceleration/jerk
             limits franky's planner may use.
-        velocity_feedforward: send each target with the stream's velocity (finite difference
-            of successive targets) so franky passes through it instead of stopping at it.
         gripper: whether a Franka Hand is attached (franky.Gripper on the same host).
         gripper_speed: finger speed for gripper moves (m/s).
         gripper_force: grasp force when closing (N).
@@ -35,7 +33,6 @@ class FrankaConfig:
     host: str = "127.0.0.1"
     realtime: Literal["enforce", "ignore"] = "ignore"
     relative_dynamics_factor: float = 0.3
-    velocity_feedforward: bool = True
     gripper: bool = True
     gripper_speed: float = 0.05
     gripper_force: float = 20.0

@@ -2,12 +2,10 @@
 
 Each tick's absolute EE target is sent as a franky ``CartesianMotion`` with
 ``asynchronous=True``; a new motion replaces the running one, so the arm follows the stream
-with franky's jerk-limited planner. With ``velocity_feedforward`` the target also carries the
-stream's velocity (finite difference of successive targets over the smoothed command
-interval), so the planner passes through each target instead of planning to stop at it
-(measured on franky-sim, a 3 cm circle streamed at 30 Hz: 0.9-1.2 mm RMS with it, 4-35 mm
-without, depending on how close to real time the simulator ran); when the stream stops the
-robot comes to rest about 1 mm past the last target. The gripper goes through ``franky.Gripper`` (one
+with franky's jerk-limited planner (measured on franky-sim, streamed at 30 Hz in the robot's
+time: a 3 cm circle of period 3 s tracks to 0.07 mm RMS, an 8 cm circle of period 2 s to
+4.8 mm RMS at ``relative_dynamics_factor`` 0.4). Feeding the stream's velocity forward as the
+target velocity was tried and made both tracking and jerk worse, so targets carry none. The gripper goes through ``franky.Gripper`` (one
 asynchronous move/grasp at a time). Errors franky raises (a motion its planner rejects, a
 control exception, a reflex, a lost connection) and targets outside the configured workspace
 box latch a :class:`Fault` with the reason; commands are ignored (the arm holds) until
@@ -20,12 +18,11 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from robot_drivers.base import ArmState, Driver, DriverError, EETarget, Fault, Pose, RobotState
 from robot_drivers.workspace import WorkspaceBox
@@ -35,7 +32,6 @@ if TYPE_CHECKING:
     from robot_drivers.config import DriverConfig
 
 JOINT_NAMES = tuple(f"fr3_joint{i}" for i in range(1, 8))
-_STREAM_GAP_S = 0.25  # a longer pause between targets restarts the stream (no feed-forward)
 
 
 def _import_franky() -> Any:
@@ -64,10 +60,13 @@ class FrankaDriver(Driver):
         config: the ``driver.franka`` section (host, dynamics factor, gripper).
         workspace: targets outside this box fault the driver (``driver.workspace_min/max``).
         arms: exactly one arm prefix.
+        clock: the robot's clock (s) for state and fault stamps: wall time for a real robot;
+            a simulator that runs slower than real time can pass its own.
     """
 
     config: "FrankaConfig | None" = None
     workspace: WorkspaceBox = field(default_factory=WorkspaceBox)
+    clock: Callable[[], float] = time.monotonic
     _robot: Any = field(default=None, init=False, repr=False)
     _gripper: Any = field(default=None, init=False, repr=False)
     _franky: Any = field(default=None, init=False, repr=False)
@@ -77,8 +76,6 @@ class FrankaDriver(Driver):
     _gripper_width: float = field(default=0.0, init=False, repr=False)
     _gripper_max: float = field(default=0.08, init=False, repr=False)
     _t0: float = field(default=0.0, init=False, repr=False)
-    _prev: tuple | None = field(default=None, init=False, repr=False)  # (wall s, pos, Rotation)
-    _dt_ema: float | None = field(default=None, init=False, repr=False)
     _lock: threading.Lock = field(default_factory=threading.Lock, init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -122,7 +119,7 @@ class FrankaDriver(Driver):
                     f"franka: cannot connect to the gripper at {cfg.host!r}: {exc} "
                     "(set driver.franka.gripper: false if no Franka Hand is attached)"
                 ) from None
-        self._t0 = time.monotonic()
+        self._t0 = self.clock()
 
     def close(self) -> None:
         """Stop any motion and drop the connection (idempotent)."""
@@ -144,7 +141,7 @@ class FrankaDriver(Driver):
 
     def _set_fault(self, code: str, reason: str) -> None:
         if self._fault is None:
-            self._fault = Fault(code=code, reason=reason, stamp=time.monotonic() - self._t0)
+            self._fault = Fault(code=code, reason=reason, stamp=self.clock() - self._t0)
 
     def _poll(self) -> None:
         """Surface an error of the running asynchronous motion (franky raises it on poll)."""
@@ -185,7 +182,7 @@ class FrankaDriver(Driver):
                                      np.asarray(twist.angular, dtype=float)]),
             gripper=closure,
         )
-        return RobotState(stamp=time.monotonic() - self._t0, arms={self.arms[0]: arm})
+        return RobotState(stamp=self.clock() - self._t0, arms={self.arms[0]: arm})
 
     # ----------------------------------------------------------------- commands
     def command(self, targets: Mapping[str, EETarget]) -> None:
@@ -218,31 +215,16 @@ class FrankaDriver(Driver):
                 self._stop_locked()
                 return
             f = self._franky
-            pos, quat = np.asarray(target.pose.position, dtype=float), quat / norm
-            lin, ang = self._feedforward(pos, quat)
-            state = f.CartesianState(f.RobotPose(f.Affine(pos, quat)),
-                                     f.RobotVelocity(f.Twist(lin, ang)))
-            motion = f.CartesianMotion(state, f.ReferenceType.Absolute)
+            motion = f.CartesianMotion(
+                f.Affine(np.asarray(target.pose.position, dtype=float), quat / norm),
+                f.ReferenceType.Absolute,
+            )
             try:
                 robot.move(motion, asynchronous=True)
             except self._errors as exc:
                 self._set_fault("franka_motion", f"franky rejected the motion: {exc}")
                 return
         self._command_gripper(float(target.gripper))
-
-    def _feedforward(self, pos: np.ndarray, quat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Target twist (m/s, rad/s) from the previous target; zero at a stream (re)start."""
-        now, rot = time.monotonic(), Rotation.from_quat(quat)
-        prev, self._prev = self._prev, (now, pos, rot)
-        zero = (np.zeros(3), np.zeros(3))
-        if not self.config.velocity_feedforward or prev is None:
-            return zero
-        gap = now - prev[0]
-        if not 0.0 < gap <= _STREAM_GAP_S:
-            self._dt_ema = None
-            return zero
-        self._dt_ema = gap if self._dt_ema is None else 0.8 * self._dt_ema + 0.2 * gap
-        return (pos - prev[1]) / self._dt_ema, (rot * prev[2].inv()).as_rotvec() / self._dt_ema
 
     def _command_gripper(self, closure: float) -> None:
         if self._gripper is None or not np.isfinite(closure):
@@ -288,7 +270,6 @@ class FrankaDriver(Driver):
                 ok = robot.recover_from_errors()
             except self._errors as exc:
                 raise DriverError(f"franka: recover_from_errors failed: {exc}") from None
-            self._prev, self._dt_ema = None, None
             if not ok or robot.has_errors:
                 raise DriverError(
                     f"franka: robot still reports errors after recovery: {robot.state.current_errors}"

@@ -171,29 +171,29 @@ def test_two_arms_rejected():
 
 
 def test_streams_a_circle(sim_host, driver):
-    """A 3 cm circle streamed at 30 Hz (what the executor sends): with velocity feed-forward
-    franky passes through the targets (without it the arm lags by 4-35 mm RMS).
-    franky-sim steps its 1 kHz loop in Python; on a loaded machine it runs slower than real
-    time, and then a wall-clock stream is not what a robot would see: the test says so and
-    skips instead of judging the backend by the simulator's speed."""
+    """A 3 cm circle streamed at 30 Hz (what the executor sends) is tracked to well under a
+    millimetre (0.07 mm RMS measured). franky-sim steps its 1 kHz loop in Python and runs slower than real time on a loaded
+    machine, so the stream is paced by the simulator's clock (the robot's time) and the
+    driver is given that clock, as a robot's own time base would be."""
+    sim = SIM["sim"]
     driver.recover()
-    sim_t0, wall_t0 = SIM["sim"].data.time, time.monotonic()
-    st = driver.read_state().arms["arm"]
-    c, q0 = st.ee_pose.position.copy(), st.ee_pose.quat_xyzw.copy()
-    radius, omega = 0.03, 2 * np.pi / 3.0
-    errs = []
-    t0 = time.monotonic()
-    for k in range(1, 121):
-        t = k * DT
-        tgt = c + radius * np.array([0.0, np.sin(omega * t), 1 - np.cos(omega * t)])
-        driver.command({"arm": EETarget(Pose(tgt, q0), 0.0)})
-        time.sleep(max(0.0, t0 + t - time.monotonic()))
-        if k > 30:  # after the start-up transient
-            errs.append(np.linalg.norm(driver.read_state().arms["arm"].ee_pose.position - tgt))
+    driver.clock = lambda: float(sim.data.time)
+    try:
+        st = driver.read_state().arms["arm"]
+        c, q0 = st.ee_pose.position.copy(), st.ee_pose.quat_xyzw.copy()
+        radius, omega = 0.03, 2 * np.pi / 3.0
+        errs = []
+        t0 = driver.clock()
+        for k in range(1, 121):
+            t = k * DT
+            tgt = c + radius * np.array([0.0, np.sin(omega * t), 1 - np.cos(omega * t)])
+            driver.command({"arm": EETarget(Pose(tgt, q0), 0.0)})
+            while driver.clock() < t0 + t:  # one control period of robot time
+                time.sleep(0.001)
+            if k > 30:  # after the start-up transient
+                errs.append(np.linalg.norm(driver.read_state().arms["arm"].ee_pose.position - tgt))
+    finally:
+        driver.clock = time.monotonic
     rms = float(np.sqrt(np.mean(np.square(errs))))
     assert driver.fault is None
-    ratio = (SIM["sim"].data.time - sim_t0) / (time.monotonic() - wall_t0)
-    if ratio < 0.9:
-        pytest.skip(f"franky-sim ran at {ratio:.2f} x real time (CPU load); tracking RMS "
-                    f"{rms * 1e3:.1f} mm not representative")
-    assert rms < 0.004, f"circle tracking RMS {rms * 1e3:.2f} mm"
+    assert rms < 0.001, f"circle tracking RMS {rms * 1e3:.2f} mm"
