@@ -147,6 +147,21 @@ class ExecutorConfig:
                 f"workspace_max {list(self.workspace_max)} on every axis"
             )
 
+    def with_runtime_changes(self, **changes: object) -> "ExecutorConfig":
+        """A copy with run-time-changeable fields (:data:`RUNTIME_KEYS`) changed, validated.
+
+        Raises:
+            ConfigError: a key outside RUNTIME_KEYS (buffers, limits and the control clock
+                need a new executor) or a bad value; the message lists what is allowed.
+        """
+        from hermite_vla_ros.config_schema import ConfigError, build, to_mapping
+
+        fixed = sorted(set(changes) - set(RUNTIME_KEYS))
+        if fixed:
+            raise ConfigError(f"executor parameter(s) {fixed} cannot change at run time; "
+                              f"changeable: {list(RUNTIME_KEYS)}")
+        return build(ExecutorConfig, {**to_mapping(self), **changes}, "executor")
+
     def control_rate(self, chunk_rate_hz: float) -> float:
         """Effective control rate (Hz) for a chunk step rate ``chunk_rate_hz``.
 

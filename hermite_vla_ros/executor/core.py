@@ -50,10 +50,9 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from hermite_vla_ros.config_schema import ConfigError, build, to_mapping
 from hermite_vla_ros.executor.blend import (BlendError, HermiteBlend, MotionState,
                                             RuckigBlend, StopTrajectory, continues)
-from hermite_vla_ros.executor.config import RUNTIME_KEYS, ExecutorConfig
+from hermite_vla_ros.executor.config import ExecutorConfig
 from hermite_vla_ros.executor.history import PoseHistory
 from hermite_vla_ros.executor.latency import LatencyEstimator, RequestScheduler
 from hermite_vla_ros.executor.limits import finite_differences, violations
@@ -157,20 +156,9 @@ class ChunkExecutor:
             self._begin_stop(watchdog=False)
 
     def reconfigure(self, **changes: object) -> None:
-        """Change seam parameters while running; they apply from the next handover.
-
-        Only :data:`RUNTIME_KEYS` may change at run time (the rest shape buffers, limits and
-        the control clock: build a new executor for those).
-
-        Raises:
-            ConfigError: an unknown or fixed key, or a bad value (the message says which and
-                what is allowed).
-        """
-        fixed = sorted(set(changes) - set(RUNTIME_KEYS))
-        if fixed:
-            raise ConfigError(f"executor parameter(s) {fixed} cannot change at run time; "
-                              f"changeable: {list(RUNTIME_KEYS)}")
-        new = build(ExecutorConfig, {**to_mapping(self.cfg), **changes}, "executor")
+        """Change seam parameters (``config.RUNTIME_KEYS``) while running; they apply from the
+        next handover. Raises ConfigError naming a fixed/unknown key or a bad value."""
+        new = self.cfg.with_runtime_changes(**changes)
         if new.blend == "ensemble" and self.cfg.blend != "ensemble":
             self._ensemble = [self._active] if self._active is not None else []
         elif new.blend != "ensemble":
