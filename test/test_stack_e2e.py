@@ -24,11 +24,12 @@ import numpy as np
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from rclpy.qos import QoSProfile
 
 from hermite_vla_ros import topics as T
 from hermite_vla_ros.config import load_config
 from hermite_vla_ros.recorder.topic_table import stack_topics
+from hermite_vla_ros.stack.domain import find_free_domain
 from hermite_vla_ros.stack.policy_backend import untrained_checkpoint
 from test_recorder_core import read_both
 
@@ -59,11 +60,11 @@ class Counter:
     STAMPED = ("geometry_msgs/msg/PoseStamped", "std_msgs/msg/Header", "sensor_msgs/msg/Image",
                "trajectory_msgs/msg/JointTrajectory", "sensor_msgs/msg/JointState")
 
-    def __init__(self, cfg):
+    def __init__(self, cfg, domain_id: int):
         from hermite_vla_ros.nodes.recorder_node import get_message
 
         self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx)
+        rclpy.init(context=self.ctx, domain_id=domain_id)
         self.node = rclpy.create_node("e2e_counter", context=self.ctx)
         self.stamps: dict[str, list[int]] = defaultdict(list)
         table = stack_topics(cfg.chunk.arms)
@@ -72,8 +73,8 @@ class Counter:
         for topic, msgtype in table.items():
             if msgtype not in self.STAMPED:
                 continue
-            qos = qos_profile_sensor_data if msgtype == "sensor_msgs/msg/Image" else QoSProfile(depth=200)
-            self.node.create_subscription(get_message(msgtype), topic, self._cb(topic), qos)
+            self.node.create_subscription(get_message(msgtype), topic, self._cb(topic),
+                                          QoSProfile(depth=200))  # reliable, like the recorder
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.ex.add_node(self.node)
         self.thread = threading.Thread(target=self.ex.spin, daemon=True)
@@ -81,8 +82,7 @@ class Counter:
 
     def _cb(self, topic):
         def cb(msg):
-            s = msg.header.stamp
-            self.stamps[topic].append(s.sec * 1_000_000_000 + s.nanosec)
+            self.stamps[topic].append(_stamp_ns(msg))
         return cb
 
     def close(self):
@@ -93,17 +93,17 @@ class Counter:
 
 
 def _stamp_ns(msg) -> int:
-    h = msg.header.stamp
+    h = msg.stamp if hasattr(msg, "stamp") else msg.header.stamp  # Header itself, or a header
     return h.sec * 1_000_000_000 + h.nanosec
 
 
-def run_stack_cli(config: str, tmp_path: Path, checkpoint: Path) -> tuple[dict, str]:
+def run_stack_cli(config: str, tmp_path: Path, checkpoint: Path, domain_id: int) -> tuple[dict, str]:
     bag = tmp_path / "bag"
     cmd = [sys.executable, "-m", "hermite_vla_ros.cli.main", "stack", "--config", config,
            "--duration", str(SIM_S), "--episodes", "1", "--bag", str(bag), "--checkpoint",
            str(checkpoint), "--no-stop-on-success", "--log-dir", str(tmp_path / "logs"), "--json"]
-    proc = subprocess.run(cmd, cwd=ROOT, env=dict(os.environ), capture_output=True, text=True,
-                          timeout=480)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=480)
     out = proc.stdout.strip().splitlines()
     assert proc.returncode == 0, f"stack failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}"
     return json.loads(out[-1]), proc.stdout
@@ -123,10 +123,12 @@ def _policy_published(diags) -> int:
 def check_run(config: str, tmp_path: Path) -> None:
     cfg = load_config(config)
     ckpt = untrained_checkpoint(cfg, tmp_path / "ckpt")
-    counter = Counter(cfg)
+    # a domain no other run on this machine uses (parallel stacks would see each other)
+    domain = find_free_domain(exclude=(int(os.environ["ROS_DOMAIN_ID"]),))
+    counter = Counter(cfg, domain)
     try:
         time.sleep(0.5)
-        result, stdout = run_stack_cli(config, tmp_path, ckpt)
+        result, stdout = run_stack_cli(config, tmp_path, ckpt, domain)
     finally:
         time.sleep(0.5)
         counter.close()
@@ -165,6 +167,7 @@ def check_run(config: str, tmp_path: Path) -> None:
     for arm in spec.arms:
         assert len(by_rosbags[T.gripper_command(arm)]) == len(by_rosbags[T.ee_command(arm)])
     # independent subscriber: same stamps over the window both saw
+    mismatches = {}
     for topic, stamps in counter.stamps.items():
         bag_stamps = sorted(_stamp_ns(m) for m in by_rosbags.get(topic, []))
         ref = sorted(stamps)
@@ -174,12 +177,19 @@ def check_run(config: str, tmp_path: Path) -> None:
         lo, hi = max(ref[0], bag_stamps[0]), min(ref[-1], bag_stamps[-1])
         a = [s for s in bag_stamps if lo <= s <= hi]
         b = [s for s in ref if lo <= s <= hi]
-        assert a == b, f"{topic}: bag has {len(a)} messages in the window, subscriber saw {len(b)}"
-    # no gaps: every control tick commanded, the clock advanced evenly
+        if a != b:
+            only_sub = sorted(set(b) - set(a))
+            mismatches[topic] = (len(a), len(b), [x * 1e-9 for x in only_sub[:8]])
+    assert not mismatches, f"topic: (bag, subscriber, stamps only the subscriber saw) {mismatches}"
+    # no gaps: every control tick of the episode commanded (the executor never stalled)
+    t0, t1 = ep["start_s"], ep["end_s"]
     for arm in spec.arms:
         ticks = np.array(sorted(_stamp_ns(m) for m in by_rosbags[T.ee_command(arm)])) * 1e-9
+        ticks = ticks[(ticks >= t0 + 1.0) & (ticks <= t1 - 0.1)]  # after the reset re-anchor
         gaps = np.diff(ticks)
-        assert np.allclose(gaps, spec.dt, atol=1e-4), f"command gaps: {gaps[np.abs(gaps - spec.dt) > 1e-4][:5]}"
+        bad = np.abs(gaps - spec.dt) > 1e-4
+        assert len(ticks) > 0.9 * (t1 - t0) * spec.rate_hz and not bad.any(), \
+            f"command gaps {gaps[bad][:5]} at {ticks[:-1][bad][:5]} (episode {t0:.3f}..{t1:.3f} s)"
     chunks = by_rosbags[T.ACTION_CHUNK]
     period = np.median(np.diff(sorted(_stamp_ns(c) for c in chunks))) * 1e-9
     assert period == pytest.approx(spec.W * spec.dt, rel=0.2), f"chunk period {period:.3f} s"

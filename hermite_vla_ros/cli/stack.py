@@ -27,6 +27,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="create an untrained checkpoint (random seeded weights) for this run")
     parser.add_argument("--no-stop-on-success", action="store_true",
                         help="run every episode for its full duration")
+    parser.add_argument("--domain-id", default=None,
+                        help="ROS_DOMAIN_ID for the stack (1..100), or 'auto' to probe for a free "
+                             "one (default: $ROS_DOMAIN_ID, else derived from the pid)")
     parser.add_argument("--log-dir", default="", help="node logs (default: next to the bag)")
     parser.add_argument("--json", action="store_true", help="print the result as one JSON object")
     parser.add_argument("--no-report", action="store_true", help="skip the seam report")
@@ -43,6 +46,18 @@ def run(args: argparse.Namespace) -> int:
     if args.duration is not None and not (args.duration > 0 and math.isfinite(args.duration)):
         print(f"error: --duration must be a positive number of seconds, got {args.duration}")
         return 2
+    domain_id = None
+    if args.domain_id is not None:
+        if args.domain_id == "auto":
+            from hermite_vla_ros.stack.domain import find_free_domain
+
+            domain_id = find_free_domain()
+            print(f"[stack] using free ROS_DOMAIN_ID={domain_id}")
+        elif args.domain_id.isdigit() and 0 <= int(args.domain_id) <= 101:
+            domain_id = int(args.domain_id)
+        else:
+            print(f"error: --domain-id must be an integer in 0..101 or 'auto', got {args.domain_id!r}")
+            return 2
     try:
         path = resolve_config_path(args.config)
         cfg = load_config(path)
@@ -60,7 +75,8 @@ def run(args: argparse.Namespace) -> int:
     opts = StackOptions(config_path=str(path), episodes=args.episodes, duration_s=args.duration,
                         bag=args.bag, record=not args.no_record, log_dir=args.log_dir,
                         checkpoint=checkpoint,
-                        stop_on_success=False if args.no_stop_on_success else None)
+                        stop_on_success=False if args.no_stop_on_success else None,
+                        domain_id=domain_id)
     result = run_stack(cfg, opts, log=print)
     if args.json:
         print(json.dumps(result.as_dict()))

@@ -1,8 +1,10 @@
 """``recorder_node``: records the stack's topics into a rosbag2 MCAP directory.
 
-Thin shell around :class:`hermite_vla_ros.recorder.threaded.ThreadedRecorder`: a steady-clock
-timer scans the graph for recorded topics (``recorder.*`` parameters), subscribes to each with
-``raw=True`` (the exact CDR bytes go to the bag) and a QoS compatible with its publishers;
+Thin shell around :class:`hermite_vla_ros.recorder.threaded.ThreadedRecorder`: the fixed
+stack topics (DESIGN.md table) are subscribed at start, before their publishers exist, so
+nothing is missed; a steady-clock timer scans the graph for the other recorded topics
+(cameras, ``recorder.*`` parameters) and subscribes to each with ``raw=True`` (the exact CDR
+bytes go to the bag) and a QoS compatible with its publishers;
 callbacks only enqueue (never block). Receive times come from the node clock (sim time under
 ``use_sim_time``). Status (received / written / dropped per topic) goes to ``/diagnostics``
 every second; the final per-topic counts are printed as one JSON line on exit.
@@ -29,7 +31,7 @@ from hermite_vla_ros import topics as T
 from hermite_vla_ros.config import from_ros_parameters
 from hermite_vla_ros.recorder.bag_writer import BagWriteError, SplitBagWriter
 from hermite_vla_ros.recorder.threaded import ThreadedRecorder
-from hermite_vla_ros.recorder.topic_table import wanted
+from hermite_vla_ros.recorder.topic_table import stack_topics, wanted
 
 
 def get_message(msgtype: str) -> type:
@@ -68,10 +70,47 @@ class RecorderNode(Node):
         self.create_timer(rc.discovery_period_s, self._discover, clock=steady)
         self.create_timer(1.0, self._publish_status, clock=steady)
         self.get_logger().info(f"recording to {bag}")
+        # the fixed stack topics are subscribed now (reliable), before their publishers exist,
+        # so nothing they publish is missed; a best-effort publisher gets a matching
+        # subscription once it appears (``_verify``)
+        self._unverified: set[str] = set()
+        for topic, msgtype in stack_topics(self.cfg.chunk.arms).items():
+            if wanted(topic, rc.topics, self.cfg.chunk.arms, rc.all_topics):
+                self._subscribe(topic, msgtype, QoSProfile(depth=rc.qos_depth))
+                self._unverified.add(topic)
         self._discover()
+
+    def _subscribe(self, topic: str, msgtype: str, qos: QoSProfile) -> None:
+        try:
+            msg_class = get_message(msgtype)
+            self.recorder.add_topic(topic, msgtype)
+        except (ValueError, BagWriteError) as exc:  # not recordable: say so once, skip it
+            self.get_logger().error(f"not recording {topic}: {exc}")
+            self._subs[topic] = None
+            return
+        self._subs[topic] = self.create_subscription(
+            msg_class, topic, self._callback_for(topic), qos, raw=True
+        )
+        self.get_logger().info(f"recording {topic} [{msgtype}]")
+
+    def _verify(self) -> None:
+        for topic in list(self._unverified):
+            pubs = self.get_publishers_info_by_topic(topic)
+            if not pubs:
+                continue
+            self._unverified.discard(topic)
+            if any(p.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for p in pubs):
+                self.destroy_subscription(self._subs[topic])
+                qos = QoSProfile(depth=self.cfg.recorder.qos_depth,
+                                 reliability=ReliabilityPolicy.BEST_EFFORT)
+                self._subs[topic] = self.create_subscription(
+                    get_message(self.recorder.writer.topics[topic]), topic,
+                    self._callback_for(topic), qos, raw=True)
+                self.get_logger().info(f"{topic}: best-effort publisher, subscription now best-effort")
 
     def _discover(self) -> None:
         rc = self.cfg.recorder
+        self._verify()
         for topic, types in self.get_topic_names_and_types():
             if topic in self._subs or not wanted(topic, rc.topics, self.cfg.chunk.arms, rc.all_topics):
                 continue
@@ -84,17 +123,7 @@ class RecorderNode(Node):
                 qos.reliability = ReliabilityPolicy.BEST_EFFORT
             if all(p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in pubs):
                 qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
-            try:
-                msg_class = get_message(msgtype)
-                self.recorder.add_topic(topic, msgtype)
-            except (ValueError, BagWriteError) as exc:  # not recordable: say so once, skip it
-                self.get_logger().error(f"not recording {topic}: {exc}")
-                self._subs[topic] = None
-                continue
-            self._subs[topic] = self.create_subscription(
-                msg_class, topic, self._callback_for(topic), qos, raw=True
-            )
-            self.get_logger().info(f"recording {topic} [{msgtype}]")
+            self._subscribe(topic, msgtype, qos)
 
     def _callback_for(self, topic: str):
         clock = self.get_clock()

@@ -67,6 +67,8 @@ class RunConfig:
         shutdown_timeout_s: wall time (s) a node gets to exit after SIGINT before SIGTERM,
             and again before SIGKILL.
         stop_on_success: end an episode as soon as the task reports success.
+        discovery_wait_s: wall time (s) the launcher listens before starting nodes, to find
+            another stack already running on the same ROS domain (then it refuses to start).
     """
 
     episodes: int = 1
@@ -76,6 +78,7 @@ class RunConfig:
     settle_s: float = 1.0
     shutdown_timeout_s: float = 10.0
     stop_on_success: bool = True
+    discovery_wait_s: float = 1.0
 
     def __post_init__(self) -> None:
         if self.episodes < 1:
@@ -83,5 +86,6 @@ class RunConfig:
         for name in ("episode_timeout_s", "ready_timeout_s", "shutdown_timeout_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"run.{name} must be > 0 s, got {getattr(self, name)}")
-        if self.settle_s < 0:
-            raise ValueError(f"run.settle_s must be >= 0 s, got {self.settle_s}")
+        if self.settle_s < 0 or self.discovery_wait_s < 0:
+            raise ValueError(f"run.settle_s and run.discovery_wait_s must be >= 0 s, got "
+                             f"{self.settle_s}, {self.discovery_wait_s}")

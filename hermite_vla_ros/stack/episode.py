@@ -78,7 +78,8 @@ class EpisodeRecord:
         return {
             "episode": self.index, "instruction": self.instruction, "success": self.success,
             "stages": self.stages, "n_stages": self.n_stages, "reason": self.reason,
-            "duration_s": round(self.duration_s, 3), "chunks": self.chunks,
+            "duration_s": round(self.duration_s, 3), "start_s": self.start_s, "end_s": self.end_s,
+            "chunks": self.chunks,
             "seams": len(self.seam_stamps),
             "ticks": {arm: len(t) for arm, t in self.ticks.items()},
             "seam_rho": {a: (None if np.isnan(r) else round(r, 3)) for a, r in self.seam_rho().items()},

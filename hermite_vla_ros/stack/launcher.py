@@ -119,6 +119,15 @@ def run_stack(cfg: StackConfig, opts: StackOptions, log=print) -> StackResult:
                signal_handler_options=SignalHandlerOptions.NO)
     runner = StackRunner(cfg, use_sim_time=sim, context=ctx)
     try:
+        time.sleep(cfg.run.discovery_wait_s)
+        others = sorted(set(runner.get_node_names()) - {"stack_runner"})
+        clash = [n for n in others if n in START_ORDER]
+        if clash:
+            raise StackError(f"ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']} already runs {clash} (another "
+                             "stack on this machine shares the domain); choose another domain "
+                             "with ROS_DOMAIN_ID=<1..100> or --domain-id auto")
+        if others:
+            log(f"[stack] note: other nodes on ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}: {others}")
         overrides_all: dict[str, object] = {}
         nodes = [n for n in START_ORDER if record or n != "recorder_node"]
         for name in nodes:

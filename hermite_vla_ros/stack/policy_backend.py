@@ -18,15 +18,38 @@ from policy_server.policy import Policy
 BACKENDS = ("local", "remote")
 
 
+UNTRAINED_ACTION_SCALE = 0.2  # smooth-channel range of an untrained checkpoint, x default
+
+
 def untrained_checkpoint(cfg: StackConfig, directory: str | Path | None = None) -> Path:
-    """Write an untrained checkpoint of ``cfg.model`` for ``cfg.chunk`` and return its path."""
-    from policy_server.checkpoint import create_untrained_checkpoint
+    """Write an untrained checkpoint of ``cfg.model`` for ``cfg.chunk`` and return its path.
+
+    Weights are random (seeded with ``policy.seed``); the action statistics are the
+    checkpoint module's defaults with the smooth channels' range scaled by
+    ``UNTRAINED_ACTION_SCALE`` (+-2 mm and +-2 mrad per step), so the random chunks stay well
+    inside the executor's per-step limits and the stack actually moves the arm.
+    """
+    import torch
+
+    from policy_server.checkpoint import default_stats, save_checkpoint
+    from policy_server.models.nets import build_net
+    from policy_server.normalization import QuantileNormalizer, Stats
 
     root = Path(directory) if directory is not None else Path(tempfile.mkdtemp(prefix="hvr_untrained_"))
-    path = root / f"untrained_{cfg.model.variant}_T{cfg.chunk.T}_D{cfg.chunk.D}_seed{cfg.policy.seed}"
-    if not path.exists():
-        create_untrained_checkpoint(path, cfg.chunk, cfg.model, seed=cfg.policy.seed)
-    return path
+    name = f"untrained_{cfg.model.variant}_T{cfg.chunk.T}_D{cfg.chunk.D}_seed{cfg.policy.seed}"
+    path = root / name
+    if (path / "config.json").exists():
+        return path
+    stats = default_stats(cfg.chunk, cfg.model)
+    lo, hi = stats.action.lo.copy(), stats.action.hi.copy()
+    smooth = list(cfg.chunk.smooth_index)
+    lo[smooth] *= UNTRAINED_ACTION_SCALE
+    hi[smooth] *= UNTRAINED_ACTION_SCALE
+    stats = Stats(QuantileNormalizer(lo, hi), stats.state, stats.theta_lo, stats.theta_hi)
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(cfg.policy.seed)
+        net = build_net(cfg.chunk, cfg.model)
+    return save_checkpoint(path, net, cfg.chunk, cfg.model, stats, step=0)
 
 
 def create_policy(cfg: StackConfig) -> tuple[Policy, str]:

@@ -16,6 +16,7 @@ from collections import Counter
 
 import rclpy
 from geometry_msgs.msg import PoseStamped
+from rclpy.duration import Duration
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -133,9 +134,13 @@ class StackRunner(Node):
         return res
 
     def publish(self, topic: str, text: str) -> None:
+        """Publish an event and wait (up to 2 s) until every reliable subscriber has it, so
+        none is lost when the launcher shuts down right after."""
         pub = {T.INSTRUCTION: self._instruction, T.EPISODE: self._episode}[topic]
         pub.publish(String(data=text))
         self.published[topic] += 1
+        if not pub.wait_for_all_acked(Duration(seconds=2.0)):
+            self.get_logger().warning(f"{topic} {text!r}: not acknowledged by every subscriber in 2 s")
 
     # -- episodes ----------------------------------------------------------------------------
     def run_episode(self, index: int, duration_s: float, stop_on_success: bool,
