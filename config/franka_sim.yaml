@@ -14,6 +14,7 @@
       ensemble_decay: 0.1    # ACT weight exp(-m * i) per chunk of age (ensemble only)
       blend_from: commanded  # commanded | measured: where a ruckig/hermite seam starts
       control_rate_hz: 0.0   # 0 = chunk rate; up to 250 Hz (interpolates between steps)
+      interpolation: cubic   # cubic (C1) | linear translation between chunk steps
       autostart: false       # true: start once the first measured pose is seen (else /executor/start)
       latency_initial_s: 0.1
       latency_warmup_samples: 1   # first request->chunk latencies ignored (warm-up)

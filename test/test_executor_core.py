@@ -272,3 +272,21 @@ def test_strategy_switch_at_run_time(order):
         ex.reconfigure(control_rate_hz=250.0)
     with pytest.raises(ValueError, match="must be one of"):
         ex.reconfigure(blend="smooth")
+
+
+def test_cubic_interpolation_is_exact_at_steps_and_smooth_between():
+    chunk = np.zeros((SPEC.T, 7))
+    chunk[:, 0] = 0.001 * (1 + np.sin(np.arange(SPEC.T)))  # varying per-step deltas
+    acc = {}
+    for interp in ("linear", "cubic"):
+        ex = _executor("none", control_rate_hz=240.0, interpolation=interp)  # 8 ticks / step
+        h = ex.control_period
+        for i in range(1, 9):
+            ex.tick(i * h)
+        assert ex.submit(chunk, 8 * h, 8 * h).accepted
+        xs = np.array([ex.tick(i * h).targets["arm"].pose.position[0] for i in range(9, 9 + 72)])
+        steps = HOME.position[0] + np.cumsum(chunk[:, 0])
+        np.testing.assert_allclose(xs[7::8], steps[:9], atol=1e-12)  # exact at every step time
+        acc[interp] = np.abs(np.diff(xs, 2)[8:-8]).max() / h**2
+        assert ex.stats.limit_hits["acceleration"] == 0
+    assert acc["cubic"] < 0.3 * acc["linear"]  # no velocity staircase

@@ -42,7 +42,10 @@ class ExecutorConfig:
             ``commanded`` pose, or the latest ``measured`` pose (velocity and acceleration are
             always the commanded ones).
         control_rate_hz: control ticks per second; 0 = the chunk rate. Up to 250 Hz; between
-            chunk steps poses are interpolated (linear translation, geodesic rotation).
+            chunk steps poses are interpolated (see ``interpolation``).
+        interpolation: translation between chunk steps: ``cubic`` (C1 through the step
+            positions, Catmull-Rom tangents: no velocity staircase at high control rates) or
+            ``linear``; rotation is always geodesic. Step poses themselves are exact.
         autostart: start executing as soon as the first measured pose has been seen (the
             node); default: wait for the ``/executor/start`` service (a real arm should not
             move just because the node came up).
@@ -82,6 +85,7 @@ class ExecutorConfig:
     ensemble_decay: float = 0.1
     blend_from: Literal["commanded", "measured"] = "commanded"
     control_rate_hz: float = 0.0
+    interpolation: Literal["cubic", "linear"] = "cubic"
     autostart: bool = False
     latency_initial_s: float = 0.1
     latency_warmup_samples: int = 1

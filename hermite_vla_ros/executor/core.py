@@ -202,7 +202,7 @@ class ChunkExecutor:
         anchor_p, anchor_q = self._history.at(stamp)
         self._seq += 1
         path = ChunkPath.integrate(self._seq, np.asarray(chunk, float), stamp, self.dt,
-                                   anchor_p, anchor_q)
+                                   anchor_p, anchor_q, cubic=self.cfg.interpolation == "cubic")
         self._requests.answered(now)
         self._pending = path
         self.stats.chunks_accepted += 1

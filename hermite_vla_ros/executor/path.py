@@ -3,8 +3,10 @@
 A chunk conditioned on an observation stamped ``s`` (seconds) has step ``i`` scheduled at
 ``s + (i + 1) * dt``. Integrated from an anchor pose ``(p_0, q_0)`` at time ``s``:
 ``p_{i+1} = p_i + d_i`` and ``q_{i+1} = from_euler("xyz", r_i) * q_i`` (chunk_spec.py).
-Between step times the path is linear in translation and geodesic in rotation; before ``s``
-it is the anchor, after the last step it is the last pose. Shapes use ``n`` = number of arms.
+Between step times the translation is linear, or (``cubic``) a C1 cubic Hermite curve through
+the step positions with Catmull-Rom tangents (no velocity staircase at control rates above the
+chunk rate; collinear equal steps stay exactly linear); rotation is geodesic. Before ``s`` it
+is the anchor, after the last step the last pose. Shapes use ``n`` = number of arms.
 """
 from __future__ import annotations
 
@@ -38,6 +40,8 @@ class ChunkPath:
         step_rotvecs: (T, n, 3) rotation of each step as a rotation vector (rad).
         grippers: (T, n) absolute gripper target of each step.
         t_start: time of the first tick taken from this chunk (None until it is used).
+        tangents: (T + 1, n, 3) per-step position tangents for cubic interpolation (None =
+            linear).
     """
 
     seq: int
@@ -48,11 +52,14 @@ class ChunkPath:
     step_rotvecs: np.ndarray
     grippers: np.ndarray
     t_start: float | None = field(default=None)
+    tangents: np.ndarray | None = field(default=None, repr=False)
 
     @classmethod
     def integrate(cls, seq: int, chunk: np.ndarray, stamp: float, dt: float,
-                  anchor_pos: np.ndarray, anchor_quat: np.ndarray) -> "ChunkPath":
-        """Integrate a validated chunk (T, 7n) from an anchor (n, 3) / (n, 4) at ``stamp``."""
+                  anchor_pos: np.ndarray, anchor_quat: np.ndarray,
+                  cubic: bool = False) -> "ChunkPath":
+        """Integrate a validated chunk (T, 7n) from an anchor (n, 3) / (n, 4) at ``stamp``
+        (``cubic``: C1 translation between steps, see the module docstring)."""
         T = chunk.shape[0]
         n = anchor_pos.shape[0]
         per_arm = chunk.reshape(T, n, 7)
@@ -65,8 +72,14 @@ class ChunkPath:
         quats[0] = anchor_quat
         for i in range(T):
             quats[i + 1] = quat_mul(step_q[i], quats[i])
+        tangents = None
+        if cubic:
+            tangents = np.empty_like(positions)
+            tangents[1:-1] = 0.5 * (positions[2:] - positions[:-2])
+            tangents[0] = positions[1] - positions[0]
+            tangents[-1] = positions[-1] - positions[-2]
         return cls(seq, float(stamp), float(dt), positions, quats, quat_to_rotvec(step_q),
-                   np.clip(per_arm[:, :, 6], 0.0, 1.0))
+                   np.clip(per_arm[:, :, 6], 0.0, 1.0), tangents=tangents)
 
     @property
     def T(self) -> int:
@@ -87,7 +100,12 @@ class ChunkPath:
         u = (t - self.stamp) / self.dt
         j = int(min(max(math.floor(u), 0), self.T - 1))
         f = min(max(u - j, 0.0), 1.0)
-        pos = self.positions[j] + f * (self.positions[j + 1] - self.positions[j])
+        if self.tangents is not None and 0.0 < f < 1.0:
+            f2, f3 = f * f, f * f * f
+            pos = ((2 * f3 - 3 * f2 + 1) * self.positions[j] + (f3 - 2 * f2 + f) * self.tangents[j]
+                   + (-2 * f3 + 3 * f2) * self.positions[j + 1] + (f3 - f2) * self.tangents[j + 1])
+        else:
+            pos = self.positions[j] + f * (self.positions[j + 1] - self.positions[j])
         quat = quat_mul(quat_from_rotvec(f * self.step_rotvecs[j]), self.quats[j]) if f > 0 \
             else self.quats[j].copy()
         g = int(min(max(math.ceil(u - 1e-6) - 1, 0), self.T - 1))
