@@ -25,6 +25,7 @@ from hermite_vla_ros.config import flat_parameters, load_config  # noqa: E402
 from hermite_vla_ros.messages import from_stamp, msg_to_pose, pose_to_msg  # noqa: E402
 from hermite_vla_ros.nodes.driver_node import DriverNode  # noqa: E402
 from robot_drivers.base import Pose  # noqa: E402
+from test_driver_node_support import private_context  # noqa: E402
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -105,8 +106,7 @@ class Client:
 @pytest.fixture
 def stack(request):
     cfg = request.param if hasattr(request, "param") else _cfg()
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
+    ctx, _ = private_context()
     params = [Parameter(k, value=list(v) if isinstance(v, tuple) else v)
               for k, v in flat_parameters(cfg).items()]
     node = DriverNode(context=ctx, parameter_overrides=params)
@@ -231,8 +231,7 @@ def test_dual_arm_lockstep_one_prefix_per_arm():
                              camera_height=32)
     cfg = dataclasses.replace(cfg, driver=dataclasses.replace(
         cfg.driver, mujoco=mj, real_time_factor=0.0, lockstep_wait_s=2.0))
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
+    ctx, _ = private_context()
     params = [Parameter(k, value=list(v) if isinstance(v, tuple) else v)
               for k, v in flat_parameters(cfg).items()]
     node = DriverNode(context=ctx, parameter_overrides=params)

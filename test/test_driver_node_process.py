@@ -21,20 +21,20 @@ from std_srvs.srv import Trigger  # noqa: E402
 from hermite_vla_ros import topics as T  # noqa: E402
 from hermite_vla_ros.messages import from_stamp  # noqa: E402
 from hermite_vla_ros.ros_env import ros_environment  # noqa: E402
+from test_driver_node_support import private_context  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 pytestmark = pytest.mark.timeout(90)
 
 
 def test_driver_node_process_with_params_file(tmp_path):
-    env = ros_environment(log_dir=tmp_path / "ros", base=dict(os.environ))
+    ctx, domain = private_context()
+    env = ros_environment(domain_id=domain, log_dir=tmp_path / "ros", base=dict(os.environ))
     cmd = [sys.executable, "-m", "hermite_vla_ros.nodes.driver_node", "--ros-args",
            "--params-file", str(ROOT / "config" / "franka_sim.yaml"),
            "-p", "use_sim_time:=false", "-p", "driver.real_time_factor:=0.0"]
     proc = subprocess.Popen(cmd, env=env, cwd=ROOT, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=int(env["ROS_DOMAIN_ID"]))
     node = rclpy.create_node("driver_node_process_probe", context=ctx)
     got = {"clock": [], "joints": [], "image": []}
     node.create_subscription(Clock, T.CLOCK, lambda m: got["clock"].append(from_stamp(m.clock)), 10)

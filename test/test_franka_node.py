@@ -28,6 +28,7 @@ from hermite_vla_ros.config import flat_parameters, load_config  # noqa: E402
 from hermite_vla_ros.messages import msg_to_pose, pose_to_msg  # noqa: E402
 from hermite_vla_ros.nodes.driver_node import DriverNode  # noqa: E402
 from robot_drivers.base import Pose  # noqa: E402
+from test_driver_node_support import private_context  # noqa: E402
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -59,8 +60,7 @@ def franka_stack():
     drv = dataclasses.replace(cfg.driver, backend="franka", franka=fr, command_timeout_s=0.5,
                               workspace_min=(-1e7,) * 3, workspace_max=(1e7,) * 3)
     cfg = dataclasses.replace(cfg, driver=drv)
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
+    ctx, _ = private_context()
     params = [Parameter(k, value=list(v) if isinstance(v, tuple) else v)
               for k, v in flat_parameters(cfg).items()]
     node = DriverNode(context=ctx, parameter_overrides=params)

@@ -29,6 +29,7 @@ from hermite_vla_ros.messages import msg_to_pose, pose_to_msg  # noqa: E402
 from hermite_vla_ros.nodes.driver_node import DriverNode  # noqa: E402
 from robot_drivers.base import Pose  # noqa: E402
 from robot_drivers.mujoco_sim.presets import get_preset  # noqa: E402
+from test_driver_node_support import private_context  # noqa: E402
 
 pytestmark = pytest.mark.timeout(90)
 TOPIC = "/arm_controller/joint_trajectory"
@@ -78,8 +79,7 @@ def bridge():
     cfg = dataclasses.replace(cfg, driver=dataclasses.replace(
         cfg.driver, backend="ros2_control", ros2_control=rc, command_timeout_s=0.3))
     preset = get_preset("z1")
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
+    ctx, _ = private_context()
     from robot_drivers.kinematics import ArmKinematics
 
     kin = ArmKinematics.from_urdf(preset.urdf_path(), preset.ee_frame)
