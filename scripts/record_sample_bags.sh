@@ -12,6 +12,16 @@ EPISODES=${EPISODES:-2}
 CONFIG=${CONFIG:-config/franka_sim.yaml}
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
+# The policy: CHECKPOINT=<inference checkpoint dir>, or (default) a reg model trained for
+# TRAIN_STEPS steps on DEMOS scripted demonstrations - barely trained, but its action
+# normalisation comes from real demos, so its chunks are in the executor's accepted range
+# (an untrained checkpoint's deltas are rejected as delta_too_large and nothing moves).
+if [ -z "${CHECKPOINT:-}" ]; then
+  .venv/bin/hermite-vla demos --config "$CONFIG" --episodes "${DEMOS:-2}" --out "$tmp/demos"
+  .venv/bin/hermite-vla train --config "$CONFIG" --data "$tmp/demos" --variant reg \
+    --out "$tmp/train" --steps "${TRAIN_STEPS:-20}" --batch-size 8 --val-every 0 --no-progress
+  CHECKPOINT="$tmp/train/final"
+fi
 for blend in none ruckig; do
   .venv/bin/python - "$CONFIG" "$blend" "$tmp/sample_$blend.yaml" <<'PY'
 import sys
@@ -22,6 +32,9 @@ src, blend, out = sys.argv[1:]
 doc = yaml.safe_load(open(src))
 params = doc["/**"]["ros__parameters"]
 params.setdefault("executor", {})["blend"] = blend
+# the barely trained policy's chunks hold steps of 2-4 cm; the platform's 2 cm/step guard
+# would reject nearly all of them (nothing moves), so the sample runs allow MAX_STEP_M
+params["executor"]["max_step_translation_m"] = float(__import__("os").environ.get("MAX_STEP_M", "0.05"))
 arms = params.get("chunk", {}).get("arms", ["arm"])
 per_arm = [f"/{a}/{t}" for a in arms
            for t in ("ee_command", "ee_pose", "gripper_command", "gripper_state")]
@@ -31,8 +44,10 @@ params.setdefault("recorder", {})["topics"] = per_arm + [
 params["recorder"]["split_size_mb"] = 0.0
 yaml.safe_dump(doc, open(out, "w"), sort_keys=False)
 PY
+  cp "$tmp/sample_$blend.yaml" "bags/sample_$blend.config.yaml"  # what the run used (replay --config)
   rm -rf "bags/sample_$blend"
   .venv/bin/hermite-vla stack --config "$tmp/sample_$blend.yaml" --episodes "$EPISODES" \
+    --checkpoint "$CHECKPOINT" \
     --duration "$DURATION" --no-stop-on-success --no-report \
     --bag "bags/sample_$blend" --log-dir "$tmp/logs_$blend"
 done

@@ -10,9 +10,9 @@ What is replayed, per episode:
 - every chunk is submitted with its recorded observation stamp, at its arrival time mapped
   from the recorder's clock into the executor's (piecewise-linear through the command
   stream's (receive time, stamp) pairs, which also absorbs sim-time drift). A chunk whose
-  estimated arrival falls less than half a control period after a recorded handover, with no
-  other chunk received since the handover before, is moved just before that tick: the
-  recorder's receive-time jitter must not delay a takeover that really happened.
+  estimated arrival is on the wrong side of a tick for a recorded handover is moved to the
+  side the handover implies (:func:`pin_arrivals`): the recorder's receive times must not
+  move a takeover that really happened.
 
 The result holds the replayed stream's metrics (the same as ``analyze``), the recorded ones,
 and the per-tick deviation of the replayed path from the recorded one.
@@ -29,6 +29,7 @@ from hermite_vla_ros.analysis.bag_reader import BagData, PoseSeries, read_bag
 from hermite_vla_ros.analysis.episodes import parse_episodes
 from hermite_vla_ros.executor.config import ExecutorConfig
 from hermite_vla_ros.executor.core import ChunkExecutor
+from hermite_vla_ros.executor.validate import check_chunk
 from policy_server.chunk_spec import DEFAULT_CHANNELS, ChunkSpec
 from robot_drivers.base import Pose
 
@@ -135,6 +136,61 @@ def _exec_time(cmd: PoseSeries, log_ns: np.ndarray) -> np.ndarray:
     return np.round(y).astype(np.int64) + int(cmd.stamp_ns[0])
 
 
+def pin_arrivals(arrival: np.ndarray, seams: np.ndarray, period_ns: int,
+                 valid: np.ndarray | None = None) -> np.ndarray:
+    """Move estimated chunk arrivals to the side of a tick that the recorded handovers imply.
+
+    A chunk whose estimate lies within ``[s - 1.5 period, s + period / 2)`` of a recorded
+    handover ``s`` was taken over at ``s``: it must have arrived after the previous tick and
+    before ``s``. Recorder receive times can put it on the wrong side of a tick (jitter, or a
+    sim-time recorder that stamps everything received between two ticks with the earlier
+    tick's time). A chunk is only moved when no other valid chunk (``valid``: passes the
+    executor's content checks) was received in the same window (that one may be the chunk
+    taken at ``s``).
+
+    Returns:
+        Adjusted arrival times, ns (executor clock).
+    """
+    out = np.asarray(arrival, dtype=np.int64).copy()
+    if len(seams) == 0:
+        return out
+    raw = out.copy()
+    for i, a in enumerate(raw):
+        k = int(np.searchsorted(seams, a - period_ns // 2, side="left"))
+        if k >= len(seams):
+            continue
+        s = int(seams[k])
+        if not s - 1.5 * period_ns <= a < s + period_ns // 2:
+            continue
+        if valid is not None and not valid[i]:
+            continue
+        others = (raw >= s - 1.5 * period_ns) & (raw < s + period_ns // 2)
+        if valid is not None:
+            others &= valid
+        others[i] = False
+        if np.any(others):
+            continue
+        if a >= s:
+            out[i] = s - 1000
+        elif a <= s - period_ns:
+            out[i] = s - period_ns + 1000
+    return out
+
+
+def _reset_pose(d: BagData, k: int) -> Pose:
+    """The pose the executor was reset onto before command ``k``: the node resets onto a
+    measured pose and then holds it, so the measured message whose position equals the held
+    command bit for bit is used (its raw quaternion; the core normalises it itself);
+    otherwise the held command pose."""
+    p = d.command.pos[k]
+    if d.measured is not None and len(d.measured):
+        hit = np.nonzero(np.all(d.measured.pos == p, axis=1))[0]
+        if hit.size:
+            j = int(hit[-1] if d.measured.stamp_ns[hit[-1]] <= d.command.stamp_ns[k] else hit[0])
+            return Pose(d.measured.pos[j].copy(), d.measured.quat[j].copy())
+    return Pose(p.copy(), d.command.quat[k].copy())
+
+
 def _latest(series: PoseSeries | None, t_ns: int) -> int | None:
     if series is None or len(series) == 0:
         return None
@@ -175,17 +231,8 @@ def replay(path: str | Path, blend: str, *, arm: str | None = None,
     period_ns = int(round(1e9 / tick_rate))
     arrival = _exec_time(cmd, np.array([c.log_ns for c in main.chunks]))
     seams = main.seam_stamp_ns
-    raw_arrival = arrival.copy()
-    for i, a in enumerate(raw_arrival):  # pin arrivals that jitter just past a real handover
-        k = int(np.searchsorted(seams, a, side="right")) - 1
-        if k < 0 or not 0 <= a - seams[k] < period_ns // 2:
-            continue
-        # only if no other chunk arrived since the previous handover (that one was taken)
-        lo = seams[k - 1] if k > 0 else np.iinfo(np.int64).min
-        others = (raw_arrival > lo) & (raw_arrival <= seams[k])
-        others[i] = False
-        if not np.any(others):
-            arrival[i] = seams[k] - 1000
+    valid = np.array([check_chunk(c.actions, spec, cfg)[0] == "" for c in main.chunks])
+    arrival = pin_arrivals(arrival, seams, period_ns, valid)
     chunk_log = np.array([c.log_ns for c in main.chunks])
 
     out_pos = np.array(cmd.pos, copy=True)
@@ -202,7 +249,7 @@ def replay(path: str | Path, blend: str, *, arm: str | None = None,
         poses, grips = {}, {}
         for a, d in per_arm.items():
             k = max(_latest(d.command, t0) or 0, 0)
-            poses[a] = Pose(d.command.pos[k], d.command.quat[k])
+            poses[a] = _reset_pose(d, k)
             g = d.gripper_state
             grips[a] = float(g[1][max(int(np.searchsorted(g[0], d.command.log_ns[k])) - 1, 0)]) \
                 if g is not None else 0.0
@@ -215,7 +262,10 @@ def replay(path: str | Path, blend: str, *, arm: str | None = None,
             t_ns = int(cmd.stamp_ns[ti])
             while j < len(todo) and arrival[todo[j]] <= t_ns:
                 c = main.chunks[todo[j]]
-                res = ex.submit(c.actions, c.stamp_ns * 1e-9, arrival[todo[j]] * 1e-9)
+                # the node converts header stamps as sec + nanosec * 1e-9: do the same, the
+                # limiter's boundary checks can tell the last bit apart
+                stamp_s = c.stamp_ns // 1_000_000_000 + (c.stamp_ns % 1_000_000_000) * 1e-9
+                res = ex.submit(c.actions, stamp_s, arrival[todo[j]] * 1e-9)
                 key = "accepted" if res.accepted else res.reason
                 results[key] = results.get(key, 0) + 1
                 j += 1
