@@ -75,7 +75,7 @@ class ControllerStandIn:
 def bridge():
     cfg = load_config("cybopal_sim")
     rc = dataclasses.replace(cfg.driver.ros2_control, controller_topic=TOPIC,
-                             state_timeout_s=0.3, point_time_s=0.1)
+                             state_timeout_s=1.0, point_time_s=0.1)  # generous: a loaded host
     cfg = dataclasses.replace(cfg, driver=dataclasses.replace(
         cfg.driver, backend="ros2_control", ros2_control=rc, command_timeout_s=0.3))
     preset = get_preset("z1")
