@@ -97,17 +97,19 @@ def test_waiting_chunk_takes_over_after_W_steps_with_aligned_skip(ex):
     assert cmd.is_seam and cmd.skipped_steps == 4  # steps due at 32.5 .. 35.5 dt
 
 
-def test_chunk_too_late_at_takeover_is_discarded():
+def test_chunk_too_late_at_takeover_is_discarded_and_replaced():
     e = ChunkExecutor(SPEC, ExecutorConfig(blend="none", min_remaining_steps=7))
     e.reset({"arm": HOME}, {"arm": 0.0}, 0.0)
     e.start(0.0)
     assert e.submit(_good(), 30 * DT, 30 * DT).accepted
-    e.tick(31 * DT)
-    res = e.submit(_good(), 31.5 * DT, 31.6 * DT)
-    assert res.accepted and res.skipped_steps == 0
-    seqs = [e.tick(i * DT).chunk_seq for i in range(32, 40)]
-    assert seqs == [1] * 8  # the waiting chunk never ran
+    ticks = {i: e.tick(i * DT) for i in range(31, 34)}
+    assert ticks[33].request_chunk  # lead 0.12 s before the handover at tick 36
+    res = e.submit(_good(), 31.5 * DT, 34 * DT)  # the answer: 2 steps elapsed, 8 left
+    assert res.accepted and res.skipped_steps == 2  # at takeover (tick 36): 4 elapsed, 6 left
+    ticks.update({i: e.tick(i * DT) for i in range(34, 40)})
+    assert [ticks[i].chunk_seq for i in range(31, 40)] == [1] * 9  # it never ran
     assert e.stats.rejections["too_late"] == 1 and "at takeover" in e.stats.last_reject
+    assert ticks[36].request_chunk  # a replacement is asked for at once
 
 
 def test_newer_chunk_replaces_waiting_one(ex):

@@ -113,7 +113,6 @@ class ChunkExecutor:
         self._fade: tuple[object, float, float] | None = None  # (old path, t_from, duration)
         self._transition: RuckigBlend | HermiteBlend | StopTrajectory | None = None
         self._requests.clear()
-        self._desired_prev: PoseSample | None = None
         self._finished: RuckigBlend | StopTrajectory | None = None
 
     def reset(self, poses: Mapping[str, Pose], grippers: Mapping[str, float], now: float) -> None:
@@ -226,7 +225,6 @@ class ChunkExecutor:
             self._begin_stop(watchdog=True)
         desired = self._desired(now)
         cmd, limited = self._limit(desired, now, measured)
-        self._desired_prev = desired
         self._last = cmd
         self._history.add(now, cmd.position, cmd.quat)
         if seam:
@@ -257,6 +255,7 @@ class ChunkExecutor:
             self.note_rejection("too_late", f"chunk {pending.seq}: {skipped} of {pending.T} steps "
                                 f"elapsed at takeover; need >= executor.min_remaining_steps = "
                                 f"{self.cfg.min_remaining_steps} left")
+            self._requests.clear()  # ask again at once
             return False, 0
         self._handover(pending, now, measured)
         return True, skipped
