@@ -298,6 +298,8 @@ def replay(path: str | Path, blend: str, *, arm: str | None = None,
     err = np.linalg.norm(out_pos[replayed] - cmd.pos[replayed], axis=1)
     dots = np.abs(np.sum(out_quat[replayed] * cmd.quat[replayed], axis=1))
     ang = 2 * np.arccos(np.clip(dots, 0.0, 1.0))
+    over = np.nonzero(replayed & (np.linalg.norm(out_pos - cmd.pos, axis=1) > 1e-6))[0]
+    first_dev = float((cmd.stamp_ns[over[0]] - cmd.stamp_ns[0]) * 1e-9) if over.size else None
     rec_m = analyze(main).metrics
     rep_m = analyze(rep_data).metrics
     rep_m["strategy"] = blend
@@ -313,7 +315,8 @@ def replay(path: str | Path, blend: str, *, arm: str | None = None,
         "deviation": {"max_m": float(err.max()) if err.size else None,
                       "median_m": float(np.median(err)) if err.size else None,
                       "rms_m": float(np.sqrt(np.mean(err ** 2))) if err.size else None,
-                      "max_rot_rad": float(ang.max()) if ang.size else None},
+                      "max_rot_rad": float(ang.max()) if ang.size else None,
+                      "first_tick_over_1um_s": first_dev},
         "recorded": {k: rec_m[k] for k in ("seam", "interior", "rho", "jerk", "jerk_si", "sparc",
                                            "n_seams", "n_steps", "strategy")},
         "replayed": rep_m, "notes": notes,

@@ -79,7 +79,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"  {name:20s}{_fmt(a):>22s}{_fmt(b):>22s}")
     print(f"deviation from the recorded path: max {_fmt(dev['max_m'])} m, median "
           f"{_fmt(dev['median_m'])} m, RMS {_fmt(dev['rms_m'])} m, rotation max "
-          f"{_fmt(dev['max_rot_rad'])} rad")
+          f"{_fmt(dev['max_rot_rad'])} rad; first tick off by > 1 um at "
+          f"{_fmt(dev['first_tick_over_1um_s'])} s")
     if args.bag_out:
         print(f"wrote {args.bag_out}")
     for n in r["notes"]:
