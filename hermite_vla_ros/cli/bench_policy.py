@@ -3,8 +3,8 @@
 Each variant is built at the config's default sizes (randomly initialised: latency does not
 depend on the weights) or loaded from ``--checkpoint`` paths, then timed end to end through
 ``LocalPolicy.infer`` (validation, preprocessing, encoder, sampler, denormalisation). Variants
-are timed round-robin, one call each per round, so background load hits them alike; ratios
-are against ``flow`` from the same run.
+are timed round-robin, one call each per round (the order reversed every other round), so
+background load hits them alike; ratios are against ``flow`` from the same run.
 """
 from __future__ import annotations
 
@@ -62,8 +62,9 @@ def bench_device(args, cfg, device: str) -> dict:
             for k, p in policies.items():
                 p.infer_batch(obs[k])
         times: dict[str, list[float]] = {k: [] for k in policies}
-        for _ in range(args.iters):
-            for k, p in policies.items():
+        order = list(policies.items())
+        for i in range(args.iters):
+            for k, p in (order if i % 2 == 0 else order[::-1]):
                 t0 = time.perf_counter()
                 p.infer_batch(obs[k])
                 times[k].append((time.perf_counter() - t0) * 1e3)
