@@ -56,6 +56,7 @@ def test_replay_shipped_none_bag(capsys, tmp_path):
     # acceleration limiter is saturated (this barely trained policy is noisy) later ticks
     # drift (see bags/README.md)
     assert list(res.data.seam_stamp_ns) == list(rec.seam_stamp_ns)
+    assert res.report["arrival_calibration"]["seams_match"]
     assert res.report["deviation"]["median_m"] < 1e-4
     assert cli(["replay", str(NONE), "--blend", "ruckig", "--config", cfg, "--json"]) == 0
     other = _json(capsys)

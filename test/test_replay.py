@@ -100,3 +100,19 @@ def test_replay_none_reproduces_despite_recorder_jitter(tmp_path):
     r = replay(bag, "none").report
     assert r["deviation"]["max_m"] < 1e-6
     assert r["n_seams_replayed"] == r["n_seams_recorded"]
+
+
+def test_calibrate_moves_a_chunk_to_the_recorded_handover():
+    from hermite_vla_ros.analysis.arrivals import calibrate
+
+    period = 33_333_333
+    seams = np.array([10 * period, 30 * period])
+    arrival = np.array([9 * period + 5, 27 * period + 5])
+    # the replay took chunk 1 over two ticks early (at 28 periods instead of 30)
+    assert calibrate(arrival, [(10 * period, 0), (28 * period, 1)], seams, period) == 1
+    assert 29 * period < arrival[1] < 30 * period and arrival[0] == 9 * period + 5
+    # a late replay handover moves the chunk before the recorded tick
+    arrival = np.array([9 * period + 5, 30 * period + 5])
+    assert calibrate(arrival, [(10 * period, 0), (31 * period, 1)], seams, period) == 1
+    assert arrival[1] < 30 * period
+    assert calibrate(arrival, [(10 * period, 0), (30 * period, 1)], seams, period) == 0

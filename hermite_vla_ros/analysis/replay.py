@@ -11,23 +11,28 @@ What is replayed, per episode:
   from the recorder's clock into the executor's (piecewise-linear through the command
   stream's (receive time, stamp) pairs, which also absorbs sim-time drift). A chunk whose
   estimated arrival is on the wrong side of a tick for a recorded handover is moved to the
-  side the handover implies (:func:`pin_arrivals`): the recorder's receive times must not
-  move a takeover that really happened.
+  side the handover implies (:func:`pin_arrivals`), then the stream is replayed with the
+  recorded strategy (the ``blend`` label in ``/diagnostics``) and chunks whose handover lands
+  on another tick than recorded are moved until the handovers agree (:func:`calibrate`,
+  ``report["arrival_calibration"]``): the recorder's receive times must not move a takeover
+  that really happened.
 
 The result holds the replayed stream's metrics (the same as ``analyze``), the recorded ones,
 and the per-tick deviation of the replayed path from the recorded one.
 """
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
 
 from hermite_vla_ros.analysis.analyze import analyze
+from hermite_vla_ros.analysis.arrivals import calibrate, exec_time, pin_arrivals
 from hermite_vla_ros.analysis.bag_reader import BagData, PoseSeries, read_bag
 from hermite_vla_ros.analysis.episodes import parse_episodes
-from hermite_vla_ros.executor.config import ExecutorConfig
+from hermite_vla_ros.executor.config import BLEND_STRATEGIES, ExecutorConfig
 from hermite_vla_ros.executor.core import ChunkExecutor
 from hermite_vla_ros.executor.validate import check_chunk
 from policy_server.chunk_spec import DEFAULT_CHANNELS, ChunkSpec
@@ -122,61 +127,6 @@ def executor_config(base: ExecutorConfig | None, blend: str, overrides: dict[str
         raise ReplayError(f"invalid executor configuration: {exc}") from None
 
 
-def _exec_time(cmd: PoseSeries, log_ns: np.ndarray) -> np.ndarray:
-    """Map recorder receive times to executor stamps (ns) through the command stream."""
-    order = np.argsort(cmd.log_ns, kind="stable")
-    lx = (cmd.log_ns[order] - cmd.log_ns[order[0]]).astype(float)
-    sy = (cmd.stamp_ns[order] - cmd.stamp_ns[0]).astype(float)
-    sy = np.maximum.accumulate(sy)
-    x = (np.asarray(log_ns) - cmd.log_ns[order[0]]).astype(float)
-    y = np.interp(x, lx, sy)
-    # outside the command stream: extrapolate with slope 1 (same clock rate)
-    y = np.where(x < lx[0], sy[0] + (x - lx[0]), y)
-    y = np.where(x > lx[-1], sy[-1] + (x - lx[-1]), y)
-    return np.round(y).astype(np.int64) + int(cmd.stamp_ns[0])
-
-
-def pin_arrivals(arrival: np.ndarray, seams: np.ndarray, period_ns: int,
-                 valid: np.ndarray | None = None) -> np.ndarray:
-    """Move estimated chunk arrivals to the side of a tick that the recorded handovers imply.
-
-    A chunk whose estimate lies within ``[s - 1.5 period, s + period / 2)`` of a recorded
-    handover ``s`` was taken over at ``s``: it must have arrived after the previous tick and
-    before ``s``. Recorder receive times can put it on the wrong side of a tick (jitter, or a
-    sim-time recorder that stamps everything received between two ticks with the earlier
-    tick's time). A chunk is only moved when no other valid chunk (``valid``: passes the
-    executor's content checks) was received in the same window (that one may be the chunk
-    taken at ``s``).
-
-    Returns:
-        Adjusted arrival times, ns (executor clock).
-    """
-    out = np.asarray(arrival, dtype=np.int64).copy()
-    if len(seams) == 0:
-        return out
-    raw = out.copy()
-    for i, a in enumerate(raw):
-        k = int(np.searchsorted(seams, a - period_ns // 2, side="left"))
-        if k >= len(seams):
-            continue
-        s = int(seams[k])
-        if not s - 1.5 * period_ns <= a < s + period_ns // 2:
-            continue
-        if valid is not None and not valid[i]:
-            continue
-        others = (raw >= s - 1.5 * period_ns) & (raw < s + period_ns // 2)
-        if valid is not None:
-            others &= valid
-        others[i] = False
-        if np.any(others):
-            continue
-        if a >= s:
-            out[i] = s - 1000
-        elif a <= s - period_ns:
-            out[i] = s - period_ns + 1000
-    return out
-
-
 def _reset_pose(d: BagData, k: int) -> Pose:
     """The pose the executor was reset onto before command ``k``: the node resets onto a
     measured pose and then holds it, so the measured message whose position equals the held
@@ -196,6 +146,74 @@ def _latest(series: PoseSeries | None, t_ns: int) -> int | None:
         return None
     k = int(np.searchsorted(series.stamp_ns, t_ns, side="right")) - 1
     return k if k >= 0 else None
+
+
+def _run(main: BagData, per_arm: dict[str, BagData], spec: ChunkSpec, cfg: ExecutorConfig,
+         episodes: list, arrival: np.ndarray, period_ns: int):
+    """One pass of the executor core over every episode.
+
+    Returns:
+        ``(positions, quats, replayed mask, [(seam tick ns, chunk index)], submit counts)``.
+    """
+    cmd = main.command
+    blend = cfg.blend
+    chunk_log = np.array([c.log_ns for c in main.chunks])
+    out_pos = np.array(cmd.pos, copy=True)
+    out_quat = np.array(cmd.quat, copy=True)
+    replayed = np.zeros(len(cmd), dtype=bool)
+    out_seams: list[tuple[int, int]] = []
+    results: dict[str, int] = {}
+    for ep in episodes:
+        ticks = np.nonzero((cmd.log_ns >= ep.start_ns) & (cmd.log_ns <= ep.end_ns))[0]
+        if len(ticks) < 2:
+            continue
+        t0 = int(cmd.stamp_ns[ticks[0]])
+        ex = ChunkExecutor(spec, cfg)
+        poses, grips = {}, {}
+        for a, d in per_arm.items():
+            k = max(_latest(d.command, t0) or 0, 0)
+            poses[a] = _reset_pose(d, k)
+            g = d.gripper_state
+            grips[a] = float(g[1][max(int(np.searchsorted(g[0], d.command.log_ns[k])) - 1, 0)]) \
+                if g is not None else 0.0
+        ex.reset(poses, grips, (t0 - period_ns) * 1e-9)
+        ex.start((t0 - period_ns) * 1e-9)
+        todo = [i for i in range(len(main.chunks))
+                if ep.start_ns <= chunk_log[i] <= ep.end_ns]
+        j = 0
+        seq_index: dict[int, int] = {}
+        for ti in ticks:
+            t_ns = int(cmd.stamp_ns[ti])
+            while j < len(todo) and arrival[todo[j]] <= t_ns:
+                c = main.chunks[todo[j]]
+                # the node converts header stamps as sec + nanosec * 1e-9: do the same, the
+                # limiter's boundary checks can tell the last bit apart
+                stamp_s = c.stamp_ns // 1_000_000_000 + (c.stamp_ns % 1_000_000_000) * 1e-9
+                res = ex.submit(c.actions, stamp_s, arrival[todo[j]] * 1e-9)
+                if res.accepted:
+                    seq_index[res.seq] = todo[j]
+                key = "accepted" if res.accepted else res.reason
+                results[key] = results.get(key, 0) + 1
+                j += 1
+            measured = {}
+            for a, d in per_arm.items():
+                k = _latest(d.measured, t_ns)
+                if k is not None:
+                    measured[a] = Pose(d.measured.pos[k], d.measured.quat[k])
+            try:
+                tc = ex.tick(t_ns * 1e-9, measured if len(measured) == len(per_arm) else None)
+            except (ValueError, RuntimeError) as exc:  # executor core failure: stop, say where
+                raise ReplayError(f"executor core failed at tick {t_ns * 1e-9:.3f} s (episode "
+                                  f"{ep.index}) with blend={blend!r}: {type(exc).__name__}: "
+                                  f"{exc}") from exc
+            if tc.targets is None:
+                continue
+            target = tc.targets[main.arm].pose
+            out_pos[ti], out_quat[ti] = target.position, target.quat_xyzw
+            replayed[ti] = True
+            if tc.is_seam:
+                out_seams.append((t_ns, seq_index.get(tc.chunk_seq, -1)))
+    return out_pos, out_quat, replayed, out_seams, results
 
 
 def replay(path: str | Path, blend: str, *, arm: str | None = None,
@@ -229,64 +247,27 @@ def replay(path: str | Path, blend: str, *, arm: str | None = None,
     notes: list[str] = []
     episodes = parse_episodes(main.episodes, int(cmd.log_ns.min()), int(cmd.log_ns.max()), notes)
     period_ns = int(round(1e9 / tick_rate))
-    arrival = _exec_time(cmd, np.array([c.log_ns for c in main.chunks]))
+    arrival = exec_time(cmd, np.array([c.log_ns for c in main.chunks]))
     seams = main.seam_stamp_ns
     valid = np.array([check_chunk(c.actions, spec, cfg)[0] == "" for c in main.chunks])
     arrival = pin_arrivals(arrival, seams, period_ns, valid)
-    chunk_log = np.array([c.log_ns for c in main.chunks])
 
-    out_pos = np.array(cmd.pos, copy=True)
-    out_quat = np.array(cmd.quat, copy=True)
-    replayed = np.zeros(len(cmd), dtype=bool)
-    out_seams: list[int] = []
-    results: dict[str, int] = {}
-    for ep in episodes:
-        ticks = np.nonzero((cmd.log_ns >= ep.start_ns) & (cmd.log_ns <= ep.end_ns))[0]
-        if len(ticks) < 2:
-            continue
-        t0 = int(cmd.stamp_ns[ticks[0]])
-        ex = ChunkExecutor(spec, cfg)
-        poses, grips = {}, {}
-        for a, d in per_arm.items():
-            k = max(_latest(d.command, t0) or 0, 0)
-            poses[a] = _reset_pose(d, k)
-            g = d.gripper_state
-            grips[a] = float(g[1][max(int(np.searchsorted(g[0], d.command.log_ns[k])) - 1, 0)]) \
-                if g is not None else 0.0
-        ex.reset(poses, grips, (t0 - period_ns) * 1e-9)
-        ex.start((t0 - period_ns) * 1e-9)
-        todo = [i for i in range(len(main.chunks))
-                if ep.start_ns <= chunk_log[i] <= ep.end_ns]
-        j = 0
-        for ti in ticks:
-            t_ns = int(cmd.stamp_ns[ti])
-            while j < len(todo) and arrival[todo[j]] <= t_ns:
-                c = main.chunks[todo[j]]
-                # the node converts header stamps as sec + nanosec * 1e-9: do the same, the
-                # limiter's boundary checks can tell the last bit apart
-                stamp_s = c.stamp_ns // 1_000_000_000 + (c.stamp_ns % 1_000_000_000) * 1e-9
-                res = ex.submit(c.actions, stamp_s, arrival[todo[j]] * 1e-9)
-                key = "accepted" if res.accepted else res.reason
-                results[key] = results.get(key, 0) + 1
-                j += 1
-            measured = {}
-            for a, d in per_arm.items():
-                k = _latest(d.measured, t_ns)
-                if k is not None:
-                    measured[a] = Pose(d.measured.pos[k], d.measured.quat[k])
-            try:
-                tc = ex.tick(t_ns * 1e-9, measured if len(measured) == len(per_arm) else None)
-            except (ValueError, RuntimeError) as exc:  # executor core failure: stop, say where
-                raise ReplayError(f"executor core failed at tick {t_ns * 1e-9:.3f} s (episode "
-                                  f"{ep.index}) with blend={blend!r}: {type(exc).__name__}: "
-                                  f"{exc}") from exc
-            if tc.targets is None:
-                continue
-            target = tc.targets[main.arm].pose
-            out_pos[ti], out_quat[ti] = target.position, target.quat_xyzw
-            replayed[ti] = True
-            if tc.is_seam:
-                out_seams.append(t_ns)
+    recorded_blend = Counter(lab for _, lab in main.strategy_events).most_common(1)
+    recorded_blend = recorded_blend[0][0] if recorded_blend else ""
+    cal = {"strategy": recorded_blend or None, "iterations": 0, "moved_chunks": 0}
+    if recorded_blend in BLEND_STRATEGIES and len(seams):
+        cal_cfg = replace(cfg, blend=recorded_blend)
+        for _ in range(5):
+            rs = _run(main, per_arm, spec, cal_cfg, episodes, arrival, period_ns)[3]
+            cal["iterations"] += 1
+            n = calibrate(arrival, rs, seams, period_ns)
+            cal["moved_chunks"] += n
+            if n == 0:
+                break
+        cal["seams_match"] = sorted(t for t, _ in rs) == sorted(int(x) for x in seams)
+    out_pos, out_quat, replayed, seam_rows, results = _run(main, per_arm, spec, cfg, episodes,
+                                                           arrival, period_ns)
+    out_seams = [t for t, _ in seam_rows]
     replay_cmd = PoseSeries(cmd.stamp_ns, cmd.log_ns, out_pos, out_quat, cmd.frame_id)
     rep_data = BagData(path=f"{main.path} (replay --blend {blend})", arm=main.arm, arms=main.arms,
                        topics=main.topics, command=replay_cmd, measured=main.measured,
@@ -310,7 +291,7 @@ def replay(path: str | Path, blend: str, *, arm: str | None = None,
         "spec": {"T": spec.T, "W": spec.W, "rate_hz": spec.rate_hz, "arms": list(spec.arms)},
         "executor": {k: getattr(cfg, k) for k in ("blend", "blend_steps", "blend_from",
                                                   "control_rate_hz", "ensemble_decay")},
-        "chunks": results, "n_chunks": len(main.chunks), "ticks_replayed": int(replayed.sum()),
+        "chunks": results, "n_chunks": len(main.chunks), "arrival_calibration": cal, "ticks_replayed": int(replayed.sum()),
         "n_seams_recorded": int(len(seams)), "n_seams_replayed": len(out_seams),
         "deviation": {"max_m": float(err.max()) if err.size else None,
                       "median_m": float(np.median(err)) if err.size else None,
