@@ -73,6 +73,7 @@
       checkpoint: ""         # "" = untrained checkpoint created on the fly (said in the output)
       device: cpu
       max_obs_age_s: 0.5     # reject observation parts older than this (s, sim time)
+      torch_threads: 1       # CPU inference threads (more oversubscribe a shared CPU)
       seed: 0
       camera_map: [wrist=left_wrist]   # the dual-arm stand-in names its wrist cameras <arm>_wrist
     server:                  # hermite-vla serve + remote client (policy_server/server/config.py)

@@ -142,8 +142,10 @@ def check_run(config: str, tmp_path: Path) -> None:
     assert ep["duration_s"] >= SIM_S
     # -- chunks at the receding-horizon rate, seams published --------------------------------
     expected_chunks = ep["duration_s"] * spec.rate_hz / spec.W
-    assert 0.8 * expected_chunks <= ep["chunks"] <= 1.5 * expected_chunks + 2, ep
-    assert ep["seams"] >= 0.8 * expected_chunks, ep
+    # (the first chunk comes after the reset re-anchor and the first inference; the rate
+    # itself is checked on the chunk stamps below)
+    assert 0.7 * expected_chunks <= ep["chunks"] <= 1.2 * expected_chunks + 2, ep
+    assert ep["seams"] >= ep["chunks"] - 2, ep  # one handover per chunk taken over
     for arm in spec.arms:
         assert ep["ticks"][arm] >= 0.95 * ep["duration_s"] * spec.rate_hz, ep
     # -- the bag: both readers, every topic, counts match -----------------------------------
@@ -174,7 +176,10 @@ def check_run(config: str, tmp_path: Path) -> None:
         if not ref or not bag_stamps:
             assert not ref and not bag_stamps, topic
             continue
-        lo, hi = max(ref[0], bag_stamps[0]), min(ref[-1], bag_stamps[-1])
+        # the episode, and only the part both subscriptions were matched for (messages a
+        # node publishes while it is being killed at shutdown may reach only one of them)
+        lo = max(ref[0], bag_stamps[0], int(ep["start_s"] * 1e9))
+        hi = min(ref[-1], bag_stamps[-1], int(ep["end_s"] * 1e9))
         a = [s for s in bag_stamps if lo <= s <= hi]
         b = [s for s in ref if lo <= s <= hi]
         if a != b:

@@ -22,7 +22,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from sensor_msgs.msg import Image
@@ -169,7 +169,7 @@ class PolicyNode(Node):
         self._diag_pub.publish(msg)
 
     def destroy_node(self) -> None:
-        self.worker.close()
+        self.worker.close(timeout_s=2.0)
         super().destroy_node()
 
 
@@ -178,7 +178,9 @@ def main(args: list[str] | None = None) -> int:
     node = None
     try:
         node = PolicyNode()
-        executor = MultiThreadedExecutor(num_threads=2)
+        # callbacks only store data or hand a request to the inference thread, so one
+        # executor thread serves them all (and exits at once on shutdown)
+        executor = SingleThreadedExecutor()
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):

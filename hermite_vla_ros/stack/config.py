@@ -24,6 +24,10 @@ class PolicyNodeConfig:
         max_obs_age_s: an observation part older than this (s, node clock) is rejected.
         default_instruction: prompt until one arrives on ``/instruction`` ("" = wait).
         seed: seed of the untrained checkpoint and of the sampler noise.
+        torch_threads: torch intra-op CPU threads for ``local`` (0 = torch's default, one per
+            core). 1 is the default: next to the driver, executor and recorder on the same
+            CPU, more threads oversubscribe the cores (measured: 2 threads 589 ms vs 1 thread
+            120 ms per bimanual chunk on a loaded 2-core machine).
     """
 
     backend: Literal["local", "remote"] = "local"
@@ -35,8 +39,11 @@ class PolicyNodeConfig:
     max_obs_age_s: float = 0.5
     default_instruction: str = ""
     seed: int = 0
+    torch_threads: int = 1
 
     def __post_init__(self) -> None:
+        if self.torch_threads < 0:
+            raise ValueError(f"policy.torch_threads must be >= 0 (0 = torch default), got {self.torch_threads}")
         if not self.max_obs_age_s > 0:
             raise ValueError(f"policy.max_obs_age_s must be > 0 s, got {self.max_obs_age_s}")
         for entry in self.camera_map:

@@ -168,6 +168,8 @@ def run_stack(cfg: StackConfig, opts: StackOptions, log=print) -> StackResult:
         result.published = dict(runner.published)
         runner.close()
         rclpy.try_shutdown(context=ctx)
+        if result.episodes:
+            time.sleep(1.0)  # let the recorder take in the last episode's messages
         result.exit_codes = group.stop_all(STOP_ORDER, cfg.run.shutdown_timeout_s, pause_s=0.5)
         result.escalated = {n: c.escalated for n, c in group.children.items() if c.escalated}
         if record:

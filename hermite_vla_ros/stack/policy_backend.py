@@ -63,8 +63,12 @@ def create_policy(cfg: StackConfig) -> tuple[Policy, str]:
     """
     pc = cfg.policy
     if pc.backend == "local":
+        import torch
+
         from policy_server.local_policy import LocalPolicy
 
+        if pc.torch_threads:
+            torch.set_num_threads(pc.torch_threads)
         ckpt = pc.checkpoint
         note = ""
         if not ckpt:

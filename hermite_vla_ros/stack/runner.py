@@ -17,7 +17,7 @@ from collections import Counter
 import rclpy
 from geometry_msgs.msg import PoseStamped
 from rclpy.duration import Duration
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Header, String
@@ -58,7 +58,7 @@ class StackRunner(Node):
             self.create_subscription(PoseStamped, T.ee_command(arm), self._tick_cb(arm), 100)
         self._triggers = {name: self.create_client(Trigger, name) for name in
                          self.SERVICES + (T.EXECUTOR_RESET, T.DRIVER_RESET)}
-        self._executor = MultiThreadedExecutor(num_threads=2, context=context)
+        self._executor = SingleThreadedExecutor(context=context)
         self._executor.add_node(self)
         self._spin = threading.Thread(target=self._executor.spin, name="stack-runner", daemon=True)
         self._spin.start()
