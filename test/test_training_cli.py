@@ -15,6 +15,7 @@ from test_models_fixtures import one_torch_thread, synthetic_episodes  # noqa: F
 TINY_YAML = """/**:
   ros__parameters:
     chunk: {{T: 10, W: 5, K: 2, rate_hz: 10.0, arms: [arm]}}
+    driver: {{mujoco: {{control_hz: 10.0}}}}
     model:
       variant: flow
       cameras: [{cams}]
