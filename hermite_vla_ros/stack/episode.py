@@ -64,7 +64,8 @@ class EpisodeRecord:
         out = {}
         seams_ns = np.round(np.asarray(sorted(self.seam_stamps)) * 1e9).astype(np.int64)
         for arm, ticks in self.ticks.items():
-            arr = np.asarray(sorted(ticks))
+            last = {t[0]: t for t in ticks}  # a repeated stamp keeps its last command (as analyze)
+            arr = np.asarray(sorted(last.values()))
             if len(arr) < 3:
                 out[arm] = float("nan")
                 continue
