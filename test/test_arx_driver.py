@@ -103,7 +103,8 @@ class FakeCartesianController:
             status, q = self._solver.inverse_kinematics(np.asarray(pose_6d, dtype=float), init)
             inside = np.all(q < rc.joint_pos_max) and np.all(q > rc.joint_pos_min)
             status = -9 if status == 0 and not inside else status
-            dist = float(np.linalg.norm(q - current_joint_pos))
+            with np.errstate(over="ignore", invalid="ignore"):  # a diverged solve: huge q
+                dist = float(np.linalg.norm(q - current_joint_pos))
             if best is None or dist < best[2]:
                 best = (int(status), q, dist)
         return best[0], np.clip(best[1], rc.joint_pos_min, rc.joint_pos_max)

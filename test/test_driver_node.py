@@ -121,10 +121,10 @@ def stack(request):
     finally:
         node.close()
         ex.shutdown()
+        th.join(timeout=5)  # the spin thread ends before the context does
         client.node.destroy_node()
         node.destroy_node()
         rclpy.shutdown(context=ctx)
-        th.join(timeout=5)
 
 
 # a long lock-step wait: a tick only steps without its command if that command never came
@@ -275,7 +275,7 @@ def test_dual_arm_lockstep_one_prefix_per_arm():
     finally:
         node.close()
         ex.shutdown()
+        th.join(timeout=5)  # the spin thread ends before the context does
         probe.destroy_node()
         node.destroy_node()
         rclpy.shutdown(context=ctx)
-        th.join(timeout=5)

@@ -70,7 +70,7 @@ def test_driver_node_process_with_params_file(tmp_path):
             proc.kill()
             out, _ = proc.communicate()
         ex.shutdown()
+        th.join(timeout=5)  # the spin thread ends before the context does
         node.destroy_node()
         rclpy.shutdown(context=ctx)
-        th.join(timeout=5)
     assert proc.returncode == 0, out

@@ -1,7 +1,8 @@
 """Support for the driver_node tests: an rclpy context on a ROS domain nobody else on this
-machine is using at the moment (several engineers' test runs and stacks share the host and
-pick domains at random; a foreign /clock or /arm/ee_pose on the same domain would corrupt a
-test), plus a test of that helper."""
+machine is using (several test runs and stacks share the host and pick random domains in
+1..100; a foreign /clock or /arm/ee_pose on the same domain corrupts a test). The domain is
+drawn from 150..200, above the project's usual range and still well inside FastDDS's port
+limit (7400 + 250 * 200 + a few dozen participants < 65535), and probed empty first."""
 from __future__ import annotations
 
 import os
@@ -18,7 +19,7 @@ def private_context(attempts: int = 10, settle_s: float = 0.4):
     other node during ``settle_s`` of discovery. Raises RuntimeError after ``attempts``."""
     rng = random.Random(os.getpid() * 1_000_003 + time.monotonic_ns())
     for _ in range(attempts):
-        domain = rng.randint(1, 100)
+        domain = rng.randint(150, 200)
         ctx = rclpy.Context()
         rclpy.init(context=ctx, domain_id=domain)
         probe = rclpy.create_node(f"domain_probe_{os.getpid()}", context=ctx)
@@ -37,7 +38,7 @@ def private_context(attempts: int = 10, settle_s: float = 0.4):
 def test_private_context_is_empty_and_isolated():
     ctx, domain = private_context()
     try:
-        assert 1 <= domain <= 100
+        assert 150 <= domain <= 200
         node = rclpy.create_node("support_self_check", context=ctx)
         time.sleep(0.2)
         assert node.get_node_names() == ["support_self_check"]

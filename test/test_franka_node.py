@@ -82,10 +82,10 @@ def franka_stack():
     finally:
         node.close()
         ex.shutdown()
+        th.join(timeout=5)  # the spin thread ends before the context does
         client.destroy_node()
         node.destroy_node()
         rclpy.shutdown(context=ctx)
-        th.join(timeout=5)
         sim_proc.send_signal(signal.SIGINT)
         try:
             sim_proc.wait(timeout=10)

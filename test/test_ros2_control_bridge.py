@@ -110,10 +110,10 @@ def bridge():
     finally:
         node.close()
         ex.shutdown()
+        th.join(timeout=5)  # the spin thread ends before the context does
         for n in (client, node, ctrl.node):
             n.destroy_node()
         rclpy.shutdown(context=ctx)
-        th.join(timeout=5)
 
 
 def _wait(pred, timeout=15.0):
