@@ -12,9 +12,9 @@ node: publishers and the subscription belong to that node and are spun by its ex
 
 Faults: ``workspace`` (target outside ``driver.workspace_min/max``), ``bad_target``,
 ``state_timeout`` (no /joint_states for ``state_timeout_s``). connect() fails unless every
-arm joint has appeared in /joint_states (several publishers on the topic are merged). Gripper: commanded on ``gripper_topic`` (Float64) when set;
-the reported gripper state is the last commanded value (/joint_states carries no standard
-gripper closure).
+arm joint has appeared in /joint_states (several publishers on the topic are merged).
+Gripper: commanded on ``gripper_topic`` (Float64) when set; the reported gripper state is
+the last commanded value (/joint_states carries no standard gripper closure).
 """
 from __future__ import annotations
 

@@ -176,7 +176,8 @@ class ArxDriver(Driver):
             t = float(eef.timestamp)
             if a.last_pose is not None and a.last_stamp is not None and t > a.last_stamp:
                 dt = t - a.last_stamp
-                rot = Rotation.from_quat(pose.quat_xyzw) * Rotation.from_quat(a.last_pose.quat_xyzw).inv()
+                rot = (Rotation.from_quat(pose.quat_xyzw)
+                       * Rotation.from_quat(a.last_pose.quat_xyzw).inv())
                 a.twist = np.concatenate([(pose.position - a.last_pose.position) / dt,
                                           rot.as_rotvec() / dt])
             a.last_pose, a.last_stamp = pose, t

@@ -46,7 +46,8 @@ class FrankaConfig:
                 "must be in (0, 1]"
             )
         if not 0.0 <= self.gripper_deadband < 1.0:
-            raise ValueError(f"franka.gripper_deadband = {self.gripper_deadband}: must be in [0, 1)")
+            raise ValueError(
+                f"franka.gripper_deadband = {self.gripper_deadband}: must be in [0, 1)")
 
 
 @dataclass(frozen=True)

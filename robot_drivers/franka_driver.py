@@ -3,13 +3,14 @@
 Each tick's absolute EE target is sent as a franky ``CartesianMotion`` with
 ``asynchronous=True``; a new motion replaces the running one, so the arm follows the stream
 with franky's jerk-limited planner (measured on franky-sim, streamed at 30 Hz in the robot's
-time: a 3 cm circle of period 3 s tracks to 0.07 mm RMS, an 8 cm circle of period 2 s to
-4.8 mm RMS at ``relative_dynamics_factor`` 0.4). Feeding the stream's velocity forward as the
-target velocity was tried and made both tracking and jerk worse, so targets carry none. The gripper goes through ``franky.Gripper`` (one
-asynchronous move/grasp at a time). Errors franky raises (a motion its planner rejects, a
-control exception, a reflex, a lost connection) and targets outside the configured workspace
-box latch a :class:`Fault` with the reason; commands are ignored (the arm holds) until
-:meth:`FrankaDriver.recover` succeeds. franky is imported lazily.
+time: a 3 cm circle of period 3 s tracks to 0.07 mm RMS, an 8 cm circle of period 2 s to 4.8
+mm RMS at ``relative_dynamics_factor`` 0.4). Feeding the stream's velocity forward as the
+target velocity was tried and made both tracking and jerk worse, so targets carry none. The
+gripper goes through ``franky.Gripper`` (one asynchronous move/grasp at a time). Errors
+franky raises (a motion its planner rejects, a control exception, a reflex, a lost
+connection) and targets outside the configured workspace box latch a :class:`Fault` with the
+reason; commands are ignored (the arm holds) until :meth:`FrankaDriver.recover` succeeds.
+franky is imported lazily.
 
 Units: metres, radians, seconds; quaternions x, y, z, w (franky's ``Affine`` order);
 gripper 0 = open, 1 = closed.
@@ -211,7 +212,8 @@ class FrankaDriver(Driver):
             quat = np.asarray(target.pose.quat_xyzw, dtype=float)
             norm = float(np.linalg.norm(quat))
             if not np.isfinite(norm) or norm < 1e-6:
-                self._set_fault("bad_target", f"target quaternion {quat.tolist()} is not a rotation")
+                self._set_fault("bad_target",
+                                f"target quaternion {quat.tolist()} is not a rotation")
                 self._stop_locked()
                 return
             f = self._franky
@@ -272,7 +274,8 @@ class FrankaDriver(Driver):
                 raise DriverError(f"franka: recover_from_errors failed: {exc}") from None
             if not ok or robot.has_errors:
                 raise DriverError(
-                    f"franka: robot still reports errors after recovery: {robot.state.current_errors}"
+                    "franka: robot still reports errors after recovery: "
+                    f"{robot.state.current_errors}"
                 )
             self._fault = None
 

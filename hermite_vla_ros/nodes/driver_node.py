@@ -9,13 +9,14 @@ platform YAML's flat ``ros__parameters`` (``--params-file config/<platform>.yaml
 
 Clocking: the stack clock of a simulated backend is its sim time plus an episode offset, so
 ``/clock`` never runs backwards across ``/driver/reset_episode`` (each episode starts one
-control period after the last tick of the previous one); every stamp the node publishes is on
-that clock. With ``driver.mujoco.clock: lockstep`` the node publishes ``/clock`` and the state, waits until the executor's command stamped at
-that sim time arrived for every arm (or ``driver.lockstep_wait_s`` passed), applies it and
-steps one control period, at most ``driver.real_time_factor`` x real time. With
-``clock: realtime`` the driver paces itself and the node steps without waiting. Hardware
-backends tick on the wall clock at ``chunk.rate_hz``. A command older than
-``driver.command_timeout_s`` makes the arm hold its measured position (CommandBuffer).
+control period after the last tick of the previous one); every stamp the node publishes is
+on that clock. With ``driver.mujoco.clock: lockstep`` the node publishes ``/clock`` and the
+state, waits until the executor's command stamped at that sim time arrived for every arm (or
+``driver.lockstep_wait_s`` passed), applies it and steps one control period, at most
+``driver.real_time_factor`` x real time. With ``clock: realtime`` the driver paces itself
+and the node steps without waiting. Hardware backends tick on the wall clock at
+``chunk.rate_hz``. A command older than ``driver.command_timeout_s`` makes the arm hold its
+measured position (CommandBuffer).
 """
 from __future__ import annotations
 
@@ -95,14 +96,15 @@ class DriverNode(Node):
     # ------------------------------------------------------------------ I/O
     def _make_io(self) -> None:
         echo_joints = getattr(self.driver, "joint_states_topic", None) == T.JOINT_STATES
-        self._pub_joints = None if echo_joints else self.create_publisher(JointState, T.JOINT_STATES, 10)
-        self._pub_pose = {a: self.create_publisher(PoseStamped, T.ee_pose(a), 10) for a in self.arms}
-        self._pub_grip = {a: self.create_publisher(Float64, T.gripper_state(a), 10) for a in self.arms}
+        pub = self.create_publisher
+        self._pub_joints = None if echo_joints else pub(JointState, T.JOINT_STATES, 10)
+        self._pub_pose = {a: pub(PoseStamped, T.ee_pose(a), 10) for a in self.arms}
+        self._pub_grip = {a: pub(Float64, T.gripper_state(a), 10) for a in self.arms}
         self._pub_cam = {c: self.create_publisher(Image, T.camera_image(c), 5)
                          for c in self.driver.camera_names()}
         self._pub_diag = self.create_publisher(DiagnosticArray, T.DIAGNOSTICS, 10)
         self._pub_clock = self.create_publisher(Clock, T.CLOCK, 10) if self.simulated else None
-        self._pub_task = self.create_publisher(String, T.TASK_STATUS, 10) if self.simulated else None
+        self._pub_task = pub(String, T.TASK_STATUS, 10) if self.simulated else None
         for arm in self.arms:
             self.create_subscription(PoseStamped, T.ee_command(arm),
                                      lambda m, a=arm: self._on_pose(a, m), 10)
@@ -128,7 +130,8 @@ class DriverNode(Node):
 
     def _on_gripper(self, arm: str, msg: Float64) -> None:
         if not 0.0 <= msg.data <= 1.0:
-            self._reject(f"{T.gripper_command(arm)}: {msg.data} is outside [0, 1] (0 open, 1 closed)")
+            self._reject(f"{T.gripper_command(arm)}: {msg.data} is outside [0, 1] "
+                         "(0 open, 1 closed)")
             return
         with self._lock:
             self.buffer.put_gripper(arm, msg.data)
@@ -284,7 +287,8 @@ class DriverNode(Node):
                 if self._stack_time() != sim_now:  # reset_episode ran meanwhile
                     continue
                 self._apply(state, sim_now)
-            delay = self.pacer.delay(sim_now + self.period - anchor_sim, time.monotonic() - anchor_wall)
+            delay = self.pacer.delay(sim_now + self.period - anchor_sim,
+                                     time.monotonic() - anchor_wall)
             if delay > 0:
                 self._stop.wait(delay)
             with self._lock:
