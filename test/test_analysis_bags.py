@@ -52,12 +52,14 @@ def test_replay_shipped_none_bag(capsys, tmp_path):
     cfg = str(BAGS / "sample_none.config.yaml")  # the executor settings the run used
     res = replay(NONE, "none", config=load_config(cfg).executor)
     rec = read_bag(NONE)
-    # every handover happens at the recorded tick, and most commands match exactly; where the
-    # acceleration limiter is saturated (this barely trained policy is noisy) later ticks
-    # drift (see bags/README.md)
+    # the same chunks through the same executor core give the same commands, bit for bit
     assert list(res.data.seam_stamp_ns) == list(rec.seam_stamp_ns)
     assert res.report["arrival_calibration"]["seams_match"]
-    assert res.report["deviation"]["median_m"] < 1e-4
+    assert res.report["deviation"]["max_m"] == 0.0
+    assert res.report["deviation"]["max_rot_rad"] < 1e-12
+    same = replay(RUCKIG, "ruckig", config=load_config(str(BAGS / "sample_ruckig.config.yaml"))
+                  .executor)
+    assert same.report["deviation"]["max_m"] == 0.0
     assert cli(["replay", str(NONE), "--blend", "ruckig", "--config", cfg, "--json"]) == 0
     other = _json(capsys)
     assert other["rho"] < res.report["rho"]

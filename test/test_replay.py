@@ -28,7 +28,7 @@ def test_replay_none_reproduces_recorded_commands(none_bag):
     assert r["spec"]["W"] == 8 and r["spec"]["T"] == 20
     assert r["chunks"] == {"accepted": len(rec.chunks)}
     assert r["ticks_replayed"] == len(rec.command)
-    # stamps are integer ns in the bag, float s in the executor: ~1e-9 m of round-off
+    # the simulation stamped chunks in float s, the bag stores integer ns: ~1e-10 m round-off
     assert r["deviation"]["max_m"] < 1e-6
     np.testing.assert_array_equal(res.data.seam_stamp_ns, rec.seam_stamp_ns)
     assert r["rho"] == pytest.approx(r["recorded"]["rho"], rel=1e-5)

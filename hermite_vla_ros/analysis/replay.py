@@ -74,7 +74,11 @@ def infer_spec(data: BagData, W: int | None = None) -> ChunkSpec:
     if first.step_ns <= 0:
         raise ReplayError(f"{data.path}: chunk time_from_start of step 0 is {first.step_ns} ns; "
                           "need (i+1)*dt > 0 to know the step rate")
-    rate = 1e9 / first.step_ns
+    # time_from_start is integer ns: 30 Hz arrives as 33333333 ns. Take the simplest rate
+    # that rounds to the same step (30.0, not 30.0000003: the executor's dt must be the run's)
+    raw_rate = 1e9 / first.step_ns
+    rate = next((r for r in (round(raw_rate, k) for k in range(7))
+                 if r > 0 and round(1e9 / r) == first.step_ns), raw_rate)
     T = first.actions.shape[0]
     if W is None:
         seams = data.seam_stamp_ns
@@ -248,6 +252,10 @@ def replay(path: str | Path, blend: str, *, arm: str | None = None,
     episodes = parse_episodes(main.episodes, int(cmd.log_ns.min()), int(cmd.log_ns.max()), notes)
     period_ns = int(round(1e9 / tick_rate))
     arrival = exec_time(cmd, np.array([c.log_ns for c in main.chunks]))
+    # a chunk cannot arrive before its observation; on a tie (a sim-time recorder stamps what
+    # it receives between two ticks with the earlier tick's time) the tick at the observation
+    # stamp ran first, so the chunk is anchored on that tick's command
+    arrival = np.maximum(arrival, np.array([c.stamp_ns for c in main.chunks]) + 1000)
     seams = main.seam_stamp_ns
     valid = np.array([check_chunk(c.actions, spec, cfg)[0] == "" for c in main.chunks])
     arrival = pin_arrivals(arrival, seams, period_ns, valid)
@@ -277,8 +285,9 @@ def replay(path: str | Path, blend: str, *, arm: str | None = None,
                        gripper_state=main.gripper_state,
                        strategy_events=[(int(cmd.log_ns[0]), blend)], notes=main.notes)
     err = np.linalg.norm(out_pos[replayed] - cmd.pos[replayed], axis=1)
-    dots = np.abs(np.sum(out_quat[replayed] * cmd.quat[replayed], axis=1))
-    ang = 2 * np.arccos(np.clip(dots, 0.0, 1.0))
+    qa, qb = out_quat[replayed], cmd.quat[replayed]
+    chord = np.minimum(np.linalg.norm(qa - qb, axis=1), np.linalg.norm(qa + qb, axis=1))
+    ang = 4 * np.arcsin(np.clip(chord / 2, 0.0, 1.0))  # rotation angle, exact for small ones
     over = np.nonzero(replayed & (np.linalg.norm(out_pos - cmd.pos, axis=1) > 1e-6))[0]
     first_dev = float((cmd.stamp_ns[over[0]] - cmd.stamp_ns[0]) * 1e-9) if over.size else None
     rec_m = analyze(main).metrics
