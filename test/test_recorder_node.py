@@ -81,3 +81,37 @@ def test_records_discovered_topics_with_matching_counts(ctx, tmp_path):
         assert len(decoded[T.camera_image("scene")]) == got_images
         assert decoded[T.camera_image("scene")][-1].width == 64
     assert len(list(bag.glob("*.mcap"))) >= 2  # 40 x 12 KiB images split at 0.2 MiB
+
+
+def test_best_effort_publisher_on_a_stack_topic_is_recorded(ctx, tmp_path):
+    """Stack topics are subscribed reliable at start; a best-effort publisher (which a
+    reliable subscription would never match) gets a best-effort subscription instead."""
+    from sensor_msgs.msg import JointState
+
+    bag = tmp_path / "bag"
+    rec = RecorderNode(context=ctx, parameter_overrides=[
+        Parameter("bag_path", value=str(bag)), Parameter("recorder.discovery_period_s", value=0.05)])
+    assert T.JOINT_STATES in rec._subs  # subscribed before any publisher exists
+    pub_node = rclpy.create_node("test_be_publisher", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(rec)
+    spin = threading.Thread(target=ex.spin, daemon=True)
+    spin.start()
+    try:
+        pub = pub_node.create_publisher(JointState, T.JOINT_STATES, qos_profile_sensor_data)
+        assert wait_for(lambda: pub.get_subscription_count() > 0)
+        for i in range(20):
+            m = JointState(name=["j"], position=[float(i)])
+            m.header.stamp.sec = i
+            pub.publish(m)
+            time.sleep(0.01)
+        assert wait_for(lambda: rec.recorder.received[T.JOINT_STATES] >= 18)
+    finally:
+        ex.shutdown()
+        spin.join(5)
+        rec.close()
+        rec.destroy_node()
+        pub_node.destroy_node()
+    _, by_rosbags = read_both(bag)
+    assert len(by_rosbags[T.JOINT_STATES]) == rec.recorder.received[T.JOINT_STATES]
+    assert by_rosbags[T.JOINT_STATES][-1].position.tolist() == [19.0]
