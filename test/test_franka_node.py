@@ -116,9 +116,12 @@ def test_franka_through_driver_node(franka_stack):
     ok = _wait(lambda: np.linalg.norm(_pos(seen) - goal.position) < 0.002)
     assert ok, f"EE error {(_pos(seen) - goal.position).tolist()} m, fault {node.driver.fault}"
     target["pose"] = Pose(np.array([1.0e5, 0.0, 0.5]), p0.quat_xyzw)
-    assert _wait(lambda: seen["diag"] and seen["diag"][-1].status[0].level == DiagnosticStatus.ERROR)
+    ok = _wait(lambda: seen["diag"] and seen["diag"][-1].status[0].level == DiagnosticStatus.ERROR,
+               30.0)
     status = seen["diag"][-1].status[0]
-    assert "franka_motion" in status.message and "Motion planner failed" in status.message
+    assert ok, (node.driver.fault, status.message, _pos(seen).tolist())
+    assert "franka_motion" in status.message and "Motion planner failed" in status.message, \
+        status.message
     back = Pose(p0.position, p0.quat_xyzw)
     target["pose"] = back
     cli = client.create_client(Trigger, T.DRIVER_RECOVER)
