@@ -166,16 +166,18 @@ def run_stack(cfg: StackConfig, opts: StackOptions, log=print) -> StackResult:
     finally:
         result.interrupted = stop["flag"]
         result.published = dict(runner.published)
-        runner.close()
-        rclpy.try_shutdown(context=ctx)
-        if result.episodes:
-            time.sleep(1.0)  # let the recorder take in the last episode's messages
-        result.exit_codes = group.stop_all(STOP_ORDER, cfg.run.shutdown_timeout_s, pause_s=0.5)
-        result.escalated = {n: c.escalated for n, c in group.children.items() if c.escalated}
-        if record:
-            result.recorder = _recorder_summary(log_dir / "recorder_node.log")
-        for s, h in old.items():
-            signal.signal(s, h)
+        try:
+            runner.close()
+            rclpy.try_shutdown(context=ctx)
+        finally:  # the children are stopped whatever happened above: never leave them running
+            if result.episodes:
+                time.sleep(1.0)  # let the recorder take in the last episode's messages
+            result.exit_codes = group.stop_all(STOP_ORDER, cfg.run.shutdown_timeout_s, pause_s=0.5)
+            result.escalated = {n: c.escalated for n, c in group.children.items() if c.escalated}
+            if record:
+                result.recorder = _recorder_summary(log_dir / "recorder_node.log")
+            for s, h in old.items():
+                signal.signal(s, h)
     bad = {n: c for n, c in result.exit_codes.items() if c != 0}
     if bad:
         log(f"[stack] non-zero exit codes: {bad}; see {log_dir}/<node>.log")
