@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 from robot_drivers.backend_configs import ArxConfig, FrankaConfig, Ros2ControlConfig
 from robot_drivers.mujoco_sim.config import MujocoConfig
@@ -23,7 +24,7 @@ class DriverConfig:
             command before stepping anyway (wall s).
     """
 
-    backend: str = "mujoco"
+    backend: Literal["mujoco", "franka", "arx", "ros2_control"] = "mujoco"
     command_timeout_s: float = 0.25
     workspace_min: tuple[float, float, float] = (-0.9, -0.9, -0.05)
     workspace_max: tuple[float, float, float] = (0.9, 0.9, 1.0)

@@ -98,3 +98,9 @@ def test_stand_in_rate_must_match_executor_rate(tmp_path):
     p = _write(tmp_path, "    chunk: {rate_hz: 30.0}\n    driver:\n      mujoco: {control_hz: 50.0}\n")
     with pytest.raises(ConfigError, match=r"driver\.mujoco\.control_hz = 50 Hz must equal .* 30 Hz"):
         load_config(p)
+
+
+def test_unknown_driver_backend_lists_known(tmp_path):
+    p = _write(tmp_path, "    driver: {backend: kuka}\n")
+    with pytest.raises(ConfigError, match=r"driver\.backend = 'kuka': must be one of \['mujoco', 'franka', 'arx', 'ros2_control'\]"):
+        load_config(p)
