@@ -166,8 +166,9 @@ def check_run(config: str, tmp_path: Path) -> None:
     assert len(by_rosbags[T.EPISODE]) == result["published"][T.EPISODE] == 2
     assert len(by_rosbags[T.INSTRUCTION]) == result["published"][T.INSTRUCTION] == 1
     assert len(by_rosbags[T.ACTION_CHUNK]) == _policy_published(by_rosbags[T.DIAGNOSTICS]) > 0
-    for arm in spec.arms:
-        assert len(by_rosbags[T.gripper_command(arm)]) == len(by_rosbags[T.ee_command(arm)])
+    for arm in spec.arms:  # one pair per tick; SIGINT at shutdown may cut the last pair
+        n_grip, n_cmd = len(by_rosbags[T.gripper_command(arm)]), len(by_rosbags[T.ee_command(arm)])
+        assert n_cmd - 1 <= n_grip <= n_cmd, (arm, n_grip, n_cmd)
     # independent subscriber: same stamps over the window both saw
     mismatches = {}
     for topic, stamps in counter.stamps.items():
