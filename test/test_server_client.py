@@ -115,8 +115,10 @@ def test_client_reconnects_after_server_killed(checkpoint):
     proc, port = _start_serve(checkpoint, 0)
     try:
         client = _client(f"127.0.0.1:{port}", connect_retries=60, request_timeout_s=30)
-        np.testing.assert_array_equal(client.infer(obs)["actions"],
-                                      reference.infer(obs)["actions"])
+        # another process may run torch with another intra-op thread count, so float32
+        # reductions can differ in the last bits (exact equality is tested in-process above)
+        np.testing.assert_allclose(client.infer(obs)["actions"],
+                                   reference.infer(obs)["actions"], rtol=1e-5, atol=1e-6)
         proc.send_signal(signal.SIGKILL)
         proc.wait(10)
         restarted: list = []
@@ -128,7 +130,7 @@ def test_client_reconnects_after_server_killed(checkpoint):
             restart.join(30)
             proc = restarted[0][0] if restarted else proc
         reference.reset()  # the new server process starts from the seed again
-        np.testing.assert_array_equal(got, reference.infer(obs)["actions"])
+        np.testing.assert_allclose(got, reference.infer(obs)["actions"], rtol=1e-5, atol=1e-6)
         assert client.reconnects == 1 and client.connect_failures >= 1
         client.close()
     finally:
