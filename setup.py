@@ -27,7 +27,8 @@ setup(
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
         (f"share/{PACKAGE}/launch", glob("launch/*.py")),
-    ],
+    ]
+    + [(f"share/{PACKAGE}/{d}", glob(f"{d}/*")) for d in sorted(glob("models/*"))],
     install_requires=["setuptools"],
     zip_safe=True,
     maintainer="hermite_vla_ros maintainers",

@@ -25,7 +25,7 @@
       max_chunk_age_s: 1.0
       future_tolerance_s: 0.05
       min_remaining_steps: 2
-      max_step_translation_m: 0.05
+      max_step_translation_m: 0.02
       max_step_rotation_rad: 0.1
       max_velocity:
       - 1.0
@@ -117,9 +117,10 @@
         grasp_assist: false
     policy:
       backend: local
-      checkpoint: ''
+      checkpoint: models/franka_sim_reg
       device: cpu
       max_obs_age_s: 0.5
+      torch_threads: 1
       seed: 0
     server:
       host: 127.0.0.1

@@ -69,7 +69,7 @@
         grasp_assist: false
     policy:                  # policy_node (hermite_vla_ros/stack/config.py: PolicyNodeConfig)
       backend: local         # local (checkpoint in-process) | remote (policy server)
-      checkpoint: ""         # "" = untrained checkpoint created on the fly (said in the output)
+      checkpoint: models/franka_sim_reg  # bundled Reg checkpoint ("" = untrained, said in the output)
       device: cpu
       max_obs_age_s: 0.5     # reject observation parts older than this (s, sim time)
       torch_threads: 1       # CPU inference threads (more oversubscribe a shared CPU)

@@ -12,10 +12,14 @@ EPISODES=${EPISODES:-2}
 CONFIG=${CONFIG:-config/franka_sim.yaml}
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
-# The policy: CHECKPOINT=<inference checkpoint dir>, or (default) a reg model trained for
+# The policy: CHECKPOINT=<inference checkpoint dir>; default the bundled models/franka_sim_reg
+# for the Franka config. Without either, a reg model trained for
 # TRAIN_STEPS steps on DEMOS scripted demonstrations - barely trained, but its action
 # normalisation comes from real demos, so its chunks are in the executor's accepted range
 # (an untrained checkpoint's deltas are rejected as delta_too_large and nothing moves).
+if [ -z "${CHECKPOINT:-}" ] && [ "$CONFIG" = config/franka_sim.yaml ] && [ -d models/franka_sim_reg ]; then
+  CHECKPOINT=models/franka_sim_reg
+fi
 if [ -z "${CHECKPOINT:-}" ]; then
   .venv/bin/hermite-vla demos --config "$CONFIG" --episodes "${DEMOS:-2}" --out "$tmp/demos"
   .venv/bin/hermite-vla train --config "$CONFIG" --data "$tmp/demos" --variant reg \
@@ -32,9 +36,10 @@ src, blend, out = sys.argv[1:]
 doc = yaml.safe_load(open(src))
 params = doc["/**"]["ros__parameters"]
 params.setdefault("executor", {})["blend"] = blend
-# the barely trained policy's chunks hold steps of 2-4 cm; the platform's 2 cm/step guard
-# would reject nearly all of them (nothing moves), so the sample runs allow MAX_STEP_M
-params["executor"]["max_step_translation_m"] = float(__import__("os").environ.get("MAX_STEP_M", "0.05"))
+# a barely trained policy's chunks hold steps of 2-4 cm that the platform's 2 cm/step guard
+# rejects (nothing moves); MAX_STEP_M=0.05 loosens the guard for such runs
+if __import__("os").environ.get("MAX_STEP_M"):
+    params["executor"]["max_step_translation_m"] = float(__import__("os").environ["MAX_STEP_M"])
 arms = params.get("chunk", {}).get("arms", ["arm"])
 per_arm = [f"/{a}/{t}" for a in arms
            for t in ("ee_command", "ee_pose", "gripper_command", "gripper_state")]

@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
-# The main job: the full stack on the MuJoCo Franka stand-in with the best available policy
-# (policy.checkpoint from the config; until a trained checkpoint is bundled, an UNTRAINED one
-# is created on the fly and the output says so), a bag recorded under bags/, then the
-# per-episode summary and the seam report. Extra arguments go to `hermite-vla stack`
+# The main job: the full stack on the MuJoCo Franka stand-in with the bundled Reg checkpoint
+# (policy.checkpoint in config/franka_sim.yaml = models/franka_sim_reg; with "" an UNTRAINED
+# one is created on the fly and the output says so), a bag recorded under bags/run_<UTC>/,
+# then the per-episode summary and the seam report. Extra arguments go to `hermite-vla stack`
 # (e.g. --duration 30 --episodes 2 --bag bags/my_run).
 set -euo pipefail
 cd "$(dirname "$0")/.."

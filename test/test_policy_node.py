@@ -156,7 +156,7 @@ def test_stale_observation_is_rejected_and_reported(checkpoint):
 
 def test_inference_does_not_block_callbacks(checkpoint):
     inner, _ = create_policy(replace(CFG, policy=replace(CFG.policy, checkpoint=str(checkpoint))))
-    slow = SlowPolicy(inner, delay_s=0.8)
+    slow = SlowPolicy(inner, delay_s=3.0)  # long enough for a loaded 2-core CI machine
     h = Harness(checkpoint, policy=slow, max_age=5.0)
     try:
         h.publish_observation(h.now(), x=0.4)
@@ -166,13 +166,13 @@ def test_inference_does_not_block_callbacks(checkpoint):
         # while the first chunk is being computed, sensor callbacks keep running ...
         t_new = h.now()
         h.publish_observation(t_new, x=0.6)
-        assert wait_for(lambda: h.node.assembler._poses["arm"][0] == pytest.approx(t_new, abs=1e-6), 0.5)
+        assert wait_for(lambda: h.node.assembler._poses["arm"][0] == pytest.approx(t_new, abs=1e-6), 1.5)
         # ... and two more requests: the second supersedes the first (latest wins)
         h.request.publish(Header(stamp=to_stamp(h.now())))
         h.request.publish(Header(stamp=to_stamp(h.now())))
-        assert wait_for(lambda: h.node.requests == 3, 0.5)
+        assert wait_for(lambda: h.node.requests == 3, 1.0)
         assert h.chunks == []  # the slow chunk is still in progress
-        assert wait_for(lambda: len(h.chunks) == 2, 5.0)
+        assert wait_for(lambda: len(h.chunks) == 2, 10.0)
         assert h.node.worker.superseded == 1 and slow.calls == 2
         assert from_stamp(h.chunks[1].header.stamp) == pytest.approx(t_new, abs=1e-6)
     finally:

@@ -52,6 +52,24 @@ def untrained_checkpoint(cfg: StackConfig, directory: str | Path | None = None) 
     return save_checkpoint(path, net, cfg.chunk, cfg.model, stats, step=0)
 
 
+def resolve_checkpoint(path: str | Path) -> Path:
+    """Find a checkpoint directory: as given (absolute or relative to the working directory),
+    else relative to the source tree (``models/...`` in a checkout), else under the installed
+    package's share directory (``ros2 run`` after ``colcon build``). Unresolvable paths are
+    returned unchanged so the loader reports them."""
+    p = Path(path)
+    if p.is_absolute() or p.exists():
+        return p
+    candidates = [Path(__file__).resolve().parents[2] / p]
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        candidates.append(Path(get_package_share_directory("hermite_vla_ros")) / p)
+    except (ImportError, LookupError, ValueError):
+        pass
+    return next((c for c in candidates if c.exists()), p)
+
+
 def create_policy(cfg: StackConfig) -> tuple[Policy, str]:
     """Build the configured backend; returns (policy, one-line description for logs).
 
@@ -74,6 +92,8 @@ def create_policy(cfg: StackConfig) -> tuple[Policy, str]:
         if not ckpt:
             ckpt = str(untrained_checkpoint(cfg))
             note = " (UNTRAINED: no policy.checkpoint configured; random seeded weights)"
+        else:
+            ckpt = str(resolve_checkpoint(ckpt))
         policy = LocalPolicy.from_checkpoint(ckpt, device=pc.device, seed=pc.seed)
         _check_layout(policy.metadata, cfg, f"checkpoint {ckpt}")
         return policy, f"local checkpoint {ckpt}{note}"
