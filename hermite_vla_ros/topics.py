@@ -41,3 +41,9 @@ def gripper_state(arm: str) -> str:
 def camera_image(name: str) -> str:
     """sensor_msgs/Image (rgb8)."""
     return f"/camera/{name}/image_raw"
+
+# History depth of the stack's publishers of per-tick data (commands, state, seams, requests,
+# diagnostics): deep enough that a briefly lagging reliable subscriber (the recorder under CPU
+# load) loses nothing. Camera images keep a short history (large messages).
+PUBLISH_DEPTH = 100
+IMAGE_PUBLISH_DEPTH = 5

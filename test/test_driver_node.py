@@ -81,7 +81,7 @@ class Client:
         with self.lock:
             return msg_to_pose(self.poses[-1])[0]
 
-    def wait(self, pred, timeout=20.0):
+    def wait(self, pred, timeout=60.0):  # liveness only; in-process round trips are slow under load
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             with self.lock:

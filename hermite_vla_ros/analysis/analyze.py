@@ -21,7 +21,7 @@ import numpy as np
 
 from hermite_vla_ros.analysis import metrics as M
 from hermite_vla_ros.analysis.bag_reader import BagData, PoseSeries, read_bag
-from hermite_vla_ros.analysis.episodes import Episode, match_seams, parse_episodes
+from hermite_vla_ros.analysis.episodes import Episode, leading_hold_ticks, match_seams, parse_episodes
 
 PSD_NPERSEG = 64
 UNITS = {
@@ -128,13 +128,10 @@ def stream_analysis(series: PoseSeries, seam_ns: np.ndarray, episodes: list[Epis
         half = int(0.5 * dt * 1e9)
         in_ep = seam_ns[(seam_ns >= sel.stamp_ns[0] - half) & (seam_ns <= sel.stamp_ns[-1] + half)]
         idx = match_seams(sel.stamp_ns, in_ep, notes, label)
-        lead = int(max(idx[0] - 2, 0)) if idx.size else 0
-        if lead and len(sel) - lead >= 4:
-            # the executor holds still until its first chunk: those ticks are not motion
+        lead = leading_hold_ticks(idx, len(sel))
+        if lead:  # the executor holds still until its first chunk: those ticks are not motion
             sel = sel.select(np.arange(len(sel)) >= lead)
             idx = idx - lead
-        else:
-            lead = 0
         block, raw = _block(sel.pos, idx, dt)
         block.update({"index": ep.index, "outcome": ep.outcome, "stages": ep.stages,
                       "leading_hold_ticks": lead,

@@ -90,3 +90,14 @@ def match_seams(tick_ns: np.ndarray, seam_ns: np.ndarray, notes: list[str],
         notes.append(f"{int((~ok).sum())} of {len(seam_ns)} seams match no {label} tick within "
                      f"half a period ({period / 1e6:.1f} ms); left out")
     return np.unique(best[ok]).astype(np.int64)
+
+
+def leading_hold_ticks(seam_idx: np.ndarray, n_ticks: int) -> int:
+    """How many leading ticks to drop as the executor holding still before its first chunk.
+
+    Those zero-motion ticks would pull the interior median (and jerk statistics) towards zero.
+    Keeps the two ticks before the first seam (the seam step needs them) and returns 0 when
+    trimming would leave fewer than 4 ticks.
+    """
+    lead = int(max(seam_idx[0] - 2, 0)) if seam_idx.size else 0
+    return lead if lead and n_ticks - lead >= 4 else 0

@@ -69,11 +69,11 @@ class ChunkExecutorNode(Node):
         self.ticks = 0
         self.malformed = 0
 
-        self._pub_cmd = {a: self.create_publisher(PoseStamped, T.ee_command(a), 10) for a in self.arms}
-        self._pub_grip = {a: self.create_publisher(Float64, T.gripper_command(a), 10) for a in self.arms}
-        self._pub_seam = self.create_publisher(Header, T.SEAM, 10)
-        self._pub_request = self.create_publisher(Header, T.CHUNK_REQUEST, 10)
-        self._pub_diag = self.create_publisher(DiagnosticArray, T.DIAGNOSTICS, 10)
+        self._pub_cmd = {a: self.create_publisher(PoseStamped, T.ee_command(a), T.PUBLISH_DEPTH) for a in self.arms}
+        self._pub_grip = {a: self.create_publisher(Float64, T.gripper_command(a), T.PUBLISH_DEPTH) for a in self.arms}
+        self._pub_seam = self.create_publisher(Header, T.SEAM, T.PUBLISH_DEPTH)
+        self._pub_request = self.create_publisher(Header, T.CHUNK_REQUEST, T.PUBLISH_DEPTH)
+        self._pub_diag = self.create_publisher(DiagnosticArray, T.DIAGNOSTICS, T.PUBLISH_DEPTH)
         self.create_subscription(JointTrajectory, T.ACTION_CHUNK, self._on_chunk, QoSProfile(depth=10))
         for arm in self.arms:
             self.create_subscription(PoseStamped, T.ee_pose(arm), self._pose_cb(arm),

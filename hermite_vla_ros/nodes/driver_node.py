@@ -97,14 +97,14 @@ class DriverNode(Node):
     def _make_io(self) -> None:
         echo_joints = getattr(self.driver, "joint_states_topic", None) == T.JOINT_STATES
         pub = self.create_publisher
-        self._pub_joints = None if echo_joints else pub(JointState, T.JOINT_STATES, 10)
-        self._pub_pose = {a: pub(PoseStamped, T.ee_pose(a), 10) for a in self.arms}
-        self._pub_grip = {a: pub(Float64, T.gripper_state(a), 10) for a in self.arms}
-        self._pub_cam = {c: self.create_publisher(Image, T.camera_image(c), 5)
+        self._pub_joints = None if echo_joints else pub(JointState, T.JOINT_STATES, T.PUBLISH_DEPTH)
+        self._pub_pose = {a: pub(PoseStamped, T.ee_pose(a), T.PUBLISH_DEPTH) for a in self.arms}
+        self._pub_grip = {a: pub(Float64, T.gripper_state(a), T.PUBLISH_DEPTH) for a in self.arms}
+        self._pub_cam = {c: self.create_publisher(Image, T.camera_image(c), T.IMAGE_PUBLISH_DEPTH)
                          for c in self.driver.camera_names()}
-        self._pub_diag = self.create_publisher(DiagnosticArray, T.DIAGNOSTICS, 10)
-        self._pub_clock = self.create_publisher(Clock, T.CLOCK, 10) if self.simulated else None
-        self._pub_task = pub(String, T.TASK_STATUS, 10) if self.simulated else None
+        self._pub_diag = self.create_publisher(DiagnosticArray, T.DIAGNOSTICS, T.PUBLISH_DEPTH)
+        self._pub_clock = self.create_publisher(Clock, T.CLOCK, T.PUBLISH_DEPTH) if self.simulated else None
+        self._pub_task = pub(String, T.TASK_STATUS, T.PUBLISH_DEPTH) if self.simulated else None
         for arm in self.arms:
             self.create_subscription(PoseStamped, T.ee_command(arm),
                                      lambda m, a=arm: self._on_pose(a, m), 10)

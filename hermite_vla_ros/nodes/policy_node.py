@@ -77,7 +77,7 @@ class PolicyNode(Node):
         self._sensors = MutuallyExclusiveCallbackGroup()
         self._control = MutuallyExclusiveCallbackGroup()
         self._chunk_pub = self.create_publisher(JointTrajectory, T.ACTION_CHUNK, QoSProfile(depth=10))
-        self._diag_pub = self.create_publisher(DiagnosticArray, T.DIAGNOSTICS, 10)
+        self._diag_pub = self.create_publisher(DiagnosticArray, T.DIAGNOSTICS, T.PUBLISH_DEPTH)
         for cam in cameras:
             self.create_subscription(Image, T.camera_image(self.cfg.policy.camera_source(cam)),
                                      self._image_cb(cam),

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hermite_vla_ros.analysis import metrics as M
-from hermite_vla_ros.analysis.episodes import match_seams
+from hermite_vla_ros.analysis.episodes import leading_hold_ticks, match_seams
 
 _STATUS = re.compile(r"stages=(\d+)/(\d+)\s+success=(true|false)")
 
@@ -71,7 +71,8 @@ class EpisodeRecord:
                 continue
             tick_ns = np.round(arr[:, 0] * 1e9).astype(np.int64)
             idx = match_seams(tick_ns, seams_ns, [], "command")
-            seam_v, interior_v = M.seam_steps(arr[:, 1:4], idx)
+            lead = leading_hold_ticks(idx, len(arr))  # as analyze: drop the pre-chunk hold
+            seam_v, interior_v = M.seam_steps(arr[lead:, 1:4], idx - lead)
             out[arm] = M.rho(seam_v, interior_v)
         return out
 
