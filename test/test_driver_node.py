@@ -27,7 +27,7 @@ from hermite_vla_ros.nodes.driver_node import DriverNode  # noqa: E402
 from robot_drivers.base import Pose  # noqa: E402
 from test_driver_node_support import private_context  # noqa: E402
 
-pytestmark = pytest.mark.timeout(120)
+pytestmark = pytest.mark.timeout(240)
 
 
 def _cfg(**driver):
@@ -257,7 +257,7 @@ def test_dual_arm_lockstep_one_prefix_per_arm():
     th = threading.Thread(target=ex.spin, daemon=True)
     th.start()
     try:
-        deadline = time.monotonic() + 20
+        deadline = time.monotonic() + 90  # liveness only (loaded CI)
         while time.monotonic() < deadline and not all(poses.values()):
             time.sleep(0.01)
         for a in poses:

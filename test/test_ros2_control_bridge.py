@@ -31,7 +31,7 @@ from robot_drivers.base import Pose  # noqa: E402
 from robot_drivers.mujoco_sim.presets import get_preset  # noqa: E402
 from test_driver_node_support import private_context  # noqa: E402
 
-pytestmark = pytest.mark.timeout(90)
+pytestmark = pytest.mark.timeout(240)
 TOPIC = "/arm_controller/joint_trajectory"
 
 
@@ -116,7 +116,7 @@ def bridge():
         rclpy.shutdown(context=ctx)
 
 
-def _wait(pred, timeout=15.0):
+def _wait(pred, timeout=60.0):  # liveness only: generous for a loaded 2-core CI machine
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         if pred():

@@ -3,7 +3,6 @@ escalation, node command lines, task-status parsing and the per-episode summary.
 from __future__ import annotations
 
 import sys
-import textwrap
 
 import numpy as np
 import pytest

@@ -24,10 +24,8 @@ import sys
 import threading
 import time
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Image, JointState
@@ -35,6 +33,7 @@ from std_msgs.msg import Float64, String
 from std_srvs.srv import Trigger
 
 from hermite_vla_ros import topics as T
+from hermite_vla_ros.nodes.node_main import run_node
 from hermite_vla_ros.config import ConfigError, from_ros_parameters
 from hermite_vla_ros.driver_tick import CommandBuffer, Pacer, task_status_text
 from hermite_vla_ros.messages import msg_to_pose, pose_to_msg, to_stamp
@@ -307,23 +306,9 @@ class DriverNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = DriverNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (DriverError, ConfigError) as exc:  # bad config or unreachable arm: say which, exit 1
-        print(f"driver_node: {exc}", file=sys.stderr, flush=True)
-        code = 1
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    # bad config or an unreachable arm: say which, exit 1
+    return run_node(DriverNode, args, name="driver_node", fatal=(DriverError, ConfigError),
+                    finish=lambda node: node.close())
 
 
 if __name__ == "__main__":

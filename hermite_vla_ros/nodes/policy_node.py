@@ -18,11 +18,9 @@ import sys
 import time
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from sensor_msgs.msg import Image
@@ -30,6 +28,7 @@ from std_msgs.msg import Float64, Header, String
 from trajectory_msgs.msg import JointTrajectory
 
 from hermite_vla_ros import topics as T
+from hermite_vla_ros.nodes.node_main import run_node
 from hermite_vla_ros.config import StackConfig, from_ros_parameters
 from hermite_vla_ros.messages import chunk_to_msg, from_stamp, msg_to_pose
 from hermite_vla_ros.observation import ObservationAssembler, StaleObservation
@@ -174,22 +173,9 @@ class PolicyNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = PolicyNode()
-        # callbacks only store data or hand a request to the inference thread, so one
-        # executor thread serves them all (and exits at once on shutdown)
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    # callbacks only store data or hand a request to the inference thread, so one executor
+    # thread serves them all (and exits at once on shutdown)
+    return run_node(PolicyNode, args, name="policy_node")
 
 
 if __name__ == "__main__":

@@ -20,14 +20,13 @@ import sys
 import time
 from pathlib import Path
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from hermite_vla_ros import topics as T
+from hermite_vla_ros.nodes.node_main import run_node
 from hermite_vla_ros.config import from_ros_parameters
 from hermite_vla_ros.recorder.bag_writer import BagWriteError, SplitBagWriter
 from hermite_vla_ros.recorder.threaded import ThreadedRecorder
@@ -166,27 +165,21 @@ class RecorderNode(Node):
         return self.recorder.close()
 
 
-def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    node = None
+def _finish(node: RecorderNode) -> int:
+    """Close the bag and print the per-topic counts; 1 when the bag is incomplete."""
+    counts = node.counts()
     code = 0
     try:
-        node = RecorderNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            counts = node.counts()
-            try:
-                path = node.close()
-            except RuntimeError as exc:  # BagWriteError: the bag is incomplete, say so
-                print(f"recorder_node: {exc}", file=sys.stderr, flush=True)
-                path, code = node.recorder.path, 1
-            print("RECORDER_SUMMARY " + json.dumps({"bag": str(path), "topics": counts}), flush=True)
-            node.destroy_node()
-        rclpy.try_shutdown()
+        path = node.close()
+    except RuntimeError as exc:  # BagWriteError: the bag is incomplete, say so
+        print(f"recorder_node: {exc}", file=sys.stderr, flush=True)
+        path, code = node.recorder.path, 1
+    print("RECORDER_SUMMARY " + json.dumps({"bag": str(path), "topics": counts}), flush=True)
     return code
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(RecorderNode, args, name="recorder_node", finish=_finish)
 
 
 if __name__ == "__main__":

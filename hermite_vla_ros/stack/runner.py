@@ -14,7 +14,6 @@ import threading
 import time
 from collections import Counter
 
-import rclpy
 from geometry_msgs.msg import PoseStamped
 from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
