@@ -132,14 +132,17 @@ class StackRunner(Node):
             raise StackError(f"service {service} refused: {res.message}")
         return res
 
-    def publish(self, topic: str, text: str) -> None:
-        """Publish an event and wait (up to 2 s) until every reliable subscriber has it, so
-        none is lost when the launcher shuts down right after."""
+    def publish(self, topic: str, text: str, confirm: bool = False) -> None:
+        """Publish an event; with ``confirm`` wait (up to 4 s) until every reliable subscriber
+        acknowledged it, so the last event is not lost when the launcher shuts down right
+        after. FastDDS learns of acknowledgements only at its writer heartbeats (measured here:
+        a 2 s wait timed out for a message the subscriber already had), so only the event
+        before a shutdown waits."""
         pub = {T.INSTRUCTION: self._instruction, T.EPISODE: self._episode}[topic]
         pub.publish(String(data=text))
         self.published[topic] += 1
-        if not pub.wait_for_all_acked(Duration(seconds=2.0)):
-            self.get_logger().warning(f"{topic} {text!r}: not acknowledged by every subscriber in 2 s")
+        if confirm and not pub.wait_for_all_acked(Duration(seconds=4.0)):
+            self.get_logger().warning(f"{topic} {text!r}: not acknowledged by every subscriber in 4 s")
 
     # -- episodes ----------------------------------------------------------------------------
     def run_episode(self, index: int, duration_s: float, stop_on_success: bool,
@@ -184,7 +187,7 @@ class StackRunner(Node):
                 rec.end_s = self.now()
                 self.episode = None
             result = "success" if rec.success else "failure"
-            self.publish(T.EPISODE, f"end {index} {result} stages={rec.stages}")
+            self.publish(T.EPISODE, f"end {index} {result} stages={rec.stages}", confirm=True)
         return rec
 
     def close(self) -> None:
