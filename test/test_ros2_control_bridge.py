@@ -156,11 +156,15 @@ def test_workspace_fault_recover_and_state_timeout(bridge):
     node, ctrl, client, seen, target = bridge
     assert _wait(lambda: len(seen["pose"]) > 0)
     p0 = msg_to_pose(seen["pose"][-1])[0]
-    n_before = len(ctrl.received)
     target["pose"] = Pose(np.array([0.9, 0.0, 0.2]), p0.quat_xyzw)  # x > 0.7
     assert _wait(lambda: seen["diag"] and seen["diag"][-1].status[0].level == DiagnosticStatus.ERROR)
     assert "workspace" in seen["diag"][-1].status[0].message
-    assert len(ctrl.received) == n_before  # nothing reached the controller
+    # in fault, the bad target keeps coming but nothing reaches the controller (a trajectory
+    # already in flight when the target changed may still land, hence the settle first)
+    time.sleep(0.3)
+    n_fault = len(ctrl.received)
+    time.sleep(1.0)
+    assert len(ctrl.received) == n_fault
     target["pose"] = Pose(p0.position + np.array([0.0, 0.02, 0.0]), p0.quat_xyzw)
     assert _call(client, T.DRIVER_RECOVER).success
     assert _wait(lambda: np.linalg.norm(msg_to_pose(seen["pose"][-1])[0].position
