@@ -90,12 +90,17 @@ def _parse_dtype(raw: Any) -> np.dtype:
     return dtype
 
 
-def _decode_ndarray(obj: dict) -> np.ndarray:
-    keys = {_text(k) for k in obj}
-    if keys != _ND_KEYS:
-        raise CodecError(f"array map must have exactly the keys {sorted(_ND_KEYS)}, got "
-                         f"{sorted(map(str, keys))}")
+def _fields(obj: dict, expected: set[str], what: str) -> dict:
+    """The map's entries by text key, refusing any key set other than ``expected``."""
     get = {_text(k): v for k, v in obj.items()}
+    if set(get) != expected:
+        raise CodecError(f"{what} map must have exactly the keys {sorted(expected)}, got "
+                         f"{sorted(map(str, get))}")
+    return get
+
+
+def _decode_ndarray(obj: dict) -> np.ndarray:
+    get = _fields(obj, _ND_KEYS, "array")
     dtype = _parse_dtype(get["dtype"])
     shape = get["shape"]
     if (not isinstance(shape, (list, tuple)) or len(shape) > _MAX_DIMS
@@ -114,11 +119,7 @@ def _decode_ndarray(obj: dict) -> np.ndarray:
 
 
 def _decode_npgeneric(obj: dict) -> np.generic:
-    keys = {_text(k) for k in obj}
-    if keys != _NPG_KEYS:
-        raise CodecError(f"numpy scalar map must have exactly the keys {sorted(_NPG_KEYS)}, "
-                         f"got {sorted(map(str, keys))}")
-    get = {_text(k): v for k, v in obj.items()}
+    get = _fields(obj, _NPG_KEYS, "numpy scalar")
     dtype = _parse_dtype(get["dtype"])
     value = get["data"]
     if isinstance(value, (dict, list, tuple, bytes, str)) or value is None:
