@@ -20,7 +20,7 @@ NODES = {
 setup(
     name=PACKAGE,
     version="0.1.0",
-    packages=find_packages(include=["hermite_vla_ros*", "policy_server*", "robot_drivers*"]),
+    packages=find_packages(include=["hermite_vla_ros*", "policy_server*", "robot_drivers*", "vla_contracts*"]),
     package_data={"robot_drivers": ["assets/*", "assets/**/*"]},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),

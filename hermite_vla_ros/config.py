@@ -30,7 +30,7 @@ from hermite_vla_ros.config_schema import ConfigError, build, to_mapping
 from hermite_vla_ros.executor.config import ExecutorConfig
 from hermite_vla_ros.recorder.config import RecorderConfig
 from hermite_vla_ros.stack.config import PolicyNodeConfig, RunConfig
-from policy_server.chunk_spec import ChunkSpec
+from vla_contracts.chunk_spec import ChunkSpec
 from policy_server.models.config import ModelConfig
 from policy_server.server.config import ServerConfig
 from robot_drivers.config import DriverConfig

@@ -1,4 +1,4 @@
-"""numpy <-> ROS message conversions for the stack's contracts (DESIGN.md).
+"""numpy <-> ROS message conversions for the stack's contracts (docs/design.md).
 
 Uses the message packages only (no rclpy), so node shells and tests share one definition of
 ``/action_chunk``, poses and stamps. Times are float seconds in the node's clock domain.
@@ -12,8 +12,8 @@ from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import PoseStamped
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from policy_server.chunk_spec import ChunkSpec
-from robot_drivers.base import Pose
+from vla_contracts.chunk_spec import ChunkSpec
+from vla_contracts.poses import Pose
 
 
 class ChunkFormatError(ValueError):

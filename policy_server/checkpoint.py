@@ -32,7 +32,7 @@ from safetensors.numpy import save_file as save_np
 from safetensors.torch import load_file as load_torch
 from safetensors.torch import save_file as save_torch
 
-from policy_server.chunk_spec import ChunkSpec
+from vla_contracts.chunk_spec import ChunkSpec
 from policy_server.models.config import ModelConfig
 from policy_server.models.nets import DHNet, PolicyNet, build_net
 from policy_server.normalization import QuantileNormalizer, Stats
@@ -181,10 +181,10 @@ def load_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> Loa
         stats = Stats.from_arrays(arrays)
     except ValueError as exc:
         raise CheckpointError(f"{root / STATS_FILE}: {exc}") from None
-    if stats.action.channels != spec.D or stats.state.channels != 8 * len(spec.arms):
+    if stats.action.channels != spec.D or stats.state.channels != spec.state_dim:
         raise CheckpointError(
             f"{root / STATS_FILE}: stats have {stats.action.channels} action / "
-            f"{stats.state.channels} state channels, chunk needs {spec.D} / {8 * len(spec.arms)}")
+            f"{stats.state.channels} state channels, chunk needs {spec.D} / {spec.state_dim}")
     if stats.theta_lo.shape != (net.basis.n_coef, spec.D_c):
         raise CheckpointError(f"{root / STATS_FILE}: theta range shape {stats.theta_lo.shape}, "
                               f"expected {(net.basis.n_coef, spec.D_c)}")
@@ -228,7 +228,7 @@ def default_stats(spec: ChunkSpec, model: ModelConfig) -> Stats:
     lo = np.full(spec.D, -0.01)
     hi = np.full(spec.D, 0.01)
     lo[list(spec.gripper_index)], hi[list(spec.gripper_index)] = 0.0, 1.0
-    n_state = 8 * len(spec.arms)
+    n_state = spec.state_dim
     from policy_server.bases import make_basis
 
     n = make_basis(model.basis, spec.T, spec.K).n_coef

@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 from policy_server.checkpoint import load_checkpoint
-from policy_server.chunk_spec import ChunkSpec
+from vla_contracts.chunk_spec import ChunkSpec
 from policy_server.models.config import ModelConfig
 from policy_server.models.inputs import ObservationBatcher, observation_spec
 from policy_server.models.nets import PolicyNet
@@ -101,7 +101,7 @@ class LocalPolicy:
     def dummy_observation(self) -> dict[str, Any]:
         """A valid observation (grey images, zero state) for warm-up and benchmarks."""
         h, w = self.model.image_size
-        state = np.zeros(8 * len(self.spec.arms), dtype=np.float32)
+        state = np.zeros(self.spec.state_dim, dtype=np.float32)
         state[6::8] = 1.0  # identity quaternions (w = 1)
         return {"images": {c: np.full((h, w, 3), 127, np.uint8) for c in self.model.cameras},
                 "state": state, "prompt": "warm up"}

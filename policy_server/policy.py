@@ -14,13 +14,12 @@ Result of ``infer``::
 
     {"actions": float32[T, D], "policy_timing": {"infer_ms": float, ...}}
 
-``actions`` follows :mod:`policy_server.chunk_spec` (EE deltas per step + absolute gripper).
+``actions`` follows :mod:`vla_contracts.chunk_spec` (EE deltas per step + absolute gripper).
 """
 from __future__ import annotations
 
 from typing import Any, Protocol, runtime_checkable
 
-STATE_PER_ARM = 8  # position (3) + quaternion xyzw (4) + gripper (1)
 
 Observation = dict[str, Any]
 

@@ -10,13 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-
-@dataclass(frozen=True)
-class Pose:
-    """EE pose in the arm's base frame: ``position`` (3,) m, ``quat_xyzw`` (4,) unit."""
-
-    position: np.ndarray
-    quat_xyzw: np.ndarray
+from vla_contracts.poses import EETarget, Pose
 
 
 @dataclass(frozen=True)
@@ -37,14 +31,6 @@ class RobotState:
 
     stamp: float
     arms: Mapping[str, ArmState]
-
-
-@dataclass(frozen=True)
-class EETarget:
-    """Absolute EE target for one control tick."""
-
-    pose: Pose
-    gripper: float
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from robot_drivers.base import ArmState, Driver, DriverError, EETarget, Fault, Pose, RobotState
+from robot_drivers.base import ArmState, Driver, DriverError, Fault, RobotState
+
+from vla_contracts.poses import EETarget, Pose
 from robot_drivers.workspace import WorkspaceBox
 
 if TYPE_CHECKING:

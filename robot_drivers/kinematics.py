@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from robot_drivers.base import Pose
+from vla_contracts.poses import Pose
 
 __all__ = ["ArmKinematics", "IKSettings", "KinematicsError", "pose_to_se3", "se3_to_pose"]
 

@@ -21,7 +21,8 @@ arx5 = pytest.importorskip("arx5_interface")
 
 from robot_drivers.arx_driver import ArxDriver, import_sdk, pose6d_to_pose  # noqa: E402
 from robot_drivers.backend_configs import ArxConfig  # noqa: E402
-from robot_drivers.base import DriverError, EETarget, Pose  # noqa: E402
+from robot_drivers.base import DriverError, Pose  # noqa: E402
+from vla_contracts.poses import EETarget
 from robot_drivers.config import DriverConfig  # noqa: E402
 from robot_drivers.registry import create_driver  # noqa: E402
 from robot_drivers.workspace import WorkspaceBox  # noqa: E402

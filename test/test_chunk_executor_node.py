@@ -24,11 +24,11 @@ from std_msgs.msg import Float64, Header
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from hermite_vla_ros import topics as T
+from vla_contracts import topics as T
 from hermite_vla_ros.messages import chunk_to_msg, from_stamp, msg_to_pose, pose_to_msg, to_stamp
 from hermite_vla_ros.nodes.chunk_executor_node import ChunkExecutorNode
-from policy_server.chunk_spec import ChunkSpec
-from robot_drivers.base import Pose
+from vla_contracts.chunk_spec import ChunkSpec
+from vla_contracts.poses import Pose
 
 HOME = Pose(np.array([0.45, 0.0, 0.35]), np.array([1.0, 0.0, 0.0, 0.0]))
 RATE = 30.0

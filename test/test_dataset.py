@@ -6,7 +6,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from policy_server.bases import make_basis
-from policy_server.data.actions import deltas_from_targets, integrate_deltas
+from vla_contracts.deltas import deltas_from_targets, integrate_deltas
 from policy_server.data.chunks import ChunkDataset, check_episodes, compute_stats, cut_chunk
 from policy_server.data.episodes import (
     Episode,

@@ -9,7 +9,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 from scipy.spatial.transform import Rotation
 
-from hermite_vla_ros import topics
+from vla_contracts import topics
 from policy_server.data import bags
 from policy_server.data.bags import episodes_from_bag
 from policy_server.data.episodes import EpisodeFormatError

@@ -18,7 +18,7 @@ from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import Image, JointState  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
-from hermite_vla_ros import topics as T  # noqa: E402
+from vla_contracts import topics as T  # noqa: E402
 from hermite_vla_ros.messages import from_stamp  # noqa: E402
 from hermite_vla_ros.ros_env import ros_environment  # noqa: E402
 from test_driver_node_support import private_context  # noqa: E402

@@ -4,8 +4,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hermite_vla_ros.driver_tick import CommandBuffer, Pacer, task_status_text
-from robot_drivers.base import ArmState, Pose, RobotState
+from hermite_vla_ros.driver.tick import CommandBuffer, Pacer, task_status_text
+from robot_drivers.base import ArmState, RobotState
+from vla_contracts.poses import Pose
 
 
 def _state(pos, gripper=0.3, arms=("arm",)):

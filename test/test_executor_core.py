@@ -9,8 +9,8 @@ from hermite_vla_ros.executor.config import BLEND_STRATEGIES, ExecutorConfig
 from hermite_vla_ros.executor.core import ChunkExecutor
 from hermite_vla_ros.executor.path import ChunkPath
 from hermite_vla_ros.executor.synthetic import HOME, FlatPolicy, mean_deviation, run_stream, seam_ratio
-from policy_server.chunk_spec import ChunkSpec
-from robot_drivers.base import Pose
+from vla_contracts.chunk_spec import ChunkSpec
+from vla_contracts.poses import Pose
 
 SPEC = ChunkSpec(T=10, W=5, K=2, rate_hz=30.0)
 DT = SPEC.dt

@@ -8,7 +8,7 @@ from hermite_vla_ros.config import ConfigError, flat_parameters, from_ros_parame
 from hermite_vla_ros.executor.config import ExecutorConfig
 from hermite_vla_ros.executor.core import ChunkExecutor
 from hermite_vla_ros.executor.synthetic import HOME, FlatPolicy, run_stream
-from policy_server.chunk_spec import ChunkSpec
+from vla_contracts.chunk_spec import ChunkSpec
 
 SPEC = ChunkSpec(T=10, W=5, K=2, rate_hz=30.0)
 DT = SPEC.dt

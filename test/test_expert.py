@@ -9,12 +9,12 @@ import pytest
 
 from hermite_vla_ros.cli.main import main as cli_main
 from hermite_vla_ros.config import load_config
-from policy_server.chunk_spec import ChunkSpec
-from policy_server.data.actions import integrate_deltas
+from vla_contracts.chunk_spec import ChunkSpec
+from vla_contracts.deltas import integrate_deltas
 from policy_server.data.episodes import load_episodes
-from robot_drivers.base import Pose
-from robot_drivers.expert import ScriptedExpert
-from robot_drivers.mujoco_sim.rollout import run_expert_episode
+from vla_contracts.poses import Pose
+from hermite_vla_ros.demos.expert import ScriptedExpert
+from hermite_vla_ros.demos.rollout import run_expert_episode
 from robot_drivers.registry import create_driver
 
 DOWN = np.array([1.0, 0.0, 0.0, 0.0])  # xyzw: tool z pointing down
@@ -110,7 +110,7 @@ def test_grasp_assist_welds_without_a_jump_and_releases():
     drv = create_driver(dataclasses.replace(cfg.driver, mujoco=mj), cfg.chunk.arms)
     drv.connect()
     try:
-        from robot_drivers.base import EETarget
+        from vla_contracts.poses import EETarget
 
         drv.reset_episode(2)
         quat = drv.read_state().arms["arm"].ee_pose.quat_xyzw

@@ -15,7 +15,8 @@ franky_sim = pytest.importorskip("franky_sim")
 from franky_sim.mujoco_simulator import MujocoSimulator  # noqa: E402
 
 from robot_drivers.backend_configs import FrankaConfig  # noqa: E402
-from robot_drivers.base import DriverError, EETarget, Pose  # noqa: E402
+from robot_drivers.base import DriverError, Pose  # noqa: E402
+from vla_contracts.poses import EETarget
 from robot_drivers.config import DriverConfig  # noqa: E402
 from robot_drivers.registry import create_driver  # noqa: E402
 

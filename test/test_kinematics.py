@@ -5,7 +5,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from robot_drivers.base import Pose
+from vla_contracts.poses import Pose
 from robot_drivers.kinematics import ArmKinematics, IKSettings, KinematicsError
 from robot_drivers.mujoco_sim.presets import get_preset
 

@@ -1,6 +1,11 @@
-"""DESIGN.md layering: policy_server/ and robot_drivers/ never import ROS; the pure cores of
-hermite_vla_ros never import rclpy (only node shells, the ros2_control bridge and the stack
-launcher/runner speak ROS)."""
+"""docs/design.md "Layering", checked by scanning every module's imports (ast, nothing run).
+
+- ``vla_contracts`` (the shared contract layer) imports none of ``policy_server``,
+  ``robot_drivers``, ``hermite_vla_ros``, no torch and no ROS;
+- ``policy_server`` and ``robot_drivers`` never import ROS, each other, nor ``hermite_vla_ros``;
+- in ``hermite_vla_ros`` only the ROS shells import rclpy: the node shells (``nodes/``) and the
+  modules listed in ``ROS_SHELLS``; every other module is a pure core.
+"""
 from __future__ import annotations
 
 import ast
@@ -9,14 +14,22 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-ROS_MODULES = ("rclpy", "std_msgs", "geometry_msgs", "sensor_msgs", "trajectory_msgs",
-               "diagnostic_msgs", "std_srvs", "rosgraph_msgs", "builtin_interfaces")
-PURE_CORES = ["executor", "analysis", "recorder", "config.py", "config_schema.py",
-              "observation.py", "topics.py", "ros_env.py", "stack/episode.py",
-              "stack/config.py", "stack/processes.py"]
+ROS_MODULES = {"rclpy", "std_msgs", "geometry_msgs", "sensor_msgs", "trajectory_msgs",
+               "diagnostic_msgs", "std_srvs", "rosgraph_msgs", "builtin_interfaces",
+               "launch", "launch_ros"}
+PACKAGES = {"vla_contracts", "policy_server", "robot_drivers", "hermite_vla_ros"}
+FORBIDDEN = {
+    "vla_contracts": ROS_MODULES | {"torch", "policy_server", "robot_drivers", "hermite_vla_ros"},
+    "policy_server": ROS_MODULES | {"robot_drivers", "hermite_vla_ros"},
+    "robot_drivers": ROS_MODULES | {"policy_server", "hermite_vla_ros"},
+}
+# hermite_vla_ros modules outside nodes/ that speak ROS (rclpy): shells and their helpers.
+ROS_SHELLS = {"driver/ros2_control_bridge.py", "stack/launcher.py",
+              "stack/runner.py", "stack/domain.py"}
 
 
 def _imports(path: Path) -> set[str]:
+    """Top-level names of every absolute import in ``path`` (also inside functions)."""
     tree = ast.parse(path.read_text(), filename=str(path))
     out = set()
     for node in ast.walk(tree):
@@ -27,23 +40,36 @@ def _imports(path: Path) -> set[str]:
     return out
 
 
-def _files(*parts: str) -> list[Path]:
-    files = []
-    for part in parts:
-        p = ROOT / part
-        files += sorted(p.rglob("*.py")) if p.is_dir() else [p]
-    return files
+def _modules(package: str) -> list[Path]:
+    return sorted((ROOT / package).rglob("*.py"))
 
 
-@pytest.mark.parametrize("package", ["policy_server", "robot_drivers"])
-def test_no_ros_below_the_shell(package):
-    bad = {str(f.relative_to(ROOT)): sorted(_imports(f) & set(ROS_MODULES))
-           for f in _files(package)}
+def test_every_package_is_scanned():
+    for package in PACKAGES:
+        assert len(_modules(package)) >= 5, f"{package}: too few modules found"
+
+
+@pytest.mark.parametrize("package", sorted(FORBIDDEN))
+def test_forbidden_imports(package):
+    bad = {str(f.relative_to(ROOT)): sorted(_imports(f) & FORBIDDEN[package])
+           for f in _modules(package)}
     assert {k: v for k, v in bad.items() if v} == {}
 
 
 def test_pure_cores_do_not_import_rclpy():
-    files = _files(*[f"hermite_vla_ros/{c}" for c in PURE_CORES])
-    assert len(files) > 20
-    bad = [str(f.relative_to(ROOT)) for f in files if "rclpy" in _imports(f)]
+    pkg = ROOT / "hermite_vla_ros"
+    shells = {s for s in ROS_SHELLS if (pkg / s).exists()}
+    assert shells == ROS_SHELLS, f"listed ROS shells that do not exist: {ROS_SHELLS - shells}"
+    cores = [f for f in _modules("hermite_vla_ros")
+             if f.relative_to(pkg).parts[0] != "nodes"
+             and str(f.relative_to(pkg)) not in ROS_SHELLS]
+    assert len(cores) > 40
+    bad = [str(f.relative_to(ROOT)) for f in cores if "rclpy" in _imports(f)]
     assert bad == []
+
+
+def test_the_scan_sees_a_violation(tmp_path):
+    """The scanner is not blind: it finds a forbidden import nested in a function."""
+    f = tmp_path / "m.py"
+    f.write_text("def f():\n    from robot_drivers.base import Driver\n    import rclpy.node\n")
+    assert _imports(f) >= {"robot_drivers", "rclpy"}

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from policy_server.chunk_spec import ChunkSpec
+from vla_contracts.chunk_spec import ChunkSpec
 from policy_server.data.episodes import Episode
 from policy_server.models.config import ModelConfig, TrainConfig
 

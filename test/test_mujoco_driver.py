@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from hermite_vla_ros.config import load_config
-from robot_drivers.base import DriverError, EETarget, Pose
+from robot_drivers.base import DriverError
+from vla_contracts.poses import EETarget, Pose
 from robot_drivers.registry import create_driver
 
 

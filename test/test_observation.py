@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hermite_vla_ros.observation import ObservationAssembler, StaleObservation
-from robot_drivers.base import Pose
+from hermite_vla_ros.policy.observation import ObservationAssembler, StaleObservation
+from vla_contracts.poses import Pose
 
 
 def pose(x: float) -> Pose:

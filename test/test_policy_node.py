@@ -1,5 +1,5 @@
 """policy_node in-process (real rclpy, FastDDS on localhost, a real untrained LocalPolicy):
-chunks answer requests with the DESIGN.md layout, stale observations are rejected and
+chunks answer requests with the docs/design.md layout, stale observations are rejected and
 reported, and inference never blocks the node's callbacks."""
 from __future__ import annotations
 
@@ -18,11 +18,11 @@ from sensor_msgs.msg import Image
 from std_msgs.msg import Float64, Header, String
 from trajectory_msgs.msg import JointTrajectory
 
-from hermite_vla_ros import topics as T
+from vla_contracts import topics as T
 from hermite_vla_ros.config import flat_parameters, load_config
 from hermite_vla_ros.messages import from_stamp, msg_to_chunk, to_stamp
 from hermite_vla_ros.nodes.policy_node import PolicyNode, image_to_rgb
-from hermite_vla_ros.stack.policy_backend import create_policy, untrained_checkpoint
+from hermite_vla_ros.policy.backend import create_policy, untrained_checkpoint
 
 CFG = load_config("config/franka_sim.yaml")
 

@@ -14,7 +14,7 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Image
 from std_msgs.msg import Header, String
 
-from hermite_vla_ros import topics as T
+from vla_contracts import topics as T
 from hermite_vla_ros.nodes.recorder_node import RecorderNode
 from test_recorder_core import read_both
 

@@ -90,7 +90,7 @@ def test_replay_none_reproduces_despite_recorder_jitter(tmp_path):
     from hermite_vla_ros.analysis.bag_synth import write_bag as wb
     from hermite_vla_ros.analysis.sim_record import simulate
     from hermite_vla_ros.executor.config import ExecutorConfig
-    from policy_server.chunk_spec import ChunkSpec
+    from vla_contracts.chunk_spec import ChunkSpec
 
     rec = simulate(ChunkSpec(T=20, W=8, K=2, rate_hz=30.0), ExecutorConfig(blend="none"), 5.0,
                    latency_jitter_s=0.03, seed=7)

@@ -23,7 +23,7 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
-from hermite_vla_ros import topics as T  # noqa: E402
+from vla_contracts import topics as T  # noqa: E402
 from hermite_vla_ros.config import flat_parameters, load_config  # noqa: E402
 from hermite_vla_ros.messages import msg_to_pose, pose_to_msg  # noqa: E402
 from hermite_vla_ros.nodes.driver_node import DriverNode  # noqa: E402

@@ -12,7 +12,7 @@ from rclpy.executors import SingleThreadedExecutor
 from trajectory_msgs.msg import JointTrajectory
 
 from hermite_vla_ros.messages import chunk_to_msg, msg_to_chunk
-from policy_server.chunk_spec import ChunkSpec
+from vla_contracts.chunk_spec import ChunkSpec
 
 
 def test_environment_is_localhost_only():

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from openpi_style_client import OpenpiStyleClient, OpenpiStyleServer
-from policy_server.chunk_spec import ChunkSpec
+from vla_contracts.chunk_spec import ChunkSpec
 from policy_server.policy import Policy
 from policy_server.server.client import WebsocketClientPolicy
 from policy_server.server.config import ClientConfig, ServerConfig

@@ -26,11 +26,11 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile
 
-from hermite_vla_ros import topics as T
+from vla_contracts import topics as T
 from hermite_vla_ros.config import load_config
 from hermite_vla_ros.recorder.topic_table import stack_topics
 from hermite_vla_ros.stack.domain import find_free_domain
-from hermite_vla_ros.stack.policy_backend import untrained_checkpoint
+from hermite_vla_ros.policy.backend import untrained_checkpoint
 from test_recorder_core import read_both
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -1,4 +1,4 @@
-"""Seam and smoothness analysis of one bag (spec/hermite.md section 6), pure numpy/scipy.
+"""Seam and smoothness analysis of one bag (docs/method.md section 6), pure numpy/scipy.
 
 :func:`analyze` turns a :class:`BagData` into a JSON-ready dict (``result["metrics"]``) plus
 per-episode arrays for plots (``result["arrays"]``). Commanded motion is ``/<arm>/ee_command``,

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hermite_vla_ros import topics as T
+from vla_contracts import topics as T
 from hermite_vla_ros.analysis.bag_source import (BagError, MissingTopicError, ReadNotes,
                                                  UnknownTypeError, iter_raw, list_topics)
 from hermite_vla_ros.analysis.cdr_fast import decode_header, decode_pose_stamped

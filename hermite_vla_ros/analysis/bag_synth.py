@@ -1,7 +1,7 @@
 """Write synthetic bags with the stack's real message types (rosbags typestore, MCAP storage).
 
 Used by tests (signals with known answers) and by ``hermite-vla bench-analysis``. The bags
-have the same topics, types and stamp conventions as a recorded run (DESIGN.md contracts), so
+have the same topics, types and stamp conventions as a recorded run (docs/design.md contracts), so
 everything that reads them also reads a real recording.
 """
 from __future__ import annotations
@@ -15,8 +15,8 @@ import numpy as np
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from hermite_vla_ros import topics as T
-from policy_server.chunk_spec import DEFAULT_CHANNELS
+from vla_contracts import topics as T
+from vla_contracts.chunk_spec import DEFAULT_CHANNELS
 
 _TS = get_typestore(Stores.ROS2_JAZZY)
 _t = _TS.types

@@ -1,4 +1,4 @@
-"""Trajectory-quality metrics of spec/hermite.md section 6 on sampled EE translation.
+"""Trajectory-quality metrics of docs/method.md section 6 on sampled EE translation.
 
 All inputs are positions ``pos`` (N x 3, metres) sampled every ``dt`` seconds. "Per-step"
 quantities use the control step as the time unit (a delta is metres per step, jerk is

@@ -35,8 +35,8 @@ from hermite_vla_ros.analysis.episodes import parse_episodes
 from hermite_vla_ros.executor.config import BLEND_STRATEGIES, ExecutorConfig
 from hermite_vla_ros.executor.core import ChunkExecutor
 from hermite_vla_ros.executor.validate import check_chunk
-from policy_server.chunk_spec import DEFAULT_CHANNELS, ChunkSpec
-from robot_drivers.base import Pose
+from vla_contracts.chunk_spec import DEFAULT_CHANNELS, ChunkSpec
+from vla_contracts.poses import Pose
 
 
 class ReplayError(ValueError):

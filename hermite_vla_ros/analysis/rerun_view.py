@@ -17,7 +17,7 @@ import rerun as rr
 from hermite_vla_ros.analysis import metrics as M
 from hermite_vla_ros.analysis.bag_reader import BagData, read_bag
 from hermite_vla_ros.analysis.episodes import match_seams
-from policy_server.chunk_spec import SMOOTH_CHANNELS
+from vla_contracts.chunk_spec import SMOOTH_CHANNELS
 
 TIMELINE = "time"
 

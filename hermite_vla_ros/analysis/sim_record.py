@@ -19,8 +19,8 @@ import numpy as np
 from hermite_vla_ros.analysis.bag_synth import Recording, write_bag
 from hermite_vla_ros.executor.config import ExecutorConfig
 from hermite_vla_ros.executor.core import ChunkExecutor
-from policy_server.chunk_spec import ChunkSpec
-from robot_drivers.base import Pose
+from vla_contracts.chunk_spec import ChunkSpec
+from vla_contracts.poses import Pose
 
 RECORDER_DELAY_NS = 1_000_000  # recorder receive time minus executor stamp
 

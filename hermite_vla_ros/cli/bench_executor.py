@@ -24,7 +24,7 @@ import numpy as np
 
 from hermite_vla_ros.executor.config import BLEND_STRATEGIES, ExecutorConfig
 from hermite_vla_ros.executor.synthetic import FlatPolicy, mean_deviation, run_stream, seam_ratio
-from policy_server.chunk_spec import ChunkSpec
+from vla_contracts.chunk_spec import ChunkSpec
 
 
 def configure(parser: argparse.ArgumentParser) -> None:

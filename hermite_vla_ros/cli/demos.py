@@ -35,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
     from policy_server.data.episodes import Episode, save_episode
     from robot_drivers.base import DriverError
     from robot_drivers.registry import create_driver
-    from robot_drivers.mujoco_sim.rollout import run_expert_episode
+    from hermite_vla_ros.demos.rollout import run_expert_episode
 
     if args.episodes < 1:
         print(f"error: --episodes must be >= 1, got {args.episodes}")

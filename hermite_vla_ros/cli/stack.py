@@ -66,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     checkpoint = args.checkpoint
     if args.untrained or (cfg.policy.backend == "local" and not checkpoint and not cfg.policy.checkpoint):
-        from hermite_vla_ros.stack.policy_backend import untrained_checkpoint
+        from hermite_vla_ros.policy.backend import untrained_checkpoint
 
         out = Path("runs") / "checkpoints"
         checkpoint = str(untrained_checkpoint(cfg, out))

@@ -13,7 +13,7 @@ start's error (position, velocity, acceleration w.r.t. the new path) to zero.
   to the least value that still finishes in time (bisection on
   ``independent_min_durations``), so the seam is a smooth S-curve, not a full-jerk
   bang-bang; the configured limits can only make it longer.
-- :class:`HermiteBlend`: cubic Hermite bridge (spec/hermite.md basis) for the error, so
+- :class:`HermiteBlend`: cubic Hermite bridge (docs/method.md basis) for the error, so
   position and velocity match at both ends.
 - :class:`StopTrajectory`: Ruckig velocity interface to zero velocity and acceleration.
 Constructors raise :class:`BlendError` when Ruckig fails; callers then stop or hold.
@@ -27,7 +27,7 @@ import numpy as np
 import ruckig
 
 from hermite_vla_ros.executor.path import PoseSample
-from hermite_vla_ros.executor.rotations import from_rel_rotvec, rel_rotvec
+from vla_contracts.rotations import from_rel_rotvec, rel_rotvec
 from policy_server.hermite.basis import hermite_basis
 
 
@@ -250,7 +250,7 @@ class RuckigBlend:
 
 class HermiteBlend:
     """Cubic Hermite bridge over ``[t0, t0 + duration_s]``: the command is ``path(t) + e(t)``
-    with ``e`` the cubic Hermite curve (spec/hermite.md basis) from the start's position and
+    with ``e`` the cubic Hermite curve (docs/method.md basis) from the start's position and
     velocity error to zero, so position and velocity match at both ends (no limits here;
     the executor's limiter checks every command)."""
 

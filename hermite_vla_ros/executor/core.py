@@ -58,12 +58,12 @@ from hermite_vla_ros.executor.latency import LatencyEstimator, RequestScheduler
 from hermite_vla_ros.executor.limits import finite_differences, violations
 from hermite_vla_ros.executor.mixing import FunctionPath, crossfade, ensemble_weights, weighted_mean
 from hermite_vla_ros.executor.path import ChunkPath, HoldPath, PoseSample
-from hermite_vla_ros.executor.rotations import quat_normalize
+from vla_contracts.rotations import quat_normalize
 from hermite_vla_ros.executor.types import (ExecutorState, ExecutorStats, SubmitResult,
                                             TickCommand)
 from hermite_vla_ros.executor.validate import check_chunk, check_timing
-from policy_server.chunk_spec import ChunkSpec
-from robot_drivers.base import EETarget, Pose
+from vla_contracts.chunk_spec import ChunkSpec
+from vla_contracts.poses import EETarget, Pose
 
 
 

@@ -6,7 +6,7 @@ from collections import deque
 
 import numpy as np
 
-from hermite_vla_ros.executor.rotations import from_rel_rotvec, rel_rotvec
+from vla_contracts.rotations import from_rel_rotvec, rel_rotvec
 
 
 class PoseHistory:

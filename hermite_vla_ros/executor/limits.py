@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from hermite_vla_ros.executor.blend import MotionState
-from hermite_vla_ros.executor.rotations import rel_rotvec
+from vla_contracts.rotations import rel_rotvec
 
 LIMIT_TOL = 1e-3
 """Relative slack on the checks (sampling round-off of trajectories planned at the limits)."""

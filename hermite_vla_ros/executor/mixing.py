@@ -6,7 +6,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from hermite_vla_ros.executor.path import PoseSample
-from hermite_vla_ros.executor.rotations import from_rel_rotvec, quat_normalize, rel_rotvec
+from vla_contracts.rotations import from_rel_rotvec, quat_normalize, rel_rotvec
 
 
 def crossfade(old: PoseSample, new: PoseSample, w: float) -> PoseSample:

@@ -2,7 +2,7 @@
 
 A chunk conditioned on an observation stamped ``s`` (seconds) has step ``i`` scheduled at
 ``s + (i + 1) * dt``. Integrated from an anchor pose ``(p_0, q_0)`` at time ``s``:
-``p_{i+1} = p_i + d_i`` and ``q_{i+1} = from_euler("xyz", r_i) * q_i`` (chunk_spec.py).
+``p_{i+1} = p_i + d_i`` and ``q_{i+1} = from_euler("xyz", r_i) * q_i`` (vla_contracts/chunk_spec.py, vla_contracts/deltas.py).
 Between step times the translation is linear, or (``cubic``) a C1 cubic Hermite curve through
 the step positions with Catmull-Rom tangents (no velocity staircase at control rates above the
 chunk rate; collinear equal steps stay exactly linear); rotation is geodesic. Before ``s`` it
@@ -15,7 +15,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hermite_vla_ros.executor.rotations import euler_xyz_to_quat, quat_from_rotvec, quat_mul, quat_to_rotvec
+from vla_contracts.deltas import integrate_chunk
+from vla_contracts.rotations import quat_from_rotvec, quat_mul, quat_to_rotvec
 
 
 @dataclass
@@ -63,15 +64,8 @@ class ChunkPath:
         T = chunk.shape[0]
         n = anchor_pos.shape[0]
         per_arm = chunk.reshape(T, n, 7)
-        d_pos = per_arm[:, :, 0:3]
-        step_q = euler_xyz_to_quat(per_arm[:, :, 3:6])
-        positions = np.empty((T + 1, n, 3))
-        positions[0] = anchor_pos
-        positions[1:] = anchor_pos[None] + np.cumsum(d_pos, axis=0)
-        quats = np.empty((T + 1, n, 4))
-        quats[0] = anchor_quat
-        for i in range(T):
-            quats[i + 1] = quat_mul(step_q[i], quats[i])
+        positions, quats, step_q = integrate_chunk(anchor_pos, anchor_quat, per_arm[:, :, 0:3],
+                                                   per_arm[:, :, 3:6])
         tangents = None
         if cubic:
             tangents = np.empty_like(positions)

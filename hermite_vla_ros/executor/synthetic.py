@@ -19,8 +19,8 @@ import numpy as np
 
 from hermite_vla_ros.executor.config import ExecutorConfig
 from hermite_vla_ros.executor.core import ChunkExecutor
-from policy_server.chunk_spec import ChunkSpec
-from robot_drivers.base import Pose
+from vla_contracts.chunk_spec import ChunkSpec
+from vla_contracts.poses import Pose
 
 HOME = Pose(np.array([0.45, 0.0, 0.35]), np.array([1.0, 0.0, 0.0, 0.0]))
 
@@ -150,7 +150,7 @@ def run_stream(spec: ChunkSpec, cfg: ExecutorConfig, duration_s: float,
 
 def seam_ratio(positions: np.ndarray, seams: np.ndarray,
                mask: np.ndarray | None = None) -> tuple[float, float, float]:
-    """Seam ratio of a commanded translation stream (spec/hermite.md section 6).
+    """Seam ratio of a commanded translation stream (docs/method.md section 6).
 
     ``a_t = p_t - p_{t-1}`` per tick, ``Delta_t = ||a_t - a_{t-1}||`` (per arm, pooled);
     rho = median over seam ticks / median over the other ticks (where ``mask`` is true).

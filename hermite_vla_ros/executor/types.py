@@ -4,7 +4,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
-from robot_drivers.base import EETarget
+from vla_contracts.poses import EETarget
 
 ExecutorState = Literal["idle", "running", "stopping", "holding"]
 """``idle``: no pose seen yet (reset not called), nothing is commanded; ``running``: executing

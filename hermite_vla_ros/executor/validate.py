@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from hermite_vla_ros.executor.config import ExecutorConfig
-from hermite_vla_ros.executor.rotations import euler_xyz_to_quat, quat_to_rotvec
-from policy_server.chunk_spec import ChunkSpec
+from vla_contracts.rotations import euler_xyz_to_quat, quat_to_rotvec
+from vla_contracts.chunk_spec import ChunkSpec
 
 
 def check_chunk(chunk: object, spec: ChunkSpec, cfg: ExecutorConfig) -> tuple[str, str]:

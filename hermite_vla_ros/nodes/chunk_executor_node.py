@@ -37,13 +37,13 @@ from std_msgs.msg import Float64, Header
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from hermite_vla_ros import topics as T
+from vla_contracts import topics as T
 from hermite_vla_ros.nodes.node_main import run_node
 from hermite_vla_ros.config import ConfigError, StackConfig, flat_parameters, from_ros_parameters
 from hermite_vla_ros.executor.config import RUNTIME_KEYS
 from hermite_vla_ros.executor.core import ChunkExecutor
 from hermite_vla_ros.messages import ChunkFormatError, msg_to_chunk, msg_to_pose, pose_to_msg, to_stamp
-from robot_drivers.base import Pose
+from vla_contracts.poses import Pose
 
 
 class ChunkExecutorNode(Node):

@@ -32,10 +32,10 @@ from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import Float64, String
 from std_srvs.srv import Trigger
 
-from hermite_vla_ros import topics as T
+from vla_contracts import topics as T
 from hermite_vla_ros.nodes.node_main import run_node
 from hermite_vla_ros.config import ConfigError, from_ros_parameters
-from hermite_vla_ros.driver_tick import CommandBuffer, Pacer, task_status_text
+from hermite_vla_ros.driver.tick import CommandBuffer, Pacer, task_status_text
 from hermite_vla_ros.messages import msg_to_pose, pose_to_msg, to_stamp
 from robot_drivers.base import Driver, DriverError, RobotState, SimulatedDriver
 from robot_drivers.registry import create_driver, known_backends
@@ -46,7 +46,7 @@ _LEVEL = {"ok": DiagnosticStatus.OK, "warn": DiagnosticStatus.WARN, "error": Dia
 def make_driver(node: Node, cfg) -> Driver:
     """The configured backend; ``ros2_control`` is built on this node (it speaks ROS)."""
     if cfg.driver.backend == "ros2_control":
-        from hermite_vla_ros.ros2_control_bridge import Ros2ControlBridge
+        from hermite_vla_ros.driver.ros2_control_bridge import Ros2ControlBridge
 
         return Ros2ControlBridge(node=node, config=cfg.driver, arms=tuple(cfg.chunk.arms))
     if cfg.driver.backend not in known_backends():

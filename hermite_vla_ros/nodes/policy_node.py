@@ -1,10 +1,10 @@
 """``policy_node``: observations in, ``/action_chunk`` out, on request of the executor.
 
 Thin shell: subscribes the driver's camera images, ``/<arm>/ee_pose``, ``/<arm>/gripper_state``
-and ``/instruction`` into an :class:`~hermite_vla_ros.observation.ObservationAssembler`; on
+and ``/instruction`` into an :class:`~hermite_vla_ros.policy.observation.ObservationAssembler`; on
 each ``/executor/chunk_request`` it assembles the latest observation (rejecting parts older
 than ``policy.max_obs_age_s``, reported on ``/diagnostics``) and hands it to an
-:class:`~hermite_vla_ros.stack.inference.InferenceWorker` thread, so no ROS callback ever
+:class:`~hermite_vla_ros.policy.inference.InferenceWorker` thread, so no ROS callback ever
 waits for inference. Each chunk is published with ``header.stamp`` = the observation stamp
 (:func:`hermite_vla_ros.messages.chunk_to_msg`), and ``/diagnostics`` gets its timing:
 ``infer_ms`` (policy call), ``e2e_ms`` (request received -> chunk published, wall clock),
@@ -27,13 +27,13 @@ from sensor_msgs.msg import Image
 from std_msgs.msg import Float64, Header, String
 from trajectory_msgs.msg import JointTrajectory
 
-from hermite_vla_ros import topics as T
+from vla_contracts import topics as T
 from hermite_vla_ros.nodes.node_main import run_node
 from hermite_vla_ros.config import StackConfig, from_ros_parameters
 from hermite_vla_ros.messages import chunk_to_msg, from_stamp, msg_to_pose
-from hermite_vla_ros.observation import ObservationAssembler, StaleObservation
-from hermite_vla_ros.stack.inference import InferenceRequest, InferenceResult, InferenceWorker
-from hermite_vla_ros.stack.policy_backend import create_policy, policy_cameras
+from hermite_vla_ros.policy.observation import ObservationAssembler, StaleObservation
+from hermite_vla_ros.policy.inference import InferenceRequest, InferenceResult, InferenceWorker
+from hermite_vla_ros.policy.backend import create_policy, policy_cameras
 from policy_server.policy import Policy
 
 

@@ -1,7 +1,7 @@
 """``recorder_node``: records the stack's topics into a rosbag2 MCAP directory.
 
 Thin shell around :class:`hermite_vla_ros.recorder.threaded.ThreadedRecorder`: the fixed
-stack topics (DESIGN.md table) are subscribed at start, before their publishers exist, so
+stack topics (docs/design.md table) are subscribed at start, before their publishers exist, so
 nothing is missed; a steady-clock timer scans the graph for the other recorded topics
 (cameras, ``recorder.*`` parameters) and subscribes to each with ``raw=True`` (the exact CDR
 bytes go to the bag) and a QoS compatible with its publishers;
@@ -25,7 +25,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from hermite_vla_ros import topics as T
+from vla_contracts import topics as T
 from hermite_vla_ros.nodes.node_main import run_node
 from hermite_vla_ros.config import from_ros_parameters
 from hermite_vla_ros.recorder.bag_writer import BagWriteError, SplitBagWriter

@@ -10,7 +10,7 @@ class RecorderConfig:
 
     Attributes:
         enabled: start ``recorder_node`` with the stack.
-        topics: exact topic names to record; empty = every stack topic (DESIGN.md table, per
+        topics: exact topic names to record; empty = every stack topic (docs/design.md table, per
             arm and per camera: any discovered ``/camera/...`` topic is included).
         all_topics: also record every other topic that appears on the graph.
         bag_dir: parent directory of new bags (relative to the working directory).

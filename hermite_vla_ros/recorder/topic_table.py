@@ -1,8 +1,8 @@
-"""Which topics the recorder takes by default: every topic of the DESIGN.md table, per arm,
+"""Which topics the recorder takes by default: every topic of the docs/design.md table, per arm,
 plus any camera topic (``/camera/<name>/image_raw``) that appears. Pure core."""
 from __future__ import annotations
 
-from hermite_vla_ros import topics as T
+from vla_contracts import topics as T
 
 CAMERA_PREFIX = "/camera/"
 IMAGE_TYPE = "sensor_msgs/msg/Image"

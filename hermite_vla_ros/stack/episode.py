@@ -1,7 +1,7 @@
 """Per-episode bookkeeping of the stack runner: commanded ticks, seams, chunks, task stages,
 and the summary line (stages reached, success, seam rho). Pure core: no rclpy.
 
-Seam rho follows spec/hermite.md section 6 (:func:`hermite_vla_ros.analysis.metrics.rho` of
+Seam rho follows docs/method.md section 6 (:func:`hermite_vla_ros.analysis.metrics.rho` of
 ``||a_t - a_(t-1)||`` on the commanded translation deltas, handover ticks vs interior ticks),
 computed live from ``/<arm>/ee_command`` and ``/executor/seam``.
 """

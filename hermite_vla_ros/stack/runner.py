@@ -23,7 +23,7 @@ from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from hermite_vla_ros import topics as T
+from vla_contracts import topics as T
 from hermite_vla_ros.config import StackConfig
 from hermite_vla_ros.messages import from_stamp
 from hermite_vla_ros.recorder.topic_table import stack_topics, wanted

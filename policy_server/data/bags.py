@@ -20,7 +20,7 @@ from typing import Sequence
 
 import numpy as np
 
-from policy_server.data.actions import deltas_from_targets
+from vla_contracts.deltas import deltas_from_targets
 from policy_server.data.episodes import Episode, EpisodeFormatError
 
 # Copies of hermite_vla_ros.topics (policy_server must not import hermite_vla_ros).

@@ -13,7 +13,7 @@ import numpy as np
 import torch
 
 from policy_server.bases import make_basis
-from policy_server.chunk_spec import ChunkSpec
+from vla_contracts.chunk_spec import STATE_GRIPPER_OFFSET, STATE_PER_ARM, ChunkSpec
 from policy_server.data.episodes import Episode, EpisodeFormatError
 from policy_server.models.config import ModelConfig
 from policy_server.models.inputs import images_to_tensor
@@ -57,10 +57,10 @@ def check_episodes(episodes: Sequence[Episode], spec: ChunkSpec, cfg: ModelConfi
         if missing:
             raise EpisodeFormatError(f"episode {i} lacks cameras {missing}; model.cameras = "
                                      f"{list(cfg.cameras)}, episode has {sorted(ep.images)}")
-        if ep.actions.shape[1] != spec.D or ep.state.shape[1] != 8 * len(spec.arms):
+        if ep.actions.shape[1] != spec.D or ep.state.shape[1] != spec.state_dim:
             raise EpisodeFormatError(
                 f"episode {i} has D={ep.actions.shape[1]}, state {ep.state.shape[1]}; chunk "
-                f"arms {list(spec.arms)} need D={spec.D}, state {8 * len(spec.arms)}")
+                f"arms {list(spec.arms)} need D={spec.D}, state {spec.state_dim}")
         if abs(ep.dt - spec.dt) > DT_TOLERANCE * spec.dt:
             raise EpisodeFormatError(
                 f"episode {i} has dt={ep.dt:.6g} s but chunk.rate_hz={spec.rate_hz} needs "
@@ -75,8 +75,9 @@ def compute_stats(episodes: Sequence[Episode], spec: ChunkSpec, cfg: ModelConfig
     states = np.concatenate([ep.state for ep in episodes])
     grip = {c: (0.0, 1.0) for c in spec.gripper_index}
     action_norm = QuantileNormalizer.fit(actions, fixed=grip)
-    state_norm = QuantileNormalizer.fit(states, fixed={8 * a + 7: (0.0, 1.0)
-                                                       for a in range(len(spec.arms))})
+    grip_state = {STATE_PER_ARM * a + STATE_GRIPPER_OFFSET: (0.0, 1.0)
+                  for a in range(len(spec.arms))}
+    state_norm = QuantileNormalizer.fit(states, fixed=grip_state)
     starts = [(e, i) for e, ep in enumerate(episodes) for i in range(ep.length)]
     rng = np.random.default_rng(seed)
     if len(starts) > max_chunks:

@@ -1,4 +1,4 @@
-"""The cubic Hermite trajectory operator of spec/hermite.md section 2 (numpy and torch)."""
+"""The cubic Hermite trajectory operator of docs/method.md section 2 (numpy and torch)."""
 from policy_server.hermite.grid import KnotGrid, knot_grid
 from policy_server.hermite.operator_np import HermiteOperator, hermite_operator
 from policy_server.hermite.quantize import dequantize, quantize

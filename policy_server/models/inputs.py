@@ -12,11 +12,11 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from policy_server.chunk_spec import ChunkSpec
+from vla_contracts.chunk_spec import ChunkSpec
 from policy_server.models.config import ModelConfig
 from policy_server.models.text import prompt_features
 from policy_server.normalization import QuantileNormalizer
-from policy_server.policy import STATE_PER_ARM
+from vla_contracts.chunk_spec import STATE_PER_ARM
 
 
 class ObservationError(ValueError):

@@ -15,7 +15,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from policy_server.chunk_spec import ChunkSpec
+from vla_contracts.chunk_spec import ChunkSpec
 from policy_server.hermite.quantize import dequantize, quantize
 from policy_server.models.config import ModelConfig
 from policy_server.models.nets import AuxHermiteHead, CHNet, DHNet, FlowNet, build_net

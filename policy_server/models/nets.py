@@ -17,12 +17,12 @@ import torch
 from torch import nn
 
 from policy_server.bases import LinearBasis, make_basis
-from policy_server.chunk_spec import ChunkSpec
+from vla_contracts.chunk_spec import ChunkSpec
 from policy_server.hermite.quantize import dequantize
 from policy_server.models.config import ModelConfig
 from policy_server.models.encoder import ObservationEncoder
 from policy_server.models.expert import ActionExpert, DecoderStack
-from policy_server.policy import STATE_PER_ARM
+from vla_contracts.chunk_spec import STATE_PER_ARM
 
 
 def mlp(d_in: int, hidden: int, d_out: int) -> nn.Sequential:

@@ -30,7 +30,7 @@ from policy_server.checkpoint import (
     read_train_state,
     save_checkpoint,
 )
-from policy_server.chunk_spec import ChunkSpec
+from vla_contracts.chunk_spec import ChunkSpec
 from policy_server.data.chunks import ChunkDataset, check_episodes, compute_stats
 from policy_server.data.episodes import Episode
 from policy_server.models.config import ModelConfig

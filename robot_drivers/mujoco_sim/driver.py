@@ -40,9 +40,9 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from robot_drivers.base import (  # noqa: E402
-    ArmState, CameraFrame, DriverError, EETarget, Fault, Pose, RobotState, SimulatedDriver,
-    TaskStatus)
+    ArmState, CameraFrame, DriverError, Fault, RobotState, SimulatedDriver, TaskStatus)
 from robot_drivers.config import DriverConfig  # noqa: E402
+from vla_contracts.poses import EETarget, Pose  # noqa: E402
 from robot_drivers.kinematics import ArmKinematics, IKSettings, pose_to_se3  # noqa: E402
 from robot_drivers.mujoco_sim import task  # noqa: E402
 from robot_drivers.mujoco_sim.grasp import update_grasp_assist  # noqa: E402

@@ -31,7 +31,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from robot_drivers.base import ArmState, Driver, DriverError, EETarget, Fault, RobotState
+from robot_drivers.base import ArmState, Driver, DriverError, Fault, RobotState
+
+from vla_contracts.poses import EETarget
 from robot_drivers.config import DriverConfig
 from robot_drivers.kinematics import ArmKinematics, KinematicsError
 from robot_drivers.workspace import WorkspaceBox

@@ -14,8 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from policy_server.policy import STATE_PER_ARM, Observation
-from robot_drivers.base import Pose
+from policy_server.policy import Observation
+from vla_contracts.chunk_spec import STATE_PER_ARM
+from vla_contracts.poses import Pose
 
 
 class StaleObservation(ValueError):

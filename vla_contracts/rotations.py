@@ -60,7 +60,7 @@ def quat_normalize(q: np.ndarray) -> np.ndarray:
 
 def euler_xyz_to_quat(euler: np.ndarray) -> np.ndarray:
     """Per-step ``(droll, dpitch, dyaw)`` (..., 3) rad -> quaternion of
-    ``Rotation.from_euler("xyz", ...)`` (the chunk convention, policy_server/chunk_spec.py)."""
+    ``Rotation.from_euler("xyz", ...)`` (the chunk convention, vla_contracts/chunk_spec.py)."""
     e = np.asarray(euler, dtype=np.float64)
     flat = Rotation.from_euler("xyz", e.reshape(-1, 3)).as_quat()
     return flat.reshape(e.shape[:-1] + (4,))

@@ -13,7 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robot_drivers.base import EETarget, Pose, RobotState
+from robot_drivers.base import RobotState
+
+from vla_contracts.poses import EETarget, Pose
 
 _EPS = 1e-6  # s: stamps round-trip through builtin_interfaces/Time (ns)
 

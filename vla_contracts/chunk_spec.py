@@ -1,6 +1,6 @@
 """Layout of an action chunk: T steps x D channels, per-arm channel names, control period.
 
-Conventions (shared by models, executor, drivers and analysis):
+Conventions (shared by models, executor, drivers and analysis; docs/design.md):
 - Smooth channels per arm are EE deltas in the base frame ``header.frame_id``:
   ``dx, dy, dz`` in metres per step and ``droll, dpitch, dyaw`` in radians per step, composed
   as the left-multiplied rotation ``R_{i+1} = Rotation.from_euler("xyz", [droll, dpitch, dyaw])
@@ -16,6 +16,10 @@ from dataclasses import dataclass
 SMOOTH_CHANNELS: tuple[str, ...] = ("dx", "dy", "dz", "droll", "dpitch", "dyaw")
 GRIPPER_CHANNEL = "gripper"
 DEFAULT_CHANNELS: tuple[str, ...] = SMOOTH_CHANNELS + (GRIPPER_CHANNEL,)
+STATE_PER_ARM = 8
+"""Observation state width per arm: EE position xyz (3, m), quaternion xyzw (4), gripper (1)."""
+STATE_GRIPPER_OFFSET = 7
+"""Index of the gripper inside one arm's ``STATE_PER_ARM`` state values."""
 
 
 @dataclass(frozen=True)
@@ -75,6 +79,11 @@ class ChunkSpec:
     def D_c(self) -> int:
         """Smooth channels (6 per arm)."""
         return len(self.arms) * len(SMOOTH_CHANNELS)
+
+    @property
+    def state_dim(self) -> int:
+        """Observation state width: ``STATE_PER_ARM`` (8) per arm."""
+        return STATE_PER_ARM * len(self.arms)
 
     @property
     def joint_names(self) -> tuple[str, ...]:

@@ -1,4 +1,4 @@
-"""Topic and service names of the stack (DESIGN.md message contracts). Pure Python."""
+"""Topic and service names of the stack (docs/design.md message contracts). Pure Python."""
 from __future__ import annotations
 
 ACTION_CHUNK = "/action_chunk"  # trajectory_msgs/JointTrajectory

@@ -23,11 +23,11 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-from policy_server.chunk_spec import ChunkSpec
-from robot_drivers.base import Pose
 from robot_drivers.mujoco_sim import task
+from vla_contracts.chunk_spec import ChunkSpec
+from vla_contracts.deltas import rotation_delta_euler
+from vla_contracts.poses import Pose
 
 __all__ = ["ScriptedExpert", "ExpertSettings", "min_jerk"]
 
@@ -184,9 +184,8 @@ class ScriptedExpert:
         T, n = self.spec.T, len(self.spec.channels)
         out = np.zeros((T, n * len(self.spec.arms)), dtype=np.float64)
         for k, arm in enumerate(self.spec.arms):
-            r_cur = Rotation.from_quat(commanded[arm].quat_xyzw)
-            out[0, k * n + 3:k * n + 6] = (Rotation.from_quat(self._quat[arm])
-                                           * r_cur.inv()).as_euler("xyz")
+            out[0, k * n + 3:k * n + 6] = rotation_delta_euler(commanded[arm].quat_xyzw,
+                                                               self._quat[arm])
             if arm != self._active:
                 out[:, k * n + 6] = grippers[arm]
                 continue

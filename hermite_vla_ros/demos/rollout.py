@@ -13,11 +13,12 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-from policy_server.chunk_spec import ChunkSpec
-from robot_drivers.base import EETarget, Pose, RobotState, TaskStatus
-from robot_drivers.expert import ScriptedExpert
+from vla_contracts.chunk_spec import ChunkSpec
+from vla_contracts.deltas import apply_delta
+from robot_drivers.base import RobotState, TaskStatus
+from vla_contracts.poses import EETarget, Pose
+from hermite_vla_ros.demos.expert import ScriptedExpert
 from robot_drivers.mujoco_sim.driver import MujocoDriver
 
 __all__ = ["EpisodeRecord", "run_expert_episode", "state_vector"]
@@ -60,11 +61,6 @@ def state_vector(state: RobotState, arms: tuple[str, ...]) -> np.ndarray:
         a = state.arms[arm]
         parts += [a.ee_pose.position, a.ee_pose.quat_xyzw, [a.gripper]]
     return np.concatenate(parts).astype(np.float32)
-
-
-def _apply(delta: np.ndarray, pose: Pose) -> Pose:
-    rot = Rotation.from_euler("xyz", delta[3:6]) * Rotation.from_quat(pose.quat_xyzw)
-    return Pose(position=pose.position + delta[:3], quat_xyzw=rot.as_quat())
 
 
 def run_expert_episode(driver: MujocoDriver, spec: ChunkSpec, seed: int,
@@ -121,7 +117,7 @@ def run_expert_episode(driver: MujocoDriver, spec: ChunkSpec, seed: int,
         actions.append(a)
         for k, arm in enumerate(arms):
             row = a[k * n:(k + 1) * n].astype(np.float64)
-            cmd[arm], grip[arm] = _apply(row, cmd[arm]), float(row[6])
+            cmd[arm], grip[arm] = apply_delta(row, cmd[arm]), float(row[6])
         t0 = time.perf_counter()
         driver.command({arm: EETarget(cmd[arm], grip[arm]) for arm in arms})
         driver.step()
