@@ -238,9 +238,28 @@ def default_stats(spec: ChunkSpec, model: ModelConfig) -> Stats:
 
 
 def create_untrained_checkpoint(path: str | Path, spec: ChunkSpec, model: ModelConfig,
-                                seed: int = 0) -> Path:
-    """Write a real, randomly initialised checkpoint (seeded) for tests and smoke runs."""
+                                seed: int = 0, smooth_scale: float = 1.0) -> Path:
+    """Write a real, randomly initialised checkpoint (seeded) for tests and smoke runs.
+
+    Args:
+        path: checkpoint directory to write.
+        spec: chunk layout.
+        model: model configuration (``build_net`` input).
+        seed: torch seed of the random weights (the global RNG is left untouched).
+        smooth_scale: factor on the smooth channels' action range of :func:`default_stats`
+            (1 = the defaults, +-1 cm / rad per step; the stack's untrained policy uses 0.2 so
+            its random chunks stay inside the executor's per-step limits).
+    """
+    if not smooth_scale > 0:
+        raise ValueError(f"smooth_scale must be > 0, got {smooth_scale}")
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         net = build_net(spec, model)
-    return save_checkpoint(path, net, spec, model, default_stats(spec, model), step=0)
+    stats = default_stats(spec, model)
+    if smooth_scale != 1.0:
+        lo, hi = stats.action.lo.copy(), stats.action.hi.copy()
+        smooth = list(spec.smooth_index)
+        lo[smooth] *= smooth_scale
+        hi[smooth] *= smooth_scale
+        stats = Stats(QuantileNormalizer(lo, hi), stats.state, stats.theta_lo, stats.theta_hi)
+    return save_checkpoint(path, net, spec, model, stats, step=0)

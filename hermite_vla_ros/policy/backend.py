@@ -29,27 +29,15 @@ def untrained_checkpoint(cfg: StackConfig, directory: str | Path | None = None) 
     ``UNTRAINED_ACTION_SCALE`` (+-2 mm and +-2 mrad per step), so the random chunks stay well
     inside the executor's per-step limits and the stack actually moves the arm.
     """
-    import torch
-
-    from policy_server.checkpoint import default_stats, save_checkpoint
-    from policy_server.models.nets import build_net
-    from policy_server.normalization import QuantileNormalizer, Stats
+    from policy_server.checkpoint import create_untrained_checkpoint
 
     root = Path(directory) if directory is not None else Path(tempfile.mkdtemp(prefix="hvr_untrained_"))
     name = f"untrained_{cfg.model.variant}_T{cfg.chunk.T}_D{cfg.chunk.D}_seed{cfg.policy.seed}"
     path = root / name
     if (path / "config.json").exists():
         return path
-    stats = default_stats(cfg.chunk, cfg.model)
-    lo, hi = stats.action.lo.copy(), stats.action.hi.copy()
-    smooth = list(cfg.chunk.smooth_index)
-    lo[smooth] *= UNTRAINED_ACTION_SCALE
-    hi[smooth] *= UNTRAINED_ACTION_SCALE
-    stats = Stats(QuantileNormalizer(lo, hi), stats.state, stats.theta_lo, stats.theta_hi)
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(cfg.policy.seed)
-        net = build_net(cfg.chunk, cfg.model)
-    return save_checkpoint(path, net, cfg.chunk, cfg.model, stats, step=0)
+    return create_untrained_checkpoint(path, cfg.chunk, cfg.model, seed=cfg.policy.seed,
+                                       smooth_scale=UNTRAINED_ACTION_SCALE)
 
 
 def resolve_checkpoint(path: str | Path) -> Path:
