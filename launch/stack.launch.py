@@ -4,9 +4,10 @@
         bag:=bags/run_001 record:=true checkpoint:=/path/to/checkpoint
 
 Starts the same four nodes as ``hermite-vla stack``, in the same order and with the same
-parameters: every node reads ``--params-file <config>``; the nodes other than the driver run
-with ``use_sim_time:=true`` when the config's driver backend is the MuJoCo stand-in (its
-driver_node publishes ``/clock``); the recorder writes ``bag``. Episodes are then driven with
+parameters (:func:`hermite_vla_ros.stack.processes.node_overrides`): every node reads
+``--params-file <config>``; the nodes other than the driver run with ``use_sim_time:=true``
+when the config's driver backend is the MuJoCo stand-in (its driver_node publishes
+``/clock``); the recorder writes ``bag``. Episodes are then driven with
 ``ros2 service call /driver/reset_episode std_srvs/srv/Trigger``, a ``/instruction`` message
 and ``ros2 service call /executor/start std_srvs/srv/Trigger`` (what ``hermite-vla stack``
 does for you). Ctrl-C stops every node (each exits 0 on SIGINT).
@@ -25,8 +26,9 @@ from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
 
+from hermite_vla_ros.stack.processes import START_ORDER, node_overrides
+
 PACKAGE = "hermite_vla_ros"
-NODES = ("recorder_node", "driver_node", "policy_node", "chunk_executor_node")
 
 
 def _section(config_path: str, name: str) -> dict:
@@ -49,17 +51,11 @@ def _nodes(context, *args, **kwargs):
         bag = os.path.join(recorder.get("bag_dir", "bags"),
                            time.strftime("run_%Y%m%d_%H%M%S", time.gmtime()))
     actions = []
-    for name in NODES:
+    for name in START_ORDER:
         if name == "recorder_node" and not record:
             continue
         params: list = [config]
-        extra = {}
-        if sim and name != "driver_node":
-            extra["use_sim_time"] = True
-        if name == "recorder_node":
-            extra["bag_path"] = bag
-        if name == "policy_node" and checkpoint:
-            extra["policy.checkpoint"] = checkpoint
+        extra = node_overrides(name, sim=sim, bag=bag, checkpoint=checkpoint)
         if extra:
             params.append(extra)
         actions.append(Node(package=PACKAGE, executable=name, name=name, output="screen",

@@ -89,7 +89,7 @@ def test_launch_file_compiles_and_starts_every_node():
     """launch/stack.launch.py needs ROS 2 launch (absent here): compile it, do not import it."""
     from pathlib import Path
 
-    from hermite_vla_ros.stack.launcher import START_ORDER
+    from hermite_vla_ros.stack.processes import START_ORDER
     from hermite_vla_ros.stack.processes import NODE_MODULES
 
     src = (Path(__file__).resolve().parent.parent / "launch" / "stack.launch.py").read_text()

@@ -20,12 +20,9 @@ from pathlib import Path
 from hermite_vla_ros.config import StackConfig
 from hermite_vla_ros.ros_env import ros_environment
 from hermite_vla_ros.stack.episode import EpisodeRecord
-from hermite_vla_ros.stack.processes import ProcessGroup, node_command
+from hermite_vla_ros.stack.processes import (
+    START_ORDER, STOP_ORDER, ProcessGroup, node_command, node_overrides)
 from hermite_vla_ros.stack.runner import StackError
-
-START_ORDER = ["recorder_node", "driver_node", "policy_node", "chunk_executor_node"]
-STOP_ORDER = ["chunk_executor_node", "policy_node", "driver_node", "recorder_node"]
-
 
 @dataclass
 class StackOptions:
@@ -128,16 +125,9 @@ def run_stack(cfg: StackConfig, opts: StackOptions, log=print) -> StackResult:
                              "with ROS_DOMAIN_ID=<1..100> or --domain-id auto")
         if others:
             log(f"[stack] note: other nodes on ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}: {others}")
-        overrides_all: dict[str, object] = {}
         nodes = [n for n in START_ORDER if record or n != "recorder_node"]
         for name in nodes:
-            overrides = dict(overrides_all)
-            if sim and name != "driver_node":
-                overrides["use_sim_time"] = True
-            if name == "recorder_node":
-                overrides["bag_path"] = bag
-            if name == "policy_node" and opts.checkpoint:
-                overrides["policy.checkpoint"] = opts.checkpoint
+            overrides = node_overrides(name, sim=sim, bag=bag, checkpoint=opts.checkpoint)
             group.start(name, node_command(name, opts.config_path, overrides))
             if name == "recorder_node":  # subscribed before anything else publishes
                 _wait(lambda: "recorder_node" in runner.get_node_names(), group, 30.0, "recorder_node")

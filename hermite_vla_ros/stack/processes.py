@@ -21,6 +21,36 @@ NODE_MODULES = {
     "chunk_executor_node": "hermite_vla_ros.nodes.chunk_executor_node",
     "recorder_node": "hermite_vla_ros.nodes.recorder_node",
 }
+# recorder first (subscribed before anything publishes); recorder last on the way down
+START_ORDER = ["recorder_node", "driver_node", "policy_node", "chunk_executor_node"]
+STOP_ORDER = ["chunk_executor_node", "policy_node", "driver_node", "recorder_node"]
+
+
+def node_overrides(name: str, *, sim: bool, bag: str, checkpoint: str = "") -> dict[str, object]:
+    """The ``-p key:=value`` parameters one node gets on top of the platform YAML, the same
+    for ``hermite-vla stack`` and ``launch/stack.launch.py``.
+
+    Args:
+        name: node name (``recorder_node``, ``driver_node``, ``policy_node``,
+            ``chunk_executor_node``).
+        sim: the driver backend is simulated (MuJoCo): every node but the driver then runs
+            with ``use_sim_time`` on the driver's ``/clock``.
+        bag: the recorder's bag directory (``bag_path``).
+        checkpoint: ``policy.checkpoint`` for policy_node ("" = keep the YAML's).
+
+    Raises:
+        ValueError: unknown node name (lists the known ones).
+    """
+    if name not in NODE_MODULES:
+        raise ValueError(f"unknown node {name!r}; known nodes: {list(NODE_MODULES)}")
+    overrides: dict[str, object] = {}
+    if sim and name != "driver_node":
+        overrides["use_sim_time"] = True
+    if name == "recorder_node":
+        overrides["bag_path"] = bag
+    if name == "policy_node" and checkpoint:
+        overrides["policy.checkpoint"] = checkpoint
+    return overrides
 
 
 def node_command(name: str, params_file: str | Path, overrides: dict[str, object] | None = None,
