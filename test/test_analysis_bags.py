@@ -45,7 +45,7 @@ def test_compare_shipped_bags(capsys):
 
 
 def test_replay_shipped_none_bag(capsys, tmp_path):
-    from hermite_vla_ros.analysis.bag_reader import read_bag
+    from vla_contracts.bags.reader import read_bag
     from hermite_vla_ros.analysis.replay import replay
     from hermite_vla_ros.config import load_config
 

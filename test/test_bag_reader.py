@@ -1,4 +1,4 @@
-"""Bag reading without ROS: rosbag2 dirs, bare .mcap, truncation recovery, clear errors."""
+"""vla_contracts.bags without ROS: rosbag2 dirs, bare .mcap, truncation recovery, clear errors."""
 from __future__ import annotations
 
 import os
@@ -9,12 +9,11 @@ import pytest
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
+from vla_contracts.bags.cdr_fast import decode_header, decode_pose_stamped
+from vla_contracts.bags.reader import read_bag
+from vla_contracts.bags.source import BagError, MissingTopicError, UnknownTypeError, iter_raw
 from hermite_vla_ros.analysis.analyze import analyze, analyze_bag
-from hermite_vla_ros.analysis.bag_reader import read_bag
-from hermite_vla_ros.analysis.bag_source import (BagError, MissingTopicError, UnknownTypeError,
-                                                 iter_raw)
 from hermite_vla_ros.analysis.bag_synth import seam_stream, write_bag
-from hermite_vla_ros.analysis.cdr_fast import decode_header, decode_pose_stamped
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 

@@ -1,4 +1,5 @@
-"""Episodes imported from a stack-style bag (rosbag2 + MCAP written with rosbags)."""
+"""Training episodes from a stack-style bag (rosbag2 + MCAP written with rosbags), read through
+vla_contracts.bags like analysis: splits, unclosed splits and truncated files included."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -10,8 +11,7 @@ from rosbags.typesys import Stores, get_typestore
 from scipy.spatial.transform import Rotation
 
 from vla_contracts import topics
-from policy_server.data import bags
-from policy_server.data.bags import episodes_from_bag
+from policy_server.data.bags import BagReadWarning, episodes_from_bag
 from policy_server.data.episodes import EpisodeFormatError
 
 TS = get_typestore(Stores.ROS2_JAZZY)
@@ -77,16 +77,6 @@ def write_stack_bag(path: Path, episodes=((1_000_000_000, 3_000_000_000), (4_000
     return path
 
 
-def test_topic_copies_match_the_stack_constants():
-    assert bags.EPISODE_TOPIC == topics.EPISODE and bags.INSTRUCTION_TOPIC == topics.INSTRUCTION
-    for arm in ("arm", "left"):
-        assert bags.ee_command_topic(arm) == topics.ee_command(arm)
-        assert bags.gripper_command_topic(arm) == topics.gripper_command(arm)
-        assert bags.ee_pose_topic(arm) == topics.ee_pose(arm)
-        assert bags.gripper_state_topic(arm) == topics.gripper_state(arm)
-    assert bags.camera_topic("wrist") == topics.camera_image("wrist")
-
-
 def test_bag_is_cut_into_episodes_of_chunk_rate_deltas(tmp_path):
     bag = write_stack_bag(tmp_path / "run")
     eps = episodes_from_bag(bag, ["arm"], ["scene"], dt=0.1)
@@ -125,3 +115,73 @@ def test_missing_topics_are_named(tmp_path):
         episodes_from_bag(bag, ["arm"], ["scene", "wrist"], 0.1)
     with pytest.raises(EpisodeFormatError, match="neither a .mcap"):
         episodes_from_bag(tmp_path, ["arm"], ["scene"], 0.1)
+
+
+def _messages(bag: Path) -> list:
+    from mcap.reader import make_reader
+
+    with open(next(bag.glob("*.mcap")), "rb") as f:
+        return list(make_reader(f).iter_messages())
+
+
+def _write_mcap(path: Path, msgs: list, keep=lambda t: True, chunk_size: int = 1 << 20) -> Path:
+    """Copy the messages with ``keep(log_time)`` into a new MCAP file (small chunks on ask)."""
+    from mcap.writer import Writer as McapWriter
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "wb") as f:
+        w = McapWriter(f, chunk_size=chunk_size)
+        w.start(profile="ros2")
+        ids = {}
+        for schema, channel, m in msgs:
+            if not keep(m.log_time):
+                continue
+            if channel.topic not in ids:
+                sid = w.register_schema(schema.name, schema.encoding, schema.data)
+                ids[channel.topic] = w.register_channel(channel.topic, "cdr", sid)
+            w.add_message(ids[channel.topic], log_time=m.log_time, publish_time=m.publish_time,
+                          data=m.data)
+        w.finish()
+    return path
+
+
+def test_split_and_unclosed_split_read_like_one_file(tmp_path):
+    """A split bag and its last split left in .open_<k>/ by a killed recorder read as one."""
+    bag = write_stack_bag(tmp_path / "run")
+    whole = episodes_from_bag(bag, ["arm"], ["scene"], 0.1)
+    msgs, cut = _messages(bag), 3_500_000_000  # the split falls between the two episodes
+    _write_mcap(tmp_path / "split" / "split_0.mcap", msgs, lambda t: t < cut)
+    _write_mcap(tmp_path / "split" / ".open_1" / "split_1.mcap", msgs, lambda t: t >= cut)
+    with pytest.warns(BagReadWarning, match="left open"):
+        parts = episodes_from_bag(tmp_path / "split", ["arm"], ["scene"], 0.1)
+    assert [e.length for e in parts] == [e.length for e in whole]
+    for a, b in zip(parts, whole):
+        assert np.array_equal(a.actions, b.actions) and np.array_equal(a.state, b.state)
+        assert a.prompt == b.prompt and any("left open" in n for n in a.meta["bag_notes"])
+
+
+def test_truncated_bag_keeps_the_readable_episodes(tmp_path):
+    bag = write_stack_bag(tmp_path / "run")
+    full = _write_mcap(tmp_path / "full.mcap", _messages(bag), chunk_size=16_384)
+    cut = tmp_path / "cut.mcap"
+    data = full.read_bytes()
+    cut.write_bytes(data[: int(len(data) * 0.8)])  # the first episode is in the first 60 %
+    with pytest.warns(BagReadWarning, match="truncated"):
+        eps = episodes_from_bag(cut, ["arm"], ["scene"], 0.1)
+    whole = episodes_from_bag(full, ["arm"], ["scene"], 0.1)
+    assert len(eps) >= 1 and eps[0].length == whole[0].length
+    assert np.array_equal(eps[0].actions, whole[0].actions)
+    assert any("recovered" in n for n in eps[0].meta["bag_notes"])
+    assert "bag_notes" not in whole[0].meta
+    cut.write_bytes(data[:2000])  # nothing usable left: the error carries the reader's report
+    with pytest.raises(EpisodeFormatError, match=r"no messages on .*truncated"):
+        episodes_from_bag(cut, ["arm"], ["scene"], 0.1)
+
+
+def test_wrong_type_on_a_training_topic_is_named(tmp_path):
+    path = tmp_path / "bad"
+    with Writer(path, version=8, storage_plugin=StoragePlugin.MCAP) as w:
+        c = w.add_connection(topics.ee_command("arm"), "std_msgs/msg/String", typestore=TS)
+        w.write(c, 1, TS.serialize_cdr(M["std_msgs/msg/String"](data="x"), "std_msgs/msg/String"))
+    with pytest.raises(EpisodeFormatError, match="training expects 'geometry_msgs/msg/PoseStamped'"):
+        episodes_from_bag(path, ["arm"], ["scene"], 0.1)

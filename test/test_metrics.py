@@ -6,8 +6,8 @@ import pytest
 
 from hermite_vla_ros.analysis import metrics as M
 from hermite_vla_ros.analysis.analyze import analyze
-from hermite_vla_ros.analysis.bag_reader import BagData, PoseSeries
-from hermite_vla_ros.analysis.bag_source import ReadNotes
+from vla_contracts.bags.reader import BagData, PoseSeries
+from vla_contracts.bags.source import ReadNotes
 from hermite_vla_ros.analysis.bag_synth import seam_stream
 
 

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from hermite_vla_ros.analysis.analyze import analyze_bag
-from hermite_vla_ros.analysis.bag_reader import read_bag
-from hermite_vla_ros.analysis.bag_source import MissingTopicError
+from vla_contracts.bags.reader import read_bag
+from vla_contracts.bags.source import MissingTopicError
 from hermite_vla_ros.analysis.bag_synth import seam_stream, write_bag
 from hermite_vla_ros.analysis.replay import ReplayError, infer_spec, replay, write_replay_bag
 from hermite_vla_ros.analysis.sim_record import record_bag

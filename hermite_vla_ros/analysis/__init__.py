@@ -2,9 +2,10 @@
 
 Public API:
 
-- :func:`bag_reader.read_bag` (path, arm=None, chunks=False, measured=True) -> ``BagData``;
-  :func:`bag_source.iter_raw`, :func:`bag_source.list_topics`; errors ``BagError``,
-  ``MissingTopicError``, ``UnknownTypeError`` (all ``ValueError``).
+- reading is :mod:`vla_contracts.bags` (shared with training):
+  :func:`vla_contracts.bags.reader.read_bag` (path, arm=None, chunks=False, measured=True) ->
+  ``BagData``; :func:`vla_contracts.bags.source.iter_raw`, ``list_topics``; errors
+  ``BagError``, ``MissingTopicError``, ``UnknownTypeError`` (all ``ValueError``).
 - :func:`analyze.analyze_bag` (path, arm=None) / :func:`analyze.analyze` (BagData) ->
   ``Analysis`` (``.metrics``: JSON-ready dict).
 - :mod:`metrics`: ``jerk_per_step``, ``accel_per_step``, ``speed``, ``sparc``, ``seam_steps``,

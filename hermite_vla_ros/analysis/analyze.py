@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from hermite_vla_ros.analysis import metrics as M
-from hermite_vla_ros.analysis.bag_reader import BagData, PoseSeries, read_bag
-from hermite_vla_ros.analysis.episodes import Episode, leading_hold_ticks, match_seams, parse_episodes
+from vla_contracts.bags.reader import BagData, PoseSeries, read_bag
+from vla_contracts.bags.episodes import Episode, leading_hold_ticks, match_seams, parse_episodes
 
 PSD_NPERSEG = 64
 UNITS = {
@@ -226,5 +226,5 @@ def analyze(data: BagData) -> Analysis:
 
 
 def analyze_bag(path: str | Path, arm: str | None = None) -> Analysis:
-    """Read and analyse a bag (see :func:`hermite_vla_ros.analysis.bag_reader.read_bag`)."""
+    """Read and analyse a bag (see :func:`vla_contracts.bags.reader.read_bag`)."""
     return analyze(read_bag(path, arm, chunks=False, measured=True))

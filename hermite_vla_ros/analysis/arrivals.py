@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hermite_vla_ros.analysis.bag_reader import PoseSeries
+from vla_contracts.bags.reader import PoseSeries
 
 
 def exec_time(cmd: PoseSeries, log_ns: np.ndarray) -> np.ndarray:

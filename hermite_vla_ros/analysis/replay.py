@@ -30,8 +30,8 @@ import numpy as np
 
 from hermite_vla_ros.analysis.analyze import analyze
 from hermite_vla_ros.analysis.arrivals import calibrate, exec_time, pin_arrivals
-from hermite_vla_ros.analysis.bag_reader import BagData, PoseSeries, read_bag
-from hermite_vla_ros.analysis.episodes import parse_episodes
+from vla_contracts.bags.reader import BagData, PoseSeries, read_bag
+from vla_contracts.bags.episodes import parse_episodes
 from hermite_vla_ros.executor.config import BLEND_STRATEGIES, ExecutorConfig
 from hermite_vla_ros.executor.core import ChunkExecutor
 from hermite_vla_ros.executor.validate import check_chunk

@@ -15,8 +15,8 @@ import numpy as np
 import rerun as rr
 
 from hermite_vla_ros.analysis import metrics as M
-from hermite_vla_ros.analysis.bag_reader import BagData, read_bag
-from hermite_vla_ros.analysis.episodes import match_seams
+from vla_contracts.bags.reader import BagData, read_bag
+from vla_contracts.bags.episodes import match_seams
 from vla_contracts.chunk_spec import SMOOTH_CHANNELS
 
 TIMELINE = "time"

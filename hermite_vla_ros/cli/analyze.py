@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from hermite_vla_ros.analysis.bag_source import BagError
+from vla_contracts.bags.source import BagError
 
 
 def configure(parser: argparse.ArgumentParser) -> None:

@@ -10,7 +10,7 @@ import argparse
 import json
 from pathlib import Path
 
-from hermite_vla_ros.analysis.bag_source import BagError
+from vla_contracts.bags.source import BagError
 
 
 def configure(parser: argparse.ArgumentParser) -> None:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from hermite_vla_ros.analysis.bag_source import BagError
+from vla_contracts.bags.source import BagError
 from hermite_vla_ros.executor.config import BLEND_STRATEGIES
 
 

@@ -94,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _seam_report(bag: str) -> None:
     from hermite_vla_ros.analysis.analyze import analyze_bag
-    from hermite_vla_ros.analysis.bag_source import BagError
+    from vla_contracts.bags.source import BagError
     from hermite_vla_ros.cli.analyze import print_text
 
     print("\nseam report (hermite-vla analyze):")

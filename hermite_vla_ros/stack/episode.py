@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hermite_vla_ros.analysis import metrics as M
-from hermite_vla_ros.analysis.episodes import leading_hold_ticks, match_seams
+from vla_contracts.bags.episodes import leading_hold_ticks, match_seams
 
 _STATUS = re.compile(r"stages=(\d+)/(\d+)\s+success=(true|false)")
 

@@ -1,146 +1,54 @@
-"""Import episodes from bags the stack records (rosbag2 directory or bare ``.mcap``), no ROS.
+"""Training episodes from bags the stack records (rosbag2 directory or bare ``.mcap``), no ROS.
 
-Messages are decoded with ``mcap_ros2.reader``. All times are the recorder's log times (one
-clock domain). Per episode (``/episode`` ``start <n>`` .. ``end <n> ...``; the whole bag if it
-has no episode events) the streams are sampled on a grid of the chunk period ``dt`` from the
-first instant every needed stream has a message:
+Reading (files, splits, splits left open by a killed recorder, truncated files) and cutting at
+``/episode`` events are :mod:`vla_contracts.bags`; this module only turns the decoded streams
+into :class:`Episode` objects. All times are the recorder's log times (one clock domain). Per
+episode (``/episode`` ``start <n>`` .. ``end <n> ...``; the whole bag if it has no episode
+events) the streams are sampled on a grid of the chunk period ``dt`` from the first instant
+every needed stream has a message:
 
 - observation at grid time t: the latest image of each camera, ``/<arm>/ee_pose`` and
   ``/<arm>/gripper_state`` (the gripper command when no state is recorded);
 - action at t: delta between the commanded poses ``/<arm>/ee_command`` latest at t and at
-  t + dt (ChunkSpec conventions), and the latest ``/<arm>/gripper_command``;
+  t + dt (ChunkSpec conventions, :func:`vla_contracts.deltas.deltas_from_targets`), and the
+  latest ``/<arm>/gripper_command``;
 - prompt: the latest ``/instruction`` before the episode ends.
+
+What the reader recovered from a damaged bag, and ``/episode`` events it could not pair, are
+reported as :class:`BagReadWarning` and kept in each episode's ``meta["bag_notes"]``.
 """
 from __future__ import annotations
 
 import warnings
-from bisect import bisect_right
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
+from vla_contracts import topics as T
+from vla_contracts.bags.episodes import parse_episodes
+from vla_contracts.bags.reader import FLOAT_TYPE, IMAGE_TYPE, POSE_TYPE, STRING_TYPE
+from vla_contracts.bags.source import BagError, ReadNotes
+from vla_contracts.bags.streams import TopicStream, read_streams
 from vla_contracts.deltas import deltas_from_targets
 from policy_server.data.episodes import Episode, EpisodeFormatError
 
-# Copies of hermite_vla_ros.topics (policy_server must not import hermite_vla_ros).
-EPISODE_TOPIC = "/episode"
-INSTRUCTION_TOPIC = "/instruction"
+
+class BagReadWarning(UserWarning):
+    """A bag was read only in part (truncated file, unpaired episode event); see the text."""
 
 
-def ee_command_topic(arm: str) -> str:
-    return f"/{arm}/ee_command"
-
-
-def gripper_command_topic(arm: str) -> str:
-    return f"/{arm}/gripper_command"
-
-
-def ee_pose_topic(arm: str) -> str:
-    return f"/{arm}/ee_pose"
-
-
-def gripper_state_topic(arm: str) -> str:
-    return f"/{arm}/gripper_state"
-
-
-def camera_topic(name: str) -> str:
-    return f"/camera/{name}/image_raw"
-
-
-def mcap_files(path: str | Path) -> list[Path]:
-    """The ``.mcap`` files of a bag (a file, or a rosbag2 directory in name order)."""
-    p = Path(path)
-    if p.is_file() and p.suffix == ".mcap":
-        return [p]
-    if p.is_dir():
-        files = sorted(p.glob("*.mcap"))
-        if files:
-            return files
-    raise EpisodeFormatError(f"{p} is neither a .mcap file nor a rosbag2 directory holding "
-                             ".mcap files")
-
-
-class _Stream:
-    """Time-sorted samples of one topic."""
-
-    def __init__(self) -> None:
-        self.t: list[int] = []
-        self.v: list = []
-
-    def add(self, t: int, v) -> None:
-        self.t.append(t)
-        self.v.append(v)
-
-    def sort(self) -> None:
-        order = np.argsort(np.asarray(self.t, dtype=np.int64), kind="stable")
-        self.t = [self.t[i] for i in order]
-        self.v = [self.v[i] for i in order]
-
-    def at(self, t: int):
-        """Latest value at or before t (None before the first sample)."""
-        i = bisect_right(self.t, t) - 1
-        return self.v[i] if i >= 0 else None
-
-
-def _image(msg) -> np.ndarray:
-    enc = msg.encoding.lower()
-    if enc not in ("rgb8", "bgr8"):
-        raise EpisodeFormatError(f"camera image encoding {msg.encoding!r} not supported; "
-                                 "use rgb8 or bgr8")
-    raw = np.frombuffer(bytes(msg.data), dtype=np.uint8)
-    img = raw.reshape(msg.height, msg.step)[:, : msg.width * 3].reshape(msg.height, msg.width, 3)
-    return np.ascontiguousarray(img[..., ::-1] if enc == "bgr8" else img)
-
-
-def _pose(msg) -> np.ndarray:
-    p, q = msg.pose.position, msg.pose.orientation
-    return np.array([p.x, p.y, p.z, q.x, q.y, q.z, q.w], dtype=np.float64)
-
-
-def _read(path: Path, arms: Sequence[str], cameras: Sequence[str]) -> dict[str, _Stream]:
-    with warnings.catch_warnings():  # the module warns on import that it is "high level"
-        warnings.simplefilter("ignore", DeprecationWarning)
-        from mcap_ros2.reader import read_ros2_messages
-
-    wanted = {EPISODE_TOPIC, INSTRUCTION_TOPIC}
+def _expected(arms: Sequence[str], cameras: Sequence[str]) -> dict[str, str]:
+    """Topic -> contract type of every stream training reads."""
+    expect = {T.EPISODE: STRING_TYPE, T.INSTRUCTION: STRING_TYPE}
     for arm in arms:
-        wanted |= {ee_command_topic(arm), gripper_command_topic(arm), ee_pose_topic(arm),
-                   gripper_state_topic(arm)}
-    wanted |= {camera_topic(c) for c in cameras}
-    scalars = {gripper_command_topic(a) for a in arms} | {gripper_state_topic(a) for a in arms}
-    poses = {ee_command_topic(a) for a in arms} | {ee_pose_topic(a) for a in arms}
-    images = {camera_topic(c) for c in cameras}
-    streams = {t: _Stream() for t in wanted}
-    for f in mcap_files(path):
-        for m in read_ros2_messages(str(f), topics=sorted(wanted)):
-            topic, msg = m.channel.topic, m.ros_msg
-            if topic in images:
-                value = _image(msg)
-            elif topic in scalars:
-                value = float(msg.data)
-            elif topic in poses:
-                value = _pose(msg)
-            else:
-                value = str(msg.data)
-            streams[topic].add(m.log_time_ns, value)
-    for s in streams.values():
-        s.sort()
-    return streams
+        expect |= {T.ee_command(arm): POSE_TYPE, T.ee_pose(arm): POSE_TYPE,
+                   T.gripper_command(arm): FLOAT_TYPE, T.gripper_state(arm): FLOAT_TYPE}
+    return expect | {T.camera_image(c): IMAGE_TYPE for c in cameras}
 
 
-def _intervals(events: _Stream, first: int, last: int) -> list[tuple[int, int]]:
-    spans, open_t = [], None
-    for t, text in zip(events.t, events.v):
-        word = text.split()[0] if text.split() else ""
-        if word == "start":
-            open_t = t
-        elif word == "end" and open_t is not None:
-            spans.append((open_t, t))
-            open_t = None
-    if open_t is not None:
-        spans.append((open_t, last))
-    return spans or [(first, last)]
+def _sample(s: TopicStream, grid: np.ndarray) -> list:
+    return [s.at(int(t)) for t in grid]
 
 
 def episodes_from_bag(path: str | Path, arms: Sequence[str], cameras: Sequence[str],
@@ -148,38 +56,54 @@ def episodes_from_bag(path: str | Path, arms: Sequence[str], cameras: Sequence[s
     """Cut a recorded bag into :class:`Episode` objects at chunk period ``dt`` (s).
 
     Raises:
-        EpisodeFormatError: the bag lacks a needed topic (the missing ones and the present
-            ones are named) or yields no episode of at least ``min_steps`` steps.
+        EpisodeFormatError: the path is not a readable bag (the reader's message names why),
+            a topic has another type than the contract's, the bag lacks a needed topic (the
+            missing ones and the present ones are named) or it yields no episode of at least
+            ``min_steps`` steps.
     """
-    streams = _read(Path(path), arms, cameras)
-    need = [ee_command_topic(a) for a in arms] + [gripper_command_topic(a) for a in arms]
-    need += [ee_pose_topic(a) for a in arms] + [camera_topic(c) for c in cameras]
-    missing = [t for t in need if not streams[t].t]
+    read = ReadNotes()
+    try:
+        streams = read_streams(path, _expected(arms, cameras), "training", read)
+    except BagError as exc:
+        raise EpisodeFormatError(str(exc)) from exc
+    need = [T.ee_command(a) for a in arms] + [T.gripper_command(a) for a in arms]
+    need += [T.ee_pose(a) for a in arms] + [T.camera_image(c) for c in cameras]
+    missing = [t for t in need if not streams[t]]
     if missing:
-        present = sorted(t for t, s in streams.items() if s.t)
-        raise EpisodeFormatError(f"{path}: no messages on {missing}; found {present}")
+        present = sorted(t for t, s in streams.items() if s)
+        report = f" (reader: {'; '.join(read.messages)})" if read.messages else ""
+        raise EpisodeFormatError(f"{path}: no messages on {missing}; found {present}{report}")
     step_ns = int(round(dt * 1e9))
-    first = max(streams[t].t[0] for t in need)
-    last = min(streams[t].t[-1] for t in need)
+    first = max(streams[t].log_ns[0] for t in need)
+    last = min(streams[t].log_ns[-1] for t in need)
+    notes = list(read.messages)
+    events = list(zip(streams[T.EPISODE].log_ns, streams[T.EPISODE].values))
+    # events that pair into no episode at all: the whole bag is one (as without events)
+    windows = parse_episodes(events, first, last, notes) or parse_episodes([], first, last, [])
+    for note in notes:
+        warnings.warn(f"{path}: {note}", BagReadWarning, stacklevel=2)
     out: list[Episode] = []
-    for start, end in _intervals(streams[EPISODE_TOPIC], first, last):
-        grid = np.arange(max(start, first), min(end, last) + 1, step_ns, dtype=np.int64)
+    for window in windows:
+        grid = np.arange(max(window.start_ns, first), min(window.end_ns, last) + 1, step_ns,
+                         dtype=np.int64)
         if len(grid) < min_steps:
             continue
-        images = {c: np.stack([streams[camera_topic(c)].at(t) for t in grid]) for c in cameras}
+        images = {c: np.stack(_sample(streams[T.camera_image(c)], grid)) for c in cameras}
         states, actions = [], []
         for arm in arms:
-            pose = np.stack([streams[ee_pose_topic(arm)].at(t) for t in grid])
-            gs = streams[gripper_state_topic(arm)]
-            gc = streams[gripper_command_topic(arm)]
-            cmd = np.stack([streams[ee_command_topic(arm)].at(t) for t in grid])
-            g_cmd = np.array([gc.at(t) for t in grid], dtype=np.float64)
-            g_state = np.array([gs.at(t) if gs.at(t) is not None else gc.at(t) for t in grid])
+            pose = np.stack(_sample(streams[T.ee_pose(arm)], grid))
+            cmd = np.stack(_sample(streams[T.ee_command(arm)], grid))
+            g_cmd = np.array(_sample(streams[T.gripper_command(arm)], grid), dtype=np.float64)
+            g_state = np.array([s if s is not None else c for s, c in
+                                zip(_sample(streams[T.gripper_state(arm)], grid), g_cmd)])
             states.append(np.concatenate([pose, g_state[:, None]], 1))
             actions.append(deltas_from_targets(cmd[:, :3], cmd[:, 3:], g_cmd))
-        prompt = streams[INSTRUCTION_TOPIC].at(end) or ""
+        prompt = streams[T.INSTRUCTION].at(window.end_ns) or ""
+        meta = {"source": str(path), "start_ns": int(grid[0])}
+        if notes:
+            meta["bag_notes"] = notes
         out.append(Episode(images, np.concatenate(states, 1), np.concatenate(actions, 1),
-                           prompt, dt, {"source": str(path), "start_ns": int(grid[0])}))
+                           prompt, dt, meta))
     if not out:
         raise EpisodeFormatError(f"{path}: no episode with at least {min_steps} steps of "
                                  f"{dt:.4g} s")

@@ -1,4 +1,4 @@
-"""Fast little-endian CDR decoders for the two hot message types of seam analysis.
+"""Fast little-endian CDR decoders for the two hot message types of the stack's bags.
 
 ``geometry_msgs/msg/PoseStamped`` and ``std_msgs/msg/Header`` arrive at the control rate
 (tens of thousands of messages per 10-minute bag); decoding them with a generic dynamic

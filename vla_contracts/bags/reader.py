@@ -1,6 +1,8 @@
 """Decode the stack's contract topics from a bag into numpy arrays (no rclpy).
 
-Reads ``/<arm>/ee_command`` and ``/<arm>/ee_pose`` (PoseStamped), ``/executor/seam`` (Header),
+The per-type decoders (:func:`decode_pose`, :func:`decode_stamp`) serve both seam analysis
+(:func:`read_bag`, one arm's command / measured / seam streams) and training
+(:mod:`vla_contracts.bags.streams`). :func:`read_bag` reads ``/<arm>/ee_command`` and ``/<arm>/ee_pose`` (PoseStamped), ``/executor/seam`` (Header),
 ``/episode`` (String), optionally ``/action_chunk`` (JointTrajectory), ``/<arm>/ee_pose``,
 ``/<arm>/gripper_state`` and ``/diagnostics`` (for the seam strategy label). Header stamps are
 kept as integer nanoseconds in the publisher's clock; ``log_ns`` is the recorder's clock.
@@ -10,12 +12,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from typing import Any, Callable
+
 import numpy as np
 
 from vla_contracts import topics as T
-from hermite_vla_ros.analysis.bag_source import (BagError, MissingTopicError, ReadNotes,
-                                                 UnknownTypeError, iter_raw, list_topics)
-from hermite_vla_ros.analysis.cdr_fast import decode_header, decode_pose_stamped
+from vla_contracts.bags.cdr_fast import decode_header, decode_pose_stamped
+from vla_contracts.bags.source import (MissingTopicError, ReadNotes, UnknownTypeError, iter_raw,
+                                       list_topics)
 
 POSE_TYPE = "geometry_msgs/msg/PoseStamped"
 HEADER_TYPE = "std_msgs/msg/Header"
@@ -23,10 +27,11 @@ STRING_TYPE = "std_msgs/msg/String"
 CHUNK_TYPE = "trajectory_msgs/msg/JointTrajectory"
 FLOAT_TYPE = "std_msgs/msg/Float64"
 DIAG_TYPE = "diagnostic_msgs/msg/DiagnosticArray"
+IMAGE_TYPE = "sensor_msgs/msg/Image"
 STRATEGY_KEYS = ("blend", "strategy", "seam_strategy")
 
-__all__ = ["BagData", "PoseSeries", "ChunkRecord", "read_bag", "find_arms", "BagError",
-           "MissingTopicError", "UnknownTypeError"]
+__all__ = ["BagData", "PoseSeries", "ChunkRecord", "read_bag", "find_arms", "check_types",
+           "decode_pose", "decode_stamp"]
 
 
 @dataclass(frozen=True)
@@ -95,9 +100,45 @@ def find_arms(topics: dict[str, str]) -> list[str]:
     return sorted(arms, key=lambda a: (order.get(a, 3), a))
 
 
-def _check_type(topic: str, got: str, want: str) -> None:
-    if got != want:
-        raise UnknownTypeError(f"topic {topic!r} has type {got!r}; seam analysis expects {want!r}")
+def check_types(topics: dict[str, str], expect: dict[str, str], purpose: str) -> dict[str, str]:
+    """The expected topics that the bag holds, after checking their types.
+
+    Args:
+        topics: topic -> type of the bag (:func:`list_topics`).
+        expect: topic -> the contract's type.
+        purpose: who reads (``seam analysis``, ``training``), named in the error.
+
+    Raises:
+        UnknownTypeError: a present topic has another type than expected (both are named).
+    """
+    wanted = {t: ty for t, ty in expect.items() if t in topics}
+    for t, want in wanted.items():
+        if topics[t] != want:
+            raise UnknownTypeError(f"topic {t!r} has type {topics[t]!r}; {purpose} expects "
+                                   f"{want!r}")
+    return wanted
+
+
+def decode_pose(data: bytes, decode: Callable[[bytes], Any]
+                ) -> tuple[int, str, tuple[float, ...]]:
+    """A PoseStamped payload -> ``(stamp_ns, frame_id, (px, py, pz, qx, qy, qz, qw))`` (m,
+    xyzw); the fast CDR path, else the channel's generic ``decode``."""
+    fast = decode_pose_stamped(data)
+    if fast is None:
+        m = decode(data)
+        p, q = m.pose.position, m.pose.orientation
+        fast = (m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec,
+                m.header.frame_id, (p.x, p.y, p.z, q.x, q.y, q.z, q.w))
+    return fast
+
+
+def decode_stamp(data: bytes, decode: Callable[[bytes], Any]) -> tuple[int, str]:
+    """A std_msgs/Header payload -> ``(stamp_ns, frame_id)``; fast path, else generic."""
+    h = decode_header(data)
+    if h is None:
+        m = decode(data)
+        h = (m.stamp.sec * 1_000_000_000 + m.stamp.nanosec, m.frame_id)
+    return h
 
 
 class _PoseAcc:
@@ -108,14 +149,8 @@ class _PoseAcc:
         self.frame = ""
         self.duplicates = 0
 
-    def add(self, log_ns: int, data: bytes, decode) -> None:
-        fast = decode_pose_stamped(data)
-        if fast is None:
-            m = decode(data)
-            p, q = m.pose.position, m.pose.orientation
-            fast = (m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec,
-                    m.header.frame_id, (p.x, p.y, p.z, q.x, q.y, q.z, q.w))
-        stamp, frame, vals = fast
+    def add(self, log_ns: int, data: bytes, decode: Callable[[bytes], Any]) -> None:
+        stamp, frame, vals = decode_pose(data, decode)
         if not self.stamp:
             self.frame = frame
         self.stamp.append(stamp)
@@ -189,9 +224,7 @@ def read_bag(path: str | Path, arm: str | None = None, *, chunks: bool = False,
         expect[T.gripper_state(arm)] = FLOAT_TYPE
     if chunks:
         expect[T.ACTION_CHUNK] = CHUNK_TYPE
-    wanted = {t: ty for t, ty in expect.items() if t in topics}
-    for t, ty in wanted.items():
-        _check_type(t, topics[t], ty)
+    wanted = check_types(topics, expect, "seam analysis")
 
     notes = ReadNotes()
     cmd, meas = _PoseAcc(), _PoseAcc()
@@ -209,11 +242,7 @@ def read_bag(path: str | Path, arm: str | None = None, *, chunks: bool = False,
         elif raw.topic == pose_topic:
             meas.add(raw.log_ns, raw.data, raw.decode)
         elif raw.topic == T.SEAM:
-            h = decode_header(raw.data)
-            if h is None:
-                m = raw.decode(raw.data)
-                h = (m.stamp.sec * 1_000_000_000 + m.stamp.nanosec, m.frame_id)
-            seam_stamp.append(h[0])
+            seam_stamp.append(decode_stamp(raw.data, raw.decode)[0])
             seam_log.append(raw.log_ns)
         elif raw.topic == T.EPISODE:
             episodes.append((raw.log_ns, str(raw.decode(raw.data).data)))

@@ -1,4 +1,4 @@
-"""Raw message access to recorded bags without a ROS install.
+"""Raw message access to recorded bags without a ROS install (training and analysis).
 
 Accepts a rosbag2 directory (``metadata.yaml`` + one or more ``.mcap`` files, as written by the
 stack's recorder or by ``ros2 bag record``) or a bare ``.mcap`` file. Indexed files are read
@@ -29,11 +29,11 @@ class BagError(ValueError):
 
 
 class MissingTopicError(BagError):
-    """A topic the analysis needs is not in the bag."""
+    """A topic the reader needs is not in the bag."""
 
 
 class UnknownTypeError(BagError):
-    """A topic has a message type (or encoding) the analysis cannot use."""
+    """A topic has a message type (or encoding) the reader cannot use."""
 
 
 @dataclass(frozen=True)
@@ -117,9 +117,11 @@ def bag_files(path: str | Path) -> list[Path]:
     files += [f for f in opened if f not in files]
     if not files:
         db3 = sorted(p.glob("*.db3"))
-        kind = "sqlite3 (.db3) files, which are not supported; record with MCAP storage" if db3 \
-            else "no .mcap files"
-        raise BagError(f"bag directory {str(p)!r} holds {kind}")
+        if db3:
+            raise BagError(f"bag directory {str(p)!r} holds sqlite3 (.db3) files, which are not "
+                           "supported; record with MCAP storage")
+        raise BagError(f"{str(p)!r} is neither a .mcap file nor a rosbag2 directory holding "
+                       ".mcap files (the directory holds no .mcap files)")
     return files
 
 

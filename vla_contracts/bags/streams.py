@@ -1,0 +1,87 @@
+"""Per-topic time series of decoded contract messages, sampled by receive time (no rclpy).
+
+Training cuts a bag into fixed-period samples ("the latest value of every stream at t"), so it
+reads each topic as a :class:`TopicStream` on the recorder's clock (``log_ns``, one clock
+domain for every topic). Values by contract type: ``PoseStamped`` -> float64 (7,) position m +
+quaternion xyzw, ``Float64`` -> float, ``String`` -> str, ``Header`` -> stamp ns (int),
+``Image`` -> uint8 (H, W, 3) RGB. Files, splits and truncated files are handled by
+:func:`vla_contracts.bags.source.iter_raw`; what it recovered is in the returned notes.
+"""
+from __future__ import annotations
+
+from bisect import bisect_right
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vla_contracts.bags.images import image_to_rgb
+from vla_contracts.bags.reader import (FLOAT_TYPE, HEADER_TYPE, IMAGE_TYPE, POSE_TYPE,
+                                       STRING_TYPE, check_types, decode_pose, decode_stamp)
+from vla_contracts.bags.source import ReadNotes, UnknownTypeError, iter_raw, list_topics
+
+
+def _pose(data: bytes, decode: Callable[[bytes], Any]) -> np.ndarray:
+    return np.array(decode_pose(data, decode)[2], dtype=np.float64)
+
+
+VALUE_DECODERS: dict[str, Callable[[bytes, Callable[[bytes], Any]], Any]] = {
+    POSE_TYPE: _pose,
+    FLOAT_TYPE: lambda data, decode: float(decode(data).data),
+    STRING_TYPE: lambda data, decode: str(decode(data).data),
+    HEADER_TYPE: lambda data, decode: decode_stamp(data, decode)[0],
+    IMAGE_TYPE: lambda data, decode: image_to_rgb(decode(data)),
+}
+
+
+@dataclass
+class TopicStream:
+    """One topic's decoded values sorted by receive time (``log_ns``, int ns)."""
+
+    log_ns: list[int] = field(default_factory=list)
+    values: list[Any] = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return len(self.log_ns)
+
+    def at(self, t_ns: int) -> Any:
+        """Latest value received at or before ``t_ns`` (``None`` before the first one)."""
+        i = bisect_right(self.log_ns, t_ns) - 1
+        return self.values[i] if i >= 0 else None
+
+
+def read_streams(path: str | Path, expect: Mapping[str, str], purpose: str,
+                 notes: ReadNotes | None = None) -> dict[str, TopicStream]:
+    """Decode the expected topics of a bag into receive-time sorted streams.
+
+    Args:
+        path: rosbag2 directory or bare ``.mcap`` file.
+        expect: topic -> contract type (one of :data:`VALUE_DECODERS`); a topic the bag does
+            not hold gets an empty stream.
+        purpose: who reads (e.g. ``training``), named in type errors.
+        notes: collects file names and truncation / recovery notes.
+
+    Raises:
+        UnknownTypeError: a topic has another type than expected, an expected type has no
+            decoder (the supported ones are listed), or an image has an unsupported encoding.
+        BagError: the path is not a readable bag.
+    """
+    bad = sorted({ty for ty in expect.values() if ty not in VALUE_DECODERS})
+    if bad:
+        raise UnknownTypeError(f"no value decoder for {bad}; supported: {sorted(VALUE_DECODERS)}")
+    wanted = check_types(list_topics(path), dict(expect), purpose)
+    streams = {t: TopicStream() for t in expect}
+    for raw in iter_raw(path, wanted, notes):
+        try:
+            value = VALUE_DECODERS[expect[raw.topic]](raw.data, raw.decode)
+        except UnknownTypeError as exc:
+            raise UnknownTypeError(f"topic {raw.topic!r}: {exc}") from None
+        streams[raw.topic].log_ns.append(raw.log_ns)
+        streams[raw.topic].values.append(value)
+    for s in streams.values():
+        order = np.argsort(np.asarray(s.log_ns, dtype=np.int64), kind="stable")
+        s.log_ns = [s.log_ns[i] for i in order]
+        s.values = [s.values[i] for i in order]
+    return streams
