@@ -1,11 +1,19 @@
-"""Test session setup: every ROS process uses localhost-only discovery, a private domain id
-(one per test run) and a temporary log directory; MuJoCo renders off-screen with EGL."""
+"""Test session setup and the fixtures shared by the ROS node tests.
+
+Every ROS process uses localhost-only discovery, a session domain id and a temporary log
+directory (``ROS_AUTOMATIC_DISCOVERY_RANGE``, ``ROS_DOMAIN_ID``, ``ROS_LOG_DIR`` set before any
+test imports rclpy); MuJoCo renders off-screen with EGL. In-process node tests take
+``ros_domain`` / ``ros``: a context of their own on a domain probed free of other nodes.
+Helpers that are not fixtures (``wait_for``, ``node_parameters``, ...) are in ros_fixtures.py.
+"""
 from __future__ import annotations
 
 import os
 import sys
 import tempfile
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
@@ -16,21 +24,30 @@ _LOG_DIR = tempfile.mkdtemp(prefix="hermite_vla_ros_test_logs_")
 apply_ros_environment(domain_id=int(os.environ.get("HVR_TEST_DOMAIN_ID", pick_domain_id())),
                       log_dir=_LOG_DIR)
 
-# Tests whose pass/fail depends on wall-clock scheduling of several rclpy nodes, simulators or
-# servers (DDS discovery, lock-step round trips, franky-sim pacing). On a loaded 2-core CI
-# machine they can miss a liveness deadline; they are re-run up to twice (pytest-rerunfailures,
-# shown as "R" in the report) so that only a failure that repeats fails the suite.
-TIMING_SENSITIVE = {
-    "test_driver_node.py", "test_driver_node_process.py", "test_ros2_control_bridge.py",
-    "test_policy_node.py", "test_server_client.py", "test_franka_node.py",
-    "test_franka_driver.py", "test_chunk_executor_node.py", "test_recorder_node.py",
-    "test_stack_e2e.py", "test_ros_wheels.py",
-}
+
+@pytest.fixture
+def ros_domain():
+    """``(context, domain_id)``: an initialised rclpy Context on a domain a discovery probe
+    showed empty; shut down after the test (use ``ros`` to also spin nodes)."""
+    pytest.importorskip("rclpy")
+    import rclpy
+    from ros_fixtures import free_domain_context
+
+    ctx, domain = free_domain_context()
+    try:
+        yield ctx, domain
+    finally:
+        rclpy.try_shutdown(context=ctx)
 
 
-def pytest_collection_modifyitems(config, items):
-    import pytest
+@pytest.fixture
+def ros(ros_domain):
+    """A :class:`ros_fixtures.RosSession` on ``ros_domain``: node factories (``make``,
+    ``node``), one spin thread (``spin``), torn down in order after the test."""
+    from ros_fixtures import RosSession
 
-    for item in items:
-        if item.path.name in TIMING_SENSITIVE:
-            item.add_marker(pytest.mark.flaky(reruns=2, reruns_delay=2))
+    session = RosSession(*ros_domain)
+    try:
+        yield session
+    finally:
+        session.stop()

@@ -1,11 +1,11 @@
 """driver_node over the MuJoCo stand-in, in-process: real rclpy nodes over FastDDS on
-localhost, a private context, one executor spinning the driver node and a small client node
-that plays the executor (commands stamped with the /clock it receives)."""
+localhost, a private context (conftest ``ros``), one executor spinning the driver node and a
+small client node that plays the executor (commands stamped with the /clock it receives).
+Every wait is on the message or state it needs (ros_fixtures.wait_for, generous deadline)."""
 from __future__ import annotations
 
 import dataclasses
 import threading
-import time
 
 import numpy as np
 import pytest
@@ -13,19 +13,17 @@ import pytest
 rclpy = pytest.importorskip("rclpy")
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
 from geometry_msgs.msg import PoseStamped  # noqa: E402
-from rclpy.executors import MultiThreadedExecutor  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import Image, JointState  # noqa: E402
 from std_msgs.msg import Float64, String  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
 from vla_contracts import topics as T  # noqa: E402
-from hermite_vla_ros.config import flat_parameters, load_config  # noqa: E402
+from hermite_vla_ros.config import load_config  # noqa: E402
 from hermite_vla_ros.messages import from_stamp, msg_to_pose, pose_to_msg  # noqa: E402
 from hermite_vla_ros.nodes.driver_node import DriverNode  # noqa: E402
 from robot_drivers.base import Pose  # noqa: E402
-from test_driver_node_support import private_context  # noqa: E402
+from ros_fixtures import call_service, values_of, wait_for  # noqa: E402
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -43,8 +41,8 @@ def _cfg(**driver):
 class Client:
     """Plays the executor: records what driver_node publishes, commands on each /clock tick."""
 
-    def __init__(self, ctx, frame_id="base"):
-        self.node = rclpy.create_node("driver_node_test_client", context=ctx)
+    def __init__(self, ros, frame_id="base"):
+        self.node = ros.node("driver_node_test_client")
         self.lock = threading.RLock()
         self.clock, self.poses, self.images, self.task, self.diag, self.joints = [], [], [], [], [], []
         self.target: Pose | None = None  # None: send nothing (a stalled executor)
@@ -81,22 +79,15 @@ class Client:
         with self.lock:
             return msg_to_pose(self.poses[-1])[0]
 
-    def wait(self, pred, timeout=60.0):  # liveness only; in-process round trips are slow under load
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            with self.lock:
-                if pred():
-                    return True
-            time.sleep(0.01)
-        return False
+    def wait(self, pred, what: str, timeout: float = 60.0):
+        """Wait (under the client's lock) until ``pred()`` holds; raises naming ``what``."""
+        return wait_for(pred, timeout, what=what, lock=self.lock,
+                        detail=lambda: f"{len(self.clock)} /clock ticks, {len(self.poses)} poses, "
+                                       f"last diag {self.diag[-1].status[0].message if self.diag else None!r}")
 
-    def call(self, client, timeout=10.0):
-        assert client.wait_for_service(timeout_sec=timeout)
-        fut = client.call_async(Trigger.Request())
-        deadline = time.monotonic() + timeout
-        while not fut.done() and time.monotonic() < deadline:
-            time.sleep(0.01)
-        return fut.result()
+    def level(self) -> int | None:
+        """The level of the newest /diagnostics status (None before the first)."""
+        return self.diag[-1].status[0].level if self.diag else None
 
     def last_diag(self) -> DiagnosticStatus:
         with self.lock:
@@ -104,41 +95,26 @@ class Client:
 
 
 @pytest.fixture
-def stack(request):
+def stack(request, ros):
     cfg = request.param if hasattr(request, "param") else _cfg()
-    ctx, _ = private_context()
-    params = [Parameter(k, value=list(v) if isinstance(v, tuple) else v)
-              for k, v in flat_parameters(cfg).items()]
-    node = DriverNode(context=ctx, parameter_overrides=params)
-    client = Client(ctx)
-    ex = MultiThreadedExecutor(num_threads=2, context=ctx)
-    ex.add_node(node)
-    ex.add_node(client.node)
-    th = threading.Thread(target=ex.spin, daemon=True)
-    th.start()
-    try:
-        yield node, client
-    finally:
-        node.close()
-        ex.shutdown()
-        th.join(timeout=5)  # the spin thread ends before the context does
-        client.node.destroy_node()
-        node.destroy_node()
-        rclpy.shutdown(context=ctx)
+    node = ros.make(DriverNode, cfg, before_stop="close")
+    client = Client(ros)
+    ros.spin(threads=2)
+    return node, client
 
 
 # a long lock-step wait: a tick only steps without its command if that command never came
 @pytest.mark.parametrize("stack", [_cfg(lockstep_wait_s=2.0)], indirect=True)
 def test_lockstep_tracks_commands_and_publishes_state(stack):
     node, c = stack
-    assert c.wait(lambda: len(c.poses) > 0)
+    c.wait(lambda: len(c.poses) > 0, "the first /arm/ee_pose")
     p0 = c.latest_pose()
     goal = Pose(p0.position + np.array([0.0, 0.04, -0.03]), p0.quat_xyzw)
     c.gripper = 1.0
     c.target = goal
-    assert c.wait(lambda: len(c.clock) > 5)
+    c.wait(lambda: len(c.clock) > 5, "6 /clock ticks")
     released, timeouts = node.gate_released, node.gate_timeouts
-    assert c.wait(lambda: len(c.clock) > 65)
+    c.wait(lambda: len(c.clock) > 65, "66 /clock ticks")
     c.target = None
     # the gate opened on the executor's command each tick, not on the lockstep_wait_s timeout
     assert node.gate_released - released >= 55 and node.gate_timeouts - timeouts <= 2
@@ -149,11 +125,11 @@ def test_lockstep_tracks_commands_and_publishes_state(stack):
     assert np.allclose(d[d > 0], 1 / 30, atol=1e-6) and np.all(d >= 0)
     err = np.linalg.norm(c.latest_pose().position - goal.position)
     assert err < 0.003, f"EE {err * 1e3:.2f} mm from the commanded target"
+    c.wait(lambda: c.joints and c.images and c.task and c.grip_state and c.diag,
+           "joint states, an image, task status, gripper state and diagnostics")
     with c.lock:
-        js, img, task = c.joints[-1], c.images[-1], c.task[-1]
+        js, img, task, grip = c.joints[-1], c.images[-1], c.task[-1], c.grip_state[-1]
     assert len(js.name) == 7 and len(js.position) == 7
-    with c.lock:
-        grip = c.grip_state[-1]
     assert grip > 0.5  # the gripper command was applied (1 = closed)
     assert (img.encoding, img.height, img.width, img.step, len(img.data)) == ("rgb8", 48, 64, 192, 48 * 64 * 3)
     assert task.startswith("stages=0/3 success=false")
@@ -162,40 +138,42 @@ def test_lockstep_tracks_commands_and_publishes_state(stack):
 
 def test_stale_command_holds_position(stack):
     node, c = stack
-    assert c.wait(lambda: len(c.poses) > 0)
+    c.wait(lambda: len(c.poses) > 0, "the first /arm/ee_pose")
     p0 = c.latest_pose()
     c.target = Pose(p0.position + np.array([0.0, 0.0, 0.05]), p0.quat_xyzw)
-    assert c.wait(lambda: len(c.clock) > 10)
+    c.wait(lambda: len(c.clock) > 10, "11 /clock ticks")
     c.target = None  # executor stalls; the last command was moving the arm up
-    assert c.wait(lambda: c.diag and c.diag[-1].status[0].level == DiagnosticStatus.WARN, 10)
+    c.wait(lambda: c.level() == DiagnosticStatus.WARN, "a WARN diagnostic (stale command)")
     assert "holding position" in c.last_diag().message
     held = c.latest_pose().position
     n = len(c.clock)
-    assert c.wait(lambda: len(c.clock) > n + 20)  # lock-step keeps stepping after lockstep_wait_s
+    # lock-step keeps stepping after lockstep_wait_s without commands
+    c.wait(lambda: len(c.clock) > n + 20, "20 more /clock ticks while holding")
     assert np.linalg.norm(c.latest_pose().position - held) < 0.003
     # commands resume -> OK again
     c.target = Pose(held, p0.quat_xyzw)
-    assert c.wait(lambda: c.diag[-1].status[0].level == DiagnosticStatus.OK, 10)
+    c.wait(lambda: c.level() == DiagnosticStatus.OK, "an OK diagnostic once commands resume")
 
 
 def test_workspace_fault_recover_and_reset_episode(stack):
     node, c = stack
-    assert c.wait(lambda: len(c.poses) > 0)
+    c.wait(lambda: len(c.poses) > 0, "the first /arm/ee_pose")
     p0 = c.latest_pose()
     c.target = Pose(np.array([p0.position[0], p0.position[1], 1.2]), p0.quat_xyzw)  # z > 0.8
-    assert c.wait(lambda: c.diag and c.diag[-1].status[0].level == DiagnosticStatus.ERROR, 10)
+    c.wait(lambda: c.level() == DiagnosticStatus.ERROR, "an ERROR diagnostic (workspace)")
     st = c.last_diag()
-    assert "workspace" in st.message and {kv.key: kv.value for kv in st.values}["fault_code"] == "workspace"
+    assert "workspace" in st.message and values_of(st)["fault_code"] == "workspace"
     c.target = Pose(p0.position + np.array([0.0, 0.02, 0.0]), p0.quat_xyzw)
-    resp = c.call(c.recover)
+    resp = call_service(c.recover)
     assert resp.success, resp.message
-    assert c.wait(lambda: c.diag[-1].status[0].level == DiagnosticStatus.OK, 10)
-    assert c.wait(lambda: np.linalg.norm(c.latest_pose().position - c.target.position) < 0.003)
+    c.wait(lambda: c.level() == DiagnosticStatus.OK, "an OK diagnostic after /driver/recover")
+    c.wait(lambda: np.linalg.norm(c.latest_pose().position - c.target.position) < 0.003,
+           "the EE within 3 mm of the target after recovery")
     c.target = None
-    resp = c.call(c.reset)
+    resp = call_service(c.reset)
     assert resp.success and "pot" in resp.message.lower(), resp.message
     n = len(c.clock)
-    assert c.wait(lambda: len(c.clock) > n + 3)
+    c.wait(lambda: len(c.clock) > n + 3, "3 /clock ticks after the reset")
     assert node.driver.sim_time < 0.5  # the driver's sim time restarted with the episode ...
     with c.lock:
         assert np.all(np.diff(c.clock) >= 0)  # ... but /clock never runs backwards
@@ -203,15 +181,16 @@ def test_workspace_fault_recover_and_reset_episode(stack):
 
 def test_bad_commands_rejected_with_reason(stack):
     node, c = stack
-    assert c.wait(lambda: len(c.poses) > 0)
+    c.wait(lambda: len(c.poses) > 0, "the first /arm/ee_pose")
     p0 = c.latest_pose()
     c.frame_id = "world"
     c.target = Pose(p0.position + np.array([0.0, 0.05, 0.0]), p0.quat_xyzw)
     c.grip.publish(Float64(data=3.0))
-    def rejected():
-        return int({kv.key: kv.value for kv in c.diag[-1].status[0].values}["rejected_commands"])
 
-    assert c.wait(lambda: c.diag and rejected() >= 2, 10)
+    def rejected():
+        return int(values_of(c.diag[-1].status[0])["rejected_commands"])
+
+    c.wait(lambda: c.diag and rejected() >= 2, "rejected_commands >= 2 on /diagnostics")
     c.target = None
     assert np.linalg.norm(c.latest_pose().position - p0.position) < 0.003  # nothing applied
 
@@ -225,17 +204,15 @@ def test_unknown_backend_lists_all_including_ros2_control():
         make_driver(None, cfg)
 
 
-def test_dual_arm_lockstep_one_prefix_per_arm():
+def test_dual_arm_lockstep_one_prefix_per_arm(ros):
     cfg = load_config("bimanual_sim")
     mj = dataclasses.replace(cfg.driver.mujoco, cameras=("wrist",), camera_width=32,
                              camera_height=32)
     cfg = dataclasses.replace(cfg, driver=dataclasses.replace(
         cfg.driver, mujoco=mj, real_time_factor=0.0, lockstep_wait_s=2.0))
-    ctx, _ = private_context()
-    params = [Parameter(k, value=list(v) if isinstance(v, tuple) else v)
-              for k, v in flat_parameters(cfg).items()]
-    node = DriverNode(context=ctx, parameter_overrides=params)
-    probe = rclpy.create_node("dual_arm_probe", context=ctx)
+    node = ros.make(DriverNode, cfg, before_stop="close")
+    probe = ros.node("dual_arm_probe")
+    lock = threading.Lock()
     poses = {"left": [], "right": []}
     joints, images, start = [], [], {}
     pubs = {a: probe.create_publisher(PoseStamped, T.ee_command(a), 10) for a in poses}
@@ -245,37 +222,27 @@ def test_dual_arm_lockstep_one_prefix_per_arm():
     probe.create_subscription(Image, T.camera_image("right_wrist"), images.append, 10)
 
     def on_clock(msg):
-        if len(start) == 2:  # command both arms at every tick: left up, right sideways
-            t = from_stamp(msg.clock)
+        with lock:
+            if len(start) != 2:
+                return
+            t = from_stamp(msg.clock)  # command both arms at every tick: left up, right sideways
             for a, d in (("left", [0.0, 0.0, 0.03]), ("right", [0.0, 0.03, 0.0])):
                 pubs[a].publish(pose_to_msg(Pose(start[a].position + d, start[a].quat_xyzw), t, "base"))
 
     probe.create_subscription(Clock, T.CLOCK, on_clock, 10)
-    ex = MultiThreadedExecutor(num_threads=2, context=ctx)
-    ex.add_node(node)
-    ex.add_node(probe)
-    th = threading.Thread(target=ex.spin, daemon=True)
-    th.start()
-    try:
-        deadline = time.monotonic() + 90  # liveness only (loaded CI)
-        while time.monotonic() < deadline and not all(poses.values()):
-            time.sleep(0.01)
+    ros.spin(threads=2)
+    wait_for(lambda: all(poses.values()), 90, what="the first ee_pose of both arms")
+    with lock:
         for a in poses:
             start[a] = msg_to_pose(poses[a][-1])[0]
         n0 = node.gate_released
-        while time.monotonic() < deadline and node.gate_released < n0 + 45:
-            time.sleep(0.01)
-        assert node.gate_released >= n0 + 45  # each tick waited for both arms' commands
-        for a, d in (("left", [0.0, 0.0, 0.03]), ("right", [0.0, 0.03, 0.0])):
-            err = np.linalg.norm(msg_to_pose(poses[a][-1])[0].position - (start[a].position + d))
-            assert err < 0.003, f"{a}: {err * 1e3:.2f} mm"
-        names = list(joints[-1].name)
-        assert len(names) == 14 and names[0].startswith("left_") and names[7].startswith("right_")
-        assert images and images[-1].width == 32
-    finally:
-        node.close()
-        ex.shutdown()
-        th.join(timeout=5)  # the spin thread ends before the context does
-        probe.destroy_node()
-        node.destroy_node()
-        rclpy.shutdown(context=ctx)
+    wait_for(lambda: node.gate_released >= n0 + 45, 90,
+             what="45 lock-step ticks released by both arms' commands",
+             detail=lambda: f"released {node.gate_released - n0}, timeouts {node.gate_timeouts}")
+    for a, d in (("left", [0.0, 0.0, 0.03]), ("right", [0.0, 0.03, 0.0])):
+        err = np.linalg.norm(msg_to_pose(poses[a][-1])[0].position - (start[a].position + d))
+        assert err < 0.003, f"{a}: {err * 1e3:.2f} mm"
+    names = list(joints[-1].name)
+    assert len(names) == 14 and names[0].startswith("left_") and names[7].startswith("right_")
+    wait_for(lambda: images, what="an image on /camera/right_wrist")
+    assert images[-1].width == 32

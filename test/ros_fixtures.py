@@ -1,0 +1,217 @@
+"""Helpers shared by the ROS node tests (the fixtures built on them live in conftest.py).
+
+- :func:`wait_for`: the one event wait. Polls a predicate until it holds or a generous
+  deadline passes, then raises an AssertionError naming what it waited for. Tests wait on the
+  message or state they need, never a fixed sleep followed by an assertion.
+- :func:`free_domain_context`: an rclpy Context on a ROS domain that a short discovery probe
+  showed empty (several test runs and stacks share the host; a foreign ``/clock`` or
+  ``/arm/ee_pose`` on the same domain corrupts a test).
+- :class:`RosSession`: the nodes of one test in one private context, spun by one executor
+  thread that is joined before the context shuts down.
+- :func:`node_parameters`: the ``parameter_overrides`` list for a node from a StackConfig.
+"""
+from __future__ import annotations
+
+import os
+import random
+import threading
+import time
+from collections.abc import Callable
+from typing import Any, TypeVar
+
+import rclpy
+from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+N = TypeVar("N", bound=Node)
+
+# Domains the per-test contexts draw from: above the 1..100 that the session environment and
+# the stack launcher use, still well inside FastDDS's port limit
+# (7400 + 250 * 200 + a few dozen participants < 65535).
+DOMAIN_RANGE = (150, 200)
+DEFAULT_TIMEOUT_S = 60.0  # liveness only: in-process round trips are slow on a loaded 2-core CI
+
+
+def wait_for(predicate: Callable[[], Any], timeout: float = DEFAULT_TIMEOUT_S, *, what: str,
+             lock: Any = None, poll_s: float = 0.01, detail: Callable[[], Any] | None = None):
+    """Poll ``predicate`` (under ``lock`` when given) every ``poll_s`` s until it is truthy.
+
+    Returns the predicate's truthy value. Raises AssertionError after ``timeout`` s with a
+    message naming ``what`` it waited for, plus ``detail()`` (the state seen) when given.
+    """
+    deadline = time.monotonic() + timeout
+    while True:
+        if lock is None:
+            value = predicate()
+        else:
+            with lock:
+                value = predicate()
+        if value:
+            return value
+        if time.monotonic() >= deadline:
+            seen = "" if detail is None else f"; last seen: {detail()}"
+            raise AssertionError(f"timed out after {timeout:g} s waiting for {what}{seen}")
+        time.sleep(poll_s)
+
+
+def free_domain_context(attempts: int = 10, settle_s: float = 0.5,
+                        domains: tuple[int, int] = DOMAIN_RANGE) -> tuple[rclpy.Context, int]:
+    """Return ``(context, domain_id)``: an initialised rclpy Context whose domain (drawn from
+    ``domains``, inclusive) showed no other node during ``settle_s`` s of discovery.
+
+    The probing context is the one returned, so the domain is taken from the moment it is
+    found. Raises RuntimeError after ``attempts`` busy domains.
+    """
+    rng = random.Random(os.getpid() * 1_000_003 + time.monotonic_ns())
+    busy: dict[int, list[str]] = {}
+    for _ in range(attempts):
+        domain = rng.randint(*domains)
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx, domain_id=domain)
+        probe = rclpy.create_node(f"domain_probe_{os.getpid()}", context=ctx,
+                                  start_parameter_services=False, enable_rosout=False)
+        others: list[str] = []
+        deadline = time.monotonic() + settle_s
+        while time.monotonic() < deadline and not others:
+            others = [n for n in probe.get_node_names() if n != probe.get_name()]
+            time.sleep(0.05)
+        probe.destroy_node()
+        if not others:
+            return ctx, domain
+        busy[domain] = others[:5]
+        rclpy.shutdown(context=ctx)
+    raise RuntimeError(f"no free ROS domain in {domains} after {attempts} tries: {busy}")
+
+
+def node_parameters(cfg=None, **overrides: Any) -> list[Parameter]:
+    """``parameter_overrides`` for a node: every flat parameter of the StackConfig ``cfg``
+    (tuples as lists) plus ``overrides`` (dotted names passed as ``{"policy.x": v}`` via
+    ``**{...}``), the overrides winning."""
+    from hermite_vla_ros.config import flat_parameters
+
+    values: dict[str, Any] = {} if cfg is None else dict(flat_parameters(cfg))
+    values.update(overrides)
+    return [Parameter(k, value=list(v) if isinstance(v, tuple) else v) for k, v in values.items()]
+
+
+class RosSession:
+    """The nodes of one test: a private context, one executor, one spin thread.
+
+    ``add`` registers a node with optional hooks: ``before_stop`` runs while the executor still
+    spins (e.g. ``DriverNode.close``, which stops the node's own tick thread), ``after_spin``
+    once the spin thread has ended (e.g. ``RecorderNode.close``, which closes the bag).
+    ``spin`` starts the executor thread; ``stop`` (idempotent, also run by the fixture) calls
+    the ``before_stop`` hooks, shuts the executor down, joins the spin thread, calls the
+    ``after_spin`` hooks, destroys the nodes and only then shuts the context down.
+    """
+
+    def __init__(self, context: rclpy.Context, domain_id: int) -> None:
+        self.context, self.domain_id = context, domain_id
+        self._nodes: list[Node] = []
+        self._hooks: list[Callable[[], Any]] = []
+        self._after: list[Callable[[], Any]] = []
+        self._executor = None
+        self._thread: threading.Thread | None = None
+        self._stopped = False
+
+    def add(self, node: N, before_stop: Callable[[], Any] | None = None,
+            after_spin: Callable[[], Any] | None = None) -> N:
+        """Register ``node`` (spun once :meth:`spin` runs, or at once if it already does)."""
+        self._nodes.append(node)
+        if before_stop is not None:
+            self._hooks.append(before_stop)
+        if after_spin is not None:
+            self._after.append(after_spin)
+        if self._executor is not None:
+            self._executor.add_node(node)
+        return node
+
+    def node(self, name: str, **kwargs: Any) -> Node:
+        """A plain rclpy node in this session's context (test probes and clients)."""
+        return self.add(rclpy.create_node(name, context=self.context, **kwargs))
+
+    def make(self, node_cls: type[N], cfg=None, *, params: dict[str, Any] | None = None,
+             before_stop: str | None = None, after_spin: str | None = None,
+             **kwargs: Any) -> N:
+        """Construct a project node ``node_cls(context=..., parameter_overrides=...)`` from the
+        StackConfig ``cfg`` plus ``params``; ``before_stop`` / ``after_spin`` name methods of
+        the node run at :meth:`stop` (see the class docstring)."""
+        node = node_cls(context=self.context,
+                        parameter_overrides=node_parameters(cfg, **(params or {})), **kwargs)
+        return self.add(node, before_stop=None if before_stop is None else getattr(node, before_stop),
+                        after_spin=None if after_spin is None else getattr(node, after_spin))
+
+    def spin(self, threads: int = 2) -> None:
+        """Start spinning every registered node: one thread, ``threads`` executor workers
+        (1 = SingleThreadedExecutor)."""
+        if self._executor is not None:
+            raise RuntimeError("RosSession.spin: already spinning")
+        self._executor = (SingleThreadedExecutor(context=self.context) if threads == 1
+                          else MultiThreadedExecutor(num_threads=threads, context=self.context))
+        for node in self._nodes:
+            self._executor.add_node(node)
+        self._thread = threading.Thread(target=self._executor.spin, daemon=True,
+                                        name=f"ros_spin_domain_{self.domain_id}")
+        self._thread.start()
+
+    def stop(self) -> None:
+        """Tear down in order (see the class docstring); raises the first hook error after."""
+        if self._stopped:
+            return
+        self._stopped = True
+        errors: list[BaseException] = []
+        for hook in self._hooks:
+            try:
+                hook()
+            except Exception as exc:  # keep tearing down; report after
+                errors.append(exc)
+        if self._executor is not None:
+            self._executor.shutdown(timeout_sec=10.0)
+            self._thread.join(timeout=10.0)  # the spin thread ends before the context does
+            if self._thread.is_alive():
+                raise RuntimeError("spin thread still running 10 s after executor shutdown")
+        for hook in self._after:
+            try:
+                hook()
+            except Exception as exc:
+                errors.append(exc)
+        for node in reversed(self._nodes):
+            node.destroy_node()
+        rclpy.shutdown(context=self.context)
+        if errors:
+            raise errors[0]
+
+
+def publish_until(publish: Callable[[], Any], predicate: Callable[[], Any], *, what: str,
+                  timeout: float = DEFAULT_TIMEOUT_S, every_s: float = 0.2) -> None:
+    """Call ``publish`` every ``every_s`` s until ``predicate`` holds (a message that may be
+    lost before discovery completes); raises like :func:`wait_for`."""
+    deadline = time.monotonic() + timeout
+    while True:
+        publish()
+        try:
+            wait_for(predicate, min(every_s, max(0.0, deadline - time.monotonic())), what=what)
+            return
+        except AssertionError:
+            if time.monotonic() >= deadline:
+                raise AssertionError(f"timed out after {timeout:g} s waiting for {what}") from None
+
+
+def values_of(status) -> dict[str, str]:
+    """A DiagnosticStatus's key/value pairs as a dict."""
+    return {kv.key: kv.value for kv in status.values}
+
+
+def call_service(client, request=None, timeout: float = DEFAULT_TIMEOUT_S):
+    """Call an rclpy service ``client`` (a std_srvs/Trigger request when ``request`` is None)
+    from a test thread while the session spins; returns the response."""
+    if request is None:
+        from std_srvs.srv import Trigger
+
+        request = Trigger.Request()
+    name = client.srv_name
+    wait_for(lambda: client.wait_for_service(timeout_sec=0.1), timeout, what=f"service {name}")
+    fut = client.call_async(request)
+    wait_for(fut.done, timeout, what=f"the answer of {name}")
+    return fut.result()
