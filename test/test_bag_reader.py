@@ -111,21 +111,31 @@ def test_unknown_type_on_contract_topic(tmp_path):
         read_bag(path)
 
 
-def test_not_a_bag(tmp_path):
-    with pytest.raises(BagError, match="not found"):
-        read_bag(tmp_path / "nope")
-    fake = tmp_path / "fake.mcap"
-    fake.write_text("hello")
-    with pytest.raises(BagError, match="not an MCAP file"):
-        read_bag(fake)
-    (tmp_path / "sq").mkdir()
-    (tmp_path / "sq" / "x.db3").write_bytes(b"")
-    with pytest.raises(BagError, match="sqlite3"):
-        read_bag(tmp_path / "sq")
-    txt = tmp_path / "notes.txt"
-    txt.write_text("x")
-    with pytest.raises(BagError, match="not a .mcap file"):
-        read_bag(txt)
+def _fake_mcap(d):
+    (d / "fake.mcap").write_text("hello")
+    return d / "fake.mcap"
+
+
+def _sqlite_dir(d):
+    (d / "x.db3").write_bytes(b"")
+    return d
+
+
+def _text_file(d):
+    (d / "notes.txt").write_text("x")
+    return d / "notes.txt"
+
+
+@pytest.mark.parametrize("make, match", [
+    (lambda d: d / "nope", "not found"),
+    (_fake_mcap, "not an MCAP file"),
+    (_sqlite_dir, "sqlite3"),
+    (_text_file, "not a .mcap file"),
+    (lambda d: d, "neither a .mcap file nor a rosbag2 directory"),
+])
+def test_not_a_bag(tmp_path, make, match):
+    with pytest.raises(BagError, match=match):
+        read_bag(make(tmp_path))
 
 
 def test_split_bag_directory_without_metadata(tmp_path, rec):
