@@ -3,7 +3,7 @@
 Every basis is a fixed ``T x n`` matrix ``B``: a chunk's smooth channels are ``a_c ~ B @ theta``
 with ``theta`` of shape ``n x D_c``. Bases:
 
-- ``hermite``: cubic Hermite on the rounded uniform knot grid (spec section 2), ``n = 4K``,
+- ``hermite``: cubic Hermite on the rounded uniform knot grid (docs/method.md section 2), ``n = 4K``,
   target encoder = finite differences (:mod:`policy_server.hermite`).
 - ``poly``: one global cubic polynomial in ``x = 2 i / (T - 1) - 1``, ``n = 4`` (K is unused).
 - ``bernstein``: an independent cubic Bernstein polynomial on each Hermite segment, ``n = 4K``.

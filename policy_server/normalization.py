@@ -1,4 +1,4 @@
-"""Per-channel quantile normalisation of actions and state (spec section 3).
+"""Per-channel quantile normalisation of actions and state (docs/method.md section 3).
 
 Each channel's 1st and 99th training-set percentiles map to -1 and +1 (an affine map, so
 values outside the range stay representable). Non-smooth channels (the gripper, an absolute

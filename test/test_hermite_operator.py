@@ -1,4 +1,4 @@
-"""Properties of the Hermite operator (spec section 2), in the numpy and torch implementations."""
+"""Properties of the Hermite operator (docs/method.md section 2), in the numpy and torch implementations."""
 from __future__ import annotations
 
 import itertools

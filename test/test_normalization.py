@@ -1,4 +1,4 @@
-"""Quantile normalisation (spec section 3) and its checkpoint arrays."""
+"""Quantile normalisation (docs/method.md section 3) and its checkpoint arrays."""
 from __future__ import annotations
 
 import numpy as np

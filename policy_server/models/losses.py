@@ -1,4 +1,4 @@
-"""Training objectives of the four variants (spec sections 3-4), in normalised units.
+"""Training objectives of the four variants (docs/method.md sections 3-4), in normalised units.
 
 Squared norms are averaged over elements (``mean``), so ``lambda`` weighs the per-element
 Hermite error against the per-element flow error.

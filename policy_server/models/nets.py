@@ -63,7 +63,7 @@ class PolicyNet(nn.Module):
         return eps.to(device=like.device, dtype=like.dtype)
 
     def euler(self, ctx: torch.Tensor, generator: torch.Generator | None) -> torch.Tensor:
-        """spec section 3: from eps at t = 1, N Euler steps of -1/N down to t = 0."""
+        """docs/method.md section 3: from eps at t = 1, N Euler steps of -1/N down to t = 0."""
         x = self.noise(ctx.shape[0], generator, ctx)
         n = self.flow_steps
         for k in range(n):
