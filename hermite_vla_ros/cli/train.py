@@ -48,7 +48,9 @@ def load_sources(paths: list[str], arms, cameras, dt: float):
         p = Path(raw)
         if p.is_dir() and episode_files(p):
             episodes += load_episodes(p)
-        elif p.suffix == ".mcap" or (p.is_dir() and any(p.glob("*.mcap"))):
+        elif p.suffix == ".mcap" or (p.is_dir() and (
+                (p / "metadata.yaml").exists() or any(p.glob("*.mcap"))
+                or any(p.glob(".open_*/*.mcap")))):  # rosbag2 dir, also one left open
             episodes += episodes_from_bag(p, arms, cameras, dt)
         else:
             raise EpisodeFormatError(f"--data {raw}: not an episode directory (episode_*.npz), "
