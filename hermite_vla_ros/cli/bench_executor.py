@@ -22,7 +22,8 @@ import json
 
 import numpy as np
 
-from hermite_vla_ros.executor.config import BLEND_STRATEGIES, ExecutorConfig
+from hermite_vla_ros.executor.config import ExecutorConfig
+from hermite_vla_ros.executor.seams import registry
 from hermite_vla_ros.executor.synthetic import FlatPolicy, mean_deviation, run_stream, seam_ratio
 from vla_contracts.chunk_spec import ChunkSpec
 
@@ -35,8 +36,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--W", type=int, default=None, help="execution window (overrides config)")
     parser.add_argument("--rates", type=float, nargs="+", default=[0.0, 250.0],
                         help="control rates in Hz (0 = chunk rate); default: 0 250")
-    parser.add_argument("--strategies", nargs="+", default=list(BLEND_STRATEGIES),
-                        choices=list(BLEND_STRATEGIES), help="seam strategies to run")
+    parser.add_argument("--strategies", nargs="+", default=list(registry.names()),
+                        choices=list(registry.names()),
+                        help="seam strategies to run (default: all registered)")
     parser.add_argument("--seconds", type=float, default=30.0, help="simulated seconds per run")
     parser.add_argument("--latency", type=float, default=0.1,
                         help="request -> chunk latency of the synthetic policy (s)")

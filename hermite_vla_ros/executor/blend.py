@@ -5,7 +5,7 @@ Chart: per arm ``x = (px, py, pz, rx, ry, rz)``: position (m) and the rotation v
 chart velocity ``(linear m/s, angular rad/s)``. Rotations during a seam are small, so the
 chart's velocity equals the base-frame angular velocity to second order.
 
-Both transitions are planned in *error space*: command = new path + e(t), e going from the
+Seam transitions are planned in *error space*: command = new path + e(t), e going from the
 start's error (position, velocity, acceleration w.r.t. the new path) to zero.
 
 - :class:`RuckigBlend`: Ruckig (community features only, never intermediate waypoints) drives
@@ -13,8 +13,8 @@ start's error (position, velocity, acceleration w.r.t. the new path) to zero.
   to the least value that still finishes in time (bisection on
   ``independent_min_durations``), so the seam is a smooth S-curve, not a full-jerk
   bang-bang; the configured limits can only make it longer.
-- :class:`HermiteBlend`: cubic Hermite bridge (docs/method.md basis) for the error, so
-  position and velocity match at both ends.
+- ``HermiteBlend`` (:mod:`hermite_vla_ros.executor.seams.hermite`) builds on the same error
+  (:func:`start_error`, :func:`add_error`).
 - :class:`StopTrajectory`: Ruckig velocity interface to zero velocity and acceleration.
 Constructors raise :class:`BlendError` when Ruckig fails; callers then stop or hold.
 """
@@ -28,7 +28,6 @@ import ruckig
 
 from hermite_vla_ros.executor.path import PoseSample
 from vla_contracts.rotations import from_rel_rotvec, rel_rotvec
-from policy_server.hermite.basis import hermite_basis
 
 
 PATH_SHARE = 0.9
@@ -69,6 +68,10 @@ class MotionState:
         if self.cont_source is not None and self._cont is None:
             self._cont = self.cont_source.state(self.t)
         return self._cont
+
+    def pose(self) -> PoseSample:
+        """The commanded poses and grippers as a (copied) :class:`PoseSample`."""
+        return PoseSample(self.position.copy(), self.quat.copy(), self.gripper.copy())
 
     def start_velocity(self) -> np.ndarray:
         c = self.continuous
@@ -150,7 +153,8 @@ def continues(start: MotionState, path: Path, h: float, tol: float = 1e-9) -> bo
     return bool(np.all(np.abs(e0) < tol) and np.all(np.abs(dv) * h < tol))
 
 
-def _add_error(path: Path, t: float, e: np.ndarray) -> PoseSample:
+def add_error(path: Path, t: float, e: np.ndarray) -> PoseSample:
+    """``path(t)`` displaced by the flat chart error ``e`` (6n,) (position m, rotation vector rad)."""
     ref = path.sample(t)
     e = np.asarray(e, dtype=np.float64).reshape(-1, 6)
     return PoseSample(ref.position + e[:, :3], from_rel_rotvec(e[:, 3:], ref.quat), ref.gripper)
@@ -176,6 +180,10 @@ class RuckigBlend:
             ``PATH_SHARE * jmax``.
         start_pose: start from this pose (e.g. measured) instead of the commanded one.
     """
+
+    within_limits = True
+    """Planned within the velocity/acceleration/jerk limits: the limiter does not re-check it
+    and the next transition starts from its exact :meth:`state`."""
 
     def __init__(self, start: MotionState, path: Path, duration_s: float, h: float,
                  vmax: np.ndarray, amax: np.ndarray, jmax: np.ndarray,
@@ -237,7 +245,7 @@ class RuckigBlend:
     def sample(self, t: float) -> PoseSample:
         tau = min(max(t - self.t0, 0.0), self.duration)
         e, _, _ = self.traj.at_time(tau)
-        return _add_error(self.path, t, np.asarray(e))
+        return add_error(self.path, t, np.asarray(e))
 
     def state(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Continuous velocity and acceleration (n, 6) of the command at ``t``."""
@@ -248,30 +256,6 @@ class RuckigBlend:
                 np.asarray(dde).reshape(n, 6))
 
 
-class HermiteBlend:
-    """Cubic Hermite bridge over ``[t0, t0 + duration_s]``: the command is ``path(t) + e(t)``
-    with ``e`` the cubic Hermite curve (docs/method.md basis) from the start's position and
-    velocity error to zero, so position and velocity match at both ends (no limits here;
-    the executor's limiter checks every command)."""
-
-    def __init__(self, start: MotionState, path: Path, duration_s: float, h: float,
-                 start_pose: tuple[np.ndarray, np.ndarray] | None = None) -> None:
-        self.t0 = start.t
-        self.path = path
-        self.duration = float(duration_s)
-        e0, de0, _, _ = start_error(start, path, h, start_pose)
-        self.e0 = e0
-        self.m0 = de0 * self.duration
-
-    def done(self, t: float) -> bool:
-        return t - self.t0 >= self.duration - 1e-9
-
-    def sample(self, t: float) -> PoseSample:
-        u = min(max((t - self.t0) / self.duration, 0.0), 1.0)
-        h00, h10, _, _ = hermite_basis(np.asarray(u))
-        return _add_error(self.path, t, h00 * self.e0 + h10 * self.m0)
-
-
 class StopTrajectory:
     """Jerk-limited deceleration to rest (Ruckig velocity interface), then standstill.
 
@@ -280,6 +264,9 @@ class StopTrajectory:
         amax, jmax: per-DOF stop limits (6n,).
         h: control period (s) of the finite differences in ``start``.
     """
+
+    within_limits = True
+    """Planned within the stop limits (see :attr:`RuckigBlend.within_limits`)."""
 
     def __init__(self, start: MotionState, amax: np.ndarray, jmax: np.ndarray, h: float) -> None:
         self.t0 = start.t

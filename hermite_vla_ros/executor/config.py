@@ -9,8 +9,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-BlendStrategy = Literal["none", "ruckig", "hermite", "crossfade", "ensemble"]
-BLEND_STRATEGIES: tuple[str, ...] = ("none", "ruckig", "hermite", "crossfade", "ensemble")
+from hermite_vla_ros.config_schema import ConfigError
+from hermite_vla_ros.executor.seams import registry
+
+BLEND_STRATEGIES: tuple[str, ...] = registry.names()
+"""The built-in seam strategies (``executor.blend`` values at import); ``blend`` accepts every
+name in :func:`hermite_vla_ros.executor.seams.registry.names`, including ones registered
+later."""
 
 Vec6 = tuple[float, float, float, float, float, float]
 Vec3 = tuple[float, float, float]
@@ -27,7 +32,8 @@ class ExecutorConfig:
     """Chunk scheduling, latency alignment, seam blending, limits and watchdog.
 
     Attributes:
-        blend: seam strategy: ``none`` (plain concatenation), ``ruckig`` (jerk-limited
+        blend: seam strategy, a name in :mod:`hermite_vla_ros.executor.seams.registry`:
+            ``none`` (plain concatenation), ``ruckig`` (jerk-limited
             transition onto the new chunk reaching it ``blend_steps`` later), ``hermite``
             (cubic Hermite bridge matching position and velocity at both ends),
             ``crossfade`` (linear weight from old to new chunk over ``blend_steps``) or
@@ -80,7 +86,7 @@ class ExecutorConfig:
         diagnostics_period_s: the node publishes ``/diagnostics`` this often (s).
     """
 
-    blend: BlendStrategy = "ruckig"
+    blend: str = "ruckig"  # a name in seams.registry (checked in __post_init__)
     blend_steps: int = 5
     ensemble_decay: float = 0.1
     blend_from: Literal["commanded", "measured"] = "commanded"
@@ -109,6 +115,9 @@ class ExecutorConfig:
     diagnostics_period_s: float = 0.5
 
     def __post_init__(self) -> None:
+        allowed = list(registry.names())
+        if self.blend not in allowed:  # the registry is the list, in Literal-field style
+            raise ConfigError(f"executor.blend = {self.blend!r}: must be one of {allowed}")
         if self.blend_steps < 1:
             raise ValueError(f"executor.blend_steps must be >= 1 chunk step, got {self.blend_steps}")
         if self.ensemble_decay < 0:
@@ -158,7 +167,7 @@ class ExecutorConfig:
             ConfigError: a key outside RUNTIME_KEYS (buffers, limits and the control clock
                 need a new executor) or a bad value; the message lists what is allowed.
         """
-        from hermite_vla_ros.config_schema import ConfigError, build, to_mapping
+        from hermite_vla_ros.config_schema import build, to_mapping
 
         fixed = sorted(set(changes) - set(RUNTIME_KEYS))
         if fixed:

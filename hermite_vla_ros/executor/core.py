@@ -30,10 +30,15 @@ Semantics:
   ``t_start + W dt - (latency estimate + request_margin_s)``, immediately while running with
   nothing to execute, and again after ``request_timeout_s`` without an answer. The latency
   estimate is a windowed quantile of request->arrival times (forgets warm-up spikes).
-- **Seams** (``blend``): ``none``, ``ruckig``, ``hermite``, ``crossfade``, ``ensemble`` (see
-  :mod:`hermite_vla_ros.executor.config`). ``ensemble`` mixes every chunk that covers the
-  tick (each new chunk joins at once; ``W`` only paces the requests). ``is_seam`` marks the
-  first tick taken from each new chunk, including the first chunk after rest.
+- **Seams** (``blend``): a strategy from :mod:`hermite_vla_ros.executor.seams.registry`
+  (``none``, ``ruckig``, ``hermite``, ``crossfade``, ``ensemble``; interface
+  :class:`~hermite_vla_ros.executor.seams.base.SeamStrategy`). At a handover the core asks
+  it to take the new chunk over (it may return a transition to follow), every tick it
+  samples the strategy's reference; a strategy that keeps past chunks (``ensemble``) gets
+  each new chunk at once (``W`` only paces the requests). ``is_seam`` marks the first tick
+  taken from each new chunk, including the first chunk after rest. A strategy switched at run
+  time takes the next chunk over; until then the reference of the previous one is followed
+  (a strategy that keeps past chunks takes over the running chunk at once).
 - **Limits**: every command that is not already a Ruckig transition or stop (planned within
   the limits) is checked by finite differences against per-axis velocity, acceleration and
   jerk limits; a violating command is replaced by a Ruckig transition onto the same
@@ -50,21 +55,20 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from hermite_vla_ros.executor.blend import (BlendError, HermiteBlend, MotionState,
-                                            RuckigBlend, StopTrajectory, continues)
+from hermite_vla_ros.executor.blend import BlendError, MotionState, RuckigBlend, StopTrajectory
 from hermite_vla_ros.executor.config import ExecutorConfig
 from hermite_vla_ros.executor.history import PoseHistory
 from hermite_vla_ros.executor.latency import LatencyEstimator, RequestScheduler
 from hermite_vla_ros.executor.limits import finite_differences, violations
-from hermite_vla_ros.executor.mixing import FunctionPath, crossfade, ensemble_weights, weighted_mean
-from hermite_vla_ros.executor.path import ChunkPath, HoldPath, PoseSample
-from vla_contracts.rotations import quat_normalize
+from hermite_vla_ros.executor.path import ChunkPath, FunctionPath, HoldPath, PoseSample
+from hermite_vla_ros.executor.seams import registry
+from hermite_vla_ros.executor.seams.base import SeamStrategy, Takeover, Transition
 from hermite_vla_ros.executor.types import (ExecutorState, ExecutorStats, SubmitResult,
                                             TickCommand)
 from hermite_vla_ros.executor.validate import check_chunk, check_timing
 from vla_contracts.chunk_spec import ChunkSpec
 from vla_contracts.poses import EETarget, Pose
-
+from vla_contracts.rotations import quat_normalize
 
 
 class ChunkExecutor:
@@ -103,17 +107,18 @@ class ChunkExecutor:
         self._started = False
         self._state: ExecutorState = "idle"
         self._seq = 0
+        self._seam: SeamStrategy = registry.create(config.blend)
         self._clear_chunks()
 
     # ------------------------------------------------------------------ lifecycle
     def _clear_chunks(self) -> None:
-        self._active: ChunkPath | None = None
+        self._active: ChunkPath | None = None  # newest chunk in use
         self._pending: ChunkPath | None = None
-        self._ensemble: list[ChunkPath] = []
-        self._fade: tuple[object, float, float] | None = None  # (old path, t_from, duration)
-        self._transition: RuckigBlend | HermiteBlend | StopTrajectory | None = None
+        self._seam.clear()
+        self._reference = self._seam  # strategy whose reference is followed (see reconfigure)
+        self._transition: Transition | None = None
         self._requests.clear()
-        self._finished: RuckigBlend | StopTrajectory | None = None
+        self._finished: Transition | None = None
 
     def reset(self, poses: Mapping[str, Pose], grippers: Mapping[str, float], now: float) -> None:
         """Forget all chunks and counters; hold ``poses`` (and ``grippers``), not started.
@@ -158,10 +163,12 @@ class ChunkExecutor:
         """Change seam parameters (``config.RUNTIME_KEYS``) while running; they apply from the
         next handover. Raises ConfigError naming a fixed/unknown key or a bad value."""
         new = self.cfg.with_runtime_changes(**changes)
-        if new.blend == "ensemble" and self.cfg.blend != "ensemble":
-            self._ensemble = [self._active] if self._active is not None else []
-        elif new.blend != "ensemble":
-            self._ensemble = []
+        if new.blend != self.cfg.blend:
+            seam = registry.create(new.blend)
+            seam.resume(self._active)
+            if seam.keeps_past_chunks or self._seam.keeps_past_chunks:
+                self._reference = seam  # otherwise the old reference runs to the next handover
+            self._seam = seam
         self.cfg = new
 
     @property
@@ -192,7 +199,7 @@ class ChunkExecutor:
         if self._last is None or not self._started:
             return self.note_rejection("not_running", "executor is not started (call start / the "
                                        "start service after a pose has been seen)")
-        newest = self._ensemble[-1] if self._ensemble else self._active
+        newest = self._active
         reason, detail, skipped = check_timing(
             stamp, now, self.spec, self.cfg, newest.stamp if newest is not None else None,
             self._pending.stamp if self._pending is not None else None)
@@ -245,7 +252,7 @@ class ChunkExecutor:
         if not self._started or pending is None:
             return False, 0
         active = self._active
-        if self.cfg.blend != "ensemble" and active is not None and self._state == "running":
+        if not self._seam.keeps_past_chunks and active is not None and self._state == "running":
             horizon_end = active.t_start + self.spec.W * self.dt
             if now < horizon_end - 0.5 * self.control_period and now <= active.end_time:
                 return False, 0
@@ -272,28 +279,14 @@ class ChunkExecutor:
         self.stats.chunks_executed += 1
         self._state = "running"
         self._transition = None
-        self._fade = None
+        self._reference = self._seam
         duration = min(self.cfg.blend_steps, self.spec.W) * self.dt
-        blend = self.cfg.blend
-        if blend in ("ruckig", "hermite") and start_pose is None and \
-                continues(start, new, self.control_period):
-            return  # the new chunk continues the commanded motion exactly: nothing to blend
-        if blend == "ensemble":
-            self._ensemble.append(new)
-        elif blend == "crossfade":
-            old_path = old if old is not None else HoldPath(self._pose_of(start))
-            if old is not None:  # fade only over the steps the old chunk still covers
-                duration = min(duration, old.end_time - start.t)
-            if duration > self.control_period:
-                self._fade = (old_path, start.t, duration)
-        elif blend == "hermite":
-            self._transition = HermiteBlend(start, new, duration, self.control_period, start_pose)
-        elif blend == "ruckig":
-            try:
-                self._transition = RuckigBlend(start, new, duration, self.control_period,
-                                               self._vmax, self._amax, self._jmax, start_pose)
-            except BlendError as exc:
-                self._ruckig_failed(exc)
+        seam = Takeover(start, old, new, start_pose, duration, self.control_period, self._vmax,
+                        self._amax, self._jmax, self.cfg)
+        try:
+            self._transition = self._seam.take_over(seam)
+        except BlendError as exc:
+            self._ruckig_failed(exc)
 
     def _ruckig_failed(self, exc: BlendError) -> None:
         self.stats.ruckig_errors += 1
@@ -301,20 +294,13 @@ class ChunkExecutor:
         self._begin_stop(watchdog=False)
 
     def _exhausted(self, now: float) -> bool:
-        if self.cfg.blend == "ensemble":
-            self._ensemble = [c for c in self._ensemble if now <= c.end_time + 1e-9]
-            if not self._ensemble:
-                self._active = None
-                return True
-            return False
-        return self._active is None or (now > self._active.end_time + 1e-9
-                                        and self._transition is None)
+        return self._seam.exhausted(now, self._active, self._transition is not None)
 
     def _begin_stop(self, watchdog: bool) -> None:
         self._active = None
         self._pending = None if not self._started else self._pending
-        self._ensemble = []
-        self._fade = None
+        self._seam.clear()
+        self._reference = self._seam
         self.stats.watchdog_stops += int(watchdog)
         try:
             self._transition = StopTrajectory(self._last, self._stop_amax, self._stop_jmax,
@@ -326,26 +312,9 @@ class ChunkExecutor:
             self._transition = None
             self._state = "holding"
 
-    @staticmethod
-    def _pose_of(m: MotionState) -> PoseSample:
-        return PoseSample(m.position.copy(), m.quat.copy(), m.gripper.copy())
-
     def _follow(self, t: float) -> PoseSample:
-        """The reference pose at ``t`` without transitions (path, crossfade or ensemble)."""
-        if self.cfg.blend == "ensemble":
-            live = [c for c in self._ensemble if t <= c.end_time + 1e-9] or self._ensemble[-1:]
-            samples = [c.sample(t) for c in live]
-            return samples[0] if len(samples) == 1 else weighted_mean(
-                samples, ensemble_weights(len(samples), self.cfg.ensemble_decay))
-        new = self._active.sample(t)
-        if self._fade is not None:
-            old, t_from, duration = self._fade
-            w = (t - t_from) / duration
-            if w >= 1.0:
-                self._fade = None
-            else:
-                return crossfade(old.sample(t), new, max(w, 0.0))
-        return new
+        """The reference pose at ``t`` without transitions (the strategy's sample)."""
+        return self._reference.sample(t, self._active, self.cfg)
 
     def _desired(self, now: float) -> PoseSample:
         self._finished = None
@@ -361,22 +330,21 @@ class ChunkExecutor:
             if not tr.done(now):
                 return tr.sample(now)
             self._transition = None
-        if self._state == "running" and (self._active is not None or self._ensemble):
+        if self._state == "running" and self._active is not None:
             return self._follow(now)
-        return self._pose_of(self._last)
+        return self._last.pose()
 
     def unblended(self, t: float) -> PoseSample | None:
         """Pose of the newest chunk in use at ``t`` without any seam treatment or limits (the
         path ``none`` would follow from the same history); None when no chunk is in use."""
-        newest = self._ensemble[-1] if self._ensemble else self._active
-        return newest.sample(t) if newest is not None else None
+        return self._active.sample(t) if self._active is not None else None
 
     # ------------------------------------------------------------------ limits
     def _limit(self, desired: PoseSample, now: float,
                measured: Mapping[str, Pose] | None) -> tuple[MotionState, bool]:
         last, h = self._last, now - self._last.t
         tr = self._transition if self._transition is not None else self._finished
-        source = tr if isinstance(tr, (RuckigBlend, StopTrajectory)) else None
+        source = tr if getattr(tr, "within_limits", False) else None
         s = desired
         v, a, j = finite_differences(last, np.clip(s.position, self._box_lo, self._box_hi), s.quat, h)
         hits = violations(v, a, j, self._vmax, self._amax, self._jmax)
@@ -384,15 +352,14 @@ class ChunkExecutor:
         if limited:  # replace by a Ruckig transition onto the same reference
             for k, hit in hits.items():
                 self.stats.limit_hits[k] += int(hit)
-            ref = FunctionPath(self._follow) if (self._active is not None or self._ensemble) \
-                else HoldPath(self._pose_of(last))
+            ref = FunctionPath(self._follow) if self._active is not None else HoldPath(last.pose())
             try:
                 self._transition = RuckigBlend(last, ref, min(self.cfg.blend_steps, self.spec.W) * self.dt,
                                                self.control_period, self._vmax, self._amax, self._jmax)
             except BlendError as exc:
                 self._ruckig_failed(exc)
             source = self._transition
-            s = source.sample(now) if source is not None else self._pose_of(last)
+            s = source.sample(now) if source is not None else last.pose()
         p = np.clip(s.position, self._box_lo, self._box_hi)
         clipped = bool(np.any(p != s.position))
         self.stats.limit_hits["workspace"] += int(clipped)
@@ -410,7 +377,7 @@ class ChunkExecutor:
     def _want_request(self, now: float) -> bool:
         if not self._started or self._pending is not None:
             return False
-        newest = self._ensemble[-1] if self._ensemble else self._active
+        newest = self._active
         running = newest is not None and self._state == "running"
         if not self._requests.want(now, newest.seq if running else None,
                                    newest.t_start if running else None):

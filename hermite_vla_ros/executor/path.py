@@ -1,4 +1,5 @@
-"""Absolute EE paths the executor follows: an integrated chunk, or a constant hold pose.
+"""Absolute EE paths the executor follows: an integrated chunk, a constant hold pose, or any
+pose function (:class:`FunctionPath`).
 
 A chunk conditioned on an observation stamped ``s`` (seconds) has step ``i`` scheduled at
 ``s + (i + 1) * dt``. Integrated from an anchor pose ``(p_0, q_0)`` at time ``s``:
@@ -11,12 +12,13 @@ is the anchor, after the last step the last pose. Shapes use ``n`` = number of a
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from vla_contracts.deltas import integrate_chunk
-from vla_contracts.rotations import quat_from_rotvec, quat_mul, quat_to_rotvec
+from vla_contracts.rotations import quat_from_rotvec, quat_mul, quat_to_rotvec, rel_rotvec
 
 
 @dataclass
@@ -131,3 +133,21 @@ class HoldPath:
 
     def velocity(self, t: float) -> np.ndarray:
         return np.zeros((self.pose.position.shape[0], 6))
+
+
+class FunctionPath:
+    """Adapter giving a pose function ``f(t) -> PoseSample`` the path interface
+    (``velocity`` by a forward difference over ``eps`` seconds)."""
+
+    def __init__(self, f: Callable[[float], PoseSample], eps: float = 1e-4) -> None:
+        self._f = f
+        self._eps = eps
+
+    def sample(self, t: float) -> PoseSample:
+        return self._f(t)
+
+    def velocity(self, t: float) -> np.ndarray:
+        a, b = self._f(t), self._f(t + self._eps)
+        lin = (b.position - a.position) / self._eps
+        ang = rel_rotvec(b.quat, a.quat) / self._eps
+        return np.concatenate([lin, ang], axis=-1)

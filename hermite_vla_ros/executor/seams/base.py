@@ -1,0 +1,116 @@
+"""The seam-strategy interface the executor core talks to (numpy only, no ROS).
+
+A seam strategy decides how the executor passes from the chunk that is running to the next
+one (docs/method.md section 5). The core (:class:`hermite_vla_ros.executor.core.ChunkExecutor`)
+owns scheduling, latency alignment, limits and stops; it asks its strategy three things:
+
+- :meth:`SeamStrategy.take_over`: a new chunk takes over now; optionally return a timed
+  :class:`Transition` the core follows until it is done (Ruckig, Hermite), or change what the
+  strategy samples (crossfade, ensemble);
+- :meth:`SeamStrategy.sample`: the reference pose at a time (the running chunk, or a mix);
+- :attr:`SeamStrategy.keeps_past_chunks` with :meth:`SeamStrategy.exhausted`: whether chunks
+  are mixed rather than replaced, and whether anything is left to execute.
+
+One abstract method (``take_over``), one module per strategy, one registry line each
+(:mod:`hermite_vla_ros.executor.seams.registry`). All times are seconds in the executor's
+clock; poses are metres and xyzw quaternions per arm.
+"""
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, ClassVar, Protocol
+
+import numpy as np
+
+from hermite_vla_ros.executor.blend import MotionState, continues
+from hermite_vla_ros.executor.path import ChunkPath, PoseSample
+
+if TYPE_CHECKING:  # executor.config reads the registry, which imports this module
+    from hermite_vla_ros.executor.config import ExecutorConfig
+
+END_TOL_S = 1e-9
+"""A chunk still covers a time up to this long after its last step (s)."""
+
+
+class Transition(Protocol):
+    """A timed command the core follows instead of the reference until :meth:`done`.
+
+    ``within_limits`` (class attribute, default False when absent): the transition was planned
+    within the velocity/acceleration/jerk limits, so the limiter does not re-check it; such a
+    transition also provides ``state(t) -> (velocity, acceleration)`` (n, 6) for the next one
+    to start from.
+    """
+
+    def sample(self, t: float) -> PoseSample: ...
+
+    def done(self, t: float) -> bool: ...
+
+
+@dataclass(frozen=True)
+class Takeover:
+    """What a strategy may use when a new chunk takes over (built by the core at the seam).
+
+    Attributes:
+        start: the last command (``start.t`` = its time, s), with its velocity/acceleration.
+        old: the chunk that ran until now; None when the new one starts from rest.
+        new: the chunk taking over (``new.t_start`` = now).
+        start_pose: measured (position (n, 3), quat (n, 4)) to start from when
+            ``executor.blend_from`` is ``measured`` and a measurement is there, else None.
+        duration_s: requested seam length ``min(blend_steps, W) * dt`` (s).
+        control_period: control tick period (s).
+        vmax, amax, jmax: per-DOF command limits (6n,) (m/s, m/s^2, m/s^3; rad/s ...).
+        config: the executor configuration in force.
+    """
+
+    start: MotionState
+    old: ChunkPath | None
+    new: ChunkPath
+    start_pose: tuple[np.ndarray, np.ndarray] | None
+    duration_s: float
+    control_period: float
+    vmax: np.ndarray
+    amax: np.ndarray
+    jmax: np.ndarray
+    config: ExecutorConfig
+
+    def continues_exactly(self) -> bool:
+        """True when the new chunk continues the commanded motion exactly (same pose and
+        finite-difference velocity) and the start is the commanded pose: nothing to blend."""
+        return self.start_pose is None and continues(self.start, self.new, self.control_period)
+
+
+class SeamStrategy(ABC):
+    """One seam strategy; an instance belongs to one executor and may keep state per run.
+
+    Subclasses implement :meth:`take_over`; the defaults of the other methods suit a strategy
+    that replaces the running chunk after ``W`` steps and follows it alone.
+    """
+
+    keeps_past_chunks: ClassVar[bool] = False
+    """True: every chunk still covering a tick is mixed, a new chunk joins at once (``W``
+    only paces the requests); False: a new chunk replaces the running one after ``W``
+    steps."""
+
+    @abstractmethod
+    def take_over(self, seam: Takeover) -> Transition | None:
+        """A new chunk takes over at ``seam.new.t_start``; return a transition for the core
+        to follow (None: follow :meth:`sample` at once).
+
+        Raises:
+            BlendError: planning failed (the core counts it and stops).
+        """
+
+    def sample(self, t: float, active: ChunkPath, config: ExecutorConfig) -> PoseSample:
+        """Reference pose at ``t`` (s) while ``active`` is the newest chunk in use."""
+        return active.sample(t)
+
+    def exhausted(self, now: float, active: ChunkPath | None, in_transition: bool) -> bool:
+        """True when nothing is left to execute at ``now`` (the core then stops to rest)."""
+        return active is None or (now > active.end_time + END_TOL_S and not in_transition)
+
+    def resume(self, active: ChunkPath | None) -> None:
+        """Switched to at run time while ``active`` runs (None: nothing runs)."""
+
+    def clear(self) -> None:
+        """Forget every chunk (reset, stop)."""

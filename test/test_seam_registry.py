@@ -1,0 +1,112 @@
+"""Seam strategies come from a registry: the core runs any registered strategy by name.
+
+A sixth strategy is registered here, from the test, without touching the executor core.
+"""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hermite_vla_ros.config_schema import ConfigError, build
+from hermite_vla_ros.executor import core
+from hermite_vla_ros.executor.config import BLEND_STRATEGIES, ExecutorConfig
+from hermite_vla_ros.executor.seams import registry
+from hermite_vla_ros.executor.seams.base import SeamStrategy, Takeover, Transition
+from hermite_vla_ros.executor.synthetic import run_stream
+from vla_contracts.chunk_spec import ChunkSpec
+
+SPEC = ChunkSpec(T=30, W=10, rate_hz=30.0)
+FIVE = ("none", "ruckig", "hermite", "crossfade", "ensemble")
+
+
+class Plain(SeamStrategy):
+    """A copy of ``none``: follow the new chunk at once."""
+
+    def take_over(self, seam: Takeover) -> Transition | None:
+        return None
+
+
+class Counting(SeamStrategy):
+    """Follows like ``none`` and counts its take-overs (the core must ask at every handover)."""
+
+    def __init__(self) -> None:
+        self.takeovers: list[int] = []
+
+    def take_over(self, seam: Takeover) -> Transition | None:
+        self.takeovers.append(seam.new.seq)
+        return None
+
+
+@pytest.fixture
+def sixth():
+    registry.register("plain", Plain)
+    registry.register("counting", Counting)
+    yield
+    registry.unregister("plain")
+    registry.unregister("counting")
+
+
+def test_registry_lists_the_five_builtin_strategies():
+    assert registry.names() == FIVE
+    assert BLEND_STRATEGIES == FIVE
+    for name in FIVE:
+        assert isinstance(registry.create(name), SeamStrategy)
+    assert registry.create("ruckig") is not registry.create("ruckig")  # fresh state each
+
+
+def test_unknown_strategy_error_lists_the_known_ones():
+    allowed = r"\['none', 'ruckig', 'hermite', 'crossfade', 'ensemble'\]"
+    with pytest.raises(ConfigError, match=r"executor.blend = 'smooth': must be one of " + allowed):
+        ExecutorConfig(blend="smooth")
+    with pytest.raises(ConfigError, match=r"^executor.blend = 'smooth': must be one of " + allowed):
+        build(ExecutorConfig, {"blend": "smooth"}, "executor")
+    with pytest.raises(ValueError, match=r"unknown seam strategy 'smooth'; registered: " + allowed):
+        registry.create("smooth")
+
+
+def test_register_refuses_taken_names_and_non_strategies():
+    with pytest.raises(ValueError, match="taken"):
+        registry.register("ruckig", Plain)
+    with pytest.raises(ValueError, match="SeamStrategy subclass"):
+        registry.register("bad", object)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="no seam strategy"):
+        registry.unregister("never_registered")
+    assert registry.names() == FIVE
+
+
+def test_a_sixth_strategy_runs_without_touching_the_core(sixth):
+    assert registry.names() == FIVE + ("plain", "counting")
+    with pytest.raises(ConfigError, match=r"must be one of \[.*'ensemble', 'plain', 'counting'\]"):
+        ExecutorConfig(blend="smooth")
+    ref = run_stream(SPEC, ExecutorConfig(blend="none"), 6.0, latency_s=0.1)
+    r = run_stream(SPEC, ExecutorConfig(blend="plain"), 6.0, latency_s=0.1)
+    assert r.executor.diagnostics()["blend"] == "plain"
+    assert r.seams.sum() >= 5 and r.executor.stats.watchdog_stops == 0
+    np.testing.assert_array_equal(r.positions, ref.positions)  # behaves exactly like none
+    np.testing.assert_array_equal(r.quats, ref.quats)
+
+    c = run_stream(SPEC, ExecutorConfig(blend="counting"), 6.0, latency_s=0.1)
+    strategy = c.executor._seam
+    assert isinstance(strategy, Counting)
+    assert len(strategy.takeovers) == c.executor.stats.chunks_executed == int(c.seams.sum())
+    assert strategy.takeovers == sorted(strategy.takeovers)
+
+
+def test_switch_to_a_registered_strategy_at_run_time(sixth):
+    r = run_stream(SPEC, ExecutorConfig(blend="ruckig"), 3.0, latency_s=0.1)
+    ex = r.executor
+    ex.reconfigure(blend="counting")
+    assert ex.cfg.blend == "counting" and isinstance(ex._seam, Counting)
+    with pytest.raises(ConfigError, match="must be one of"):
+        ex.reconfigure(blend="smooth")
+
+
+def test_the_core_does_not_branch_on_strategy_names():
+    code = Path(core.__file__).read_text()
+    body = code.split('"""', 2)[2]  # past the module docstring
+    assert not re.search(r"blend\s*(==|!=)\s*[\"']|blend\s+in\s+[(\[]\s*[\"']", body)
+    for name in FIVE[1:]:
+        assert f'"{name}"' not in body
