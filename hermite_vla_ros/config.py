@@ -29,7 +29,8 @@ import yaml
 from hermite_vla_ros.config_schema import ConfigError, build, to_mapping
 from hermite_vla_ros.executor.config import ExecutorConfig
 from hermite_vla_ros.recorder.config import RecorderConfig
-from hermite_vla_ros.stack.config import PolicyNodeConfig, RunConfig
+from hermite_vla_ros.policy.config import PolicyNodeConfig
+from hermite_vla_ros.stack.config import RunConfig
 from vla_contracts.chunk_spec import ChunkSpec
 from policy_server.models.config import ModelConfig
 from policy_server.server.config import ServerConfig

@@ -6,14 +6,20 @@ Uses the message packages only (no rclpy), so node shells and tests share one de
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Mapping
 
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from vla_contracts.chunk_spec import ChunkSpec
 from vla_contracts.poses import Pose
+
+
+DIAGNOSTIC_LEVELS = {"ok": DiagnosticStatus.OK, "warn": DiagnosticStatus.WARN,
+                     "error": DiagnosticStatus.ERROR}
 
 
 class ChunkFormatError(ValueError):
@@ -106,3 +112,31 @@ def msg_to_pose(msg: PoseStamped) -> tuple[Pose, float]:
     if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(quat))) or norm < 1e-9:
         raise ValueError(f"invalid pose: position {pos.tolist()}, quaternion {quat.tolist()}")
     return Pose(pos, quat / norm), from_stamp(msg.header.stamp)
+
+
+def diagnostics_msg(name: str, level: str, message: str, hardware_id: str,
+                    values: Mapping[str, object] | Iterable[tuple[str, object]],
+                    stamp: Time) -> DiagnosticArray:
+    """The ``/diagnostics`` message every node publishes: one ``DiagnosticStatus``.
+
+    Args:
+        name: the node's status name (``driver_node``, ``policy_node``, ``chunk_executor``,
+            ``recorder_node``).
+        level: ``ok``, ``warn`` or ``error``.
+        message: one-line summary.
+        hardware_id: what the status is about (backend, arms, bag path).
+        values: key -> value pairs, in order; values are sent as ``str(value)``.
+        stamp: header stamp (the node's clock).
+
+    Raises:
+        ValueError: unknown level (lists the valid ones).
+    """
+    if level not in DIAGNOSTIC_LEVELS:
+        raise ValueError(f"diagnostic level {level!r}: must be one of {list(DIAGNOSTIC_LEVELS)}")
+    pairs = values.items() if isinstance(values, Mapping) else values
+    status = DiagnosticStatus(level=DIAGNOSTIC_LEVELS[level], name=name, message=message,
+                              hardware_id=hardware_id,
+                              values=[KeyValue(key=k, value=str(v)) for k, v in pairs])
+    msg = DiagnosticArray(status=[status])
+    msg.header.stamp = stamp
+    return msg

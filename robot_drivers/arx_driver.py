@@ -30,6 +30,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from robot_drivers.base import ArmState, Driver, DriverError, Fault, RobotState
+from robot_drivers.targets import TargetRules
 
 from vla_contracts.poses import EETarget, Pose
 from robot_drivers.workspace import WorkspaceBox
@@ -97,6 +98,10 @@ class ArxDriver(Driver):
     workspace: WorkspaceBox = field(default_factory=WorkspaceBox)
     sdk: Any = None
     _arms: dict[str, _Arm] = field(default_factory=dict, init=False, repr=False)
+    # (arm, pose_6d, gripper width m, SDK stamp s) of each target checked by this command
+    _plans: list[tuple[_Arm, Any, float, float]] = field(default_factory=list, init=False,
+                                                          repr=False)
+    target_rules = TargetRules(label="arx", arms="known", pose="box")
 
     def __post_init__(self) -> None:
         if self.config is None:
@@ -196,44 +201,32 @@ class ArxDriver(Driver):
         return RobotState(stamp=stamp, arms=arms)
 
     # ----------------------------------------------------------------- commands
-    def command(self, targets: Mapping[str, EETarget]) -> None:
-        """Send each arm's absolute EE target, stamped ``preview_time_s`` ahead.
+    def _refresh(self) -> None:
+        self._plans = []
 
-        Every target is checked (workspace box, IK) before any arm moves; a failed check
-        latches a fault and no arm is commanded (they hold their last command).
+    def _fault_stamp(self, arm: str) -> float:
+        a = self._arm(arm)
+        self._check_health(arm, a)
+        return float(a.ctrl.get_timestamp())
 
-        Raises:
-            DriverError: not connected, or a target for an arm this driver does not have.
-        """
-        unknown = sorted(set(targets) - set(self.arms))
-        if unknown:
-            raise DriverError(f"arx: targets for unknown arms {unknown}; arms: {list(self.arms)}")
-        plans = []
-        for arm, target in targets.items():
-            a = self._arm(arm)
-            self._check_health(arm, a)
-            if self._fault is not None:
-                return
-            now = float(a.ctrl.get_timestamp())
-            why = self.workspace.violation(target.pose.position)
-            if why is not None:
-                self._set_fault("workspace", f"arm {arm!r}: {why}", now)
-                return
-            pose_6d = pose_to_pose6d(target.pose)
-            q = np.asarray(a.ctrl.get_joint_state().pos(), dtype=float)
-            status, _ = a.ctrl.multi_trial_ik(pose_6d, q, 0)
-            if int(status) != 0:
-                self._set_fault(
-                    "arx_ik",
+    def _check_target(self, arm: str, target: EETarget, stamp: float) -> tuple[str, str] | None:
+        """The SDK's IK must reach the target (``arx_ik``); a reachable one is planned."""
+        a = self._arm(arm)
+        pose_6d = pose_to_pose6d(target.pose)
+        q = np.asarray(a.ctrl.get_joint_state().pos(), dtype=float)
+        status, _ = a.ctrl.multi_trial_ik(pose_6d, q, 0)
+        if int(status) != 0:
+            return ("arx_ik",
                     f"arm {arm!r}: target position {np.round(target.pose.position, 4).tolist()} "
                     f"is not reachable: SDK IK status {a.solver.get_ik_status_name(int(status))} "
-                    f"({int(status)})",
-                    now,
-                )
-                return
-            closure = float(np.clip(target.gripper, 0.0, 1.0))
-            plans.append((a, pose_6d, (1.0 - closure) * a.gripper_width, now))
-        for a, pose_6d, width, now in plans:
+                    f"({int(status)})")
+        closure = float(np.clip(target.gripper, 0.0, 1.0))
+        self._plans.append((a, pose_6d, (1.0 - closure) * a.gripper_width, stamp))
+        return None
+
+    def _send(self, targets: Mapping[str, EETarget]) -> None:
+        """Send each checked arm's EE target, stamped ``preview_time_s`` after its check."""
+        for a, pose_6d, width, now in self._plans:
             cmd = self.sdk.EEFState(pose_6d, width)
             cmd.timestamp = now + self.config.preview_time_s
             a.ctrl.set_eef_cmd(cmd)

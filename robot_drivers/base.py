@@ -7,9 +7,11 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 
+from robot_drivers.targets import TargetRules, arms_error, target_fault
 from vla_contracts.poses import EETarget, Pose
 
 
@@ -61,10 +63,17 @@ class Driver(ABC):
 
     Lifecycle: ``connect()`` -> per tick ``read_state()`` / ``command()`` -> ``close()``.
     On a fault, ``command`` is ignored (the arm holds) until ``recover()`` succeeds.
+
+    Targets are validated here, once for every backend (:meth:`command`, rules in
+    :class:`~robot_drivers.targets.TargetRules`): the arm names, finite values and the
+    backend's ``workspace`` box (a :class:`~robot_drivers.workspace.WorkspaceBox` attribute or
+    property every backend provides); a backend implements :meth:`_send` plus the hooks it
+    needs and sets its ``target_rules``.
     """
 
     arms: tuple[str, ...] = ("arm",)
     _fault: Fault | None = field(default=None, init=False, repr=False)
+    target_rules: ClassVar[TargetRules] = TargetRules()
 
     @abstractmethod
     def connect(self) -> None:
@@ -78,9 +87,62 @@ class Driver(ABC):
     def read_state(self) -> RobotState:
         """Measured state of every arm."""
 
-    @abstractmethod
     def command(self, targets: Mapping[str, EETarget]) -> None:
-        """Command absolute EE targets (one per arm) for this tick."""
+        """Command absolute EE targets (one per arm) for this tick.
+
+        Every target is checked before anything is sent: a target outside ``workspace``,
+        with non-finite values or (per ``target_rules``) a bad quaternion / gripper latches a
+        :class:`Fault` (``workspace`` / ``bad_target``, or a backend's own code from
+        :meth:`_check_target`) and nothing is sent; while a fault is active the command is
+        ignored and the arm holds.
+
+        Raises:
+            DriverError: not connected, or ``targets`` names arms this driver does not accept
+                (``target_rules.arms``).
+        """
+        self._require_connected()
+        why = arms_error(self.target_rules, targets, self.arms)
+        if why is not None:
+            raise DriverError(why)
+        self._refresh()
+        if self._fault is not None:
+            return
+        for arm, target in targets.items():
+            stamp = self._fault_stamp(arm)
+            if self._fault is not None:
+                return
+            bad = target_fault(self.target_rules, arm, target, self.workspace)
+            if bad is None:
+                bad = self._check_target(arm, target, stamp)
+            if bad is not None:
+                if self._fault is None:
+                    self._fault = Fault(bad[0], bad[1], stamp)
+                self._on_target_fault()
+                return
+        self._send(targets)
+
+    @abstractmethod
+    def _send(self, targets: Mapping[str, EETarget]) -> None:
+        """Send validated targets to the robot / simulator (backend-specific)."""
+
+    def _require_connected(self) -> None:
+        """Raise DriverError when ``command`` cannot run yet (default: always can)."""
+
+    def _refresh(self) -> None:
+        """Before the checks: surface faults the robot reports (may latch one)."""
+
+    def _fault_stamp(self, arm: str) -> float:
+        """Stamp (s, the driver's clock) of a fault found in ``arm``'s target; may itself
+        latch a fault of the arm's health (then nothing is sent)."""
+        return 0.0
+
+    def _check_target(self, arm: str, target: EETarget, stamp: float) -> tuple[str, str] | None:
+        """Backend-specific check after the common ones (e.g. IK): (fault code, reason) or
+        None when the target can be sent."""
+        return None
+
+    def _on_target_fault(self) -> None:
+        """Called once a target latched a fault (e.g. stop the running motion)."""
 
     def camera_names(self) -> tuple[str, ...]:
         """Names of the cameras this driver renders or reads (none by default)."""

@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from robot_drivers.base import ArmState, Driver, DriverError, Fault, RobotState
+from robot_drivers.targets import TargetRules
 
 from vla_contracts.poses import EETarget, Pose
 from robot_drivers.workspace import WorkspaceBox
@@ -70,6 +71,7 @@ class FrankaDriver(Driver):
     config: "FrankaConfig | None" = None
     workspace: WorkspaceBox = field(default_factory=WorkspaceBox)
     clock: Callable[[], float] = time.monotonic
+    target_rules = TargetRules(label="franka", arms="own", pose="rotation", arm_in_reason=False)
     _robot: Any = field(default=None, init=False, repr=False)
     _gripper: Any = field(default=None, init=False, repr=False)
     _franky: Any = field(default=None, init=False, repr=False)
@@ -188,41 +190,32 @@ class FrankaDriver(Driver):
         return RobotState(stamp=self.clock() - self._t0, arms={self.arms[0]: arm})
 
     # ----------------------------------------------------------------- commands
-    def command(self, targets: Mapping[str, EETarget]) -> None:
-        """Stream this tick's absolute EE target (and gripper) to the robot.
+    def _require_connected(self) -> None:
+        self._require()
 
-        A target outside ``config.workspace`` or an error franky raises latches a fault; while
-        a fault is active the command is ignored and the arm holds.
-
-        Raises:
-            DriverError: not connected, or ``targets`` lacks this driver's arm.
-        """
-        robot = self._require()
-        arm = self.arms[0]
-        if arm not in targets:
-            raise DriverError(f"franka: no target for arm {arm!r}; got {sorted(targets)}")
-        target = targets[arm]
+    def _refresh(self) -> None:
         with self._lock:
             self._poll()
-            if self._fault is not None:
-                return
-            why = self.workspace.violation(target.pose.position)
-            if why is not None:
-                self._set_fault("workspace", why)
-                self._stop_locked()
-                return
-            quat = np.asarray(target.pose.quat_xyzw, dtype=float)
-            norm = float(np.linalg.norm(quat))
-            if not np.isfinite(norm) or norm < 1e-6:
-                self._set_fault("bad_target",
-                                f"target quaternion {quat.tolist()} is not a rotation")
-                self._stop_locked()
-                return
-            f = self._franky
-            motion = f.CartesianMotion(
-                f.Affine(np.asarray(target.pose.position, dtype=float), quat / norm),
-                f.ReferenceType.Absolute,
-            )
+
+    def _fault_stamp(self, arm: str) -> float:
+        return self.clock() - self._t0
+
+    def _on_target_fault(self) -> None:
+        with self._lock:
+            self._stop_locked()
+
+    def _send(self, targets: Mapping[str, EETarget]) -> None:
+        """Stream this tick's absolute EE target (and gripper) to the robot; an error franky
+        raises latches a ``franka_motion`` fault."""
+        robot = self._require()
+        target = targets[self.arms[0]]
+        quat = np.asarray(target.pose.quat_xyzw, dtype=float)
+        f = self._franky
+        motion = f.CartesianMotion(
+            f.Affine(np.asarray(target.pose.position, dtype=float), quat / float(np.linalg.norm(quat))),
+            f.ReferenceType.Absolute,
+        )
+        with self._lock:
             try:
                 robot.move(motion, asynchronous=True)
             except self._errors as exc:

@@ -1,1 +1,2 @@
-"""driver_node logic: the control tick, the lock-step clock and the ros2_control bridge."""
+"""driver_node logic: the stack clock and tick loop (loop.py), the control tick (tick.py), both
+pure; and the ros2_control bridge backend (speaks ROS)."""

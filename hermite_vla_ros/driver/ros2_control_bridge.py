@@ -32,6 +32,7 @@ from std_msgs.msg import Float64
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from robot_drivers.base import ArmState, Driver, DriverError, Fault, RobotState
+from robot_drivers.targets import TargetRules
 
 from vla_contracts.poses import EETarget
 from robot_drivers.config import DriverConfig
@@ -86,6 +87,8 @@ class Ros2ControlBridge(Driver):
     _msg_wall: float = field(default=-np.inf, init=False, repr=False)
     _lock: threading.Lock = field(default_factory=threading.Lock, init=False, repr=False)
     _sub: object = field(default=None, init=False, repr=False)
+    _state: RobotState | None = field(default=None, init=False, repr=False)  # read by command()
+    target_rules = TargetRules(label="ros2_control", arms="known", pose="rotation")
 
     def __post_init__(self) -> None:
         if self.node is None:
@@ -209,30 +212,15 @@ class Ros2ControlBridge(Driver):
         return RobotState(stamp=stamp, arms=arms)
 
     # ----------------------------------------------------------------- commands
-    def command(self, targets: Mapping[str, EETarget]) -> None:
-        """IK each arm's EE target and publish the joint target to its controller.
+    def _refresh(self) -> None:
+        self._state = self.read_state()
 
-        All targets are checked before anything is published; a failed check latches a fault
-        and nothing is sent (the controllers hold their last point).
-        """
-        unknown = sorted(set(targets) - set(self._io))
-        if unknown:
-            raise DriverError(f"ros2_control: targets for unknown arms {unknown}; arms: "
-                              f"{list(self.arms)}")
-        state = self.read_state()
-        if self._fault is not None:
-            return
-        for arm, t in targets.items():
-            why = self.workspace.violation(t.pose.position)
-            quat = np.asarray(t.pose.quat_xyzw, dtype=float)
-            if why is None and (quat.shape != (4,) or not np.all(np.isfinite(quat))
-                                or np.linalg.norm(quat) < 1e-6):
-                self._fault = Fault("bad_target", f"arm {arm!r}: quaternion {quat.tolist()} is "
-                                    "not a rotation", state.stamp)
-                return
-            if why is not None:
-                self._fault = Fault("workspace", f"arm {arm!r}: {why}", state.stamp)
-                return
+    def _fault_stamp(self, arm: str) -> float:
+        return self._state.stamp
+
+    def _send(self, targets: Mapping[str, EETarget]) -> None:
+        """IK each arm's EE target and publish the joint target to its controller."""
+        state = self._state
         dt = self.config.ros2_control.point_time_s
         for arm, t in targets.items():
             io = self._io[arm]

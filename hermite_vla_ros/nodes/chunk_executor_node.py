@@ -28,7 +28,7 @@ from __future__ import annotations
 import dataclasses
 import sys
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
@@ -42,7 +42,8 @@ from hermite_vla_ros.nodes.node_main import run_node
 from hermite_vla_ros.config import ConfigError, StackConfig, flat_parameters, from_ros_parameters
 from hermite_vla_ros.executor.config import RUNTIME_KEYS
 from hermite_vla_ros.executor.core import ChunkExecutor
-from hermite_vla_ros.messages import ChunkFormatError, msg_to_chunk, msg_to_pose, pose_to_msg, to_stamp
+from hermite_vla_ros.messages import (
+    ChunkFormatError, diagnostics_msg, msg_to_chunk, msg_to_pose, pose_to_msg, to_stamp)
 from vla_contracts.poses import Pose
 
 
@@ -162,15 +163,11 @@ class ChunkExecutorNode(Node):
         values = self.core.diagnostics()
         values["ticks"] = str(self.ticks)
         values["waiting_for_pose"] = str(self._reset_after is not None).lower()
-        level = DiagnosticStatus.OK
+        level = "ok"
         if values["state"] == "stopping" or self.core.stats.watchdog_stops:
-            level = DiagnosticStatus.WARN
-        st = DiagnosticStatus(level=level, name="chunk_executor", message=values["state"],
-                              hardware_id=",".join(self.arms),
-                              values=[KeyValue(key=k, value=v) for k, v in values.items()])
-        msg = DiagnosticArray(status=[st])
-        msg.header.stamp = to_stamp(now)
-        self._pub_diag.publish(msg)
+            level = "warn"
+        self._pub_diag.publish(diagnostics_msg("chunk_executor", level, values["state"],
+                                               ",".join(self.arms), values, to_stamp(now)))
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         """Run-time ``executor.*`` changes (seam strategy and its settings; they apply from

@@ -7,24 +7,16 @@ Publishes ``/joint_states``, ``/<arm>/ee_pose``, ``/<arm>/gripper_state``,
 ``/driver/reset_episode`` and ``/driver/recover`` (std_srvs/Trigger). Parameters are the
 platform YAML's flat ``ros__parameters`` (``--params-file config/<platform>.yaml``).
 
-Clocking: the stack clock of a simulated backend is its sim time plus an episode offset, so
-``/clock`` never runs backwards across ``/driver/reset_episode`` (each episode starts one
-control period after the last tick of the previous one); every stamp the node publishes is
-on that clock. With ``driver.mujoco.clock: lockstep`` the node publishes ``/clock`` and the
-state, waits until the executor's command stamped at that sim time arrived for every arm (or
-``driver.lockstep_wait_s`` passed), applies it and steps one control period, at most
-``driver.real_time_factor`` x real time. With ``clock: realtime`` the driver paces itself
-and the node steps without waiting. Hardware backends tick on the wall clock at
-``chunk.rate_hz``. A command older than ``driver.command_timeout_s`` makes the arm hold its
-measured position (CommandBuffer).
+The clock, the lock-step / real-time tick loop and the diagnostics state are the pure core
+:class:`hermite_vla_ros.driver.loop.DriverLoop` (its docstring explains the clocking); this
+node builds the backend, feeds the core the commands it receives and publishes what the core
+hands it each tick, every stamp on the stack clock.
 """
 from __future__ import annotations
 
 import sys
-import threading
-import time
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -35,12 +27,10 @@ from std_srvs.srv import Trigger
 from vla_contracts import topics as T
 from hermite_vla_ros.nodes.node_main import run_node
 from hermite_vla_ros.config import ConfigError, from_ros_parameters
-from hermite_vla_ros.driver.tick import CommandBuffer, Pacer, task_status_text
-from hermite_vla_ros.messages import msg_to_pose, pose_to_msg, to_stamp
-from robot_drivers.base import Driver, DriverError, RobotState, SimulatedDriver
+from hermite_vla_ros.driver.loop import DriverLoop
+from hermite_vla_ros.messages import diagnostics_msg, msg_to_pose, pose_to_msg, to_stamp
+from robot_drivers.base import Driver, DriverError, RobotState
 from robot_drivers.registry import create_driver, known_backends
-
-_LEVEL = {"ok": DiagnosticStatus.OK, "warn": DiagnosticStatus.WARN, "error": DiagnosticStatus.ERROR}
 
 
 def make_driver(node: Node, cfg) -> Driver:
@@ -56,7 +46,7 @@ def make_driver(node: Node, cfg) -> Driver:
 
 
 class DriverNode(Node):
-    """One driver, its publishers, command subscriptions, services and the tick thread."""
+    """One driver, its publishers, command subscriptions and services over a :class:`DriverLoop`."""
 
     def __init__(self, **kwargs) -> None:
         super().__init__("driver_node", automatically_declare_parameters_from_overrides=True,
@@ -67,34 +57,29 @@ class DriverNode(Node):
         self.frame_id = cfg.chunk.frame_id
         self.driver = make_driver(self, cfg)
         self.driver.connect()
-        self.simulated = isinstance(self.driver, SimulatedDriver)
-        self.lockstep = self.simulated and cfg.driver.mujoco.clock == "lockstep"
-        self.period = self.driver.control_period if self.simulated else 1.0 / cfg.chunk.rate_hz
-        self.buffer = CommandBuffer(self.arms, cfg.driver.command_timeout_s, self.lockstep)
-        self.pacer = Pacer(cfg.driver.real_time_factor if self.lockstep else 0.0)
-        self._lock = threading.RLock()  # driver + buffer
-        self._cv = threading.Condition()
-        self._stop = threading.Event()
-        self._holding = ""
-        self._rejected = 0
-        self.gate_released = 0  # lock-step ticks whose command arrived in time
-        self.gate_timeouts = 0  # lock-step ticks stepped after lockstep_wait_s without one
-        self._last_diag: tuple = ()
-        self._last_diag_wall = 0.0
-        self._last_task = ""
-        self._frame_stamps: dict[str, float] = {}
-        self._offset = 0.0  # stack time of the current episode's sim time 0 (s)
-        self._last_stack = 0.0
+        self.core = DriverLoop(self.driver, cfg, self._publish,
+                               lambda: self.get_clock().now().nanoseconds * 1e-9,
+                               self._on_failure)
         self._make_io()
-        self._thread = threading.Thread(target=self._loop, name="driver_tick", daemon=True)
-        self._thread.start()
+        self.core.start()
         self.get_logger().info(
             f"driver_node: backend {cfg.driver.backend!r}, arms {list(self.arms)}, "
-            f"{'lock-step' if self.lockstep else 'real-time'} at {1.0 / self.period:g} Hz")
+            f"{'lock-step' if self.core.lockstep else 'real-time'} at {1.0 / self.core.period:g} Hz")
+
+    @property
+    def gate_released(self) -> int:
+        """Lock-step ticks whose command arrived in time."""
+        return self.core.gate_released
+
+    @property
+    def gate_timeouts(self) -> int:
+        """Lock-step ticks stepped after ``driver.lockstep_wait_s`` without a command."""
+        return self.core.gate_timeouts
 
     # ------------------------------------------------------------------ I/O
     def _make_io(self) -> None:
         echo_joints = getattr(self.driver, "joint_states_topic", None) == T.JOINT_STATES
+        sim = self.core.simulated
         pub = self.create_publisher
         self._pub_joints = None if echo_joints else pub(JointState, T.JOINT_STATES, T.PUBLISH_DEPTH)
         self._pub_pose = {a: pub(PoseStamped, T.ee_pose(a), T.PUBLISH_DEPTH) for a in self.arms}
@@ -102,8 +87,8 @@ class DriverNode(Node):
         self._pub_cam = {c: self.create_publisher(Image, T.camera_image(c), T.IMAGE_PUBLISH_DEPTH)
                          for c in self.driver.camera_names()}
         self._pub_diag = self.create_publisher(DiagnosticArray, T.DIAGNOSTICS, T.PUBLISH_DEPTH)
-        self._pub_clock = self.create_publisher(Clock, T.CLOCK, T.PUBLISH_DEPTH) if self.simulated else None
-        self._pub_task = pub(String, T.TASK_STATUS, T.PUBLISH_DEPTH) if self.simulated else None
+        self._pub_clock = self.create_publisher(Clock, T.CLOCK, T.PUBLISH_DEPTH) if sim else None
+        self._pub_task = pub(String, T.TASK_STATUS, T.PUBLISH_DEPTH) if sim else None
         for arm in self.arms:
             self.create_subscription(PoseStamped, T.ee_command(arm),
                                      lambda m, a=arm: self._on_pose(a, m), 10)
@@ -122,54 +107,42 @@ class DriverNode(Node):
         except ValueError as exc:
             self._reject(f"{T.ee_command(arm)}: {exc}")
             return
-        with self._lock:
-            self.buffer.put_pose(arm, pose, stamp, time.monotonic())
-        with self._cv:
-            self._cv.notify_all()
+        self.core.put_pose(arm, pose, stamp)
 
     def _on_gripper(self, arm: str, msg: Float64) -> None:
         if not 0.0 <= msg.data <= 1.0:
             self._reject(f"{T.gripper_command(arm)}: {msg.data} is outside [0, 1] "
                          "(0 open, 1 closed)")
             return
-        with self._lock:
-            self.buffer.put_gripper(arm, msg.data)
-        with self._cv:
-            self._cv.notify_all()
+        self.core.put_gripper(arm, msg.data)
 
     def _reject(self, why: str) -> None:
-        self._rejected += 1
+        self.core.count_rejected()
         self.get_logger().warning(f"rejected command: {why}", throttle_duration_sec=1.0)
 
     def _on_reset(self, _req, resp):
-        if not self.simulated:
+        if not self.core.simulated:
             resp.success = False
             resp.message = (f"backend {self.cfg.driver.backend!r} is real hardware: no episode to "
                             "reset (reset_episode needs a simulated backend such as 'mujoco')")
             return resp
-        with self._lock:
-            # the stack clock stays monotonic: the new episode starts one period after the last
-            self._offset = self._last_stack + self.period
-            resp.message = self.driver.reset_episode()
-            self.buffer.clear()
-            self._frame_stamps.clear()
+        resp.message = self.core.reset_episode()
         resp.success = True
         self.get_logger().info(f"new episode: {resp.message!r}")
         return resp
 
     def _on_recover(self, _req, resp):
-        with self._lock:
-            try:
-                self.driver.recover()
-            except DriverError as exc:
-                resp.success, resp.message = False, str(exc)
-                return resp
-            self.buffer.clear()
+        try:
+            self.core.recover()
+        except DriverError as exc:
+            resp.success, resp.message = False, str(exc)
+            return resp
         resp.success, resp.message = True, "recovered"
         return resp
 
     # ------------------------------------------------------------------ publishing
     def _publish(self, state: RobotState, stamp_s: float) -> None:
+        """One tick's messages (called by the core on its thread, driver lock held)."""
         stamp = to_stamp(stamp_s)
         if self._pub_clock is not None:
             self._pub_clock.publish(Clock(clock=stamp))
@@ -186,123 +159,33 @@ class DriverNode(Node):
             a = state.arms[arm]
             self._pub_pose[arm].publish(pose_to_msg(a.ee_pose, stamp_s, self.frame_id))
             self._pub_grip[arm].publish(Float64(data=float(a.gripper)))
-        for name, frame in self.driver.read_cameras().items():
-            if name in self._pub_cam and self._frame_stamps.get(name) != frame.stamp:
-                self._frame_stamps[name] = frame.stamp
-                frame_stamp = frame.stamp + self._offset if self.simulated else stamp_s
-                h, w = frame.rgb.shape[:2]
-                img = Image(height=h, width=w, encoding="rgb8", is_bigendian=0, step=3 * w)
-                img.header.stamp, img.header.frame_id = to_stamp(frame_stamp), name
-                img.data = frame.rgb.tobytes()
-                self._pub_cam[name].publish(img)
+        for name, frame, frame_stamp in self.core.new_frames(self._pub_cam, stamp_s):
+            h, w = frame.rgb.shape[:2]
+            img = Image(height=h, width=w, encoding="rgb8", is_bigendian=0, step=3 * w)
+            img.header.stamp, img.header.frame_id = to_stamp(frame_stamp), name
+            img.data = frame.rgb.tobytes()
+            self._pub_cam[name].publish(img)
         if self._pub_task is not None:
-            st = self.driver.task_status()
-            text = task_status_text(st.stages_done, st.n_stages, st.success)
-            if text != self._last_task or int(stamp_s / self.period) % 30 == 0:
-                self._last_task = text
+            text = self.core.task_text(stamp_s)
+            if text is not None:
                 self._pub_task.publish(String(data=text))
         self._publish_diag(stamp)
 
-    def _publish_diag(self, stamp) -> None:
-        fault = self.driver.fault
-        key = (fault, self._holding, self._rejected)
-        now = time.monotonic()
-        if key == self._last_diag and now - self._last_diag_wall < 1.0:
+    def _publish_diag(self, stamp, force: bool = False) -> None:
+        diag = self.core.diagnostics(force)
+        if diag is None:
             return
-        self._last_diag, self._last_diag_wall = key, now
-        if fault is not None:
-            level, message = "error", f"fault {fault.code}: {fault.reason}"
-        elif self._holding:
-            level, message = "warn", self._holding
-        else:
-            level, message = "ok", "ok"
-        values = {"backend": self.cfg.driver.backend, "fault_code": fault.code if fault else "",
-                  "holding": self._holding, "rejected_commands": str(self._rejected),
-                  "lockstep_released": str(self.gate_released),
-                  "lockstep_timeouts": str(self.gate_timeouts)}
-        status = DiagnosticStatus(level=_LEVEL[level], name="driver_node", message=message,
-                                  hardware_id=self.cfg.driver.backend,
-                                  values=[KeyValue(key=k, value=v) for k, v in values.items()])
-        arr = DiagnosticArray(status=[status])
-        arr.header.stamp = stamp
-        self._pub_diag.publish(arr)
+        level, message, values = diag
+        self._pub_diag.publish(diagnostics_msg("driver_node", level, message,
+                                               self.cfg.driver.backend, values, stamp))
 
-    # ------------------------------------------------------------------ tick loop
-    def _stack_time(self) -> float:
-        """Stack clock (s): episode offset + sim time for simulated drivers, else ROS time."""
-        if self.simulated:
-            return self._offset + self.driver.sim_time
-        return self.get_clock().now().nanoseconds * 1e-9
-
-    def _apply(self, state: RobotState, sim_now: float) -> None:
-        decision = self.buffer.decide(state, sim_now, time.monotonic())
-        self._holding = decision.reason
-        if decision.targets:
-            self.driver.command(decision.targets)
-
-    def _loop(self) -> None:
-        try:
-            self._ticks()
-        except DriverError as exc:  # the driver cannot be commanded any more: stop ticking
-            self._holding = f"driver failed, node stopped ticking: {exc}"
-            self.get_logger().error(self._holding)
-            self._last_diag = ()
-            self._publish_diag(self.get_clock().now().to_msg())
-        finally:
-            # close on the tick thread: the renderer's GL context belongs to this thread
-            with self._lock:
-                self.driver.close()
-
-    def _ticks(self) -> None:
-        anchor_sim, anchor_wall = None, 0.0
-        next_tick = time.monotonic()
-        while not self._stop.is_set():
-            with self._lock:
-                state = self.driver.read_state()
-                sim_now = self._stack_time()
-                self._last_stack = sim_now
-                self._publish(state, sim_now)
-            if not self.simulated:
-                with self._lock:
-                    self._apply(state, sim_now)
-                next_tick += self.period
-                now = time.monotonic()
-                if next_tick < now:  # overran: skip missed ticks instead of spinning to catch up
-                    next_tick = now + self.period
-                self._stop.wait(next_tick - now)
-                continue
-            if anchor_sim is None:
-                anchor_sim, anchor_wall = sim_now, time.monotonic()
-            if self.lockstep:
-                with self._cv:
-                    ready = self._cv.wait_for(
-                        lambda: self._stop.is_set() or self.buffer.ready_for(sim_now),
-                        timeout=self.cfg.driver.lockstep_wait_s)
-                if ready:
-                    self.gate_released += 1
-                else:
-                    self.gate_timeouts += 1
-            with self._lock:
-                if self._stack_time() != sim_now:  # reset_episode ran meanwhile
-                    continue
-                self._apply(state, sim_now)
-            delay = self.pacer.delay(sim_now + self.period - anchor_sim,
-                                     time.monotonic() - anchor_wall)
-            if delay > 0:
-                self._stop.wait(delay)
-            with self._lock:
-                if self._stack_time() == sim_now:
-                    self.driver.step()
+    def _on_failure(self, why: str) -> None:
+        self.get_logger().error(why)
+        self._publish_diag(self.get_clock().now().to_msg(), force=True)
 
     def close(self) -> None:
         """Stop the tick thread and release the driver (idempotent)."""
-        self._stop.set()
-        with self._cv:
-            self._cv.notify_all()
-        if self._thread.is_alive() and self._thread is not threading.current_thread():
-            self._thread.join(timeout=5.0)
-        if self._thread.is_alive():
-            raise RuntimeError("driver_node: tick thread did not stop within 5 s")
+        self.core.close()
 
 
 def main(args: list[str] | None = None) -> int:

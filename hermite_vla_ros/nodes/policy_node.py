@@ -17,8 +17,7 @@ from __future__ import annotations
 import sys
 import time
 
-import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
@@ -30,26 +29,12 @@ from trajectory_msgs.msg import JointTrajectory
 from vla_contracts import topics as T
 from hermite_vla_ros.nodes.node_main import run_node
 from hermite_vla_ros.config import StackConfig, from_ros_parameters
-from hermite_vla_ros.messages import chunk_to_msg, from_stamp, msg_to_pose
+from hermite_vla_ros.messages import chunk_to_msg, diagnostics_msg, from_stamp, msg_to_pose
 from hermite_vla_ros.policy.observation import ObservationAssembler, StaleObservation
 from hermite_vla_ros.policy.inference import InferenceRequest, InferenceResult, InferenceWorker
 from hermite_vla_ros.policy.backend import create_policy, policy_cameras
 from policy_server.policy import Policy
-
-
-def image_to_rgb(msg: Image) -> np.ndarray:
-    """sensor_msgs/Image (rgb8 or bgr8) -> uint8 (H, W, 3) RGB.
-
-    Raises:
-        ValueError: another encoding (lists the supported ones) or a size mismatch.
-    """
-    if msg.encoding not in ("rgb8", "bgr8"):
-        raise ValueError(f"image encoding {msg.encoding!r} not supported; use 'rgb8' or 'bgr8'")
-    buf = np.frombuffer(bytes(msg.data), dtype=np.uint8)
-    if msg.step < msg.width * 3 or buf.size != msg.step * msg.height:
-        raise ValueError(f"image data of {buf.size} bytes does not match {msg.height} rows x step {msg.step}")
-    rgb = buf.reshape(msg.height, msg.step)[:, : msg.width * 3].reshape(msg.height, msg.width, 3)
-    return rgb[..., ::-1].copy() if msg.encoding == "bgr8" else rgb.copy()
+from vla_contracts.bags.images import image_to_rgb
 
 
 class PolicyNode(Node):
@@ -102,7 +87,7 @@ class PolicyNode(Node):
             try:
                 rgb = image_to_rgb(msg)
             except ValueError as exc:
-                self._report(DiagnosticStatus.WARN, f"camera {cam}: {exc}")
+                self._report("warn", f"camera {cam}: {exc}")
                 return
             self.assembler.update_image(cam, from_stamp(msg.header.stamp), rgb)
         return cb
@@ -112,7 +97,7 @@ class PolicyNode(Node):
             try:
                 pose, stamp = msg_to_pose(msg)
             except ValueError as exc:
-                self._report(DiagnosticStatus.WARN, f"{arm} ee_pose: {exc}")
+                self._report("warn", f"{arm} ee_pose: {exc}")
                 return
             self.assembler.update_pose(arm, stamp, pose)
         return cb
@@ -137,7 +122,7 @@ class PolicyNode(Node):
             obs = self.assembler.assemble(self._now())
         except StaleObservation as exc:
             self.stale += 1
-            self._report(DiagnosticStatus.WARN, str(exc), [("stale_observations", self.stale)])
+            self._report("warn", str(exc), [("stale_observations", self.stale)])
             return
         self.worker.submit(InferenceRequest(obs.observation, obs.stamp, received, from_stamp(msg.stamp)))
 
@@ -146,7 +131,7 @@ class PolicyNode(Node):
         self.published += 1
         e2e_ms = (time.perf_counter() - res.request.received_wall) * 1e3
         obs_age_ms = (self._now() - res.request.obs_stamp) * 1e3
-        self._report(DiagnosticStatus.OK, f"chunk {res.seq} published", [
+        self._report("ok", f"chunk {res.seq} published", [
             ("seq", res.seq), ("infer_ms", f"{res.infer_ms:.2f}"), ("e2e_ms", f"{e2e_ms:.2f}"),
             ("queue_ms", f"{res.queue_ms:.2f}"), ("obs_age_ms", f"{obs_age_ms:.1f}"),
             ("requests", self.requests), ("published", self.published),
@@ -155,17 +140,14 @@ class PolicyNode(Node):
         ])
 
     def _on_error(self, req: InferenceRequest, exc: Exception) -> None:
-        self._report(DiagnosticStatus.ERROR, f"inference failed: {type(exc).__name__}: {exc}",
+        self._report("error", f"inference failed: {type(exc).__name__}: {exc}",
                      [("failed", self.worker.failed)])
         self.get_logger().error(f"inference failed: {exc}")
 
-    def _report(self, level: int, message: str, values: list[tuple[str, object]] = ()) -> None:
-        st = DiagnosticStatus(level=level, name="policy_node", message=message,
-                              hardware_id=self.backend,
-                              values=[KeyValue(key=k, value=str(v)) for k, v in values])
-        msg = DiagnosticArray(status=[st])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self._diag_pub.publish(msg)
+    def _report(self, level: str, message: str, values: list[tuple[str, object]] = ()) -> None:
+        """``/diagnostics``: ``level`` is ``ok``, ``warn`` or ``error``."""
+        self._diag_pub.publish(diagnostics_msg("policy_node", level, message, self.backend,
+                                               values, self.get_clock().now().to_msg()))
 
     def destroy_node(self) -> None:
         self.worker.close(timeout_s=2.0)

@@ -20,7 +20,7 @@ import sys
 import time
 from pathlib import Path
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -28,6 +28,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from vla_contracts import topics as T
 from hermite_vla_ros.nodes.node_main import run_node
 from hermite_vla_ros.config import from_ros_parameters
+from hermite_vla_ros.messages import diagnostics_msg
 from hermite_vla_ros.recorder.bag_writer import BagWriteError, SplitBagWriter
 from hermite_vla_ros.recorder.threaded import ThreadedRecorder
 from hermite_vla_ros.recorder.topic_table import stack_topics, wanted
@@ -141,21 +142,19 @@ class RecorderNode(Node):
 
     def _publish_status(self) -> None:
         r = self.recorder
-        st = DiagnosticStatus(name="recorder_node", hardware_id=str(r.path))
         dropped = sum(r.dropped.values())
         if r.error is not None:
-            st.level, st.message = DiagnosticStatus.ERROR, f"bag writer failed: {r.error}"
+            level, message = "error", f"bag writer failed: {r.error}"
         elif dropped:
-            st.level, st.message = DiagnosticStatus.WARN, f"{dropped} messages dropped (queue full)"
+            level, message = "warn", f"{dropped} messages dropped (queue full)"
         else:
-            st.level, st.message = DiagnosticStatus.OK, f"recording {len(self._subs)} topics"
-        st.values = [KeyValue(key="queued_bytes", value=str(r.queued_bytes))] + [
-            KeyValue(key=f"{t} received/dropped", value=f"{r.received[t]}/{r.dropped[t]}")
+            level, message = "ok", f"recording {len(self._subs)} topics"
+        values = [("queued_bytes", r.queued_bytes)] + [
+            (f"{t} received/dropped", f"{r.received[t]}/{r.dropped[t]}")
             for t, sub in sorted(self._subs.items()) if sub is not None
         ]
-        msg = DiagnosticArray(status=[st])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self._diag.publish(msg)
+        self._diag.publish(diagnostics_msg("recorder_node", level, message, str(r.path), values,
+                                           self.get_clock().now().to_msg()))
 
     def close(self) -> Path:
         """Stop taking messages, drain the queue, close the bag; returns its path."""

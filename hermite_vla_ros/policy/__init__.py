@@ -1,1 +1,2 @@
-"""policy_node logic: observation assembly, the inference worker and the Policy backend (no rclpy)."""
+"""policy_node logic (no rclpy): its configuration, observation assembly, the inference worker
+and the Policy backend."""

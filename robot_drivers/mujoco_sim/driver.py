@@ -48,6 +48,7 @@ from robot_drivers.mujoco_sim import task  # noqa: E402
 from robot_drivers.mujoco_sim.grasp import update_grasp_assist  # noqa: E402
 from robot_drivers.mujoco_sim.mjcf import FINGER_OPEN, ArmSpec, scene_xml  # noqa: E402
 from robot_drivers.mujoco_sim.presets import get_preset  # noqa: E402
+from robot_drivers.targets import TargetRules  # noqa: E402
 from robot_drivers.workspace import WorkspaceBox  # noqa: E402
 
 __all__ = ["MujocoDriver", "create"]
@@ -64,6 +65,8 @@ def create(config: DriverConfig, arms: tuple[str, ...]) -> "MujocoDriver":
 
 class MujocoDriver(SimulatedDriver):
     """The MuJoCo stand-in: one arm (``arm``) or two (``left``, ``right``) in the task scene."""
+
+    target_rules = TargetRules(pose="strict")  # every target names exactly the driver's arms
 
     def __init__(self, config: DriverConfig, arms: tuple[str, ...] = ("arm",)) -> None:
         super().__init__(arms=tuple(arms))
@@ -227,32 +230,19 @@ class MujocoDriver(SimulatedDriver):
         return 1.0 / self.mj.control_hz
 
     # ---- commands ------------------------------------------------------------------------
-    def command(self, targets: Mapping[str, EETarget]) -> None:
-        """Set the absolute EE targets (arm base frame) applied by the following steps.
+    @property
+    def workspace(self) -> WorkspaceBox:
+        """The ``driver.workspace_min/max`` box targets must stay in (arm base frame)."""
+        return WorkspaceBox.from_driver_config(self.config)
 
-        Raises:
-            DriverError: ``targets`` does not name exactly the configured arms.
-        """
+    def _require_connected(self) -> None:
         self._require()
-        if set(targets) != set(self.arms):
-            raise DriverError(f"command names arms {sorted(targets)}; this driver has "
-                              f"{list(self.arms)}")
-        if self._fault is not None:
-            return
-        box = WorkspaceBox.from_driver_config(self.config)
-        for arm, t in targets.items():
-            p, q = np.asarray(t.pose.position, float), np.asarray(t.pose.quat_xyzw, float)
-            if (p.shape != (3,) or q.shape != (4,) or not np.all(np.isfinite(p))
-                    or not np.all(np.isfinite(q)) or abs(np.linalg.norm(q) - 1) > 1e-3
-                    or not np.isfinite(t.gripper) or not 0.0 <= t.gripper <= 1.0):
-                self._fault = Fault("bad_target", f"arm {arm!r}: target must be a finite "
-                                    f"position (3,), a unit quaternion xyzw (4,) and a gripper "
-                                    f"in [0, 1]; got {p}, {q}, {t.gripper}", self.sim_time)
-                return
-            why = box.violation(p)
-            if why is not None:
-                self._fault = Fault("workspace", f"arm {arm!r}: {why}", self.sim_time)
-                return
+
+    def _fault_stamp(self, arm: str) -> float:
+        return self.sim_time
+
+    def _send(self, targets: Mapping[str, EETarget]) -> None:
+        """Set the absolute EE targets (arm base frame) applied by the following steps."""
         self._target.update(targets)
 
     def recover(self) -> None:
