@@ -17,19 +17,17 @@ import pytest
 rclpy = pytest.importorskip("rclpy")
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
 from geometry_msgs.msg import PoseStamped  # noqa: E402
-from rclpy.executors import MultiThreadedExecutor  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
 from vla_contracts import topics as T  # noqa: E402
-from hermite_vla_ros.config import flat_parameters, load_config  # noqa: E402
+from hermite_vla_ros.config import load_config  # noqa: E402
 from hermite_vla_ros.messages import msg_to_pose, pose_to_msg  # noqa: E402
 from hermite_vla_ros.nodes.driver_node import DriverNode  # noqa: E402
 from robot_drivers.base import Pose  # noqa: E402
 from robot_drivers.mujoco_sim.presets import get_preset  # noqa: E402
-from test_driver_node_support import private_context  # noqa: E402
+from ros_fixtures import call_service, wait_for  # noqa: E402
 
 pytestmark = pytest.mark.timeout(240)
 TOPIC = "/arm_controller/joint_trajectory"
@@ -38,8 +36,8 @@ TOPIC = "/arm_controller/joint_trajectory"
 class ControllerStandIn:
     """joint_trajectory_controller + joint_state_broadcaster at their topic interface."""
 
-    def __init__(self, ctx, joints, q0):
-        self.node = rclpy.create_node("ros2_control_stand_in", context=ctx)
+    def __init__(self, ros, joints, q0):
+        self.node = ros.node("ros2_control_stand_in")
         self.joints, self.q = list(joints), np.array(q0, dtype=float)
         self.seg = None  # (t0, q_start, q_goal, duration)
         self.received: list[JointTrajectory] = []
@@ -72,28 +70,20 @@ class ControllerStandIn:
 
 
 @pytest.fixture
-def bridge():
+def bridge(ros):
     cfg = load_config("cybopal_sim")
     rc = dataclasses.replace(cfg.driver.ros2_control, controller_topic=TOPIC,
                              state_timeout_s=1.0, point_time_s=0.1)  # generous: a loaded host
     cfg = dataclasses.replace(cfg, driver=dataclasses.replace(
         cfg.driver, backend="ros2_control", ros2_control=rc, command_timeout_s=0.3))
     preset = get_preset("z1")
-    ctx, _ = private_context()
     from robot_drivers.kinematics import ArmKinematics
 
     kin = ArmKinematics.from_urdf(preset.urdf_path(), preset.ee_frame)
-    ctrl = ControllerStandIn(ctx, kin.joint_names, preset.home)
-    ex = MultiThreadedExecutor(num_threads=3, context=ctx)
-    ex.add_node(ctrl.node)
-    th = threading.Thread(target=ex.spin, daemon=True)
-    th.start()
-    params = [Parameter(k, value=list(v) if isinstance(v, tuple) else v)
-              for k, v in flat_parameters(cfg).items()]
-    node = DriverNode(context=ctx, parameter_overrides=params)  # connect() waits for state
-    ex.add_node(node)
-    client = rclpy.create_node("bridge_test_client", context=ctx)
-    ex.add_node(client)
+    ctrl = ControllerStandIn(ros, kin.joint_names, preset.home)
+    ros.spin(threads=3)  # the stand-in spins first: the driver's connect() waits for its state
+    node = ros.make(DriverNode, cfg, before_stop="close")
+    client = ros.node("bridge_test_client")
     seen = {"pose": [], "diag": []}
     client.create_subscription(PoseStamped, T.ee_pose("arm"), lambda m: seen["pose"].append(m), 10)
     client.create_subscription(DiagnosticArray, T.DIAGNOSTICS, lambda m: seen["diag"].append(m), 10)
@@ -105,43 +95,30 @@ def bridge():
             cmd.publish(pose_to_msg(target["pose"], client.get_clock().now().nanoseconds * 1e-9, "base"))
 
     client.create_timer(1 / 30, send)
-    try:
-        yield node, ctrl, client, seen, target
-    finally:
-        node.close()
-        ex.shutdown()
-        th.join(timeout=5)  # the spin thread ends before the context does
-        for n in (client, node, ctrl.node):
-            n.destroy_node()
-        rclpy.shutdown(context=ctx)
+    return node, ctrl, client, seen, target
 
 
-def _wait(pred, timeout=60.0):  # liveness only: generous for a loaded 2-core CI machine
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.02)
-    return False
+def _pos(seen) -> np.ndarray:
+    return msg_to_pose(seen["pose"][-1])[0].position
+
+
+def _level(seen):
+    return seen["diag"][-1].status[0].level if seen["diag"] else None
 
 
 def _call(client, name):
-    cli = client.create_client(Trigger, name)
-    assert cli.wait_for_service(timeout_sec=5)
-    fut = cli.call_async(Trigger.Request())
-    assert _wait(fut.done, 5)
-    return fut.result()
+    return call_service(client.create_client(Trigger, name))
 
 
 def test_ik_to_joint_trajectory_reaches_ee_target(bridge):
     node, ctrl, client, seen, target = bridge
-    assert _wait(lambda: len(seen["pose"]) > 0)
+    wait_for(lambda: len(seen["pose"]) > 0, what="the first /arm/ee_pose")
     p0 = msg_to_pose(seen["pose"][-1])[0]
     goal = Pose(p0.position + np.array([0.03, -0.04, 0.02]), p0.quat_xyzw)
     target["pose"] = goal
-    ok = _wait(lambda: np.linalg.norm(msg_to_pose(seen["pose"][-1])[0].position - goal.position) < 0.003)
-    err = np.linalg.norm(msg_to_pose(seen["pose"][-1])[0].position - goal.position)
-    assert ok, f"EE {err * 1e3:.1f} mm from target"
+    wait_for(lambda: np.linalg.norm(_pos(seen) - goal.position) < 0.003,
+             what="the EE within 3 mm of the target",
+             detail=lambda: f"{np.linalg.norm(_pos(seen) - goal.position) * 1e3:.1f} mm")
     with ctrl.lock:
         msg = ctrl.received[-1]
     assert list(msg.joint_names) == list(ctrl.joints) and len(msg.points) == 1
@@ -149,28 +126,34 @@ def test_ik_to_joint_trajectory_reaches_ee_target(bridge):
     # driver_node does not echo /joint_states: the arm's own broadcaster is the only publisher
     assert node.count_publishers(T.JOINT_STATES) == 1
     # (a loaded machine can delay a command past command_timeout_s for a moment: wait for OK)
-    assert _wait(lambda: seen["diag"] and seen["diag"][-1].status[0].level == DiagnosticStatus.OK, 5.0)
+    wait_for(lambda: _level(seen) == DiagnosticStatus.OK, what="an OK diagnostic")
 
 
 def test_workspace_fault_recover_and_state_timeout(bridge):
     node, ctrl, client, seen, target = bridge
-    assert _wait(lambda: len(seen["pose"]) > 0)
+    wait_for(lambda: len(seen["pose"]) > 0, what="the first /arm/ee_pose")
     p0 = msg_to_pose(seen["pose"][-1])[0]
     target["pose"] = Pose(np.array([0.9, 0.0, 0.2]), p0.quat_xyzw)  # x > 0.7
-    assert _wait(lambda: seen["diag"] and seen["diag"][-1].status[0].level == DiagnosticStatus.ERROR)
+    wait_for(lambda: _level(seen) == DiagnosticStatus.ERROR, what="an ERROR diagnostic (workspace)")
     assert "workspace" in seen["diag"][-1].status[0].message
-    # in fault, the bad target keeps coming but nothing reaches the controller (a trajectory
-    # already in flight when the target changed may still land, hence the settle first)
-    time.sleep(0.3)
-    n_fault = len(ctrl.received)
-    time.sleep(1.0)
-    assert len(ctrl.received) == n_fault
+    # in fault, the bad target keeps coming but nothing reaches the controller. Counted in
+    # driver ticks (one /arm/ee_pose each), not seconds: a trajectory already in flight when
+    # the target changed may still land during the first 15 ticks; none may during the next 30.
+    n = len(seen["pose"])
+    wait_for(lambda: len(seen["pose"]) >= n + 15, what="15 driver ticks in fault (settle)")
+    with ctrl.lock:
+        n_fault = len(ctrl.received)
+    n = len(seen["pose"])
+    wait_for(lambda: len(seen["pose"]) >= n + 30, what="30 more driver ticks in fault")
+    with ctrl.lock:
+        assert len(ctrl.received) == n_fault, "a trajectory reached the controller in fault"
     target["pose"] = Pose(p0.position + np.array([0.0, 0.02, 0.0]), p0.quat_xyzw)
     assert _call(client, T.DRIVER_RECOVER).success
-    assert _wait(lambda: np.linalg.norm(msg_to_pose(seen["pose"][-1])[0].position
-                                        - target["pose"].position) < 0.003)
+    wait_for(lambda: np.linalg.norm(_pos(seen) - target["pose"].position) < 0.003,
+             what="the EE within 3 mm of the target after recovery")
+    wait_for(lambda: _level(seen) == DiagnosticStatus.OK, what="an OK diagnostic after recovery")
     resp = _call(client, T.DRIVER_RESET)
     assert not resp.success and "no episode" in resp.message
     ctrl.publishing = False  # the arm's driver died
-    assert _wait(lambda: seen["diag"][-1].status[0].level == DiagnosticStatus.ERROR)
+    wait_for(lambda: _level(seen) == DiagnosticStatus.ERROR, what="an ERROR diagnostic (no state)")
     assert "state_timeout" in seen["diag"][-1].status[0].message

@@ -1,0 +1,39 @@
+"""Self-checks of the shared ROS test fixtures (conftest.py, ros_fixtures.py): the probed
+domain is empty and private, wait_for fails naming what it waited for, and a session tears
+its spin thread down before its context."""
+from __future__ import annotations
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+from std_msgs.msg import String  # noqa: E402
+
+from ros_fixtures import DOMAIN_RANGE, publish_until, wait_for  # noqa: E402
+
+
+def test_probed_domain_is_empty_and_isolated(ros):
+    lo, hi = DOMAIN_RANGE
+    assert lo <= ros.domain_id <= hi
+    node = ros.node("support_self_check")
+    ros.spin(threads=1)
+    assert node.get_node_names() == ["support_self_check"]
+
+
+def test_wait_for_names_what_it_waited_for():
+    assert wait_for(lambda: 7, 0.1, what="seven") == 7
+    with pytest.raises(AssertionError, match=r"timed out after 0.05 s waiting for the answer; "
+                                             r"last seen: 41"):
+        wait_for(lambda: False, 0.05, what="the answer", detail=lambda: 41)
+
+
+def test_session_delivers_and_tears_down_in_order(ros):
+    got: list[str] = []
+    pub_node = ros.node("fixture_pub")
+    sub_node = ros.node("fixture_sub")
+    sub_node.create_subscription(String, "/fixture_check", lambda m: got.append(m.data), 10)
+    pub = pub_node.create_publisher(String, "/fixture_check", 10)
+    ros.spin(threads=2)
+    publish_until(lambda: pub.publish(String(data="hi")), lambda: got, what="/fixture_check")
+    ros.stop()
+    assert not ros.context.ok()  # context shut down after the spin thread was joined
+    ros.stop()  # idempotent (the fixture calls it again)
