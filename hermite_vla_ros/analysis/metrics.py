@@ -84,12 +84,15 @@ def sparc(movement: np.ndarray, fs: float, padlevel: int = 4, fc: float = 10.0,
     return float(-np.sum(np.sqrt(df ** 2 + np.diff(m_sel) ** 2)))
 
 
-def seam_steps(pos: np.ndarray, seam_idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def seam_steps(pos: np.ndarray, seam_idx: np.ndarray,
+               tick_mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Delta discontinuity ``||a_t - a_{t-1}||`` (m/step) at seam and at interior steps.
 
     Args:
         pos: (N, 3) commanded positions, one per control tick.
         seam_idx: tick indices t of handovers (first tick taken from a new chunk).
+        tick_mask: (N,) bool ticks to use (default all); the value at tick t is kept when
+            ticks t and t - 1 are both in the mask.
 
     Returns:
         ``(seam_values, interior_values)``; seams at t < 2 (no previous delta) are dropped.
@@ -102,7 +105,11 @@ def seam_steps(pos: np.ndarray, seam_idx: np.ndarray) -> tuple[np.ndarray, np.nd
     is_seam = np.zeros(len(dd), dtype=bool)
     idx = np.asarray(seam_idx, dtype=np.int64) - 2
     is_seam[idx[(idx >= 0) & (idx < len(dd))]] = True
-    return dd[is_seam], dd[~is_seam]
+    if tick_mask is None:
+        return dd[is_seam], dd[~is_seam]
+    m = np.asarray(tick_mask, dtype=bool)
+    keep = m[2:] & m[1:-1]
+    return dd[is_seam & keep], dd[~is_seam & keep]
 
 
 def summary(values: np.ndarray) -> dict[str, float]:

@@ -1,6 +1,7 @@
-"""Synthetic chunk streams with jumping seams, the seam ratio rho, and a fake-clock runner.
+"""Synthetic chunk streams with jumping seams, the seam ratio rho, and a fake-clock run.
 
-Used by ``hermite-vla bench-executor`` and the executor tests (no ROS, no policy).
+Used by ``hermite-vla bench-executor`` and the executor tests (no ROS, no policy); the loop
+itself is :mod:`hermite_vla_ros.executor.fake_clock`.
 
 A *flat policy* stand-in: each chunk predicts per-step deltas of a smooth base motion (a
 circle in x/y plus a slow yaw) with a per-chunk velocity bias (independent per chunk, so
@@ -12,13 +13,14 @@ see the same chunks.
 """
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from hermite_vla_ros.analysis import metrics as M
 from hermite_vla_ros.executor.config import ExecutorConfig
 from hermite_vla_ros.executor.core import ChunkExecutor
+from hermite_vla_ros.executor.fake_clock import fake_clock
 from vla_contracts.chunk_spec import ChunkSpec
 from vla_contracts.poses import Pose
 
@@ -94,11 +96,36 @@ class StreamResult:
     submits: list = field(default_factory=list)
 
 
+@dataclass(frozen=True)
+class FlatSource:
+    """:class:`FlatPolicy` answering requests after a fixed latency (a
+    :class:`~hermite_vla_ros.executor.fake_clock.ChunkSource`).
+
+    Attributes:
+        policy: the chunk generator.
+        spec: chunk layout.
+        latency_s: request -> chunk latency (s).
+        warmup_latency_s: latency of the first chunk (None: ``latency_s``).
+    """
+
+    policy: FlatPolicy
+    spec: ChunkSpec
+    latency_s: float = 0.1
+    warmup_latency_s: float | None = None
+
+    def answer(self, k: int, stamp: float) -> tuple[float, np.ndarray]:
+        lat = self.warmup_latency_s if (k == 0 and self.warmup_latency_s is not None) \
+            else self.latency_s
+        return stamp + lat, self.policy.chunk(k, stamp, self.spec)
+
+
 def run_stream(spec: ChunkSpec, cfg: ExecutorConfig, duration_s: float,
                policy: FlatPolicy | None = None, latency_s: float = 0.1,
                warmup_latency_s: float | None = None, max_chunks: int | None = None,
                home: Pose = HOME) -> StreamResult:
-    """Run the executor on a fake clock against :class:`FlatPolicy` answering its requests.
+    """Run the executor on a fake clock (:func:`~hermite_vla_ros.executor.fake_clock.
+    fake_clock`, ticks at ``i / control rate``, i = 1, 2, ...) against :class:`FlatPolicy`
+    answering its requests.
 
     Args:
         spec: chunk layout.
@@ -110,32 +137,19 @@ def run_stream(spec: ChunkSpec, cfg: ExecutorConfig, duration_s: float,
         max_chunks: stop answering requests after this many chunks (watchdog scenarios).
         home: initial pose of every arm.
     """
-    policy = policy or FlatPolicy()
+    source = FlatSource(policy or FlatPolicy(), spec, latency_s, warmup_latency_s)
     ex = ChunkExecutor(spec, cfg)
     h = ex.control_period
     ex.reset({a: home for a in spec.arms}, {a: 0.0 for a in spec.arms}, 0.0)
     ex.start(0.0)
-    inflight: list[tuple[float, float, int]] = []  # (arrival, stamp, k)
-    k = 0
     n = int(round(duration_s / h))
     times, pos, quat, seams, running, tick_s, submits = [], [], [], [], [], [], []
     unblended, submit_s = [], []
-    for i in range(1, n + 1):
-        now = i * h
-        while inflight and inflight[0][0] <= now + 1e-9:
-            _, stamp, kk = inflight.pop(0)
-            chunk = policy.chunk(kk, stamp, spec)
-            t0 = time.perf_counter()
-            submits.append(ex.submit(chunk, stamp, now))
-            submit_s.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        cmd = ex.tick(now)
-        tick_s.append(time.perf_counter() - t0)
-        if cmd.request_chunk and (max_chunks is None or k < max_chunks):
-            lat = warmup_latency_s if (k == 0 and warmup_latency_s is not None) else latency_s
-            inflight.append((now + lat, now, k))
-            inflight.sort()
-            k += 1
+    for tick in fake_clock(ex, (i * h for i in range(1, n + 1)), source, max_chunks=max_chunks):
+        now, cmd = tick.now, tick.cmd
+        submits += [s.result for s in tick.submitted]
+        submit_s += [s.seconds for s in tick.submitted]
+        tick_s.append(tick.seconds)
         times.append(now)
         pos.append(np.array([cmd.targets[a].pose.position for a in spec.arms]))
         quat.append(np.array([cmd.targets[a].pose.quat_xyzw for a in spec.arms]))
@@ -150,10 +164,9 @@ def run_stream(spec: ChunkSpec, cfg: ExecutorConfig, duration_s: float,
 
 def seam_ratio(positions: np.ndarray, seams: np.ndarray,
                mask: np.ndarray | None = None) -> tuple[float, float, float]:
-    """Seam ratio of a commanded translation stream (docs/method.md section 6).
-
-    ``a_t = p_t - p_{t-1}`` per tick, ``Delta_t = ||a_t - a_{t-1}||`` (per arm, pooled);
-    rho = median over seam ticks / median over the other ticks (where ``mask`` is true).
+    """Seam ratio of a commanded translation stream (docs/method.md section 6), pooled over
+    arms: :func:`hermite_vla_ros.analysis.metrics.seam_steps` per arm, then
+    :func:`~hermite_vla_ros.analysis.metrics.rho` (its rules for empty and zero medians).
 
     Args:
         positions: (N, n_arms, 3) or (N, 3) commanded positions at consecutive ticks.
@@ -161,22 +174,19 @@ def seam_ratio(positions: np.ndarray, seams: np.ndarray,
         mask: (N,) bool ticks to consider (default all).
 
     Returns:
-        ``(rho, median_seam, median_interior)``; rho is nan without seams or interior ticks.
+        ``(rho, median_seam, median_interior)`` (medians in m/step); nan without seams or
+        interior ticks.
     """
     p = np.asarray(positions, float)
     if p.ndim == 2:
         p = p[:, None, :]
-    a = np.diff(p, axis=0)
-    d = np.linalg.norm(np.diff(a, axis=0), axis=-1)  # (N-2, n): Delta at tick t = 2..N-1
-    s = np.asarray(seams, bool)[2:]
-    m = np.ones_like(s) if mask is None else np.asarray(mask, bool)[2:]
-    m = m & np.asarray(np.ones_like(s) if mask is None else np.asarray(mask, bool)[1:-1])
-    seam_vals = d[s & m].reshape(-1)
-    inner = d[~s & m].reshape(-1)
+    seam_idx = np.nonzero(np.asarray(seams, bool))[0]
+    per_arm = [M.seam_steps(p[:, a], seam_idx, mask) for a in range(p.shape[1])]
+    seam_vals = np.concatenate([s for s, _ in per_arm])
+    inner = np.concatenate([i for _, i in per_arm])
     if seam_vals.size == 0 or inner.size == 0:
         return float("nan"), float("nan"), float("nan")
-    ms, mi = float(np.median(seam_vals)), float(np.median(inner))
-    return (ms / mi if mi > 0 else float("inf")), ms, mi
+    return M.rho(seam_vals, inner), float(np.median(seam_vals)), float(np.median(inner))
 
 
 def mean_deviation(positions: np.ndarray, reference: np.ndarray,
