@@ -89,15 +89,14 @@ def test_launch_file_compiles_and_starts_every_node():
     """launch/stack.launch.py needs ROS 2 launch (absent here): compile it, do not import it."""
     from pathlib import Path
 
-    from hermite_vla_ros.stack.processes import START_ORDER
-    from hermite_vla_ros.stack.processes import NODE_MODULES
+    from hermite_vla_ros.stack.processes import NODE_MODULES, START_ORDER
 
     src = (Path(__file__).resolve().parent.parent / "launch" / "stack.launch.py").read_text()
     compile(src, "stack.launch.py", "exec")
     assert "def generate_launch_description" in src
     assert set(START_ORDER) == set(NODE_MODULES)
-    for name in NODE_MODULES:
-        assert f'"{name}"' in src, name
+    # the launch file starts START_ORDER with the launcher's node_overrides (one definition)
+    assert "for name in START_ORDER:" in src and "node_overrides(name," in src
 
 
 def test_cli_rejects_bad_arguments_before_starting_anything(capsys):
