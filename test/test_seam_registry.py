@@ -15,7 +15,9 @@ from hermite_vla_ros.executor import core
 from hermite_vla_ros.executor.config import BLEND_STRATEGIES, ExecutorConfig
 from hermite_vla_ros.executor.seams import registry
 from hermite_vla_ros.executor.seams.base import SeamStrategy, Takeover, Transition
-from hermite_vla_ros.executor.synthetic import run_stream
+from hermite_vla_ros.executor.core import ChunkExecutor
+from hermite_vla_ros.executor.fake_clock import fake_clock
+from hermite_vla_ros.executor.synthetic import HOME, FlatPolicy, FlatSource, run_stream
 from vla_contracts.chunk_spec import ChunkSpec
 
 SPEC = ChunkSpec(T=30, W=10, rate_hz=30.0)
@@ -29,14 +31,14 @@ class Plain(SeamStrategy):
         return None
 
 
-class Counting(SeamStrategy):
-    """Follows like ``none`` and counts its take-overs (the core must ask at every handover)."""
+TAKEOVERS: list[int] = []  # chunk seq of every Counting take-over
 
-    def __init__(self) -> None:
-        self.takeovers: list[int] = []
+
+class Counting(SeamStrategy):
+    """Follows like ``none`` and records its take-overs (the core must ask at every handover)."""
 
     def take_over(self, seam: Takeover) -> Transition | None:
-        self.takeovers.append(seam.new.seq)
+        TAKEOVERS.append(seam.new.seq)
         return None
 
 
@@ -44,6 +46,7 @@ class Counting(SeamStrategy):
 def sixth():
     registry.register("plain", Plain)
     registry.register("counting", Counting)
+    TAKEOVERS.clear()
     yield
     registry.unregister("plain")
     registry.unregister("counting")
@@ -89,17 +92,26 @@ def test_a_sixth_strategy_runs_without_touching_the_core(sixth):
     np.testing.assert_array_equal(r.quats, ref.quats)
 
     c = run_stream(SPEC, ExecutorConfig(blend="counting"), 6.0, latency_s=0.1)
-    strategy = c.executor._seam
-    assert isinstance(strategy, Counting)
-    assert len(strategy.takeovers) == c.executor.stats.chunks_executed == int(c.seams.sum())
-    assert strategy.takeovers == sorted(strategy.takeovers)
+    assert len(TAKEOVERS) == c.executor.stats.chunks_executed == int(c.seams.sum())
+    assert TAKEOVERS == sorted(TAKEOVERS)
 
 
 def test_switch_to_a_registered_strategy_at_run_time(sixth):
-    r = run_stream(SPEC, ExecutorConfig(blend="ruckig"), 3.0, latency_s=0.1)
-    ex = r.executor
-    ex.reconfigure(blend="counting")
-    assert ex.cfg.blend == "counting" and isinstance(ex._seam, Counting)
+    ex = ChunkExecutor(SPEC, ExecutorConfig(blend="ruckig"))
+    ex.reset({"arm": HOME}, {"arm": 0.0}, 0.0)
+    ex.start(0.0)
+    source = FlatSource(FlatPolicy(), SPEC, latency_s=0.1)
+    seams_before = seams_after = 0
+    for t in fake_clock(ex, (i * SPEC.dt for i in range(1, 300)), source):
+        if ex.cfg.blend == "counting":
+            seams_after += t.cmd.is_seam
+        else:
+            seams_before += t.cmd.is_seam
+            if t.now > 100 * SPEC.dt - 1e-9:  # from the next tick on, counting takes over
+                ex.reconfigure(blend="counting")
+                assert not TAKEOVERS
+    assert seams_before >= 5 and len(TAKEOVERS) == seams_after >= 5
+    assert ex.state == "running" and ex.stats.watchdog_stops == 0
     with pytest.raises(ConfigError, match="must be one of"):
         ex.reconfigure(blend="smooth")
 
