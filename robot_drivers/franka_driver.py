@@ -210,12 +210,13 @@ class FrankaDriver(Driver):
         robot = self._require()
         target = targets[self.arms[0]]
         quat = np.asarray(target.pose.quat_xyzw, dtype=float)
+        quat = quat / float(np.linalg.norm(quat))  # a rotation: the checks ensured norm > 0
         f = self._franky
-        motion = f.CartesianMotion(
-            f.Affine(np.asarray(target.pose.position, dtype=float), quat / float(np.linalg.norm(quat))),
-            f.ReferenceType.Absolute,
-        )
         with self._lock:
+            motion = f.CartesianMotion(
+                f.Affine(np.asarray(target.pose.position, dtype=float), quat),
+                f.ReferenceType.Absolute,
+            )
             try:
                 robot.move(motion, asynchronous=True)
             except self._errors as exc:

@@ -64,7 +64,8 @@ class DriverNode(Node):
         self.core.start()
         self.get_logger().info(
             f"driver_node: backend {cfg.driver.backend!r}, arms {list(self.arms)}, "
-            f"{'lock-step' if self.core.lockstep else 'real-time'} at {1.0 / self.core.period:g} Hz")
+            f"{'lock-step' if self.core.lockstep else 'real-time'} at "
+            f"{1.0 / self.core.period:g} Hz")
 
     @property
     def gate_released(self) -> int:
