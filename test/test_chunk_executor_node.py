@@ -2,20 +2,19 @@
 
 A harness node plays driver and policy: it publishes ``/clock`` (sim time), the measured
 ``/<arm>/ee_pose``, and answers every ``/executor/chunk_request`` with a chunk stamped with the
-request's stamp; it records everything the executor publishes.
+request's stamp; it records everything the executor publishes. The clock is stepped in
+lock-step with the executor (the next /clock goes once the executor ticked on the last one and
+what it published has arrived), so a loaded machine slows the test down but cannot coalesce
+ticks or leave a message in flight when an assertion looks.
 """
 from __future__ import annotations
 
-import random
 import threading
-import time
 
 import numpy as np
 import pytest
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
@@ -29,6 +28,7 @@ from hermite_vla_ros.messages import chunk_to_msg, from_stamp, msg_to_pose, pose
 from hermite_vla_ros.nodes.chunk_executor_node import ChunkExecutorNode
 from vla_contracts.chunk_spec import ChunkSpec
 from vla_contracts.poses import Pose
+from ros_fixtures import call_service, wait_for
 
 HOME = Pose(np.array([0.45, 0.0, 0.35]), np.array([1.0, 0.0, 0.0, 0.0]))
 RATE = 30.0
@@ -46,6 +46,7 @@ class Harness(Node):
         self.grips: dict[str, list] = {a: [] for a in spec.arms}
         self.seams: list[float] = []
         self.requests: list[float] = []
+        self.counted = (0, 0)  # requests, seams received before the core's stats last restarted
         self.diags: list[dict] = []
         self.clock_pub = self.create_publisher(Clock, T.CLOCK, 10)
         self.pose_pub = {a: self.create_publisher(PoseStamped, T.ee_pose(a), 10) for a in spec.arms}
@@ -100,102 +101,106 @@ class Harness(Node):
 
     def set_params(self, params: list[Parameter]):
         client = AsyncParameterClient(self, "chunk_executor_node")
-        assert client.wait_for_services(timeout_sec=10.0)
+        wait_for(lambda: client.wait_for_services(timeout_sec=0.1), what="the parameter services")
         fut = client.set_parameters(params)
-        deadline = time.time() + 10.0
-        while not fut.done() and time.time() < deadline:
-            time.sleep(0.01)
-        assert fut.done(), "set_parameters did not answer"
+        wait_for(fut.done, what=f"set_parameters {[p.name for p in params]}")
         return fut.result().results
 
     def call(self, service: str) -> Trigger.Response:
-        client = self.clients_[service]
-        assert client.wait_for_service(timeout_sec=10.0), service
-        fut = client.call_async(Trigger.Request())
-        deadline = time.time() + 10.0
-        while not fut.done() and time.time() < deadline:
-            time.sleep(0.01)
-        assert fut.done(), f"{service} did not answer"
-        return fut.result()
+        return call_service(self.clients_[service])
 
 
 @pytest.fixture
-def ros():
-    # a domain of its own above the 1..100 the suite's conftest draws from, so that other
-    # ROS tests running at the same time on this host (same topic names) cannot cross-talk
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=random.SystemRandom().randint(101, 230))
-    nodes = []
-    executor = SingleThreadedExecutor(context=ctx)
-    thread = threading.Thread(target=executor.spin, daemon=True)
+def ros_exec(ros):
+    """``make(spec, **executor_params)``: chunk_executor_node + harness on the session."""
 
     def make(spec: ChunkSpec, **executor_params):
-        params = [Parameter("use_sim_time", value=True),
-                  Parameter("chunk.T", value=spec.T), Parameter("chunk.W", value=spec.W),
-                  Parameter("chunk.rate_hz", value=spec.rate_hz),
-                  Parameter("chunk.arms", value=list(spec.arms))]
-        params += [Parameter(f"executor.{k}", value=v) for k, v in executor_params.items()]
-        node = ChunkExecutorNode(context=ctx, parameter_overrides=params)
-        harness = Harness(spec, ctx)
-        nodes.extend([node, harness])
-        executor.add_node(node)
-        executor.add_node(harness)
-        thread.start()
+        params = {"use_sim_time": True, "chunk.T": spec.T, "chunk.W": spec.W,
+                  "chunk.rate_hz": spec.rate_hz, "chunk.arms": list(spec.arms)}
+        params.update({f"executor.{k}": v for k, v in executor_params.items()})
+        node = ros.make(ChunkExecutorNode, params=params)
+        harness = ros.add(Harness(spec, ros.context))
+        ros.spin(threads=1)
         return node, harness
 
-    yield make
-    executor.shutdown(timeout_sec=5.0)
-    if thread.is_alive():
-        thread.join(timeout=5.0)
-    for n in nodes:
-        n.destroy_node()
-    rclpy.shutdown(context=ctx)
+    return make
 
 
-def _run(h: Harness, steps: int, wall_per_step: float = 0.012) -> None:
+def _delivered(node: ChunkExecutorNode, h: Harness) -> bool:
+    """Every request and seam the executor published has arrived at the harness (the core's
+    counters restart at a reset: ``h.counted`` holds what arrived before)."""
+    req, seams = h.counted
+    return (len(h.requests) == req + node.core.stats.requests
+            and len(h.seams) == seams + node.core.stats.seams)
+
+
+def _in_flight(node: ChunkExecutorNode, h: Harness) -> str:
+    return (f"requests {len(h.requests)}/{h.counted[0]}+{node.core.stats.requests}, seams "
+            f"{len(h.seams)}/{h.counted[1]}+{node.core.stats.seams}, ticks {node.ticks}, "
+            f"sim {h.sim:.3f} s")
+
+
+def _run(node: ChunkExecutorNode, h: Harness, steps: int, commanding: bool = True) -> None:
+    """Step sim time ``steps`` control periods in lock-step with the executor: each /clock
+    goes once the executor ticked on the previous one. Then wait until every request and seam
+    it published has arrived and, when ``commanding``, its command for the last tick."""
     for _ in range(steps):
+        ticks = node.ticks
         h.step()
-        time.sleep(wall_per_step)
+        wait_for(lambda: node.ticks > ticks, what=f"an executor tick at sim {h.sim:.3f} s",
+                 detail=lambda: _in_flight(node, h))
+    wait_for(lambda: _delivered(node, h), what="every published request and seam at the harness",
+             detail=lambda: _in_flight(node, h))
+    if commanding:
+        arms = h.spec.arms
+        # (each tick sends a pose and a gripper command per arm: both must have arrived)
+        wait_for(lambda: all(h.cmds[a] and abs(h.cmds[a][-1][0] - h.sim) < 1e-6
+                             and len(h.grips[a]) == len(h.cmds[a]) for a in arms),
+                 lock=h.lock, what=f"the commands for the tick at sim {h.sim:.3f} s",
+                 detail=lambda: {a: (h.cmds[a][-1][0] if h.cmds[a] else None, len(h.cmds[a]),
+                                     len(h.grips[a])) for a in arms})
+
+
+def _diag(h: Harness, pred, what: str) -> dict:
+    """Wait for the newest chunk_executor diagnostics to satisfy ``pred``; return them."""
+    wait_for(lambda: h.diags and pred(h.diags[-1]), what=what,
+             detail=lambda: h.diags[-1] if h.diags else None)
+    return h.diags[-1]
 
 
 def _wait_discovery(node: Node, h: Harness) -> None:
-    deadline = time.time() + 10.0
-    while time.time() < deadline:
-        if (h.count_subscribers(T.CLOCK) and node.count_subscribers(T.ee_pose("arm" if "arm" in h.spec.arms else h.spec.arms[0]))
-                and h.count_publishers(T.ee_command(h.spec.arms[0]))
-                and node.count_subscribers(T.ACTION_CHUNK)):
-            return
-        time.sleep(0.05)
-    pytest.fail("DDS discovery between executor node and harness did not complete")
+    wait_for(lambda: (h.count_subscribers(T.CLOCK) and node.count_subscribers(T.ee_pose(h.spec.arms[0]))
+                      and h.count_publishers(T.ee_command(h.spec.arms[0]))
+                      and node.count_subscribers(T.ACTION_CHUNK)),
+             what="DDS discovery between executor node and harness")
 
 
-def test_node_topics_services_seams_and_sim_time(ros):
+def test_node_topics_services_seams_and_sim_time(ros_exec):
     spec = ChunkSpec(T=10, W=5, rate_hz=RATE)
-    node, h = ros(spec, autostart=False, diagnostics_period_s=0.2)
+    node, h = ros_exec(spec, autostart=False, diagnostics_period_s=0.2)
     _wait_discovery(node, h)
-    _run(h, 15)
+    _run(node, h, 15, commanding=False)
     assert all(not v for v in h.cmds.values()), "commanded before any measured pose"
     assert not h.requests
 
     assert h.call(T.EXECUTOR_START).success  # remembered until a pose arrives
     h.publish_pose = True
-    _run(h, 90)
+    _run(node, h, 90)
     cmds = h.cmds["arm"]
     assert len(cmds) > 40 and len(h.requests) >= 5 and len(h.seams) >= 4
     stamps = np.array([c[0] for c in cmds])
     assert np.all(np.diff(stamps) > 0) and stamps[-1] <= h.sim + 1e-6  # sim time, not wall
-    assert stamps[-1] > 2.0 and time.time() > 0 and abs(stamps[-1] - h.sim) < 0.5
+    assert stamps[-1] > 2.0 and abs(stamps[-1] - h.sim) < 0.5
     assert cmds[0][2] == "base"
     np.testing.assert_allclose(cmds[0][1], HOME.position, atol=1e-12)  # held what it saw
     # every seam stamp is the stamp of a published command, and the arm moved +x
     cmd_stamps = set(np.round(stamps, 6))
     assert all(round(s, 6) in cmd_stamps for s in h.seams)
     xs = np.array([c[1][0] for c in cmds])
-    # (ticks can coalesce on a loaded host: allow sub-0.2 mm wiggle, never a step back)
     assert xs[-1] > HOME.position[0] + 0.02 and np.diff(xs).min() > -2e-4, np.diff(xs).min()
     assert h.grips["arm"] and h.grips["arm"][-1] == 0.0
-    diag = h.diags[-1]
-    assert diag["state"] == "running" and int(diag["seams"]) >= 4
+    diag = _diag(h, lambda d: d["state"] == "running" and int(d["seams"]) >= 4,
+                 "diagnostics: running, >= 4 seams")
     assert float(diag["latency_estimate_s"]) < 0.5
 
     # the seam strategy switches at run time; fixed keys and bad values are refused
@@ -208,43 +213,51 @@ def test_node_topics_services_seams_and_sim_time(ros):
     (fixed,) = h.set_params([Parameter("executor.control_rate_hz", value=250.0)])
     assert not fixed.successful and "blend_steps" in fixed.reason
     n_seams = len(h.seams)
-    _run(h, 30)
-    assert h.diags[-1]["blend"] == "hermite" and len(h.seams) > n_seams
+    _run(node, h, 30)
+    _diag(h, lambda d: d["blend"] == "hermite", "diagnostics: blend=hermite")
+    assert len(h.seams) > n_seams
 
     # a malformed chunk is rejected with a counted reason, nothing executed from it
     bad = chunk_to_msg(h.chunk(), h.sim, spec)
     bad.joint_names = ["x"] * spec.D
     h.chunk_pub.publish(bad)
-    _run(h, 12)
-    assert int(h.diags[-1]["rejected.malformed_msg"]) == 1
-    assert "joint_names" in h.diags[-1]["last_reject"]
+    wait_for(lambda: node.malformed == 1, what="the malformed chunk at the executor")
+    _run(node, h, 12)
+    diag = _diag(h, lambda d: int(d["rejected.malformed_msg"]) >= 1,
+                 "diagnostics: the malformed chunk counted")
+    assert int(diag["rejected.malformed_msg"]) == 1
+    assert "joint_names" in diag["last_reject"]
 
     # stop: decelerates, holds, asks for nothing more
     assert h.call(T.EXECUTOR_STOP).success
+    wait_for(lambda: _delivered(node, h), what="every request published before the stop at the harness")
     n_req = len(h.requests)
-    _run(h, 30)
-    assert len(h.requests) == n_req and h.diags[-1]["state"] == "holding"
-    last = [c[1] for c in h.cmds["arm"][-5:]]
+    _run(node, h, 30)
+    assert len(h.requests) == n_req
+    _diag(h, lambda d: d["state"] == "holding", "diagnostics: holding after stop")
+    with h.lock:
+        last = [c[1] for c in h.cmds["arm"][-5:]]
     assert np.ptp(np.array(last), axis=0).max() == 0.0
 
     # reset: re-anchors on the next measured pose (back at HOME), start resumes requests
     t_reset = h.sim
     assert h.cmds["arm"][-1][1][0] > HOME.position[0] + 0.02  # stopped away from HOME
     assert h.call(T.EXECUTOR_RESET).success
+    h.counted = (len(h.requests), len(h.seams))  # the core's counters restart (stopped: none in flight)
     assert h.call(T.EXECUTOR_START).success
-    _run(h, 30)
+    _run(node, h, 30)
     assert len(h.requests) > n_req
     after = [c for c in h.cmds["arm"] if c[0] > t_reset]
     # (ticks before the service was handled still hold the old pose)
     assert any(np.allclose(c[1], HOME.position, atol=1e-12) for c in after)  # the measured pose
 
 
-def test_node_bimanual_one_chunk_drives_two_arms(ros):
+def test_node_bimanual_one_chunk_drives_two_arms(ros_exec):
     spec = ChunkSpec(T=10, W=5, rate_hz=RATE, arms=("left", "right"))
-    node, h = ros(spec, blend="hermite", autostart=True)
+    node, h = ros_exec(spec, blend="hermite", autostart=True)
     _wait_discovery(node, h)
     h.publish_pose = True
-    _run(h, 60)
+    _run(node, h, 60)
     left, right = h.cmds["left"], h.cmds["right"]
     assert len(left) > 30 and len(right) > 30
     assert left[-1][1][0] > HOME.position[0] + 0.01 and abs(left[-1][1][1]) < 1e-9
