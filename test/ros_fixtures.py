@@ -185,17 +185,18 @@ class RosSession:
 
 def publish_until(publish: Callable[[], Any], predicate: Callable[[], Any], *, what: str,
                   timeout: float = DEFAULT_TIMEOUT_S, every_s: float = 0.2) -> None:
-    """Call ``publish`` every ``every_s`` s until ``predicate`` holds (a message that may be
-    lost before discovery completes); raises like :func:`wait_for`."""
+    """Call ``publish`` every ``every_s`` s until ``predicate`` holds (for a message that is
+    lost while discovery is still under way); raises like :func:`wait_for`."""
     deadline = time.monotonic() + timeout
     while True:
         publish()
-        try:
-            wait_for(predicate, min(every_s, max(0.0, deadline - time.monotonic())), what=what)
-            return
-        except AssertionError:
-            if time.monotonic() >= deadline:
-                raise AssertionError(f"timed out after {timeout:g} s waiting for {what}") from None
+        resend = min(deadline, time.monotonic() + every_s)
+        while time.monotonic() < resend:
+            if predicate():
+                return
+            time.sleep(0.01)
+        if time.monotonic() >= deadline:
+            raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
 
 
 def values_of(status) -> dict[str, str]:
