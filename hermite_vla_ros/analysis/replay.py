@@ -32,7 +32,8 @@ from hermite_vla_ros.analysis.analyze import analyze
 from hermite_vla_ros.analysis.arrivals import calibrate, exec_time, pin_arrivals
 from vla_contracts.bags.reader import BagData, PoseSeries, read_bag
 from vla_contracts.bags.episodes import parse_episodes
-from hermite_vla_ros.executor.config import BLEND_STRATEGIES, ExecutorConfig
+from hermite_vla_ros.executor.config import ExecutorConfig
+from hermite_vla_ros.executor.seams import registry
 from hermite_vla_ros.executor.core import ChunkExecutor
 from hermite_vla_ros.executor.validate import check_chunk
 from vla_contracts.chunk_spec import DEFAULT_CHANNELS, ChunkSpec
@@ -263,7 +264,7 @@ def replay(path: str | Path, blend: str, *, arm: str | None = None,
     recorded_blend = Counter(lab for _, lab in main.strategy_events).most_common(1)
     recorded_blend = recorded_blend[0][0] if recorded_blend else ""
     cal = {"strategy": recorded_blend or None, "iterations": 0, "moved_chunks": 0}
-    if recorded_blend in BLEND_STRATEGIES and len(seams):
+    if recorded_blend in registry.names() and len(seams):
         cal_cfg = replace(cfg, blend=recorded_blend)
         for _ in range(5):
             rs = _run(main, per_arm, spec, cal_cfg, episodes, arrival, period_ns)[3]

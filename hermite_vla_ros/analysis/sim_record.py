@@ -10,8 +10,7 @@ topics and stamp conventions, so ``analyze``/``replay`` treat it like a recorded
 """
 from __future__ import annotations
 
-import heapq
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +18,7 @@ import numpy as np
 from hermite_vla_ros.analysis.bag_synth import Recording, write_bag
 from hermite_vla_ros.executor.config import ExecutorConfig
 from hermite_vla_ros.executor.core import ChunkExecutor
+from hermite_vla_ros.executor.fake_clock import fake_clock
 from vla_contracts.chunk_spec import ChunkSpec
 from vla_contracts.poses import Pose
 
@@ -32,10 +32,37 @@ def reference(t: np.ndarray) -> np.ndarray:
         np.array([0.6, 0.9, 0.45]) * t + np.array([0.0, 0.5, 1.0]))
 
 
+@dataclass
+class _ReferenceSource:
+    """Chunks = the reference's future per-step deltas + a per-chunk velocity bias + white
+    noise, arriving after a jittered latency (a ``fake_clock.ChunkSource``)."""
+
+    spec: ChunkSpec
+    rng: np.random.Generator
+    start_s: float
+    latency_s: float
+    latency_jitter_s: float
+    bias_mps: float
+    noise_m: float
+
+    def answer(self, k: int, stamp: float) -> tuple[float, np.ndarray]:
+        spec = self.spec
+        steps = reference(stamp - self.start_s + spec.dt * np.arange(spec.T + 1))
+        d = np.diff(steps, axis=0) + self.rng.normal(0, self.bias_mps, 3) * spec.dt
+        d += self.rng.normal(0, self.noise_m, d.shape)
+        actions = np.zeros((spec.T, 7))
+        actions[:, :3] = d
+        arrive = stamp + self.latency_s + self.rng.uniform(-self.latency_jitter_s,
+                                                           self.latency_jitter_s)
+        return arrive, actions
+
+
 def simulate(spec: ChunkSpec, cfg: ExecutorConfig, duration_s: float, *, n_episodes: int = 1,
              latency_s: float = 0.08, latency_jitter_s: float = 0.02, bias_mps: float = 0.02,
              noise_m: float = 2e-4, seed: int = 0, start_s: float = 1000.0) -> Recording:
-    """Run ``ChunkExecutor(spec, cfg)`` for ``n_episodes`` episodes of ``duration_s`` each.
+    """Run ``ChunkExecutor(spec, cfg)`` for ``n_episodes`` episodes of ``duration_s`` each
+    (:func:`hermite_vla_ros.executor.fake_clock.fake_clock`, chunks submitted at their
+    arrival times).
 
     Args:
         spec: single-arm chunk layout.
@@ -51,46 +78,36 @@ def simulate(spec: ChunkSpec, cfg: ExecutorConfig, duration_s: float, *, n_episo
     if len(spec.arms) != 1:
         raise ValueError(f"simulate records one arm, got arms {list(spec.arms)}")
     arm = spec.arms[0]
-    rng = np.random.default_rng(seed)
+    source = _ReferenceSource(spec, np.random.default_rng(seed), start_s, latency_s,
+                              latency_jitter_s, bias_mps, noise_m)
     period = 1.0 / cfg.control_rate(spec.rate_hz)
     n_ticks = int(round(duration_s / period))
     tick_ns, pos, quat, seams, meas_ns, meas_pos = [], [], [], [], [], []
     chunks, episodes = [], []
+    ident = np.array([0.0, 0.0, 0.0, 1.0])
     t_ep = start_s
     for ep in range(n_episodes):
         ex = ChunkExecutor(spec, cfg)
         p0 = reference(np.array([t_ep - start_s]))[0]
-        ident = np.array([0.0, 0.0, 0.0, 1.0])
         ex.reset({arm: Pose(p0, ident)}, {arm: 0.0}, t_ep - period)
         ex.start(t_ep - period)
         episodes.append((int(round((t_ep - 0.5 * period) * 1e9)), f"start {ep}"))
-        inflight: list[tuple[float, float, int, np.ndarray]] = []
         measured = p0.copy()
-        for k in range(n_ticks):
-            now = t_ep + k * period
-            while inflight and inflight[0][0] <= now:
-                arrive, stamp, _, actions = heapq.heappop(inflight)
-                ex.submit(actions, stamp, arrive)
-                chunks.append((int(round(stamp * 1e9)), int(round(arrive * 1e9)), actions))
-            tc = ex.tick(now, {arm: Pose(measured.copy(), ident)})
-            target = tc.targets[arm].pose
-            stamp_ns = int(round(now * 1e9))
+        times = (t_ep + k * period for k in range(n_ticks))
+        for tick in fake_clock(ex, times, source, submit_at_arrival=True,
+                               measured=lambda: {arm: Pose(measured.copy(), ident)}):
+            chunks += [(int(round(s.stamp * 1e9)), int(round(s.arrival * 1e9)), s.chunk)
+                       for s in tick.submitted]
+            target = tick.cmd.targets[arm].pose
+            stamp_ns = int(round(tick.now * 1e9))
             tick_ns.append(stamp_ns)
             pos.append(target.position.copy())
             quat.append(target.quat_xyzw.copy())
             meas_ns.append(stamp_ns)
             meas_pos.append(measured.copy())
             measured = measured + 0.5 * (target.position - measured)
-            if tc.is_seam:
+            if tick.cmd.is_seam:
                 seams.append(stamp_ns)
-            if tc.request_chunk:
-                steps = reference(now - start_s + spec.dt * np.arange(spec.T + 1))
-                d = np.diff(steps, axis=0) + rng.normal(0, bias_mps, 3) * spec.dt
-                d += rng.normal(0, noise_m, d.shape)
-                actions = np.zeros((spec.T, 7))
-                actions[:, :3] = d
-                arrive = now + latency_s + rng.uniform(-latency_jitter_s, latency_jitter_s)
-                heapq.heappush(inflight, (arrive, now, len(chunks) + len(inflight), actions))
         t_end = t_ep + (n_ticks - 1) * period
         episodes.append((int(round((t_end + 0.5 * period) * 1e9)), f"end {ep} success stages=1"))
         t_ep = t_end + 2.0

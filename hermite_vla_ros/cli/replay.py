@@ -12,12 +12,12 @@ import argparse
 import json
 
 from vla_contracts.bags.source import BagError
-from hermite_vla_ros.executor.config import BLEND_STRATEGIES
+from hermite_vla_ros.executor.seams import registry
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("bag", help="rosbag2 directory or .mcap file with /action_chunk")
-    parser.add_argument("--blend", required=True, choices=BLEND_STRATEGIES,
+    parser.add_argument("--blend", required=True, choices=registry.names(),
                         help="seam strategy to replay with")
     parser.add_argument("--config", default=None,
                         help="platform YAML whose executor section the run used (default: "
