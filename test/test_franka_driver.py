@@ -20,9 +20,10 @@ from vla_contracts.poses import EETarget
 from robot_drivers.config import DriverConfig  # noqa: E402
 from robot_drivers.registry import create_driver  # noqa: E402
 
-pytestmark = pytest.mark.timeout(120)
+pytestmark = pytest.mark.timeout(300)
 
 DT = 1.0 / 30.0
+REACH_S = 30.0  # liveness only: franky-sim runs slower than real time on a loaded 2-core CI
 SIM: dict = {}  # the module's franky-sim simulator (its clock tells how fast it really ran)
 
 
@@ -54,7 +55,7 @@ def _driver(host: str, box: float | None = None):
     return drv
 
 
-def _track(drv, pos, quat, gripper=0.0, seconds=8.0, tol=0.002):
+def _track(drv, pos, quat, gripper=0.0, seconds=REACH_S, tol=0.002):
     """Command the same target each tick until reached (or ``seconds`` pass); return error (m)."""
     err = np.inf
     deadline = time.monotonic() + seconds
@@ -102,7 +103,7 @@ def test_gripper_closes_and_opens(driver):
     pos, quat = st.ee_pose.position, st.ee_pose.quat_xyzw
     closed = opened = None
     for target in (1.0, 0.0):
-        deadline = time.monotonic() + 4.0
+        deadline = time.monotonic() + REACH_S  # until reached
         while time.monotonic() < deadline:
             driver.command({"arm": EETarget(Pose(pos, quat), target)})
             time.sleep(DT)
@@ -143,7 +144,7 @@ def test_planner_rejection_becomes_fault_and_recovery_resumes(sim_host, driver):
         st = free.read_state().arms["arm"]
         p0, q0 = st.ee_pose.position.copy(), st.ee_pose.quat_xyzw.copy()
         absurd = np.array([1.0e5, 0.0, 0.5])  # Ruckig: trajectory duration out of range
-        deadline = time.monotonic() + 3.0
+        deadline = time.monotonic() + REACH_S  # until the planner refuses
         while free.fault is None and time.monotonic() < deadline:
             free.command({"arm": EETarget(Pose(absurd, q0), 0.0)})
             time.sleep(DT)
