@@ -14,12 +14,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from hermite_vla_ros.demos.expert import ScriptedExpert
+from robot_drivers.base import RobotState, TaskStatus
+from robot_drivers.mujoco_sim.driver import MujocoDriver
 from vla_contracts.chunk_spec import ChunkSpec
 from vla_contracts.deltas import apply_delta
-from robot_drivers.base import RobotState, TaskStatus
-from vla_contracts.poses import EETarget, Pose
-from hermite_vla_ros.demos.expert import ScriptedExpert
-from robot_drivers.mujoco_sim.driver import MujocoDriver
+from vla_contracts.poses import EETarget, observation_state
 
 __all__ = ["EpisodeRecord", "run_expert_episode", "state_vector"]
 
@@ -55,12 +55,9 @@ class EpisodeRecord:
 
 
 def state_vector(state: RobotState, arms: tuple[str, ...]) -> np.ndarray:
-    """Policy observation state: per arm EE position (3), quaternion xyzw (4), gripper (1)."""
-    parts = []
-    for arm in arms:
-        a = state.arms[arm]
-        parts += [a.ee_pose.position, a.ee_pose.quat_xyzw, [a.gripper]]
-    return np.concatenate(parts).astype(np.float32)
+    """Policy observation state of a measured ``state`` (vla_contracts.poses.observation_state)."""
+    return observation_state([state.arms[a].ee_pose for a in arms],
+                             [state.arms[a].gripper for a in arms])
 
 
 def run_expert_episode(driver: MujocoDriver, spec: ChunkSpec, seed: int,

@@ -15,8 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from policy_server.policy import Observation
-from vla_contracts.chunk_spec import STATE_PER_ARM
-from vla_contracts.poses import Pose
+from vla_contracts.poses import Pose, observation_state
 
 
 class StaleObservation(ValueError):
@@ -141,12 +140,8 @@ class ObservationAssembler:
             self.rejections["instruction"] += 1
         if problems:
             raise StaleObservation(problems)
-        state = np.zeros(STATE_PER_ARM * len(self.arms), dtype=np.float32)
-        for i, arm in enumerate(self.arms):
-            pose = poses[arm][1]
-            state[i * STATE_PER_ARM:i * STATE_PER_ARM + 3] = pose.position
-            state[i * STATE_PER_ARM + 3:i * STATE_PER_ARM + 7] = pose.quat_xyzw
-            state[i * STATE_PER_ARM + 7] = grippers[arm][1]
+        state = observation_state([poses[a][1] for a in self.arms],
+                                  [grippers[a][1] for a in self.arms])
         stamp = min(poses[arm][0] for arm in self.arms)
         self.accepted += 1
         obs = {"images": {c: images[c][1] for c in self.cameras}, "state": state, "prompt": prompt}
