@@ -216,3 +216,66 @@ def call_service(client, request=None, timeout: float = DEFAULT_TIMEOUT_S):
     fut = client.call_async(request)
     wait_for(fut.done, timeout, what=f"the answer of {name}")
     return fut.result()
+
+
+class TargetStreamer:
+    """A test client for driver_node: streams ``target`` (a Pose, or None for nothing) on
+    ``/<arm>/ee_command`` at ``rate_hz`` (wall clock), records ``/<arm>/ee_pose`` and
+    ``/diagnostics``. ``node`` is registered with the session ``ros``."""
+
+    def __init__(self, ros: RosSession, name: str, arm: str = "arm", rate_hz: float = 30.0) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import PoseStamped
+
+        from hermite_vla_ros.messages import pose_to_msg
+        from vla_contracts import topics as T
+
+        self.node = ros.node(name)
+        self.lock = threading.Lock()
+        self.target = None
+        self.poses: list = []
+        self.diags: list = []
+        self.node.create_subscription(PoseStamped, T.ee_pose(arm), self.poses.append, 10)
+        self.node.create_subscription(DiagnosticArray, T.DIAGNOSTICS, self.diags.append, 10)
+        pub = self.node.create_publisher(PoseStamped, T.ee_command(arm), 10)
+
+        def send() -> None:
+            with self.lock:
+                target, now = self.target, self._now()
+            if target is not None:
+                pub.publish(pose_to_msg(target, now, "base"))
+
+        self.node.create_timer(1.0 / rate_hz, send)
+
+    def _now(self) -> float:
+        return self.node.get_clock().now().nanoseconds * 1e-9
+
+    def aim(self, target) -> float:
+        """Stream ``target`` from now on; returns the stamp (s) after which every command
+        carries it (see :func:`driver_received_after`)."""
+        with self.lock:
+            self.target = target
+            return self._now()
+
+    def pose(self):
+        """The newest measured EE pose (a vla_contracts Pose)."""
+        from hermite_vla_ros.messages import msg_to_pose
+
+        return msg_to_pose(self.poses[-1])[0]
+
+    def level(self) -> int | None:
+        """The newest /diagnostics status level (None before the first)."""
+        return self.diags[-1].status[0].level if self.diags else None
+
+    def message(self) -> str:
+        """The newest /diagnostics status message ('' before the first)."""
+        return self.diags[-1].status[0].message if self.diags else ""
+
+
+def driver_received_after(node, stamp: float, what: str) -> None:
+    """Wait until driver_node ``node`` holds a command stamped after ``stamp``: commands from
+    one publisher arrive in order, so none sent before it can still come (e.g. a bad target
+    re-faulting the driver right after /driver/recover)."""
+    wait_for(lambda: node.core.buffer.newest_stamp() > stamp, what=what,
+             detail=lambda: f"newest command stamp {node.core.buffer.newest_stamp():.3f} s, "
+                            f"waiting for > {stamp:.3f} s")

@@ -23,7 +23,7 @@ from hermite_vla_ros.config import load_config  # noqa: E402
 from hermite_vla_ros.messages import from_stamp, msg_to_pose, pose_to_msg  # noqa: E402
 from hermite_vla_ros.nodes.driver_node import DriverNode  # noqa: E402
 from robot_drivers.base import Pose  # noqa: E402
-from ros_fixtures import call_service, values_of, wait_for  # noqa: E402
+from ros_fixtures import call_service, driver_received_after, values_of, wait_for  # noqa: E402
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -69,11 +69,20 @@ class Client:
 
     def _on_clock(self, msg):
         t = from_stamp(msg.clock)
-        self._add(self.clock, t)
-        if self.target is not None:
-            self.pub.publish(pose_to_msg(self.target, t, self.frame_id))
-            if self.gripper is not None:
-                self.grip.publish(Float64(data=self.gripper))
+        with self.lock:
+            self.clock.append(t)
+            target, gripper, frame_id = self.target, self.gripper, self.frame_id
+        if target is not None:
+            self.pub.publish(pose_to_msg(target, t, frame_id))
+            if gripper is not None:
+                self.grip.publish(Float64(data=gripper))
+
+    def aim(self, target: Pose) -> float:
+        """Command ``target`` from the next tick on; returns the /clock stamp after which
+        every command carries it."""
+        with self.lock:
+            self.target = target
+            return self.clock[-1] if self.clock else float("-inf")
 
     def latest_pose(self) -> Pose:
         with self.lock:
@@ -163,7 +172,8 @@ def test_workspace_fault_recover_and_reset_episode(stack):
     c.wait(lambda: c.level() == DiagnosticStatus.ERROR, "an ERROR diagnostic (workspace)")
     st = c.last_diag()
     assert "workspace" in st.message and values_of(st)["fault_code"] == "workspace"
-    c.target = Pose(p0.position + np.array([0.0, 0.02, 0.0]), p0.quat_xyzw)
+    driver_received_after(node, c.aim(Pose(p0.position + np.array([0.0, 0.02, 0.0]), p0.quat_xyzw)),
+                          "driver_node to receive a target inside the workspace")
     resp = call_service(c.recover)
     assert resp.success, resp.message
     c.wait(lambda: c.level() == DiagnosticStatus.OK, "an OK diagnostic after /driver/recover")

@@ -16,16 +16,14 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 franky_sim = pytest.importorskip("franky_sim")
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
-from geometry_msgs.msg import PoseStamped  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticStatus  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
 from vla_contracts import topics as T  # noqa: E402
 from hermite_vla_ros.config import load_config  # noqa: E402
-from hermite_vla_ros.messages import msg_to_pose, pose_to_msg  # noqa: E402
 from hermite_vla_ros.nodes.driver_node import DriverNode  # noqa: E402
 from robot_drivers.base import Pose  # noqa: E402
-from ros_fixtures import call_service, wait_for  # noqa: E402
+from ros_fixtures import TargetStreamer, call_service, driver_received_after, wait_for  # noqa: E402
 
 pytestmark = pytest.mark.timeout(300)
 
@@ -71,46 +69,29 @@ def franka_stack(franka_sim, ros):
     drv = dataclasses.replace(cfg.driver, backend="franka", franka=fr, command_timeout_s=0.5,
                               workspace_min=(-1e7,) * 3, workspace_max=(1e7,) * 3)
     node = ros.make(DriverNode, dataclasses.replace(cfg, driver=drv), before_stop="close")
-    client = ros.node("franka_node_test_client")
-    seen = {"pose": [], "diag": []}
-    client.create_subscription(PoseStamped, T.ee_pose("arm"), lambda m: seen["pose"].append(m), 10)
-    client.create_subscription(DiagnosticArray, T.DIAGNOSTICS, lambda m: seen["diag"].append(m), 10)
-    pub = client.create_publisher(PoseStamped, T.ee_command("arm"), 10)
-    target = {"pose": None}
-    client.create_timer(1 / 30, lambda: target["pose"] is not None and pub.publish(
-        pose_to_msg(target["pose"], client.get_clock().now().nanoseconds * 1e-9, "base")))
+    client = TargetStreamer(ros, "franka_node_test_client")
     ros.spin(threads=2)
-    return node, client, seen, target
-
-
-def _pos(seen):
-    return msg_to_pose(seen["pose"][-1])[0].position
-
-
-def _level(seen):
-    return seen["diag"][-1].status[0].level if seen["diag"] else None
+    return node, client
 
 
 def test_franka_through_driver_node(franka_stack):
-    node, client, seen, target = franka_stack
-    wait_for(lambda: len(seen["pose"]) > 0, what="the first /arm/ee_pose")
-    p0 = msg_to_pose(seen["pose"][-1])[0]
+    node, c = franka_stack
+    wait_for(lambda: c.poses, what="the first /arm/ee_pose")
+    p0 = c.pose()
     goal = Pose(p0.position + np.array([0.0, 0.04, -0.03]), p0.quat_xyzw)
-    target["pose"] = goal
-    wait_for(lambda: np.linalg.norm(_pos(seen) - goal.position) < 0.002,
+    c.target = goal
+    wait_for(lambda: np.linalg.norm(c.pose().position - goal.position) < 0.002,
              what="the EE within 2 mm of the goal",
-             detail=lambda: f"error {(_pos(seen) - goal.position).tolist()} m, fault {node.driver.fault}")
-    target["pose"] = Pose(np.array([1.0e5, 0.0, 0.5]), p0.quat_xyzw)
-    wait_for(lambda: _level(seen) == DiagnosticStatus.ERROR, what="an ERROR diagnostic",
-             detail=lambda: (node.driver.fault, _pos(seen).tolist()))
-    status = seen["diag"][-1].status[0]
-    assert "franka_motion" in status.message and "Motion planner failed" in status.message, \
-        status.message
+             detail=lambda: f"error {(c.pose().position - goal.position).tolist()} m, fault {node.driver.fault}")
+    c.target = Pose(np.array([1.0e5, 0.0, 0.5]), p0.quat_xyzw)
+    wait_for(lambda: c.level() == DiagnosticStatus.ERROR, what="an ERROR diagnostic",
+             detail=lambda: (node.driver.fault, c.pose().position.tolist()))
+    assert "franka_motion" in c.message() and "Motion planner failed" in c.message(), c.message()
     back = Pose(p0.position, p0.quat_xyzw)
-    target["pose"] = back
-    resp = call_service(client.create_client(Trigger, T.DRIVER_RECOVER))
+    driver_received_after(node, c.aim(back), "driver_node to receive the way back")
+    resp = call_service(c.node.create_client(Trigger, T.DRIVER_RECOVER))
     assert resp.success, resp
-    wait_for(lambda: np.linalg.norm(_pos(seen) - back.position) < 0.002,
+    wait_for(lambda: np.linalg.norm(c.pose().position - back.position) < 0.002,
              what="the EE back within 2 mm of the start after recovery",
-             detail=lambda: _pos(seen).tolist())
-    wait_for(lambda: _level(seen) == DiagnosticStatus.OK, what="an OK diagnostic after recovery")
+             detail=lambda: (c.pose().position.tolist(), node.driver.fault, c.message()))
+    wait_for(lambda: c.level() == DiagnosticStatus.OK, what="an OK diagnostic after recovery")

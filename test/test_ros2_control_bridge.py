@@ -15,19 +15,17 @@ import numpy as np
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
-from geometry_msgs.msg import PoseStamped  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticStatus  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
 from vla_contracts import topics as T  # noqa: E402
 from hermite_vla_ros.config import load_config  # noqa: E402
-from hermite_vla_ros.messages import msg_to_pose, pose_to_msg  # noqa: E402
 from hermite_vla_ros.nodes.driver_node import DriverNode  # noqa: E402
 from robot_drivers.base import Pose  # noqa: E402
 from robot_drivers.mujoco_sim.presets import get_preset  # noqa: E402
-from ros_fixtures import call_service, wait_for  # noqa: E402
+from ros_fixtures import TargetStreamer, call_service, driver_received_after, wait_for  # noqa: E402
 
 pytestmark = pytest.mark.timeout(240)
 TOPIC = "/arm_controller/joint_trajectory"
@@ -83,42 +81,23 @@ def bridge(ros):
     ctrl = ControllerStandIn(ros, kin.joint_names, preset.home)
     ros.spin(threads=3)  # the stand-in spins first: the driver's connect() waits for its state
     node = ros.make(DriverNode, cfg, before_stop="close")
-    client = ros.node("bridge_test_client")
-    seen = {"pose": [], "diag": []}
-    client.create_subscription(PoseStamped, T.ee_pose("arm"), lambda m: seen["pose"].append(m), 10)
-    client.create_subscription(DiagnosticArray, T.DIAGNOSTICS, lambda m: seen["diag"].append(m), 10)
-    cmd = client.create_publisher(PoseStamped, T.ee_command("arm"), 10)
-    target = {"pose": None}
-
-    def send():
-        if target["pose"] is not None:
-            cmd.publish(pose_to_msg(target["pose"], client.get_clock().now().nanoseconds * 1e-9, "base"))
-
-    client.create_timer(1 / 30, send)
-    return node, ctrl, client, seen, target
+    client = TargetStreamer(ros, "bridge_test_client")
+    return node, ctrl, client
 
 
-def _pos(seen) -> np.ndarray:
-    return msg_to_pose(seen["pose"][-1])[0].position
-
-
-def _level(seen):
-    return seen["diag"][-1].status[0].level if seen["diag"] else None
-
-
-def _call(client, name):
-    return call_service(client.create_client(Trigger, name))
+def _call(c: TargetStreamer, name: str):
+    return call_service(c.node.create_client(Trigger, name))
 
 
 def test_ik_to_joint_trajectory_reaches_ee_target(bridge):
-    node, ctrl, client, seen, target = bridge
-    wait_for(lambda: len(seen["pose"]) > 0, what="the first /arm/ee_pose")
-    p0 = msg_to_pose(seen["pose"][-1])[0]
+    node, ctrl, c = bridge
+    wait_for(lambda: c.poses, what="the first /arm/ee_pose")
+    p0 = c.pose()
     goal = Pose(p0.position + np.array([0.03, -0.04, 0.02]), p0.quat_xyzw)
-    target["pose"] = goal
-    wait_for(lambda: np.linalg.norm(_pos(seen) - goal.position) < 0.003,
+    c.target = goal
+    wait_for(lambda: np.linalg.norm(c.pose().position - goal.position) < 0.003,
              what="the EE within 3 mm of the target",
-             detail=lambda: f"{np.linalg.norm(_pos(seen) - goal.position) * 1e3:.1f} mm")
+             detail=lambda: f"{np.linalg.norm(c.pose().position - goal.position) * 1e3:.1f} mm")
     with ctrl.lock:
         msg = ctrl.received[-1]
     assert list(msg.joint_names) == list(ctrl.joints) and len(msg.points) == 1
@@ -126,34 +105,35 @@ def test_ik_to_joint_trajectory_reaches_ee_target(bridge):
     # driver_node does not echo /joint_states: the arm's own broadcaster is the only publisher
     assert node.count_publishers(T.JOINT_STATES) == 1
     # (a loaded machine can delay a command past command_timeout_s for a moment: wait for OK)
-    wait_for(lambda: _level(seen) == DiagnosticStatus.OK, what="an OK diagnostic")
+    wait_for(lambda: c.level() == DiagnosticStatus.OK, what="an OK diagnostic")
 
 
 def test_workspace_fault_recover_and_state_timeout(bridge):
-    node, ctrl, client, seen, target = bridge
-    wait_for(lambda: len(seen["pose"]) > 0, what="the first /arm/ee_pose")
-    p0 = msg_to_pose(seen["pose"][-1])[0]
-    target["pose"] = Pose(np.array([0.9, 0.0, 0.2]), p0.quat_xyzw)  # x > 0.7
-    wait_for(lambda: _level(seen) == DiagnosticStatus.ERROR, what="an ERROR diagnostic (workspace)")
-    assert "workspace" in seen["diag"][-1].status[0].message
+    node, ctrl, c = bridge
+    wait_for(lambda: c.poses, what="the first /arm/ee_pose")
+    p0 = c.pose()
+    c.target = Pose(np.array([0.9, 0.0, 0.2]), p0.quat_xyzw)  # x > 0.7
+    wait_for(lambda: c.level() == DiagnosticStatus.ERROR, what="an ERROR diagnostic (workspace)")
+    assert "workspace" in c.message()
     # in fault, the bad target keeps coming but nothing reaches the controller. Counted in
     # driver ticks (one /arm/ee_pose each), not seconds: a trajectory already in flight when
     # the target changed may still land during the first 15 ticks; none may during the next 30.
-    n = len(seen["pose"])
-    wait_for(lambda: len(seen["pose"]) >= n + 15, what="15 driver ticks in fault (settle)")
+    n = len(c.poses)
+    wait_for(lambda: len(c.poses) >= n + 15, what="15 driver ticks in fault (settle)")
     with ctrl.lock:
         n_fault = len(ctrl.received)
-    n = len(seen["pose"])
-    wait_for(lambda: len(seen["pose"]) >= n + 30, what="30 more driver ticks in fault")
+    n = len(c.poses)
+    wait_for(lambda: len(c.poses) >= n + 30, what="30 more driver ticks in fault")
     with ctrl.lock:
         assert len(ctrl.received) == n_fault, "a trajectory reached the controller in fault"
-    target["pose"] = Pose(p0.position + np.array([0.0, 0.02, 0.0]), p0.quat_xyzw)
-    assert _call(client, T.DRIVER_RECOVER).success
-    wait_for(lambda: np.linalg.norm(_pos(seen) - target["pose"].position) < 0.003,
+    driver_received_after(node, c.aim(Pose(p0.position + np.array([0.0, 0.02, 0.0]), p0.quat_xyzw)),
+                          "driver_node to receive a target inside the workspace")
+    assert _call(c, T.DRIVER_RECOVER).success
+    wait_for(lambda: np.linalg.norm(c.pose().position - c.target.position) < 0.003,
              what="the EE within 3 mm of the target after recovery")
-    wait_for(lambda: _level(seen) == DiagnosticStatus.OK, what="an OK diagnostic after recovery")
-    resp = _call(client, T.DRIVER_RESET)
+    wait_for(lambda: c.level() == DiagnosticStatus.OK, what="an OK diagnostic after recovery")
+    resp = _call(c, T.DRIVER_RESET)
     assert not resp.success and "no episode" in resp.message
     ctrl.publishing = False  # the arm's driver died
-    wait_for(lambda: _level(seen) == DiagnosticStatus.ERROR, what="an ERROR diagnostic (no state)")
-    assert "state_timeout" in seen["diag"][-1].status[0].message
+    wait_for(lambda: c.level() == DiagnosticStatus.ERROR, what="an ERROR diagnostic (no state)")
+    assert "state_timeout" in c.message()

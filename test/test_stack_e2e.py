@@ -15,21 +15,16 @@ import json
 import os
 import subprocess
 import sys
-import threading
-import time
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 import pytest
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile
 
 from vla_contracts import topics as T
 from hermite_vla_ros.config import load_config
 from hermite_vla_ros.recorder.topic_table import stack_topics
-from hermite_vla_ros.stack.domain import find_free_domain
 from hermite_vla_ros.policy.backend import untrained_checkpoint
 from test_recorder_core import read_both
 
@@ -55,17 +50,16 @@ def _camera_topics(cfg) -> list[str]:
 
 
 class Counter:
-    """Independent subscriber (started before the stack): header stamps per topic."""
+    """Independent subscriber (started before the stack, on the stack's domain): header
+    stamps per topic."""
 
     STAMPED = ("geometry_msgs/msg/PoseStamped", "std_msgs/msg/Header", "sensor_msgs/msg/Image",
                "trajectory_msgs/msg/JointTrajectory", "sensor_msgs/msg/JointState")
 
-    def __init__(self, cfg, domain_id: int):
+    def __init__(self, cfg, ros):
         from hermite_vla_ros.nodes.recorder_node import get_message
 
-        self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx, domain_id=domain_id)
-        self.node = rclpy.create_node("e2e_counter", context=self.ctx)
+        self.node = ros.node("e2e_counter")
         self.stamps: dict[str, list[int]] = defaultdict(list)
         table = stack_topics(cfg.chunk.arms)
         table.update({t: "sensor_msgs/msg/Image" for t in _camera_topics(cfg)})
@@ -75,21 +69,12 @@ class Counter:
                 continue
             self.node.create_subscription(get_message(msgtype), topic, self._cb(topic),
                                           QoSProfile(depth=200))  # reliable, like the recorder
-        self.ex = SingleThreadedExecutor(context=self.ctx)
-        self.ex.add_node(self.node)
-        self.thread = threading.Thread(target=self.ex.spin, daemon=True)
-        self.thread.start()
+        ros.spin(threads=1)
 
     def _cb(self, topic):
         def cb(msg):
             self.stamps[topic].append(_stamp_ns(msg))
         return cb
-
-    def close(self):
-        self.ex.shutdown()
-        self.thread.join(5)
-        self.node.destroy_node()
-        rclpy.shutdown(context=self.ctx)
 
 
 def _stamp_ns(msg) -> int:
@@ -120,18 +105,16 @@ def _policy_published(diags) -> int:
     return best
 
 
-def check_run(config: str, tmp_path: Path) -> None:
+def check_run(config: str, tmp_path: Path, ros) -> None:
     cfg = load_config(config)
     ckpt = untrained_checkpoint(cfg, tmp_path / "ckpt")
-    # a domain no other run on this machine uses (parallel stacks would see each other)
-    domain = find_free_domain(exclude=(int(os.environ["ROS_DOMAIN_ID"]),))
-    counter = Counter(cfg, domain)
+    # the stack runs on the test's probed-free domain (parallel stacks would see each other);
+    # the counter compares only the window both it and the bag saw, so no settling waits
+    counter = Counter(cfg, ros)
     try:
-        time.sleep(0.5)
-        result, stdout = run_stack_cli(config, tmp_path, ckpt, domain)
+        result, stdout = run_stack_cli(config, tmp_path, ckpt, ros.domain_id)
     finally:
-        time.sleep(0.5)
-        counter.close()
+        ros.stop()
     spec = cfg.chunk
     # -- process lifecycle ------------------------------------------------------------------
     assert result["error"] == "", stdout
@@ -213,9 +196,9 @@ def check_run(config: str, tmp_path: Path) -> None:
     assert list(chunks[0].joint_names) == list(spec.joint_names)
 
 
-def test_stack_single_arm(tmp_path):
-    check_run("config/franka_sim.yaml", tmp_path)
+def test_stack_single_arm(tmp_path, ros):
+    check_run("config/franka_sim.yaml", tmp_path, ros)
 
 
-def test_stack_bimanual(tmp_path):
-    check_run("config/bimanual_sim.yaml", tmp_path)
+def test_stack_bimanual(tmp_path, ros):
+    check_run("config/bimanual_sim.yaml", tmp_path, ros)
