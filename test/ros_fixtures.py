@@ -9,6 +9,10 @@
 - :class:`RosSession`: the nodes of one test in one private context, spun by one executor
   thread that is joined before the context shuts down.
 - :func:`node_parameters`: the ``parameter_overrides`` list for a node from a StackConfig.
+- :func:`call_service`, :func:`publish_until`: a service call / a message resent until it
+  lands, both bounded like :func:`wait_for`.
+- :class:`TargetStreamer` and :func:`driver_received_after`: a 30 Hz EE-target client for
+  driver_node and the wait for "the driver holds a command sent after this stamp".
 """
 from __future__ import annotations
 
@@ -17,14 +21,14 @@ import random
 import threading
 import time
 from collections.abc import Callable
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
-import rclpy
-from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
-from rclpy.node import Node
-from rclpy.parameter import Parameter
+if TYPE_CHECKING:  # rclpy is imported where it is used: wait_for serves ROS-free tests too
+    import rclpy
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
 
-N = TypeVar("N", bound=Node)
+N = TypeVar("N", bound="Node")
 
 # Domains the per-test contexts draw from: above the 1..100 that the session environment and
 # the stack launcher use, still well inside FastDDS's port limit
@@ -63,6 +67,8 @@ def free_domain_context(attempts: int = 10, settle_s: float = 0.5,
     The probing context is the one returned, so the domain is taken from the moment it is
     found. Raises RuntimeError after ``attempts`` busy domains.
     """
+    import rclpy
+
     rng = random.Random(os.getpid() * 1_000_003 + time.monotonic_ns())
     busy: dict[int, list[str]] = {}
     for _ in range(attempts):
@@ -88,6 +94,8 @@ def node_parameters(cfg=None, **overrides: Any) -> list[Parameter]:
     """``parameter_overrides`` for a node: every flat parameter of the StackConfig ``cfg``
     (tuples as lists) plus ``overrides`` (dotted names passed as ``{"policy.x": v}`` via
     ``**{...}``), the overrides winning."""
+    from rclpy.parameter import Parameter
+
     from hermite_vla_ros.config import flat_parameters
 
     values: dict[str, Any] = {} if cfg is None else dict(flat_parameters(cfg))
@@ -129,6 +137,8 @@ class RosSession:
 
     def node(self, name: str, **kwargs: Any) -> Node:
         """A plain rclpy node in this session's context (test probes and clients)."""
+        import rclpy
+
         return self.add(rclpy.create_node(name, context=self.context, **kwargs))
 
     def make(self, node_cls: type[N], cfg=None, *, params: dict[str, Any] | None = None,
@@ -145,6 +155,8 @@ class RosSession:
     def spin(self, threads: int = 2) -> None:
         """Start spinning every registered node: one thread, ``threads`` executor workers
         (1 = SingleThreadedExecutor)."""
+        from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+
         if self._executor is not None:
             raise RuntimeError("RosSession.spin: already spinning")
         self._executor = (SingleThreadedExecutor(context=self.context) if threads == 1
@@ -157,6 +169,8 @@ class RosSession:
 
     def stop(self) -> None:
         """Tear down in order (see the class docstring); raises the first hook error after."""
+        import rclpy
+
         if self._stopped:
             return
         self._stopped = True

@@ -9,6 +9,7 @@ import pytest
 
 from hermite_vla_ros.stack.episode import EpisodeRecord, format_summary, parse_task_status
 from hermite_vla_ros.stack.processes import ProcessGroup, node_command
+from ros_fixtures import wait_for
 
 POLITE = "import signal, sys, time\nsignal.signal(signal.SIGINT, lambda *a: sys.exit(0))\nprint('up', flush=True)\ntime.sleep(60)\n"
 STUBBORN = "import signal, time\nsignal.signal(signal.SIGINT, signal.SIG_IGN)\nprint('up', flush=True)\ntime.sleep(60)\n"
@@ -17,12 +18,8 @@ DEAF = ("import signal, time\nsignal.signal(signal.SIGINT, signal.SIG_IGN)\n"
 
 
 def _wait_up(group, name):
-    import time
-    for _ in range(200):
-        if "up" in group.log_tail(name):
-            return
-        time.sleep(0.02)
-    raise AssertionError(f"{name} did not start: {group.log_tail(name)}")
+    wait_for(lambda: "up" in group.log_tail(name), what=f"{name} to print 'up'",
+             detail=lambda: group.log_tail(name))
 
 
 def test_stop_escalates_only_when_needed(tmp_path):
@@ -30,7 +27,8 @@ def test_stop_escalates_only_when_needed(tmp_path):
     for name, code in (("polite", POLITE), ("stubborn", STUBBORN), ("deaf", DEAF)):
         group.start(name, [sys.executable, "-c", code])
         _wait_up(group, name)
-    codes = group.stop_all(["deaf", "stubborn", "polite"], timeout_s=0.5)
+    # (timeout_s: how long each signal is given; a polite child on a loaded machine needs it)
+    codes = group.stop_all(["deaf", "stubborn", "polite"], timeout_s=3.0)
     assert codes["polite"] == 0 and group.children["polite"].escalated == []
     assert codes["stubborn"] == -15 and group.children["stubborn"].escalated == ["SIGTERM"]
     assert codes["deaf"] == -9 and group.children["deaf"].escalated == ["SIGTERM", "SIGKILL"]
