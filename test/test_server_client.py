@@ -24,7 +24,7 @@ from policy_server.server.errors import (AuthError, RemotePolicyError, RequestTi
 from policy_server.server.server import ServerThread
 from test_server_helpers import TinyTorchPolicy, make_obs
 
-pytestmark = pytest.mark.timeout(90)
+pytestmark = pytest.mark.timeout(240)  # hang guard; serve start-ups import torch (slow when loaded)
 ROOT = Path(__file__).resolve().parent.parent
 
 
