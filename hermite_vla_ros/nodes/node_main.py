@@ -4,15 +4,39 @@ init -> build the node -> spin a single-threaded executor in ``try`` -> on Ctrl-
 SIGTERM / external shutdown fall through -> ``finish(node)`` (flush, close hardware) ->
 ``destroy_node()`` -> ``rclpy.try_shutdown()``. Errors listed in ``fatal`` (bad config, an
 unreachable arm) are printed as one line naming the node and give exit code 1.
+
+Shutdown order: SIGINT / SIGTERM only ask the spin loop to stop (rclpy's own signal handlers
+are not installed: they shut the context down at once, while a node's worker thread — the
+driver's tick thread — may still be publishing, which raised "publisher's context is invalid"
+in that thread and once left the process hanging). The context is shut down last, after
+``finish`` has stopped the node's threads.
 """
 from __future__ import annotations
 
+import signal
 import sys
+import threading
 from collections.abc import Callable
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+SIGNAL_POLL_S = 0.1
+"""How often the spin loop looks at the stop request (s); callbacks are not delayed by it."""
+
+
+def _interrupt(*_) -> None:
+    raise KeyboardInterrupt
+
+
+def _install_signals(handler: Callable) -> dict:
+    """SIGINT and SIGTERM call ``handler`` (main thread only; elsewhere nothing is installed).
+    Returns the previous handlers, to restore."""
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    return {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
 
 
 def run_node(
@@ -33,14 +57,18 @@ def run_node(
         finish: called with the node before ``destroy_node``; its return value is the exit
             code when nothing else failed (e.g. the recorder reports an incomplete bag).
     """
-    rclpy.init(args=args)
+    stop = threading.Event()
+    previous = _install_signals(_interrupt)  # while the node is built: abort at once
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node: Node | None = None
     code = 0
     try:
         node = make_node()
+        _install_signals(lambda *_: stop.set())  # from now on: stop in order
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
+        while not stop.is_set() and executor.context.ok():
+            executor.spin_once(timeout_sec=SIGNAL_POLL_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except fatal as exc:
@@ -52,4 +80,6 @@ def run_node(
                 code = finish(node) or code
             node.destroy_node()
         rclpy.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     return code
