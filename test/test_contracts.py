@@ -44,13 +44,15 @@ def test_deltas_round_trip_and_last_step_holds():
                for x, y in zip(q2, quat))
 
 
-def test_apply_delta_is_one_integration_step():
+def test_apply_delta_is_one_left_multiplied_step():
     rng = np.random.default_rng(3)
     pose = Pose(rng.normal(0, 0.3, 3), Rotation.random(random_state=4).as_quat())
     delta = np.r_[rng.normal(0, 0.01, 3), rng.normal(0, 0.05, 3), 0.7]
     nxt = apply_delta(delta, pose)
-    pos, quat = integrate_deltas(pose.position, pose.quat_xyzw, delta[None])
-    assert np.array_equal(nxt.position, pos[1]) and np.array_equal(nxt.quat_xyzw, quat[1])
+    # independent reference: scipy's left-multiplied composition
+    ref = Rotation.from_euler("xyz", delta[3:6]) * Rotation.from_quat(pose.quat_xyzw)
+    assert np.allclose(nxt.position, pose.position + delta[:3], atol=1e-15)
+    assert Rotation.from_quat(nxt.quat_xyzw).approx_equal(ref, atol=1e-12)
     assert np.allclose(rotation_delta_euler(pose.quat_xyzw, nxt.quat_xyzw), delta[3:6], atol=1e-12)
 
 

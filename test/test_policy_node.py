@@ -19,7 +19,7 @@ from vla_contracts import topics as T
 from hermite_vla_ros.config import load_config
 from hermite_vla_ros.messages import from_stamp, msg_to_chunk, to_stamp
 from hermite_vla_ros.nodes.policy_node import PolicyNode
-from vla_contracts.bags.images import image_to_rgb
+from vla_contracts.images import image_to_rgb
 from hermite_vla_ros.policy.backend import create_policy, untrained_checkpoint
 from ros_fixtures import values_of, wait_for
 

@@ -7,8 +7,9 @@ angles), followed by the absolute gripper target at step i. The last step of an 
 the pose (zero deltas), which is also how chunks are padded past an episode's end.
 
 Used by the executor (integrating chunks), the demonstration recorder and the scripted expert
-(applying and computing deltas) and training (deltas from recorded commands), so the four
-agree to the bit.
+(applying and computing deltas) and training (deltas from recorded commands), so the four use
+one convention and one implementation (integration with :func:`vla_contracts.rotations.quat_mul`,
+the inverse with scipy; they agree to rounding, ~1e-15).
 """
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from vla_contracts.poses import Pose
-from vla_contracts.rotations import euler_xyz_to_quat, quat_mul
+from vla_contracts.rotations import euler_xyz_to_quat, quat_mul, quat_normalize
 
 __all__ = ["apply_delta", "deltas_from_targets", "integrate_chunk", "integrate_deltas",
            "rotation_delta_euler"]
@@ -54,7 +55,7 @@ def integrate_deltas(pos0: np.ndarray, quat0_xyzw: np.ndarray,
 
     Args:
         pos0: (3,) start position, m.
-        quat0_xyzw: (4,) start orientation.
+        quat0_xyzw: (4,) start orientation (normalised here, as scipy's ``from_quat`` did).
         actions: (N, >= 6) per-step actions (dx dy dz droll dpitch dyaw [gripper]).
 
     Returns:
@@ -62,7 +63,7 @@ def integrate_deltas(pos0: np.ndarray, quat0_xyzw: np.ndarray,
     """
     a = np.asarray(actions, dtype=np.float64)
     pos, quat, _ = integrate_chunk(np.asarray(pos0, dtype=np.float64)[None],
-                                   np.asarray(quat0_xyzw, dtype=np.float64)[None],
+                                   quat_normalize(quat0_xyzw)[None],
                                    a[:, None, 0:3], a[:, None, 3:6])
     return pos[:, 0], quat[:, 0]
 

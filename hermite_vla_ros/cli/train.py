@@ -42,15 +42,14 @@ def load_sources(paths: list[str], arms, cameras, dt: float):
     """Episodes from every ``--data`` source, in order."""
     from policy_server.data.bags import episodes_from_bag
     from policy_server.data.episodes import EpisodeFormatError, episode_files, load_episodes
+    from vla_contracts.bags.source import looks_like_bag
 
     episodes = []
     for raw in paths:
         p = Path(raw)
         if p.is_dir() and episode_files(p):
             episodes += load_episodes(p)
-        elif p.suffix == ".mcap" or (p.is_dir() and (
-                (p / "metadata.yaml").exists() or any(p.glob("*.mcap"))
-                or any(p.glob(".open_*/*.mcap")))):  # rosbag2 dir, also one left open
+        elif looks_like_bag(p):  # .mcap, rosbag2 directory, also one left open
             episodes += episodes_from_bag(p, arms, cameras, dt)
         else:
             raise EpisodeFormatError(f"--data {raw}: not an episode directory (episode_*.npz), "

@@ -34,7 +34,7 @@ from hermite_vla_ros.policy.observation import ObservationAssembler, StaleObserv
 from hermite_vla_ros.policy.inference import InferenceRequest, InferenceResult, InferenceWorker
 from hermite_vla_ros.policy.backend import create_policy, policy_cameras
 from policy_server.policy import Policy
-from vla_contracts.bags.images import image_to_rgb
+from vla_contracts.images import image_to_rgb
 
 
 class PolicyNode(Node):

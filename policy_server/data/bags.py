@@ -101,7 +101,7 @@ def episodes_from_bag(path: str | Path, arms: Sequence[str], cameras: Sequence[s
         prompt = streams[T.INSTRUCTION].at(window.end_ns) or ""
         meta = {"source": str(path), "start_ns": int(grid[0])}
         if notes:
-            meta["bag_notes"] = notes
+            meta["bag_notes"] = list(notes)
         out.append(Episode(images, np.concatenate(states, 1), np.concatenate(actions, 1),
                            prompt, dt, meta))
     if not out:

@@ -84,6 +84,17 @@ except ImportError:  # pragma: no cover
     pass
 
 
+def looks_like_bag(path: str | Path) -> bool:
+    """True when ``path`` is laid out as a bag: a ``.mcap`` file, or a directory with a rosbag2
+    ``metadata.yaml``, ``.mcap`` files or a split left open (``.open_<k>/*.mcap``). Whether it
+    is readable is :func:`bag_files`' business (it names what is wrong)."""
+    p = Path(path)
+    if p.suffix == ".mcap":
+        return True
+    return p.is_dir() and ((p / "metadata.yaml").exists() or any(p.glob("*.mcap"))
+                           or any(p.glob(".open_*/*.mcap")))
+
+
 def bag_files(path: str | Path) -> list[Path]:
     """The ``.mcap`` files of a bag, in recording order.
 

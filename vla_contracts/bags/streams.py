@@ -17,10 +17,10 @@ from typing import Any
 
 import numpy as np
 
-from vla_contracts.bags.images import image_to_rgb
 from vla_contracts.bags.reader import (FLOAT_TYPE, HEADER_TYPE, IMAGE_TYPE, POSE_TYPE,
                                        STRING_TYPE, check_types, decode_pose, decode_stamp)
-from vla_contracts.bags.source import ReadNotes, UnknownTypeError, iter_raw, list_topics
+from vla_contracts.bags.source import ReadNotes, UnknownTypeError, iter_raw
+from vla_contracts.images import image_to_rgb
 
 
 def _pose(data: bytes, decode: Callable[[bytes], Any]) -> np.ndarray:
@@ -71,12 +71,15 @@ def read_streams(path: str | Path, expect: Mapping[str, str], purpose: str,
     bad = sorted({ty for ty in expect.values() if ty not in VALUE_DECODERS})
     if bad:
         raise UnknownTypeError(f"no value decoder for {bad}; supported: {sorted(VALUE_DECODERS)}")
-    wanted = check_types(list_topics(path), dict(expect), purpose)
     streams = {t: TopicStream() for t in expect}
-    for raw in iter_raw(path, wanted, notes):
+    checked: set[str] = set()
+    for raw in iter_raw(path, set(expect), notes):  # one pass: types checked on the way
+        if raw.topic not in checked:
+            check_types({raw.topic: raw.msgtype}, {raw.topic: expect[raw.topic]}, purpose)
+            checked.add(raw.topic)
         try:
             value = VALUE_DECODERS[expect[raw.topic]](raw.data, raw.decode)
-        except UnknownTypeError as exc:
+        except ValueError as exc:  # an undecodable value (e.g. an image encoding)
             raise UnknownTypeError(f"topic {raw.topic!r}: {exc}") from None
         streams[raw.topic].log_ns.append(raw.log_ns)
         streams[raw.topic].values.append(value)
