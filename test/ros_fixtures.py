@@ -17,7 +17,6 @@
 from __future__ import annotations
 
 import os
-import random
 import threading
 import time
 from collections.abc import Callable
@@ -62,32 +61,13 @@ def wait_for(predicate: Callable[[], Any], timeout: float = DEFAULT_TIMEOUT_S, *
 def free_domain_context(attempts: int = 10, settle_s: float = 0.5,
                         domains: tuple[int, int] = DOMAIN_RANGE) -> tuple[rclpy.Context, int]:
     """Return ``(context, domain_id)``: an initialised rclpy Context whose domain (drawn from
-    ``domains``, inclusive) showed no other node during ``settle_s`` s of discovery.
+    ``domains``, inclusive) showed no other node during ``settle_s`` s of discovery
+    (:func:`hermite_vla_ros.stack.domain.claim_free_domain`); the domain is taken from the
+    moment it is found. Raises RuntimeError after ``attempts`` busy domains."""
+    from hermite_vla_ros.stack.domain import claim_free_domain
 
-    The probing context is the one returned, so the domain is taken from the moment it is
-    found. Raises RuntimeError after ``attempts`` busy domains.
-    """
-    import rclpy
-
-    rng = random.Random(os.getpid() * 1_000_003 + time.monotonic_ns())
-    busy: dict[int, list[str]] = {}
-    for _ in range(attempts):
-        domain = rng.randint(*domains)
-        ctx = rclpy.Context()
-        rclpy.init(context=ctx, domain_id=domain)
-        probe = rclpy.create_node(f"domain_probe_{os.getpid()}", context=ctx,
-                                  start_parameter_services=False, enable_rosout=False)
-        others: list[str] = []
-        deadline = time.monotonic() + settle_s
-        while time.monotonic() < deadline and not others:
-            others = [n for n in probe.get_node_names() if n != probe.get_name()]
-            time.sleep(0.05)
-        probe.destroy_node()
-        if not others:
-            return ctx, domain
-        busy[domain] = others[:5]
-        rclpy.shutdown(context=ctx)
-    raise RuntimeError(f"no free ROS domain in {domains} after {attempts} tries: {busy}")
+    return claim_free_domain(range(domains[0], domains[1] + 1), tries=attempts, wait_s=settle_s,
+                             seed=os.getpid() * 1_000_003 + time.monotonic_ns())
 
 
 def node_parameters(cfg=None, **overrides: Any) -> list[Parameter]:

@@ -17,6 +17,11 @@ def test_probed_domain_is_empty_and_isolated(ros):
     node = ros.node("support_self_check")
     ros.spin(threads=1)
     assert node.get_node_names() == ["support_self_check"]
+    # the probe would notice this node: a second context on the same domain sees it
+    from hermite_vla_ros.stack.domain import nodes_on_domain
+
+    wait_for(lambda: "support_self_check" in nodes_on_domain(ros.domain_id, wait_s=2.0), 30,
+             what="a probe on the same domain to see support_self_check")
 
 
 def test_wait_for_names_what_it_waited_for():
@@ -32,8 +37,12 @@ def test_session_delivers_and_tears_down_in_order(ros):
     sub_node = ros.node("fixture_sub")
     sub_node.create_subscription(String, "/fixture_check", lambda m: got.append(m.data), 10)
     pub = pub_node.create_publisher(String, "/fixture_check", 10)
+    order: list[tuple[bool, bool]] = []
+    ros.add(rclpy.create_node("fixture_order", context=ros.context),
+            after_spin=lambda: order.append((ros._thread.is_alive(), ros.context.ok())))
     ros.spin(threads=2)
     publish_until(lambda: pub.publish(String(data="hi")), lambda: got, what="/fixture_check")
     ros.stop()
-    assert not ros.context.ok()  # context shut down after the spin thread was joined
+    assert order == [(False, True)]  # spin thread joined while the context was still up
+    assert not ros.context.ok()  # ... and the context shut down last
     ros.stop()  # idempotent (the fixture calls it again)

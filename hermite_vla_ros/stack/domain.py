@@ -2,17 +2,24 @@
 
 Several stacks on one machine (parallel test runs, a colleague's demo) see each other when they
 share a ``ROS_DOMAIN_ID`` even with localhost-only discovery; two ``driver_node`` publishing
-``/clock`` on one domain corrupt both runs. :func:`find_free_domain` probes candidate ids and
-returns the first with no node on it; :func:`nodes_on_domain` lists what is there.
+``/clock`` on one domain corrupt both runs. :func:`claim_free_domain` probes candidate ids and
+keeps the context of the first with no node on it (the test fixtures use it);
+:func:`find_free_domain` returns just the id (the stack launcher); :func:`nodes_on_domain` lists
+what is on one id.
 """
 from __future__ import annotations
 
 import random
 import time
+from collections.abc import Sequence
+from typing import Any
+
+PROBE_POLL_S = 0.05
 
 
-def nodes_on_domain(domain_id: int, wait_s: float = 1.0) -> list[str]:
-    """Names of the nodes visible on ``domain_id`` after ``wait_s`` of discovery."""
+def _probe(domain_id: int, wait_s: float) -> tuple[Any, list[str]]:
+    """An initialised rclpy Context on ``domain_id`` and the other nodes seen within
+    ``wait_s`` s (the probe stops as soon as one is seen)."""
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
@@ -21,12 +28,48 @@ def nodes_on_domain(domain_id: int, wait_s: float = 1.0) -> list[str]:
     try:
         node = rclpy.create_node("hvr_domain_probe", context=ctx, start_parameter_services=False,
                                  enable_rosout=False)
-        time.sleep(wait_s)
-        names = [n for n in node.get_node_names() if n != "hvr_domain_probe"]
+        others: list[str] = []
+        deadline = time.monotonic() + wait_s
+        while time.monotonic() < deadline and not others:
+            time.sleep(PROBE_POLL_S)
+            others = [n for n in node.get_node_names() if n != "hvr_domain_probe"]
         node.destroy_node()
-        return names
-    finally:
+    except BaseException:
         rclpy.try_shutdown(context=ctx)
+        raise
+    return ctx, others
+
+
+def nodes_on_domain(domain_id: int, wait_s: float = 1.0) -> list[str]:
+    """Names of the nodes visible on ``domain_id`` within ``wait_s`` s of discovery."""
+    import rclpy
+
+    ctx, others = _probe(domain_id, wait_s)
+    rclpy.try_shutdown(context=ctx)
+    return others
+
+
+def claim_free_domain(candidates: Sequence[int], tries: int = 8, wait_s: float = 1.0,
+                      seed: int | None = None) -> tuple[Any, int]:
+    """``(context, domain_id)``: an initialised rclpy Context on the first of ``tries``
+    shuffled ``candidates`` that showed no other node; the domain is held from then on (the
+    caller shuts the context down).
+
+    Raises:
+        RuntimeError: every probed id had nodes on it (lists what was seen).
+    """
+    import rclpy
+
+    order = list(candidates)
+    random.Random(seed).shuffle(order)
+    seen = {}
+    for d in order[:tries]:
+        ctx, others = _probe(d, wait_s)
+        if not others:
+            return ctx, d
+        rclpy.try_shutdown(context=ctx)
+        seen[d] = others[:5]
+    raise RuntimeError(f"no free ROS domain among {min(tries, len(order))} probed: {seen}")
 
 
 def find_free_domain(tries: int = 8, wait_s: float = 1.0, seed: int | None = None,
@@ -36,13 +79,9 @@ def find_free_domain(tries: int = 8, wait_s: float = 1.0, seed: int | None = Non
     Raises:
         RuntimeError: every probed id had nodes on it (lists what was seen).
     """
-    rng = random.Random(seed)
-    candidates = [d for d in range(1, 101) if d not in exclude]
-    rng.shuffle(candidates)
-    seen = {}
-    for d in candidates[:tries]:
-        names = nodes_on_domain(d, wait_s)
-        if not names:
-            return d
-        seen[d] = names[:5]
-    raise RuntimeError(f"no free ROS domain among {tries} probed: {seen}")
+    import rclpy
+
+    ctx, domain = claim_free_domain([d for d in range(1, 101) if d not in exclude], tries,
+                                    wait_s, seed)
+    rclpy.try_shutdown(context=ctx)
+    return domain
