@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from hermite_vla_ros.executor.config import BLEND_STRATEGIES, ExecutorConfig
+from hermite_vla_ros.executor.config import ExecutorConfig
+from hermite_vla_ros.executor.seams import registry
 from hermite_vla_ros.executor.core import ChunkExecutor
 from hermite_vla_ros.executor.path import ChunkPath
 from hermite_vla_ros.executor.synthetic import HOME, FlatPolicy, mean_deviation, run_stream, seam_ratio
@@ -61,7 +62,7 @@ def _drive(ex: ChunkExecutor, n_ticks: int, chunk_fn, latency_steps: float = 2.5
     return cmds
 
 
-@pytest.mark.parametrize("blend", BLEND_STRATEGIES)
+@pytest.mark.parametrize("blend", registry.names())
 def test_exact_reproduction_without_seams(blend):
     """Chunks that continue each other exactly are executed exactly, whatever the strategy."""
     ex = _executor(blend)
@@ -132,7 +133,7 @@ def test_seam_ratio_and_deviation_on_jumping_stream():
     """The Done-when numbers: ruckig rho <= 1.5 and mean deviation <= 2 mm; none jumps."""
     spec = ChunkSpec(T=50, W=20, rate_hz=30.0)
     res = {}
-    for blend in BLEND_STRATEGIES:
+    for blend in registry.names():
         r = run_stream(spec, ExecutorConfig(blend=blend), 20.0, latency_s=0.1)
         rho, _, _ = seam_ratio(r.positions, r.seams, r.running)
         res[blend] = (rho, mean_deviation(r.positions, r.unblended, r.running), r)

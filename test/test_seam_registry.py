@@ -12,7 +12,7 @@ import pytest
 
 from hermite_vla_ros.config_schema import ConfigError, build
 from hermite_vla_ros.executor import core
-from hermite_vla_ros.executor.config import BLEND_STRATEGIES, ExecutorConfig
+from hermite_vla_ros.executor.config import ExecutorConfig
 from hermite_vla_ros.executor.seams import registry
 from hermite_vla_ros.executor.seams.base import SeamStrategy, Takeover, Transition
 from hermite_vla_ros.executor.core import ChunkExecutor
@@ -54,10 +54,21 @@ def sixth():
 
 def test_registry_lists_the_five_builtin_strategies():
     assert registry.names() == FIVE
-    assert BLEND_STRATEGIES == FIVE
     for name in FIVE:
         assert isinstance(registry.create(name), SeamStrategy)
-    assert registry.create("ruckig") is not registry.create("ruckig")  # fresh state each
+
+
+def test_each_executor_has_its_own_strategy_state():
+    """Strategy state lives in each executor's own instance: an ensemble run is the same
+    whether or not another ensemble executor ran a different stream before it."""
+    def run(seed: int) -> np.ndarray:
+        return run_stream(SPEC, ExecutorConfig(blend="ensemble"), 3.0,
+                          FlatPolicy(seed=seed, sigma_bias=2e-3)).positions
+
+    first = run(1)
+    other = run(2)
+    assert not np.allclose(first, other)  # the streams differ ...
+    assert np.array_equal(run(1), first)  # ... and nothing of the other run leaked in
 
 
 def test_unknown_strategy_error_lists_the_known_ones():
@@ -122,3 +133,32 @@ def test_the_core_does_not_branch_on_strategy_names():
     assert not re.search(r"blend\s*(==|!=)\s*[\"']|blend\s+in\s+[(\[]\s*[\"']", body)
     for name in FIVE[1:]:
         assert f'"{name}"' not in body
+
+
+@pytest.mark.parametrize("to", ["none", "ruckig", "hermite"])
+def test_switch_mid_crossfade_keeps_the_fade_until_the_next_handover(to):
+    """A strategy switched at run time takes the *next* chunk over; until then the running
+    crossfade is followed (the core's reference stays the old strategy)."""
+    cfg = ExecutorConfig(blend="crossfade", blend_steps=10)
+
+    def run(switch_at: float | None):
+        ex = ChunkExecutor(SPEC, cfg)
+        ex.reset({"arm": HOME}, {"arm": 0.0}, 0.0)
+        ex.start(0.0)
+        source = FlatSource(FlatPolicy(sigma_bias=3e-3), SPEC, latency_s=0.1)
+        out, seams, fading = [], 0, None
+        for t in fake_clock(ex, (i * SPEC.dt for i in range(1, 200)), source):
+            seams += t.cmd.is_seam
+            out.append((t.now, seams, t.cmd.targets["arm"].pose.position.copy()))
+            if switch_at is not None and seams == 3 and fading is None:
+                fading = t.now  # first tick of the third chunk: its fade has just begun
+                ex.reconfigure(blend=to)
+        return out, fading
+
+    ref, _ = run(None)
+    got, switched = run(True)
+    assert switched is not None
+    during = [(r, g) for r, g in zip(ref, got) if r[1] == 3 and r[0] > switched]
+    assert len(during) >= 5  # the fade runs on for several ticks after the switch
+    for (_, _, p_ref), (_, _, p_got) in during:
+        np.testing.assert_array_equal(p_got, p_ref)

@@ -12,11 +12,6 @@ from typing import Literal
 from hermite_vla_ros.config_schema import ConfigError
 from hermite_vla_ros.executor.seams import registry
 
-BLEND_STRATEGIES: tuple[str, ...] = registry.names()
-"""The built-in seam strategies (``executor.blend`` values at import); ``blend`` accepts every
-name in :func:`hermite_vla_ros.executor.seams.registry.names`, including ones registered
-later."""
-
 Vec6 = tuple[float, float, float, float, float, float]
 Vec3 = tuple[float, float, float]
 

@@ -114,8 +114,7 @@ class ChunkExecutor:
     def _clear_chunks(self) -> None:
         self._active: ChunkPath | None = None  # newest chunk in use
         self._pending: ChunkPath | None = None
-        self._seam.clear()
-        self._reference = self._seam  # strategy whose reference is followed (see reconfigure)
+        self._drop_seam_chunks()
         self._transition: Transition | None = None
         self._requests.clear()
         self._finished: Transition | None = None
@@ -280,13 +279,22 @@ class ChunkExecutor:
         self._state = "running"
         self._transition = None
         self._reference = self._seam
-        duration = min(self.cfg.blend_steps, self.spec.W) * self.dt
-        seam = Takeover(start, old, new, start_pose, duration, self.control_period, self._vmax,
+        seam = Takeover(start, old, new, start_pose, self._seam_duration, self.control_period, self._vmax,
                         self._amax, self._jmax, self.cfg)
         try:
             self._transition = self._seam.take_over(seam)
         except BlendError as exc:
             self._ruckig_failed(exc)
+
+    @property
+    def _seam_duration(self) -> float:
+        """Length of a seam transition: ``min(blend_steps, W)`` chunk steps (s)."""
+        return min(self.cfg.blend_steps, self.spec.W) * self.dt
+
+    def _drop_seam_chunks(self) -> None:
+        """The strategy forgets its chunks and is the reference again (see reconfigure)."""
+        self._seam.clear()
+        self._reference = self._seam  # strategy whose reference is followed
 
     def _ruckig_failed(self, exc: BlendError) -> None:
         self.stats.ruckig_errors += 1
@@ -299,8 +307,7 @@ class ChunkExecutor:
     def _begin_stop(self, watchdog: bool) -> None:
         self._active = None
         self._pending = None if not self._started else self._pending
-        self._seam.clear()
-        self._reference = self._seam
+        self._drop_seam_chunks()
         self.stats.watchdog_stops += int(watchdog)
         try:
             self._transition = StopTrajectory(self._last, self._stop_amax, self._stop_jmax,
@@ -344,7 +351,7 @@ class ChunkExecutor:
                measured: Mapping[str, Pose] | None) -> tuple[MotionState, bool]:
         last, h = self._last, now - self._last.t
         tr = self._transition if self._transition is not None else self._finished
-        source = tr if getattr(tr, "within_limits", False) else None
+        source = tr if tr is not None and tr.within_limits else None
         s = desired
         v, a, j = finite_differences(last, np.clip(s.position, self._box_lo, self._box_hi), s.quat, h)
         hits = violations(v, a, j, self._vmax, self._amax, self._jmax)
@@ -354,7 +361,7 @@ class ChunkExecutor:
                 self.stats.limit_hits[k] += int(hit)
             ref = FunctionPath(self._follow) if self._active is not None else HoldPath(last.pose())
             try:
-                self._transition = RuckigBlend(last, ref, min(self.cfg.blend_steps, self.spec.W) * self.dt,
+                self._transition = RuckigBlend(last, ref, self._seam_duration,
                                                self.control_period, self._vmax, self._amax, self._jmax)
             except BlendError as exc:
                 self._ruckig_failed(exc)

@@ -36,11 +36,12 @@ END_TOL_S = 1e-9
 class Transition(Protocol):
     """A timed command the core follows instead of the reference until :meth:`done`.
 
-    ``within_limits`` (class attribute, default False when absent): the transition was planned
-    within the velocity/acceleration/jerk limits, so the limiter does not re-check it; such a
-    transition also provides ``state(t) -> (velocity, acceleration)`` (n, 6) for the next one
-    to start from.
+    ``within_limits``: the transition was planned within the velocity/acceleration/jerk
+    limits, so the limiter does not re-check it; such a transition also provides
+    ``state(t) -> (velocity, acceleration)`` (n, 6) for the next one to start from.
     """
+
+    within_limits: bool
 
     def sample(self, t: float) -> PoseSample: ...
 
