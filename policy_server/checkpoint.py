@@ -222,11 +222,12 @@ def export_inference(src: str | Path, dst: str | Path) -> Path:
     return out
 
 
-def default_stats(spec: ChunkSpec, model: ModelConfig) -> Stats:
-    """Plausible statistics for an untrained checkpoint: deltas in +-1 cm (or rad) per step,
-    gripper [0, 1], state in [-1, 1], basis coordinates in [-3, 3] normalised units."""
-    lo = np.full(spec.D, -0.01)
-    hi = np.full(spec.D, 0.01)
+def default_stats(spec: ChunkSpec, model: ModelConfig, smooth_scale: float = 1.0) -> Stats:
+    """Plausible statistics for an untrained checkpoint: deltas in +-1 cm (or rad) per step
+    times ``smooth_scale``, gripper [0, 1], state in [-1, 1], basis coordinates in [-3, 3]
+    normalised units."""
+    lo = np.full(spec.D, -0.01 * smooth_scale)
+    hi = np.full(spec.D, 0.01 * smooth_scale)
     lo[list(spec.gripper_index)], hi[list(spec.gripper_index)] = 0.0, 1.0
     n_state = spec.state_dim
     from policy_server.bases import make_basis
@@ -255,11 +256,5 @@ def create_untrained_checkpoint(path: str | Path, spec: ChunkSpec, model: ModelC
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         net = build_net(spec, model)
-    stats = default_stats(spec, model)
-    if smooth_scale != 1.0:
-        lo, hi = stats.action.lo.copy(), stats.action.hi.copy()
-        smooth = list(spec.smooth_index)
-        lo[smooth] *= smooth_scale
-        hi[smooth] *= smooth_scale
-        stats = Stats(QuantileNormalizer(lo, hi), stats.state, stats.theta_lo, stats.theta_hi)
-    return save_checkpoint(path, net, spec, model, stats, step=0)
+    return save_checkpoint(path, net, spec, model, default_stats(spec, model, smooth_scale),
+                           step=0)

@@ -107,11 +107,12 @@ class Driver(ABC):
         self._refresh()
         if self._fault is not None:
             return
+        box = self.workspace  # every backend has one (a field or a property)
         for arm, target in targets.items():
             stamp = self._fault_stamp(arm)
             if self._fault is not None:
                 return
-            bad = target_fault(self.target_rules, arm, target, self.workspace)
+            bad = target_fault(self.target_rules, arm, target, box)
             if bad is None:
                 bad = self._check_target(arm, target, stamp)
             if bad is not None:

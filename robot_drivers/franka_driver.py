@@ -81,7 +81,7 @@ class FrankaDriver(Driver):
     _gripper_width: float = field(default=0.0, init=False, repr=False)
     _gripper_max: float = field(default=0.08, init=False, repr=False)
     _t0: float = field(default=0.0, init=False, repr=False)
-    _lock: threading.Lock = field(default_factory=threading.Lock, init=False, repr=False)
+    _lock: threading.RLock = field(default_factory=threading.RLock, init=False, repr=False)
 
     def __post_init__(self) -> None:
         if len(self.arms) != 1:
@@ -190,6 +190,12 @@ class FrankaDriver(Driver):
         return RobotState(stamp=self.clock() - self._t0, arms={self.arms[0]: arm})
 
     # ----------------------------------------------------------------- commands
+    def command(self, targets: Mapping[str, EETarget]) -> None:
+        """:meth:`Driver.command` with poll, checks and motion under one hold of the lock (a
+        state read cannot fall between them)."""
+        with self._lock:
+            super().command(targets)
+
     def _require_connected(self) -> None:
         self._require()
 

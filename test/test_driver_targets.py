@@ -7,6 +7,7 @@ import pytest
 
 from hermite_vla_ros.driver.ros2_control_bridge import Ros2ControlBridge
 from robot_drivers.arx_driver import ArxDriver
+from robot_drivers.base import Driver, DriverError
 from robot_drivers.franka_driver import FrankaDriver
 from robot_drivers.mujoco_sim.driver import MujocoDriver
 from robot_drivers.targets import TargetRules, arms_error, target_fault
@@ -79,3 +80,35 @@ def test_rules_reject_unknown_names():
         TargetRules(arms="some")
     with pytest.raises(ValueError, match=r"\['strict', 'rotation', 'box'\]"):
         TargetRules(pose="loose")
+
+
+class _Recording(Driver):
+    """A minimal backend: records what ``Driver.command`` lets through to ``_send``."""
+
+    def __init__(self) -> None:
+        super().__init__(arms=("left", "right"))
+        self.workspace = BOX
+        self.sent: list[dict] = []
+
+    def connect(self) -> None: ...
+    def close(self) -> None: ...
+    def read_state(self): raise NotImplementedError
+
+    def _send(self, targets) -> None:
+        self.sent.append(dict(targets))
+
+
+def test_command_checks_every_target_before_sending_and_the_first_fault_holds():
+    d = _Recording()
+    d.command({"left": _t(), "right": _t()})
+    assert len(d.sent) == 1 and d.fault is None
+    d.command({"left": _t(), "right": _t(p=[9.0, 0.0, 0.3])})  # right arm outside the box
+    assert len(d.sent) == 1  # nothing was sent, not even the good left target
+    assert d.fault is not None and d.fault.code == "workspace" and "'right'" in d.fault.reason
+    d.command({"left": _t(p=[np.nan, 0, 0]), "right": _t()})  # while faulted: ignored ...
+    assert len(d.sent) == 1 and d.fault.code == "workspace"  # ... the first fault stays
+    d.recover()
+    d.command({"left": _t(), "right": _t()})
+    assert len(d.sent) == 2 and d.fault is None
+    with pytest.raises(DriverError, match=r"command names arms \['left'\]"):
+        d.command({"left": _t()})

@@ -33,6 +33,7 @@ NODE = textwrap.dedent('''
             self.stop = threading.Event()
             self.thread = threading.Thread(target=self.run, daemon=True)
             self.thread.start()
+            print("ready", flush=True)  # built: run_node stops in order from here on
 
         def run(self):
             while not self.stop.is_set():
@@ -43,7 +44,6 @@ NODE = textwrap.dedent('''
             self.thread.join(5)
             return 0
 
-    print("ready", flush=True)
     sys.exit(run_node(Busy, name="busy", finish=lambda n: n.close()))
 ''')
 

@@ -59,10 +59,10 @@ def run_node(
     """
     stop = threading.Event()
     previous = _install_signals(_interrupt)  # while the node is built: abort at once
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node: Node | None = None
     code = 0
     try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
         node = make_node()
         _install_signals(lambda *_: stop.set())  # from now on: stop in order
         executor = SingleThreadedExecutor()
@@ -75,11 +75,14 @@ def run_node(
         print(f"{name}: {exc}", file=sys.stderr, flush=True)
         code = 1
     finally:
-        if node is not None:
-            if finish is not None:
-                code = finish(node) or code
-            node.destroy_node()
-        rclpy.try_shutdown()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        _install_signals(_interrupt)  # a further signal cuts a hanging finish short
+        try:
+            if node is not None:
+                if finish is not None:
+                    code = finish(node) or code
+                node.destroy_node()
+            rclpy.try_shutdown()
+        finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
     return code

@@ -35,6 +35,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import time  # noqa: E402
 from collections.abc import Mapping  # noqa: E402
+from functools import cached_property  # noqa: E402
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
@@ -230,9 +231,10 @@ class MujocoDriver(SimulatedDriver):
         return 1.0 / self.mj.control_hz
 
     # ---- commands ------------------------------------------------------------------------
-    @property
+    @cached_property
     def workspace(self) -> WorkspaceBox:
-        """The ``driver.workspace_min/max`` box targets must stay in (arm base frame)."""
+        """The ``driver.workspace_min/max`` box targets must stay in (arm base frame; built
+        once: ``command`` reads it every tick)."""
         return WorkspaceBox.from_driver_config(self.config)
 
     def _require_connected(self) -> None:
