@@ -25,6 +25,9 @@ from hermite_vla_ros.executor.types import SubmitResult, TickCommand
 from vla_contracts.poses import Pose
 
 ARRIVAL_TOL_S = 1e-9
+"""A chunk arriving this little after a tick (s, float noise) is submitted at that tick;
+not with ``submit_at_arrival``, where a chunk is submitted at its own arrival time and so
+only once that time has come."""
 
 
 class ChunkSource(Protocol):
@@ -85,9 +88,10 @@ def fake_clock(ex: ChunkExecutor, times: Iterable[float], source: ChunkSource, *
     """
     inflight: list[tuple[float, float, int, np.ndarray]] = []  # (arrival, stamp, k, chunk)
     k = 0
+    tol = 0.0 if submit_at_arrival else ARRIVAL_TOL_S
     for now in times:
         submitted = []
-        while inflight and inflight[0][0] <= now + ARRIVAL_TOL_S:
+        while inflight and inflight[0][0] <= now + tol:
             arrival, stamp, _, chunk = heapq.heappop(inflight)
             t0 = time.perf_counter()
             res = ex.submit(chunk, stamp, arrival if submit_at_arrival else now)
