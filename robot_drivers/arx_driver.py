@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from robot_drivers.base import ArmState, Driver, DriverError, Fault, RobotState
+from robot_drivers.base import ArmState, Driver, DriverError, RobotState
 from robot_drivers.targets import TargetRules
 
 from vla_contracts.poses import EETarget, Pose
@@ -156,13 +156,9 @@ class ArxDriver(Driver):
             raise DriverError(f"arx: unknown arm {arm!r}; arms: {list(self._arms)}")
         return self._arms[arm]
 
-    def _set_fault(self, code: str, reason: str, stamp: float) -> None:
-        if self._fault is None:
-            self._fault = Fault(code=code, reason=reason, stamp=stamp)
-
     def _check_health(self, arm: str, a: _Arm) -> None:
         if not np.any(np.asarray(a.ctrl.get_gain().kp())):
-            self._set_fault(
+            self._latch_fault(
                 "arx_emergency",
                 f"arm {arm!r}: the SDK dropped the arm to damping (kp = 0) after over-current or "
                 "bad joint data; recover() reconnects it",

@@ -116,11 +116,16 @@ class Driver(ABC):
             if bad is None:
                 bad = self._check_target(arm, target, stamp)
             if bad is not None:
-                if self._fault is None:
-                    self._fault = Fault(bad[0], bad[1], stamp)
+                self._latch_fault(bad[0], bad[1], stamp)
                 self._on_target_fault()
                 return
         self._send(targets)
+
+    def _latch_fault(self, code: str, reason: str, stamp: float) -> None:
+        """Latch a fault (``stamp`` s on the driver's clock); the first one holds until
+        :meth:`recover`."""
+        if self._fault is None:
+            self._fault = Fault(code=code, reason=reason, stamp=stamp)
 
     @abstractmethod
     def _send(self, targets: Mapping[str, EETarget]) -> None:

@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from robot_drivers.base import ArmState, Driver, DriverError, Fault, RobotState
+from robot_drivers.base import ArmState, Driver, DriverError, RobotState
 from robot_drivers.targets import TargetRules
 
 from vla_contracts.poses import EETarget, Pose
@@ -145,8 +145,7 @@ class FrankaDriver(Driver):
         return self._robot
 
     def _set_fault(self, code: str, reason: str) -> None:
-        if self._fault is None:
-            self._fault = Fault(code=code, reason=reason, stamp=self.clock() - self._t0)
+        self._latch_fault(code, reason, self.clock() - self._t0)
 
     def _poll(self) -> None:
         """Surface an error of the running asynchronous motion (franky raises it on poll)."""

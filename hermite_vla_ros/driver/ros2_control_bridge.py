@@ -31,7 +31,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from robot_drivers.base import ArmState, Driver, DriverError, Fault, RobotState
+from robot_drivers.base import ArmState, Driver, DriverError, RobotState
 from robot_drivers.targets import TargetRules
 
 from vla_contracts.poses import EETarget
@@ -200,9 +200,9 @@ class Ros2ControlBridge(Driver):
                 raise DriverError(f"ros2_control: {rc.joint_states_topic} lacks joints {missing}")
             arrays = {arm: self._joint_arrays(io) for arm, io in self._io.items()}
             stamp = self._stamp
-        if age > rc.state_timeout_s and self._fault is None:
-            self._fault = Fault("state_timeout", f"no {rc.joint_states_topic} for {age:.2f} s "
-                                f"(limit {rc.state_timeout_s} s)", stamp)
+        if age > rc.state_timeout_s:
+            self._latch_fault("state_timeout", f"no {rc.joint_states_topic} for {age:.2f} s "
+                              f"(limit {rc.state_timeout_s} s)", stamp)
         arms = {}
         for arm, io in self._io.items():
             q, dq = arrays[arm]
