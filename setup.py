@@ -15,6 +15,8 @@ NODES = {
     "chunk_executor_node": "hermite_vla_ros.nodes.chunk_executor_node:main",
     "driver_node": "hermite_vla_ros.nodes.driver_node:main",
     "recorder_node": "hermite_vla_ros.nodes.recorder_node:main",
+    "teleop_node": "hermite_vla_ros.nodes.teleop_node:main",
+    "foxglove_bridge_node": "hermite_vla_ros.nodes.foxglove_bridge_node:main",
 }
 
 setup(
@@ -25,7 +27,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
-        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        (f"share/{PACKAGE}/config", glob("config/*.yaml") + glob("config/*.json")),
         (f"share/{PACKAGE}/launch", glob("launch/*.py")),
     ]
     + [(f"share/{PACKAGE}/{d}", glob(f"{d}/*")) for d in sorted(glob("models/*"))],

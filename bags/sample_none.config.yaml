@@ -117,7 +117,7 @@
         grasp_assist: false
     policy:
       backend: local
-      checkpoint: models/franka_sim_reg
+      checkpoint: models/franka_sim_state_ch
       device: cpu
       max_obs_age_s: 0.5
       torch_threads: 1
@@ -160,7 +160,7 @@
       - /joint_states
     run:
       episodes: 1
-      episode_timeout_s: 30.0
+      episode_timeout_s: 60.0
       instruction: ''
       ready_timeout_s: 120.0
       settle_s: 1.0

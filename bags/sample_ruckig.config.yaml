@@ -11,6 +11,7 @@
     executor:
       blend: ruckig
       blend_steps: 5
+      blend_profile: min_jerk  # the ruckig seam shape when this bag was recorded (the default then)
       ensemble_decay: 0.1
       blend_from: commanded
       control_rate_hz: 0.0
@@ -117,7 +118,7 @@
         grasp_assist: false
     policy:
       backend: local
-      checkpoint: models/franka_sim_reg
+      checkpoint: models/franka_sim_state_ch
       device: cpu
       max_obs_age_s: 0.5
       torch_threads: 1
@@ -160,7 +161,7 @@
       - /joint_states
     run:
       episodes: 1
-      episode_timeout_s: 30.0
+      episode_timeout_s: 60.0
       instruction: ''
       ready_timeout_s: 120.0
       settle_s: 1.0

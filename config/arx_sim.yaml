@@ -9,6 +9,9 @@
       rate_hz: 30.0
       arms: [left, right]
       frame_id: base
+    executor:                # chunk_executor_node (hermite_vla_ros/executor/config.py)
+      workspace_min: [-0.195, -0.895, -0.165]    # 5 mm inside driver.workspace_min
+      workspace_max: [0.695, 0.895, 0.595]    # 5 mm inside driver.workspace_max
     driver:
       backend: mujoco
       # each Z1 sits on a 0.15 m pedestal: the table top is at z = -0.15 in its base frame

@@ -10,7 +10,8 @@
       frame_id: base
     executor:                # chunk_executor_node (hermite_vla_ros/executor/config.py)
       blend: ruckig          # none | ruckig | hermite | crossfade | ensemble
-      blend_steps: 5         # seam transition length, chunk steps (capped at chunk.W)
+      blend_steps: 6         # seam transition length, chunk steps (capped at chunk.W; README "Seams": sweep)
+      blend_profile: landing # ruckig seam shape: landing | min_acceleration | min_jerk
       ensemble_decay: 0.1    # ACT weight exp(-m * i) per chunk of age (ensemble only)
       blend_from: commanded  # commanded | measured: where a ruckig/hermite seam starts
       control_rate_hz: 0.0   # 0 = chunk rate; up to 250 Hz (interpolates between steps)

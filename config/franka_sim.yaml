@@ -10,7 +10,8 @@
       frame_id: base
     executor:                # chunk_executor_node (hermite_vla_ros/executor/config.py)
       blend: ruckig          # none | ruckig | hermite | crossfade | ensemble
-      blend_steps: 5         # seam transition length, chunk steps (capped at chunk.W)
+      blend_steps: 6         # seam transition length, chunk steps (capped at chunk.W; README "Seams": sweep)
+      blend_profile: landing # ruckig seam shape: landing | min_acceleration | min_jerk
       ensemble_decay: 0.1    # ACT weight exp(-m * i) per chunk of age (ensemble only)
       blend_from: commanded  # commanded | measured: where a ruckig/hermite seam starts
       control_rate_hz: 0.0   # 0 = chunk rate; up to 250 Hz (interpolates between steps)
@@ -69,7 +70,7 @@
         grasp_assist: false
     policy:                  # policy_node (hermite_vla_ros/stack/config.py: PolicyNodeConfig)
       backend: local         # local (checkpoint in-process) | remote (policy server)
-      checkpoint: models/franka_sim_reg  # bundled Reg checkpoint ("" = untrained, said in the output)
+      checkpoint: models/franka_sim_state_ch  # bundled default: CH on privileged simulator state (stand-in only; see its README; "" = untrained)
       device: cpu
       max_obs_age_s: 0.5     # reject observation parts older than this (s, sim time)
       torch_threads: 1       # CPU inference threads (more oversubscribe a shared CPU)
@@ -100,7 +101,7 @@
       max_queue_mb: 256.0    # memory bound of the writer queue; overflow is dropped and counted
     run:                     # hermite-vla stack (hermite_vla_ros/stack/config.py: RunConfig)
       episodes: 1
-      episode_timeout_s: 30.0  # sim s
+      episode_timeout_s: 60.0  # sim s (the scripted expert needs about 22 s)
       instruction: ""        # "" = the scene's instruction from /driver/reset_episode
       ready_timeout_s: 120.0
       settle_s: 1.0

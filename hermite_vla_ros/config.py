@@ -63,6 +63,34 @@ class StackConfig:
                     f"the executor's control rate {control:g} Hz (executor.control_rate_hz, "
                     f"0 = chunk.rate_hz): the stand-in steps one control period per command"
                 )
+        _check_box_inside(self.executor, self.driver)
+
+
+_AXES = ("x", "y", "z")
+
+
+def _check_box_inside(executor: ExecutorConfig, driver: DriverConfig) -> None:
+    """The executor's workspace box must lie inside the driver's (equal corners allowed): the
+    executor brakes to rest at its own box edge, while the driver faults on any target outside
+    its box.
+
+    Raises:
+        ConfigError: naming both boxes and every offending axis.
+    """
+    bad = []
+    for i, axis in enumerate(_AXES):
+        if executor.workspace_min[i] < driver.workspace_min[i]:
+            bad.append(f"executor.workspace_min.{axis} = {executor.workspace_min[i]:g} is below "
+                       f"driver.workspace_min.{axis} = {driver.workspace_min[i]:g}")
+        if executor.workspace_max[i] > driver.workspace_max[i]:
+            bad.append(f"executor.workspace_max.{axis} = {executor.workspace_max[i]:g} is above "
+                       f"driver.workspace_max.{axis} = {driver.workspace_max[i]:g}")
+    if bad:
+        raise ConfigError(
+            f"the executor's workspace box {list(executor.workspace_min)}..."
+            f"{list(executor.workspace_max)} must lie inside the driver's box "
+            f"{list(driver.workspace_min)}...{list(driver.workspace_max)} (m, arm base frame; "
+            f"the driver faults on targets outside its box): " + "; ".join(bad))
 
 
 def resolve_config_path(path: str | Path) -> Path:

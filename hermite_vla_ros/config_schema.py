@@ -21,6 +21,11 @@ class ConfigError(ValueError):
     """A configuration key or value is invalid; the message names key, value and what is allowed."""
 
 
+def error_line(exc: BaseException | str) -> str:
+    """An error message on one line (YAML and rcl parser messages span several)."""
+    return " ".join(str(exc).split())
+
+
 def _coerce(value: Any, hint: Any, where: str) -> Any:
     origin = get_origin(hint)
     if origin is Literal:

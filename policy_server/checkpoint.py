@@ -34,6 +34,7 @@ from safetensors.torch import save_file as save_torch
 
 from vla_contracts.chunk_spec import ChunkSpec
 from policy_server.models.config import ModelConfig
+from policy_server.models.inputs import model_state_dim
 from policy_server.models.nets import DHNet, PolicyNet, build_net
 from policy_server.normalization import QuantileNormalizer, Stats
 
@@ -181,10 +182,12 @@ def load_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> Loa
         stats = Stats.from_arrays(arrays)
     except ValueError as exc:
         raise CheckpointError(f"{root / STATS_FILE}: {exc}") from None
-    if stats.action.channels != spec.D or stats.state.channels != spec.state_dim:
+    state_dim = model_state_dim(spec, model)
+    if stats.action.channels != spec.D or stats.state.channels != state_dim:
         raise CheckpointError(
             f"{root / STATS_FILE}: stats have {stats.action.channels} action / "
-            f"{stats.state.channels} state channels, chunk needs {spec.D} / {spec.state_dim}")
+            f"{stats.state.channels} state channels, chunk and model.observation="
+            f"{model.observation!r} need {spec.D} / {state_dim}")
     if stats.theta_lo.shape != (net.basis.n_coef, spec.D_c):
         raise CheckpointError(f"{root / STATS_FILE}: theta range shape {stats.theta_lo.shape}, "
                               f"expected {(net.basis.n_coef, spec.D_c)}")
@@ -229,7 +232,7 @@ def default_stats(spec: ChunkSpec, model: ModelConfig, smooth_scale: float = 1.0
     lo = np.full(spec.D, -0.01 * smooth_scale)
     hi = np.full(spec.D, 0.01 * smooth_scale)
     lo[list(spec.gripper_index)], hi[list(spec.gripper_index)] = 0.0, 1.0
-    n_state = spec.state_dim
+    n_state = model_state_dim(spec, model)
     from policy_server.bases import make_basis
 
     n = make_basis(model.basis, spec.T, spec.K).n_coef

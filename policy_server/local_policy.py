@@ -14,11 +14,15 @@ import numpy as np
 import torch
 
 from policy_server.checkpoint import load_checkpoint
+from policy_server.data.objects import OBJECT_POSE_DIM
 from vla_contracts.chunk_spec import ChunkSpec
 from policy_server.models.config import ModelConfig
 from policy_server.models.inputs import ObservationBatcher, observation_spec
 from policy_server.models.nets import PolicyNet
+from policy_server.models.rtc import sample_rtc
 from policy_server.normalization import Stats
+from vla_contracts.action_prefix import (PREFIX_KEY, RTC_HEADS, RTC_MODES, ActionPrefix,
+                                         PrefixError, check_head, soft_weights)
 
 DEVICES = ("cpu", "cuda")
 
@@ -71,11 +75,14 @@ class LocalPolicy:
             "action_spec": {"T": spec.T, "D": spec.D, "channels": list(spec.joint_names),
                             "dt": spec.dt, "variant": model.variant},
             "observation_spec": observation_spec(spec, model),
+            "observation_mode": model.observation,
             "chunk": {"T": spec.T, "W": spec.W, "K": spec.K, "rate_hz": spec.rate_hz,
                       "arms": list(spec.arms), "frame_id": spec.frame_id},
             "device": str(self.device),
             "checkpoint": str(checkpoint) if checkpoint is not None else None,
             "num_parameters": sum(p.numel() for p in self.net.parameters()),
+            "rtc": {"modes": list(RTC_MODES) if model.variant in RTC_HEADS else [],
+                    "key": PREFIX_KEY, "heads": list(RTC_HEADS)},
         }
 
     @classmethod
@@ -99,32 +106,92 @@ class LocalPolicy:
         return self._metadata
 
     def dummy_observation(self) -> dict[str, Any]:
-        """A valid observation (grey images, zero state) for warm-up and benchmarks."""
+        """A valid observation (grey images or, in the ``state`` mode, objects at the origin;
+        zero state) for warm-up and benchmarks."""
         h, w = self.model.image_size
         state = np.zeros(self.spec.state_dim, dtype=np.float32)
         state[6::8] = 1.0  # identity quaternions (w = 1)
+        if self.model.observation == "state":
+            objects = np.zeros(OBJECT_POSE_DIM * len(self.model.objects), dtype=np.float32)
+            objects[6::OBJECT_POSE_DIM] = 1.0
+            return {"state": state, "objects": objects, "prompt": "warm up"}
         return {"images": {c: np.full((h, w, 3), 127, np.uint8) for c in self.model.cameras},
                 "state": state, "prompt": "warm up"}
 
     def warmup(self, n: int = 2) -> None:
-        """Run ``n`` inferences (compiles / allocates), then restore the noise generator."""
+        """Run ``n`` inferences (compiles / allocates) and, for a flow-based head, one with a
+        guided prefix (the first vector-Jacobian product imports and allocates for seconds),
+        then restore the noise generator."""
         for _ in range(n):
-            self.infer(self.dummy_observation())
+            out = self.infer(self.dummy_observation())
+        if n and self.model.variant in RTC_HEADS:
+            self.infer(self.dummy_observation(), ActionPrefix(out["actions"][1:], 1, "guided"))
         self.reset()
 
     def reset(self) -> None:
         """Reseed the sampler's noise generator (no other per-episode state)."""
         self._generator.manual_seed(self.seed)
 
-    def infer(self, observation: dict[str, Any]) -> dict[str, Any]:
+    def infer(self, observation: dict[str, Any],
+              prefix: ActionPrefix | None = None) -> dict[str, Any]:
         """One chunk: ``{"actions": float32 (T, D), "policy_timing": {"infer_ms": ...}}``.
 
         Gripper channels are clipped to their valid range [0, 1].
 
+        Args:
+            observation: see :mod:`policy_server.policy`; may carry ``PREFIX_KEY``.
+            prefix: the committed prefix of real-time chunking (overrides the key); the
+                result then also has ``"rtc": {"mode", "frozen_steps", "length"}``.
+
         Raises:
             ObservationError: the observation does not match ``metadata["observation_spec"]``.
+            PrefixError: a malformed prefix, one longer than T or of another width than D,
+                or a prefix for the ``dh`` head (names the heads that support it).
         """
+        if prefix is not None:
+            observation = dict(observation, **{PREFIX_KEY: prefix})
         return self.infer_batch([observation])[0]
+
+    def _prefixes(self, observations: list[dict[str, Any]]) -> list[ActionPrefix | None]:
+        out: list[ActionPrefix | None] = []
+        for obs in observations:
+            raw = obs.get(PREFIX_KEY) if isinstance(obs, dict) else None
+            if raw is None:
+                out.append(None)
+                continue
+            p = ActionPrefix.from_wire(raw)
+            check_head(self.model.variant, p.mode)
+            if p.actions.shape[1] != self.spec.D or p.length > self.spec.T:
+                raise PrefixError(f"{PREFIX_KEY}.actions has shape {list(p.actions.shape)}; "
+                                  f"this policy needs (P <= T = {self.spec.T}, D = "
+                                  f"{self.spec.D})")
+            out.append(p)
+        return out
+
+    def _sample_prefixed(self, ctx: torch.Tensor,
+                         prefixes: list[ActionPrefix | None]) -> torch.Tensor:
+        B, T, D = len(prefixes), self.spec.T, self.spec.D
+        target = np.zeros((B, T, D))
+        weights = np.zeros((B, T))
+        frozen = np.zeros((B, T), bool)
+        guided = np.zeros(B, bool)
+        beta = np.ones(B)
+        for b, p in enumerate(prefixes):
+            if p is None:
+                continue
+            target[b, :p.length] = self.stats.action.normalize(p.actions.astype(np.float64))
+            guided[b] = p.mode == "guided"
+            beta[b] = p.max_guidance
+            if guided[b]:
+                weights[b] = soft_weights(p.length, p.frozen_steps, T)
+            else:
+                frozen[b, :p.frozen_steps] = True
+        dev, dt = ctx.device, ctx.dtype
+        return sample_rtc(self.net, ctx, self._generator,
+                          torch.as_tensor(target, dtype=dt, device=dev),
+                          torch.as_tensor(weights, dtype=dt, device=dev),
+                          torch.as_tensor(frozen, device=dev), torch.as_tensor(guided, device=dev),
+                          torch.as_tensor(beta, dtype=dt, device=dev))
 
     def infer_batch(self, observations: list[dict[str, Any]]) -> list[dict[str, Any]]:
         """Chunks for several observations in one forward pass (server micro-batching).
@@ -135,17 +202,32 @@ class LocalPolicy:
         if not observations:
             return []
         t0 = time.perf_counter()
-        with torch.inference_mode():
+        prefixes = self._prefixes(list(observations))
+        prefixed = any(p is not None for p in prefixes)
+        guided = any(p is not None and p.mode == "guided" for p in prefixes)
+        with torch.no_grad() if guided else torch.inference_mode():
             images, state, tokens = self._batcher(list(observations))
             t1 = time.perf_counter()
             ctx = self.net.context(images, state, tokens)
-            normed = self._sample(ctx, self._generator)
+            if prefixed:
+                normed = self._sample_prefixed(ctx, prefixes)
+            else:
+                normed = self._sample(ctx, self._generator)
             actions = self.stats.action.denormalize(normed.double().cpu().numpy())
         actions = actions.astype(np.float32)
         grip = list(self.spec.gripper_index)
         actions[..., grip] = np.clip(actions[..., grip], 0.0, 1.0)
+        for i, p in enumerate(prefixes):
+            if p is not None and p.mode == "hard":  # exact in chunk units (no round trip)
+                actions[i, :p.frozen_steps] = p.actions[:p.frozen_steps]
         t2 = time.perf_counter()
         timing = {"infer_ms": (t2 - t0) * 1e3, "preprocess_ms": (t1 - t0) * 1e3,
                   "model_ms": (t2 - t1) * 1e3, "batch_size": len(observations)}
-        return [{"actions": actions[i], "policy_timing": dict(timing)}
-                for i in range(len(observations))]
+        out = []
+        for i, p in enumerate(prefixes):
+            item: dict[str, Any] = {"actions": actions[i], "policy_timing": dict(timing)}
+            if p is not None:
+                item["rtc"] = {"mode": p.mode, "frozen_steps": p.frozen_steps,
+                               "length": p.length}
+            out.append(item)
+        return out

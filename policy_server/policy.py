@@ -15,10 +15,19 @@ Result of ``infer``::
     {"actions": float32[T, D], "policy_timing": {"infer_ms": float, ...}}
 
 ``actions`` follows :mod:`vla_contracts.chunk_spec` (EE deltas per step + absolute gripper).
+
+Real-time chunking: the observation may carry the optional key ``"action_prefix"``
+(:class:`vla_contracts.action_prefix.ActionPrefix` or its wire form: the committed steps of
+the previous chunk on the new chunk's grid, in chunk units, plus how many are frozen); a
+flow-based policy (``flow`` / ``reg`` / ``ch``) conditions its sampler on it, ``dh`` refuses
+it. A policy advertises support with ``metadata["rtc"]["modes"]`` (non-empty); clients send
+the key only to such policies, so policies and servers that do not know it never see it.
 """
 from __future__ import annotations
 
 from typing import Any, Protocol, runtime_checkable
+
+from vla_contracts.action_prefix import ActionPrefix
 
 
 Observation = dict[str, Any]
@@ -33,8 +42,11 @@ class Policy(Protocol):
         """Static description: variant, T, D, channel names, dt, observation_spec, ..."""
         ...
 
-    def infer(self, observation: Observation) -> dict[str, Any]:
-        """Return ``{"actions": T x D array, "policy_timing": {...}}`` for one observation."""
+    def infer(self, observation: Observation,
+              prefix: ActionPrefix | None = None) -> dict[str, Any]:
+        """Return ``{"actions": T x D array, "policy_timing": {...}}`` for one observation;
+        ``prefix`` (optional, real-time chunking) is the committed prefix (equivalent to
+        ``observation["action_prefix"]``)."""
         ...
 
     def reset(self) -> None:

@@ -28,6 +28,10 @@ class FrankaConfig:
         gripper_force: grasp force when closing (N).
         gripper_deadband: a gripper command (0..1) must change by more than this before a new
             gripper motion is sent (the hand takes one command at a time).
+        stream_form: how each tick's target becomes a franky motion (robot_drivers/
+            franka_streaming.py: ``replace``, ``feedforward``, ``timed``, ``lookahead``,
+            ``velocity``; measured by ``scripts/franka_track_circle.py``).
+        velocity_gain: position-error gain of the ``velocity`` stream form (1/s).
     """
 
     host: str = "127.0.0.1"
@@ -37,9 +41,16 @@ class FrankaConfig:
     gripper_speed: float = 0.05
     gripper_force: float = 20.0
     gripper_deadband: float = 0.05
+    stream_form: Literal["replace", "feedforward", "timed", "lookahead", "velocity"] = "lookahead"
+    velocity_gain: float = 10.0
 
     def __post_init__(self) -> None:
-        _positive("franka", gripper_speed=self.gripper_speed, gripper_force=self.gripper_force)
+        _positive("franka", gripper_speed=self.gripper_speed, gripper_force=self.gripper_force,
+                  velocity_gain=self.velocity_gain)
+        forms = ("replace", "feedforward", "timed", "lookahead", "velocity")
+        if self.stream_form not in forms:
+            raise ValueError(f"franka.stream_form = {self.stream_form!r}: must be one of "
+                             f"{list(forms)}")
         if not 0.0 < self.relative_dynamics_factor <= 1.0:
             raise ValueError(
                 f"franka.relative_dynamics_factor = {self.relative_dynamics_factor}: "
@@ -88,7 +99,18 @@ class Ros2ControlConfig:
             for a single arm whose joints are unprefixed).
         gripper_topic: std_msgs/Float64 gripper command topic (``{arm}`` replaced; empty: no
             gripper).
-        point_time_s: ``time_from_start`` of the single trajectory point sent each tick (s).
+        point_time_s: ``time_from_start`` of the single point of the ``positions`` form (s).
+        point_fields: what each tick's trajectory carries (hermite_vla_ros/driver/
+            joint_stream.py): ``positions`` (one point, positions only: the controller
+            interpolates linearly and the joint velocity steps every tick), ``velocities``
+            (cubic) or ``accelerations`` (quintic; the target when due plus a look-ahead).
+        lookahead_points: points after the target along the stream, the last at rest
+            (``velocities`` / ``accelerations``; 0 needs the controller's
+            ``allow_nonzero_velocity_at_trajectory_end: true``).
+        stamp_trajectories: stamp each trajectory's header with its send time (the
+            controller then places the points at the bridge's times however late the
+            message arrives; a message later than the look-ahead lead makes it jump) instead
+            of zero (start on receipt: a late message only shifts the points later).
         state_timeout_s: no /joint_states for this long is a fault (s).
         connect_timeout_s: connect() waits this long for the first /joint_states (s).
     """
@@ -100,12 +122,21 @@ class Ros2ControlConfig:
     joint_prefix: str = ""
     gripper_topic: str = ""
     point_time_s: float = 0.1
+    point_fields: Literal["positions", "velocities", "accelerations"] = "accelerations"
+    lookahead_points: int = 2
+    stamp_trajectories: bool = False
     state_timeout_s: float = 0.5
     connect_timeout_s: float = 5.0
 
     def __post_init__(self) -> None:
         _positive("ros2_control", point_time_s=self.point_time_s,
                   state_timeout_s=self.state_timeout_s, connect_timeout_s=self.connect_timeout_s)
+        if self.point_fields not in ("positions", "velocities", "accelerations"):
+            raise ValueError(f"ros2_control.point_fields = {self.point_fields!r}: must be one "
+                             "of ['positions', 'velocities', 'accelerations']")
+        if not 0 <= self.lookahead_points <= 10:
+            raise ValueError(f"ros2_control.lookahead_points = {self.lookahead_points}: must "
+                             "be in [0, 10]")
         if self.urdf_path and not self.ee_frame:
             raise ValueError("ros2_control.ee_frame: required when urdf_path is set (the URDF "
                              "link whose pose is the EE pose)")

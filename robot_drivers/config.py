@@ -21,7 +21,8 @@ class DriverConfig:
         real_time_factor: driver_node, simulated backends in lock-step: at most this many
             seconds of sim time per wall second (0 = as fast as commands arrive).
         lockstep_wait_s: driver_node, lock-step: how long a tick waits for the executor's
-            command before stepping anyway (wall s).
+            command before stepping anyway (wall s). 0.25: the executor's answer took up to
+            ~110 ms on 2 cores at load 9-11 (main job, README "Performance"; 0.1 timed out).
     """
 
     backend: Literal["mujoco", "franka", "arx", "ros2_control"] = "mujoco"
@@ -30,7 +31,7 @@ class DriverConfig:
     workspace_max: tuple[float, float, float] = (0.9, 0.9, 1.0)
     # driver_node settings (added by the driver_node engineer, issue 7 part 2)
     real_time_factor: float = 1.0
-    lockstep_wait_s: float = 0.1
+    lockstep_wait_s: float = 0.25
     mujoco: MujocoConfig = field(default_factory=MujocoConfig)
     franka: FrankaConfig = field(default_factory=FrankaConfig)
     arx: ArxConfig = field(default_factory=ArxConfig)

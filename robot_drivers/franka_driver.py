@@ -1,12 +1,16 @@
 """Franka backend on franky-control (libfranka underneath).
 
-Each tick's absolute EE target is sent as a franky ``CartesianMotion`` with
-``asynchronous=True``; a new motion replaces the running one, so the arm follows the stream
-with franky's jerk-limited planner (measured on franky-sim, streamed at 30 Hz in the robot's
-time: a 3 cm circle of period 3 s tracks to 0.07 mm RMS, an 8 cm circle of period 2 s to 4.8
-mm RMS at ``relative_dynamics_factor`` 0.4). Feeding the stream's velocity forward as the
-target velocity was tried and made both tracking and jerk worse, so targets carry none. The
-gripper goes through ``franky.Gripper`` (one asynchronous move/grasp at a time). Errors
+Each tick's absolute EE target is sent as an asynchronous franky motion in
+``config.stream_form`` (robot_drivers/franka_streaming.py); a new motion replaces the running
+one and franky plans it from the robot's commanded state with its jerk-limited planner. The
+default ``lookahead`` is a waypoint at the target with the stream's velocity (finite
+differences of the targets), timed to arrive when it is due, then a brake point; the original
+``replace`` form (a ``CartesianMotion`` planned to rest at every target) lags a moving target
+(franky-sim, 8 cm circle of period 2 s streamed at 30 Hz: 3.5 mm RMS command stream against
+0.8-1.9 mm, with half the jerk; ``scripts/franka_track_circle.py`` measures every form). Waypoint
+velocities are kept within 80 % of the scaled Cartesian limits, so a jump in the stream is
+planned, not refused. The gripper goes through ``franky.Gripper`` (one asynchronous
+move/grasp at a time). Errors
 franky raises (a motion its planner rejects, a control exception, a reflex, a lost
 connection) and targets outside the configured workspace box latch a :class:`Fault` with the
 reason; commands are ignored (the arm holds) until :meth:`FrankaDriver.recover` succeeds.
@@ -26,6 +30,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from robot_drivers.base import ArmState, Driver, DriverError, RobotState
+from robot_drivers.franka_streaming import TargetRate, build_motion
 from robot_drivers.targets import TargetRules
 
 from vla_contracts.poses import EETarget, Pose
@@ -81,6 +86,8 @@ class FrankaDriver(Driver):
     _gripper_width: float = field(default=0.0, init=False, repr=False)
     _gripper_max: float = field(default=0.08, init=False, repr=False)
     _t0: float = field(default=0.0, init=False, repr=False)
+    _rate: TargetRate = field(default_factory=TargetRate, init=False, repr=False)
+    _max_speed: tuple[float, float] = field(default=(0.5, 0.8), init=False, repr=False)
     _lock: threading.RLock = field(default_factory=threading.RLock, init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -110,6 +117,10 @@ class FrankaDriver(Driver):
             self._robot = franky.Robot(cfg.host, realtime_config=realtime)
             self._robot.relative_dynamics_factor = cfg.relative_dynamics_factor
             self._robot.recover_from_errors()
+            # streamed waypoint velocities stay within 80 % of the scaled Cartesian limits
+            scale = 0.8 * cfg.relative_dynamics_factor
+            self._max_speed = (scale * float(self._robot.translation_velocity_limit.max),
+                               scale * float(self._robot.rotation_velocity_limit.max))
         except self._errors as exc:
             self._robot = None
             raise DriverError(f"franka: cannot connect to robot at {cfg.host!r}: {exc}") from None
@@ -207,6 +218,7 @@ class FrankaDriver(Driver):
 
     def _on_target_fault(self) -> None:
         with self._lock:
+            self._rate.reset()
             self._stop_locked()
 
     def _send(self, targets: Mapping[str, EETarget]) -> None:
@@ -216,13 +228,18 @@ class FrankaDriver(Driver):
         target = targets[self.arms[0]]
         quat = np.asarray(target.pose.quat_xyzw, dtype=float)
         quat = quat / float(np.linalg.norm(quat))  # a rotation: the checks ensured norm > 0
-        f = self._franky
+        cfg, position = self.config, np.asarray(target.pose.position, dtype=float)
         with self._lock:
-            motion = f.CartesianMotion(
-                f.Affine(np.asarray(target.pose.position, dtype=float), quat),
-                f.ReferenceType.Absolute,
-            )
+            lin, ang, period, due = self._rate.update(position, quat, self.clock())
             try:
+                measured = None
+                if cfg.stream_form == "velocity":
+                    pose = robot.current_cartesian_state.pose.end_effector_pose
+                    measured = (np.asarray(pose.translation, dtype=float),
+                                np.asarray(pose.quaternion, dtype=float))
+                motion = build_motion(self._franky, cfg.stream_form, position, quat, lin, ang,
+                                      period, due, measured, cfg.velocity_gain,
+                                      self._max_speed)
                 robot.move(motion, asynchronous=True)
             except self._errors as exc:
                 self._set_fault("franka_motion", f"franky rejected the motion: {exc}")
@@ -278,6 +295,7 @@ class FrankaDriver(Driver):
                     "franka: robot still reports errors after recovery: "
                     f"{robot.state.current_errors}"
                 )
+            self._rate.reset()
             self._fault = None
 
 

@@ -12,13 +12,13 @@ EPISODES=${EPISODES:-2}
 CONFIG=${CONFIG:-config/franka_sim.yaml}
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
-# The policy: CHECKPOINT=<inference checkpoint dir>; default the bundled models/franka_sim_reg
+# The policy: CHECKPOINT=<inference checkpoint dir>; default the bundled models/franka_sim_state_ch
 # for the Franka config. Without either, a reg model trained for
 # TRAIN_STEPS steps on DEMOS scripted demonstrations - barely trained, but its action
 # normalisation comes from real demos, so its chunks are in the executor's accepted range
 # (an untrained checkpoint's deltas are rejected as delta_too_large and nothing moves).
-if [ -z "${CHECKPOINT:-}" ] && [ "$CONFIG" = config/franka_sim.yaml ] && [ -d models/franka_sim_reg ]; then
-  CHECKPOINT=models/franka_sim_reg
+if [ -z "${CHECKPOINT:-}" ] && [ "$CONFIG" = config/franka_sim.yaml ] && [ -d models/franka_sim_state_ch ]; then
+  CHECKPOINT=models/franka_sim_state_ch
 fi
 if [ -z "${CHECKPOINT:-}" ]; then
   .venv/bin/hermite-vla demos --config "$CONFIG" --episodes "${DEMOS:-2}" --out "$tmp/demos"

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# The main job: the full stack on the MuJoCo Franka stand-in with the bundled Reg checkpoint
-# (policy.checkpoint in config/franka_sim.yaml = models/franka_sim_reg; with "" an UNTRAINED
+# The main job: the full stack on the MuJoCo Franka stand-in with the bundled checkpoint
+# (policy.checkpoint in config/franka_sim.yaml = models/franka_sim_state_ch; with "" an UNTRAINED
 # one is created on the fly and the output says so), a bag recorded under bags/run_<UTC>/,
 # then the per-episode summary and the seam report. Extra arguments go to `hermite-vla stack`
 # (e.g. --duration 30 --episodes 2 --bag bags/my_run).

@@ -21,6 +21,8 @@ sys.path.insert(0, str(ROOT))
 from hermite_vla_ros.ros_env import apply_ros_environment, pick_domain_id  # noqa: E402
 
 _LOG_DIR = tempfile.mkdtemp(prefix="hermite_vla_ros_test_logs_")
+# prompts embedded by tests (and the nodes they start) go to a throw-away cache, not ~/.cache
+os.environ["HERMITE_PROMPT_CACHE"] = tempfile.mkdtemp(prefix="hermite_vla_ros_test_prompts_")
 apply_ros_environment(domain_id=int(os.environ.get("HVR_TEST_DOMAIN_ID", pick_domain_id())),
                       log_dir=_LOG_DIR)
 

@@ -76,7 +76,7 @@ def test_exact_reproduction_without_seams(blend):
     assert np.max((got_q * rot.inv()).magnitude()) < 1e-9
     grip = np.array([c.targets["arm"].gripper for c in cmds])
     np.testing.assert_array_equal(grip, (t > 0.6 + 1e-9).astype(float))
-    assert ex.stats.limit_hits == {"velocity": 0, "acceleration": 0, "jerk": 0, "workspace": 0}
+    assert not any(ex.stats.limit_hits.values()), ex.stats.limit_hits
 
 
 def test_rotation_composed_on_so3_not_by_adding_euler():
@@ -214,14 +214,19 @@ def test_bimanual_chunk_drives_both_arms():
     assert left.gripper == 0.0 and right.gripper == 1.0
 
 
-def test_workspace_box_clips_commands():
+def test_workspace_box_brakes_to_rest_at_the_edge():
+    """Driving into the box top: the command brakes before it and reaches the edge at rest,
+    within the limits, without the hard clip (which would be an instantaneous stop)."""
     ex = _executor("none", workspace_max=(0.9, 0.9, 0.36))
     chunk = np.zeros((SPEC.T, 7))
     chunk[:, 2] = 0.004  # up from z = 0.35
     ex.tick(DT)
     ex.submit(chunk, DT, DT)
-    zs = [ex.tick(i * DT).targets["arm"].pose.position[2] for i in range(2, 12)]
-    assert max(zs) == pytest.approx(0.36) and ex.stats.limit_hits["workspace"] > 0
+    zs = np.array([ex.tick(i * DT).targets["arm"].pose.position[2] for i in range(2, 16)])
+    assert zs.max() <= 0.36 and zs[-1] == pytest.approx(0.36, abs=1e-4)
+    v = np.diff(zs) / DT
+    assert abs(v[-1]) < 1e-6 and np.all(np.abs(np.diff(v)) / DT <= 8.0 * (1 + 1e-6))
+    assert ex.stats.limit_hits["workspace_brake"] > 0 and ex.stats.limit_hits["workspace_clip"] == 0
 
 
 def test_idle_before_reset_commands_nothing():

@@ -42,6 +42,10 @@ def _bad(kind: str) -> np.ndarray:
         c[2, 5] = 0.2
     elif kind == "gripper":
         c[4, 6] = 1.5
+    elif kind == "wrap":
+        c[7, 3] = 2 * np.pi + 0.05  # ~0.05 rad as a rotation, a wild step as a command
+    elif kind == "complex":
+        return c + 0.01j
     return c
 
 
@@ -54,6 +58,9 @@ def _bad(kind: str) -> np.ndarray:
     (_bad("translation"), "delta_too_large", "max_step_translation_m"),
     (_bad("rotation"), "delta_too_large", "max_step_rotation_rad"),
     (_bad("gripper"), "gripper_out_of_range", "[0, 1]"),
+    (_bad("wrap"), "delta_too_large", "multiples of 2 pi"),
+    (_bad("complex"), "bad_shape", "allowed: real float or integer"),
+    (_good().astype(object), "bad_shape", "dtype object"),
 ])
 def test_malformed_chunks_rejected_nothing_executed(ex, chunk, reason, words):
     before = ex.tick(31 * DT).targets["arm"].pose.position
@@ -70,7 +77,7 @@ def test_timing_rejections(ex):
     now = 30 * DT
     r = ex.submit(_good(), now + 0.2, now)
     assert r.reason == "future_stamp" and "future_tolerance_s" in r.detail
-    r = ex.submit(_good(), now - 1.5, now)
+    r = ex.submit(_good(), 0.05, now + 0.2)  # 1.15 s old (a negative stamp is bad_stamp)
     assert r.reason == "stale" and "max_chunk_age_s" in r.detail
     r = ex.submit(_good(), now - 9.5 * DT, now)  # 9 of 10 steps elapsed, need 2 left
     assert r.reason == "too_late" and "min_remaining_steps" in r.detail

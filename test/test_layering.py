@@ -24,8 +24,11 @@ FORBIDDEN = {
     "robot_drivers": ROS_MODULES | {"policy_server", "hermite_vla_ros"},
 }
 # hermite_vla_ros modules outside nodes/ that speak ROS (rclpy): shells and their helpers.
-ROS_SHELLS = {"driver/ros2_control_bridge.py", "stack/launcher.py",
-              "stack/runner.py", "stack/domain.py"}
+ROS_SHELLS = {"driver/ros2_control_bridge.py", "stack/launcher.py", "stack/launch_session.py",
+              "stack/runner.py", "stack/domain.py", "teleop/session.py",
+              "bench/stack.py",  # runs policy_node against a bench node publishing cameras
+              "bench/recorder.py",  # feeds the recorder CDR-serialised messages
+              "bench/lockstep.py"}  # driver + executor nodes in-process vs as processes
 
 
 def _imports(path: Path) -> set[str]:

@@ -11,7 +11,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-NODES = ["policy_node", "chunk_executor_node", "driver_node", "recorder_node"]
+NODES = ["policy_node", "chunk_executor_node", "driver_node", "recorder_node", "teleop_node",
+         "foxglove_bridge_node"]
 
 
 def _setup_entry_points() -> list[str]:

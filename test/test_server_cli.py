@@ -37,3 +37,38 @@ def test_bench_server_reports_latency_and_throughput(capsys):
     for (clients, _), t in runs.items():
         assert t["requests"] == 2 * clients and t["throughput_rps"] > 0
         assert 1 <= t["mean_batch"] <= clients
+
+
+@pytest.mark.parametrize("host", ["0.0.0.0", "192.0.2.10", "robot-gpu.lan", "::"])
+def test_plaintext_warning_for_non_loopback_without_tls(host):
+    from hermite_vla_ros.cli.serve import plaintext_warnings
+
+    warnings = plaintext_warnings(host, tls=False, auth=True, api_key_env="HERMITE_VLA_API_KEY")
+    assert len(warnings) == 1, warnings
+    assert host in warnings[0] and "without TLS" in warnings[0] and "--tls-cert" in warnings[0]
+    both = plaintext_warnings(host, tls=False, auth=False, api_key_env="HERMITE_VLA_API_KEY")
+    assert len(both) == 2 and any("HERMITE_VLA_API_KEY" in w for w in both), both
+
+
+@pytest.mark.parametrize("host", ["127.0.0.1", "localhost", "::1", "127.0.0.2"])
+def test_no_plaintext_warning_on_loopback(host):
+    from hermite_vla_ros.cli.serve import plaintext_warnings
+
+    assert plaintext_warnings(host, tls=False, auth=False, api_key_env="K") == []
+
+
+def test_serve_refuses_bad_device_in_one_line(tmp_path, capsys):
+    from policy_server.checkpoint import create_untrained_checkpoint
+    from policy_server.models.config import ModelConfig
+    from vla_contracts.chunk_spec import ChunkSpec
+
+    ckpt = create_untrained_checkpoint(tmp_path / "ck", ChunkSpec(), ModelConfig())
+    assert main(["serve", "--checkpoint", str(ckpt), "--device", "tpu", "--port", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "tpu" in err[0] and "cpu" in err[0], err
+
+
+def test_serve_refuses_bad_idle_timeout(tmp_path, capsys):
+    assert main(["serve", "--checkpoint", str(tmp_path), "--idle-timeout", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "idle_timeout_s must be > 0" in err[0], err

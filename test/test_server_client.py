@@ -22,6 +22,7 @@ from policy_server.server.config import ClientConfig, ServerConfig
 from policy_server.server.errors import (AuthError, RemotePolicyError, RequestTimeoutError,
                                          ServerUnavailableError)
 from policy_server.server.server import ServerThread
+from policy_server.server.schema import with_text_forms
 from test_server_helpers import TinyTorchPolicy, make_obs
 
 pytestmark = pytest.mark.timeout(240)  # hang guard; serve start-ups import torch (slow when loaded)
@@ -53,7 +54,8 @@ def test_real_checkpoint_round_trip_equals_in_process(checkpoint):
         client = _client(srv.url)
         assert isinstance(client, Policy)
         assert client.metadata["action_spec"] == reference.metadata["action_spec"]
-        assert client.metadata["observation_spec"] == reference.metadata["observation_spec"]
+        assert client.metadata["observation_spec"] == with_text_forms(
+            reference.metadata["observation_spec"])  # plus the accepted prompt forms
         openpi = OpenpiStyleClient(srv.url)
         obs = reference.dummy_observation()
         for i in range(3):  # same generator sequence on both sides

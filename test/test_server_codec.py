@@ -61,7 +61,8 @@ def test_encode_refuses_unsupported(value):
 
 @pytest.mark.parametrize("frame, match", [
     (_nd("|O"), "object"), (_nd("<c8"), "complex"), (_nd("|V8"), "void"),
-    (_nd("<f4,<i4"), "void"), (_nd("<U2"), "unicode"), (_nd("|S8"), "bytes"),
+    (_nd("<f4,<i4"), "void"), (_nd("<U1", shape=(2,)), "text array of shape \\[2\\]"),
+    (_nd("|S4", shape=(2,)), "text array of shape \\[2\\]"), (_nd("<U0", b""), "no width"),
     (_nd("<M8[s]"), "datetime"), (_nd("(2,)<f4"), "refused"), (_nd("nonsense"), "not a numpy"),
     (_nd("<f4", b"\0" * 7), "needs 4 bytes, got 7"), (_nd("<f4", shape=(-1,)), "non-negative"),
     (_nd("<f4", shape=(1,) * 40), "at most"), (_nd("<f4", data="text"), "data must be bytes"),
@@ -117,7 +118,7 @@ def test_example_observation_passes_and_covers_spec():
     (lambda o: o["images"].__setitem__("scene", np.zeros((5, 4, 3), np.uint8)),
      r"'images/scene': shape \[5, 4, 3\]"),
     (lambda o: o.__setitem__("state", np.full(8, np.nan, np.float32)), "'state': contains NaN"),
-    (lambda o: o.__setitem__("prompt", 3), "'prompt': expected a string"),
+    (lambda o: o.__setitem__("prompt", 3), "'prompt': expected text, got int"),
     (lambda o: o.__setitem__("images", [1]), "'images': expected a map"),
     (lambda o: o.__setitem__("state", [0.0] * 8), "'state': expected a float32 array"),
 ])

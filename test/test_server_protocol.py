@@ -19,7 +19,7 @@ from websockets.exceptions import InvalidStatus
 
 from openpi_style_client import OpenpiStyleClient, packb
 from policy_server.server.config import ServerConfig
-from policy_server.server.schema import example_observation
+from policy_server.server.schema import TEXT_FORMS, example_observation, with_text_forms
 from policy_server.server.server import ServerThread
 from test_server_helpers import TinyTorchPolicy, make_obs
 
@@ -79,7 +79,8 @@ def test_handshake_metadata_healthz_and_round_trip():
             assert body.status == 200 and body.read() == b"OK\n"
         client = OpenpiStyleClient(srv.url)
         meta = client.metadata
-        assert meta["observation_spec"] == policy.metadata["observation_spec"]
+        assert meta["observation_spec"] == with_text_forms(policy.metadata["observation_spec"])
+        assert meta["observation_spec"]["prompt"]["accepts"] == list(TEXT_FORMS)
         assert meta["action_spec"]["T"] == 10 and meta["action_spec"]["D"] == 7
         assert meta["server"]["max_frame_bytes"] == 1 << 20 and meta["server"]["auth"] is False
         # a valid observation built from the handshake alone

@@ -92,7 +92,8 @@ def test_launch_file_compiles_and_starts_every_node():
     src = (Path(__file__).resolve().parent.parent / "launch" / "stack.launch.py").read_text()
     compile(src, "stack.launch.py", "exec")
     assert "def generate_launch_description" in src
-    assert set(START_ORDER) == set(NODE_MODULES)
+    # every node but the optional ones (record-demos' teleop, --foxglove's bridge)
+    assert set(START_ORDER) == set(NODE_MODULES) - {"teleop_node", "foxglove_bridge_node"}
     # the launch file starts START_ORDER with the launcher's node_overrides (one definition)
     assert "for name in START_ORDER:" in src and "node_overrides(name," in src
 
@@ -101,8 +102,8 @@ def test_cli_rejects_bad_arguments_before_starting_anything(capsys):
     from hermite_vla_ros.cli.main import main
 
     assert main(["stack", "--config", "no_such_platform"]) == 2
-    assert "bundled platforms: [" in capsys.readouterr().out
+    assert "bundled platforms: [" in capsys.readouterr().err
     assert main(["stack", "--episodes", "0"]) == 2
-    assert "--episodes must be >= 1" in capsys.readouterr().out
+    assert "--episodes must be >= 1" in capsys.readouterr().err
     assert main(["stack", "--duration", "-3"]) == 2
-    assert "--duration must be a positive number" in capsys.readouterr().out
+    assert "--duration must be a positive number" in capsys.readouterr().err

@@ -11,31 +11,13 @@ from policy_server.data.episodes import save_episode
 from policy_server.local_policy import LocalPolicy
 from test_dataset_bags import write_stack_bag
 from test_models_fixtures import one_torch_thread, synthetic_episodes  # noqa: F401
-
-TINY_YAML = """/**:
-  ros__parameters:
-    chunk: {{T: 10, W: 5, K: 2, rate_hz: 10.0, arms: [arm]}}
-    driver: {{mujoco: {{control_hz: 10.0}}}}
-    model:
-      variant: flow
-      cameras: [{cams}]
-      image_size: [16, 16]
-      d_model: 32
-      cnn_channels: [8, 16]
-      image_tokens: 1
-      expert_layers: 1
-      heads: 2
-      aux_hidden: 32
-      bins: 32
-      text_encoder: hashed
-      train: {{steps: 6, batch_size: 8, warmup_steps: 2, val_every: 3, ckpt_every: 3,
-               val_fraction: 0.3, log_every: 1, num_threads: 1}}
-"""
+from tiny_model import tiny_params_yaml
 
 
 def _config(tmp_path, cams="scene"):
     p = tmp_path / "tiny.yaml"
-    p.write_text(TINY_YAML.format(cams=cams))
+    p.write_text(tiny_params_yaml("flow", 10.0, cameras=tuple(c.strip() for c in cams.split(",")),
+                                  steps=6, every=3, warmup=2, driver_hz=10.0))
     return p
 
 

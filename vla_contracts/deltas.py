@@ -14,7 +14,6 @@ the inverse with scipy; they agree to rounding, ~1e-15).
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from vla_contracts.poses import Pose
 from vla_contracts.rotations import euler_xyz_to_quat, quat_mul, quat_normalize
@@ -77,6 +76,8 @@ def apply_delta(delta: np.ndarray, pose: Pose) -> Pose:
 def rotation_delta_euler(quat_from: np.ndarray, quat_to: np.ndarray) -> np.ndarray:
     """``(droll, dpitch, dyaw)`` (..., 3) rad of the step taking ``quat_from`` to ``quat_to``
     (both (..., 4) xyzw): ``Rotation(quat_to) = from_euler("xyz", d) * Rotation(quat_from)``."""
+    from scipy.spatial.transform import Rotation  # lazy, as in vla_contracts.rotations
+
     q_from = np.asarray(quat_from, dtype=np.float64)
     q_to = np.asarray(quat_to, dtype=np.float64)
     flat = (Rotation.from_quat(q_to.reshape(-1, 4))

@@ -1,24 +1,31 @@
 """Vectorised unit-quaternion helpers (``x, y, z, w``, scipy's convention), numpy only.
 
 ``quat_mul(a, b)`` is the quaternion of ``Rotation(a) * Rotation(b)`` (apply ``b`` first).
-All functions broadcast over leading axes.
+All functions broadcast over leading axes. scipy is imported only inside
+:func:`euler_xyz_to_quat` (importing ``scipy.spatial`` costs 0.25-2.6 s, and this module is on
+every node's import path through the executor config).
 """
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 
 def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product ``a * b`` of quaternions (..., 4) xyzw."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
     ax, ay, az, aw = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
     bx, by, bz, bw = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
-    return np.stack([
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-        aw * bw - ax * bx - ay * by - az * bz,
-    ], axis=-1)
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = aw * bx + ax * bw + ay * bz - az * by
+    out[..., 1] = aw * by - ax * bz + ay * bw + az * bx
+    out[..., 2] = aw * bz + ax * by - ay * bx + az * bw
+    out[..., 3] = aw * bw - ax * bx - ay * by - az * bz
+    return out
+
+
+def _norm(x: np.ndarray) -> np.ndarray:
+    """Euclidean norm over the last axis, kept (what ``np.linalg.norm(..., keepdims)`` gives)."""
+    return np.sqrt(np.add.reduce(x * x, axis=-1, keepdims=True))
 
 
 def quat_conj(q: np.ndarray) -> np.ndarray:
@@ -29,7 +36,7 @@ def quat_conj(q: np.ndarray) -> np.ndarray:
 def quat_from_rotvec(r: np.ndarray) -> np.ndarray:
     """Rotation vectors (..., 3) rad -> unit quaternions (..., 4)."""
     r = np.asarray(r, dtype=np.float64)
-    angle = np.linalg.norm(r, axis=-1, keepdims=True)
+    angle = _norm(r)
     half = 0.5 * angle
     # sin(half)/angle with its Taylor series near 0
     small = angle < 1e-8
@@ -42,7 +49,7 @@ def quat_to_rotvec(q: np.ndarray) -> np.ndarray:
     q = np.asarray(q, dtype=np.float64)
     q = np.where(q[..., 3:4] < 0, -q, q)
     v = q[..., :3]
-    s = np.linalg.norm(v, axis=-1, keepdims=True)
+    s = _norm(v)
     angle = 2.0 * np.arctan2(s, q[..., 3:4])
     small = s < 1e-8
     scale = np.where(small, 2.0 / np.maximum(q[..., 3:4], 1e-12), angle / np.where(small, 1.0, s))
@@ -61,6 +68,8 @@ def quat_normalize(q: np.ndarray) -> np.ndarray:
 def euler_xyz_to_quat(euler: np.ndarray) -> np.ndarray:
     """Per-step ``(droll, dpitch, dyaw)`` (..., 3) rad -> quaternion of
     ``Rotation.from_euler("xyz", ...)`` (the chunk convention, vla_contracts/chunk_spec.py)."""
+    from scipy.spatial.transform import Rotation  # lazy: see the module docstring
+
     e = np.asarray(euler, dtype=np.float64)
     flat = Rotation.from_euler("xyz", e.reshape(-1, 3)).as_quat()
     return flat.reshape(e.shape[:-1] + (4,))

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from hermite_vla_ros.analysis import metrics as M
+from hermite_vla_ros.analysis import seam_window as SW
 from vla_contracts.bags.reader import BagData, PoseSeries, read_bag
 from vla_contracts.bags.episodes import Episode, leading_hold_ticks, match_seams, parse_episodes
 
@@ -64,9 +65,11 @@ def _clean(obj):
     return obj
 
 
-def _block(pos: np.ndarray, seam_idx: np.ndarray, dt: float) -> tuple[dict, dict]:
-    """Metrics of one contiguous stream; returns (JSON part, raw arrays for pooling)."""
+def _block(pos: np.ndarray, seam_idx: np.ndarray, dt: float, k: int) -> tuple[dict, dict]:
+    """Metrics of one contiguous stream (``k``: seam window, ticks); returns (JSON part, raw
+    arrays for pooling)."""
     seam_v, int_v = M.seam_steps(pos, seam_idx)
+    win = SW.windowed_seams(pos, seam_idx, k)
     jerk = M.jerk_per_step(pos)
     acc = M.accel_per_step(pos)
     sp = M.sparc(M.speed(pos, dt), 1.0 / dt) if len(pos) >= 3 else float("nan")
@@ -79,8 +82,9 @@ def _block(pos: np.ndarray, seam_idx: np.ndarray, dt: float) -> tuple[dict, dict
         "jerk_si": {k: js[k] / dt ** 3 for k in ("mean", "median", "rms", "max")},
         "acc_rms": M.summary(acc)["rms"], "acc_rms_si": M.summary(acc)["rms"] / dt ** 2,
         "sparc": sp, "n_seams": int(len(seam_v)), "n_steps": int(len(pos)),
+        "window": SW.summarise(win, dt),
     }
-    return out, {"seam": seam_v, "interior": int_v, "jerk": jerk, "acc": acc}
+    return out, {"seam": seam_v, "interior": int_v, "jerk": jerk, "acc": acc, "window": win}
 
 
 def _pool(raws: list[dict], sparcs: list[float], dt: float, n_steps: int) -> dict:
@@ -99,6 +103,7 @@ def _pool(raws: list[dict], sparcs: list[float], dt: float, n_steps: int) -> dic
         "acc_rms": M.summary(acc)["rms"], "acc_rms_si": M.summary(acc)["rms"] / dt ** 2,
         "sparc": float(np.mean(finite)) if finite else float("nan"),
         "n_seams": int(len(seam_v)), "n_steps": int(n_steps),
+        "window": SW.summarise(SW.pool([r["window"] for r in raws]), dt),
     }
 
 
@@ -109,9 +114,10 @@ def _period(series: PoseSeries) -> float:
 
 
 def stream_analysis(series: PoseSeries, seam_ns: np.ndarray, episodes: list[Episode],
-                    t0_ns: int, notes: list[str], label: str) -> tuple[dict, list[EpisodeArrays],
-                                                                       list[tuple]]:
-    """Per-episode and pooled metrics of one pose stream.
+                    t0_ns: int, notes: list[str], label: str, window_ticks: int = 5
+                    ) -> tuple[dict, list[EpisodeArrays], list[tuple]]:
+    """Per-episode and pooled metrics of one pose stream (``window_ticks``: the windowed
+    seam metrics' window, :mod:`~hermite_vla_ros.analysis.seam_window`).
 
     Returns:
         ``(metrics, arrays, seams)`` where ``seams`` lists ``(episode, tick_index, t_s,
@@ -132,7 +138,7 @@ def stream_analysis(series: PoseSeries, seam_ns: np.ndarray, episodes: list[Epis
         if lead:  # the executor holds still until its first chunk: those ticks are not motion
             sel = sel.select(np.arange(len(sel)) >= lead)
             idx = idx - lead
-        block, raw = _block(sel.pos, idx, dt)
+        block, raw = _block(sel.pos, idx, dt, window_ticks)
         block.update({"index": ep.index, "outcome": ep.outcome, "stages": ep.stages,
                       "leading_hold_ticks": lead,
                       "t_start_s": (sel.stamp_ns[0] - t0_ns) * 1e-9,
@@ -186,8 +192,21 @@ class Analysis:
     data: BagData
 
 
-def analyze(data: BagData) -> Analysis:
-    """Analyse one arm of a decoded bag.
+def default_window(data: BagData, blend_steps: int | None = None) -> int:
+    """Seam window (ticks) for ``data``: ``blend_steps`` (default: the executor default)
+    chunk steps at the recorded ticks per chunk step (1 when the bag has no chunks)."""
+    from hermite_vla_ros.executor.config import ExecutorConfig
+
+    steps = ExecutorConfig.blend_steps if blend_steps is None else blend_steps
+    per_step = 1.0
+    if data.chunks and len(data.command) >= 2 and data.chunks[0].step_ns > 0:
+        per_step = data.chunks[0].step_ns / float(np.median(np.diff(data.command.stamp_ns)))
+    return SW.window_ticks(steps, per_step)
+
+
+def analyze(data: BagData, window_ticks: int | None = None) -> Analysis:
+    """Analyse one arm of a decoded bag (``window_ticks``: window of the windowed seam
+    metrics, default :func:`default_window`).
 
     Returns:
         :class:`Analysis`; ``metrics`` holds the commanded-translation metrics at top level
@@ -199,8 +218,9 @@ def analyze(data: BagData) -> Analysis:
     cmd = data.command
     t0 = int(cmd.stamp_ns[0])
     episodes = parse_episodes(data.episodes, int(cmd.log_ns.min()), int(cmd.log_ns.max()), notes)
+    k = default_window(data) if window_ticks is None else int(window_ticks)
     overall, cmd_arrays, seam_rows = stream_analysis(cmd, data.seam_stamp_ns, episodes, t0, notes,
-                                                     "command")
+                                                     "command", k)
     interior_med = overall["interior"]["median"]
     seams = [{"t_s": t, "episode": e, "tick": i, "magnitude": v,
               "magnitude_si": v / overall["dt_s"] ** 2,
@@ -213,7 +233,7 @@ def analyze(data: BagData) -> Analysis:
     meas_arrays: list[EpisodeArrays] = []
     if data.measured is not None and len(data.measured) >= 4:
         measured, meas_arrays, _ = stream_analysis(data.measured, data.seam_stamp_ns, episodes,
-                                                   t0, notes, "measured")
+                                                   t0, notes, "measured", k)
     metrics = dict(overall)
     metrics.update({
         "bag": data.path, "arm": data.arm, "arms": data.arms,
@@ -225,6 +245,9 @@ def analyze(data: BagData) -> Analysis:
     return Analysis(_clean(metrics), cmd_arrays, meas_arrays, data)
 
 
-def analyze_bag(path: str | Path, arm: str | None = None) -> Analysis:
-    """Read and analyse a bag (see :func:`vla_contracts.bags.reader.read_bag`)."""
-    return analyze(read_bag(path, arm, chunks=False, measured=True))
+def analyze_bag(path: str | Path, arm: str | None = None,
+                window_ticks: int | None = None) -> Analysis:
+    """Read and analyse a bag (see :func:`vla_contracts.bags.reader.read_bag`; chunks are not
+    decoded, so the default seam window assumes one control tick per chunk step: pass
+    ``window_ticks`` for a faster control loop)."""
+    return analyze(read_bag(path, arm, chunks=False, measured=True), window_ticks)

@@ -11,7 +11,11 @@ from hermite_vla_ros.analysis.analyze import Analysis, analyze_bag
 ROWS: list[tuple[str, str]] = [
     ("seam median [m/step]", "seam.median"), ("seam IQR [m/step]", "seam.iqr"),
     ("interior median [m/step]", "interior.median"), ("interior IQR [m/step]", "interior.iqr"),
-    ("rho", "rho"), ("jerk mean [m/s^3]", "jerk_si.mean"),
+    ("rho", "rho"), ("windowed seam [m/step]", "window.windowed_seam"),
+    ("windowed seam / interior", "window.windowed_rho"),
+    ("window noise floor", "window.noise_floor_rho"),
+    ("window jerk RMS [m/s^3]", "window.window_jerk_rms_si"),
+    ("window k [ticks]", "window.k"), ("jerk mean [m/s^3]", "jerk_si.mean"),
     ("jerk median [m/s^3]", "jerk_si.median"), ("jerk RMS [m/s^3]", "jerk_si.rms"),
     ("acc RMS [m/s^2]", "acc_rms_si"), ("SPARC", "sparc"), ("seams", "n_seams"),
     ("steps", "n_steps"), ("episodes", "n_episodes"),
@@ -73,7 +77,12 @@ def compare_analyses(analyses: list[Analysis], labels: list[str] | None = None) 
     }
 
 
-def compare_bags(paths: list[str | Path], arm: str | None = None) -> tuple[dict, list[Analysis]]:
-    """Analyse and compare bags (first = baseline)."""
-    analyses = [analyze_bag(p, arm) for p in paths]
+def compare_bags(paths: list[str | Path], arm: str | None = None,
+                 window_ticks: int | None = None) -> tuple[dict, list[Analysis]]:
+    """Analyse and compare bags (first = baseline); the windowed seam metrics use one window
+    for all (``window_ticks``, default the first bag's default window)."""
+    first = analyze_bag(paths[0], arm, window_ticks) if paths else None
+    k = first.metrics["window"]["k"] if first is not None else window_ticks
+    analyses = ([first] if first is not None else []) + [analyze_bag(p, arm, k)
+                                                          for p in paths[1:]]
     return compare_analyses(analyses, [str(p) for p in paths]), analyses

@@ -9,7 +9,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import signal, stats
+
+# scipy.signal / scipy.stats are imported inside welch_psd / mann_whitney: importing them costs
+# ~1.6 s on a loaded machine, and this module is on the executor node's import path
+# (hermite_vla_ros.stack.episode), which needs only seam_steps / rho.
 
 __all__ = ["deltas", "jerk_per_step", "accel_per_step", "speed", "sparc", "seam_steps",
            "summary", "rho", "welch_psd", "mann_whitney"]
@@ -146,6 +149,8 @@ def welch_psd(pos: np.ndarray, dt: float, nperseg: int = 256) -> tuple[np.ndarra
     pos = np.asarray(pos, dtype=np.float64)
     if len(pos) < 10:
         return np.zeros(0), np.zeros(0)
+    from scipy import signal
+
     acc = np.diff(pos, n=2, axis=0) / dt ** 2
     f, p = signal.welch(acc, fs=1.0 / dt, nperseg=min(nperseg, len(acc)), axis=0)
     return f, p.sum(axis=1)
@@ -159,6 +164,8 @@ def mann_whitney(a: np.ndarray, b: np.ndarray) -> dict[str, float]:
     a, b = a[np.isfinite(a)], b[np.isfinite(b)]
     if a.size == 0 or b.size == 0:
         return {"u": float("nan"), "p": float("nan"), "n_a": int(a.size), "n_b": int(b.size)}
+    from scipy import stats
+
     res = stats.mannwhitneyu(a, b, alternative="two-sided")
     return {"u": float(res.statistic), "p": float(res.pvalue), "n_a": int(a.size),
             "n_b": int(b.size)}

@@ -30,6 +30,7 @@ import numpy as np
 
 from hermite_vla_ros.analysis.analyze import analyze
 from hermite_vla_ros.analysis.arrivals import calibrate, exec_time, pin_arrivals
+from hermite_vla_ros.analysis.seam_window import window_ticks
 from vla_contracts.bags.reader import BagData, PoseSeries, read_bag
 from vla_contracts.bags.episodes import parse_episodes
 from hermite_vla_ros.executor.config import ExecutorConfig
@@ -50,6 +51,8 @@ class ReplayResult:
 
     data: BagData
     report: dict
+    replayed: np.ndarray | None = None
+    """(N,) bool: command ticks the executor produced (the others are the recorded ones)."""
 
 
 def infer_spec(data: BagData, W: int | None = None) -> ChunkSpec:
@@ -291,11 +294,12 @@ def replay(path: str | Path, blend: str, *, arm: str | None = None,
     ang = 4 * np.arcsin(np.clip(chord / 2, 0.0, 1.0))  # rotation angle, exact for small ones
     over = np.nonzero(replayed & (np.linalg.norm(out_pos - cmd.pos, axis=1) > 1e-6))[0]
     first_dev = float((cmd.stamp_ns[over[0]] - cmd.stamp_ns[0]) * 1e-9) if over.size else None
-    rec_m = analyze(main).metrics
-    rep_m = analyze(rep_data).metrics
+    k = window_ticks(cfg.blend_steps, cfg.control_rate(spec.rate_hz) / spec.rate_hz)
+    rec_m = analyze(main, k).metrics
+    rep_m = analyze(rep_data, k).metrics
     rep_m["strategy"] = blend
-    report = {k: rep_m[k] for k in ("seam", "interior", "rho", "jerk", "jerk_si", "acc_rms_si",
-                                    "sparc", "n_seams", "n_steps")}
+    report = {key: rep_m[key] for key in ("seam", "interior", "rho", "window", "jerk", "jerk_si",
+                                          "acc_rms_si", "sparc", "n_seams", "n_steps")}
     report.update({
         "bag": main.path, "arm": main.arm, "blend": blend,
         "spec": {"T": spec.T, "W": spec.W, "rate_hz": spec.rate_hz, "arms": list(spec.arms)},
@@ -308,11 +312,12 @@ def replay(path: str | Path, blend: str, *, arm: str | None = None,
                       "rms_m": float(np.sqrt(np.mean(err ** 2))) if err.size else None,
                       "max_rot_rad": float(ang.max()) if ang.size else None,
                       "first_tick_over_1um_s": first_dev},
-        "recorded": {k: rec_m[k] for k in ("seam", "interior", "rho", "jerk", "jerk_si", "sparc",
-                                           "n_seams", "n_steps", "strategy")},
+        "recorded": {key: rec_m[key] for key in ("seam", "interior", "rho", "window", "jerk",
+                                                 "jerk_si", "sparc", "n_seams", "n_steps",
+                                                 "strategy")},
         "replayed": rep_m, "notes": notes,
     })
-    return ReplayResult(rep_data, report)
+    return ReplayResult(rep_data, report, replayed)
 
 
 def write_replay_bag(result: ReplayResult, out: str | Path) -> Path:

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from hermite_vla_ros.config import ConfigError, load_config
+from hermite_vla_ros.cli.json_output import print_json
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -103,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"error: {exc}")
         return 2
     if args.json:
-        print(json.dumps(report))
+        print_json(report)
         return 0
     m = cfg.model
     print(f"bench-policy: T={cfg.chunk.T} D={cfg.chunk.D} K={cfg.chunk.K} "

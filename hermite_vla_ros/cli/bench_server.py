@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from hermite_vla_ros.cli.json_output import print_json
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -53,32 +54,56 @@ def _stats(ms: list[float]) -> dict[str, float]:
             "n": int(a.size)}
 
 
-def _make_checkpoint(args: argparse.Namespace, tmp: str) -> Path:
+def make_checkpoint(config: str, tmp: str | Path, image_size: int = 224,
+                    variant: str | None = None) -> Path:
+    """An untrained checkpoint of ``config``'s model with ``image_size`` square images."""
     from hermite_vla_ros.config import load_config
     from policy_server.checkpoint import create_untrained_checkpoint
 
-    cfg = load_config(args.config)
-    model = cfg.model.replace(image_size=(args.image_size, args.image_size),
-                              **({"variant": args.variant} if args.variant else {}))
+    cfg = load_config(config)
+    model = cfg.model.replace(image_size=(image_size, image_size),
+                              **({"variant": variant} if variant else {}))
     return create_untrained_checkpoint(Path(tmp) / "bench", cfg.chunk, model, seed=0)
 
 
-def _latency(policy, obs: dict, n: int) -> dict[str, Any]:
+def _make_checkpoint(args: argparse.Namespace, tmp: str) -> Path:
+    return make_checkpoint(args.config, tmp, args.image_size, args.variant)
+
+
+def bench_observation(policy) -> dict:
+    """The policy's dummy observation with random (incompressible) camera pixels."""
+    obs = policy.dummy_observation()
+    obs["images"] = {k: np.random.default_rng(i).integers(0, 256, v.shape, dtype=np.uint8)
+                     for i, (k, v) in enumerate(obs["images"].items())}
+    return obs
+
+
+def measure_latency(policy, obs: dict, n: int, warmup: int = 3) -> dict[str, Any]:
+    """Bare inference vs. the websocket round trip, measured alternately (ms): ``bare``,
+    ``round_trip`` (send -> reply), ``paired_overhead`` (round trip minus the same request's
+    server inference) and ``client_overhead`` (the whole client call: encode + round trip +
+    decode, minus the server inference)."""
+    return _latency(policy, obs, n, warmup)
+
+
+def _latency(policy, obs: dict, n: int, warmup: int = 3) -> dict[str, Any]:
     from policy_server.server.client import WebsocketClientPolicy
     from policy_server.server.config import ClientConfig, ServerConfig
     from policy_server.server.server import ServerThread
 
     with ServerThread(policy, ServerConfig(port=0)) as srv:
         client = WebsocketClientPolicy(ClientConfig(url=srv.url, api_key_env=""))
-        for _ in range(3):
+        for _ in range(warmup):
             policy.infer(obs)
             client.infer(obs)
-        bare, rtt, server_infer, decode, enc, wire = [], [], [], [], [], []
+        bare, rtt, server_infer, decode, enc, wire, call = [], [], [], [], [], [], []
         for _ in range(n):  # interleaved, so background load hits both alike
             t0 = time.perf_counter()
             policy.infer(obs)
             bare.append((time.perf_counter() - t0) * 1e3)
+            t0 = time.perf_counter()
             r = client.infer(obs)
+            call.append((time.perf_counter() - t0) * 1e3 - r["server_timing"]["infer_ms"])
             rtt.append(r["client_timing"]["round_trip_ms"])
             enc.append(r["client_timing"]["encode_ms"])
             server_infer.append(r["server_timing"]["infer_ms"])
@@ -89,45 +114,58 @@ def _latency(policy, obs: dict, n: int) -> dict[str, Any]:
     return {"bare": b, "round_trip": r, "overhead_p50_ms": r["p50_ms"] - b["p50_ms"],
             "ratio_p50": r["p50_ms"] / b["p50_ms"], "server_infer": _stats(server_infer),
             "server_decode_check": _stats(decode), "client_encode": _stats(enc),
-            "paired_overhead": _stats(wire)}
+            "paired_overhead": _stats(wire), "client_overhead": _stats(call)}
+
+
+def drive_clients(url: str, obs: dict, clients: int, per_client: int
+                  ) -> tuple[list[float], list[int], float]:
+    """``clients`` concurrent websocket clients (connected and warmed first) each send
+    ``per_client`` requests of ``obs`` to ``url``, started together. Returns the round trips
+    (ms), the server's batch sizes (where the reply reports one) and the wall time (s)."""
+    from policy_server.server.client import WebsocketClientPolicy
+    from policy_server.server.config import ClientConfig
+
+    conns = [WebsocketClientPolicy(ClientConfig(url=url, api_key_env="", request_timeout_s=120))
+             for _ in range(clients)]
+    for c in conns:
+        c.infer(obs)  # connect + warm
+    barrier = threading.Barrier(clients + 1)
+    lat: list[float] = []
+    sizes: list[int] = []
+    lock = threading.Lock()
+
+    def work(c) -> None:
+        barrier.wait()
+        for _ in range(per_client):
+            r = c.infer(obs)
+            with lock:
+                lat.append(r["client_timing"]["round_trip_ms"])
+                size = r.get("server_timing", {}).get("batch_size")
+                if size is not None:
+                    sizes.append(size)
+
+    threads = [threading.Thread(target=work, args=(c,)) for c in conns]
+    for t in threads:
+        t.start()
+    barrier.wait()
+    t0 = time.perf_counter()
+    for t in threads:
+        t.join()
+    wall = time.perf_counter() - t0
+    for c in conns:
+        c.close()
+    return lat, sizes, wall
 
 
 def _throughput(policy, obs: dict, clients: int, per_client: int, max_batch: int,
                 max_wait_ms: float) -> dict[str, Any]:
-    from policy_server.server.client import WebsocketClientPolicy
-    from policy_server.server.config import ClientConfig, ServerConfig
+    from policy_server.server.config import ServerConfig
     from policy_server.server.server import ServerThread
 
     cfg = ServerConfig(port=0, max_batch=max_batch, max_wait_ms=max_wait_ms,
                        max_clients=max(8, clients))
     with ServerThread(policy, cfg) as srv:
-        conns = [WebsocketClientPolicy(ClientConfig(url=srv.url, api_key_env="",
-                                                    request_timeout_s=120)) for _ in range(clients)]
-        for c in conns:
-            c.infer(obs)  # connect + warm
-        barrier = threading.Barrier(clients + 1)
-        lat: list[float] = []
-        sizes: list[int] = []
-        lock = threading.Lock()
-
-        def work(c) -> None:
-            barrier.wait()
-            for _ in range(per_client):
-                r = c.infer(obs)
-                with lock:
-                    lat.append(r["client_timing"]["round_trip_ms"])
-                    sizes.append(r["server_timing"]["batch_size"])
-
-        threads = [threading.Thread(target=work, args=(c,)) for c in conns]
-        for t in threads:
-            t.start()
-        barrier.wait()
-        t0 = time.perf_counter()
-        for t in threads:
-            t.join()
-        wall = time.perf_counter() - t0
-        for c in conns:
-            c.close()
+        lat, sizes, wall = drive_clients(srv.url, obs, clients, per_client)
     return {"clients": clients, "max_batch": max_batch, "lat": lat, "sizes": sizes,
             "wall_s": wall}
 
@@ -151,9 +189,7 @@ def run(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory(prefix="hvr_bench_server_") as tmp:
         ckpt = Path(args.checkpoint) if args.checkpoint else _make_checkpoint(args, tmp)
         policy = LocalPolicy.from_checkpoint(ckpt, device=args.device)
-        obs = policy.dummy_observation()
-        obs["images"] = {k: np.random.default_rng(i).integers(0, 256, v.shape, dtype=np.uint8)
-                         for i, (k, v) in enumerate(obs["images"].items())}
+        obs = bench_observation(policy)
         meta = policy.metadata
         lat = _latency(policy, obs, args.requests)
         runs: dict[tuple[int, int], list] = {}
@@ -168,7 +204,7 @@ def run(args: argparse.Namespace) -> int:
            "D": meta["action_spec"]["D"], "images": shapes, "device": args.device,
            "latency": lat, "throughput": tput}
     if args.json:
-        print(json.dumps(out))
+        print_json(out)
         return 0
     print(f"policy {out['variant']} T={out['T']} D={out['D']} images {shapes} on {args.device}")
     b, r = lat["bare"], lat["round_trip"]

@@ -11,6 +11,7 @@ import json
 from pathlib import Path
 
 from vla_contracts.bags.source import BagError
+from hermite_vla_ros.cli.json_output import print_json
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -18,6 +19,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--arm", default=None, help="arm prefix (default: first in each bag)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--out", default=None, help="directory for the jerk-RMS CDF plot")
+    parser.add_argument("--window", type=int, default=None, metavar="TICKS",
+                        help="window of the windowed seam metrics for every bag (ticks; "
+                             "default: the executor's default blend_steps in ticks)")
 
 
 def _cell(v) -> str:
@@ -42,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"error: compare needs at least 2 bags, got {len(args.bags)}")
         return 2
     try:
-        result, analyses = compare_bags(args.bags, args.arm)
+        result, analyses = compare_bags(args.bags, args.arm, args.window)
     except (BagError, ValueError) as exc:
         print(f"error: {exc}")
         return 2
@@ -56,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
                   for i, a in enumerate(analyses)}, out / "jerk_rms_cdf.png")
         (out / "compare.json").write_text(json.dumps(result, indent=1))
     if args.json:
-        print(json.dumps(result))
+        print_json(result)
         return 0
     for i, b in enumerate(result["bags"]):
         print(f"bag {i}: {b['bag']} (arm {b['arm']}, strategy {b['strategy']})"

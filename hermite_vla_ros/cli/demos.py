@@ -4,8 +4,13 @@ scripted-expert demonstrations in the MuJoCo stand-in as ``policy_server.data.ep
 Single-arm configs use one arm for all three phases; dual-arm configs (``arms: [left, right]``)
 use the right arm for the lid and the left arm for the block. Episodes use seeds ``--seed``,
 ``--seed + 1``, ...; failed rollouts are skipped (or kept with ``--keep-failed``) and more
-seeds are tried, up to ``2 N`` attempts. Cameras render at every
-control step (the configured ``camera_hz`` is raised to the control rate for recording).
+seeds are tried, up to ``2 N`` attempts. Cameras render at the configured ``camera_hz`` and
+the last frame is held in between, as at deployment (``--no-cameras``: none, for the ``state``
+observation mode). Every episode also records the objects' poses (privileged simulator state).
+``--human`` gives the expert seeded teleoperation-like variability (speed changes, corrective
+sub-movements, hesitations, tremor); ``--dart-noise M`` injects Gaussian translation noise of
+std M (m per axis and step) into the executed actions while the labels are the expert's clean
+actions in the visited states (DART-style noise injection).
 Prints one line per episode and a summary: median / p99 wall time of a control step (IK +
 physics) and of rendering the cameras, and the real-time factor of the median step.
 """
@@ -16,6 +21,7 @@ import dataclasses
 import json
 
 import numpy as np
+from hermite_vla_ros.cli.json_output import print_json
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -27,6 +33,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="first scene seed (default: driver.mujoco.seed)")
     parser.add_argument("--keep-failed", action="store_true",
                         help="also write episodes whose task did not succeed (meta.success=false)")
+    parser.add_argument("--human", action="store_true",
+                        help="teleoperation-like variability of the expert (seeded by the scene)")
+    parser.add_argument("--dart-noise", type=float, default=0.0, metavar="M",
+                        help="noise injection: translation noise std M (m per axis and step) "
+                             "on executed actions, clean expert labels (default 0: off)")
+    parser.add_argument("--no-cameras", action="store_true",
+                        help="record no camera frames (state observation mode)")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
 
 
@@ -35,10 +48,14 @@ def run(args: argparse.Namespace) -> int:
     from policy_server.data.episodes import Episode, save_episode
     from robot_drivers.base import DriverError
     from robot_drivers.registry import create_driver
+    from hermite_vla_ros.demos.human import HumanLike
     from hermite_vla_ros.demos.rollout import run_expert_episode
 
     if args.episodes < 1:
         print(f"error: --episodes must be >= 1, got {args.episodes}")
+        return 2
+    if not args.dart_noise >= 0:
+        print(f"error: --dart-noise must be >= 0 m, got {args.dart_noise}")
         return 2
     try:
         cfg = load_config(args.config)
@@ -49,8 +66,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"error: demos run in the MuJoCo stand-in; {args.config} has driver.backend = "
               f"{cfg.driver.backend!r} (use a *_sim config with backend: mujoco)")
         return 2
-    mj = dataclasses.replace(cfg.driver.mujoco, clock="lockstep",
-                             camera_hz=max(cfg.driver.mujoco.camera_hz, cfg.chunk.rate_hz))
+    mj = dataclasses.replace(cfg.driver.mujoco, clock="lockstep")
+    cameras = bool(mj.cameras) and not args.no_cameras
+    human = HumanLike() if args.human else None
     driver = create_driver(dataclasses.replace(cfg.driver, mujoco=mj), cfg.chunk.arms)
     try:
         driver.connect()
@@ -63,7 +81,8 @@ def run(args: argparse.Namespace) -> int:
         while written < args.episodes and tried < 2 * args.episodes:
             seed = seed0 + tried
             tried += 1
-            rec = run_expert_episode(driver, cfg.chunk, seed, cameras=bool(mj.cameras))
+            rec = run_expert_episode(driver, cfg.chunk, seed, cameras=cameras, human=human,
+                                     dart_noise_m=args.dart_noise)
             step_ms.append(rec.step_ms)
             render_ms.append(rec.render_ms)
             stages.append(rec.status.stages_done)
@@ -72,8 +91,11 @@ def run(args: argparse.Namespace) -> int:
                     f"/{rec.status.n_stages} steps={len(rec.actions)}")
             if ok or args.keep_failed:
                 ep = Episode(images=rec.images, state=rec.state, actions=rec.actions,
-                             prompt=rec.prompt, dt=rec.dt,
+                             prompt=rec.prompt, dt=rec.dt, objects=rec.objects,
+                             chunks=rec.chunks,
                              meta={"source": "scripted_expert", "seed": seed, "success": ok,
+                                   "human": args.human, "dart_noise_m": args.dart_noise,
+                                   "camera_hz": mj.camera_hz if cameras else None,
                                    "stages_done": rec.status.stages_done,
                                    "robot": mj.robot, "grasp_assist": mj.grasp_assist,
                                    "config": str(args.config), "arms": list(cfg.chunk.arms)})
@@ -98,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
                "realtime_factor": float(cfg.chunk.dt * 1e3 / np.median(steps)),
                "out": str(args.out)}
     if args.json:
-        print(json.dumps(summary))
+        print_json(summary)
     else:
         print(f"{written} episode(s) written to {args.out} ({summary['successes']}/{tried} "
               f"succeeded)")

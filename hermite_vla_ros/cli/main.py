@@ -20,11 +20,17 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "bench-executor": ("bench_executor", "per-tick compute time of each seam strategy"),
     "stack": ("stack", "run the full ROS 2 stack (driver, policy, executor, recorder)"),
     "demos": ("demos", "record scripted demonstrations in the MuJoCo stand-in"),
+    "record-demos": ("record_demos", "teleoperated demonstrations (SpaceMouse, gamepad, keyboard) -> bag"),
+    "export-lerobot": ("export_lerobot", "bags / episode dirs -> LeRobot v3.0 dataset"),
     "analyze": ("analyze", "seam and smoothness metrics of a recorded bag"),
+    "eval": ("eval", "closed-loop evaluation of checkpoints on held-out scene seeds (sync | stack)"),
+    "experiment": ("experiment", "demos -> train flow/reg/ch/dh -> eval -> docs/results.md"),
     "compare": ("compare", "compare bags side by side (ratios, Mann-Whitney U)"),
     "replay": ("replay", "counterfactual replay of a bag's chunks with another seam strategy"),
     "view": ("view", "log a bag to a Rerun recording"),
     "bench-analysis": ("bench_analysis", "analysis throughput benchmark on a long synthetic bag"),
+    "bench": ("bench", "the one performance report (inference, server, ROS stack, executor, "
+                       "recorder, analysis, start-up)"),
 }
 
 
@@ -56,8 +62,11 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "_module", None):
         parser.print_help()
         return 2
+    from hermite_vla_ros.cli.json_output import json_mode
+
     module = importlib.import_module(f"hermite_vla_ros.cli.{args._module}")
-    return int(module.run(args) or 0)
+    with json_mode(bool(getattr(args, "json", False))):  # stdout: the JSON object only
+        return int(module.run(args) or 0)
 
 
 if __name__ == "__main__":

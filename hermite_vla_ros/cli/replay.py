@@ -13,12 +13,23 @@ import json
 
 from vla_contracts.bags.source import BagError
 from hermite_vla_ros.executor.seams import registry
+from hermite_vla_ros.cli.json_output import print_json
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("bag", help="rosbag2 directory or .mcap file with /action_chunk")
-    parser.add_argument("--blend", required=True, choices=registry.names(),
-                        help="seam strategy to replay with")
+    parser.add_argument("--blend", default=None, choices=registry.names(),
+                        help="seam strategy to replay with (required without --sweep)")
+    parser.add_argument("--sweep", action="store_true",
+                        help="replay every strategy of --strategies over --steps blend_steps "
+                             "and print (and with --plot draw) windowed seam vs deviation "
+                             "from the un-blended (none) path")
+    parser.add_argument("--strategies", nargs="+", default=list(registry.names()),
+                        choices=list(registry.names()), help="strategies of --sweep")
+    parser.add_argument("--steps", type=int, nargs="+", default=None,
+                        help="blend_steps values of --sweep (default 1 2 3 4 5 6 8 10)")
+    parser.add_argument("--plot", default=None, metavar="PNG",
+                        help="with --sweep: write the trade-off curve as a PNG")
     parser.add_argument("--config", default=None,
                         help="platform YAML whose executor section the run used (default: "
                              "executor defaults)")
@@ -45,15 +56,39 @@ def _fmt(x, spec=".4g") -> str:
     return "n/a" if x is None else format(x, spec)
 
 
+def _sweep(args: argparse.Namespace, cfg) -> int:
+    from hermite_vla_ros.analysis.sweep import DEFAULT_STEPS, plot_sweep, print_sweep, \
+        replay_sweep
+
+    rows = replay_sweep(args.bag, args.strategies, args.steps or DEFAULT_STEPS, config=cfg,
+                        overrides=_overrides(args.set), W=args.W, arm=args.arm)
+    if args.plot:
+        plot_sweep({f"replay {args.bag}": rows}, args.plot)
+    if args.json:
+        print_json({"bag": args.bag, "sweep": rows})
+        return 0
+    print_sweep(rows, f"replay sweep of {args.bag}: windowed seam (k = blend length in ticks, "
+                      f"/ interior median) vs deviation from the none replay")
+    if args.plot:
+        print(f"wrote {args.plot}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     from hermite_vla_ros.analysis.replay import replay, write_replay_bag
 
+    if not args.sweep and args.blend is None:
+        print("error: replay needs --blend STRATEGY (one of "
+              f"{list(registry.names())}) or --sweep")
+        return 2
     try:
         cfg = None
         if args.config:
             from hermite_vla_ros.config import load_config
 
             cfg = load_config(args.config).executor
+        if args.sweep:
+            return _sweep(args, cfg)
         result = replay(args.bag, args.blend, arm=args.arm, config=cfg,
                         overrides=_overrides(args.set), W=args.W)
         if args.bag_out:
@@ -63,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     r = result.report
     if args.json:
-        print(json.dumps(r))
+        print_json(r)
         return 0
     rec, dev = r["recorded"], r["deviation"]
     print(f"replay {r['bag']} arm {r['arm']}: T={r['spec']['T']} W={r['spec']['W']} "
@@ -73,6 +108,14 @@ def run(args: argparse.Namespace) -> int:
     for name, a, b in (("seam median [m/step]", rec["seam"]["median"], r["seam"]["median"]),
                        ("interior median", rec["interior"]["median"], r["interior"]["median"]),
                        ("rho", rec["rho"], r["rho"]),
+                       (f"windowed seam k={r['window']['k']}", rec["window"]["windowed_seam"],
+                        r["window"]["windowed_seam"]),
+                       ("windowed / interior", rec["window"]["windowed_rho"],
+                        r["window"]["windowed_rho"]),
+                       ("window floor", rec["window"]["noise_floor_rho"],
+                        r["window"]["noise_floor_rho"]),
+                       ("window jerk RMS", rec["window"]["window_jerk_rms_si"],
+                        r["window"]["window_jerk_rms_si"]),
                        ("jerk RMS [m/s^3]", rec["jerk_si"]["rms"], r["jerk_si"]["rms"]),
                        ("SPARC", rec["sparc"], r["sparc"]),
                        ("seams", rec["n_seams"], r["n_seams"])):

@@ -6,6 +6,7 @@ import json
 import math
 
 from policy_server.hermite import spectrum
+from hermite_vla_ros.cli.json_output import print_json
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -23,7 +24,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         d = s.as_dict()
         d["cond"] = "inf" if math.isinf(d["cond"]) else d["cond"]
-        print(json.dumps(d))
+        print_json(d)
         return 0
     print(f"T={s.T} K={s.K}  H is {s.T} x {4 * s.K}")
     print(f"segment samples : {list(s.segment_samples)} (each needs >= 4)")

@@ -2,8 +2,17 @@
 
 Data sources (``--data``, repeatable): a directory of ``episode_*.npz`` files (the format of
 :mod:`policy_server.data.episodes`, written by ``hermite-vla demos``), a rosbag2 directory or a
-bare ``.mcap`` recorded by the stack. Model and schedule come from the config's ``model``
-section; the flags below override single values.
+bare ``.mcap`` recorded by the stack, or a LeRobot dataset directory (v3.0 or v2.1, detected by
+``meta/info.json``; :mod:`policy_server.data.lerobot`). Model and schedule come from the
+config's ``model`` section; the flags below override single values.
+
+Data-parallel training (PyTorch DDP; gloo on CPU, NCCL on CUDA): ``--nproc N`` starts N
+local processes; or launch under ``torchrun`` (any number of nodes), which sets ``RANK`` /
+``WORLD_SIZE``: ``torchrun --nnodes 2 --nproc-per-node 4 --rdzv-endpoint HOST:29500 -m
+hermite_vla_ros.cli.main train ...``. The global batch stays ``model.train.batch_size``
+(a multiple of the process count), so results equal a single-process run's within float
+tolerance; rank 0 writes the history, checkpoints and final export
+(:mod:`policy_server.training.distributed`).
 """
 from __future__ import annotations
 
@@ -17,14 +26,29 @@ from hermite_vla_ros.config import ConfigError, load_config
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", required=True, help="platform YAML or bundled name")
     parser.add_argument("--data", required=True, action="append",
-                        help="episode directory, rosbag2 directory or .mcap (repeatable)")
+                        help="episode directory, rosbag2 directory, .mcap or LeRobot dataset "
+                             "directory (repeatable)")
     parser.add_argument("--variant", choices=["flow", "reg", "ch", "dh"],
                         help="override model.variant")
     parser.add_argument("--out", required=True, help="output directory of the run")
+    parser.add_argument("--observation", choices=["images", "state"],
+                        help="override model.observation (state: proprioception + simulator "
+                             "object poses, privileged, stand-in only)")
+    parser.add_argument("--d-model", dest="d_model", type=int, help="override model.d_model")
+    parser.add_argument("--expert-layers", dest="expert_layers", type=int,
+                        help="override model.expert_layers")
     parser.add_argument("--basis", choices=["hermite", "poly", "bernstein", "bspline"],
                         help="override model.basis")
     parser.add_argument("--lambda", dest="lambda_hermite", type=float,
                         help="override model.lambda_hermite (reg)")
+    parser.add_argument("--ch-supervision", dest="ch_supervision",
+                        choices=["trajectory", "theta_fd", "theta_lsq"],
+                        help="override model.ch_supervision (ch)")
+    parser.add_argument("--no-ch-residual", dest="ch_residual", action="store_const",
+                        const=False, help="model.ch_residual = false: CH outputs the scaffold "
+                                          "B theta alone (ch)")
+    parser.add_argument("--K", dest="K", type=int,
+                        help="override chunk.K (Hermite segments per chunk)")
     parser.add_argument("--steps", type=int, help="override model.train.steps")
     parser.add_argument("--batch-size", type=int, help="override model.train.batch_size")
     parser.add_argument("--lr", type=float, help="override model.train.lr")
@@ -35,6 +59,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--num-threads", type=int, help="override model.train.num_threads")
     parser.add_argument("--resume", help="training checkpoint directory to continue from")
     parser.add_argument("--device", default="cpu", help="cpu or cuda (default cpu)")
+    parser.add_argument("--nproc", type=int, default=1,
+                        help="data-parallel processes on this machine (DDP; default 1; under "
+                             "torchrun its own process count applies)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -42,31 +69,79 @@ def load_sources(paths: list[str], arms, cameras, dt: float):
     """Episodes from every ``--data`` source, in order."""
     from policy_server.data.bags import episodes_from_bag
     from policy_server.data.episodes import EpisodeFormatError, episode_files, load_episodes
+    from policy_server.data.lerobot import is_lerobot_dir, load_lerobot
     from vla_contracts.bags.source import looks_like_bag
 
     episodes = []
     for raw in paths:
         p = Path(raw)
-        if p.is_dir() and episode_files(p):
+        if is_lerobot_dir(p):  # meta/info.json
+            episodes += load_lerobot(p, cameras)
+        elif p.is_dir() and episode_files(p):
             episodes += load_episodes(p)
         elif looks_like_bag(p):  # .mcap, rosbag2 directory, also one left open
             episodes += episodes_from_bag(p, arms, cameras, dt)
         else:
             raise EpisodeFormatError(f"--data {raw}: not an episode directory (episode_*.npz), "
-                                     "a rosbag2 directory or a .mcap file")
+                                     "a rosbag2 directory, a .mcap file or a LeRobot dataset "
+                                     "directory (meta/info.json)")
     return episodes
 
 
 def run(args: argparse.Namespace) -> int:
+    import os
+
+    if args.nproc < 1:
+        print(f"error: --nproc must be >= 1, got {args.nproc}")
+        return 2
+    if args.nproc > 1 and int(os.environ.get("WORLD_SIZE", "1") or 1) <= 1:
+        import torch.multiprocessing as tmp
+
+        from policy_server.training.distributed import spawn
+
+        try:
+            spawn(_rank_main, args.nproc, args)
+        except tmp.ProcessRaisedException as exc:
+            print(f"error: a training process failed: {str(exc).strip().splitlines()[-1]}")
+            return 1
+        except tmp.ProcessExitedException as exc:  # rank printed its "error: ..." line
+            return 2 if exc.exit_code == 2 else 1
+        print(f"training checkpoint: {_last_checkpoint(Path(args.out))}")
+        print(f"inference checkpoint: {Path(args.out) / 'final'}")
+        return 0
+    return _train(args)
+
+
+def _last_checkpoint(out: Path) -> Path | None:
+    found = sorted((out / "checkpoints").glob("step_*"))
+    return found[-1] if found else None
+
+
+def _rank_main(args: argparse.Namespace) -> None:
+    """One process of ``--nproc`` (the process group comes from the environment)."""
+    rc = _train(args, spawned=True)
+    if rc:
+        raise SystemExit(rc)
+
+
+def _train(args: argparse.Namespace, spawned: bool = False) -> int:
+    import os
+
     from policy_server.checkpoint import CheckpointError
     from policy_server.data.episodes import EpisodeFormatError
     from policy_server.training.trainer import Trainer
 
+    main = int(os.environ.get("RANK", "0") or 0) == 0
+    say = print if main else (lambda *a, **k: None)
     try:
         cfg = load_config(args.config)
         model = cfg.model
         top = {k: v for k, v in (("variant", args.variant), ("basis", args.basis),
-                                 ("lambda_hermite", args.lambda_hermite)) if v is not None}
+                                 ("lambda_hermite", args.lambda_hermite),
+                                 ("observation", args.observation), ("d_model", args.d_model),
+                                 ("expert_layers", args.expert_layers),
+                                 ("ch_supervision", args.ch_supervision),
+                                 ("ch_residual", args.ch_residual)) if v is not None}
         train = {k: v for k, v in (("steps", args.steps), ("batch_size", args.batch_size),
                                    ("lr", args.lr), ("warmup_steps", args.warmup),
                                    ("val_every", args.val_every),
@@ -76,16 +151,20 @@ def run(args: argparse.Namespace) -> int:
             train["min_lr"] = train["lr"] * 0.1
         model = dataclasses.replace(model, **top,
                                     train=dataclasses.replace(model.train, **train))
+        if args.K is not None:
+            cfg = dataclasses.replace(cfg, chunk=dataclasses.replace(cfg.chunk, K=args.K))
         episodes = load_sources(args.data, cfg.chunk.arms, model.cameras, cfg.chunk.dt)
         steps = sum(e.length for e in episodes)
-        print(f"{len(episodes)} episodes, {steps} steps; variant={model.variant} "
-              f"basis={model.basis} T={cfg.chunk.T} K={cfg.chunk.K} D={cfg.chunk.D}")
+        say(f"{len(episodes)} episodes, {steps} steps; variant={model.variant} "
+              f"basis={model.basis} T={cfg.chunk.T} K={cfg.chunk.K} D={cfg.chunk.D} "
+              f"observation={model.observation}")
         trainer = Trainer(cfg.chunk, model, episodes, args.out, resume=args.resume,
                           device=args.device, progress=not args.no_progress)
         result = trainer.run()
     except (ConfigError, EpisodeFormatError, CheckpointError, ValueError) as exc:
         print(f"error: {exc}")
         return 2
-    print(f"training checkpoint: {result.last_checkpoint}")
-    print(f"inference checkpoint: {result.final}")
+    if not spawned:  # under --nproc the launching process prints these
+        say(f"training checkpoint: {result.last_checkpoint}")
+        say(f"inference checkpoint: {result.final}")
     return 0

@@ -11,10 +11,17 @@ The task has three phases, each planned when it starts from the objects' poses a
 the pot; put the lid back. With two arms (``left``, ``right``) the right arm does the lid
 phases and the left arm the block phase; the idle arm holds its pose.
 
+The expert can be queried in any state: a chunk starts from the commanded pose it is given
+and, when that pose is off the plan (noise injected while collecting demonstrations), it
+returns to the plan over ``correction_s`` with a min-jerk blend. ``human=HumanLike()`` adds
+seeded teleoperation-like variability (speed changes, corrective sub-movements, hesitations,
+tremor; :mod:`hermite_vla_ros.demos.human`).
+
 Use::
 
-    expert = ScriptedExpert(spec)
+    expert = ScriptedExpert(spec, human=HumanLike(), seed=3)
     chunk = expert.chunk(commanded_pose, objects)   # (T, 7); the caller executes spec.W steps
+    chunk = expert.chunk(pose, objects, advance=1)  # query every step (noise injection)
     expert.done                                      # every phase planned and handed out
 """
 from __future__ import annotations
@@ -24,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hermite_vla_ros.demos.human import HumanLike, HumanMotion
 from robot_drivers.mujoco_sim import task
 from vla_contracts.chunk_spec import ChunkSpec
 from vla_contracts.deltas import rotation_delta_euler
@@ -36,13 +44,15 @@ GRASP_DZ = -0.01  # TCP height relative to the grasped part's centre (m)
 
 @dataclass(frozen=True)
 class ExpertSettings:
-    """Motion parameters (m, m/s, s)."""
+    """Motion parameters (m, m/s, s); ``correction_s``: time to blend an off-plan commanded
+    pose back onto the plan."""
 
     speed: float = 0.15
     min_move_s: float = 0.5
     grip_s: float = 0.5
     clearance: float = 0.08
     lift: float = 0.10
+    correction_s: float = 0.33
 
 
 def min_jerk(s: np.ndarray) -> np.ndarray:
@@ -55,15 +65,21 @@ class ScriptedExpert:
 
     PHASES = ("remove lid", "block into pot", "replace lid")
 
-    def __init__(self, spec: ChunkSpec, settings: ExpertSettings | None = None) -> None:
+    def __init__(self, spec: ChunkSpec, settings: ExpertSettings | None = None,
+                 human: HumanLike | None = None, seed: int = 0) -> None:
+        """Args: ``human``: teleoperation-like variability (None = smooth min-jerk);
+        ``seed``: seed of its draws (one episode)."""
         if tuple(spec.arms) not in (tuple(spec.arms[:1]), ("left", "right")):
             raise ValueError(f"the scripted expert drives one arm or the pair ('left', "
                              f"'right'); chunk.arms = {list(spec.arms)}")
         self.spec = spec
         self.s = settings or ExpertSettings()
+        self.human = human
+        self.seed = int(seed)
         self.reset()
 
     def reset(self) -> None:
+        self._motion = HumanMotion(self.human, self.seed) if self.human is not None else None
         self._phase = 0
         self._plan_pos: np.ndarray | None = None
         self._plan_grip: np.ndarray | None = None
@@ -76,6 +92,11 @@ class ScriptedExpert:
         return self.PHASES[min(self._phase, len(self.PHASES)) - 1] if self._phase else "idle"
 
     @property
+    def active_arm(self) -> str:
+        """The arm the current phase moves ("" before the first chunk)."""
+        return self._active
+
+    @property
     def done(self) -> bool:
         """All phases planned and their last step handed out."""
         return (self._phase >= len(self.PHASES) and self._plan_pos is not None
@@ -85,23 +106,45 @@ class ScriptedExpert:
     def _segments(self, start: np.ndarray, grip0: float,
                   waypoints: list[tuple[np.ndarray, float]]) -> tuple[np.ndarray, np.ndarray]:
         """Min-jerk segments through waypoints (pos, gripper); a gripper change is a dwell."""
-        dt = self.spec.dt
+        dt, hm = self.spec.dt, self._motion
         pos, grip = [start[None]], [np.array([grip0])]
         cur, g = start, grip0
+
+        def move(to: np.ndarray, speed: float, min_s: float) -> None:
+            nonlocal cur
+            dist = float(np.linalg.norm(to - cur))
+            n = max(2, int(np.ceil(max(dist / speed, min_s) / dt)))
+            sc = min_jerk(np.arange(1, n + 1) / n)[:, None]
+            pos.append(cur + sc * (to - cur))
+            grip.append(np.full(n, g))
+            cur = to
+
         for wp, wg in waypoints:
             if wg != g:
                 n = max(1, int(round(self.s.grip_s / dt)))
                 pos.append(np.repeat(cur[None], n, axis=0))
                 grip.append(np.full(n, wg))
                 g = wg
-            dist = float(np.linalg.norm(wp - cur))
-            if dist > 1e-6:
-                n = max(2, int(np.ceil(max(dist / self.s.speed, self.s.min_move_s) / dt)))
-                sc = min_jerk(np.arange(1, n + 1) / n)[:, None]
-                pos.append(cur + sc * (wp - cur))
-                grip.append(np.full(n, g))
-                cur = wp
-        return np.concatenate(pos), np.concatenate(grip)
+            if float(np.linalg.norm(wp - cur)) <= 1e-6:
+                continue
+            if hm is None:
+                move(wp, self.s.speed, self.s.min_move_s)
+                continue
+            pause = hm.hesitation_steps(dt)
+            if pause:
+                pos.append(np.repeat(cur[None], pause, axis=0))
+                grip.append(np.full(pause, g))
+            speed = self.s.speed * hm.speed_factor()
+            aim = hm.correction_point(cur, wp)
+            if aim is not None:
+                move(aim, speed, self.s.min_move_s)
+                move(wp, speed, 0.25)
+            else:
+                move(wp, speed, self.s.min_move_s)
+        out = np.concatenate(pos)
+        if hm is not None:
+            out = out + hm.tremor(len(out), dt)
+        return out, np.concatenate(grip)
 
     def _pick_place(self, start: np.ndarray, grip0: float, pick: np.ndarray,
                     place: np.ndarray, carry_z: float) -> tuple[np.ndarray, np.ndarray]:
@@ -144,7 +187,7 @@ class ScriptedExpert:
         return "left" if self.PHASES[phase] == "block into pot" else "right"
 
     def chunk(self, commanded: Pose, objects: dict[str, np.ndarray],
-              gripper: float = 0.0) -> np.ndarray:
+              gripper: float = 0.0, advance: int | None = None) -> np.ndarray:
         """Single arm: next (T, 7) chunk from the currently commanded pose (arm base frame).
 
         Args:
@@ -152,22 +195,26 @@ class ScriptedExpert:
             objects: ``pot`` (base of the pot), ``lid`` and ``block`` centre positions in the
                 arm base frame (m).
             gripper: the gripper target commanded now (0..1).
-
-        The internal clock advances by ``spec.W`` steps (the caller executes W of T).
+            advance: steps the internal clock advances (default ``spec.W``: the caller
+                executes W of T; 1 when the expert is queried at every step).
         """
         (arm,) = self.spec.arms
-        return self.chunk_arms({arm: commanded}, {arm: objects}, {arm: gripper})
+        return self.chunk_arms({arm: commanded}, {arm: objects}, {arm: gripper}, advance)
 
     def chunk_arms(self, commanded: Mapping[str, Pose],
                    objects: Mapping[str, Mapping[str, np.ndarray]],
-                   grippers: Mapping[str, float]) -> np.ndarray:
+                   grippers: Mapping[str, float], advance: int | None = None) -> np.ndarray:
         """Next (T, 7 * n_arms) chunk, arms in ``spec.arms`` order (bimanual: left, right).
 
         Args:
             commanded: per arm, the EE target commanded now (that arm's base frame).
             objects: per arm, ``pot`` / ``lid`` / ``block`` positions in that arm's base frame.
             grippers: per arm, the gripper target commanded now.
+            advance: steps the internal clock advances (default ``spec.W``).
         """
+        step = self.spec.W if advance is None else int(advance)
+        if not 1 <= step <= self.spec.T:
+            raise ValueError(f"advance must be in [1, T={self.spec.T}], got {advance}")
         missing = [a for a in self.spec.arms if a not in commanded or a not in objects
                    or a not in grippers]
         if missing:
@@ -190,10 +237,14 @@ class ScriptedExpert:
                 out[:, k * n + 6] = grippers[arm]
                 continue
             idx = np.minimum(np.arange(self._i + 1, self._i + T + 1), len(self._plan_pos) - 1)
-            targets = self._plan_pos[idx]
-            out[0, k * n:k * n + 3] = targets[0] - np.asarray(commanded[arm].position, float)
+            here = np.asarray(commanded[arm].position, float)
+            offset = here - self._plan_pos[self._i]  # off the plan: blend back onto it
+            n_c = max(1, int(round(self.s.correction_s / self.spec.dt)))
+            decay = 1.0 - min_jerk(np.minimum(np.arange(1, T + 1) / n_c, 1.0))
+            targets = self._plan_pos[idx] + decay[:, None] * offset[None]
+            out[0, k * n:k * n + 3] = targets[0] - here
             out[1:, k * n:k * n + 3] = targets[1:] - targets[:-1]
             out[:, k * n + 6] = self._plan_grip[np.minimum(np.arange(self._i, self._i + T),
                                                            len(self._plan_pos) - 1)]
-        self._i = min(self._i + self.spec.W, len(self._plan_pos) - 1)
+        self._i = min(self._i + step, len(self._plan_pos) - 1)
         return out.astype(np.float32)

@@ -6,6 +6,18 @@ action in ChunkSpec conventions: the EE delta from commanded pose i to commanded
 :mod:`policy_server.data.episodes`. The expert's chunks are executed W steps at a time, like
 the chunk executor's receding horizon. After the expert finishes, the pose is held for
 ``settle_steps`` (zero deltas) so the scene comes to rest before the task is scored.
+
+Cameras are read at every step but render at the driver's ``camera_hz`` (10 Hz by default)
+and hold the last frame in between, as the stack's camera topics do at deployment. Every
+step also records the objects' poses (privileged simulator state,
+:mod:`policy_server.data.objects`, base frame of the first arm).
+
+Noise injection (DART, ``dart_noise_m > 0``): the expert is queried at every step in the
+state actually reached; the *label* recorded for step i is its clean action there (and its
+whole clean chunk, ``chunks[i]``), while the *executed* action is that action plus Gaussian
+noise on the active arm's translation (std ``dart_noise_m`` per axis and step). The expert
+returns off-plan poses to its plan (``ExpertSettings.correction_s``), so the labels show
+how to recover from the perturbations the policy will meet.
 """
 from __future__ import annotations
 
@@ -15,6 +27,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hermite_vla_ros.demos.expert import ScriptedExpert
+from hermite_vla_ros.demos.human import HumanLike
+from policy_server.data.objects import TASK_OBJECTS, object_state
 from robot_drivers.base import RobotState, TaskStatus
 from robot_drivers.mujoco_sim.driver import MujocoDriver
 from vla_contracts.chunk_spec import ChunkSpec
@@ -38,8 +52,13 @@ class EpisodeRecord:
         seed: scene seed.
         step_ms: wall time of every control step incl. IK and physics, without rendering
             (ms, one per step).
-        render_ms: wall time of rendering all cameras at each step (ms; empty without
-            cameras).
+        render_ms: wall time of reading all cameras at each step (ms; empty without
+            cameras; near zero on the steps that hold the last frame).
+        objects: float32 (N, 7 * 3) poses of pot, lid, block before each step (privileged).
+        chunks: float32 (N, T, D) the expert's clean chunk at every visited state (noise
+            injection only, else None).
+        executed: float32 (N, D) the actions actually sent (differs from ``actions`` by the
+            injected noise).
     """
 
     images: dict[str, np.ndarray]
@@ -52,6 +71,9 @@ class EpisodeRecord:
     step_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))
     render_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))
     meta: dict = field(default_factory=dict)
+    objects: np.ndarray = field(default_factory=lambda: np.zeros((0, 21), np.float32))
+    chunks: np.ndarray | None = None
+    executed: np.ndarray = field(default_factory=lambda: np.zeros((0, 7), np.float32))
 
 
 def state_vector(state: RobotState, arms: tuple[str, ...]) -> np.ndarray:
@@ -60,21 +82,35 @@ def state_vector(state: RobotState, arms: tuple[str, ...]) -> np.ndarray:
                              [state.arms[a].gripper for a in arms])
 
 
+def object_vector(driver: MujocoDriver, arm: str) -> np.ndarray:
+    """Objects' poses in ``arm``'s base frame, packed (:func:`object_state`)."""
+    base = driver.base_position(arm)
+    poses = {k: type(p)(p.position - base, p.quat_xyzw) for k, p in driver.object_poses().items()}
+    return object_state(poses, TASK_OBJECTS)
+
+
 def run_expert_episode(driver: MujocoDriver, spec: ChunkSpec, seed: int,
                        cameras: bool = True, max_steps: int = 2500,
-                       settle_steps: int = 15) -> EpisodeRecord:
+                       settle_steps: int = 15, human: HumanLike | None = None,
+                       dart_noise_m: float = 0.0, noise_seed: int | None = None
+                       ) -> EpisodeRecord:
     """Reset the scene with ``seed`` and let the scripted expert do the task.
 
     Args:
         driver: a connected MujocoDriver with the arms of ``spec``.
         spec: chunk layout (T, W, arms); ``spec.dt`` must equal the driver's control period.
         seed: scene seed.
-        cameras: record the driver's cameras at every step.
+        cameras: record the driver's cameras at every step (frames at its camera_hz).
         max_steps: give up after this many control steps.
         settle_steps: zero-delta steps appended after the expert is done.
+        human: teleoperation-like variability of the expert (None = smooth min-jerk).
+        dart_noise_m: std of the translation noise injected into executed actions (m per
+            axis and step; 0 = none, the expert's chunks are executed W steps at a time).
+        noise_seed: seed of the variability and the noise (default: ``seed``).
 
     Raises:
-        ValueError: the chunk rate and the driver's control rate differ, or the arms differ.
+        ValueError: the chunk rate and the driver's control rate differ, the arms differ, or
+            ``dart_noise_m`` < 0.
     """
     if abs(spec.dt - driver.control_period) > 1e-9:
         raise ValueError(f"chunk.rate_hz ({spec.rate_hz}) must equal the driver's control rate "
@@ -82,38 +118,57 @@ def run_expert_episode(driver: MujocoDriver, spec: ChunkSpec, seed: int,
     if tuple(spec.arms) != tuple(driver.arms):
         raise ValueError(f"chunk.arms {list(spec.arms)} differ from the driver's arms "
                          f"{list(driver.arms)}")
+    if not dart_noise_m >= 0:
+        raise ValueError(f"dart_noise_m must be >= 0 m, got {dart_noise_m}")
     prompt = driver.reset_episode(seed)
-    expert = ScriptedExpert(spec)
+    nseed = seed if noise_seed is None else int(noise_seed)
+    expert = ScriptedExpert(spec, human=human, seed=nseed)
+    rng = np.random.default_rng([nseed, 7])
+    dart = dart_noise_m > 0
     arms, n = spec.arms, len(spec.channels)
     st = driver.read_state()
     cmd = {a: st.arms[a].ee_pose for a in arms}
     grip = {a: 0.0 for a in arms}
     frames: dict[str, list[np.ndarray]] = {}
-    states, actions, step_t, render_t = [], [], [], []
+    states, objects, actions, executed, chunks, step_t, render_t = [], [], [], [], [], [], []
     queue: list[np.ndarray] = []
     settle = 0
+
+    def hold() -> np.ndarray:
+        h = np.zeros((spec.T, n * len(arms)), dtype=np.float32)
+        h[:, list(spec.gripper_index)] = [grip[a] for a in arms]
+        return h
+
     while len(actions) < max_steps and settle < settle_steps:
         if not queue:
             if expert.done:
-                hold = np.zeros(n * len(arms), dtype=np.float32)
-                hold[list(spec.gripper_index)] = [grip[a] for a in arms]
-                queue = [hold]
+                queue = [hold()[0]]
                 settle += 1
+                label_chunk = hold()
             else:
                 world = driver.object_poses()
-                objects = {a: {k: p.position - driver.base_position(a) for k, p in world.items()}
-                           for a in arms}
-                queue = list(expert.chunk_arms(cmd, objects, grip)[:spec.W])
+                objs = {a: {k: p.position - driver.base_position(a) for k, p in world.items()}
+                        for a in arms}
+                label_chunk = expert.chunk_arms(cmd, objs, grip, advance=1 if dart else None)
+                queue = list(label_chunk[:1] if dart else label_chunk[:spec.W])
         a = queue.pop(0)
+        sent = a.copy()
+        if dart and not expert.done and expert.active_arm:
+            k = arms.index(expert.active_arm)
+            sent[k * n:k * n + 3] += rng.normal(0.0, dart_noise_m, 3).astype(np.float32)
         if cameras:
             t0 = time.perf_counter()
             for name, f in driver.read_cameras().items():
                 frames.setdefault(name, []).append(f.rgb)
             render_t.append(time.perf_counter() - t0)
         states.append(state_vector(driver.read_state(), arms))
+        objects.append(object_vector(driver, arms[0]))
         actions.append(a)
+        executed.append(sent)
+        if dart:
+            chunks.append(label_chunk)
         for k, arm in enumerate(arms):
-            row = a[k * n:(k + 1) * n].astype(np.float64)
+            row = sent[k * n:(k + 1) * n].astype(np.float64)
             cmd[arm], grip[arm] = apply_delta(row, cmd[arm]), float(row[6])
         t0 = time.perf_counter()
         driver.command({arm: EETarget(cmd[arm], grip[arm]) for arm in arms})
@@ -124,4 +179,6 @@ def run_expert_episode(driver: MujocoDriver, spec: ChunkSpec, seed: int,
     return EpisodeRecord(
         images={k: np.stack(v) for k, v in frames.items()}, state=np.stack(states),
         actions=acts, prompt=prompt, dt=spec.dt, status=driver.task_status(), seed=seed,
-        step_ms=np.asarray(step_t) * 1e3, render_ms=np.asarray(render_t) * 1e3)
+        step_ms=np.asarray(step_t) * 1e3, render_ms=np.asarray(render_t) * 1e3,
+        objects=np.stack(objects), chunks=np.stack(chunks) if dart else None,
+        executed=np.stack(executed).astype(np.float32))

@@ -3,8 +3,13 @@ ROS 2 driver (Cybopal, or any arm under ros2_control).
 
 EE targets become joint targets with pinocchio damped-least-squares IK
 (``robot_drivers.kinematics.ArmKinematics``) on the configured URDF, published each tick as a
-one-point ``trajectory_msgs/JointTrajectory`` on the arm's trajectory-controller topic
-(``time_from_start = point_time_s``, header stamp zero = start now). State comes from the
+``trajectory_msgs/JointTrajectory`` on the arm's trajectory-controller topic. By default its
+points carry the stream's joint velocities and
+accelerations (finite differences of the commanded joint targets) and a short look-ahead,
+so the controller's quintic interpolation keeps the joint velocity continuous across ticks;
+the header stamp is zero (start on receipt) unless ``stamp_trajectories`` (the send time,
+ROS clock). ``point_fields: positions`` sends the original one positions-only point at
+``point_time_s`` (hermite_vla_ros/driver/joint_stream.py). State comes from the
 arm's ``/joint_states`` (joint_state_broadcaster): EE pose and twist are FK of it.
 
 It speaks ROS, so it lives here (not in ``robot_drivers/``) and is built on driver_node's own
@@ -20,7 +25,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -31,6 +36,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from hermite_vla_ros.driver.joint_stream import JointStream, StreamPoint
 from robot_drivers.base import ArmState, Driver, DriverError, RobotState
 from robot_drivers.targets import TargetRules
 
@@ -59,13 +65,26 @@ def _duration(sec: float) -> Duration:
     return Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
+def _point(p: StreamPoint) -> JointTrajectoryPoint:
+    msg = JointTrajectoryPoint(positions=[float(v) for v in p.positions],
+                               time_from_start=_duration(p.time_from_start))
+    if p.velocities is not None:
+        msg.velocities = [float(v) for v in p.velocities]
+    if p.accelerations is not None:
+        msg.accelerations = [float(v) for v in p.accelerations]
+    return msg
+
+
 @dataclass
 class _ArmIO:
     kin: ArmKinematics
     joints: tuple[str, ...]  # names as they appear in /joint_states and the trajectory
     traj_pub: object
     grip_pub: object | None
+    stream: JointStream
     q_ref: np.ndarray | None = None
+    last_stamp: float | None = None  # command stamp of the last trajectory sent
+    last_key: bytes = b""  # its EE target
     gripper: float = 0.0
 
 
@@ -88,6 +107,8 @@ class Ros2ControlBridge(Driver):
     _lock: threading.Lock = field(default_factory=threading.Lock, init=False, repr=False)
     _sub: object = field(default=None, init=False, repr=False)
     _state: RobotState | None = field(default=None, init=False, repr=False)  # read by command()
+    # the newest command's stamp (s, stack clock), set by driver_node; None: arrival times
+    command_stamp: Callable[[], float] | None = field(default=None, repr=False)
     target_rules = TargetRules(label="ros2_control", arms="known", pose="rotation")
 
     def __post_init__(self) -> None:
@@ -128,7 +149,8 @@ class Ros2ControlBridge(Driver):
                 kin=kin, joints=tuple(self._prefix(arm) + n for n in kin.joint_names),
                 traj_pub=node.create_publisher(JointTrajectory,
                                                rc.controller_topic.format(arm=arm), 10),
-                grip_pub=grip)
+                grip_pub=grip, stream=JointStream(rc.point_fields, rc.point_time_s,
+                                                  rc.lookahead_points))
         self._sub = node.create_subscription(JointState, rc.joint_states_topic, self._on_js, 20)
         deadline = time.monotonic() + rc.connect_timeout_s
         # driver_node connects before its executor spins: spin a private one meanwhile
@@ -219,18 +241,39 @@ class Ros2ControlBridge(Driver):
         return self._state.stamp
 
     def _send(self, targets: Mapping[str, EETarget]) -> None:
-        """IK each arm's EE target and publish the joint target to its controller."""
+        """IK each arm's EE target and publish the joint trajectory to its controller.
+
+        With a ``command_stamp`` source (driver_node's newest command stamp, stack clock),
+        a tick that brings no new command publishes nothing: the running trajectory and
+        its look-ahead go on (a repeated stamp with another pose, the driver holding, is
+        sent at rest)."""
         state = self._state
         dt = self.config.ros2_control.point_time_s
+        stamp = self.command_stamp() if self.command_stamp is not None else None
+        if stamp is not None and not np.isfinite(stamp):
+            stamp = None
+        now = time.monotonic()
+        stack_now = self.node.get_clock().now().nanoseconds * 1e-9  # the stamps' clock
         for arm, t in targets.items():
             io = self._io[arm]
-            q_now = state.arms[arm].joint_positions
-            start = io.q_ref if io.q_ref is not None else q_now
-            io.q_ref = io.kin.solve_ik(start, t.pose, dt)
-            traj = JointTrajectory(joint_names=list(io.joints))
-            traj.points = [JointTrajectoryPoint(positions=[float(v) for v in io.q_ref],
-                                                time_from_start=_duration(dt))]
-            io.traj_pub.publish(traj)
+            key = (np.asarray(t.pose.position, dtype=float).tobytes()
+                   + np.asarray(t.pose.quat_xyzw, dtype=float).tobytes())
+            repeat = stamp is not None and stamp == io.last_stamp
+            if not (repeat and key == io.last_key):
+                if repeat:  # same command stamp, another pose: a hold, sent at rest
+                    io.stream.reset()
+                q_now = state.arms[arm].joint_positions
+                start = io.q_ref if io.q_ref is not None else q_now
+                io.q_ref = io.kin.solve_ik(start, t.pose, dt)
+                pts = io.stream.points(io.q_ref, now, None if repeat else stamp, stack_now)
+                if pts:  # none: a burst's second command, the running trajectory covers it
+                    traj = JointTrajectory(joint_names=list(io.joints))
+                    traj.points = [_point(p) for p in pts]
+                    rc = self.config.ros2_control
+                    if rc.stamp_trajectories and io.stream.fields != "positions":
+                        traj.header.stamp = self.node.get_clock().now().to_msg()
+                    io.traj_pub.publish(traj)
+                io.last_stamp, io.last_key = stamp, key
             io.gripper = float(np.clip(t.gripper, 0.0, 1.0))
             if io.grip_pub is not None:
                 io.grip_pub.publish(Float64(data=io.gripper))
@@ -239,4 +282,6 @@ class Ros2ControlBridge(Driver):
         """Clear the fault; IK restarts from the measured joints."""
         for io in self._io.values():
             io.q_ref = None
+            io.stream.reset()
+            io.last_stamp, io.last_key = None, b""
         self._fault = None

@@ -15,7 +15,7 @@ start's error (position, velocity, acceleration w.r.t. the new path) to zero.
   bang-bang; the configured limits can only make it longer.
 - ``HermiteBlend`` (:mod:`hermite_vla_ros.executor.seams.hermite`) builds on the same error
   (:func:`start_error`, :func:`add_error`).
-- :class:`StopTrajectory`: Ruckig velocity interface to zero velocity and acceleration.
+Stops and moves to a pose live in :mod:`hermite_vla_ros.executor.stops`.
 Constructors raise :class:`BlendError` when Ruckig fails; callers then stop or hold.
 """
 from __future__ import annotations
@@ -27,7 +27,7 @@ import numpy as np
 import ruckig
 
 from hermite_vla_ros.executor.path import PoseSample
-from vla_contracts.rotations import from_rel_rotvec, rel_rotvec
+from hermite_vla_ros.executor.fastrot import from_rel_rotvec, rel_rotvec
 
 
 PATH_SHARE = 0.9
@@ -93,7 +93,7 @@ def from_chart(x: np.ndarray, q_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return x[:, :3].copy(), from_rel_rotvec(x[:, 3:], q_ref)
 
 
-def _ruckig_input(n_dof: int, x0, v0, a0, vmax, amax, jmax) -> ruckig.InputParameter:
+def ruckig_input(n_dof: int, x0, v0, a0, vmax, amax, jmax) -> ruckig.InputParameter:
     inp = ruckig.InputParameter(n_dof)
     amax = np.maximum(amax, np.abs(a0) * (1 + 1e-9))
     inp.current_position = list(map(float, x0))
@@ -105,7 +105,7 @@ def _ruckig_input(n_dof: int, x0, v0, a0, vmax, amax, jmax) -> ruckig.InputParam
     return inp
 
 
-def _calculate(otg: ruckig.Ruckig, inp: ruckig.InputParameter, what: str) -> ruckig.Trajectory:
+def plan_ruckig(otg: ruckig.Ruckig, inp: ruckig.InputParameter, what: str) -> ruckig.Trajectory:
     traj = ruckig.Trajectory(inp.degrees_of_freedom)
     try:
         result = otg.calculate(inp, traj)
@@ -160,6 +160,58 @@ def add_error(path: Path, t: float, e: np.ndarray) -> PoseSample:
     return PoseSample(ref.position + e[:, :3], from_rel_rotvec(e[:, 3:], ref.quat), ref.gripper)
 
 
+RAMP_SHARE = 0.15
+"""``min_acceleration`` profile: each jerk ramp takes this share of the seam duration."""
+
+SYNC_MARGIN = 1.0
+"""``min_acceleration`` profile: factor on the closed-form limits (whose estimate of the jerk
+ramps' cost ignores the start acceleration, so ~65 % of landing plans come out a little late
+and take a second Ruckig call, the fallback). Measured on the sim_record bag (T=50 W=20,
+none rho 9.4) at the defaults: 1.2 cuts the late plans to 7 % but raises the windowed seam
+from 0.33x to 0.34x of plain concatenation's (rho 0.98 either way), so 1.0 is kept."""
+
+_SIGMA_ROOT = (np.array([[1.0], [1.0], [-1.0], [-1.0]]), np.array([[1.0], [-1.0], [1.0], [-1.0]]))
+
+LATE_SHARE = 0.1
+"""``min_acceleration`` profile: a plan up to this share longer than ``blend_steps`` is kept
+(re-planning it would cost a second Ruckig call on the seam tick)."""
+
+
+def min_acceleration_limits(e0: np.ndarray, v0: np.ndarray, a0: np.ndarray, duration_s: float,
+                            amax: np.ndarray, jmax: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-DOF acceleration and jerk limits for a seam that brings the error ``(e0, v0)``
+    (flat, m / m/s; rad / rad/s) to rest at zero in ``duration_s`` with the least peak
+    acceleration (closed form, no search: one Ruckig call plans the seam).
+
+    The bang-bang minimum of a double integrator: for ``sigma`` in {+1, -1} (which way the
+    first phase accelerates), ``A = (y + sigma v0) / T`` with ``y = 2 sigma e0 / T +-
+    sqrt(4 e0^2 / T^2 + 4 e0 v0 / T + 2 v0^2) >= 0`` (the minimum time ``(sigma v0 + y) / A``
+    equal to ``T``), the smallest ``A > 0`` whose switching side ``sign(e0 + v0 |v0| / (2 A))``
+    is ``sigma``. Jerk ramps of :data:`RAMP_SHARE` of ``T`` (``J = A / (RAMP_SHARE T)``)
+    cost acceleration: ``A`` is raised by ``1 / (1 - 2 RAMP_SHARE)`` (times
+    :data:`SYNC_MARGIN`); never below ``|a0|`` (the start's acceleration error) nor above
+    ``amax``, jerk within ``jmax``. On the deviation / peak-acceleration trade-off this profile is
+    near the bang-bang frontier (``max|e| * max|e''| >= v0^2 / 2`` for a pure velocity
+    error), where lowering the jerk alone (``_soft_jerk``) gives triangular acceleration
+    pulses with about twice the peak for the same duration.
+    """
+    T = max(float(duration_s), 1e-6)
+    x, v = np.asarray(e0, float), np.asarray(v0, float)
+    disc = np.sqrt(np.maximum(4 * x * x / T ** 2 + 4 * x * v / T + 2 * v * v, 0.0))
+    sigma, root = _SIGMA_ROOT  # the four (sigma, root sign) cases at once, (4, 1)
+    y = 2 * sigma * x / T + root * disc  # y = T A - sigma v = 2 sqrt(sigma x A + v^2/2)
+    A = (y + sigma * v) / T
+    pos = (A > 0) & (y >= 0)
+    side = np.sign(x + v * np.abs(v) / (2 * np.where(pos, A, 1.0)))
+    ok = pos & ((side == sigma) | (side == 0))
+    best = np.where(ok, A, np.inf).min(axis=0)
+    best = np.where(np.isfinite(best), best, 0.0) * (SYNC_MARGIN / (1.0 - 2.0 * RAMP_SHARE))
+    floor = np.abs(np.asarray(a0, float)) * (1 + 1e-9)
+    acc = np.maximum(np.clip(best, 1e-6 * amax, amax), floor)
+    jerk = np.clip(acc / (RAMP_SHARE * T), 1e-6 * jmax, jmax)
+    return acc, jerk
+
+
 class RuckigBlend:
     """Jerk-limited transition from ``start`` onto ``path``, arriving ``duration_s`` later.
 
@@ -179,6 +231,11 @@ class RuckigBlend:
             path's acceleration leaves of ``PATH_SHARE * amax``, its jerk limit
             ``PATH_SHARE * jmax``.
         start_pose: start from this pose (e.g. measured) instead of the commanded one.
+        soft: ``True`` / ``"min_jerk"``: lower the jerk per axis (the S-curve above, a
+            bisection of ~10 Ruckig calls); ``"min_acceleration"``: the least peak
+            acceleration that arrives in time, closed form (:func:`min_acceleration_limits`,
+            one Ruckig call); False plans at the jerk limit in one Ruckig call (the limiter's
+            re-plans, which happen often and are short).
     """
 
     within_limits = True
@@ -187,7 +244,8 @@ class RuckigBlend:
 
     def __init__(self, start: MotionState, path: Path, duration_s: float, h: float,
                  vmax: np.ndarray, amax: np.ndarray, jmax: np.ndarray,
-                 start_pose: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+                 start_pose: tuple[np.ndarray, np.ndarray] | None = None,
+                 soft: bool | str = True) -> None:
         self.t0 = start.t
         self.path = path
         e0, de0, dde0, _ = start_error(start, path, h, start_pose)
@@ -197,19 +255,43 @@ class RuckigBlend:
         a_path = start.start_acceleration().reshape(-1) - dde0  # leave room for the path's own
         amax = np.maximum(PATH_SHARE * amax - np.abs(a_path), 0.1 * amax)
         jmax = PATH_SHARE * jmax
-        inp = _ruckig_input(n_dof, e0, de0, dde0, v_room, amax, jmax)
+        inp = ruckig_input(n_dof, e0, de0, dde0, v_room, amax, jmax)
         inp.target_position = [0.0] * n_dof
         inp.target_velocity = [0.0] * n_dof
         inp.target_acceleration = [0.0] * n_dof
         want = float(duration_s)
-        jerk = self._soft_jerk(otg, inp, jmax, want)
-        inp.minimum_duration = want
+        if soft == "min_acceleration":
+            inp.minimum_duration = want
+            self._plan_min_acceleration(otg, inp, e0, de0, dde0, want, amax, jmax)
+            return
+        jerk = self._soft_jerk(otg, inp, jmax, want) if soft else jmax
+        inp.minimum_duration = want  # after the jerk search (it needs the time-optimal plans)
         while True:  # should a synchronised duration be blocked for some axis: raise its jerk
             inp.max_jerk = list(map(float, jerk))
-            self.traj = _calculate(otg, inp, "seam transition")
+            self.traj = plan_ruckig(otg, inp, "seam transition")
             if self.traj.duration <= want + 1e-9 or np.all(jerk >= jmax):
                 break
             jerk = np.minimum(jerk * 4.0, jmax)
+        self.duration = self.traj.duration
+
+    def _plan_min_acceleration(self, otg: ruckig.Ruckig, inp: ruckig.InputParameter,
+                               e0: np.ndarray, de0: np.ndarray, dde0: np.ndarray, want: float,
+                               amax: np.ndarray, jmax: np.ndarray) -> None:
+        """One Ruckig call at the closed-form limits (:func:`min_acceleration_limits`); only
+        a plan more than :data:`LATE_SHARE` longer than asked (the jerk ramps' estimate was
+        short, e.g. for a large start acceleration) is re-planned with 1.5x the
+        acceleration (and 2.25x the jerk), at most twice."""
+        acc, jerk = min_acceleration_limits(e0, de0, dde0, want, amax, jmax)
+        floor = np.abs(dde0) * (1 + 1e-9)
+        for _ in range(3):
+            inp.max_acceleration = list(map(float, acc))
+            inp.max_jerk = list(map(float, jerk))
+            self.traj = plan_ruckig(otg, inp, "seam transition")
+            if self.traj.duration <= want * (1 + LATE_SHARE) + 1e-9 or (
+                    np.all(acc >= np.maximum(amax, floor)) and np.all(jerk >= jmax)):
+                break
+            acc = np.maximum(np.minimum(acc * 1.5, amax), floor)
+            jerk = np.minimum(jerk * 2.25, jmax)
         self.duration = self.traj.duration
 
     @staticmethod
@@ -220,7 +302,7 @@ class RuckigBlend:
         def durations(jerk: np.ndarray) -> np.ndarray:
             inp.max_jerk = list(map(float, jerk))
             try:
-                traj = _calculate(otg, inp, "seam transition")
+                traj = plan_ruckig(otg, inp, "seam transition")
             except BlendError:  # e.g. too low a jerk for the current acceleration: too slow
                 return np.full(jerk.shape, np.inf)
             return np.asarray(traj.independent_min_durations)
@@ -254,51 +336,3 @@ class RuckigBlend:
         n = len(de) // 6
         return (self.path.velocity(t) + np.asarray(de).reshape(n, 6),
                 np.asarray(dde).reshape(n, 6))
-
-
-class StopTrajectory:
-    """Jerk-limited deceleration to rest (Ruckig velocity interface), then standstill.
-
-    Args:
-        start: current commanded motion.
-        amax, jmax: per-DOF stop limits (6n,).
-        h: control period (s) of the finite differences in ``start``.
-    """
-
-    within_limits = True
-    """Planned within the stop limits (see :attr:`RuckigBlend.within_limits`)."""
-
-    def __init__(self, start: MotionState, amax: np.ndarray, jmax: np.ndarray, h: float) -> None:
-        self.t0 = start.t
-        self.q_ref = start.quat.copy()
-        self.gripper = start.gripper.copy()
-        n_dof = start.position.size * 2
-        x0 = to_chart(start.position, start.quat, self.q_ref)
-        if start.continuous is not None:
-            v0, a0 = (x.reshape(-1) for x in start.continuous)
-        else:  # backward differences -> state at start.t (second order)
-            v0 = (start.velocity + 0.5 * h * start.acceleration).reshape(-1)
-            a0 = start.acceleration.reshape(-1)
-        inp = _ruckig_input(n_dof, x0, v0, a0,
-                            np.maximum(np.abs(v0), 1e-3) * 2, amax, jmax)
-        inp.control_interface = ruckig.ControlInterface.Velocity
-        inp.target_velocity = [0.0] * n_dof
-        inp.target_acceleration = [0.0] * n_dof
-        self.traj = _calculate(ruckig.Ruckig(n_dof), inp, "stop")
-        self.duration = self.traj.duration
-
-    def done(self, t: float) -> bool:
-        return t - self.t0 >= self.duration - 1e-9
-
-    def sample(self, t: float) -> PoseSample:
-        tau = min(max(t - self.t0, 0.0), self.duration)
-        x, _, _ = self.traj.at_time(tau)
-        p, q = from_chart(np.asarray(x), self.q_ref)
-        return PoseSample(p, q, self.gripper.copy())
-
-    def state(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """Continuous velocity and acceleration (n, 6) at ``t``."""
-        tau = min(max(t - self.t0, 0.0), self.duration)
-        _, v, a = self.traj.at_time(tau)
-        n = len(v) // 6
-        return np.asarray(v).reshape(n, 6), np.asarray(a).reshape(n, 6)

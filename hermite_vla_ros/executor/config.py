@@ -15,9 +15,10 @@ from hermite_vla_ros.executor.seams import registry
 Vec6 = tuple[float, float, float, float, float, float]
 Vec3 = tuple[float, float, float]
 
-MAX_CONTROL_RATE_HZ = 250.0
+MAX_CONTROL_RATE_HZ = 1000.0
 
-RUNTIME_KEYS: tuple[str, ...] = ("blend", "blend_steps", "ensemble_decay", "blend_from")
+RUNTIME_KEYS: tuple[str, ...] = ("blend", "blend_steps", "blend_profile", "ensemble_decay",
+                                  "blend_from")
 """Executor parameters that may change while running (``ros2 param set``); the others need a
 restart."""
 
@@ -37,13 +38,19 @@ class ExecutorConfig:
         blend_steps: length of a seam transition in chunk steps (ruckig, hermite,
             crossfade), capped at ``chunk.W``; ruckig takes longer only when the limits
             force it.
+        blend_profile: shape of a ``ruckig`` seam's error trajectory of ``blend_steps``:
+            ``min_acceleration`` (the least peak acceleration arriving in time, closed form,
+            one Ruckig call: the lowest windowed seam per deviation, see README "Seams") or
+            ``min_jerk`` (the least jerk per axis, a ~10-call bisection: smoother but about
+            twice the peak acceleration).
         ensemble_decay: ACT weight exponent m per chunk of age: chunk i (0 = oldest
             covering the step) weighs ``exp(-m * i)``; 0 = plain mean.
         blend_from: state a ruckig/hermite transition starts from: the executor's own last
             ``commanded`` pose, or the latest ``measured`` pose (velocity and acceleration are
             always the commanded ones).
-        control_rate_hz: control ticks per second; 0 = the chunk rate. Up to 250 Hz; between
-            chunk steps poses are interpolated (see ``interpolation``).
+        control_rate_hz: control ticks per second; 0 = the chunk rate. Up to 1000 Hz
+            (``MAX_CONTROL_RATE_HZ``); between chunk steps poses are interpolated (see
+            ``interpolation``).
         interpolation: translation between chunk steps: ``cubic`` (C1 through the step
             positions, Catmull-Rom tangents: no velocity staircase at high control rates) or
             ``linear``; rotation is always geodesic. Step poses themselves are exact.
@@ -78,11 +85,15 @@ class ExecutorConfig:
         workspace_min: lower corner of the commanded EE position box (m, arm base frame).
         workspace_max: upper corner of the commanded EE position box (m, arm base frame).
         history_s: how long commanded poses are kept for anchoring chunks at their stamps (s).
+        max_tick_gap_s: a forward step of the node clock between two ticks larger than this
+            (s), or any backward step, is a clock jump: motion advances by one control period
+            instead (executor/clock.py).
         diagnostics_period_s: the node publishes ``/diagnostics`` this often (s).
     """
 
     blend: str = "ruckig"  # a name in seams.registry (checked in __post_init__)
-    blend_steps: int = 5
+    blend_steps: int = 6
+    blend_profile: Literal["landing", "min_acceleration", "min_jerk"] = "landing"
     ensemble_decay: float = 0.1
     blend_from: Literal["commanded", "measured"] = "commanded"
     control_rate_hz: float = 0.0
@@ -107,6 +118,7 @@ class ExecutorConfig:
     workspace_min: Vec3 = (-0.9, -0.9, -0.05)
     workspace_max: Vec3 = (0.9, 0.9, 1.0)
     history_s: float = 5.0
+    max_tick_gap_s: float = 0.5
     diagnostics_period_s: float = 0.5
 
     def __post_init__(self) -> None:
@@ -135,6 +147,7 @@ class ExecutorConfig:
             if getattr(self, name) < 0:
                 raise ValueError(f"executor.{name} must be >= 0 s, got {getattr(self, name)}")
         for name in ("request_timeout_s", "max_chunk_age_s", "history_s", "diagnostics_period_s",
+                     "max_tick_gap_s",
                      "max_step_translation_m", "max_step_rotation_rad"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"executor.{name} must be > 0, got {getattr(self, name)}")

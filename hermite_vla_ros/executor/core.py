@@ -1,7 +1,7 @@
 """The chunk executor core: one absolute EE command per control tick from a stream of chunks.
 
 Pure numpy/ruckig (no rclpy); the node, ``hermite-vla replay`` and the benchmark drive it.
-All times are seconds in one clock domain (the node's clock; sim time under use_sim_time).
+Times are seconds of the node's clock (sim time under use_sim_time), mapped to motion time.
 
 Usage::
 
@@ -19,13 +19,9 @@ Semantics:
   else runs) or when the running chunk has run ``W`` steps (``t_start + W dt``); a later
   chunk that is not there yet lets the running one continue up to its last step.
 - **Latency alignment**: a chunk takes over at its scheduled time, so the steps that
-  elapsed since its stamp are skipped (``SubmitResult.skipped_steps``, ``TickCommand.
-  skipped_steps`` at the seam). Discarded with a counted reason: malformed (``bad_shape``,
-  ``non_finite``, ``delta_too_large``, ``gripper_out_of_range``), ``not_running``,
-  ``older_than_current`` (stamp <= running chunk's), ``out_of_order`` (stamp <= the waiting
-  chunk's), ``stale`` (older than ``max_chunk_age_s``), ``future_stamp``, ``too_late``
-  (fewer than ``min_remaining_steps`` left, at arrival or at takeover). A newer chunk
-  replaces a waiting one.
+  elapsed since its stamp are skipped (``skipped_steps``). Discarded with a counted reason
+  (:data:`~hermite_vla_ros.executor.types.REJECT_REASONS`, see ``validate.py``); a newer
+  chunk replaces a waiting one.
 - **Requests**: ``TickCommand.request_chunk`` turns true once per chunk at
   ``t_start + W dt - (latency estimate + request_margin_s)``, immediately while running with
   nothing to execute, and again after ``request_timeout_s`` without an answer. The latency
@@ -39,15 +35,20 @@ Semantics:
   taken from each new chunk, including the first chunk after rest. A strategy switched at run
   time takes the next chunk over; until then the reference of the previous one is followed
   (a strategy that keeps past chunks takes over the running chunk at once).
-- **Limits**: every command that is not already a Ruckig transition or stop (planned within
-  the limits) is checked by finite differences against per-axis velocity, acceleration and
-  jerk limits; a violating command is replaced by a Ruckig transition onto the same
-  reference (counted in ``stats.limit_hits``); positions are then clipped to the workspace
-  box (hard clip, counted). Plain ``none``/``crossfade``/``ensemble`` seams that jump harder
-  than the limits allow are therefore smoothed by the limiter (visible in the counters).
-- **Watchdog / stop**: when the running chunk is exhausted with nothing waiting, or on
-  ``stop()``, the command decelerates to rest with Ruckig (velocity interface, stop limits),
-  then holds. Chunks resume from rest through the seam strategy. A Ruckig failure stops.
+- **Limits**: every command passes the limiter stages of
+  :mod:`~hermite_vla_ros.executor.limit_stage`, the last of which is the final limiter
+  (:mod:`hermite_vla_ros.executor.limiter`): velocity/acceleration/jerk per axis on the
+  command's own differences, braking before the workspace box.
+- **Watchdog / stop**: when nothing is left to run (the running chunk exhausted with nothing
+  waiting, or more than one seam past its last step), on ``stop()`` and on any planning
+  failure the command decelerates to rest within the stop limits
+  (:class:`~hermite_vla_ros.executor.stops.StopTrajectory`; at most
+  :attr:`ChunkExecutor.stop_time_bound_s`), then holds. :meth:`ChunkExecutor.move_to` stops,
+  then moves to a pose on a planned trajectory (``moving``) and holds there.
+- **Time**: motion runs on a monotonic motion clock (:mod:`hermite_vla_ros.executor.clock`):
+  equal to the node clock while it ticks regularly; a backward jump, or a forward one over
+  ``max_tick_gap_s``, advances motion by one control period (``stats.clock_jumps``), so the
+  command never steps. ``TickCommand.motion_time`` is that clock.
 """
 from __future__ import annotations
 
@@ -55,14 +56,18 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from hermite_vla_ros.executor.blend import BlendError, MotionState, RuckigBlend, StopTrajectory
+from hermite_vla_ros.executor.blend import BlendError, MotionState
+from hermite_vla_ros.executor.clock import MotionClock
 from hermite_vla_ros.executor.config import ExecutorConfig
 from hermite_vla_ros.executor.history import PoseHistory
 from hermite_vla_ros.executor.latency import LatencyEstimator, RequestScheduler
-from hermite_vla_ros.executor.limits import finite_differences, violations
-from hermite_vla_ros.executor.path import ChunkPath, FunctionPath, HoldPath, PoseSample
+from hermite_vla_ros.executor.limit_stage import LimitStageMixin
+from hermite_vla_ros.executor.limiter import Limits
+from hermite_vla_ros.executor.path import ChunkPath, PoseSample
 from hermite_vla_ros.executor.seams import registry
 from hermite_vla_ros.executor.seams.base import SeamStrategy, Takeover, Transition
+from hermite_vla_ros.executor.stopping import StopMoveMixin
+from hermite_vla_ros.executor.stops import MoveTrajectory, StopTrajectory, stop_time_bound
 from hermite_vla_ros.executor.types import (ExecutorState, ExecutorStats, SubmitResult,
                                             TickCommand)
 from hermite_vla_ros.executor.validate import check_chunk, check_timing
@@ -71,7 +76,7 @@ from vla_contracts.poses import EETarget, Pose
 from vla_contracts.rotations import quat_normalize
 
 
-class ChunkExecutor:
+class ChunkExecutor(StopMoveMixin, LimitStageMixin):
     """Chunk scheduler + seam blender + limiter for ``spec.arms`` (see module docstring).
 
     Args:
@@ -97,6 +102,15 @@ class ChunkExecutor:
         self._stop_jmax = np.minimum(np.tile(config.stop_max_jerk, n), self._jmax)
         self._box_lo = np.asarray(config.workspace_min, float)
         self._box_hi = np.asarray(config.workspace_max, float)
+        self._lim = Limits(self._vmax, self._amax, self._jmax, self._box_lo, self._box_hi)
+        self.stop_time_bound_s = stop_time_bound(self._vmax, self._amax, self._jmax,
+                                                 self._stop_amax, self._stop_jmax)
+        """Upper bound (s) on any stop's duration, from the limits alone."""
+        if config.max_tick_gap_s < 1.5 * self.control_period:
+            raise ValueError(f"executor.max_tick_gap_s = {config.max_tick_gap_s} s must be >= 1.5 "
+                             f"control periods ({1.5 * self.control_period:.4g} s at "
+                             f"{self.control_rate_hz:g} Hz), or every tick would count as a clock jump")
+        self._clock = MotionClock(self.control_period, config.max_tick_gap_s)
         self.latency = LatencyEstimator(config.latency_initial_s, config.latency_window,
                                         config.latency_quantile, config.latency_warmup_samples)
         self._requests = RequestScheduler(self.latency, spec.W * spec.dt, config.request_margin_s,
@@ -118,6 +132,9 @@ class ChunkExecutor:
         self._transition: Transition | None = None
         self._requests.clear()
         self._finished: Transition | None = None
+        self._move_to: PoseSample | None = None  # target of a requested move (move_to)
+        self._settling = False  # a stop/move has ended: braking the command itself to rest
+        self._last_replan_t = -np.inf  # motion time of the last re-plan after the final limiter
 
     def reset(self, poses: Mapping[str, Pose], grippers: Mapping[str, float], now: float) -> None:
         """Forget all chunks and counters; hold ``poses`` (and ``grippers``), not started.
@@ -133,9 +150,10 @@ class ChunkExecutor:
         q = quat_normalize(np.array([np.asarray(poses[a].quat_xyzw, float) for a in self.arms]))
         g = np.clip(np.array([float(grippers[a]) for a in self.arms]), 0.0, 1.0)
         n = len(self.arms)
-        self._last = MotionState(float(now), p, q, np.zeros((n, 6)), np.zeros((n, 6)), g)
+        t = self._clock.reset(now)
+        self._last = MotionState(t, p, q, np.zeros((n, 6)), np.zeros((n, 6)), g)
         self._history.clear()
-        self._history.add(now, p, q)
+        self._history.add(t, p, q)
         self._clear_chunks()
         self.latency.clear()
         self.stats = ExecutorStats()
@@ -191,7 +209,8 @@ class ChunkExecutor:
         return SubmitResult(False, reason, detail)
 
     def submit(self, chunk: np.ndarray, stamp: float, now: float) -> SubmitResult:
-        """Offer a chunk conditioned on an observation stamped ``stamp`` (s), at time ``now``."""
+        """Offer a chunk conditioned on an observation stamped ``stamp`` (s), at time ``now``
+        (both node clock; compared in motion time, see :mod:`~hermite_vla_ros.executor.clock`)."""
         reason, detail = check_chunk(chunk, self.spec, self.cfg)
         if reason:
             return self.note_rejection(reason, detail)
@@ -199,6 +218,7 @@ class ChunkExecutor:
             return self.note_rejection("not_running", "executor is not started (call start / the "
                                        "start service after a pose has been seen)")
         newest = self._active
+        stamp, now = self._clock.to_motion(stamp), self._clock.to_motion(now)
         reason, detail, skipped = check_timing(
             stamp, now, self.spec, self.cfg, newest.stamp if newest is not None else None,
             self._pending.stamp if self._pending is not None else None)
@@ -213,33 +233,49 @@ class ChunkExecutor:
         self.stats.chunks_accepted += 1
         return SubmitResult(True, skipped_steps=skipped, seq=path.seq)
 
+    def note_clock_jump(self, delta_s: float) -> None:
+        """The node clock jumped by ``delta_s`` (s) between two ticks (the node's clock jump
+        callback): motion time stays where it is; counted in ``stats.clock_jumps``."""
+        if self._last is None:
+            return
+        self._clock.note_jump(delta_s)
+        self.stats.clock_jumps += 1
+        self.stats.last_clock_jump_s = float(delta_s)
+
     # ------------------------------------------------------------------ ticks
     def tick(self, now: float, measured: Mapping[str, Pose] | None = None) -> TickCommand:
-        """Compute the command for the control tick at ``now`` (s).
+        """Compute the command for the control tick at ``now`` (s, node clock).
 
         Args:
-            now: tick time; a tick not after the previous one repeats the previous command.
+            now: tick time; a tick at the previous tick's time repeats the previous command.
             measured: latest measured pose per arm (used when ``blend_from: measured``).
         """
         if self._last is None:
             return TickCommand(now, "idle", None)
-        last = self._last
-        if now <= last.t + 1e-9:
-            return TickCommand(now, self._state, self._targets(last), chunk_seq=self.chunk_seq)
-        seam, skipped = self._schedule(now, measured)
-        if self._started and self._state == "running" and self._exhausted(now):
+        jumps = self._clock.jumps
+        t = self._clock.advance(now, moving=self._state != "holding" or not self._at_rest())
+        if t is None:  # repeated (or non-finite) tick: the same command again
+            return TickCommand(now, self._state, self._targets(self._last),
+                               chunk_seq=self.chunk_seq, motion_time=self._last.t)
+        if self._clock.jumps != jumps:
+            self.stats.clock_jumps += 1
+            self.stats.last_clock_jump_s = self._clock.last_jump_s
+        elif t - self._last.t > self._clock.max_gap_s:  # a long gap at rest: elapsed time, but
+            self._last.t = t - self.control_period   # the next step is one period for the arm
+        seam, skipped = self._schedule(t, measured)
+        if self._started and self._state == "running" and self._exhausted(t):
             self._begin_stop(watchdog=True)
-        desired = self._desired(now)
-        cmd, limited = self._limit(desired, now, measured)
+        desired = self._desired(t)
+        cmd, limited = self._limit(desired, t, measured)
         self._last = cmd
-        self._history.add(now, cmd.position, cmd.quat)
+        self._history.add(t, cmd.position, cmd.quat)
         if seam:
             self.stats.seams += 1
             self.stats.last_skipped_steps = skipped
             self.stats.skipped_steps_total += skipped
-        request = self._want_request(now)
+        request = self._want_request(t)
         return TickCommand(now, self._state, self._targets(cmd), seam, now if seam else None,
-                           request, self.chunk_seq, skipped if seam else 0, limited)
+                           request, self.chunk_seq, skipped if seam else 0, limited, t)
 
     def _targets(self, m: MotionState) -> dict[str, EETarget]:
         return {a: EETarget(Pose(m.position[i].copy(), m.quat[i].copy()), float(m.gripper[i]))
@@ -277,7 +313,7 @@ class ChunkExecutor:
         self._active = new
         self.stats.chunks_executed += 1
         self._state = "running"
-        self._transition = None
+        self._transition, self._settling = None, False
         self._reference = self._seam
         seam = Takeover(start, old, new, start_pose, self._seam_duration, self.control_period, self._vmax,
                         self._amax, self._jmax, self.cfg)
@@ -296,28 +332,13 @@ class ChunkExecutor:
         self._seam.clear()
         self._reference = self._seam  # strategy whose reference is followed
 
-    def _ruckig_failed(self, exc: BlendError) -> None:
-        self.stats.ruckig_errors += 1
-        self.stats.last_reject = f"ruckig: {exc}"
-        self._begin_stop(watchdog=False)
-
     def _exhausted(self, now: float) -> bool:
-        return self._seam.exhausted(now, self._active, self._transition is not None)
-
-    def _begin_stop(self, watchdog: bool) -> None:
-        self._active = None
-        self._pending = None if not self._started else self._pending
-        self._drop_seam_chunks()
-        self.stats.watchdog_stops += int(watchdog)
-        try:
-            self._transition = StopTrajectory(self._last, self._stop_amax, self._stop_jmax,
-                                              self.control_period)
-            self._state = "stopping"
-        except BlendError as exc:  # hold where we are: the only remaining safe command
-            self.stats.ruckig_errors += 1
-            self.stats.last_reject = f"ruckig: {exc}"
-            self._transition = None
-            self._state = "holding"
+        """Nothing left to run: the strategy says so, or the newest chunk ended more than one
+        seam (plus two ticks) ago, whatever transition is still going on."""
+        active = self._active
+        if active is None or now > active.end_time + self._seam_duration + 2 * self.control_period:
+            return True
+        return self._seam.exhausted(now, active, self._transition is not None)
 
     def _follow(self, t: float) -> PoseSample:
         """The reference pose at ``t`` without transitions (the strategy's sample)."""
@@ -327,58 +348,31 @@ class ChunkExecutor:
         self._finished = None
         tr = self._transition
         if tr is not None:
-            if isinstance(tr, StopTrajectory):
+            if isinstance(tr, (StopTrajectory, MoveTrajectory)):
                 s = tr.sample(now)
-                if tr.done(now):
-                    self._transition = None
-                    self._finished = tr
-                    self._state = "holding"
+                if tr.done(now):  # ``holding`` once the command itself is at rest there
+                    self._transition, self._finished, self._settling = None, tr, True
                 return s
             if not tr.done(now):
                 return tr.sample(now)
             self._transition = None
         if self._state == "running" and self._active is not None:
             return self._follow(now)
+        if self._settling:  # brake the command itself to rest (bounded, a few ticks)
+            if not self._at_rest():
+                return self._last.pose()
+            self._settling = False
+            self._state = "holding"
+        if self._state == "holding" and self._move_to is not None and self._at_rest():
+            self._start_move()
+            if self._transition is not None:
+                return self._transition.sample(now)
         return self._last.pose()
 
     def unblended(self, t: float) -> PoseSample | None:
         """Pose of the newest chunk in use at ``t`` without any seam treatment or limits (the
         path ``none`` would follow from the same history); None when no chunk is in use."""
         return self._active.sample(t) if self._active is not None else None
-
-    # ------------------------------------------------------------------ limits
-    def _limit(self, desired: PoseSample, now: float,
-               measured: Mapping[str, Pose] | None) -> tuple[MotionState, bool]:
-        last, h = self._last, now - self._last.t
-        tr = self._transition if self._transition is not None else self._finished
-        source = tr if tr is not None and tr.within_limits else None
-        s = desired
-        v, a, j = finite_differences(last, np.clip(s.position, self._box_lo, self._box_hi), s.quat, h)
-        hits = violations(v, a, j, self._vmax, self._amax, self._jmax)
-        limited = any(hits.values()) and self._state == "running" and source is None
-        if limited:  # replace by a Ruckig transition onto the same reference
-            for k, hit in hits.items():
-                self.stats.limit_hits[k] += int(hit)
-            ref = FunctionPath(self._follow) if self._active is not None else HoldPath(last.pose())
-            try:
-                self._transition = RuckigBlend(last, ref, self._seam_duration,
-                                               self.control_period, self._vmax, self._amax, self._jmax)
-            except BlendError as exc:
-                self._ruckig_failed(exc)
-            source = self._transition
-            s = source.sample(now) if source is not None else last.pose()
-        p = np.clip(s.position, self._box_lo, self._box_hi)
-        clipped = bool(np.any(p != s.position))
-        self.stats.limit_hits["workspace"] += int(clipped)
-        v, a, _ = finite_differences(last, p, s.quat, h)
-        n = len(self.arms)
-        out = MotionState(now, p, s.quat, v.reshape(n, 6), a.reshape(n, 6),
-                          np.asarray(desired.gripper, float))
-        if source is not None and not clipped:
-            out.cont_source = source
-            if isinstance(getattr(source, "path", None), FunctionPath):
-                out.continuous  # its reference moves with the executor's state: evaluate now
-        return out, limited or clipped
 
     # ------------------------------------------------------------------ requests
     def _want_request(self, now: float) -> bool:
@@ -397,6 +391,20 @@ class ChunkExecutor:
         """Flat key/value status for ``/diagnostics`` (values as strings)."""
         out = {"state": self._state, "blend": self.cfg.blend, "chunk_seq": str(self.chunk_seq),
                "latency_estimate_s": f"{self.latency.estimate:.4f}",
-               "latency_samples": str(self.latency.count)}
+               "latency_samples": str(self.latency.count),
+               "stop_time_bound_s": f"{self.stop_time_bound_s:.3f}"}
         out.update(self.stats.as_values())
         return out
+
+    def health(self) -> tuple[str, str]:
+        """``(level, message)`` for ``/diagnostics``: ``error`` once a position had to be
+        clipped to the box (the last resort) or a plan failed; ``warn`` while stopping, after
+        a watchdog stop or a clock jump; else ``ok``. The message names the reason."""
+        st = self.stats
+        if st.limit_hits["workspace_clip"] or st.ruckig_errors:
+            return "error", (f"{self._state}: workspace_clip={st.limit_hits['workspace_clip']} "
+                             f"ruckig_errors={st.ruckig_errors} {st.last_reject}").strip()
+        if self._state == "stopping" or st.watchdog_stops or st.clock_jumps:
+            return "warn", (f"{self._state}: watchdog_stops={st.watchdog_stops} "
+                            f"clock_jumps={st.clock_jumps}")
+        return "ok", self._state

@@ -48,6 +48,8 @@ class Submitted:
         chunk: the chunk (T, D).
         result: what ``submit`` answered.
         seconds: wall-clock compute time of the ``submit`` call (s).
+        cpu_seconds: the calling thread's CPU time in it (s; without the time the thread
+            waited for a core, which dominates wall-clock tails on a loaded machine).
     """
 
     stamp: float
@@ -55,17 +57,20 @@ class Submitted:
     chunk: np.ndarray
     result: SubmitResult
     seconds: float
+    cpu_seconds: float = 0.0
 
 
 @dataclass
 class Tick:
     """One control tick: time ``now`` (s), the command, the wall-clock compute time of
-    ``tick`` (s) and the chunks submitted just before it."""
+    ``tick`` (s), the chunks submitted just before it, and the thread CPU time of ``tick``
+    (s)."""
 
     now: float
     cmd: TickCommand
     seconds: float
     submitted: list[Submitted] = field(default_factory=list)
+    cpu_seconds: float = 0.0
 
 
 def fake_clock(ex: ChunkExecutor, times: Iterable[float], source: ChunkSource, *,
@@ -93,14 +98,17 @@ def fake_clock(ex: ChunkExecutor, times: Iterable[float], source: ChunkSource, *
         submitted = []
         while inflight and inflight[0][0] <= now + tol:
             arrival, stamp, _, chunk = heapq.heappop(inflight)
-            t0 = time.perf_counter()
+            c0, t0 = time.thread_time(), time.perf_counter()
             res = ex.submit(chunk, stamp, arrival if submit_at_arrival else now)
-            submitted.append(Submitted(stamp, arrival, chunk, res, time.perf_counter() - t0))
-        t0 = time.perf_counter()
-        cmd = ex.tick(now, measured())
-        seconds = time.perf_counter() - t0
+            t1, c1 = time.perf_counter(), time.thread_time()
+            submitted.append(Submitted(stamp, arrival, chunk, res, t1 - t0, c1 - c0))
+        meas = measured()
+        c0, t0 = time.thread_time(), time.perf_counter()
+        cmd = ex.tick(now, meas)
+        t1, c1 = time.perf_counter(), time.thread_time()
+        seconds, cpu = t1 - t0, c1 - c0
         if cmd.request_chunk and (max_chunks is None or k < max_chunks):
             arrival, chunk = source.answer(k, now)
             heapq.heappush(inflight, (arrival, now, k, chunk))
             k += 1
-        yield Tick(now, cmd, seconds, submitted)
+        yield Tick(now, cmd, seconds, submitted, cpu)

@@ -6,7 +6,7 @@ from collections import deque
 
 import numpy as np
 
-from vla_contracts.rotations import from_rel_rotvec, rel_rotvec
+from hermite_vla_ros.executor.fastrot import from_rel_rotvec, rel_rotvec
 
 
 class PoseHistory:

@@ -5,9 +5,24 @@ The window forgets warm-up spikes (the first, slow inferences of a fresh model) 
 """
 from __future__ import annotations
 
+import math
 from collections import deque
 
 import numpy as np
+
+
+def quantile(values, q: float) -> float:
+    """``numpy.quantile(values, q)`` (its default linear method, bit for bit: numpy's
+    ``_lerp`` from the nearer end) in plain floats: ~1 us instead of ~40 us on a chunk's
+    arrival for a window of ten."""
+    s = sorted(values)
+    idx = q * (len(s) - 1)
+    lo = math.floor(idx)
+    hi = min(lo + 1, len(s) - 1)
+    t = idx - lo
+    a, b = s[lo], s[hi]
+    d = b - a
+    return b - d * (1 - t) if t >= 0.5 else a + d * t
 
 
 class LatencyEstimator:
@@ -34,7 +49,7 @@ class LatencyEstimator:
             if self._seen <= self._warmup:
                 return
             self._samples.append(float(latency_s))
-            self._estimate = float(np.quantile(np.fromiter(self._samples, float), self._q))
+            self._estimate = quantile(self._samples, self._q)
 
     @property
     def estimate(self) -> float:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from hermite_vla_ros.executor.blend import MotionState
-from vla_contracts.rotations import rel_rotvec
+from hermite_vla_ros.executor.fastrot import rel_rotvec
 
 LIMIT_TOL = 1e-3
 """Relative slack on the checks (sampling round-off of trajectories planned at the limits)."""
@@ -27,6 +27,6 @@ def finite_differences(last: MotionState, position: np.ndarray, quat: np.ndarray
 def violations(v: np.ndarray, a: np.ndarray, j: np.ndarray, vmax: np.ndarray, amax: np.ndarray,
                jmax: np.ndarray) -> dict[str, bool]:
     """Which per-axis limits (flat (6n,) each) the differences exceed."""
-    return {"velocity": bool(np.any(np.abs(v).reshape(-1) > vmax * (1 + LIMIT_TOL))),
-            "acceleration": bool(np.any(np.abs(a).reshape(-1) > amax * (1 + LIMIT_TOL))),
-            "jerk": bool(np.any(np.abs(j).reshape(-1) > jmax * (1 + LIMIT_TOL)))}
+    return {"velocity": bool((np.abs(v).reshape(-1) > vmax * (1 + LIMIT_TOL)).any()),
+            "acceleration": bool((np.abs(a).reshape(-1) > amax * (1 + LIMIT_TOL)).any()),
+            "jerk": bool((np.abs(j).reshape(-1) > jmax * (1 + LIMIT_TOL)).any())}

@@ -17,8 +17,55 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vla_contracts.deltas import integrate_chunk
-from vla_contracts.rotations import quat_from_rotvec, quat_mul, quat_to_rotvec, rel_rotvec
+from hermite_vla_ros.executor.fastrot import quat_from_rotvec, quat_mul, rel_rotvec
+from vla_contracts.rotations import quat_to_rotvec
+
+
+def euler_xyz_to_quat_fast(euler: np.ndarray) -> np.ndarray:
+    """:func:`vla_contracts.rotations.euler_xyz_to_quat` (scipy ``from_euler("xyz")``) bit for
+    bit: scipy composes the elementary quaternions ``z * (y * x)`` with its product formula;
+    these are that product's non-zero terms in the same order (the dropped terms are exact
+    zeros), without scipy's per-call overhead. (..., 3) rad -> (..., 4) xyzw."""
+    e = np.asarray(euler, dtype=np.float64)
+    half = e / 2
+    c, s = np.cos(half), np.sin(half)
+    cx, cy, cz = c[..., 0], c[..., 1], c[..., 2]
+    sx, sy, sz = s[..., 0], s[..., 1], s[..., 2]
+    a0, a1, a2, a3 = cy * sx, cx * sy, -(sy * sx), cy * cx  # y * x
+    out = np.empty(e.shape[:-1] + (4,))
+    out[..., 0] = cz * a0 - sz * a1
+    out[..., 1] = cz * a1 + sz * a0
+    out[..., 2] = cz * a2 + a3 * sz
+    out[..., 3] = cz * a3 - sz * a2
+    return out
+
+
+def integrate_chunk_fast(anchor_pos: np.ndarray, anchor_quat: np.ndarray, d_pos: np.ndarray,
+                         d_euler: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`vla_contracts.deltas.integrate_chunk`, bit for bit (the same products in the same
+    order), with the sequential quaternion composition in plain floats instead of one small
+    numpy call per step (a chunk is integrated at every submission: ~20x faster for T = 50).
+    Shapes: (n, 3), (n, 4), (T, n, 3), (T, n, 3) -> (T + 1, n, 3), (T + 1, n, 4), (T, n, 4)."""
+    T = d_pos.shape[0]
+    step_q = euler_xyz_to_quat_fast(d_euler)
+    positions = np.empty((T + 1,) + anchor_pos.shape)
+    positions[0] = anchor_pos
+    positions[1:] = anchor_pos[None] + np.cumsum(d_pos, axis=0)
+    quats = np.empty((T + 1,) + anchor_quat.shape)
+    quats[0] = anchor_quat
+    steps = step_q.tolist()
+    for arm, q in enumerate(np.asarray(anchor_quat, dtype=np.float64).tolist()):
+        bx, by, bz, bw = q
+        rows = [q]
+        for i in range(T):
+            ax, ay, az, aw = steps[i][arm]
+            bx, by, bz, bw = (aw * bx + ax * bw + ay * bz - az * by,
+                              aw * by - ax * bz + ay * bw + az * bx,
+                              aw * bz + ax * by - ay * bx + az * bw,
+                              aw * bw - ax * bx - ay * by - az * bz)
+            rows.append((bx, by, bz, bw))
+        quats[:, arm] = rows
+    return positions, quats, step_q
 
 
 @dataclass
@@ -66,7 +113,7 @@ class ChunkPath:
         T = chunk.shape[0]
         n = anchor_pos.shape[0]
         per_arm = chunk.reshape(T, n, 7)
-        positions, quats, step_q = integrate_chunk(anchor_pos, anchor_quat, per_arm[:, :, 0:3],
+        positions, quats, step_q = integrate_chunk_fast(anchor_pos, anchor_quat, per_arm[:, :, 0:3],
                                                    per_arm[:, :, 3:6])
         tangents = None
         if cubic:
@@ -151,3 +198,33 @@ class FunctionPath:
         lin = (b.position - a.position) / self._eps
         ang = rel_rotvec(b.quat, a.quat) / self._eps
         return np.concatenate([lin, ang], axis=-1)
+
+
+class LandingPath:
+    """The constant-acceleration extension of a path through its state at ``t_land`` (s):
+    ``p(t) = p_L + v_L d + a_L d^2 / 2`` with ``d = t - t_land``, ``q(t) = exp(d w_L) q_L``,
+    gripper the path's at ``t_land``; ``v_L``, ``a_L``, ``w_L`` from forward differences over
+    ``h`` (the motion the path continues with after ``t_land``; second order in ``h``).
+
+    A seam planned onto this reference (instead of the chunk itself) arrives at the chunk's
+    landing pose, velocity and acceleration without copying the chunk's own step-to-step
+    wiggles inside the seam window (they are the noise floor of the windowed seam metric)."""
+
+    def __init__(self, path: "ChunkPath | HoldPath | FunctionPath", t_land: float,
+                 h: float) -> None:
+        self.t_land = float(t_land)
+        s0, s1, s2 = (path.sample(t_land + k * h) for k in (0, 1, 2))
+        self._pose = s0
+        self._a = (s2.position - 2 * s1.position + s0.position) / (h * h)
+        self._v = (s1.position - s0.position) / h - 0.5 * h * self._a
+        self._w = rel_rotvec(s1.quat, s0.quat) / h
+
+    def sample(self, t: float) -> PoseSample:
+        d = t - self.t_land
+        q = quat_mul(quat_from_rotvec(d * self._w), self._pose.quat) if d != 0.0 \
+            else self._pose.quat.copy()
+        return PoseSample(self._pose.position + d * self._v + (0.5 * d * d) * self._a, q,
+                          self._pose.gripper.copy())
+
+    def velocity(self, t: float) -> np.ndarray:
+        return np.concatenate([self._v + (t - self.t_land) * self._a, self._w], axis=-1)

@@ -81,6 +81,7 @@ class StreamResult:
             when no chunk is in use): the un-blended path.
         tick_s: wall-clock compute time of each ``tick`` call (N,) s.
         submit_s: wall-clock compute time of each ``submit`` call (M,) s.
+        tick_cpu_s, submit_cpu_s: the same as thread CPU time (s; without waits for a core).
         executor: the executor after the run (stats, latency estimate).
     """
 
@@ -94,6 +95,8 @@ class StreamResult:
     submit_s: np.ndarray
     executor: ChunkExecutor
     submits: list = field(default_factory=list)
+    tick_cpu_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    submit_cpu_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 @dataclass(frozen=True)
@@ -144,12 +147,14 @@ def run_stream(spec: ChunkSpec, cfg: ExecutorConfig, duration_s: float,
     ex.start(0.0)
     n = int(round(duration_s / h))
     times, pos, quat, seams, running, tick_s, submits = [], [], [], [], [], [], []
-    unblended, submit_s = [], []
+    unblended, submit_s, tick_cpu, submit_cpu = [], [], [], []
     for tick in fake_clock(ex, (i * h for i in range(1, n + 1)), source, max_chunks=max_chunks):
         now, cmd = tick.now, tick.cmd
         submits += [s.result for s in tick.submitted]
         submit_s += [s.seconds for s in tick.submitted]
+        submit_cpu += [s.cpu_seconds for s in tick.submitted]
         tick_s.append(tick.seconds)
+        tick_cpu.append(tick.cpu_seconds)
         times.append(now)
         pos.append(np.array([cmd.targets[a].pose.position for a in spec.arms]))
         quat.append(np.array([cmd.targets[a].pose.quat_xyzw for a in spec.arms]))
@@ -159,7 +164,7 @@ def run_stream(spec: ChunkSpec, cfg: ExecutorConfig, duration_s: float,
         unblended.append(ref.position if ref is not None else np.full((len(spec.arms), 3), np.nan))
     return StreamResult(np.array(times), np.array(pos), np.array(quat), np.array(seams),
                         np.array(running), np.array(unblended), np.array(tick_s),
-                        np.array(submit_s), ex, submits)
+                        np.array(submit_s), ex, submits, np.array(tick_cpu), np.array(submit_cpu))
 
 
 def seam_ratio(positions: np.ndarray, seams: np.ndarray,

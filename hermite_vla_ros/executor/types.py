@@ -6,16 +6,26 @@ from typing import Literal
 
 from vla_contracts.poses import EETarget
 
-ExecutorState = Literal["idle", "running", "stopping", "holding"]
+ExecutorState = Literal["idle", "running", "stopping", "moving", "holding"]
 """``idle``: no pose seen yet (reset not called), nothing is commanded; ``running``: executing
 chunks (including seam transitions); ``stopping``: jerk-limited deceleration to rest (watchdog
-or stop request); ``holding``: at rest on the last commanded pose."""
+or stop request); ``moving``: a planned move to a pose (``move_to``, e.g. an episode reset on
+a real arm); ``holding``: at rest on the last commanded pose."""
 
 REJECT_REASONS: tuple[str, ...] = (
     "bad_shape", "non_finite", "delta_too_large", "gripper_out_of_range", "not_running",
     "older_than_current", "out_of_order", "stale", "future_stamp", "too_late", "malformed_msg",
+    "bad_stamp",
 )
 """Every reason a chunk can be discarded for (``ChunkExecutor.rejections`` keys)."""
+
+
+LIMIT_KINDS: tuple[str, ...] = ("velocity", "acceleration", "jerk", "final", "workspace_brake",
+                                 "workspace_clip")
+"""``limit_hits`` keys: ticks whose reference exceeded velocity/acceleration/jerk (replaced by a
+transition), ticks the final limiter changed (``final``: the velocity/acceleration/jerk
+interval; ``workspace_brake``: braking before the box), and ticks whose position had to be
+clipped to the box (``workspace_clip``: the last resort, an error)."""
 
 
 @dataclass(frozen=True)
@@ -52,6 +62,8 @@ class TickCommand:
         chunk_seq: sequence number of the newest chunk in use (0 = none).
         skipped_steps: at a seam, steps of the new chunk skipped by latency alignment.
         limited: a velocity/acceleration/jerk or workspace limit altered this command.
+        motion_time: the executor's monotonic motion clock at this tick (s); its increments
+            equal the node clock's while that ticks regularly (see executor/clock.py).
     """
 
     stamp: float
@@ -63,6 +75,7 @@ class TickCommand:
     chunk_seq: int = 0
     skipped_steps: int = 0
     limited: bool = False
+    motion_time: float = 0.0
 
 
 @dataclass
@@ -76,10 +89,12 @@ class ExecutorStats:
     skipped_steps_total: int = 0
     last_skipped_steps: int = 0
     rejections: dict[str, int] = field(default_factory=lambda: {r: 0 for r in REJECT_REASONS})
-    limit_hits: dict[str, int] = field(default_factory=lambda: {
-        "velocity": 0, "acceleration": 0, "jerk": 0, "workspace": 0})
+    limit_hits: dict[str, int] = field(default_factory=lambda: {k: 0 for k in LIMIT_KINDS})
     watchdog_stops: int = 0
     ruckig_errors: int = 0
+    replans: int = 0
+    clock_jumps: int = 0
+    last_clock_jump_s: float = 0.0
     last_reject: str = ""
 
     def as_values(self) -> dict[str, str]:
@@ -89,6 +104,8 @@ class ExecutorStats:
                "requests": str(self.requests), "last_skipped_steps": str(self.last_skipped_steps),
                "skipped_steps_total": str(self.skipped_steps_total),
                "watchdog_stops": str(self.watchdog_stops), "ruckig_errors": str(self.ruckig_errors),
+               "replans": str(self.replans), "clock_jumps": str(self.clock_jumps),
+               "last_clock_jump_s": f"{self.last_clock_jump_s:.6g}",
                "last_reject": self.last_reject}
         out.update({f"rejected.{k}": str(v) for k, v in self.rejections.items()})
         out.update({f"limit_hits.{k}": str(v) for k, v in self.limit_hits.items()})

@@ -5,8 +5,15 @@ from __future__ import annotations
 import numpy as np
 
 from hermite_vla_ros.executor.config import ExecutorConfig
-from vla_contracts.rotations import euler_xyz_to_quat, quat_to_rotvec
+from hermite_vla_ros.executor.path import euler_xyz_to_quat_fast as euler_xyz_to_quat
+from vla_contracts.rotations import quat_to_rotvec
 from vla_contracts.chunk_spec import ChunkSpec
+
+REAL_KINDS = "fiu"
+"""numpy dtype kinds a chunk may have: real float, signed or unsigned integer."""
+_KIND_NAMES = {"c": "complex", "O": "object", "b": "bool", "U": "string", "S": "bytes",
+               "V": "void", "M": "datetime", "m": "timedelta"}
+_EULER_AXES = ("roll (x)", "pitch (y)", "yaw (z)")
 
 
 def check_chunk(chunk: object, spec: ChunkSpec, cfg: ExecutorConfig) -> tuple[str, str]:
@@ -18,13 +25,19 @@ def check_chunk(chunk: object, spec: ChunkSpec, cfg: ExecutorConfig) -> tuple[st
         cfg: executor limits (per-step delta bounds).
 
     Returns:
-        ``("", "")`` when valid, else ``(reason, detail)`` with reason one of ``bad_shape``,
+        ``("", "")`` when valid, else ``(reason, detail)`` with reason one of ``bad_shape``
+        (also a dtype that is not a real float or integer: complex, object, bool, strings),
         ``non_finite``, ``delta_too_large``, ``gripper_out_of_range``.
     """
     try:
-        a = np.asarray(chunk, dtype=np.float64)
+        raw = np.asarray(chunk)  # no dtype forced: a cast would drop imaginary parts
     except (TypeError, ValueError) as exc:
         return "bad_shape", f"chunk is not a numeric array ({exc}); expected shape (T={spec.T}, D={spec.D})"
+    if raw.dtype.kind not in REAL_KINDS:
+        return "bad_shape", (f"chunk has dtype {raw.dtype} ({_KIND_NAMES.get(raw.dtype.kind, 'other')}), not a "
+                             f"real numeric array; allowed: real float or integer, shape "
+                             f"(T={spec.T}, D={spec.D})")
+    a = raw.astype(np.float64)
     if a.shape != (spec.T, spec.D):
         return "bad_shape", f"chunk has shape {a.shape}; expected (T={spec.T}, D={spec.D}) with channels {list(spec.joint_names)}"
     bad = ~np.isfinite(a)
@@ -39,7 +52,17 @@ def check_chunk(chunk: object, spec: ChunkSpec, cfg: ExecutorConfig) -> tuple[st
         return "delta_too_large", (
             f"step {i} of arm {spec.arms[k]!r} translates {step[i, k]:.4g} m; allowed per step: "
             f"<= executor.max_step_translation_m = {cfg.max_step_translation_m} m")
-    angle = np.linalg.norm(quat_to_rotvec(euler_xyz_to_quat(per_arm[:, :, 3:6])), axis=-1)
+    euler = per_arm[:, :, 3:6]
+    # each Euler component on its own first: the geodesic angle of a 2 pi step is ~0
+    comp = np.abs(euler)
+    if comp.max() > cfg.max_step_rotation_rad:
+        i, k, j = np.unravel_index(np.argmax(comp), comp.shape)
+        return "delta_too_large", (
+            f"step {i} of arm {spec.arms[k]!r} rotates {comp[i, k, j]:.4g} rad about "
+            f"{_EULER_AXES[j]} (Euler xyz); allowed per step and per axis: "
+            f"<= executor.max_step_rotation_rad = {cfg.max_step_rotation_rad} rad "
+            f"(multiples of 2 pi included)")
+    angle = np.linalg.norm(quat_to_rotvec(euler_xyz_to_quat(euler)), axis=-1)
     if angle.max() > cfg.max_step_rotation_rad:
         i, k = np.unravel_index(np.argmax(angle), angle.shape)
         return "delta_too_large", (
@@ -52,6 +75,20 @@ def check_chunk(chunk: object, spec: ChunkSpec, cfg: ExecutorConfig) -> tuple[st
             f"step {i} of arm {spec.arms[k]!r} has gripper {g[i, k]:.4g}; allowed: [0, 1] "
             f"(0 = open, 1 = closed)")
     return "", ""
+
+
+def _stamp_problem(stamp: object, now: object) -> str:
+    """Why ``stamp`` / ``now`` (s) cannot be used for timing, or "" when they can."""
+    try:
+        stamp_s, now_s = float(stamp), float(now)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return (f"stamp {stamp!r} / now {now!r} is not a number; allowed: a finite stamp "
+                f">= 0 s and a finite now")
+    if not np.isfinite(now_s):
+        return f"executor clock now = {now_s} s is not finite; allowed: a finite now"
+    if not np.isfinite(stamp_s) or stamp_s < 0:
+        return f"stamp {stamp_s} s is not a valid time; allowed: a finite stamp >= 0 s"
+    return ""
 
 
 def elapsed_steps(stamp: float, now: float, spec: ChunkSpec) -> int:
@@ -70,8 +107,13 @@ def check_timing(stamp: float, now: float, spec: ChunkSpec, cfg: ExecutorConfig,
 
     Returns:
         ``(reason, detail, elapsed_steps)``; reason "" when admissible, else one of
-        ``future_stamp``, ``stale``, ``older_than_current``, ``out_of_order``, ``too_late``.
+        ``bad_stamp`` (``stamp`` not a finite number >= 0 s, or ``now`` not finite; checked
+        first, never raises), ``future_stamp``, ``stale``, ``older_than_current``,
+        ``out_of_order``, ``too_late``.
     """
+    problem = _stamp_problem(stamp, now)
+    if problem:
+        return "bad_stamp", problem, 0
     skipped = elapsed_steps(stamp, now, spec)
     if stamp > now + cfg.future_tolerance_s:
         return "future_stamp", (f"stamp {stamp:.4f} s is {stamp - now:.4f} s after now; allowed "

@@ -10,27 +10,43 @@ alignment, blending, limits and the watchdog live there):
   ``/<arm>/gripper_command`` (Float64), ``/executor/seam`` (Header, stamp = the first tick
   from a new chunk), ``/executor/chunk_request`` (Header, stamp = now) when the core asks,
   and ``/diagnostics`` every ``executor.diagnostics_period_s``;
-- services ``/executor/start``, ``/executor/stop``, ``/executor/reset`` (std_srvs/Trigger);
-- ``ros2 param set`` of ``executor.blend``, ``blend_steps``, ``ensemble_decay``,
-  ``blend_from`` at run time (validated; they apply from the next handover and show in
+- services ``/executor/start``, ``/executor/stop``, ``/executor/reset``, ``/executor/suspend``
+  and ``/executor/home`` (std_srvs/Trigger);
+- ``ros2 param set`` of ``executor.blend``, ``blend_steps``, ``blend_profile``,
+  ``ensemble_decay``, ``blend_from`` at run time (validated; they apply from the next handover and show in
   ``/diagnostics`` key ``blend``); other sections and keys are refused with the reason.
 
 Nothing is commanded before a measured pose of every arm has been seen: the core is reset
 onto the first complete set of measured poses (and started then when ``executor.autostart``).
-``reset`` drops everything and re-anchors on the first measured poses stamped at or after the
-call (so a driver episode reset is picked up); ``start`` before any pose is remembered and
-applied once the poses arrive.
+Those first poses and grippers are the *home* of the node. ``reset`` drops everything, commands
+nothing, forgets the poses and grippers it had and re-anchors on the first measured poses
+stamped strictly after the call (and, for arms that publish a gripper state, a gripper state
+received after it), so a simulated driver's episode reset (a teleport) is picked up with no
+command step: the first command after ``reset`` is the new measured pose. ``suspend`` drops
+everything and commands nothing until the next ``reset`` (the runner suspends the executor
+across a driver's teleport, so no command of the old episode reaches the new one). ``home``
+moves from the current command to the home poses on a jerk-limited trajectory within the stop
+limits (:meth:`ChunkExecutor.move_to`; state ``moving``, then ``holding``) and answers
+``"moving home: duration_s=<s>"`` (:func:`hermite_vla_ros.stack.episode.home_reply`); it
+fails, naming why, before any pose was seen or while the executor waits for poses after
+``reset``. ``start`` before any pose is remembered and applied once the poses arrive. While the
+driver reports a fault on ``/diagnostics`` (``fault_code``) nothing is commanded; once it clears
+(``/driver/recover``) the executor re-anchors like ``reset`` does and a started executor starts
+again on the measured pose.
 
 Parameters: the platform YAML (``--ros-args --params-file config/<platform>.yaml``).
 """
 from __future__ import annotations
 
 import dataclasses
+import math
 import sys
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from geometry_msgs.msg import PoseStamped
+from rclpy.clock import JumpThreshold
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from std_msgs.msg import Float64, Header
@@ -44,6 +60,7 @@ from hermite_vla_ros.executor.config import RUNTIME_KEYS
 from hermite_vla_ros.executor.core import ChunkExecutor
 from hermite_vla_ros.messages import (
     ChunkFormatError, diagnostics_msg, msg_to_chunk, msg_to_pose, pose_to_msg, to_stamp)
+from hermite_vla_ros.stack.episode import home_reply
 from vla_contracts.poses import Pose
 
 
@@ -63,7 +80,10 @@ class ChunkExecutorNode(Node):
         self.arms = tuple(self.spec.arms)
         self._poses: dict[str, tuple[Pose, float]] = {}
         self._grippers: dict[str, float] = {}
-        self._reset_after: float | None = -1.0  # re-anchor on poses stamped >= this (s)
+        self._gripper_arms: set[str] = set()  # arms that ever published a gripper state
+        # re-anchor on poses stamped > this (s); None = anchored; inf = suspended
+        self._reset_after: float | None = -math.inf
+        self.home: tuple[dict[str, Pose], dict[str, float]] | None = None  # first anchor
         self._start_pending = self.cfg.executor.autostart
         self._last_diag = -1e9
         self.ticks = 0
@@ -75,6 +95,9 @@ class ChunkExecutorNode(Node):
         self._pub_request = self.create_publisher(Header, T.CHUNK_REQUEST, T.PUBLISH_DEPTH)
         self._pub_diag = self.create_publisher(DiagnosticArray, T.DIAGNOSTICS, T.PUBLISH_DEPTH)
         self.create_subscription(JointTrajectory, T.ACTION_CHUNK, self._on_chunk, QoSProfile(depth=10))
+        self.create_subscription(DiagnosticArray, T.DIAGNOSTICS, self._on_diagnostics, 50)
+        self._driver_fault = ""  # the driver's latched fault code ("" = none)
+        self._resume_after_fault = False
         for arm in self.arms:
             self.create_subscription(PoseStamped, T.ee_pose(arm), self._pose_cb(arm),
                                      qos_profile_sensor_data)
@@ -83,7 +106,15 @@ class ChunkExecutorNode(Node):
         self.create_service(Trigger, T.EXECUTOR_START, self._on_start)
         self.create_service(Trigger, T.EXECUTOR_STOP, self._on_stop)
         self.create_service(Trigger, T.EXECUTOR_RESET, self._on_reset)
+        self.create_service(Trigger, T.EXECUTOR_SUSPEND, self._on_suspend)
+        self.create_service(Trigger, T.EXECUTOR_HOME, self._on_home)
         self._timer = self.create_timer(self.core.control_period, self._on_tick)
+        # a jump of the node clock between ticks (sim /clock going back, or far forward): the
+        # core keeps motion time where it is (executor/clock.py); the handle must stay alive
+        self._jump_handle = self.get_clock().create_jump_callback(
+            JumpThreshold(min_forward=Duration(seconds=self.cfg.executor.max_tick_gap_s),
+                          min_backward=Duration(nanoseconds=-1), on_clock_change=False),
+            post_callback=self._on_clock_jump)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(
             f"chunk executor: blend={self.cfg.executor.blend} arms={list(self.arms)} "
@@ -92,6 +123,13 @@ class ChunkExecutorNode(Node):
 
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
+
+    def _on_clock_jump(self, jump) -> None:
+        delta = jump.delta.nanoseconds * 1e-9
+        self.core.note_clock_jump(delta)
+        self.get_logger().warning(
+            f"node clock jumped by {delta:+.3f} s: motion continues without a step; chunks "
+            "stamped before the jump will be refused", throttle_duration_sec=1.0)
 
     # ------------------------------------------------------------------ inputs
     def _pose_cb(self, arm: str):
@@ -109,18 +147,26 @@ class ChunkExecutorNode(Node):
     def _gripper_cb(self, arm: str):
         def cb(msg: Float64) -> None:
             self._grippers[arm] = float(msg.data)
+            self._gripper_arms.add(arm)
+            self._maybe_reset()
         return cb
 
     def _maybe_reset(self) -> None:
-        """Anchor the core on the first complete set of fresh measured poses."""
+        """Anchor the core on the first complete set of fresh measured poses (every arm's pose
+        stamped after the reset; a fresh gripper state of every arm that publishes one)."""
         if self._reset_after is None or len(self._poses) < len(self.arms):
             return
-        if any(stamp < self._reset_after for _, stamp in self._poses.values()):
+        if any(stamp <= self._reset_after for _, stamp in self._poses.values()):
+            return
+        if not self._gripper_arms <= set(self._grippers):
             return
         now = self._now()
-        self.core.reset({a: p for a, (p, _) in self._poses.items()},
-                        {a: self._grippers.get(a, 0.0) for a in self.arms}, now)
+        poses = {a: p for a, (p, _) in self._poses.items()}
+        grippers = {a: self._grippers.get(a, 0.0) for a in self.arms}
+        self.core.reset(poses, grippers, now)
         self._reset_after = None
+        if self.home is None:
+            self.home = (poses, grippers)
         if self._start_pending:
             self.core.start(now)
             self._start_pending = False
@@ -163,10 +209,9 @@ class ChunkExecutorNode(Node):
         values = self.core.diagnostics()
         values["ticks"] = str(self.ticks)
         values["waiting_for_pose"] = str(self._reset_after is not None).lower()
-        level = "ok"
-        if values["state"] == "stopping" or self.core.stats.watchdog_stops:
-            level = "warn"
-        self._pub_diag.publish(diagnostics_msg("chunk_executor", level, values["state"],
+        values["suspended"] = str(self._reset_after == math.inf).lower()
+        level, message = self.core.health()
+        self._pub_diag.publish(diagnostics_msg("chunk_executor", level, message,
                                                ",".join(self.arms), values, to_stamp(now)))
 
     def _on_set_parameters(self, params) -> SetParametersResult:
@@ -208,12 +253,71 @@ class ChunkExecutorNode(Node):
         response.success, response.message = True, f"stopping ({self.core.state})"
         return response
 
-    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+    def _forget(self, reset_after: float) -> None:
+        """A fresh idle core (nothing commanded); re-anchor on poses stamped > reset_after."""
         self.core = ChunkExecutor(self.spec, self.cfg.executor)
-        self._reset_after = self._now()
+        self._poses.clear()
+        self._grippers.clear()
+        self._reset_after = reset_after
         self._start_pending = False
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        """Follow the driver's latched fault (``fault_code`` of status ``driver_node``): while
+        the arm holds in a fault nothing is commanded (as suspended: the plan would run away
+        from the held arm); once the fault clears (``/driver/recover``) the executor
+        re-anchors on the measured poses stamped after that, and a started executor starts
+        again there, so the policy resumes from where the arm is, without a jump."""
+        for status in msg.status:
+            if status.name != "driver_node":
+                continue
+            code = next((kv.value for kv in status.values if kv.key == "fault_code"), None)
+            if code is None or code == self._driver_fault:
+                continue
+            if code and not self._driver_fault:
+                self._resume_after_fault = self._reset_after != math.inf and (
+                    self.core.started or self._start_pending)
+                self._forget(math.inf)
+                self.get_logger().warning(f"driver fault {code!r}: commanding nothing until "
+                                          "it is recovered")
+            elif not code and self._reset_after == math.inf:
+                resume = self._resume_after_fault
+                self._forget(self._now())
+                self._start_pending = resume
+                self.get_logger().warning("driver recovered: re-anchoring on the measured pose "
+                                          f"(resume={resume})")
+            self._driver_fault = code
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        self._forget(self._now())
         response.success = True
         response.message = "reset: holding on the next measured pose"
+        return response
+
+    def _on_suspend(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        self._forget(math.inf)
+        response.success = True
+        response.message = "suspended: nothing is commanded until /executor/reset"
+        return response
+
+    def _on_home(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        response.success = False
+        if self.home is None:
+            response.message = (f"no home pose yet: no measured pose of every arm "
+                                f"{list(self.arms)} has been seen since start-up (home = the "
+                                "first measured poses)")
+        elif self._reset_after is not None:
+            response.message = ("executor is waiting for measured poses after "
+                                f"{T.EXECUTOR_RESET} / {T.EXECUTOR_SUSPEND}; call "
+                                f"{T.EXECUTOR_HOME} once it holds a pose")
+        else:
+            self._start_pending = False
+            try:
+                duration = self.core.move_to(*self.home, self._now())
+            except ValueError as exc:
+                response.message = f"cannot move home: {exc}"
+            else:
+                response.success = True
+                response.message = home_reply(duration)
         return response
 
 

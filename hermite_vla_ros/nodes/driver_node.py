@@ -1,10 +1,13 @@
 """driver_node: a thin ROS shell over any ``Driver`` backend (``driver.backend``).
 
 Publishes ``/joint_states``, ``/<arm>/ee_pose``, ``/<arm>/gripper_state``,
-``/camera/<name>/image_raw`` (rgb8, when the driver has a new frame), ``/task/status`` and
-``/clock`` (simulated backends), ``/diagnostics`` (faults, holding); subscribes
+``/camera/<name>/image_raw`` (rgb8, when the driver has a new frame), ``/task/status``,
+``/clock`` and ``/sim/objects/<name>/pose`` (simulated backends; the objects' poses in the
+first arm's base frame, privileged simulator state for ``state``-mode policies),
+``/diagnostics`` (faults, holding); subscribes
 ``/<arm>/ee_command`` (PoseStamped) and ``/<arm>/gripper_command`` (Float64); services
-``/driver/reset_episode`` and ``/driver/recover`` (std_srvs/Trigger). Parameters are the
+``/driver/reset_episode`` and ``/driver/recover`` (std_srvs/Trigger; commands stamped before
+a recovery are dropped, the executor re-anchors on the measured pose). Parameters are the
 platform YAML's flat ``ros__parameters`` (``--params-file config/<platform>.yaml``).
 
 The clock, the lock-step / real-time tick loop and the diagnostics state are the pure core
@@ -59,13 +62,20 @@ class DriverNode(Node):
         self.driver.connect()
         self.core = DriverLoop(self.driver, cfg, self._publish,
                                lambda: self.get_clock().now().nanoseconds * 1e-9,
-                               self._on_failure)
+                               self._on_failure, commanders=self._commanders)
+        if hasattr(self.driver, "command_stamp"):  # ros2_control: rates from command stamps
+            self.driver.command_stamp = self.core.buffer.newest_stamp
         self._make_io()
         self.core.start()
         self.get_logger().info(
             f"driver_node: backend {cfg.driver.backend!r}, arms {list(self.arms)}, "
             f"{'lock-step' if self.core.lockstep else 'real-time'} at "
             f"{1.0 / self.core.period:g} Hz")
+
+    def _commanders(self) -> bool:
+        """Lock-step: some node publishes every arm's ``ee_command`` (else a tick steps at
+        once: nobody to wait for)."""
+        return all(self.count_publishers(T.ee_command(a)) > 0 for a in self.arms)
 
     @property
     def gate_released(self) -> int:
@@ -74,7 +84,8 @@ class DriverNode(Node):
 
     @property
     def gate_timeouts(self) -> int:
-        """Lock-step ticks stepped after ``driver.lockstep_wait_s`` without a command."""
+        """Lock-step ticks stepped after ``driver.lockstep_wait_s`` without the command of a
+        commanding executor (ticks nobody was going to answer count as ``lockstep_idle``)."""
         return self.core.gate_timeouts
 
     # ------------------------------------------------------------------ I/O
@@ -90,6 +101,8 @@ class DriverNode(Node):
         self._pub_diag = self.create_publisher(DiagnosticArray, T.DIAGNOSTICS, T.PUBLISH_DEPTH)
         self._pub_clock = self.create_publisher(Clock, T.CLOCK, T.PUBLISH_DEPTH) if sim else None
         self._pub_task = pub(String, T.TASK_STATUS, T.PUBLISH_DEPTH) if sim else None
+        self._pub_obj = {k: pub(PoseStamped, T.object_pose(k), T.PUBLISH_DEPTH)
+                         for k in self.core.object_poses()}
         for arm in self.arms:
             self.create_subscription(PoseStamped, T.ee_command(arm),
                                      lambda m, a=arm: self._on_pose(a, m), 10)
@@ -134,7 +147,7 @@ class DriverNode(Node):
 
     def _on_recover(self, _req, resp):
         try:
-            self.core.recover()
+            self.core.recover()  # drops commands stamped before the recovery
         except DriverError as exc:
             resp.success, resp.message = False, str(exc)
             return resp
@@ -160,6 +173,9 @@ class DriverNode(Node):
             a = state.arms[arm]
             self._pub_pose[arm].publish(pose_to_msg(a.ee_pose, stamp_s, self.frame_id))
             self._pub_grip[arm].publish(Float64(data=float(a.gripper)))
+        if self._pub_obj:
+            for name, pose in self.core.object_poses().items():
+                self._pub_obj[name].publish(pose_to_msg(pose, stamp_s, self.frame_id))
         for name, frame, frame_stamp in self.core.new_frames(self._pub_cam, stamp_s):
             h, w = frame.rgb.shape[:2]
             img = Image(height=h, width=w, encoding="rgb8", is_bigendian=0, step=3 * w)

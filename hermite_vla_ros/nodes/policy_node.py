@@ -1,14 +1,16 @@
 """``policy_node``: observations in, ``/action_chunk`` out, on request of the executor.
 
-Thin shell: subscribes the driver's camera images, ``/<arm>/ee_pose``, ``/<arm>/gripper_state``
-and ``/instruction`` into an :class:`~hermite_vla_ros.policy.observation.ObservationAssembler`; on
+Thin shell: subscribes the driver's camera images, ``/<arm>/ee_pose``, ``/<arm>/gripper_state``,
+for a ``state``-mode policy the simulated driver's ``/sim/objects/<name>/pose`` (privileged
+simulator state), and ``/instruction`` into an :class:`~hermite_vla_ros.policy.observation.ObservationAssembler`; on
 each ``/executor/chunk_request`` it assembles the latest observation (rejecting parts older
 than ``policy.max_obs_age_s``, reported on ``/diagnostics``) and hands it to an
 :class:`~hermite_vla_ros.policy.inference.InferenceWorker` thread, so no ROS callback ever
 waits for inference. Each chunk is published with ``header.stamp`` = the observation stamp
 (:func:`hermite_vla_ros.messages.chunk_to_msg`), and ``/diagnostics`` gets its timing:
 ``infer_ms`` (policy call), ``e2e_ms`` (request received -> chunk published, wall clock),
-``obs_age_ms`` (node clock).
+``obs_age_ms`` (node clock). A backend's chunk that is not real and finite (local or remote)
+is never published: it is an error on ``/diagnostics`` and counted (``bad_actions``).
 
 Parameters: the platform YAML (``--ros-args --params-file config/<platform>.yaml``).
 """
@@ -33,7 +35,9 @@ from hermite_vla_ros.messages import chunk_to_msg, diagnostics_msg, from_stamp, 
 from hermite_vla_ros.policy.observation import ObservationAssembler, StaleObservation
 from hermite_vla_ros.policy.inference import InferenceRequest, InferenceResult, InferenceWorker
 from hermite_vla_ros.policy.backend import create_policy, policy_cameras
+from hermite_vla_ros.policy.prefix import make_planner
 from policy_server.policy import Policy
+from policy_server.models.text_cache import text_encoder_seconds
 from vla_contracts.images import image_to_rgb
 
 
@@ -44,16 +48,23 @@ class PolicyNode(Node):
         super().__init__("policy_node", automatically_declare_parameters_from_overrides=True, **kwargs)
         flat = {name: self.get_parameter(name).value for name in self._parameters}
         self.cfg: StackConfig = from_ros_parameters(flat, "policy_node parameters")
+        t_policy = time.perf_counter()
         if policy is None:
             policy, self.backend = create_policy(self.cfg)
         else:
             self.backend = f"in-process {type(policy).__name__}"
+        self._policy_s = time.perf_counter() - t_policy  # start-up: weights (+ text encoder)
         self.policy = policy
         self.spec = self.cfg.chunk
         cameras = policy_cameras(policy.metadata, self.cfg)
+        objects = policy_objects(policy.metadata, self.cfg)
         self.assembler = ObservationAssembler(self.spec.arms, cameras, self.cfg.policy.max_obs_age_s,
-                                              self.cfg.policy.default_instruction)
-        self.worker = InferenceWorker(policy, (self.spec.T, self.spec.D), self._on_chunk, self._on_error)
+                                              self.cfg.policy.default_instruction, objects)
+        self.rtc, rtc_note = make_planner(self.cfg, policy.metadata)  # real-time chunking
+        if rtc_note:
+            self.get_logger().info(rtc_note)
+        self.worker = InferenceWorker(policy, (self.spec.T, self.spec.D), self._on_chunk, self._on_error,
+                                      self._prefix_for if self.rtc is not None else None)
         self.requests = 0
         self.published = 0
         self.stale = 0
@@ -71,12 +82,19 @@ class PolicyNode(Node):
                                      qos_profile_sensor_data, callback_group=self._sensors)
             self.create_subscription(Float64, T.gripper_state(arm), self._gripper_cb(arm),
                                      qos_profile_sensor_data, callback_group=self._sensors)
+        for name in objects:
+            self.create_subscription(PoseStamped, T.object_pose(name), self._object_cb(name),
+                                     qos_profile_sensor_data, callback_group=self._sensors)
         self.create_subscription(String, T.INSTRUCTION, self._instruction_cb, 10,
                                  callback_group=self._control)
         self.create_subscription(String, T.EPISODE, self._episode_cb, 10, callback_group=self._control)
         self.create_subscription(Header, T.CHUNK_REQUEST, self._request_cb, 10,
                                  callback_group=self._control)
-        self.get_logger().info(f"policy backend: {self.backend}; cameras {list(cameras)}")
+        self.get_logger().info(f"policy backend: {self.backend}; cameras {list(cameras)}"
+                               + (f"; object poses {list(objects)} (privileged simulator "
+                                  "state)" if objects else "")
+                               + f"; policy loaded in {self._policy_s:.2f} s (text encoder "
+                               f"{text_encoder_seconds():.2f} s)")
 
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -93,13 +111,22 @@ class PolicyNode(Node):
         return cb
 
     def _pose_cb(self, arm: str):
+        return self._stamped_pose_cb(f"{arm} ee_pose",
+                                     lambda stamp, pose: self.assembler.update_pose(arm, stamp, pose))
+
+    def _object_cb(self, name: str):
+        return self._stamped_pose_cb(f"object {name} pose",
+                                     lambda stamp, pose: self.assembler.update_object(name, stamp, pose))
+
+    def _stamped_pose_cb(self, what: str, update):
+        """A PoseStamped callback: the decoded (stamp, pose) to ``update``, a bad one reported."""
         def cb(msg: PoseStamped) -> None:
             try:
                 pose, stamp = msg_to_pose(msg)
             except ValueError as exc:
-                self._report("warn", f"{arm} ee_pose: {exc}")
+                self._report("warn", f"{what}: {exc}")
                 return
-            self.assembler.update_pose(arm, stamp, pose)
+            update(stamp, pose)
         return cb
 
     def _gripper_cb(self, arm: str):
@@ -113,6 +140,8 @@ class PolicyNode(Node):
     def _episode_cb(self, msg: String) -> None:
         if msg.data.startswith("start"):
             self.policy.reset()
+            if self.rtc is not None:
+                self.rtc.clear()
 
     # -- chunk requests ---------------------------------------------------------------------
     def _request_cb(self, msg: Header) -> None:
@@ -126,8 +155,14 @@ class PolicyNode(Node):
             return
         self.worker.submit(InferenceRequest(obs.observation, obs.stamp, received, from_stamp(msg.stamp)))
 
+    def _prefix_for(self, req: InferenceRequest):
+        """Real-time chunking: the committed prefix of ``req`` (worker thread)."""
+        return self.rtc.plan(req.obs_stamp, req.request_stamp)
+
     def _on_chunk(self, res: InferenceResult) -> None:
         self._chunk_pub.publish(chunk_to_msg(res.actions, res.request.obs_stamp, self.spec))
+        if self.rtc is not None:
+            self.rtc.published(res.actions, res.request.obs_stamp, res.request.request_stamp, self._now())
         self.published += 1
         e2e_ms = (time.perf_counter() - res.request.received_wall) * 1e3
         obs_age_ms = (self._now() - res.request.obs_stamp) * 1e3
@@ -136,12 +171,18 @@ class PolicyNode(Node):
             ("queue_ms", f"{res.queue_ms:.2f}"), ("obs_age_ms", f"{obs_age_ms:.1f}"),
             ("requests", self.requests), ("published", self.published),
             ("stale_observations", self.stale), ("superseded", self.worker.superseded),
+            ("failed", self.worker.failed), ("bad_actions", self.worker.bad_actions),
             ("backend", self.backend),
+            ("rtc_frozen_steps", res.prefix.frozen_steps if res.prefix is not None else -1),
+            ("rtc_prefix_steps", res.prefix.length if res.prefix is not None else 0),
         ])
 
     def _on_error(self, req: InferenceRequest, exc: Exception) -> None:
+        """A failed inference or a refused chunk (non-finite, complex or misshapen actions,
+        counted in ``bad_actions``): reported on ``/diagnostics``, nothing is published on
+        ``/action_chunk``."""
         self._report("error", f"inference failed: {type(exc).__name__}: {exc}",
-                     [("failed", self.worker.failed)])
+                     [("failed", self.worker.failed), ("bad_actions", self.worker.bad_actions)])
         self.get_logger().error(f"inference failed: {exc}")
 
     def _report(self, level: str, message: str, values: list[tuple[str, object]] = ()) -> None:
@@ -152,6 +193,14 @@ class PolicyNode(Node):
     def destroy_node(self) -> None:
         self.worker.close(timeout_s=2.0)
         super().destroy_node()
+
+
+def policy_objects(metadata: dict, cfg: StackConfig) -> tuple[str, ...]:
+    """Scene objects to feed: ``policy.objects`` if set, else the policy's observation_spec
+    (``objects.names``; none for an image policy)."""
+    if cfg.policy.objects:
+        return tuple(cfg.policy.objects)
+    return tuple(metadata.get("observation_spec", {}).get("objects", {}).get("names", ()))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -4,7 +4,15 @@
   no checkpoint configured, an *untrained* (randomly initialised, seeded) checkpoint of the
   configured model is created first, and :func:`create_policy` says so in its description.
 - ``remote``: :class:`policy_server.server.client.WebsocketClientPolicy` against
-  ``policy.url`` (or ``server.client.url``), with the client settings of ``server.client``.
+  ``policy.url`` (or ``server.client.url``), with the client settings of ``server.client``;
+  ``policy.server_ca_file`` (or ``server.client.ca_file``) verifies a ``wss://`` server.
+
+Real-time chunking (``policy.rtc``) is the same for both: the committed prefix travels as the
+optional observation key ``action_prefix`` (:mod:`vla_contracts.action_prefix`), which
+``LocalPolicy`` reads in-process and the websocket client sends as part of the observation;
+``policy_node`` sends it only to a policy whose metadata advertises ``rtc``
+(:func:`hermite_vla_ros.policy.prefix.make_planner`), so a server that does not know the key
+never receives it.
 """
 from __future__ import annotations
 
@@ -65,7 +73,8 @@ def create_policy(cfg: StackConfig) -> tuple[Policy, str]:
         ValueError: unknown backend (lists the valid ones), a bad device, or a checkpoint
             whose chunk layout differs from ``cfg.chunk``.
         policy_server.checkpoint.CheckpointError: missing or corrupt checkpoint.
-        policy_server.server.errors.ServerUnavailableError: no server at the URL.
+        policy_server.server.errors.ServerUnavailableError: no server at the URL (its
+            subclass ``policy_server.server.tls.CertificateError``: TLS verification failed).
     """
     pc = cfg.policy
     if pc.backend == "local":
@@ -82,6 +91,9 @@ def create_policy(cfg: StackConfig) -> tuple[Policy, str]:
             note = " (UNTRAINED: no policy.checkpoint configured; random seeded weights)"
         else:
             ckpt = str(resolve_checkpoint(ckpt))
+        from policy_server.models.text_cache import use_checkpoint
+
+        use_checkpoint(ckpt)  # prompt embeddings cached with the checkpoint (no text encoder)
         policy = LocalPolicy.from_checkpoint(ckpt, device=pc.device, seed=pc.seed)
         _check_layout(policy.metadata, cfg, f"checkpoint {ckpt}")
         return policy, f"local checkpoint {ckpt}{note}"
@@ -89,20 +101,66 @@ def create_policy(cfg: StackConfig) -> tuple[Policy, str]:
         from policy_server.server.client import WebsocketClientPolicy
 
         client_cfg = cfg.server.client
-        if pc.url:
-            client_cfg = dataclasses.replace(client_cfg, url=pc.url)
+        overrides = {"url": pc.url, "ca_file": pc.server_ca_file}
+        client_cfg = dataclasses.replace(client_cfg, **{k: v for k, v in overrides.items() if v})
         policy = WebsocketClientPolicy(client_cfg)
         _check_layout(policy.metadata, cfg, f"policy server {client_cfg.url}")
         return policy, f"remote policy server {client_cfg.url}"
     raise ValueError(f"policy.backend = {pc.backend!r}: must be one of {list(BACKENDS)}")
 
 
+def check_checkpoint(cfg: StackConfig, path: str | Path) -> Path:
+    """Check only (before any node starts): the device name of ``policy.device`` and the
+    checkpoint at ``path``, loaded on the CPU without warm-up, with its chunk layout checked
+    against ``cfg.chunk`` as :func:`create_policy` does. Returns the resolved path.
+
+    Raises:
+        ValueError: a bad device, or a chunk layout that differs from ``cfg.chunk``.
+        policy_server.checkpoint.CheckpointError: missing, incomplete or corrupt checkpoint.
+    """
+    from policy_server.local_policy import LocalPolicy, resolve_device
+
+    resolve_device(cfg.policy.device)
+    ckpt = resolve_checkpoint(path)
+    policy = LocalPolicy.from_checkpoint(ckpt, device="cpu", warmup=False, seed=cfg.policy.seed)
+    _check_layout(policy.metadata, cfg, f"checkpoint {ckpt}")
+    return ckpt
+
+
 def policy_cameras(metadata: dict, cfg: StackConfig) -> tuple[str, ...]:
-    """Cameras to feed: ``policy.cameras`` if set, else the policy's observation_spec."""
+    """Cameras to feed the policy, in this order of precedence:
+
+    1. ``policy.cameras`` when set;
+    2. the ``images`` keys of the policy's ``observation_spec`` (none for a state policy);
+    3. a policy that sends no ``observation_spec`` (openpi's servers send only model
+       metadata): ``model.cameras`` when ``model.observation`` is ``images``, else none.
+
+    Then every camera the remote key map (``server.client.key_map``) renames
+    (``images/<name>=...``, or ``images=...``) must be among them.
+
+    Raises:
+        ValueError: one line saying what to set: the key map renames a camera that would not
+            be fed (the server would get an observation without it and never answer).
+    """
     if cfg.policy.cameras:
-        return tuple(cfg.policy.cameras)
-    spec = metadata.get("observation_spec", {}).get("images", {})
-    return tuple(spec)
+        cameras, source = tuple(cfg.policy.cameras), "policy.cameras"
+    elif "observation_spec" in metadata:
+        cameras = tuple(metadata["observation_spec"].get("images", {}))
+        source = "the policy's observation_spec"
+    elif cfg.model.observation == "images":
+        cameras = tuple(cfg.model.cameras)
+        source = "model.cameras (the policy sends no observation_spec)"
+    else:
+        cameras, source = (), f"model.observation = {cfg.model.observation!r} and no observation_spec"
+    mapped = [entry.partition("=")[0].strip().strip("/") for entry in cfg.server.client.key_map]
+    wanted = [m.split("/", 1)[1].split("/")[0] for m in mapped if m.startswith("images/")]
+    missing = [c for c in wanted if c not in cameras]
+    if missing or ("images" in mapped and not cameras):
+        raise ValueError(
+            f"server.client.key_map renames camera(s) {missing or ['images']}, but policy_node "
+            f"feeds cameras {list(cameras)} (from {source}); set policy.cameras to the cameras "
+            f"the policy server needs, e.g. policy.cameras: [{', '.join(missing or ['scene'])}]")
+    return cameras
 
 
 def _check_layout(metadata: dict, cfg: StackConfig, where: str) -> None:

@@ -2,7 +2,9 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
+
+from vla_contracts.action_prefix import DEFAULT_MAX_GUIDANCE, RTC_SETTINGS
 
 
 @dataclass(frozen=True)
@@ -13,14 +15,23 @@ class PolicyNodeConfig:
         backend: ``local`` (checkpoint loaded in-process) or ``remote`` (policy server URL).
         checkpoint: checkpoint path for ``local``; "" = an untrained checkpoint of the
             configured model created on the fly (said loudly in the log and diagnostics).
-        url: policy server address for ``remote`` (``ws://host:port``); "" = the
-            ``server.client.url`` of the same config (timeouts and retries come from there).
+        url: policy server address for ``remote`` (``ws://host:port``, ``wss://host:port``
+            for a TLS server); "" = the ``server.client.url`` of the same config (timeouts
+            and retries come from there).
+        server_ca_file: for a ``wss://`` server: PEM file of the CA that signed its
+            certificate (the client verifies certificate and host name against it);
+            "" = ``server.client.ca_file`` of the same config ("" there too: the system
+            trust store).
         device: torch device for ``local`` (``cpu``, ``cuda``, ``cuda:0``).
         cameras: camera names fed to the policy; empty = the policy's own list (metadata
             ``cameras``), else every camera the driver is configured with.
         camera_map: ``policy_name=driver_name`` entries feeding a driver camera to the
             policy under another name (e.g. ``wrist=left_wrist`` on the dual-arm stand-in,
             whose wrist cameras are ``<arm>_wrist``); unmapped cameras keep their name.
+        objects: scene objects whose pose topics (``/sim/objects/<name>/pose``, simulated
+            driver only) feed a ``state``-mode policy's ``objects`` observation, in its order;
+            empty = the policy's own list (observation_spec ``objects.names``). Privileged
+            simulator state: no real arm publishes these.
         max_obs_age_s: an observation part older than this (s, node clock) is rejected.
         default_instruction: prompt until one arrives on ``/instruction`` ("" = wait).
         seed: seed of the untrained checkpoint and of the sampler noise.
@@ -28,20 +39,40 @@ class PolicyNodeConfig:
             core). 1 is the default: next to the driver, executor and recorder on the same
             CPU, more threads oversubscribe the cores (measured: 2 threads 589 ms vs 1 thread
             120 ms per bimanual chunk on a loaded 2-core machine).
+        rtc: real-time chunking (Black et al. 2025): ``off`` (default), ``hard`` (the steps
+            the executor runs while the chunk is computed are hard-inpainted) or ``guided``
+            (the paper's guided inpainting over the whole overlap with the last chunk). The
+            node sends the committed prefix with each request
+            (:mod:`hermite_vla_ros.policy.prefix`); only the flow-based heads
+            (``flow``, ``reg``, ``ch``) accept it, ``dh`` is refused at start. A bare YAML
+            ``off`` (a boolean false) means ``off``.
+        rtc_max_guidance: the guidance weight clip beta of ``guided`` (> 0; the paper's 5).
     """
 
     backend: Literal["local", "remote"] = "local"
     checkpoint: str = ""
     url: str = ""
+    server_ca_file: str = ""
     device: str = "cpu"
     cameras: tuple[str, ...] = ()
     camera_map: tuple[str, ...] = ()
+    objects: tuple[str, ...] = ()
     max_obs_age_s: float = 0.5
     default_instruction: str = ""
     seed: int = 0
     torch_threads: int = 1
+    rtc: Any = "off"  # one of RTC_SETTINGS (Any: any wrong type gets the list of valid values)
+    rtc_max_guidance: float = DEFAULT_MAX_GUIDANCE
 
     def __post_init__(self) -> None:
+        if self.rtc is False:  # YAML 1.1 reads a bare `off` as false
+            object.__setattr__(self, "rtc", "off")
+        if isinstance(self.rtc, bool) or not isinstance(self.rtc, str) \
+                or self.rtc not in RTC_SETTINGS:
+            raise ValueError(f"policy.rtc = {self.rtc!r}: must be one of {list(RTC_SETTINGS)}")
+        if not (self.rtc_max_guidance > 0 and self.rtc_max_guidance < float("inf")):
+            raise ValueError(f"policy.rtc_max_guidance must be a finite number > 0, got "
+                             f"{self.rtc_max_guidance}")
         if self.torch_threads < 0:
             raise ValueError(f"policy.torch_threads must be >= 0 (0 = torch default), got {self.torch_threads}")
         if not self.max_obs_age_s > 0:

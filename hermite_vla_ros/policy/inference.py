@@ -4,6 +4,11 @@
 it puts the request in a one-slot mailbox (a newer request replaces one not started yet, and
 the replaced one is counted in ``superseded``), so chunk requests that arrive while a chunk is
 being computed are answered with the freshest observation, never queued up behind it.
+
+Real-time chunking: with ``prefix_for`` set, the committed prefix of each request is built
+when its inference starts (so it sees the chunk published just before) and travels as the
+observation key :data:`~vla_contracts.action_prefix.PREFIX_KEY` (wire form), which local and
+remote backends both read.
 """
 from __future__ import annotations
 
@@ -15,6 +20,9 @@ from typing import Any, Callable
 import numpy as np
 
 from policy_server.policy import Policy
+from policy_server.server.engine import check_actions
+from policy_server.server.errors import PolicyOutputError
+from vla_contracts.action_prefix import PREFIX_KEY, ActionPrefix
 
 
 @dataclass(frozen=True)
@@ -39,6 +47,7 @@ class InferenceResult:
     queue_ms: float
     seq: int
     policy_timing: dict[str, Any] = field(default_factory=dict)
+    prefix: ActionPrefix | None = None
 
 
 class InferenceWorker:
@@ -51,17 +60,29 @@ class InferenceWorker:
         on_error: called on the worker thread with (request, exception) when the backend
             raises or returns a malformed chunk; the worker keeps serving later requests
             (each failure is reported, none is silently retried).
+        prefix_for: real-time chunking: the committed prefix of a request (or None), called
+            on the worker thread when its inference starts.
+
+    Every backend's actions (local or remote) must be a real, finite ``expected_shape``
+    array; any other is never handed to ``on_result``: it is counted in ``bad_actions``
+    (and ``failed``) and reported to ``on_error`` as a
+    :class:`~policy_server.server.errors.PolicyOutputError` naming the dtype, shape or the
+    first non-finite index.
     """
 
     def __init__(self, policy: Policy, expected_shape: tuple[int, int],
                  on_result: Callable[[InferenceResult], None],
-                 on_error: Callable[[InferenceRequest, Exception], None]) -> None:
+                 on_error: Callable[[InferenceRequest, Exception], None],
+                 prefix_for: Callable[[InferenceRequest], ActionPrefix | None] | None = None
+                 ) -> None:
         self.policy = policy
+        self.prefix_for = prefix_for
         self.expected_shape = tuple(expected_shape)
         self.on_result, self.on_error = on_result, on_error
         self.superseded = 0
         self.completed = 0
         self.failed = 0
+        self.bad_actions = 0  # chunks refused for their dtype, shape or non-finite values
         self._cv = threading.Condition()
         self._pending: InferenceRequest | None = None
         self._busy = False
@@ -108,19 +129,30 @@ class InferenceWorker:
 
     def _infer(self, req: InferenceRequest) -> None:
         t0 = time.perf_counter()
+        prefix = None
         try:
-            out = self.policy.infer(req.observation)
-            actions = np.asarray(out["actions"], dtype=np.float64)
-            if actions.shape != self.expected_shape:
-                raise ValueError(f"policy returned actions of shape {actions.shape}, "
-                                 f"expected (T, D) = {self.expected_shape}")
-            if not np.all(np.isfinite(actions)):
-                raise ValueError("policy returned non-finite actions")
+            obs = req.observation
+            prefix = self.prefix_for(req) if self.prefix_for is not None else None
+            if prefix is not None:
+                obs = dict(obs, **{PREFIX_KEY: prefix.to_wire()})
+            out = self.policy.infer(obs)
+            actions = self._checked(out["actions"])
         except Exception as exc:  # noqa: BLE001 - reported to the node, which publishes it
             self.failed += 1
+            self.bad_actions += isinstance(exc, PolicyOutputError)
             self.on_error(req, exc)
             return
         t1 = time.perf_counter()
         self.completed += 1
         self.on_result(InferenceResult(req, actions, (t1 - t0) * 1e3, (t0 - req.received_wall) * 1e3,
-                                       self.completed, dict(out.get("policy_timing", {}))))
+                                       self.completed, dict(out.get("policy_timing", {})),
+                                       prefix))
+
+    def _checked(self, raw: object) -> np.ndarray:
+        """The backend's actions as float64, or :class:`PolicyOutputError` (dtype and
+        finiteness checked before any cast, then the shape)."""
+        actions = check_actions(raw)
+        if actions.shape != self.expected_shape:
+            raise PolicyOutputError(f"policy returned actions of shape {actions.shape}, "
+                                    f"expected (T, D) = {self.expected_shape}")
+        return actions.astype(np.float64)

@@ -1,6 +1,8 @@
 """Time-synchronised observation assembly for the policy node. Pure core: no rclpy.
 
-The node feeds the latest camera frames, EE poses, gripper states and the instruction in;
+The node feeds the latest camera frames, EE poses, gripper states, scene object poses (for a
+``state``-mode policy: privileged simulator state, ``/sim/objects/<name>/pose``) and the
+instruction in;
 :meth:`ObservationAssembler.assemble` returns the :mod:`policy_server.policy` observation
 dict, or raises :class:`StaleObservation` naming every part that is missing or older than
 ``max_age_s`` (the node reports it on ``/diagnostics`` and does not infer). Times are seconds
@@ -14,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from policy_server.data.objects import object_state
 from policy_server.policy import Observation
 from vla_contracts.poses import Pose, observation_state
 
@@ -44,23 +47,27 @@ class ObservationAssembler:
         cameras: camera names the policy needs (each must be present and fresh).
         max_age_s: a part older than this (s, relative to ``now``) rejects the observation.
         default_instruction: prompt used until an instruction arrives ("" = wait for one).
+        objects: scene objects whose poses the policy needs (``state`` mode; each must be
+            present and fresh; packed in this order as the observation's ``objects``).
 
     Thread-safe: updates come from ROS callbacks, assembly from the inference thread.
     """
 
     def __init__(self, arms: tuple[str, ...], cameras: tuple[str, ...], max_age_s: float,
-                 default_instruction: str = "") -> None:
+                 default_instruction: str = "", objects: tuple[str, ...] = ()) -> None:
         if not arms:
             raise ValueError("ObservationAssembler needs at least one arm prefix")
         if not max_age_s > 0:
             raise ValueError(f"max_age_s must be > 0 s, got {max_age_s}")
         self.arms = tuple(arms)
         self.cameras = tuple(cameras)
+        self.objects = tuple(objects)
         self.max_age_s = float(max_age_s)
         self._lock = threading.Lock()
         self._images: dict[str, tuple[float, np.ndarray]] = {}
         self._poses: dict[str, tuple[float, Pose]] = {}
         self._grippers: dict[str, tuple[float, float]] = {}
+        self._objects: dict[str, tuple[float, Pose]] = {}
         self._instruction = default_instruction
         self.rejections: Counter[str] = Counter()  # part -> times it rejected an observation
         self.accepted = 0
@@ -87,6 +94,13 @@ class ObservationAssembler:
         with self._lock:
             self._grippers[arm] = (float(stamp), float(value))
 
+    def update_object(self, name: str, stamp: float, pose: Pose) -> None:
+        """Latest pose of one scene object (first arm's base frame)."""
+        if name not in self.objects:
+            raise ValueError(f"unknown object {name!r}; configured objects: {list(self.objects)}")
+        with self._lock:
+            self._objects[name] = (float(stamp), pose)
+
     def set_instruction(self, text: str) -> None:
         """Language instruction for the following observations."""
         with self._lock:
@@ -102,6 +116,7 @@ class ObservationAssembler:
             self._images.clear()
             self._poses.clear()
             self._grippers.clear()
+            self._objects.clear()
 
     # -- assembly ---------------------------------------------------------------------------
     def assemble(self, now: float) -> AssembledObservation:
@@ -115,6 +130,7 @@ class ObservationAssembler:
             images = dict(self._images)
             poses = dict(self._poses)
             grippers = dict(self._grippers)
+            objects = dict(self._objects)
             prompt = self._instruction
         problems: list[str] = []
         ages: dict[str, float] = {}
@@ -135,6 +151,8 @@ class ObservationAssembler:
         for arm in self.arms:
             check(f"{arm} ee_pose", poses.get(arm))
             check(f"{arm} gripper_state", grippers.get(arm))
+        for name in self.objects:
+            check(f"object {name} pose", objects.get(name))
         if not prompt:
             problems.append("instruction: nothing received on /instruction yet")
             self.rejections["instruction"] += 1
@@ -144,7 +162,11 @@ class ObservationAssembler:
                                   [grippers[a][1] for a in self.arms])
         stamp = min(poses[arm][0] for arm in self.arms)
         self.accepted += 1
-        obs = {"images": {c: images[c][1] for c in self.cameras}, "state": state, "prompt": prompt}
+        obs: Observation = {"state": state, "prompt": prompt}
+        if self.cameras or not self.objects:
+            obs["images"] = {c: images[c][1] for c in self.cameras}
+        if self.objects:  # a state-mode observation: no images key unless it has cameras
+            obs["objects"] = object_state({k: v[1] for k, v in objects.items()}, self.objects)
         return AssembledObservation(obs, stamp, ages)
 
     def _check_arm(self, arm: str) -> None:

@@ -1,5 +1,6 @@
 """Per-episode bookkeeping of the stack runner: commanded ticks, seams, chunks, task stages,
-and the summary line (stages reached, success, seam rho). Pure core: no rclpy.
+the summary line (stages reached, success, seam rho), and the ``/executor/home`` reply text
+(written by the executor node, read by the runner). Pure core: no rclpy.
 
 Seam rho follows docs/method.md section 6 (:func:`hermite_vla_ros.analysis.metrics.rho` of
 ``||a_t - a_(t-1)||`` on the commanded translation deltas, handover ticks vs interior ticks),
@@ -16,6 +17,30 @@ from hermite_vla_ros.analysis import metrics as M
 from vla_contracts.bags.episodes import leading_hold_ticks, match_seams
 
 _STATUS = re.compile(r"stages=(\d+)/(\d+)\s+success=(true|false)")
+_HOME = re.compile(r"^moving home: duration_s=(\S+)$")
+
+
+def home_reply(duration_s: float) -> str:
+    """The ``/executor/home`` success message for a planned move of ``duration_s`` seconds."""
+    return f"moving home: duration_s={duration_s:.6f}"
+
+
+def parse_home_reply(text: str) -> float:
+    """``"moving home: duration_s=<s>"`` (:func:`home_reply`) -> the planned duration (s).
+
+    Raises:
+        ValueError: the text does not have that form, or the duration is not a finite
+            number >= 0 (the text is quoted in the message).
+    """
+    m = _HOME.match(text)
+    try:
+        duration = float(m.group(1)) if m else float("nan")
+    except ValueError:
+        duration = float("nan")
+    if not (duration >= 0.0 and duration != float("inf")):
+        raise ValueError(f"/executor/home reply {text!r} is not 'moving home: duration_s=<s>' "
+                         "with a finite duration >= 0 s")
+    return duration
 
 
 def parse_task_status(text: str) -> tuple[int, int, bool]:

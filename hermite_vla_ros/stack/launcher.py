@@ -6,20 +6,20 @@ executor. Stop order: executor, policy, driver, recorder (last, after the others
 messages arrived). Every child gets ``ros_environment()`` (localhost discovery, the private
 domain id, ROS_LOG_DIR) and runs in its own session; Ctrl-C (SIGINT) or SIGTERM reaches only
 the launcher, which ends the running episode and stops the children (SIGINT, then SIGTERM,
-then SIGKILL after ``run.shutdown_timeout_s`` each).
+then SIGKILL after ``run.shutdown_timeout_s`` each). :func:`preflight` checks what the nodes
+will load before any is started; a node that still fails to start is named with its one-line
+reason, and the others are stopped in order.
 """
 from __future__ import annotations
 
-import json
-import os
-import signal
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from hermite_vla_ros.config import StackConfig
-from hermite_vla_ros.ros_env import ros_environment
+from hermite_vla_ros.config import ConfigError, StackConfig
+from hermite_vla_ros.config_schema import error_line
 from hermite_vla_ros.stack.episode import EpisodeRecord
+from hermite_vla_ros.stack.launch_session import LaunchSession
 from hermite_vla_ros.stack.processes import (
     START_ORDER, STOP_ORDER, ProcessGroup, node_command, node_overrides)
 from hermite_vla_ros.stack.runner import StackError
@@ -39,6 +39,9 @@ class StackOptions:
         checkpoint: ``policy.checkpoint`` override passed to policy_node ("" = keep).
         stop_on_success: overrides ``run.stop_on_success`` when not None.
         domain_id: ROS_DOMAIN_ID for the children (None = from the environment / pid).
+        foxglove_port: start ``foxglove_bridge_node`` serving the live topics on this port
+            (None = no live view; 0 = any free port, named in its log).
+        foxglove_host: the interface the live view binds.
     """
 
     config_path: str
@@ -50,6 +53,8 @@ class StackOptions:
     checkpoint: str = ""
     stop_on_success: bool | None = None
     domain_id: int | None = None
+    foxglove_port: int | None = None
+    foxglove_host: str = "127.0.0.1"
 
 
 @dataclass
@@ -75,21 +80,40 @@ class StackResult:
                 "interrupted": self.interrupted, "error": self.error, "escalated": self.escalated}
 
 
-def _recorder_summary(log: Path) -> dict | None:
-    if not log.exists():
-        return None
-    for line in reversed(log.read_text(errors="replace").splitlines()):
-        if line.startswith("RECORDER_SUMMARY "):
-            return json.loads(line.removeprefix("RECORDER_SUMMARY "))
-    return None
+def preflight(cfg: StackConfig, opts: StackOptions) -> None:
+    """Check, before any node starts, what the nodes will load: the params file through rcl's
+    own parser (what each node's ``rclpy.init`` runs) and, with the ``local`` policy backend,
+    the checkpoint (``opts.checkpoint`` or ``policy.checkpoint``; "" = an untrained one
+    created by policy_node, nothing to check). ``cfg`` is the params file already validated
+    by :func:`hermite_vla_ros.config.load_config`.
+
+    Raises:
+        ConfigError: rcl cannot parse the params file.
+        policy_server.checkpoint.CheckpointError: missing, incomplete or corrupt checkpoint.
+        ValueError: a bad ``policy.device`` or a checkpoint whose chunk layout differs from
+            ``cfg.chunk``.
+    """
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    ctx = rclpy.Context()
+    try:
+        rclpy.init(args=["--ros-args", "--params-file", str(opts.config_path)], context=ctx,
+                   signal_handler_options=SignalHandlerOptions.NO)
+    except RuntimeError as exc:  # rclpy's RCLError
+        raise ConfigError(f"{opts.config_path}: not a valid ROS parameter file: {exc}") from None
+    finally:
+        rclpy.try_shutdown(context=ctx)
+    checkpoint = opts.checkpoint or cfg.policy.checkpoint
+    if cfg.policy.backend == "local" and checkpoint:
+        from hermite_vla_ros.policy.backend import check_checkpoint
+
+        check_checkpoint(cfg, checkpoint)
 
 
 def run_stack(cfg: StackConfig, opts: StackOptions, log=print) -> StackResult:
     """Run the whole stack; returns a :class:`StackResult` (never leaves children behind)."""
-    import rclpy  # the launcher's own node; imported here so `--help` stays light
-    from rclpy.signals import SignalHandlerOptions
-
-    from hermite_vla_ros.stack.runner import StackRunner
+    from hermite_vla_ros.stack.runner import StackRunner  # rclpy: imported on use (light --help)
 
     sim = cfg.driver.backend == "mujoco"
     episodes = opts.episodes or cfg.run.episodes
@@ -99,22 +123,11 @@ def run_stack(cfg: StackConfig, opts: StackOptions, log=print) -> StackResult:
     stamp = time.strftime("%Y%m%d_%H%M%S", time.gmtime())
     bag = opts.bag or str(Path(cfg.recorder.bag_dir) / f"run_{stamp}")
     log_dir = Path(opts.log_dir or (Path(bag).parent / f"{Path(bag).name}_logs"))
-    env = ros_environment(domain_id=opts.domain_id, log_dir=log_dir / "ros")
     result = StackResult(bag=bag if record else None)
-    group = ProcessGroup(env, log_dir)
-    stop = {"flag": False}
-
-    def on_signal(signum, _frame):
-        stop["flag"] = True
-        log(f"[stack] {signal.Signals(signum).name} received: ending the episode and stopping nodes")
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
-                                           "RMW_IMPLEMENTATION", "ROS_LOG_DIR")})
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=int(env["ROS_DOMAIN_ID"]),
-               signal_handler_options=SignalHandlerOptions.NO)
-    runner = StackRunner(cfg, use_sim_time=sim, context=ctx)
+    launch = LaunchSession(opts.domain_id, log_dir, "stack", log,
+                           "ending the episode and stopping nodes")
+    env, group = launch.env, launch.group
+    runner = StackRunner(cfg, use_sim_time=sim, context=launch.ctx)
     try:
         time.sleep(cfg.run.discovery_wait_s)
         others = sorted(set(runner.get_node_names()) - {"stack_runner"})
@@ -126,22 +139,27 @@ def run_stack(cfg: StackConfig, opts: StackOptions, log=print) -> StackResult:
         if others:
             log(f"[stack] note: other nodes on ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}: {others}")
         nodes = [n for n in START_ORDER if record or n != "recorder_node"]
+        if opts.foxglove_port is not None:  # after the recorder, before anything publishes
+            nodes.insert(int(record), "foxglove_bridge_node")
         for name in nodes:
             overrides = node_overrides(name, sim=sim, bag=bag, checkpoint=opts.checkpoint)
+            if name == "foxglove_bridge_node":
+                overrides.update(foxglove_host=opts.foxglove_host, foxglove_port=opts.foxglove_port)
+                log(f"[stack] Foxglove live view: ws://{opts.foxglove_host}:{opts.foxglove_port}")
             group.start(name, node_command(name, opts.config_path, overrides))
             if name == "recorder_node":  # subscribed before anything else publishes
                 _wait(lambda: "recorder_node" in runner.get_node_names(), group, 30.0, "recorder_node")
         log(f"[stack] started {', '.join(nodes)} (ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, logs in {log_dir})")
-        missing = _wait_ready(runner, group, nodes, record, cfg.run.ready_timeout_s, stop)
+        missing = _wait_ready(runner, group, nodes, record, cfg.run.ready_timeout_s, launch)
         if missing:
             raise StackError("stack not ready after "
                              f"{cfg.run.ready_timeout_s:g} s; still missing: {missing}")
         time.sleep(cfg.run.settle_s)
         log(f"[stack] ready; running {episodes} episode(s) of up to {duration:g} s sim time")
         for i in range(episodes):
-            if stop["flag"]:
+            if launch.stopped:
                 break
-            rec = runner.run_episode(i, duration, stop_on_success, lambda: stop["flag"] or bool(group.exited()))
+            rec = runner.run_episode(i, duration, stop_on_success, lambda: launch.stopped or bool(group.exited()))
             result.episodes.append(rec)
             log(f"[stack] episode {i}: {'success' if rec.success else 'failure'}, "
                 f"stages {rec.stages}/{rec.n_stages or '?'}, {rec.duration_s:.1f} s, {rec.chunks} chunks, "
@@ -149,52 +167,47 @@ def run_stack(cfg: StackConfig, opts: StackOptions, log=print) -> StackResult:
             died = group.exited()
             if died:
                 raise StackError(f"node(s) exited during the episode: {died}; "
-                                 + "; ".join(f"{n}: {group.log_tail(n, 5)}" for n in died))
+                                 + "; ".join(f"{n}: {group.last_line(n)}" for n in died))
     except StackError as exc:
         result.error = str(exc)
         log(f"[stack] error: {exc}")
     finally:
-        result.interrupted = stop["flag"]
+        result.interrupted = launch.stopped
         result.published = dict(runner.published)
-        try:
-            runner.close()
-            rclpy.try_shutdown(context=ctx)
-        finally:  # the children are stopped whatever happened above: never leave them running
-            if result.episodes:
-                time.sleep(1.0)  # let the recorder take in the last episode's messages
-            result.exit_codes = group.stop_all(STOP_ORDER, cfg.run.shutdown_timeout_s, pause_s=0.5)
-            result.escalated = {n: c.escalated for n, c in group.children.items() if c.escalated}
-            if record:
-                result.recorder = _recorder_summary(log_dir / "recorder_node.log")
-            for s, h in old.items():
-                signal.signal(s, h)
+        launch.close(runner, result, STOP_ORDER, cfg.run.shutdown_timeout_s, record)
     bad = {n: c for n, c in result.exit_codes.items() if c != 0}
     if bad:
         log(f"[stack] non-zero exit codes: {bad}; see {log_dir}/<node>.log")
     return result
 
 
+def _raise_if_died(group: ProcessGroup) -> None:
+    """StackError naming the first child that exited while the stack starts, with its exit
+    code and its one-line reason (the last line of its log)."""
+    died = group.exited()
+    if died:
+        name = next(iter(died))
+        raise StackError(f"{name} failed to start (exit code {died[name]}): "
+                         f"{error_line(group.last_line(name))}")
+
+
 def _wait(pred, group: ProcessGroup, timeout_s: float, what: str) -> None:
     end = time.monotonic() + timeout_s
     while not pred():
-        died = group.exited()
-        if died:
-            name = next(iter(died))
-            raise StackError(f"{name} exited with code {died[name]} while starting:\n{group.log_tail(name)}")
+        _raise_if_died(group)
         if time.monotonic() > end:
             raise StackError(f"{what} did not come up within {timeout_s:g} s")
         time.sleep(0.05)
 
 
 def _wait_ready(runner, group: ProcessGroup, nodes: list[str], record: bool, timeout_s: float,
-                stop: dict) -> list[str]:
+                launch: LaunchSession) -> list[str]:
+    """Nodes still not ready after ``timeout_s`` (s) (empty: all ready); stops waiting when
+    the launch is stopped, raises StackError when a child dies meanwhile."""
     end = time.monotonic() + timeout_s
     missing = runner.readiness(nodes, record)
-    while missing and time.monotonic() < end and not stop["flag"]:
-        died = group.exited()
-        if died:
-            name = next(iter(died))
-            raise StackError(f"{name} exited with code {died[name]} while starting:\n{group.log_tail(name)}")
+    while missing and time.monotonic() < end and not launch.stopped:
+        _raise_if_died(group)
         time.sleep(0.1)
         missing = runner.readiness(nodes, record)
     return missing

@@ -15,11 +15,24 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:
+    """In the child before exec (Linux): SIGTERM it when the launching process dies, however
+    it dies (a SIGKILLed launcher or test must not leave nodes running on the machine)."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+
 NODE_MODULES = {
     "driver_node": "hermite_vla_ros.nodes.driver_node",
     "policy_node": "hermite_vla_ros.nodes.policy_node",
     "chunk_executor_node": "hermite_vla_ros.nodes.chunk_executor_node",
     "recorder_node": "hermite_vla_ros.nodes.recorder_node",
+    "foxglove_bridge_node": "hermite_vla_ros.nodes.foxglove_bridge_node",  # only with --foxglove
+    "teleop_node": "hermite_vla_ros.nodes.teleop_node",  # hermite-vla record-demos only
 }
 # recorder first (subscribed before anything publishes); recorder last on the way down
 START_ORDER = ["recorder_node", "driver_node", "policy_node", "chunk_executor_node"]
@@ -63,7 +76,9 @@ def node_command(name: str, params_file: str | Path, overrides: dict[str, object
     """
     if name not in NODE_MODULES:
         raise ValueError(f"unknown node {name!r}; known nodes: {list(NODE_MODULES)}")
-    code = f"import sys; from {NODE_MODULES[name]} import main; sys.exit(main())"
+    # a stop (SIGINT) that arrives while the node's modules are still imported is a clean stop
+    code = (f"import sys\ntry:\n    from {NODE_MODULES[name]} import main\n"
+            "except KeyboardInterrupt:\n    sys.exit(0)\nsys.exit(main())")
     argv = [python or sys.executable, "-c", code, "--ros-args", "--params-file", str(params_file)]
     for key, value in (overrides or {}).items():
         text = ("true" if value else "false") if isinstance(value, bool) else str(value)
@@ -93,14 +108,17 @@ class ProcessGroup:
         self.cwd = cwd
         self.children: dict[str, Child] = {}
 
-    def start(self, name: str, argv: list[str]) -> Child:
-        """Start one child (own session, output to ``<log_dir>/<name>.log``)."""
+    def start(self, name: str, argv: list[str], new_session: bool = True) -> Child:
+        """Start one child (own session, output to ``<log_dir>/<name>.log``). With
+        ``new_session=False`` it stays in the terminal's session and reads its stdin (the
+        keyboard teleop device)."""
         if name in self.children:
             raise ValueError(f"{name} was started already")
         log_path = self.log_dir / f"{name}.log"
         with open(log_path, "wb") as log:
             proc = subprocess.Popen(argv, env=self.env, cwd=self.cwd, stdout=log,
-                                    stderr=subprocess.STDOUT, start_new_session=True)
+                                    stderr=subprocess.STDOUT, start_new_session=new_session,
+                                    preexec_fn=_die_with_parent)
         child = Child(name, argv, log_path, proc)
         self.children[name] = child
         return child
@@ -114,6 +132,12 @@ class ProcessGroup:
         path = self.children[name].log_path
         text = path.read_text(errors="replace") if path.exists() else ""
         return "\n".join(text.splitlines()[-lines:])
+
+    def last_line(self, name: str) -> str:
+        """A child's last non-empty log line: a node's one-line start-up error (or, for a
+        bug, the exception line of its traceback)."""
+        lines = [line for line in self.log_tail(name, 50).splitlines() if line.strip()]
+        return lines[-1].strip() if lines else "(no output)"
 
     def stop(self, name: str, timeout_s: float) -> int:
         """SIGINT, wait ``timeout_s``; then SIGTERM, wait; then SIGKILL. Returns the exit code."""

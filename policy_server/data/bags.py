@@ -84,6 +84,8 @@ def episodes_from_bag(path: str | Path, arms: Sequence[str], cameras: Sequence[s
         warnings.warn(f"{path}: {note}", BagReadWarning, stacklevel=2)
     out: list[Episode] = []
     for window in windows:
+        if window.outcome == "discard":  # a demonstration its demonstrator discarded
+            continue
         grid = np.arange(max(window.start_ns, first), min(window.end_ns, last) + 1, step_ns,
                          dtype=np.int64)
         if len(grid) < min_steps:

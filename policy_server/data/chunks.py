@@ -1,9 +1,13 @@
 """Chunk cutting, training statistics and batching.
 
 A training sample starts at any step i of an episode: the observation at step i and the
-chunk ``actions[i : i + T]``. Past the episode's end the chunk is padded the way the paper's
-pipeline does it: the last absolute pose is repeated, i.e. zero EE deltas and the gripper held
-at its last value. Every sample starts at a real step, so there are no zero-padded prefixes.
+chunk ``actions[i : i + T]`` (or, for noise-injected demonstrations that carry them, the
+expert's own chunk ``chunks[i]`` queried in that state). Past the episode's end the chunk is
+padded by repeating the last absolute pose, i.e. zero EE deltas and the gripper held at its
+last value: this project's choice, the paper does not specify how chunks are padded. Every
+sample starts at a real step, so there are no zero-padded prefixes. In the ``state``
+observation mode the state vector is the proprioception followed by the episode's object
+poses (:func:`policy_server.models.inputs.model_state`).
 """
 from __future__ import annotations
 
@@ -16,7 +20,8 @@ from policy_server.bases import make_basis
 from vla_contracts.chunk_spec import STATE_GRIPPER_OFFSET, STATE_PER_ARM, ChunkSpec
 from policy_server.data.episodes import Episode, EpisodeFormatError
 from policy_server.models.config import ModelConfig
-from policy_server.models.inputs import images_to_tensor
+from policy_server.data.objects import OBJECT_POSE_DIM
+from policy_server.models.inputs import images_to_tensor, model_state
 from policy_server.models.text import prompt_features
 from policy_server.normalization import QuantileNormalizer, Stats
 
@@ -48,12 +53,33 @@ def cut_chunk(actions: np.ndarray, start: int, T: int,
     return chunk
 
 
+def sample_chunk(ep: Episode, start: int, spec: ChunkSpec) -> np.ndarray:
+    """The training chunk of step ``start``: the expert's chunk recorded there, else
+    :func:`cut_chunk` of the actions."""
+    if ep.chunks is not None:
+        return ep.chunks[start]
+    return cut_chunk(ep.actions, start, spec.T, spec.gripper_index)
+
+
 def check_episodes(episodes: Sequence[Episode], spec: ChunkSpec, cfg: ModelConfig) -> None:
     """Raise :class:`EpisodeFormatError` if episodes do not fit the chunk / model config."""
     if not episodes:
         raise EpisodeFormatError("no episodes to train on")
     for i, ep in enumerate(episodes):
-        missing = [c for c in cfg.cameras if c not in ep.images]
+        if cfg.observation == "state":
+            m = OBJECT_POSE_DIM * len(cfg.objects)
+            if ep.objects is None or ep.objects.shape[1] != m:
+                got = None if ep.objects is None else ep.objects.shape[1]
+                raise EpisodeFormatError(
+                    f"episode {i}: the state observation mode needs the objects' poses "
+                    f"({m} values for {list(cfg.objects)}), the episode has {got}; record "
+                    "demonstrations with hermite-vla demos")
+        if ep.chunks is not None and ep.chunks.shape[1:] != (spec.T, spec.D):
+            raise EpisodeFormatError(f"episode {i} carries expert chunks of shape "
+                                     f"{ep.chunks.shape[1:]}, chunk needs (T={spec.T}, "
+                                     f"D={spec.D})")
+        missing = [c for c in cfg.cameras if c not in ep.images] \
+            if cfg.observation == "images" else []
         if missing:
             raise EpisodeFormatError(f"episode {i} lacks cameras {missing}; model.cameras = "
                                      f"{list(cfg.cameras)}, episode has {sorted(ep.images)}")
@@ -72,7 +98,7 @@ def compute_stats(episodes: Sequence[Episode], spec: ChunkSpec, cfg: ModelConfig
     """Quantile stats of actions and state, and per-coordinate min/max of the basis
     coordinates of normalised training chunks (the DH quantisation range)."""
     actions = np.concatenate([ep.actions for ep in episodes])
-    states = np.concatenate([ep.state for ep in episodes])
+    states = np.concatenate([model_state(ep.state, ep.objects, cfg) for ep in episodes])
     grip = {c: (0.0, 1.0) for c in spec.gripper_index}
     action_norm = QuantileNormalizer.fit(actions, fixed=grip)
     grip_state = {STATE_PER_ARM * a + STATE_GRIPPER_OFFSET: (0.0, 1.0)
@@ -82,8 +108,7 @@ def compute_stats(episodes: Sequence[Episode], spec: ChunkSpec, cfg: ModelConfig
     rng = np.random.default_rng(seed)
     if len(starts) > max_chunks:
         starts = [starts[j] for j in rng.choice(len(starts), max_chunks, replace=False)]
-    chunks = np.stack([cut_chunk(episodes[e].actions, i, spec.T, spec.gripper_index)
-                       for e, i in starts])
+    chunks = np.stack([sample_chunk(episodes[e], i, spec) for e, i in starts])
     normed = action_norm.normalize(chunks.astype(np.float64))[..., list(spec.smooth_index)]
     theta = make_basis(cfg.basis, spec.T, spec.K).encode(normed)
     lo, hi = theta.min(0), theta.max(0)
@@ -102,15 +127,15 @@ class ChunkDataset:
                  stats: Stats) -> None:
         check_episodes(episodes, spec, cfg)
         self.spec, self.cfg, self.stats = spec, cfg, stats
-        imgs: dict[str, list[torch.Tensor]] = {c: [] for c in cfg.cameras}
+        cams = cfg.cameras if cfg.observation == "images" else ()
+        imgs: dict[str, list[torch.Tensor]] = {c: [] for c in cams}
         states, chunks, tokens = [], [], []
         for ep in episodes:
-            for cam in cfg.cameras:
+            for cam in cams:
                 x = images_to_tensor(ep.images[cam], cfg.image_size)
                 imgs[cam].append(((x + 1.0) * 127.5).round().clamp(0, 255).to(torch.uint8))
-            states.append(stats.state.normalize(ep.state.astype(np.float64)))
-            cut = np.stack([cut_chunk(ep.actions, i, spec.T, spec.gripper_index)
-                            for i in range(ep.length)])
+            states.append(stats.state.normalize(model_state(ep.state, ep.objects, cfg)))
+            cut = np.stack([sample_chunk(ep, i, spec) for i in range(ep.length)])
             chunks.append(stats.action.normalize(cut.astype(np.float64)))
             feats = prompt_features(ep.prompt, cfg.text_encoder, cfg.vocab_size,
                                     cfg.max_prompt_tokens)

@@ -9,9 +9,17 @@ An :class:`Episode` of N steps at period ``dt`` (seconds) holds, for step i:
   EE delta from the commanded pose at step i to the one at step i + 1 (dx dy dz in m, droll
   dpitch dyaw in rad, left-multiplied ``Rotation.from_euler("xyz", ...)``, base frame), then
   the absolute gripper target at step i. The last step's deltas are zero (the pose is held).
+- ``objects[i]`` (optional): float32 ``7 * n_objects``, the scene objects' poses at step i
+  (privileged simulator state, layout in :mod:`policy_server.data.objects`);
+- ``chunks[i]`` (optional): float32 (T, D), the expert's own chunk queried in the state of
+  step i (noise-injected demonstrations); training then uses it instead of cutting
+  ``actions[i : i + T]``.
+
+An episode needs at least one camera or the ``objects`` array.
 
 File keys (format_version 1): ``format_version``, ``prompt`` (str), ``dt``, ``state``,
-``actions``, ``image.<cam>`` per camera, and optional ``meta`` (a JSON string).
+``actions``, ``image.<cam>`` per camera, and optional ``objects``, ``chunks``, ``meta`` (a JSON
+string).
 """
 from __future__ import annotations
 
@@ -42,6 +50,8 @@ class Episode:
         prompt: language instruction.
         dt: step period in seconds.
         meta: free-form JSON-able info (task, success, seed, source, ...).
+        objects: float32 (N, 7 * n_objects) or None.
+        chunks: float32 (N, T, D) or None.
     """
 
     images: dict[str, np.ndarray]
@@ -50,10 +60,16 @@ class Episode:
     prompt: str
     dt: float
     meta: dict[str, Any] = field(default_factory=dict)
+    objects: np.ndarray | None = None
+    chunks: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.state = np.asarray(self.state, dtype=np.float32)
         self.actions = np.asarray(self.actions, dtype=np.float32)
+        if self.objects is not None:
+            self.objects = np.asarray(self.objects, dtype=np.float32)
+        if self.chunks is not None:
+            self.chunks = np.asarray(self.chunks, dtype=np.float32)
         self.images = {str(k): np.asarray(v) for k, v in self.images.items()}
         self.validate()
 
@@ -71,8 +87,19 @@ class Episode:
         if self.actions.shape != (n, 7 * n_arms):
             raise EpisodeFormatError(f"actions must be (N={n}, D={7 * n_arms}) for {n_arms} "
                                      f"arm(s), got {self.actions.shape}")
-        if not self.images:
-            raise EpisodeFormatError("an episode needs at least one camera in images")
+        if not self.images and self.objects is None:
+            raise EpisodeFormatError("an episode needs at least one camera in images or the "
+                                     "objects array")
+        if self.objects is not None and (self.objects.ndim != 2 or self.objects.shape[0] != n
+                                         or self.objects.shape[1] % 7 or
+                                         not np.all(np.isfinite(self.objects))):
+            raise EpisodeFormatError(f"objects must be finite (N={n}, 7 * n_objects), got "
+                                     f"{self.objects.shape}")
+        if self.chunks is not None and (self.chunks.ndim != 3 or self.chunks.shape[0] != n
+                                        or self.chunks.shape[2] != 7 * n_arms
+                                        or not np.all(np.isfinite(self.chunks))):
+            raise EpisodeFormatError(f"chunks must be finite (N={n}, T, D={7 * n_arms}), got "
+                                     f"{self.chunks.shape}")
         for cam, img in self.images.items():
             if img.dtype != np.uint8 or img.ndim != 4 or img.shape[0] != n or img.shape[3] != 3:
                 raise EpisodeFormatError(f"images[{cam!r}] must be uint8 (N={n}, H, W, 3), "
@@ -105,6 +132,9 @@ def save_episode(directory: str | Path, episode: Episode, index: int | None = No
         index = max(existing, default=-1) + 1
     path = out / f"episode_{index:06d}.npz"
     arrays = {f"image.{cam}": img for cam, img in episode.images.items()}
+    for key in ("objects", "chunks"):
+        if getattr(episode, key) is not None:
+            arrays[key] = getattr(episode, key)
     np.savez_compressed(
         path, format_version=np.int64(EPISODE_FORMAT_VERSION), prompt=np.str_(episode.prompt),
         dt=np.float64(episode.dt), state=episode.state, actions=episode.actions,
@@ -136,7 +166,7 @@ def load_episode(path: str | Path) -> Episode:
     meta = json.loads(str(data["meta"])) if "meta" in data else {}
     try:
         return Episode(images, data["state"], data["actions"], str(data["prompt"]),
-                       float(data["dt"]), meta)
+                       float(data["dt"]), meta, data.get("objects"), data.get("chunks"))
     except EpisodeFormatError as exc:
         raise EpisodeFormatError(f"{p}: {exc}") from None
 

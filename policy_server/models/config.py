@@ -13,8 +13,12 @@ from typing import Any, Literal
 Variant = Literal["flow", "reg", "ch", "dh"]
 BasisName = Literal["hermite", "poly", "bernstein", "bspline"]
 TextEncoderName = Literal["minilm", "hashed"]
+ObservationMode = Literal["images", "state"]
+OBSERVATION_MODES: tuple[str, ...] = ("images", "state")
 VARIANTS: tuple[str, ...] = ("flow", "reg", "ch", "dh")
 BASES: tuple[str, ...] = ("hermite", "poly", "bernstein", "bspline")
+ChSupervision = Literal["trajectory", "theta_fd", "theta_lsq"]
+CH_SUPERVISIONS: tuple[str, ...] = ("trajectory", "theta_fd", "theta_lsq")
 
 
 @dataclass(frozen=True)
@@ -82,7 +86,14 @@ class ModelConfig:
         basis: trajectory basis used by reg / ch / dh: ``hermite`` or the paper's ablation
             bases ``poly`` (global cubic), ``bernstein`` (per-segment cubic), ``bspline``
             (uniform cubic B-spline with K spans).
-        cameras: camera names the policy consumes (observation ``images`` keys).
+        observation: ``images`` (camera frames + proprioception + instruction: what a real
+            arm has) or ``state`` (proprioception + the scene objects' poses from the
+            simulator + instruction, no cameras): **privileged simulator state**, for the
+            MuJoCo stand-in only, not for real arms (:mod:`policy_server.data.objects`).
+        objects: ``state`` mode: the objects whose poses the policy sees, in this order.
+        state_tokens: ``state`` mode: context tokens the state MLP produces.
+        cameras: camera names the policy consumes (observation ``images`` keys; ``images``
+            mode only).
         image_size: ``(height, width)`` pixels the encoder sees; other sizes are resized.
         d_model: width of context tokens and action-expert features ``h``.
         cnn_channels: channels of the stride-2 conv stages of the image encoder.
@@ -101,11 +112,21 @@ class ModelConfig:
         bins: quantisation bins per coordinate (dh).
         flow_steps: Euler steps of the flow sampler (flow / reg / ch).
         t_min: smallest flow time drawn in training (keeps ``v = (a_t - a0) / t`` finite).
+        ch_supervision: CH's training target (docs/method.md section 4, the paper's
+            supervision ablation): ``trajectory`` (the decoded chunk, the paper's default),
+            ``theta_fd`` (the coordinates from the Hermite finite-difference encoder;
+            ``basis: hermite`` only) or ``theta_lsq`` (the least-squares coordinates; needs
+            an identifiable basis). Used by ``ch`` only.
+        ch_residual: CH predicts the per-step residual ``r`` (True, the paper) or outputs
+            the scaffold ``B theta`` alone (no residual head). Used by ``ch`` only.
         train: optimiser settings.
     """
 
     variant: Variant = "reg"
     basis: BasisName = "hermite"
+    observation: ObservationMode = "images"
+    objects: tuple[str, ...] = ("pot", "lid", "block")
+    state_tokens: int = 4
     cameras: tuple[str, ...] = ("scene", "wrist")
     image_size: tuple[int, int] = (96, 96)
     d_model: int = 128
@@ -122,6 +143,8 @@ class ModelConfig:
     bins: int = 256
     flow_steps: int = 10
     t_min: float = 1e-3
+    ch_supervision: ChSupervision = "trajectory"
+    ch_residual: bool = True
     train: TrainConfig = field(default_factory=TrainConfig)
 
     def __post_init__(self) -> None:
@@ -130,6 +153,15 @@ class ModelConfig:
         if self.text_encoder not in ("minilm", "hashed"):
             raise ValueError(f"model.text_encoder = {self.text_encoder!r}: must be one of "
                              "['minilm', 'hashed']")
+        if self.observation not in OBSERVATION_MODES:
+            raise ValueError(f"model.observation = {self.observation!r}: must be one of "
+                             f"{list(OBSERVATION_MODES)}")
+        if self.observation == "state" and (not self.objects
+                                            or len(set(self.objects)) != len(self.objects)):
+            raise ValueError(f"model.objects must be non-empty and unique in the state "
+                             f"observation mode, got {self.objects}")
+        if self.state_tokens < 1:
+            raise ValueError(f"model.state_tokens must be >= 1, got {self.state_tokens}")
         if self.basis not in BASES:
             raise ValueError(f"model.basis = {self.basis!r}: must be one of {list(BASES)}")
         if not self.cameras or len(set(self.cameras)) != len(self.cameras):
@@ -151,6 +183,15 @@ class ModelConfig:
             raise ValueError(f"model.bins must be >= 2, got {self.bins}")
         if not 0 < self.t_min < 1:
             raise ValueError(f"model.t_min must be in (0, 1), got {self.t_min}")
+        if self.ch_supervision not in CH_SUPERVISIONS:
+            raise ValueError(f"model.ch_supervision = {self.ch_supervision!r}: must be one of "
+                             f"{list(CH_SUPERVISIONS)}")
+        if not isinstance(self.ch_residual, bool):
+            raise ValueError(f"model.ch_residual must be a bool, got {self.ch_residual!r}")
+        if self.variant == "ch" and self.ch_supervision == "theta_fd" and self.basis != "hermite":
+            raise ValueError(f"model.ch_supervision = 'theta_fd' needs basis 'hermite' (the "
+                             f"finite-difference encoder is Hermite's), got {self.basis!r}; "
+                             "use 'theta_lsq' or 'trajectory' for other bases")
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-able mapping (tuples become lists)."""
@@ -176,7 +217,7 @@ class ModelConfig:
         if unknown:
             raise ValueError(f"unknown model key(s) {unknown}; known keys: {sorted(known)}")
         kw = dict(data)
-        for name in ("cameras", "image_size", "cnn_channels"):
+        for name in ("cameras", "image_size", "cnn_channels", "objects"):
             if name in kw:
                 kw[name] = tuple(kw[name])
         if "train" in kw:

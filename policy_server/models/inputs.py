@@ -3,6 +3,11 @@
 Images: uint8 (H, W, 3) RGB -> float (3, h, w) in [-1, 1], bilinearly resized (antialiased) to
 ``ModelConfig.image_size`` when they differ. State: float32 ``8 * n_arms`` -> quantile-
 normalised. Prompt: str -> hashed token ids.
+
+``model.observation = "state"`` (privileged simulator state, stand-in only): no images; the
+observation carries ``objects`` (float32 ``7 * len(model.objects)``, layout in
+:mod:`policy_server.data.objects`) and the model's state vector is ``state`` followed by
+``objects``, normalised together (:func:`model_state`).
 """
 from __future__ import annotations
 
@@ -13,6 +18,7 @@ import torch
 import torch.nn.functional as F
 
 from vla_contracts.chunk_spec import ChunkSpec
+from policy_server.data.objects import OBJECT_POSE_DIM
 from policy_server.models.config import ModelConfig
 from policy_server.models.text import prompt_features
 from policy_server.normalization import QuantileNormalizer
@@ -23,14 +29,37 @@ class ObservationError(ValueError):
     """An observation does not match the policy's ``observation_spec``."""
 
 
+def model_state_dim(spec: ChunkSpec, cfg: ModelConfig) -> int:
+    """Width of the model's state vector: proprioception, plus the objects' poses in the
+    ``state`` observation mode."""
+    extra = OBJECT_POSE_DIM * len(cfg.objects) if cfg.observation == "state" else 0
+    return STATE_PER_ARM * len(spec.arms) + extra
+
+
+def model_state(state: np.ndarray, objects: np.ndarray | None, cfg: ModelConfig) -> np.ndarray:
+    """The model's (unnormalised) state vector(s): ``state`` (..., 8 * n_arms), followed in
+    the ``state`` mode by ``objects`` (..., 7 * n_objects)."""
+    if cfg.observation != "state":
+        return np.asarray(state, dtype=np.float64)
+    if objects is None:
+        raise ObservationError("the state observation mode needs the objects' poses "
+                               f"(model.objects = {list(cfg.objects)})")
+    return np.concatenate([np.asarray(state, np.float64), np.asarray(objects, np.float64)], -1)
+
+
 def observation_spec(spec: ChunkSpec, cfg: ModelConfig) -> dict[str, Any]:
     """Nested description of the observation, shaped like the observation itself."""
     h, w = cfg.image_size
-    return {
-        "images": {cam: {"shape": [h, w, 3], "dtype": "uint8"} for cam in cfg.cameras},
-        "state": {"shape": [STATE_PER_ARM * len(spec.arms)], "dtype": "float32"},
-        "prompt": {"shape": [], "dtype": "str"},
-    }
+    out: dict[str, Any] = {}
+    if cfg.observation == "images":
+        out["images"] = {cam: {"shape": [h, w, 3], "dtype": "uint8"} for cam in cfg.cameras}
+    out["state"] = {"shape": [STATE_PER_ARM * len(spec.arms)], "dtype": "float32"}
+    if cfg.observation == "state":
+        out["objects"] = {"shape": [OBJECT_POSE_DIM * len(cfg.objects)], "dtype": "float32",
+                          "names": list(cfg.objects),
+                          "privileged": "simulator object poses (not for real arms)"}
+    out["prompt"] = {"shape": [], "dtype": "str"}
+    return out
 
 
 def images_to_tensor(images: np.ndarray | torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
@@ -45,21 +74,33 @@ def images_to_tensor(images: np.ndarray | torch.Tensor, size: tuple[int, int]) -
 
 def check_observation(obs: Any, spec: ChunkSpec, cfg: ModelConfig) -> None:
     """Raise :class:`ObservationError` naming the first thing wrong with ``obs``."""
+    keys = ["images", "state", "prompt"] if cfg.observation == "images" else \
+        ["state", "objects", "prompt"]
     if not isinstance(obs, dict):
-        raise ObservationError(f"observation must be a dict with keys ['images', 'state', "
-                               f"'prompt'], got {type(obs).__name__}")
-    missing = [k for k in ("images", "state", "prompt") if k not in obs]
+        raise ObservationError(f"observation must be a dict with keys {keys}, got "
+                               f"{type(obs).__name__}")
+    missing = [k for k in keys if k not in obs]
     if missing:
-        raise ObservationError(f"observation lacks {missing}; required: ['images', 'state', "
-                               f"'prompt'], got {sorted(obs)}")
-    images = obs["images"]
+        raise ObservationError(f"observation lacks {missing}; required ({cfg.observation} "
+                               f"observation mode): {keys}, got {sorted(obs)}")
+    if cfg.observation == "state":
+        m = OBJECT_POSE_DIM * len(cfg.objects)
+        objects = np.asarray(obs["objects"])
+        if objects.shape != (m,) or not np.issubdtype(objects.dtype, np.number):
+            raise ObservationError(f"observation['objects'] must be float32 of shape ({m},) "
+                                   f"(per object of {list(cfg.objects)}: pos xyz, quat xyzw), "
+                                   f"got {objects.dtype} {objects.shape}")
+        if not np.all(np.isfinite(objects)):
+            raise ObservationError("observation['objects'] contains NaN or inf")
+    images = obs.get("images", {}) if cfg.observation == "state" else obs["images"]
     if not isinstance(images, dict):
         raise ObservationError("observation['images'] must map camera name -> uint8 HxWx3")
-    absent = [c for c in cfg.cameras if c not in images]
+    cams = cfg.cameras if cfg.observation == "images" else ()
+    absent = [c for c in cams if c not in images]
     if absent:
         raise ObservationError(f"observation['images'] lacks cameras {absent}; the policy "
                                f"needs {list(cfg.cameras)}, got {sorted(images)}")
-    for cam in cfg.cameras:
+    for cam in cams:
         img = np.asarray(images[cam])
         if img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] != 3:
             raise ObservationError(f"observation['images'][{cam!r}] must be uint8 (H, W, 3) "
@@ -100,11 +141,12 @@ class ObservationBatcher:
         for obs in observations:
             check_observation(obs, self.spec, self.cfg)
         images = {}
-        for cam in self.cfg.cameras:
+        for cam in self.cfg.cameras if self.cfg.observation == "images" else ():
             per = [images_to_tensor(np.asarray(o["images"][cam])[None], self.cfg.image_size)
                    for o in observations]
             images[cam] = torch.cat(per, 0).to(self.device)
-        state = np.stack([np.asarray(o["state"], dtype=np.float64) for o in observations])
+        state = np.stack([model_state(o["state"], o.get("objects"), self.cfg)
+                          for o in observations])
         state_t = torch.as_tensor(self.state_norm.normalize(state), dtype=torch.float32)
         tokens = torch.as_tensor(np.stack([self.prompt(o["prompt"]) for o in observations]))
         return images, state_t.to(self.device), tokens.to(self.device)

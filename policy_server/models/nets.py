@@ -3,10 +3,12 @@
 - :class:`FlowNet` serves both ``flow`` and ``reg``: Reg's auxiliary Hermite head is a
   training-only module (:class:`AuxHermiteHead`) kept outside the network, so the deployed
   parameter set, sampler and latency are exactly the baseline's.
-- :class:`CHNet`: x0-prediction ``a0_c = B theta + r`` plus a gripper head, sampled with
+- :class:`CHNet`: x0-prediction ``a0_c = B theta + r`` (``r = 0`` without the residual
+  head, ``model.ch_residual = false``) plus a gripper head, sampled with
   ``v = (a_t - a0) / t`` in the same Euler loop.
 - :class:`DHNet`: quantised basis tokens, K groups predicted autoregressively (teacher forcing
-  in training, K sequential steps at inference), gripper per step from its own head.
+  in training, K sequential steps at inference), gripper per step from its own classification
+  head (one open/closed logit per step and gripper; the class at inference).
 
 Every network: ``context(images, state, tokens) -> ctx`` and ``sample(ctx, generator) ->
 (B, T, D)``.
@@ -23,6 +25,20 @@ from policy_server.models.config import ModelConfig
 from policy_server.models.encoder import ObservationEncoder
 from policy_server.models.expert import ActionExpert, DecoderStack
 from vla_contracts.chunk_spec import STATE_PER_ARM
+
+
+GRIPPER_CLOSED_ABOVE = 0.5
+"""DH gripper classes: a physical gripper target (0 open .. 1 closed) above this is closed.
+
+Gripper channels are normalised with the fixed range [0, 1] (``data/chunks.py:
+compute_stats``), so the threshold is 0 in normalised units and the classes open / closed are
+the normalised values -1 / +1 (physical 0 / 1)."""
+GRIPPER_CLOSED_ABOVE_NORMALISED = 2.0 * GRIPPER_CLOSED_ABOVE - 1.0
+
+
+def gripper_closed(a_g: torch.Tensor) -> torch.Tensor:
+    """Binary open (0) / closed (1) state of normalised gripper targets, as ``a_g``'s dtype."""
+    return (a_g > GRIPPER_CLOSED_ABOVE_NORMALISED).to(a_g.dtype)
 
 
 def mlp(d_in: int, hidden: int, d_out: int) -> nn.Sequential:
@@ -118,15 +134,18 @@ class CHNet(PolicyNet):
         self.expert = ActionExpert(spec.T, spec.D, cfg.d_model, cfg.heads, cfg.expert_layers,
                                    cfg.ff_mult)
         self.theta_head = mlp(cfg.d_model, cfg.aux_hidden, self.basis.n_coef * spec.D_c)
-        self.residual_head = nn.Linear(cfg.d_model, spec.D_c)
+        self.residual_head = nn.Linear(cfg.d_model, spec.D_c) if cfg.ch_residual else None
         self.gripper_head = nn.Linear(cfg.d_model, self.n_grip)
 
     def components(self, a_t: torch.Tensor, t: torch.Tensor, ctx: torch.Tensor):
         """Return ``(theta (B, n, D_c), r (B, T, D_c), a0_hat (B, T, D))``; smooth part of
-        a0_hat is exactly ``B @ theta + r``."""
+        a0_hat is exactly ``B @ theta + r`` (``r`` is zeros without the residual head)."""
         h = self.expert(a_t, t, ctx)
         theta = self.theta_head(h.mean(1)).view(-1, self.basis.n_coef, self.D_c)
-        r = self.residual_head(h)
+        if self.residual_head is None:
+            r = h.new_zeros(h.shape[0], self.T, self.D_c)
+        else:
+            r = self.residual_head(h)
         smooth = self.basis_matrix(theta) @ theta + r
         return theta, r, self.assemble(smooth, self.gripper_head(h))
 
@@ -183,9 +202,20 @@ class DHNet(PolicyNet):
         h = self.blocks(x, ctx, self.causal)
         return self.token_head(h).view(batch, self.K, self.g_max, self.D_c, self.bins)
 
-    def gripper(self, ctx: torch.Tensor) -> torch.Tensor:
-        """Per-step gripper (B, T, n_grip), normalised units."""
+    def gripper_logits(self, ctx: torch.Tensor) -> torch.Tensor:
+        """Per-step closed-vs-open logits (B, T, n_grip); ``sigmoid`` is P(closed)."""
         return self.gripper_head(ctx.mean(1)).view(-1, self.T, self.n_grip)
+
+    def gripper(self, ctx: torch.Tensor) -> torch.Tensor:
+        """Per-step gripper class (B, T, n_grip) in normalised units: +1 closed where the
+        logit is > 0 (P(closed) > 0.5), else -1 open (physical 1 / 0).
+
+        The class, not the probability, goes out: the gripper is commanded open or closed,
+        and a probability would blur the two where the demonstrations disagree, the mean of
+        two modes that the classification head exists to avoid. This matches DH's greedy
+        (argmax) decoding of its tokens."""
+        closed = self.gripper_logits(ctx) > 0
+        return closed.to(ctx.dtype) * 2.0 - 1.0
 
     def dequantize_tokens(self, q: torch.Tensor) -> torch.Tensor:
         return dequantize(q, self.theta_lo, self.theta_hi, self.bins)

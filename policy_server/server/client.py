@@ -7,6 +7,10 @@ between or during requests (server restarted) is re-opened on the next request a
 request is sent once more (inference has no side effects). A reply slower than
 ``request_timeout_s`` raises :class:`RequestTimeoutError` and drops the connection.
 
+``wss://`` URLs are verified against ``ca_file`` (or the system trust store); a certificate
+that fails verification raises :class:`~policy_server.server.tls.CertificateError` at once
+(no retries). A server's idle close (code 1000) is not a refusal: the next request reconnects.
+
 Every result carries ``client_timing`` (``round_trip_ms``, ``encode_ms``, ``decode_ms``) next
 to the server's ``server_timing``.
 """
@@ -14,6 +18,7 @@ from __future__ import annotations
 
 import collections
 import logging
+import ssl
 import threading
 import time
 from typing import Any
@@ -30,6 +35,7 @@ from policy_server.server.config import ClientConfig
 from policy_server.server.errors import (AuthError, RemotePolicyError, RequestTimeoutError,
                                          ServerUnavailableError)
 from policy_server.server.keymap import KeyMap
+from policy_server.server.tls import CertificateError, client_context
 
 __all__ = ["WebsocketClientPolicy", "normalize_url"]
 
@@ -65,7 +71,11 @@ class WebsocketClientPolicy:
             is available at once; False defers it to the first use.
 
     Raises:
+        ValueError: ``ca_file`` set for a ``ws://`` URL.
+        policy_server.server.tls.TLSFileError: ``ca_file`` missing or not a PEM certificate.
         ServerUnavailableError: (when ``connect_now``) no server after all retries.
+        CertificateError: (when ``connect_now``) the server's TLS certificate failed
+            verification against ``ca_file``.
         AuthError: the server refused the API key.
     """
 
@@ -73,6 +83,12 @@ class WebsocketClientPolicy:
                  connect_now: bool = True) -> None:
         self._cfg = config or ClientConfig()
         self._url = normalize_url(self._cfg.url)
+        self._ssl: ssl.SSLContext | None = None
+        if self._url.startswith("wss://"):
+            self._ssl = client_context(self._cfg.ca_file)
+        elif self._cfg.ca_file:
+            raise ValueError(f"client.ca_file {self._cfg.ca_file!r} is set but url "
+                             f"{self._url!r} is not TLS; use a wss:// URL or drop ca_file")
         key = resolve_api_key(self._cfg.api_key_env, api_key)
         self._headers = authorization_header(key) if key else None
         self._keymap = KeyMap.parse(self._cfg.key_map)
@@ -167,7 +183,7 @@ class WebsocketClientPolicy:
         timeout = self._cfg.connect_timeout_s
         ws = connect(self._url, open_timeout=timeout, additional_headers=self._headers,
                      compression=None, max_size=_MAX_REPLY_BYTES, close_timeout=1.0,
-                     legacy=True)  # returns the connection itself (we manage its lifetime)
+                     ssl=self._ssl, legacy=True)  # returns the connection itself (we manage its lifetime)
         try:
             first = ws.recv(timeout=timeout)
         except BaseException:
@@ -200,6 +216,14 @@ class WebsocketClientPolicy:
                 if status != 503:
                     raise RemotePolicyError(f"HTTP {status} at handshake: {body}") from None
                 last = f"HTTP 503 {body}"
+            except ssl.SSLCertVerificationError as exc:
+                trust = (f"client.ca_file {self._cfg.ca_file!r}" if self._cfg.ca_file
+                         else "the system trust store (client.ca_file is not set)")
+                raise CertificateError(
+                    f"TLS certificate of {self._url} not verified against {trust}: "
+                    f"{exc.verify_message or exc.reason}; set client.ca_file "
+                    f"(policy.server_ca_file) to the CA that signed the server's "
+                    f"certificate") from None
             except (OSError, TimeoutError, InvalidHandshake, websockets.ConnectionClosed) as exc:
                 last = f"{type(exc).__name__}: {exc}"
             self.connect_failures += 1

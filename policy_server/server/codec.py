@@ -7,8 +7,11 @@ is plain msgpack (``str`` as str, ``bytes`` as bin, maps with string keys).
 
 Decoding is strict, because frames come from the network:
 - only boolean, integer and floating dtypes are accepted (object, void/structured, complex,
-  string, datetime dtypes are refused: object arrays cannot be rebuilt from bytes safely and
-  none of the others is part of the protocol);
+  datetime dtypes are refused: object arrays cannot be rebuilt from bytes safely and none of
+  the others is part of the protocol), plus text the way openpi's packer sends a prompt: a
+  0-d or 1-element unicode (``<U``) or bytes (``|S``) array, or such a numpy scalar
+  (``np.str_``); fixed-width text is rebuilt from its bytes, never unpickled. Longer text
+  arrays are refused. :mod:`policy_server.server.schema` turns the text into ``str``;
 - the byte count must equal ``prod(shape) * itemsize``;
 - msgpack extension types are refused; nothing is ever unpickled.
 
@@ -16,6 +19,7 @@ Decoded arrays are writable copies, so a policy may work on them in place.
 """
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any
 
@@ -27,6 +31,7 @@ from policy_server.server.errors import CodecError
 __all__ = ["packb", "unpackb", "ALLOWED_DTYPE_KINDS", "CodecError"]
 
 ALLOWED_DTYPE_KINDS = "biuf"  # bool, signed int, unsigned int, float
+TEXT_DTYPE_KINDS = "US"  # unicode, bytes: decoded only as one text value (openpi's prompt)
 _KIND_NAMES = {"b": "bool", "i": "int", "u": "uint", "f": "float", "c": "complex",
                "O": "object", "V": "void/structured", "S": "bytes", "U": "unicode",
                "M": "datetime", "m": "timedelta"}
@@ -39,18 +44,26 @@ def _allowed_text() -> str:
     return "bool, int8..int64, uint8..uint64, float16/32/64"
 
 
-def _check_dtype(dtype: np.dtype, where: str) -> None:
-    if (dtype.kind not in ALLOWED_DTYPE_KINDS or dtype.fields is not None
+def _check_dtype(dtype: np.dtype, where: str, text: bool = False) -> None:
+    """Refuse dtypes outside :data:`ALLOWED_DTYPE_KINDS` (and :data:`TEXT_DTYPE_KINDS` when
+    ``text``: decoding, where a one-element text array is a prompt)."""
+    kinds = ALLOWED_DTYPE_KINDS + (TEXT_DTYPE_KINDS if text else "")
+    if (dtype.kind not in kinds or dtype.fields is not None
             or dtype.subdtype is not None or dtype.hasobject):
         kind = _KIND_NAMES.get(dtype.kind, dtype.kind)
+        extra = "; text: a 0-d or 1-element unicode/bytes array ('<U', '|S')" if text else ""
         raise CodecError(f"{where}: dtype {dtype.str!r} ({kind}) is refused; allowed: "
-                         f"{_allowed_text()}")
+                         f"{_allowed_text()}{extra}")
+    if text and dtype.kind in TEXT_DTYPE_KINDS and dtype.itemsize == 0:
+        raise CodecError(f"{where}: text dtype {dtype.str!r} has no width; send e.g. '<U1'")
 
 
 def _encode_default(obj: Any) -> Any:
     if isinstance(obj, np.ndarray):
         _check_dtype(obj.dtype, "array")
-        return {b"__ndarray__": True, b"data": np.ascontiguousarray(obj).tobytes(),
+        # the array's own buffer (no copy; msgpack copies it once, into the frame)
+        data = memoryview(np.ascontiguousarray(obj).reshape(-1).view(np.uint8))
+        return {b"__ndarray__": True, b"data": data,
                 b"dtype": obj.dtype.str, b"shape": list(obj.shape)}
     if isinstance(obj, np.generic):
         _check_dtype(obj.dtype, "numpy scalar")
@@ -81,12 +94,19 @@ def _parse_dtype(raw: Any) -> np.dtype:
     raw = _text(raw)
     if not isinstance(raw, str) or len(raw) > 16:
         raise CodecError(f"array dtype must be a short dtype string such as '<f4', got {raw!r}")
+    return _dtype_of(raw)
+
+
+@functools.lru_cache(maxsize=256)
+def _dtype_of(raw: str) -> np.dtype:
+    """``np.dtype(raw)`` checked against the allowed kinds, once per distinct string (a
+    refusal raises, and so is not cached)."""
     try:
         dtype = np.dtype(raw)
     except (TypeError, ValueError):
         raise CodecError(f"array dtype {raw!r} is not a numpy dtype; allowed: "
                          f"{_allowed_text()}") from None
-    _check_dtype(dtype, "array")
+    _check_dtype(dtype, "array", text=True)
     return dtype
 
 
@@ -111,6 +131,9 @@ def _decode_ndarray(obj: dict) -> np.ndarray:
     data = get["data"]
     if not isinstance(data, (bytes, bytearray)):
         raise CodecError(f"array data must be bytes, got {type(data).__name__}")
+    if dtype.kind in TEXT_DTYPE_KINDS and math.prod(shape) > 1:
+        raise CodecError(f"text array of shape {list(shape)} is refused; text is accepted as "
+                         f"a 0-d or 1-element unicode/bytes array (a prompt)")
     expected = math.prod(shape) * dtype.itemsize
     if len(data) != expected:
         raise CodecError(f"array of shape {list(shape)} and dtype {dtype.str!r} needs "
@@ -122,6 +145,12 @@ def _decode_npgeneric(obj: dict) -> np.generic:
     get = _fields(obj, _NPG_KEYS, "numpy scalar")
     dtype = _parse_dtype(get["dtype"])
     value = get["data"]
+    if dtype.kind in TEXT_DTYPE_KINDS:  # np.str_ / np.bytes_: data is the str / bytes itself
+        want = str if dtype.kind == "U" else bytes
+        if not isinstance(value, want):
+            raise CodecError(f"numpy text scalar of dtype {dtype.str!r} needs "
+                             f"{want.__name__} data, got {type(value).__name__}")
+        return dtype.type(value)
     if isinstance(value, (dict, list, tuple, bytes, str)) or value is None:
         raise CodecError(f"numpy scalar data must be a number or bool, got {type(value).__name__}")
     try:

@@ -7,8 +7,12 @@ Example (ROS params-file layout)::
       port: 8000
       max_frame_bytes: 8388608
       max_batch: 1            # 1 = no micro-batching
+      idle_timeout_s: 30.0    # a client that sends no frame for this long is closed
+      tls_cert_file: ""       # PEM chain + key: serve wss:// (needed off loopback)
+      tls_key_file: ""
       client:
-        url: ws://127.0.0.1:8000
+        url: ws://127.0.0.1:8000   # wss://host:port for a TLS server
+        ca_file: ""                # CA that signed the server's certificate ("" = system)
         request_timeout_s: 2.0
         key_map: ["images/scene=observation/image", "state=observation/state"]
 
@@ -25,7 +29,11 @@ class ClientConfig:
     """Websocket client (``policy_node``'s ``remote`` backend).
 
     Attributes:
-        url: server address, ``ws://host:port`` (``host:port`` is accepted too).
+        url: server address, ``ws://host:port`` or ``wss://host:port`` for a TLS server
+            (``host:port`` is accepted too and means ``ws://``).
+        ca_file: for ``wss://``: PEM file of the CA that signed the server's certificate;
+            the certificate and its host name are verified against it ("" = the system
+            trust store). Must stay "" for ``ws://`` URLs.
         api_key_env: environment variable holding the API key sent as
             ``Authorization: Api-Key <key>`` (unset or empty: no header).
         connect_timeout_s: limit for one TCP + websocket handshake + metadata frame, seconds.
@@ -41,6 +49,7 @@ class ClientConfig:
     """
 
     url: str = "ws://127.0.0.1:8000"
+    ca_file: str = ""
     api_key_env: str = "HERMITE_VLA_API_KEY"
     connect_timeout_s: float = 5.0
     connect_retries: int = 5
@@ -77,7 +86,9 @@ class ServerConfig:
             (unset or empty: no authentication).
         max_frame_bytes: largest accepted websocket message, bytes; larger ones are refused
             (close 1009) before being buffered.
-        max_clients: simultaneous connections; more get HTTP 503 at the handshake.
+        max_clients: simultaneous connections; more get HTTP 503 at the handshake. A slot
+            is held only while its client is active or idle for less than
+            ``idle_timeout_s``.
         max_batch: micro-batching: up to this many concurrent requests share one forward
             pass (1 = off).
         max_wait_ms: micro-batching: how long the first request of a batch waits for others,
@@ -87,6 +98,18 @@ class ServerConfig:
             one noise generator, so keep 1 and use micro-batching for concurrency).
         allow_extra_keys: accept observation keys the policy's observation_spec lacks.
         reject_nonfinite: refuse float observation arrays holding NaN/inf.
+        idle_timeout_s: a connection that completes no frame for this long, seconds (counted
+            from the handshake and from each reply sent; not while its inference runs), is
+            closed with code 1000 and a reason naming this setting, freeing its slot. Also
+            bounds a client that trickles a frame byte by byte. Clients reconnect on their
+            next request.
+        handshake_timeout_s: limit from TCP accept to an open websocket (TLS and HTTP
+            upgrade included), seconds; silent connections are dropped after it.
+        send_timeout_s: limit for writing one frame to a client, seconds; a client that
+            does not read its replies is dropped after it (no close handshake).
+        tls_cert_file: PEM certificate chain of the server; with ``tls_key_file`` the
+            server speaks ``wss://`` only ("" = plain ``ws://``, fine on loopback).
+        tls_key_file: PEM private key matching ``tls_cert_file``.
         client: the matching client settings.
     """
 
@@ -100,6 +123,11 @@ class ServerConfig:
     inference_threads: int = 1
     allow_extra_keys: bool = False
     reject_nonfinite: bool = True
+    idle_timeout_s: float = 30.0
+    handshake_timeout_s: float = 10.0
+    send_timeout_s: float = 5.0
+    tls_cert_file: str = ""
+    tls_key_file: str = ""
     client: ClientConfig = field(default_factory=ClientConfig)
 
     def __post_init__(self) -> None:
@@ -114,3 +142,15 @@ class ServerConfig:
         if not 0 <= self.max_wait_ms <= 1000:
             raise ValueError(f"server.max_wait_ms must be in [0, 1000] ms, got "
                              f"{self.max_wait_ms}")
+        for name in ("idle_timeout_s", "handshake_timeout_s", "send_timeout_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"server.{name} must be > 0 s, got {getattr(self, name)}")
+        if bool(self.tls_cert_file) != bool(self.tls_key_file):
+            given = "tls_cert_file" if self.tls_cert_file else "tls_key_file"
+            raise ValueError(f"server.tls_cert_file and server.tls_key_file (serve --tls-cert "
+                             f"/ --tls-key) must be set together; only {given} is set")
+
+    @property
+    def tls(self) -> bool:
+        """True when the server speaks ``wss://`` (certificate and key configured)."""
+        return bool(self.tls_cert_file)

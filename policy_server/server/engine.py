@@ -15,9 +15,42 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, Callable
 
-from policy_server.policy import Observation, Policy
+import numpy as np
 
-__all__ = ["InferenceEngine", "InferTiming"]
+from policy_server.policy import Observation, Policy
+from policy_server.server.errors import NonFiniteActionsError, PolicyOutputError
+
+__all__ = ["InferenceEngine", "InferTiming", "check_actions"]
+
+
+def check_actions(actions: Any) -> np.ndarray:
+    """A policy's ``actions`` as an array, refused unless real and finite.
+
+    Checked before any cast (a cast to float would drop a complex array's imaginary part).
+
+    Returns:
+        the actions as a numpy array (dtype unchanged).
+
+    Raises:
+        PolicyOutputError: not a real float or integer array (names the dtype).
+        NonFiniteActionsError: NaN or infinite values (names how many and the first index).
+    """
+    try:
+        arr = np.asarray(actions)
+    except (TypeError, ValueError) as exc:
+        raise PolicyOutputError(f"policy returned actions that are not an array ({exc}); "
+                                f"allowed: a real float or integer (T, D) array") from None
+    if arr.dtype.kind not in "fiu":
+        raise PolicyOutputError(f"policy returned actions of dtype {arr.dtype}; allowed: "
+                                f"real float or integer")
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        first = [int(i) for i in np.argwhere(bad)[0]]
+        raise NonFiniteActionsError(
+            f"policy returned non-finite actions: {int(bad.sum())} of {arr.size} values are "
+            f"NaN or infinite, first at {first} = {arr[tuple(first)]}; every action must be "
+            f"finite")
+    return arr
 
 
 @dataclass(frozen=True)
@@ -130,17 +163,26 @@ class InferenceEngine:
         return results, (time.perf_counter() - t0) * 1e3
 
     async def infer(self, obs: Observation) -> tuple[dict[str, Any], InferTiming]:
-        """Infer one observation; the policy's exceptions propagate to the caller."""
+        """Infer one observation; the policy's exceptions propagate to the caller.
+
+        Raises:
+            PolicyOutputError: the result's ``actions`` are not real and finite
+                (:func:`check_actions`; :class:`NonFiniteActionsError` for NaN / inf).
+        """
         loop = asyncio.get_running_loop()
         t_enq = time.perf_counter()
         if not self.batching:
             result, infer_ms = await loop.run_in_executor(self._pool, self._run_one, obs)
             total_ms = (time.perf_counter() - t_enq) * 1e3
-            return result, InferTiming(max(total_ms - infer_ms, 0.0), infer_ms, 1)
-        fut: asyncio.Future = loop.create_future()
-        assert self._queue is not None, "InferenceEngine.start() was not awaited"
-        await self._queue.put((obs, fut, t_enq))
-        return await fut
+            answer = result, InferTiming(max(total_ms - infer_ms, 0.0), infer_ms, 1)
+        else:
+            fut: asyncio.Future = loop.create_future()
+            assert self._queue is not None, "InferenceEngine.start() was not awaited"
+            await self._queue.put((obs, fut, t_enq))
+            answer = await fut
+        if isinstance(answer[0], dict) and "actions" in answer[0]:
+            check_actions(answer[0]["actions"])
+        return answer
 
     async def _collect(self) -> None:
         loop = asyncio.get_running_loop()

@@ -42,3 +42,13 @@ class ServerUnavailableError(ConnectionError):
 class RequestTimeoutError(TimeoutError):
     """No reply within the per-request timeout; the connection is dropped (a late reply would
     otherwise be read as the answer to the next request)."""
+
+
+class PolicyOutputError(ValueError):
+    """A policy's result is not a usable chunk: its ``actions`` are not a real numeric array
+    (complex, object, strings) or hold NaN / infinite values. The message names the dtype or
+    the first bad index; the server refuses the request instead of sending the chunk."""
+
+
+class NonFiniteActionsError(PolicyOutputError):
+    """The policy's ``actions`` hold NaN or infinite values (e.g. a network that overflowed)."""

@@ -15,6 +15,13 @@ Protocol (what openpi's ``WebsocketClientPolicy`` expects):
    text frame with a short reason, then close 1011; a frame over ``max_frame_bytes`` is
    refused by the websocket layer with close 1009 before it is buffered. Other clients are
    unaffected.
+5. Time bounds, so no client can hold a ``max_clients`` slot without using it: a connection
+   that completes no frame within ``idle_timeout_s`` (after the handshake or its last reply)
+   is closed with code 1000 and a reason naming the setting; the handshake (TLS included)
+   must finish within ``handshake_timeout_s``; a reply that cannot be written within
+   ``send_timeout_s`` (a client that does not read) drops the connection.
+
+With ``tls_cert_file`` / ``tls_key_file`` the server speaks ``wss://`` only.
 
 Inference runs on worker threads (:class:`InferenceEngine`), never on the event loop.
 """
@@ -39,13 +46,15 @@ from policy_server.server.codec import packb, unpackb
 from policy_server.server.config import ServerConfig
 from policy_server.server.engine import InferenceEngine
 from policy_server.server.errors import CodecError, SchemaError
-from policy_server.server.schema import check_observation, validate_spec
+from policy_server.server.schema import check_observation, validate_spec, with_text_forms
+from policy_server.server.tls import server_context
 
 __all__ = ["PolicyServer", "ServerThread", "PROTOCOL", "CTRL_KEY"]
 
 PROTOCOL = "openpi-msgpack-numpy/1"
 CTRL_KEY = "__ctrl__"
 CTRL_COMMANDS = ("reset", "episode_start", "episode_end")
+IDLE_CLOSE_CODE = CloseCode.NORMAL_CLOSURE  # not a refusal: clients reconnect on next request
 _CLOSE_TIMEOUT_S = 1.0  # a peer that ignores our close frame is dropped after this long
 # frames buffered per connection; the protocol is request/reply, so a client never needs
 # more, and memory stays bounded by max_clients * _MAX_QUEUE * max_frame_bytes
@@ -74,11 +83,13 @@ class PolicyServer:
 
     Args:
         policy: the policy; its ``metadata`` must carry an ``observation_spec``.
-        config: limits, batching and binding (``host`` defaults to 127.0.0.1).
+        config: limits, batching, timeouts, TLS and binding (``host`` defaults to 127.0.0.1).
         api_key: key clients must present (None: no authentication).
 
     Raises:
         SchemaError: the policy's ``observation_spec`` is missing or malformed.
+        policy_server.server.tls.TLSFileError: a TLS certificate or key file is missing or
+            unusable (checked here, before anything starts).
     """
 
     def __init__(self, policy: Policy, config: ServerConfig | None = None,
@@ -86,17 +97,21 @@ class PolicyServer:
         self._policy = policy
         self._cfg = config or ServerConfig()
         self._api_key = api_key or None
+        self._ssl = (server_context(self._cfg.tls_cert_file, self._cfg.tls_key_file)
+                     if self._cfg.tls else None)
         meta = dict(policy.metadata)
         if "observation_spec" not in meta:
             raise SchemaError("policy metadata has no 'observation_spec'; the server checks "
                               "every observation against it and cannot serve without one")
         validate_spec(meta["observation_spec"])
         self._spec = meta["observation_spec"]
+        meta["observation_spec"] = with_text_forms(self._spec)  # names the accepted prompt forms
         meta["server"] = {
             "protocol": PROTOCOL,
             "max_frame_bytes": self._cfg.max_frame_bytes,
             "max_batch": self._cfg.max_batch,
             "auth": self._api_key is not None,
+            "idle_timeout_s": self._cfg.idle_timeout_s,
         }
         self._metadata_frame = packb(meta)
         self._ids = itertools.count(1)
@@ -116,6 +131,11 @@ class PolicyServer:
         return self._server.sockets[0].getsockname()[1]
 
     @property
+    def scheme(self) -> str:
+        """``wss`` with TLS configured, else ``ws``."""
+        return "wss" if self._ssl is not None else "ws"
+
+    @property
     def engine(self) -> InferenceEngine:
         return self._engine
 
@@ -129,9 +149,12 @@ class PolicyServer:
         self._server = await serve(
             self._handler, self._cfg.host, self._cfg.port,
             process_request=self._process_request, max_size=self._cfg.max_frame_bytes,
-            compression=None, close_timeout=_CLOSE_TIMEOUT_S, max_queue=_MAX_QUEUE)
-        logger.info("policy server on ws://%s:%d (auth %s, max_batch %d)", self._cfg.host,
-                    self.port, "on" if self._api_key else "off", self._cfg.max_batch)
+            compression=None, close_timeout=_CLOSE_TIMEOUT_S, max_queue=_MAX_QUEUE,
+            open_timeout=self._cfg.handshake_timeout_s, ssl=self._ssl)
+        logger.info("policy server on %s://%s:%d (auth %s, max_batch %d, idle timeout %g s)",
+                    self.scheme, self._cfg.host, self.port,
+                    "on" if self._api_key else "off", self._cfg.max_batch,
+                    self._cfg.idle_timeout_s)
 
     async def close(self) -> None:
         """Close every connection (1001 going away) and stop the workers."""
@@ -162,30 +185,65 @@ class PolicyServer:
                                       f"(max_clients={self._cfg.max_clients})\n")
         return None
 
+    async def _send(self, ws: ServerConnection, data: str | bytes) -> None:
+        """Send one frame within ``send_timeout_s``; on expiry (a client that does not read)
+        abort the connection and raise ``ConnectionClosed``."""
+        try:
+            async with asyncio.timeout(self._cfg.send_timeout_s):
+                await ws.send(data)
+        except TimeoutError:
+            logger.warning("%s: reply not taken within send_timeout_s=%g s; dropping it",
+                           ws.remote_address, self._cfg.send_timeout_s)
+            ws.transport.abort()
+            await ws.wait_closed()
+            raise websockets.ConnectionClosedError(None, None) from None
+
+    async def _close(self, ws: ServerConnection, code: int, reason: str) -> None:
+        """Close handshake bounded by the close timeout (a peer whose socket is full cannot
+        even take the close frame): then the connection is aborted."""
+        try:
+            async with asyncio.timeout(_CLOSE_TIMEOUT_S):
+                await ws.close(code, _close_reason(reason))
+        except TimeoutError:
+            ws.transport.abort()
+
     async def _refuse(self, ws: ServerConnection, session: ClientSession, reason: str) -> None:
         self.refusals += 1
         logger.warning("client %d (%s) refused: %s", session.client_id, session.remote, reason)
         try:
-            await ws.send(reason)
-            await ws.close(CloseCode.INTERNAL_ERROR, _close_reason(reason))
+            await self._send(ws, reason)
+            await self._close(ws, CloseCode.INTERNAL_ERROR, reason)
         except websockets.ConnectionClosed:
             pass
+
+    async def _next_frame(self, ws: ServerConnection) -> str | bytes | None:
+        """The client's next complete frame, or None when none completed within
+        ``idle_timeout_s`` (``recv`` is cancel-safe)."""
+        try:
+            async with asyncio.timeout(self._cfg.idle_timeout_s):
+                return await ws.recv()
+        except TimeoutError:
+            return None
 
     async def _handler(self, ws: ServerConnection) -> None:
         session = ClientSession(next(self._ids), str(ws.remote_address))
         self.accepted += 1
         self._sessions[session.client_id] = session
         try:
-            await ws.send(self._metadata_frame)
-            async for message in ws:
+            await self._send(ws, self._metadata_frame)
+            while (message := await self._next_frame(ws)) is not None:
                 reply = await self._answer(message, session)
                 if isinstance(reply, str):
                     await self._refuse(ws, session, reply)
                     return
                 frame, t_start = reply
-                await ws.send(frame)
+                await self._send(ws, frame)
                 if t_start is not None:  # an inference (not a control ack)
                     session.prev_total_ms = (time.perf_counter() - t_start) * 1e3
+            reason = (f"idle: no frame for {self._cfg.idle_timeout_s:g} s "
+                      f"(server idle_timeout_s); reconnect to continue")
+            logger.info("client %d (%s) closed: %s", session.client_id, session.remote, reason)
+            await self._close(ws, IDLE_CLOSE_CODE, reason)
         except websockets.ConnectionClosed as exc:
             logger.info("client %d closed: %s", session.client_id, exc)
         finally:
@@ -205,8 +263,8 @@ class PolicyServer:
         if isinstance(obs, dict) and CTRL_KEY in obs:
             return self._control(obs, session)
         try:
-            check_observation(obs, self._spec, allow_extra=self._cfg.allow_extra_keys,
-                              reject_nonfinite=self._cfg.reject_nonfinite)
+            obs = check_observation(obs, self._spec, allow_extra=self._cfg.allow_extra_keys,
+                                    reject_nonfinite=self._cfg.reject_nonfinite)
         except SchemaError as exc:
             return f"bad observation: {exc}"
         decode_ms = (time.perf_counter() - t0) * 1e3
@@ -261,7 +319,8 @@ class ServerThread:
 
     @property
     def url(self) -> str:
-        return f"ws://{self._cfg.host}:{self.port}"
+        """``ws://host:port``, or ``wss://`` with TLS configured."""
+        return f"{self.server.scheme}://{self._cfg.host}:{self.port}"
 
     def start(self, timeout_s: float = 10.0) -> ServerThread:
         self._thread = threading.Thread(target=self._run, name="policy-server", daemon=True)

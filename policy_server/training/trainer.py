@@ -10,6 +10,10 @@ Output directory layout::
     <out>/final/                  inference export of the last step (no train state; for Reg
                                   no auxiliary head)
     <out>/history.jsonl           one JSON line per logged / validated step
+
+Under ``torchrun`` or ``train --nproc N`` (environment ``WORLD_SIZE > 1``) the run is
+data-parallel (PyTorch DDP, :mod:`policy_server.training.distributed`): each process takes
+its slice of the same global batch; rank 0 writes the history, checkpoints and export.
 """
 from __future__ import annotations
 
@@ -37,6 +41,7 @@ from policy_server.models.config import ModelConfig
 from policy_server.models.losses import TrainingModel
 from policy_server.models.nets import DHNet
 from policy_server.normalization import Stats
+from policy_server.training import distributed as ddp
 from policy_server.training.schedule import lr_at
 
 VAL_BATCHES = 4
@@ -91,6 +96,11 @@ class Trainer:
 
         self.out = Path(out_dir)
         self.device = resolve_device(device)
+        self.dist = ddp.init_process_group(self.device)
+        if self.dist is not None and self.device.type == "cuda":
+            self.device = torch.device("cuda", self.dist.local_rank)
+        self.main = self.dist is None or self.dist.is_main
+        progress = progress and self.main
         self.progress, self.log = progress, log
         if self.tc.num_threads:
             torch.set_num_threads(self.tc.num_threads)
@@ -98,7 +108,12 @@ class Trainer:
         train_eps, val_eps = split_episodes(episodes, self.tc.val_fraction)
         self.start_step = 0
         torch.manual_seed(self.tc.seed)
-        self.model = TrainingModel(spec, model).to(self.device)
+        if self.dist is not None:
+            ddp.shard(np.zeros(self.tc.batch_size), self.dist)  # divisible, or a clear error
+            self.model = ddp.ShardedTrainingModel(spec, model, self.dist.rank,
+                                                  self.dist.world_size).to(self.device)
+        else:
+            self.model = TrainingModel(spec, model).to(self.device)
         train_meta = None
         if resume is not None:
             ck = load_checkpoint(resume)
@@ -125,9 +140,27 @@ class Trainer:
                                      weight_decay=self.tc.weight_decay)
         if train_meta is not None:
             _restore_optimizer(self.opt, tensors, train_meta["param_groups"])
+        self.ddp_model = None
+        if self.dist is not None:
+            from torch.nn.parallel import DistributedDataParallel
+
+            ids = [self.device.index] if self.device.type == "cuda" else None
+            self.ddp_model = DistributedDataParallel(
+                self.model, device_ids=ids, find_unused_parameters=self._has_unused())
         self.history: list[dict] = []
-        if resume is None:  # a fresh run starts a fresh history (a resumed one appends)
+        if resume is None and self.main:  # a fresh run starts a fresh history
             (self.out / "history.jsonl").unlink(missing_ok=True)
+
+    def _has_unused(self) -> bool:
+        """Whether some parameter gets no gradient from the training loss (Reg with
+        lambda = 0: the auxiliary head), probed on one batch without touching the run's
+        random state or gradients; DDP must then look for unused parameters."""
+        with torch.random.fork_rng(devices=[]):
+            n = min(len(self.train_set), 2)
+            loss, _ = self.model.loss(self.train_set.batch(np.arange(n), self.device))
+            params = [p for p in self.model.parameters() if p.requires_grad]
+            grads = torch.autograd.grad(loss, params, allow_unused=True)
+        return any(g is None for g in grads)
 
     def _batch_index(self, step: int) -> np.ndarray:
         rng = np.random.default_rng(_step_seed(self.tc.seed, step))
@@ -161,6 +194,8 @@ class Trainer:
                                tensors, meta)
 
     def _record(self, entry: dict) -> None:
+        if not self.main:
+            return
         self.history.append(entry)
         self.out.mkdir(parents=True, exist_ok=True)
         with open(self.out / "history.jsonl", "a") as f:
@@ -178,8 +213,14 @@ class Trainer:
             for g in self.opt.param_groups:
                 g["lr"] = lr
             torch.manual_seed(_step_seed(tc.seed, step))
-            batch = self.train_set.batch(self._batch_index(step), self.device)
-            loss, terms = self.model.loss(batch)
+            index = self._batch_index(step)
+            if self.dist is None:
+                loss, terms = self.model.loss(self.train_set.batch(index, self.device))
+            else:  # this rank's slice of the same global batch; DDP averages the gradients
+                assert self.ddp_model is not None
+                batch = self.train_set.batch(ddp.shard(index, self.dist), self.device)
+                loss, terms = self.ddp_model(batch)
+                terms = ddp.mean_terms(terms, self.dist, self.device)
             if not math.isfinite(terms["total"]):
                 raise FloatingPointError(f"loss became {terms['total']} at step {step}; "
                                          f"terms {terms}; lower model.train.lr")
@@ -193,16 +234,31 @@ class Trainer:
                 bar.set_postfix({k: f"{v:.4f}" for k, v in terms.items()}, refresh=False)
                 self._record({"step": done, "lr": lr, **{f"train_{k}": v
                                                          for k, v in terms.items()}})
-            if tc.val_every and (done % tc.val_every == 0 or done == tc.steps):
+            if self.main and tc.val_every and (done % tc.val_every == 0 or done == tc.steps):
                 val = self.validate()
                 if val is not None:
                     self._record({"step": done, **{f"val_{k}": v for k, v in val.items()}})
                     bar.write(f"step {done}: val " + " ".join(f"{k}={v:.4f}"
                                                               for k, v in val.items()))
             if tc.ckpt_every and done % tc.ckpt_every == 0:
-                last_ckpt = self.save(done, self.out / "checkpoints" / f"step_{done:06d}")
+                last_ckpt = self._save_main(done)
         bar.close()
         if last_ckpt is None or not last_ckpt.name.endswith(f"{tc.steps:06d}"):
-            last_ckpt = self.save(tc.steps, self.out / "checkpoints" / f"step_{tc.steps:06d}")
-        final = export_inference(last_ckpt, self.out / "final")
+            last_ckpt = self._save_main(tc.steps)
+        final = self.out / "final"
+        if self.main:
+            export_inference(last_ckpt, final)
+        self._barrier()
         return TrainResult(final, last_ckpt, tc.steps, self.history)
+
+    def _save_main(self, step: int) -> Path:
+        """Rank 0 saves the checkpoint after ``step``; every rank waits for it."""
+        path = self.out / "checkpoints" / f"step_{step:06d}"
+        if self.main:
+            self.save(step, path)
+        self._barrier()
+        return path
+
+    def _barrier(self) -> None:
+        if self.dist is not None:
+            torch.distributed.barrier()

@@ -1,7 +1,8 @@
 """Split a recording into episodes at ``/episode`` events and map seams onto control ticks.
 
 Episode events are plain strings (``start <n>``, ``end <n> success stages=<k>``,
-``end <n> failure stages=<k>``) without a header, so splitting uses the recorder's receive
+``end <n> failure stages=<k>``; ``end <n> discard stages=<k>`` marks a teleoperated
+demonstration its demonstrator discarded) without a header, so splitting uses the recorder's receive
 time (``log_ns``) of every message; seams are matched to command ticks by header stamp.
 """
 from __future__ import annotations
@@ -12,14 +13,15 @@ from dataclasses import dataclass
 import numpy as np
 
 _START = re.compile(r"^start\s+(\d+)\s*$")
-_END = re.compile(r"^end\s+(\d+)\s+(success|failure)(?:\s+stages=(\d+))?\s*$")
+_END = re.compile(r"^end\s+(\d+)\s+(success|failure|discard)(?:\s+stages=(\d+))?\s*$")
 
 
 @dataclass(frozen=True)
 class Episode:
     """One episode: receive-time window ``[start_ns, end_ns]`` and its outcome.
 
-    ``outcome`` is ``success``, ``failure``, ``unfinished`` (no end event before the bag
+    ``outcome`` is ``success``, ``failure``, ``discard`` (a demonstration the demonstrator
+    discarded: left out of training), ``unfinished`` (no end event before the bag
     ends) or ``whole_bag`` (the bag has no episode events).
     """
 
@@ -61,7 +63,7 @@ def parse_episodes(events: list[tuple[int, str]], first_ns: int, last_ns: int,
             open_ep = None
         else:
             notes.append(f"/episode {text!r} is not 'start <n>' or "
-                         "'end <n> success|failure stages=<k>'; ignored")
+                         "'end <n> success|failure|discard stages=<k>'; ignored")
     if open_ep is not None:
         out.append(Episode(open_ep[0], open_ep[1], max(last_ns, open_ep[1]), "unfinished", None))
     return out

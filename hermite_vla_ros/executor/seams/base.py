@@ -32,6 +32,10 @@ if TYPE_CHECKING:  # executor.config reads the registry, which imports this modu
 END_TOL_S = 1e-9
 """A chunk still covers a time up to this long after its last step (s)."""
 
+CONTINUES_TOL = 1e-9
+"""Pose and per-step velocity error (m, rad) below which a new chunk continues the command
+exactly (:meth:`Takeover.continues_exactly`)."""
+
 
 class Transition(Protocol):
     """A timed command the core follows instead of the reference until :meth:`done`.
@@ -78,7 +82,12 @@ class Takeover:
     def continues_exactly(self) -> bool:
         """True when the new chunk continues the commanded motion exactly (same pose and
         finite-difference velocity) and the start is the commanded pose: nothing to blend."""
-        return self.start_pose is None and continues(self.start, self.new, self.control_period)
+        if self.start_pose is not None:
+            return False
+        at = self.new.sample(self.start.t)  # one sample settles the usual case (a jump)
+        if np.any(np.abs(at.position - self.start.position) >= CONTINUES_TOL):
+            return False
+        return continues(self.start, self.new, self.control_period, CONTINUES_TOL)
 
 
 class SeamStrategy(ABC):

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 from hermite_vla_ros.executor.blend import Path
 from hermite_vla_ros.executor.path import ChunkPath, HoldPath, PoseSample
 from hermite_vla_ros.executor.seams.base import SeamStrategy, Takeover, Transition
-from vla_contracts.rotations import from_rel_rotvec, rel_rotvec
+from hermite_vla_ros.executor.fastrot import from_rel_rotvec, rel_rotvec
 
 if TYPE_CHECKING:
     from hermite_vla_ros.executor.config import ExecutorConfig

@@ -1,0 +1,114 @@
+# Franka (panda) on the MuJoCo stand-in with the paper's simulation chunking (T=10, W=5, 30 Hz),
+# for the K sweep. A copy of franka_sim.yaml except chunk.T/W and policy.checkpoint.
+# K=2 puts the seams on a knot (W-1 = 4 = i_1, docs/method.md section 5). Identifiable Hermite
+# operators at T=10 (every segment >= 4 steps): K=1 and K=2; K=3 (segments of 3, 3, 4 steps) is
+# rank deficient, so model.ch_supervision: theta_lsq refuses it while the finite-difference
+# targets (theta_fd, DH tokens) and the trajectory loss still work.
+/**:
+  ros__parameters:
+    chunk:
+      T: 10
+      W: 5
+      K: 2
+      rate_hz: 30.0
+      arms: [arm]
+      frame_id: base
+    executor:                # chunk_executor_node (hermite_vla_ros/executor/config.py)
+      blend: ruckig          # none | ruckig | hermite | crossfade | ensemble
+      blend_steps: 6         # seam transition length, chunk steps (capped at chunk.W; README "Seams": sweep)
+      blend_profile: landing # ruckig seam shape: landing | min_acceleration | min_jerk
+      ensemble_decay: 0.1    # ACT weight exp(-m * i) per chunk of age (ensemble only)
+      blend_from: commanded  # commanded | measured: where a ruckig/hermite seam starts
+      control_rate_hz: 0.0   # 0 = chunk rate; up to 250 Hz (interpolates between steps)
+      interpolation: cubic   # cubic (C1) | linear translation between chunk steps
+      autostart: false       # true: start once the first measured pose is seen (else /executor/start)
+      latency_initial_s: 0.1
+      latency_warmup_samples: 1   # first request->chunk latencies ignored (warm-up)
+      latency_window: 10
+      latency_quantile: 0.5
+      request_margin_s: 0.02
+      request_timeout_s: 1.0
+      max_chunk_age_s: 1.0   # older observation stamp at arrival: rejected (stale)
+      future_tolerance_s: 0.05
+      min_remaining_steps: 2 # fewer unelapsed steps: rejected (too_late)
+      max_step_translation_m: 0.02
+      max_step_rotation_rad: 0.1
+      max_velocity: [1.0, 1.0, 1.0, 2.0, 2.0, 2.0]          # x y z (m/s) roll pitch yaw (rad/s)
+      max_acceleration: [8.0, 8.0, 8.0, 16.0, 16.0, 16.0]
+      max_jerk: [3000.0, 3000.0, 3000.0, 6000.0, 6000.0, 6000.0]
+      stop_max_acceleration: [1.0, 1.0, 1.0, 2.0, 2.0, 2.0]  # watchdog / stop deceleration
+      stop_max_jerk: [10.0, 10.0, 10.0, 20.0, 20.0, 20.0]
+      workspace_min: [0.155, -0.595, -0.015]    # 5 mm inside driver.workspace_min
+      workspace_max: [0.845, 0.595, 0.795]    # 5 mm inside driver.workspace_max
+      history_s: 5.0
+      diagnostics_period_s: 0.5
+    model:
+      variant: reg
+      basis: hermite
+      cameras: [scene, wrist]
+      image_size: [96, 96]
+      d_model: 128
+      expert_layers: 3
+      lambda_hermite: 10.0
+      bins: 256
+      flow_steps: 10
+      train:
+        steps: 3000
+        batch_size: 32
+        lr: 0.0003
+        warmup_steps: 100
+        seed: 0
+    driver:
+      backend: mujoco
+      workspace_min: [0.15, -0.6, -0.02]
+      workspace_max: [0.85, 0.6, 0.8]
+      mujoco:
+        robot: panda
+        physics_hz: 600.0
+        control_hz: 30.0
+        clock: lockstep
+        seed: 0
+        cameras: [scene, wrist]
+        camera_width: 96
+        camera_height: 96
+        camera_hz: 10.0
+        grasp_assist: false
+    policy:                  # policy_node (hermite_vla_ros/stack/config.py: PolicyNodeConfig)
+      backend: local         # local (checkpoint in-process) | remote (policy server)
+      checkpoint: ""         # no bundled T=10 checkpoint: train one (hermite-vla train --config franka_sim_t10)
+      device: cpu
+      max_obs_age_s: 0.5     # reject observation parts older than this (s, sim time)
+      torch_threads: 1       # CPU inference threads (more oversubscribe a shared CPU)
+      seed: 0
+    server:                  # hermite-vla serve + remote client (policy_server/server/config.py)
+      host: 127.0.0.1        # loopback unless told otherwise
+      port: 8000
+      api_key_env: HERMITE_VLA_API_KEY   # auth on when this env var holds a key
+      max_frame_bytes: 8388608           # larger requests refused (close 1009), bytes
+      max_clients: 8
+      max_batch: 1           # micro-batch concurrent requests into one forward pass (1 = off)
+      max_wait_ms: 2.0
+      inference_threads: 1
+      client:                # policy_node's remote backend
+        url: ws://127.0.0.1:8000
+        connect_timeout_s: 5.0
+        connect_retries: 5   # bounded, exponential back-off from backoff_s to backoff_max_s
+        backoff_s: 0.1
+        backoff_max_s: 2.0
+        request_timeout_s: 5.0
+        # key_map: [images/scene=observation/image, state=observation/state]  # openpi servers
+    recorder:                # recorder_node (hermite_vla_ros/recorder/config.py)
+      enabled: true
+      bag_dir: bags
+      split_size_mb: 512.0   # new .mcap file every 512 MiB (0 = off)
+      split_duration_s: 0.0  # new .mcap file every N s of message time (0 = off)
+      flush_interval_s: 1.0  # a crash loses at most this much (wall s)
+      max_queue_mb: 256.0    # memory bound of the writer queue; overflow is dropped and counted
+    run:                     # hermite-vla stack (hermite_vla_ros/stack/config.py: RunConfig)
+      episodes: 1
+      episode_timeout_s: 30.0  # sim s
+      instruction: ""        # "" = the scene's instruction from /driver/reset_episode
+      ready_timeout_s: 120.0
+      settle_s: 1.0
+      shutdown_timeout_s: 10.0
+      stop_on_success: true

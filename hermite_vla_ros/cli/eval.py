@@ -1,0 +1,226 @@
+"""``hermite-vla eval --checkpoint A [--checkpoint B ...] [--protocol sync|stack]``:
+closed-loop evaluation on held-out scene seeds of the MuJoCo stand-in.
+
+Per checkpoint: success rate with its Wilson 95 % interval, cumulative stage pass rates
+(S1 lid off, S2 block in, SR lid closed = success), episode length, and from the recorded
+bags (``hermite-vla analyze``) commanded and measured jerk RMS, SPARC and seam rho, jerk also
+split by outcome. Printed as a table and written to ``<out>/eval.json`` + ``<out>/eval.md``
+with every episode; ``--json`` prints only the JSON report on stdout (progress bars go to
+stderr).
+
+Protocols:
+  sync   the paper's protocol, for comparing heads (no ROS): simulation paused while the
+         policy runs, every chunk executed from step 0 for W steps, no seam blending, no
+         limiter (targets outside the workspace box are clamped onto it and counted); one
+         bag per checkpoint under <out>/bags/. --blend other than none is refused.
+  stack  deployment: the real ROS stack as `hermite-vla stack` runs it (async inference,
+         latency alignment, the configured seam strategy or --blend, the limiter); runs of
+         consecutive seeds, bags and node logs under <out>/stack/.
+
+Seeds: --seeds (e.g. 10000-10019 or 3,5,8; default from 10000 upward, disjoint from the
+seeds `hermite-vla demos` uses), the first --episodes of them (default 20, or all given).
+--checkpoint expert evaluates the scripted expert on privileged simulator state (sync only):
+a reference that should reach SR on every seed.
+
+--ray (sync only) runs every episode as a Ray task, one simulator per Ray worker, on the
+cluster at --ray-address (default $RAY_ADDRESS; else a local instance, stopped afterwards);
+the episodes are merged into the same report as a local run (same numbers for the same
+seeds). Every worker needs the project installed and the checkpoint at the same path.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from hermite_vla_ros.config_schema import error_line
+from hermite_vla_ros.cli.json_output import print_json
+
+PROTOCOLS = ("sync", "stack")
+DEFAULT_EPISODES = 20
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.description = __doc__.split("\n\n", 1)[1] if __doc__ else None
+    parser.add_argument("--checkpoint", action="append", default=[],
+                        help="checkpoint directory (repeat for several; 'expert' = the scripted "
+                             "expert, sync only; default: the config's policy.checkpoint)")
+    parser.add_argument("--config", default="config/franka_sim.yaml",
+                        help="platform YAML with driver.backend: mujoco (default %(default)s)")
+    parser.add_argument("--protocol", choices=PROTOCOLS, default="sync",
+                        help="sync (paused simulation, heads compared on their output) or stack "
+                             "(the deployed ROS stack); default %(default)s")
+    parser.add_argument("--seeds", default="",
+                        help="held-out scene seeds: 'lo-hi' and/or comma-separated (default "
+                             "10000 upward)")
+    parser.add_argument("--episodes", type=int, default=None,
+                        help=f"episodes per checkpoint: the first N seeds (default "
+                             f"{DEFAULT_EPISODES}, or every seed of --seeds)")
+    parser.add_argument("--duration", type=float, default=None,
+                        help="sim-time budget per episode, s (default run.episode_timeout_s)")
+    parser.add_argument("--blend", default="",
+                        help="seam strategy: sync accepts only 'none' (its default); stack "
+                             "defaults to the config's executor.blend")
+    parser.add_argument("--jobs", type=int, default=1,
+                        help="episodes (sync) or stack runs (stack, each on its own ROS domain) "
+                             "in parallel processes (default 1)")
+    parser.add_argument("--ray", action="store_true",
+                        help="sync protocol: episodes as Ray tasks on a Ray cluster")
+    parser.add_argument("--ray-address", default=None,
+                        help="existing Ray cluster for --ray (default $RAY_ADDRESS; else a "
+                             "local instance)")
+    parser.add_argument("--out", default="",
+                        help="report directory (default runs/eval/<protocol>_<UTC time>)")
+    parser.add_argument("--json", action="store_true",
+                        help="print only the JSON report on stdout")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _fail(message: object, code: int = 2) -> int:
+    print(f"hermite-vla eval: error: {error_line(message)}", file=sys.stderr, flush=True)
+    return code
+
+
+def _commit() -> str | None:
+    try:
+        out = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], capture_output=True,
+                             text=True, timeout=5, cwd=Path(__file__).resolve().parents[2])
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None
+
+
+def _select_seeds(args: argparse.Namespace) -> list[int]:
+    from hermite_vla_ros.evaluation.seeds import default_seeds, parse_seeds
+
+    if args.episodes is not None and args.episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
+    if not args.seeds:
+        return default_seeds(args.episodes or DEFAULT_EPISODES)
+    seeds = parse_seeds(args.seeds)
+    n = args.episodes or len(seeds)
+    if n > len(seeds):
+        raise ValueError(f"--episodes {n} needs {n} seeds; --seeds {args.seeds!r} gives "
+                         f"{len(seeds)}")
+    return seeds[:n]
+
+
+def run(args: argparse.Namespace) -> int:
+    from hermite_vla_ros.config import load_config, resolve_config_path
+    from hermite_vla_ros.executor.seams.registry import names as blend_names
+
+    try:
+        seeds = _select_seeds(args)
+        path = str(resolve_config_path(args.config))
+        cfg = load_config(path)
+    except ValueError as exc:
+        return _fail(exc)
+    if args.protocol == "sync" and args.blend not in ("", "none"):
+        return _fail(f"--protocol sync executes every chunk as output, without seam blending; "
+                     f"--blend {args.blend!r} is refused (use --blend none, or --protocol stack "
+                     f"to evaluate a seam strategy)")
+    if args.blend and args.blend not in blend_names():
+        return _fail(f"--blend {args.blend!r}: must be one of {list(blend_names())}")
+    if cfg.driver.backend != "mujoco":
+        return _fail(f"eval runs the MuJoCo stand-in; {path} has driver.backend = "
+                     f"{cfg.driver.backend!r} (use a *_sim config)")
+    duration = args.duration if args.duration is not None else cfg.run.episode_timeout_s
+    if not duration > 0:
+        return _fail(f"--duration must be a positive number of seconds, got {duration}")
+    if args.jobs < 1:
+        return _fail(f"--jobs must be >= 1, got {args.jobs}")
+    if args.ray and args.protocol != "sync":
+        return _fail("--ray runs the sync protocol only (the stack protocol launches ROS "
+                     "stacks on this machine; use --jobs)")
+    checkpoints = args.checkpoint or ([cfg.policy.checkpoint] if cfg.policy.checkpoint else [])
+    if not checkpoints:
+        return _fail(f"no --checkpoint given and {path} has no policy.checkpoint")
+    from hermite_vla_ros.evaluation.sync_run import EXPERT
+
+    if args.protocol == "stack" and EXPERT in checkpoints:
+        return _fail("--checkpoint expert runs only under --protocol sync (the stack has no "
+                     "expert node)")
+    blend = "none" if args.protocol == "sync" else (args.blend or cfg.executor.blend)
+    out = Path(args.out or Path("runs") / "eval" /
+               f"{args.protocol}_{time.strftime('%Y%m%d_%H%M%S', time.gmtime())}")
+    taken = [t for t in (_target(out, args.protocol, c, i) for i, c in enumerate(checkpoints))
+             if t.exists()]
+    if taken:  # refused before any episode runs: the bag writer would refuse at the end
+        return _fail(f"--out {out} already holds this evaluation's output ({taken[0]}); give "
+                     "a new --out directory or remove that one")
+    t0 = time.monotonic()
+    try:
+        ray_started = _start_ray(args) if args.ray else False
+    except ImportError:
+        return _fail("--ray needs Ray: pip install 'ray[serve]'")
+    try:
+        per = [(c, _evaluate(args, path, c, seeds, duration, out, i))
+               for i, c in enumerate(checkpoints)]
+    except (ValueError, RuntimeError) as exc:  # ConfigError, CheckpointError, StackEvalError
+        return _fail(exc, 1)
+    finally:
+        if ray_started:
+            import ray
+
+            ray.shutdown()
+    from hermite_vla_ros.evaluation.report import build_report, markdown, write_report
+
+    meta = {"protocol": args.protocol, "config": path, "seeds": seeds, "duration_s": duration,
+            "blend": blend, "jobs": args.jobs, "commit": _commit(),
+            "wall_s": round(time.monotonic() - t0, 1), "out": str(out)}
+    if args.ray:
+        meta["ray"] = True
+    report = build_report(meta, per)
+    js, md = write_report(report, out)
+    if args.json:
+        print_json(report, allow_nan=False)
+    else:
+        print(markdown(report).split("\n## ")[0].rstrip())
+        print(f"\nreport: {js} and {md}")
+    return 0
+
+
+def _evaluate(args, config: str, checkpoint: str, seeds: list[int], duration: float, out: Path,
+              index: int):
+    from hermite_vla_ros.evaluation.sync_run import EXPERT, SyncJob, run_sync
+    from hermite_vla_ros.policy.backend import resolve_checkpoint
+
+    ckpt = checkpoint if checkpoint == EXPERT else str(resolve_checkpoint(checkpoint).resolve())
+    target = _target(out, args.protocol, checkpoint, index)
+    if args.protocol == "sync":
+        from hermite_vla_ros.config import load_config
+
+        steps = int(round(duration * load_config(config).chunk.rate_hz))
+        if args.ray:
+            from hermite_vla_ros.evaluation.ray_runner import run_sync_ray
+
+            return run_sync_ray(SyncJob(config, ckpt, steps), seeds, target,
+                                progress=not args.no_progress, label=checkpoint)
+        return run_sync(SyncJob(config, ckpt, steps), seeds, target, jobs=args.jobs,
+                        progress=not args.no_progress, label=checkpoint)
+    from hermite_vla_ros.evaluation.stack_protocol import StackJob, run_stack_eval
+
+    return run_stack_eval(StackJob(config, ckpt, duration, args.blend), seeds, target,
+                          jobs=args.jobs, progress=not args.no_progress, label=checkpoint)
+
+
+def _target(out: Path, protocol: str, checkpoint: str, index: int) -> Path:
+    """Where the ``index``-th checkpoint's episodes go under ``out``: the sync protocol's bag,
+    or the stack protocol's run directory."""
+    name = f"{index}_{Path(checkpoint).name}"
+    return out / "bags" / f"{name}_sync" if protocol == "sync" else out / "stack" / name
+
+
+def _start_ray(args: argparse.Namespace) -> bool:
+    """Connect to (or start) Ray for --ray; True when a local instance was started here."""
+    import os
+
+    from policy_server.server.ray_fleet import start_ray
+
+    local = not (args.ray_address or os.environ.get("RAY_ADDRESS"))
+    start_ray(args.ray_address)
+    return local

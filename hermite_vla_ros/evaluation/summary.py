@@ -1,0 +1,111 @@
+"""Per-episode evaluation results and their per-checkpoint summary (pure numpy).
+
+Stage rates are cumulative: ``S1`` = lid off (stages done >= 1), ``S2`` = block in (>= 2),
+``SR`` = the whole task (success), each over all episodes, so S1 >= S2 >= SR. Motion
+metrics are taken per episode from ``hermite-vla analyze`` on the recorded bag and
+summarised over episodes (median, quartiles, mean); jerk is also split by outcome.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from hermite_vla_ros.analysis import metrics as M
+from hermite_vla_ros.evaluation.wilson import wilson_interval
+
+__all__ = ["EpisodeResult", "METRICS", "STAGES", "stage_rates", "summarize"]
+
+STAGES = ("S1", "S2", "SR")  # lid off, block in, lid closed (= task success)
+# per-episode motion metrics: key -> what it is (units)
+METRICS = {
+    "jerk_rms_cmd": "RMS jerk of the commanded EE translation, m/s^3",
+    "jerk_rms_meas": "RMS jerk of the measured EE translation, m/s^3",
+    "sparc": "SPARC of the commanded EE speed (dimensionless, <= 0; nearer 0 is smoother)",
+    "rho": "seam rho of the commanded translation deltas (median seam / median interior step)",
+}
+
+
+@dataclass
+class EpisodeResult:
+    """One evaluated episode.
+
+    Attributes:
+        seed: scene seed.
+        success: the task finished (all stages).
+        stages: stages done (0..n_stages).
+        n_stages: stages of the task.
+        length_s: episode length, s of sim time.
+        chunks: chunks executed (sync) or received (stack).
+        reason: why the episode ended (task success, time limit, ...).
+        jerk_rms_cmd / jerk_rms_meas / sparc / rho: see :data:`METRICS` (None = not
+            measurable, e.g. no seams).
+        bag: the bag holding the episode; ``bag_episode`` its ``/episode`` index there.
+        extra: protocol-specific counters (e.g. sync ``box_clamps``, ``infer_ms``).
+    """
+
+    seed: int
+    success: bool
+    stages: int
+    n_stages: int
+    length_s: float
+    chunks: int
+    reason: str = ""
+    jerk_rms_cmd: float | None = None
+    jerk_rms_meas: float | None = None
+    sparc: float | None = None
+    rho: float | None = None
+    bag: str = ""
+    bag_episode: int = 0
+    extra: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def stage_rates(results: list[EpisodeResult]) -> dict[str, float]:
+    """Cumulative stage pass rates ``{"S1", "S2", "SR"}`` over ``results`` (fractions).
+
+    Raises:
+        ValueError: no results.
+    """
+    if not results:
+        raise ValueError("stage_rates needs at least one episode result")
+    stages = np.array([r.stages for r in results])
+    n = len(results)
+    return {"S1": float(np.sum(stages >= 1) / n), "S2": float(np.sum(stages >= 2) / n),
+            "SR": float(sum(r.success for r in results) / n)}
+
+
+def _stats(values: list[float | None]) -> dict[str, float | int]:
+    v = np.array([x for x in values if x is not None and np.isfinite(x)], dtype=np.float64)
+    s = M.summary(v)
+    return {k: s[k] for k in ("median", "q25", "q75", "mean", "n")}
+
+
+def summarize(results: list[EpisodeResult]) -> dict:
+    """Summary of one checkpoint's episodes (JSON-ready; NaN where nothing was measurable).
+
+    Returns:
+        ``{"episodes", "successes", "success_rate", "success_ci95": [lo, hi], "stage_rates",
+        "length_s": {...}, "metrics": {name: {median, q25, q75, mean, n}},
+        "jerk_by_outcome": {"success"|"failure": {"cmd": {...}, "meas": {...}}}}``.
+
+    Raises:
+        ValueError: no results.
+    """
+    rates = stage_rates(results)
+    k, n = sum(r.success for r in results), len(results)
+    lo, hi = wilson_interval(k, n)
+    by_outcome = {}
+    for outcome, want in (("success", True), ("failure", False)):
+        sel = [r for r in results if r.success == want]
+        by_outcome[outcome] = {"cmd": _stats([r.jerk_rms_cmd for r in sel]),
+                               "meas": _stats([r.jerk_rms_meas for r in sel])}
+    return {
+        "episodes": n, "successes": int(k), "success_rate": k / n, "success_ci95": [lo, hi],
+        "stage_rates": rates,
+        "length_s": _stats([r.length_s for r in results]),
+        "metrics": {m: _stats([getattr(r, m) for r in results]) for m in METRICS},
+        "jerk_by_outcome": by_outcome,
+    }

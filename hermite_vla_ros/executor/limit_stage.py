@@ -1,0 +1,96 @@
+"""The two limiter stages of :class:`~hermite_vla_ros.executor.core.ChunkExecutor` (a mixin;
+numpy + ruckig, no ROS).
+
+1. A command that is not from a planned transition and whose finite differences exceed the
+   limits is replaced by a Ruckig transition onto the same reference (``limit_hits``
+   velocity/acceleration/jerk).
+2. Every command passes the final limiter (:func:`hermite_vla_ros.executor.limiter.guard`).
+   When that had to move the command by more than ``REPLAN_TOL`` (other than by braking before
+   the box, which is the plan there) while running, a transition onto the reference is planned
+   from where the command really is.
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+from hermite_vla_ros.executor.blend import BlendError, MotionState, RuckigBlend
+from hermite_vla_ros.executor.limiter import guard
+from hermite_vla_ros.executor.limits import finite_differences, violations
+from hermite_vla_ros.executor.path import FunctionPath, HoldPath, PoseSample
+from hermite_vla_ros.executor.seams.base import Transition
+from vla_contracts.poses import Pose
+
+REPLAN_TOL = 1e-5
+"""A command the final limiter moved farther than this (m or rad) re-plans (see above), at
+most once per ``REPLAN_SPACING`` of the seam duration (0: at every such tick; measured on
+noisy chunks, re-planning at every tick keeps the command closest to its reference)."""
+
+REPLAN_SPACING = 0.0
+
+
+class LimitStageMixin:
+    """Limiter stages and re-planning (uses the core's ``_last``, limits, transition, state)."""
+
+    def _limit(self, desired: PoseSample, now: float,
+               measured: Mapping[str, Pose] | None) -> tuple[MotionState, bool]:
+        """Both limiter stages (module docstring): the command emitted at ``now``."""
+        last, h = self._last, now - self._last.t
+        tr = self._transition if self._transition is not None else self._finished
+        source = tr if tr is not None and tr.within_limits else None
+        s = desired
+        limited = False
+        if self._state == "running" and source is None:
+            v, a, j = finite_differences(last, np.clip(s.position, self._box_lo, self._box_hi),
+                                         s.quat, h)
+            hits = violations(v, a, j, self._vmax, self._amax, self._jmax)
+            limited = any(hits.values())
+        if limited:  # replace by a Ruckig transition onto the same reference
+            for k, hit in hits.items():
+                self.stats.limit_hits[k] += int(hit)
+            source = self._replan_onto_reference(last)
+            s = source.sample(now) if source is not None else last.pose()
+        p, q, v, a, report = guard(last.position, last.quat, last.velocity, last.acceleration,
+                                   s.position, s.quat, h, self._lim)
+        self.stats.limit_hits["final"] += int(report.clamped)
+        self.stats.limit_hits["workspace_brake"] += int(report.braked)
+        self.stats.limit_hits["workspace_clip"] += int(report.hard_clip)
+        n = len(self.arms)
+        out = MotionState(now, p, q, v.reshape(n, 6), a.reshape(n, 6),
+                          np.clip(np.asarray(desired.gripper, float), 0.0, 1.0))
+        if source is not None and not report.changed:
+            out.cont_source = source
+            cont = out.continuous  # evaluated now (a FunctionPath reference moves with the state)
+            # the plan's exact state is only worth starting from while it is the command's:
+            # its velocity within one tick of acceleration of the emitted backward-difference
+            # velocity (a plan sampled across a clock fault can be far off: a stop planned
+            # from it ran at the velocity limit for seconds)
+            slack = self._amax.reshape(out.velocity.shape) * max(h, 0.0) + 1e-6
+            if cont is not None and not np.all(np.abs(cont[0] - out.velocity) <= slack):
+                out.cont_source, out._cont = None, None
+        if report.deviation > REPLAN_TOL and not report.braked:  # braking: the box is the plan
+            self._replan_after_guard(out)
+        return out, limited or report.changed
+
+    def _replan_onto_reference(self, start: MotionState) -> Transition | None:
+        """A Ruckig transition from ``start`` onto the reference (or the hold pose), at the
+        jerk limit (no soft-jerk search: this runs often)."""
+        ref = FunctionPath(self._follow) if self._active is not None else HoldPath(start.pose())
+        try:
+            self._transition = RuckigBlend(start, ref, self._seam_duration,
+                                           self.control_period, self._vmax, self._amax, self._jmax,
+                                           soft=False)
+        except BlendError as exc:
+            self._ruckig_failed(exc, start)
+        return self._transition
+
+    def _replan_after_guard(self, out: MotionState) -> None:
+        """The final limiter moved a running command: plan from where it really is. (Stops and
+        moves are not re-planned: the limiter tracks them, and settling at their end brakes
+        the command itself to rest, which always terminates.)"""
+        if self._state == "running" and self._active is not None and (
+                out.t - self._last_replan_t >= REPLAN_SPACING * self._seam_duration):
+            self.stats.replans += 1
+            self._last_replan_t = out.t
+            self._replan_onto_reference(out)

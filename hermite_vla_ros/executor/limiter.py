@@ -1,0 +1,243 @@
+"""The final limiter: the last step every executor command passes (numpy only, no ROS).
+
+Whatever produced a command (a chunk, any seam strategy, a transition, a stop, a hold, a
+move), :func:`guard` turns it into one that satisfies, per axis, on the command stream's own
+backward differences at the step ``h`` (what a robot tracking the commands sees,
+:mod:`hermite_vla_ros.executor.limits`):
+
+- ``|v| <= vmax``, ``|a| <= amax``, ``|j| <= jmax`` for translation (x, y, z in m/s, m/s^2,
+  m/s^3) and rotation (angular velocity ``w = rotvec(q_k q_{k-1}^-1) / h`` and its
+  differences, rad/s, rad/s^2, rad/s^3), for every ``h > 0`` (control rate, jitter);
+- positions inside the workspace box, reached at rest (it brakes before the edge).
+
+Guarantee (the property tests in ``test/test_executor_properties.py`` check it at every tick):
+starting from rest, every command satisfies the limits to within floating-point round-off
+(relative ``1e-9`` shrink inside, checked to ``1e-6`` relative + ``1e-9`` absolute); the box
+holds by braking for a constant ``h``; should a change of ``h`` leave no braking within the
+limits, the position is clipped (``hard_clip``, reported as an error) -- never seen in the
+tests.
+
+How: per axis the command's next acceleration ``a' = a + h j`` is clamped to the interval
+allowed by the jerk, acceleration and velocity limits *and* the viability condition
+``|v' + a'|a'| / (2 jmax)| <= vmax`` (the velocity can still be brought to a constant with
+``|j| <= jmax`` without crossing ``vmax``). That set is invariant for every step size: the
+braking jerk keeps it, so the interval is never empty. Near a box wall ``a'`` is further
+limited to values from which the braking policy (jerk ``-jmax`` down to ``-amax``) stops
+before the wall (a short forward simulation at the same ``h``). A command inside all intervals
+passes unchanged (bit-exact); otherwise the clamped motion replaces it.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from hermite_vla_ros.executor.fastrot import from_rel_rotvec, rel_rotvec
+
+SHRINK = 1.0 - 1e-9
+"""The limits used inside are this much tighter (absorbs floating-point round-off)."""
+
+BOX_MARGIN_M = 1e-9
+"""Braking aims this far inside the workspace box (m)."""
+
+_GRID = 9  # candidates per refinement round of the box search
+_ROUNDS = 3
+_MAX_SIM_STEPS = 100_000
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Per-DOF limits, flat ``(6n,)`` each (per arm x y z roll pitch yaw), and the box.
+
+    Attributes:
+        vmax, amax, jmax: velocity, acceleration, jerk limits (m/s.., rad/s..).
+        box_lo, box_hi: workspace corners (3,) m, applied to every arm's position.
+    """
+
+    vmax: np.ndarray
+    amax: np.ndarray
+    jmax: np.ndarray
+    box_lo: np.ndarray
+    box_hi: np.ndarray
+
+    def stopping_reach(self, h: float, speed: np.ndarray | None = None) -> np.ndarray:
+        """Upper bound on the distance (m, per DOF) the next step plus the braking policy
+        travel from a viable state moving at ``speed`` (m/s, default the limit) at step ``h``
+        (s): the box check is skipped farther from a wall. Velocity after the step is at most
+        ``u = min(speed + a h, vmax)``; braking adds at most ``a^2 / j`` to it while the
+        acceleration turns, over ``2 a / j + 2 h``, then decelerates at ``a``."""
+        v, a, j = self.vmax, self.amax, self.jmax
+        u = v if speed is None else np.minimum(np.abs(speed) + a * h, v)
+        w = u + a * a / j
+        return u * h + w * (2 * a / j + 2 * h) + w * w / (2 * a) + 1e-6
+
+
+@dataclass
+class GuardReport:
+    """What :func:`guard` changed: ``clamped`` (jerk/acceleration/velocity interval bit),
+    ``braked`` (the box braking bit), ``hard_clip`` (position clipped: last resort) and
+    ``deviation`` (largest |commanded - desired| position m / rotation rad)."""
+
+    clamped: bool = False
+    braked: bool = False
+    hard_clip: bool = False
+    deviation: float = 0.0
+
+    @property
+    def changed(self) -> bool:
+        return self.clamped or self.braked or self.hard_clip
+
+
+def _viability_bounds(v: np.ndarray, h: float, vmax: np.ndarray, jmax: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Interval of ``a'`` (per DOF) for which ``v' = v + h a'`` is viable: ``v' + a'|a'|/(2J)``
+    within ``[-vmax, vmax]``."""
+    up = np.maximum(vmax - v, 0.0)
+    dn = np.maximum(vmax + v, 0.0)
+    hi = jmax * (np.sqrt(h * h + 2.0 * up / jmax) - h)
+    lo = -jmax * (np.sqrt(h * h + 2.0 * dn / jmax) - h)
+    return lo, hi
+
+
+def _peak(x: np.ndarray, v: np.ndarray, a: np.ndarray, h: float, lim: tuple) -> np.ndarray:
+    """Largest position reached when braking (jerk ``-J`` down to ``-A``, kept viable) from
+    the post-step state ``(x, v, a)`` (arrays of one shape) at step ``h``, until moving down."""
+    vmax, amax, jmax = lim
+    x, v, a = x.copy(), v.copy(), a.copy()
+    peak = x.copy()
+    live = (v > 0) | (a > 0)
+    for _ in range(_MAX_SIM_STEPS):
+        if not live.any():
+            break
+        lo_v, _ = _viability_bounds(v, h, vmax, jmax)
+        a = np.where(live, np.maximum(a - jmax * h, np.maximum(-amax, lo_v)), a)
+        v = np.where(live, v + h * a, v)
+        x = np.where(live, x + h * v, x)
+        peak = np.maximum(peak, x)
+        live = live & ((v > 0) | (a > 0))
+    return peak
+
+
+def _largest_viable(x: np.ndarray, v: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                    wall: np.ndarray, h: float, lim: tuple) -> np.ndarray:
+    """Largest ``a'`` in ``[lo, hi]`` (per DOF, arrays (m,)) whose braking peak stays <=
+    ``wall``, to within ``(hi - lo) / (_GRID - 1)^_ROUNDS``; ``lo`` (the strongest braking
+    available, viable for a constant ``h``) where no grid value is."""
+    m = x.size
+    lim_k = tuple(np.repeat(z, _GRID) for z in lim)
+    walls = np.repeat(wall, _GRID)
+
+    def ok(cand: np.ndarray) -> np.ndarray:  # cand (m, _GRID) -> bool (m, _GRID)
+        vv = v[:, None] + h * cand
+        xx = x[:, None] + h * vv
+        return (_peak(xx.ravel(), vv.ravel(), cand.ravel(), h, lim_k) <= walls).reshape(m, _GRID)
+
+    best = lo.copy()
+    a_lo, a_hi = lo.copy(), hi.copy()
+    rows = np.arange(m)
+    for _ in range(_ROUNDS):
+        grid = a_lo[:, None] + (a_hi - a_lo)[:, None] * np.linspace(0.0, 1.0, _GRID)
+        grid[:, 0], grid[:, -1] = a_lo, a_hi  # the ends exactly (a viable wish passes unchanged)
+        good = ok(grid)
+        any_good = good.any(axis=1)
+        k = np.where(any_good, _GRID - 1 - np.argmax(good[:, ::-1], axis=1), 0)
+        best = np.where(any_good, np.maximum(best, grid[rows, k]), best)
+        if good[:, -1].all():
+            break
+        nxt = np.minimum(k + 1, _GRID - 1)
+        a_lo, a_hi = grid[rows, k], grid[rows, nxt]
+    return best
+
+
+def guard(position: np.ndarray, quat: np.ndarray, velocity: np.ndarray,
+          acceleration: np.ndarray, want_position: np.ndarray, want_quat: np.ndarray, h: float,
+          lim: Limits) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, GuardReport]:
+    """The command to emit ``h`` seconds after the last one.
+
+    Args:
+        position, quat: last emitted command (n, 3) m / (n, 4) xyzw.
+        velocity, acceleration: its backward differences (n, 6) (linear, angular).
+        want_position, want_quat: the command the executor would like to emit.
+        h: step since the last command (s, > 0).
+        lim: limits and box.
+
+    Returns:
+        (position, quat, velocity, acceleration, report): ``want_*`` themselves when they
+        satisfy every interval, else the limited command; with the emitted command's backward
+        differences (n, 6) (:func:`hermite_vla_ros.executor.limits.finite_differences`).
+    """
+    n = position.shape[0]
+    vmax, amax, jmax = lim.vmax * SHRINK, lim.amax * SHRINK, lim.jmax * SHRINK
+    v0, a0 = velocity.reshape(-1), acceleration.reshape(-1)
+    v_want = np.concatenate([(want_position - position) / h, rel_rotvec(want_quat, quat) / h],
+                            axis=-1)
+    a_want = ((v_want - velocity) / h).reshape(-1)
+    lo_v, hi_v = _viability_bounds(v0, h, vmax, jmax)
+    lo = np.maximum(np.maximum(a0 - jmax * h, -amax), lo_v)
+    hi = np.minimum(np.minimum(a0 + jmax * h, amax), hi_v)
+    hi = np.maximum(hi, lo)  # round-off only: the interval holds the braking value
+    a_new = np.minimum(np.maximum(a_want, lo), hi)  # np.clip without its wrapper
+    report = GuardReport(clamped=bool((a_new != a_want).any()))
+    a_new = _brake_for_box(position, v0, a_new, lo, hi, h, lim, (vmax, amax, jmax), report)
+    if not report.changed:
+        return want_position, want_quat, v_want, a_want.reshape(n, 6), report
+    v_new = (v0 + h * a_new).reshape(n, 6)
+    p = position + h * v_new[:, :3]
+    changed_rot = np.any(v_new[:, 3:] != v_want[:, 3:], axis=-1, keepdims=True)
+    q = np.where(changed_rot, from_rel_rotvec(h * v_new[:, 3:], quat), want_quat)
+    clipped = np.clip(p, lim.box_lo, lim.box_hi)
+    report.hard_clip = bool(np.any(np.abs(clipped - p) > 1e-12))
+    report.deviation = float(max(np.abs(clipped - want_position).max(),
+                                 np.abs(rel_rotvec(q, want_quat)).max()))
+    v = np.concatenate([(clipped - position) / h, rel_rotvec(q, quat) / h], axis=-1)
+    return clipped, q, v, (v - velocity) / h, report
+
+
+_BOX_CACHE: dict[tuple[int, int, float], tuple] = {}
+
+
+def _box_constants(lim: Limits, n: int, h: float) -> tuple:
+    """Per (limits, arms, step) constants of :func:`_brake_for_box`: translation mask of the
+    flat layout, walls (3n,) and :meth:`Limits.stopping_reach` at the velocity limit (an upper
+    bound of the reach from any state: it grows with the speed), cached."""
+    key = (id(lim), n, float(h))
+    hit = _BOX_CACHE.get(key)
+    if hit is not None and hit[0] is lim:
+        return hit[1]
+    tr = (np.arange(6 * n) % 6) < 3  # translation DOFs of the flat (6n,) layout
+    consts = (tr, np.tile(lim.box_hi, n) - BOX_MARGIN_M, np.tile(lim.box_lo, n) + BOX_MARGIN_M,
+              lim.stopping_reach(h)[tr])
+    if len(_BOX_CACHE) > 256:
+        _BOX_CACHE.clear()
+    _BOX_CACHE[key] = (lim, consts)
+    return consts
+
+
+def _brake_for_box(position: np.ndarray, v0: np.ndarray, a_new: np.ndarray, lo: np.ndarray,
+                   hi: np.ndarray, h: float, lim: Limits, kin: tuple,
+                   report: GuardReport) -> np.ndarray:
+    """Limit the translation DOFs' ``a_new`` (within ``[lo, hi]``) near a wall so that
+    braking stops inside the box (the lower wall is the upper one seen from ``-x``)."""
+    n = position.shape[0]
+    tr, wall_hi, wall_lo, reach_max = _box_constants(lim, n, h)
+    x = position.reshape(-1)
+    if (wall_hi - x >= reach_max).all() and (x - wall_lo >= reach_max).all():
+        return a_new  # farther from every wall than any viable state can reach (fast path)
+    reach = lim.stopping_reach(h, v0)[tr]
+    hi_side = np.flatnonzero(wall_hi - x < reach)
+    lo_side = np.flatnonzero(x - wall_lo < reach)
+    if hi_side.size == 0 and lo_side.size == 0:
+        return a_new
+    dof = np.flatnonzero(tr)
+    out = a_new.copy()
+    vmax, amax, jmax = kin
+    if hi_side.size:
+        i = dof[hi_side]
+        out[i] = _largest_viable(x[hi_side], v0[i], lo[i], out[i], wall_hi[hi_side], h,
+                                 (vmax[i], amax[i], jmax[i]))
+    if lo_side.size:
+        i = dof[lo_side]
+        out[i] = -_largest_viable(-x[lo_side], -v0[i], -hi[i], -out[i], -wall_lo[lo_side], h,
+                                  (vmax[i], amax[i], jmax[i]))
+    report.braked = bool(np.any(out != a_new))
+    return out

@@ -1,0 +1,62 @@
+"""The executor's fast per-tick rotation helpers and chunk integration give the shared
+implementations' results bit for bit (recorded bags replay exactly only then)."""
+from __future__ import annotations
+
+import numpy as np
+
+from hermite_vla_ros.executor import fastrot as F
+from hermite_vla_ros.executor.path import euler_xyz_to_quat_fast, integrate_chunk_fast
+from vla_contracts import rotations as R
+from vla_contracts.deltas import integrate_chunk
+
+
+def _eq(a, b) -> bool:
+    return all(np.array_equal(x, y) for x, y in zip(a, b)) if isinstance(a, tuple) \
+        else np.array_equal(a, b)
+
+
+def test_rotation_helpers_bit_exact():
+    rng = np.random.default_rng(7)
+    for n in (1, 2, 3):
+        for _ in range(600):
+            a = R.quat_normalize(rng.normal(size=(n, 4)))
+            b = R.quat_normalize(rng.normal(size=(n, 4)))
+            r = rng.normal(0, 1.0, (n, 3)) * 10.0 ** rng.integers(-14, 1)
+            tiny = R.quat_normalize(np.concatenate([r * 1e-9, np.ones((n, 1))], axis=1))
+            assert _eq(R.quat_mul(a, b), F.quat_mul(a, b))
+            assert _eq(R.quat_to_rotvec(a), F.quat_to_rotvec(a))
+            assert _eq(R.quat_to_rotvec(tiny), F.quat_to_rotvec(tiny))
+            assert _eq(R.quat_from_rotvec(r), F.quat_from_rotvec(r))
+            assert _eq(R.rel_rotvec(a, b), F.rel_rotvec(a, b))
+            assert _eq(R.from_rel_rotvec(r, b), F.from_rel_rotvec(r, b))
+        for q in ([0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0, -1.0], [0.0, 1.0, 0.0, 0.0]):
+            qq = np.tile(q, (n, 1))
+            assert _eq(R.quat_to_rotvec(qq), F.quat_to_rotvec(qq))
+        z = np.zeros((n, 3))
+        assert _eq(R.quat_from_rotvec(z), F.quat_from_rotvec(z))
+    # other shapes fall back to the shared functions
+    a = R.quat_normalize(rng.normal(size=(5, 2, 4)))
+    assert _eq(R.quat_mul(a, a), F.quat_mul(a, a))
+
+
+def test_chunk_integration_bit_exact():
+    rng = np.random.default_rng(8)
+    for scale in (0.05, 3.5):
+        e = rng.uniform(-scale, scale, (20000, 3))
+        assert _eq(R.euler_xyz_to_quat(e), euler_xyz_to_quat_fast(e))
+    for n in (1, 2):
+        for _ in range(100):
+            p = rng.normal(size=(n, 3))
+            q = R.quat_normalize(rng.normal(size=(n, 4)))
+            d, rot = rng.normal(0, 0.01, (50, n, 3)), rng.normal(0, 0.05, (50, n, 3))
+            assert _eq(integrate_chunk(p, q, d, rot), integrate_chunk_fast(p, q, d, rot))
+
+
+def test_latency_quantile_is_numpys():
+    from hermite_vla_ros.executor.latency import quantile
+
+    rng = np.random.default_rng(9)
+    for _ in range(3000):
+        v = list(rng.uniform(0.0, 1.0, int(rng.integers(1, 30))))
+        q = float(rng.choice([0.0, 0.5, 0.9, 1.0, rng.uniform()]))
+        assert quantile(v, q) == float(np.quantile(np.array(v), q))
