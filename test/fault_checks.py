@@ -131,17 +131,21 @@ def policy_error(obs, *words: str, level: int = 2):
                        for lv, text in obs.messages("policy_node"))
 
 
-def assert_no_stop_unless_policy_late(stack, stops: int, since_clock: float, what: str) -> None:
-    """No watchdog stop since ``stops`` were counted (at stack clock ``since_clock``, s),
-    unless the policy's own chunk times show it late: on a loaded 2-core machine an inference
-    can stall past a chunk's horizon, which stops the executor as it must. A chunk with fewer
-    than ``min_remaining_steps`` left is refused (too_late), so the executor runs out unless
-    the next one comes within ``(T - min_remaining_steps) / rate`` of its predecessor's stamp."""
+def assert_runs_on(stack, stops: int, since_clock: float, what: str) -> None:
+    """After a fault that must not stop the arm: the executor is ``running`` with no watchdog
+    stop since ``stops`` were counted (at stack clock ``since_clock``, s), unless the policy's
+    own chunk times show it late. On a loaded 2-core machine an inference can stall past a
+    chunk's horizon, which stops the executor as it must; a chunk with fewer than
+    ``min_remaining_steps`` left is refused (too_late), so the executor runs out unless the next
+    one comes within ``(T - min_remaining_steps) / rate`` of its predecessor's stamp. Then the
+    executor must run again once the policy is back. Any other stop (or state) fails."""
     obs = stack.observer
-    if int(obs.executor()["watchdog_stops"]) == stops:
+    ex = obs.executor()  # one /diagnostics status: state and counter agree
+    if int(ex["watchdog_stops"]) == stops:
+        assert ex["state"] == "running", f"{what}: the executor is {ex['state']!r}: {ex}"
         return
-    spec, ex = stack.cfg.chunk, stack.cfg.executor
-    horizon = (spec.T - ex.min_remaining_steps) / spec.rate_hz
-    late = obs.policy_late(since_clock, horizon, ex.max_chunk_age_s)
-    assert late, f"a watchdog stop ({what}) while every policy chunk came in time: {obs.executor()}"
-
+    spec, cfg = stack.cfg.chunk, stack.cfg.executor
+    horizon = (spec.T - cfg.min_remaining_steps) / spec.rate_hz
+    late = obs.policy_late(since_clock, horizon, cfg.max_chunk_age_s)
+    assert late, f"a watchdog stop ({what}) while every policy chunk came in time: {ex}"
+    stack.wait_running(f"{what}, after the policy was late ({late})")

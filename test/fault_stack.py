@@ -149,10 +149,13 @@ class Observer:
     def policy_late(self, since_clock: float, horizon_s: float, max_age_s: float) -> str:
         """Why the policy alone could have let the executor run out after ``since_clock`` (s):
         a policy chunk older than ``max_age_s`` on arrival (refused as stale), or one that
-        came more than ``horizon_s`` after the previous usable one's stamp (the executor had
-        nothing left to run). "" when every chunk came in time."""
+        came more than ``horizon_s`` after the previous usable one's stamp, or none has come
+        for more than ``horizon_s`` since the newest one's stamp (the executor had nothing left
+        to run). "" when every chunk came in time."""
         with self.lock:
             chunks = [c for c in self.policy_chunks if c[0] >= since_clock - horizon_s]
+        if not chunks:
+            return f"no policy chunk received since {since_clock - horizon_s:.3f} s"
         prev = None
         for recv, stamp in chunks:
             if recv - stamp > max_age_s:
@@ -161,6 +164,9 @@ class Observer:
                 return (f"the policy's chunk stamped {stamp:.3f} s came at {recv:.3f} s, "
                         f"{recv - prev:.3f} s after the previous one's stamp (> {horizon_s:.3f} s)")
             prev = stamp
+        if prev is not None and self.clock - prev > horizon_s:
+            return (f"no usable policy chunk since the one stamped {prev:.3f} s "
+                    f"({self.clock - prev:.3f} s ago, > {horizon_s:.3f} s)")
         return ""
 
     def _seam_cb(self, msg) -> None:

@@ -16,8 +16,8 @@ import threading
 import numpy as np
 import pytest
 
-from fault_checks import (assert_no_stop_unless_policy_late, assert_within_limits, lose_policy,
-                          policy_error, resumes, sleep_sim)
+from fault_checks import (assert_runs_on, assert_within_limits, lose_policy, policy_error,
+                          resumes, sleep_sim)
 from fault_stack import stack_fixture
 from ros_fixtures import wait_for
 
@@ -165,7 +165,7 @@ def test_hostile_clients_do_not_deny_the_robot(stack):
             errors = [m for lv, m in obs.messages("policy_node")[n_msgs:] if lv >= 2]
             assert not errors, f"the policy node was denied: {errors[:3]}"
             assert len(obs.policy_chunks) - n_chunks >= 2, "no chunks while the hostiles ran"
-            assert_no_stop_unless_policy_late(stack, stops, t0, "the hostile clients")
+            assert_runs_on(stack, stops, t0, "the hostile clients")
         stack.kill("policy_node")
         held = hostiles.hold_idle(stack.cfg.server.max_clients)
         assert held >= stack.cfg.server.max_clients - 1, f"only {held} idle clients got in"

@@ -16,8 +16,8 @@ import time
 import numpy as np
 import pytest
 
-from fault_checks import (assert_no_stop_unless_policy_late, assert_within_limits, lose_policy,
-                          policy_error, resumes, sleep_sim)
+from fault_checks import (assert_runs_on, assert_within_limits, lose_policy, policy_error,
+                          resumes, sleep_sim)
 from fault_stack import ARM, stack_fixture
 from ros_fixtures import publish_until, wait_for
 from vla_contracts import topics as T
@@ -69,8 +69,7 @@ def test_malformed_and_wild_chunks_are_refused(stack, kind):
                   lambda: int(obs.executor()[key]) > before, every_s=1.0,
                   what=f"{key} counted for a {kind} chunk (executor: {obs.executor()})")
     sleep_sim(obs, 1.0)
-    assert obs.executor()["state"] == "running", obs.executor()
-    assert_no_stop_unless_policy_late(stack, stops, t0, f"after a {kind} chunk")
+    assert_runs_on(stack, stops, t0, f"after a {kind} chunk")
     assert_within_limits(obs.since(start), stack.cfg, f"a {kind} chunk")
 
 
@@ -164,8 +163,7 @@ def test_recorder_sigkill(stack):
     newest = data.command.stamp_ns.max() * 1e-9
     assert newest >= killed_at - 3.0 * stack.cfg.recorder.flush_interval_s, (newest, killed_at)
     sleep_sim(obs, 1.0)
-    assert obs.executor()["state"] == "running"
-    assert_no_stop_unless_policy_late(stack, stops, t0, "the recorder killed")
+    assert_runs_on(stack, stops, t0, "the recorder killed")
     n_status = len(obs.diag.by_name.get("recorder_node", []))
     stack.restart("recorder_node")
     wait_for(lambda: len(obs.diag.by_name.get("recorder_node", [])) > n_status,

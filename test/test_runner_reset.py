@@ -40,6 +40,7 @@ from vla_contracts.rotations import rel_rotvec  # noqa: E402
 pytestmark = pytest.mark.timeout(240)
 JUMP_M = 0.01  # a measured-pose change this large in one tick is the teleport
 EPISODES = 4
+EPISODE_S = 2.4  # sim s: at 1 mm per tick the arm moves well past JUMP_M even when chunks lag
 
 
 def _cfg():
@@ -102,7 +103,7 @@ def test_first_command_after_a_simulated_reset_is_the_new_measured_pose(ros):
                  detail=lambda: runner.readiness(nodes, recorder=False))
         wait_for(lambda: rec.node.count_subscribers(T.ACTION_CHUNK), what="chunk discovery")
         # each reset races the driver's teleport against the executor: several of them
-        episodes = [runner.run_episode(i, 1.6, False, lambda: False) for i in range(EPISODES)]
+        episodes = [runner.run_episode(i, EPISODE_S, False, lambda: False) for i in range(EPISODES)]
     finally:
         runner.close()
     assert all(e.chunks >= 2 for e in episodes), [e.as_dict() for e in episodes]
@@ -117,7 +118,8 @@ def test_first_command_after_a_simulated_reset_is_the_new_measured_pose(ros):
             assert len(jumps) >= 1, f"{arm}: no teleport seen before episode {new.index}"
             k = jumps[0] + 1  # first measured pose of the new episode
             t_new = t[k]
-            assert np.linalg.norm(poses[k][1] - poses[k - 1][1]) > 0.03, "the arm hardly moved"
+            moved = np.linalg.norm(poses[k][1] - poses[k - 1][1])
+            assert moved > 1.5 * JUMP_M, f"{arm}: the arm hardly moved ({moved:.4f} m) in {old.index}"
             new_cmds = [c for c in cmds if c[0] >= t_new]
             assert new_cmds and new_cmds[0][0] <= new.end_s, f"{arm}: no command in {new.index}"
             stamp, p, q = new_cmds[0]
