@@ -45,7 +45,7 @@ def ros_domain():
 @pytest.fixture
 def ros(ros_domain):
     """A :class:`ros_fixtures.RosSession` on ``ros_domain``: node factories (``make``,
-    ``node``), one spin thread (``spin``), torn down in order after the test."""
+    ``node``), one executor thread per node (``spin``), torn down in order after the test."""
     from ros_fixtures import RosSession
 
     session = RosSession(*ros_domain)

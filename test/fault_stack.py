@@ -300,7 +300,7 @@ class FaultStack:
         ctx, domain = free_domain_context()
         self.ros = RosSession(ctx, domain)
         self.observer = Observer(self.ros, tuple(self.cfg.model.cameras))
-        self.ros.spin(threads=2)
+        self.ros.spin()
         env = ros_environment(domain_id=domain, log_dir=self.workdir / "ros_logs")
         self.group = ProcessGroup(env, self.workdir / "logs", cwd=ROOT)
         for name in self.NODES:

@@ -6,8 +6,9 @@
 - :func:`free_domain_context`: an rclpy Context on a ROS domain that a short discovery probe
   showed empty (several test runs and stacks share the host; a foreign ``/clock`` or
   ``/arm/ee_pose`` on the same domain corrupts a test).
-- :class:`RosSession`: the nodes of one test in one private context, spun by one executor
-  thread that is joined before the context shuts down.
+- :class:`RosSession`: the nodes of one test in one private context, each spun by its own
+  executor thread (as each runs in its own process on the robot), all joined before the
+  context shuts down.
 - :func:`node_parameters`: the ``parameter_overrides`` list for a node from a StackConfig.
 - :func:`call_service`, :func:`publish_until`: a service call / a message resent until it
   lands, both bounded like :func:`wait_for`.
@@ -84,14 +85,21 @@ def node_parameters(cfg=None, **overrides: Any) -> list[Parameter]:
 
 
 class RosSession:
-    """The nodes of one test: a private context, one executor, one spin thread.
+    """The nodes of one test: a private context, one SingleThreadedExecutor and spin thread
+    per node, as each node runs in its own process on the robot (``node_main``).
 
-    ``add`` registers a node with optional hooks: ``before_stop`` runs while the executor still
-    spins (e.g. ``DriverNode.close``, which stops the node's own tick thread), ``after_spin``
-    once the spin thread has ended (e.g. ``RecorderNode.close``, which closes the bag).
-    ``spin`` starts the executor thread; ``stop`` (idempotent, also run by the fixture) calls
-    the ``before_stop`` hooks, shuts the executor down, joins the spin thread, calls the
-    ``after_spin`` hooks, destroys the nodes and only then shuts the context down.
+    One executor per node is also what keeps in-process tests at separate-process speed:
+    rclpy 7.1's ``MultiThreadedExecutor`` re-yields queued tasks and its spin loop holds the
+    GIL (ros2/rclpy#1452), 43-98 lock-step ticks/s against 196-229 with an executor per node
+    (``hermite-vla bench --sections lockstep``).
+
+    ``add`` registers a node with optional hooks: ``before_stop`` runs while the executors
+    still spin (e.g. ``DriverNode.close``, which stops the node's own tick thread),
+    ``after_spin`` once every spin thread has ended (e.g. ``RecorderNode.close``, which closes
+    the bag). ``spin`` starts the threads (a node added later starts at once); ``stop``
+    (idempotent, also run by the fixture) calls the ``before_stop`` hooks, shuts the executors
+    down, joins the spin threads, calls the ``after_spin`` hooks, destroys the nodes and only
+    then shuts the context down.
     """
 
     def __init__(self, context: rclpy.Context, domain_id: int) -> None:
@@ -99,8 +107,9 @@ class RosSession:
         self._nodes: list[Node] = []
         self._hooks: list[Callable[[], Any]] = []
         self._after: list[Callable[[], Any]] = []
-        self._executor = None
-        self._thread: threading.Thread | None = None
+        self._spinning = False
+        self._executors: list[Any] = []
+        self._threads: list[threading.Thread] = []
         self._stopped = False
 
     def add(self, node: N, before_stop: Callable[[], Any] | None = None,
@@ -111,8 +120,8 @@ class RosSession:
             self._hooks.append(before_stop)
         if after_spin is not None:
             self._after.append(after_spin)
-        if self._executor is not None:
-            self._executor.add_node(node)
+        if self._spinning:
+            self._spin_node(node)
         return node
 
     def node(self, name: str, **kwargs: Any) -> Node:
@@ -132,20 +141,24 @@ class RosSession:
         return self.add(node, before_stop=None if before_stop is None else getattr(node, before_stop),
                         after_spin=None if after_spin is None else getattr(node, after_spin))
 
-    def spin(self, threads: int = 2) -> None:
-        """Start spinning every registered node: one thread, ``threads`` executor workers
-        (1 = SingleThreadedExecutor)."""
-        from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
-
-        if self._executor is not None:
+    def spin(self) -> None:
+        """Start spinning every registered node, each on its own executor thread."""
+        if self._spinning:
             raise RuntimeError("RosSession.spin: already spinning")
-        self._executor = (SingleThreadedExecutor(context=self.context) if threads == 1
-                          else MultiThreadedExecutor(num_threads=threads, context=self.context))
+        self._spinning = True
         for node in self._nodes:
-            self._executor.add_node(node)
-        self._thread = threading.Thread(target=self._executor.spin, daemon=True,
-                                        name=f"ros_spin_domain_{self.domain_id}")
-        self._thread.start()
+            self._spin_node(node)
+
+    def _spin_node(self, node: Node) -> None:
+        from rclpy.executors import SingleThreadedExecutor
+
+        executor = SingleThreadedExecutor(context=self.context)
+        executor.add_node(node)
+        thread = threading.Thread(target=executor.spin, daemon=True,
+                                  name=f"ros_spin_{node.get_name()}_domain_{self.domain_id}")
+        self._executors.append(executor)
+        self._threads.append(thread)
+        thread.start()
 
     def stop(self) -> None:
         """Tear down in order (see the class docstring); raises the first hook error after."""
@@ -160,11 +173,12 @@ class RosSession:
                 hook()
             except Exception as exc:  # keep tearing down; report after
                 errors.append(exc)
-        if self._executor is not None:
-            self._executor.shutdown(timeout_sec=10.0)
-            self._thread.join(timeout=10.0)  # the spin thread ends before the context does
-            if self._thread.is_alive():
-                raise RuntimeError("spin thread still running 10 s after executor shutdown")
+        for executor in self._executors:
+            executor.shutdown(timeout_sec=10.0)
+        for thread in self._threads:  # every spin thread ends before the context does
+            thread.join(timeout=10.0)
+            if thread.is_alive():
+                raise RuntimeError(f"{thread.name} still running 10 s after executor shutdown")
         for hook in self._after:
             try:
                 hook()

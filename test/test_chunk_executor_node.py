@@ -120,7 +120,7 @@ def ros_exec(ros):
         params.update({f"executor.{k}": v for k, v in executor_params.items()})
         node = ros.make(ChunkExecutorNode, params=params)
         harness = ros.add(Harness(spec, ros.context))
-        ros.spin(threads=1)
+        ros.spin()
         return node, harness
 
     return make

@@ -108,7 +108,7 @@ def stack(request, ros):
     cfg = request.param if hasattr(request, "param") else _cfg()
     node = ros.make(DriverNode, cfg, before_stop="close")
     client = Client(ros)
-    ros.spin(threads=2)
+    ros.spin()
     return node, client
 
 
@@ -240,7 +240,7 @@ def test_dual_arm_lockstep_one_prefix_per_arm(ros):
                 pubs[a].publish(pose_to_msg(Pose(start[a].position + d, start[a].quat_xyzw), t, "base"))
 
     probe.create_subscription(Clock, T.CLOCK, on_clock, 10)
-    ros.spin(threads=2)
+    ros.spin()
     wait_for(lambda: all(poses.values()), 90, what="the first ee_pose of both arms")
     with lock:
         for a in poses:

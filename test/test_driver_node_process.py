@@ -38,7 +38,7 @@ def test_driver_node_process_with_params_file(ros, tmp_path):
     node.create_subscription(JointState, T.JOINT_STATES, lambda m: got["joints"].append(m), 10)
     node.create_subscription(Image, T.camera_image("wrist"), lambda m: got["image"].append(m), 10)
     reset = node.create_client(Trigger, T.DRIVER_RESET)
-    ros.spin(threads=1)
+    ros.spin()
     try:
         def published() -> bool:
             assert proc.poll() is None, proc.stdout.read()

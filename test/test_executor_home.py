@@ -77,7 +77,7 @@ def _make(ros, arms: tuple[str, ...] = ("arm",), **executor):
     params.update({f"executor.{k}": v for k, v in executor.items()})
     node = ros.make(ChunkExecutorNode, params=params)
     h = ros.add(PoseHarness(spec, ros.context))
-    ros.spin(threads=1)
+    ros.spin()
     _wait_discovery(node, h)
     return node, h
 

@@ -72,6 +72,34 @@ def test_a_clock_jump_between_ticks_is_absorbed_and_fresh_chunks_fit():
     assert not _limits_ok(ex, cmds) and cmds[-1].state == "running"
 
 
+@pytest.mark.parametrize("back_and_forth", [False, True])
+def test_a_tick_at_the_clock_jump_target_is_a_new_tick(back_and_forth):
+    """The stack's pattern: the jump callback reports the node clock's jump, and the next
+    tick comes exactly at the jumped-to time (e.g. an injected /clock 5 s back, then the
+    driver's next /clock, one period after its last: reported as a +5 s + DT jump). That tick
+    is a new one: motion advances one period and the command keeps its velocity (it was
+    taken for a repeated tick and the command froze for a tick: a velocity dip the arm
+    followed, ~30x the speed in m/s^2)."""
+    ex = _running()
+    cmds, now = [ex.tick(DT)], DT
+    for k in range(30):
+        if k % 5 == 0:
+            assert ex.submit(_moving_chunk(), now, now).accepted
+        if k == 12:
+            if back_and_forth:
+                ex.note_clock_jump(-5.0)
+                ex.note_clock_jump(5.0 + DT)
+            else:
+                ex.note_clock_jump(3.0 + DT)
+                now += 3.0
+        now += DT
+        cmds.append(ex.tick(now))
+    assert np.allclose(np.diff([c.motion_time for c in cmds]), DT)
+    steps = np.diff([c.targets["arm"].pose.position[0] for c in cmds])
+    assert steps[12] > 0.5 * steps[11] > 0, steps[10:15]  # no frozen tick at the jump
+    assert not _limits_ok(ex, cmds)
+
+
 def test_stop_from_full_acceleration_keeps_the_stop_limits_after_the_ramp():
     ex = _running("none", control_rate_hz=250.0)
     h = 1 / 250.0

@@ -70,7 +70,7 @@ def franka_stack(franka_sim, ros):
                               workspace_min=(-1e7,) * 3, workspace_max=(1e7,) * 3)
     node = ros.make(DriverNode, dataclasses.replace(cfg, driver=drv), before_stop="close")
     client = TargetStreamer(ros, "franka_node_test_client")
-    ros.spin(threads=2)
+    ros.spin()
     return node, client
 
 

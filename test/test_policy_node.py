@@ -69,7 +69,7 @@ class Harness:
         self.cams = {c: self.io.create_publisher(Image, T.camera_image(c), 10) for c in ("scene", "wrist")}
         self.instr = self.io.create_publisher(String, T.INSTRUCTION, 10)
         self.request = self.io.create_publisher(Header, T.CHUNK_REQUEST, 10)
-        ros.spin(threads=3)
+        ros.spin()
         wait_for(lambda: self.request.get_subscription_count() and self.pose.get_subscription_count()
                  and all(p.get_subscription_count() for p in self.cams.values()),
                  what="policy_node's subscriptions to match the test publishers")

@@ -27,7 +27,7 @@ def test_records_discovered_topics_with_matching_counts(ros, tmp_path):
     rec = ros.make(RecorderNode, params={"bag_path": str(bag), "recorder.discovery_period_s": 0.05,
                                          "recorder.split_size_mb": 0.2}, after_spin="close")
     pub_node = ros.node("test_publisher")
-    ros.spin(threads=1)
+    ros.spin()
     seam = pub_node.create_publisher(Header, T.SEAM, 10)
     image = pub_node.create_publisher(Image, T.camera_image("scene"), qos_profile_sensor_data)
     other = pub_node.create_publisher(String, "/not_a_stack_topic", 10)
@@ -72,7 +72,7 @@ def test_best_effort_publisher_on_a_stack_topic_is_recorded(ros, tmp_path):
                    after_spin="close")
     assert T.JOINT_STATES in rec._subs  # subscribed before any publisher exists
     pub_node = ros.node("test_be_publisher")
-    ros.spin(threads=1)
+    ros.spin()
     pub = pub_node.create_publisher(JointState, T.JOINT_STATES, qos_profile_sensor_data)
     wait_for(lambda: pub.get_subscription_count() > 0 and matched(rec, T.JOINT_STATES),
              what="a best-effort recorder subscription on /joint_states, matched both ways")

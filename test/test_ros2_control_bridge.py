@@ -103,7 +103,7 @@ def _bridge(ros, **stream):
 
     kin = ArmKinematics.from_urdf(preset.urdf_path(), preset.ee_frame)
     ctrl = ControllerStandIn(ros, kin.joint_names, preset.home)
-    ros.spin(threads=3)  # the stand-in spins first: the driver's connect() waits for its state
+    ros.spin()  # the stand-in spins first: the driver's connect() waits for its state
     node = ros.make(DriverNode, cfg, before_stop="close")
     client = TargetStreamer(ros, "bridge_test_client")
     return node, ctrl, client
@@ -293,7 +293,7 @@ def test_streamed_velocities_make_the_controller_velocity_smooth(ros, tmp_path):
     probe = ros.node("ee_pose_probe")
     poses: list = []
     probe.create_subscription(PoseStamped, T.ee_pose("arm"), poses.append, 10)
-    ros.spin(threads=1)
+    ros.spin()
     circle, measured = None, {}
     try:
         for fields in ("positions", None):

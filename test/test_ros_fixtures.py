@@ -1,6 +1,6 @@
 """Self-checks of the shared ROS test fixtures (conftest.py, ros_fixtures.py): the probed
 domain is empty and private, wait_for fails naming what it waited for, and a session tears
-its spin thread down before its context."""
+its spin threads (one per node) down before its context."""
 from __future__ import annotations
 
 import pytest
@@ -15,7 +15,7 @@ def test_probed_domain_is_empty_and_isolated(ros):
     lo, hi = DOMAIN_RANGE
     assert lo <= ros.domain_id <= hi
     node = ros.node("support_self_check")
-    ros.spin(threads=1)
+    ros.spin()
     assert node.get_node_names() == ["support_self_check"]
     # the probe would notice this node: a second context on the same domain sees it
     from hermite_vla_ros.stack.domain import nodes_on_domain
@@ -39,10 +39,46 @@ def test_session_delivers_and_tears_down_in_order(ros):
     pub = pub_node.create_publisher(String, "/fixture_check", 10)
     order: list[tuple[bool, bool]] = []
     ros.add(rclpy.create_node("fixture_order", context=ros.context),
-            after_spin=lambda: order.append((ros._thread.is_alive(), ros.context.ok())))
-    ros.spin(threads=2)
+            after_spin=lambda: order.append((any(t.is_alive() for t in ros._threads),
+                                              ros.context.ok())))
+    ros.spin()
     publish_until(lambda: pub.publish(String(data="hi")), lambda: got, what="/fixture_check")
     ros.stop()
-    assert order == [(False, True)]  # spin thread joined while the context was still up
+    assert len(ros._threads) == 3  # one executor thread per node
+    assert order == [(False, True)]  # spin threads joined while the context was still up
     assert not ros.context.ok()  # ... and the context shut down last
     ros.stop()  # idempotent (the fixture calls it again)
+
+
+def test_a_domain_held_by_another_run_on_this_host_is_skipped(tmp_path):
+    """Two runs that probe one id at once both see it empty: the host lock (an flock another
+    process holds) makes the second skip it; the lock goes with the claimed context."""
+    import subprocess
+    import sys
+    import tempfile
+
+    from hermite_vla_ros.stack import domain as dom
+
+    held, free = 207, 208  # outside the fixtures' and the launcher's ranges
+    path = f"{tempfile.gettempdir()}/hermite_vla_ros_domain_{held}.lock"
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import fcntl, os, sys, time\n"
+         f"fd = os.open({path!r}, os.O_RDWR | os.O_CREAT, 0o666)\n"
+         "fcntl.flock(fd, fcntl.LOCK_EX)\nprint('held', flush=True)\ntime.sleep(120)"],
+        stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        ctx, got = dom.claim_free_domain([held, free], tries=2, wait_s=0.2)
+        assert got == free
+        with pytest.raises(RuntimeError, match="no free ROS domain among 0 probed"):
+            dom.claim_free_domain([held, free], tries=2, wait_s=0.2)  # ours now, and the other's
+        rclpy.shutdown(context=ctx)
+        ctx2, again = dom.claim_free_domain([free], tries=1, wait_s=0.2)  # released with ctx
+        assert again == free
+        rclpy.shutdown(context=ctx2)
+    finally:
+        holder.kill()
+        holder.wait()
+    ctx3, back = dom.claim_free_domain([held], tries=1, wait_s=0.2)  # the holder is gone
+    assert back == held
+    rclpy.shutdown(context=ctx3)

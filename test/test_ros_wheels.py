@@ -26,7 +26,7 @@ def test_joint_trajectory_between_two_nodes(ros):
     sub_node = ros.node("wheel_test_sub")
     sub_node.create_subscription(JointTrajectory, "/wheel_test/action_chunk", received.append, 10)
     pub = pub_node.create_publisher(JointTrajectory, "/wheel_test/action_chunk", 10)
-    ros.spin(threads=1)
+    ros.spin()
     # published again every 0.2 s until one arrives (discovery may still be under way)
     publish_until(lambda: pub.publish(chunk_to_msg(chunk, 3.25, spec)), lambda: received,
                   what="a JointTrajectory on /wheel_test/action_chunk")

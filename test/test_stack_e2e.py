@@ -69,7 +69,7 @@ class Counter:
                 continue
             self.node.create_subscription(get_message(msgtype), topic, self._cb(topic),
                                           QoSProfile(depth=200))  # reliable, like the recorder
-        ros.spin(threads=1)
+        ros.spin()
 
     def _cb(self, topic):
         def cb(msg):

@@ -141,7 +141,7 @@ def test_driver_publishes_object_poses_and_policy_node_uses_them(ros, state_chec
     io.create_subscription(JointTrajectory, T.ACTION_CHUNK, chunks.append, 10)
     instr = io.create_publisher(String, T.INSTRUCTION, 10)
     request = io.create_publisher(Header, T.CHUNK_REQUEST, 10)
-    ros.spin(threads=3)
+    ros.spin()
     wait_for(lambda: all(seen.values()), what="a pose on every /sim/objects/<name>/pose")
     msg = seen["lid"][-1]
     assert msg.header.frame_id == "base"

@@ -2,7 +2,8 @@
 
 The variants are timed round-robin in one process by
 :func:`hermite_vla_ros.cli.bench_policy.bench_device` (so background load hits them alike);
-ratios are against ``flow`` from the same run. Anchors: the paper's inference cost table
+ratios are against ``flow`` from the same run: the median of the per-round ratios (each round
+times the variants back to back, so load drifting over the run cancels). Anchors: the paper's inference cost table
 (Reg within 0.5 % of the flow baseline, Hermite tokens (DH) about 0.6x of flow on an H100);
 targets: Reg within 2 % of flow, DH faster than flow.
 """

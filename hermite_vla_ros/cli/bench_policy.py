@@ -76,7 +76,11 @@ def bench_device(args, cfg, device: str) -> dict:
                        "mean_ms": float(t.mean()), "params": p.metadata["num_parameters"]}
     base = next((k for k in rows if k.split(":")[0] == "flow"), None)
     for k, r in rows.items():
-        r["p50_vs_flow"] = r["p50_ms"] / rows[base]["p50_ms"] if base else None
+        # the median of per-round ratios: each round times every variant back to back, so
+        # load that drifts over the run cancels (the ratio of the two medians does not)
+        r["p50_vs_flow"] = (float(np.median(np.asarray(times[k]) / np.asarray(times[base])))
+                            if base else None)
+        r["p50_ratio_of_medians"] = r["p50_ms"] / rows[base]["p50_ms"] if base else None
     return rows
 
 

@@ -168,18 +168,22 @@ def run_stack_eval(job: StackJob, seeds: list[int], work_dir: str | Path, jobs: 
             for i, g in enumerate(groups):
                 results[i] = _run_batch(job, g, str(work_dir), domain_id, bar)
         else:
-            from hermite_vla_ros.stack.domain import find_free_domain
+            from hermite_vla_ros.stack.domain import find_free_domain, release_domain
 
             domains: list[int] = []
-            for _ in groups:
-                domains.append(find_free_domain(exclude=tuple(domains)))
-            with ProcessPoolExecutor(min(jobs, len(groups)),
-                                     mp_context=mp.get_context("spawn")) as pool:
-                futures = {pool.submit(_run_batch, job, g, str(work_dir), d): i
-                           for i, (g, d) in enumerate(zip(groups, domains))}
-                for f in as_completed(futures):
-                    results[futures[f]] = f.result()
-                    bar.update(len(groups[futures[f]]))
+            try:
+                for _ in groups:
+                    domains.append(find_free_domain(exclude=tuple(domains)))
+                with ProcessPoolExecutor(min(jobs, len(groups)),
+                                         mp_context=mp.get_context("spawn")) as pool:
+                    futures = {pool.submit(_run_batch, job, g, str(work_dir), d): i
+                               for i, (g, d) in enumerate(zip(groups, domains))}
+                    for f in as_completed(futures):
+                        results[futures[f]] = f.result()
+                        bar.update(len(groups[futures[f]]))
+            finally:
+                for d in domains:
+                    release_domain(d)
     finally:
         bar.close()
     return [r for i in sorted(results) for r in results[i]]

@@ -29,11 +29,13 @@ class MotionClock:
         self.last_node: float | None = None
         self.jumps = 0
         self.last_jump_s = 0.0
+        self._jumped = False  # a jump was noted since the last tick
 
     def reset(self, now: float) -> float:
         """Start over at node time ``now`` (offset 0); returns the motion time."""
         self.offset = 0.0
         self.last_node = float(now)
+        self._jumped = False
         return float(now)
 
     def to_motion(self, t: float) -> float:
@@ -42,13 +44,16 @@ class MotionClock:
 
     def note_jump(self, delta_s: float) -> None:
         """The node clock just jumped by ``delta_s`` (s) between ticks (reported by the clock's
-        jump callback): shift the offset so that motion time does not move, and count it."""
+        jump callback): shift the offset so that motion time does not move, and count it. The
+        next tick then advances motion by one nominal period whatever its node time (it often
+        comes exactly at the jumped-to time, which would otherwise read as a repeated tick)."""
         if self.last_node is None or not math.isfinite(delta_s):
             return
         self.offset -= delta_s
         self.last_node += delta_s
         self.jumps += 1
         self.last_jump_s = float(delta_s)
+        self._jumped = True
 
     def advance(self, now: float, moving: bool = True) -> float | None:
         """Motion time of a tick at node time ``now``; None for a repeated tick (``now`` equal
@@ -60,6 +65,11 @@ class MotionClock:
         if self.last_node is None:
             return self.reset(now)
         step = now - self.last_node
+        if self._jumped:  # the first tick after a noted jump (often at the jumped-to time
+            self._jumped = False  # itself: step 0) is a new tick, one nominal period on
+            self.offset += self.period_s - step
+            self.last_node = float(now)
+            return now + self.offset
         if abs(step) <= 1e-9:
             return None
         if step < 0 or (step > self.max_gap_s and moving):

@@ -113,7 +113,11 @@ def bag_files(path: str | Path) -> list[Path]:
     files: list[Path] = []
     if meta.exists():
         try:
-            info = (yaml.safe_load(meta.read_text()) or {}).get("rosbag2_bagfile_information", {})
+            # libyaml's C loader where present: a big bag's metadata (per-topic counts, QoS
+            # strings) takes the pure-Python loader ~0.2 s, a tenth of the whole analysis
+            loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+            info = (yaml.load(meta.read_text(), Loader=loader) or {}).get(
+                "rosbag2_bagfile_information", {})
         except yaml.YAMLError as exc:
             raise BagError(f"{meta}: not valid YAML: {exc}") from None
         storage = info.get("storage_identifier", "mcap")
