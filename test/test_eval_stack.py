@@ -70,6 +70,10 @@ def test_one_short_episode_through_the_stack(tmp_path, ros_domain):
     assert ep["outcome"] == "failure" and metrics["strategy"] == load_config(CONFIG).executor.blend
     assert r.rho == ep["rho"] and r.jerk_rms_cmd == ep["jerk_si"]["rms"] > 0
     assert r.jerk_rms_meas == metrics["measured"]["episodes"][r.bag_episode]["jerk_si"]["rms"]
-    # the runner's live seam rho and the bag's agree (same ticks, same seams)
-    assert r.extra["live_seam_rho"] == pytest.approx(r.rho, rel=1e-6)
+    # the runner's live seam rho and the bag's agree: the same method on the same ticks and
+    # seams. Not to the bit: on a loaded machine the live subscriber can miss a command the
+    # recorder got, or place a tick at the episode's edge differently; one tick of ~120
+    # moves the median by ~1e-4 (seen: 3.5e-5), a different method by far more (e.g. the
+    # pre-chunk hold kept: ~1e-1)
+    assert r.extra["live_seam_rho"] == pytest.approx(r.rho, rel=1e-3)
     assert (tmp_path / "seeds_10000-10000.yaml").exists()
