@@ -55,9 +55,15 @@ class LiveView:
         spec: chunk layout (arms, frame of the deltas).
         host: interface to bind (127.0.0.1 unless the view must be reached from elsewhere).
         port: TCP port (0 = any free port; :attr:`port` tells which).
+        image_topics: camera topics whose RawImage channels exist from the start (advertised
+            to every client as it connects); another camera's channel is made on its first
+            image. A channel made while a client is connected can miss that client's
+            immediate subscribe (foxglove-sdk logs "attempted to subscribe to unknown
+            channel" and the client gets nothing), so the known cameras are made up front.
     """
 
-    def __init__(self, spec: ChunkSpec, host: str = "127.0.0.1", port: int = 8765) -> None:
+    def __init__(self, spec: ChunkSpec, host: str = "127.0.0.1", port: int = 8765,
+                 image_topics: tuple[str, ...] = ()) -> None:
         self.spec = spec
         self.ctx = foxglove.Context()
         self._lock = threading.Lock()
@@ -78,7 +84,8 @@ class LiveView:
         self.planned = {arm: PosesInFrameChannel(f"/foxglove/planned_poses/{arm}", context=self.ctx)
                         for arm in spec.arms}
         self.log = LogChannel(LOG, context=self.ctx)
-        self.images: dict[str, RawImageChannel] = {}
+        self.images: dict[str, RawImageChannel] = {
+            t: RawImageChannel(t, context=self.ctx) for t in dict.fromkeys(image_topics)}
         self.server = foxglove.start_server(name="hermite_vla_ros", host=host, port=port,
                                             context=self.ctx)
         self.counts: dict[str, int] = {}

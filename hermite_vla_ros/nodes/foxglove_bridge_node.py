@@ -5,7 +5,8 @@ needed on the viewing side: Foxglove connects to ``ws://<host>:<port>``). Subscr
 (best-effort, compatible with every publisher) to the EE commands and measured poses, the
 grippers, ``/action_chunk`` (shown as the planned path), ``/executor/seam``,
 ``/executor/chunk_request``, ``/episode``, ``/instruction``, ``/task/status``,
-``/diagnostics`` and every ``/camera/<name>/image_raw`` that appears (graph scan each second).
+``/diagnostics``, the cameras the config names and every other ``/camera/<name>/image_raw``
+that appears (graph scan each second).
 Headerless messages are stamped with the node clock (sim time under ``use_sim_time``).
 
 Parameters: the platform YAML plus ``foxglove_host`` (string, default ``127.0.0.1``) and
@@ -47,7 +48,9 @@ class FoxgloveBridgeNode(Node):
         port = flat.get("foxglove_port", 8765)
         if not isinstance(port, int) or not 0 <= port <= 65535:
             raise ValueError(f"foxglove_port must be an integer in 0..65535, got {port!r}")
-        self.view = LiveView(self.cfg.chunk, host=host, port=port)
+        cameras = [T.camera_image(n) for n in
+                   dict.fromkeys((*self.cfg.model.cameras, *self.cfg.driver.mujoco.cameras))]
+        self.view = LiveView(self.cfg.chunk, host=host, port=port, image_topics=tuple(cameras))
         self.bad_chunks = 0
         clock = self.get_clock()
         for arm in self.cfg.chunk.arms:
@@ -64,6 +67,10 @@ class FoxgloveBridgeNode(Node):
         self.create_subscription(DiagnosticArray, T.DIAGNOSTICS, self.view.on_diagnostics, QOS)
         self.create_subscription(JointTrajectory, T.ACTION_CHUNK, self._on_chunk, QOS)
         self._cameras: set[str] = set()
+        # the cameras the config names at once (no wait for a graph scan to find them on a
+        # busy machine), any other that appears on the next scan
+        for topic in cameras:
+            self._subscribe_camera(topic)
         self.create_timer(1.0, self._discover, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._discover()
         self.get_logger().info(f"FOXGLOVE_SERVER ws://{host}:{self.view.port}")
@@ -79,9 +86,13 @@ class FoxgloveBridgeNode(Node):
 
     def _discover(self) -> None:
         for topic, _types in self.get_topic_names_and_types():
-            if topic.startswith(CAMERA_PREFIX) and topic.endswith("/image_raw") and topic not in self._cameras:
-                self._cameras.add(topic)
-                self.create_subscription(Image, topic, lambda m, t=topic: self.view.on_image(t, m), QOS)
+            if topic.startswith(CAMERA_PREFIX) and topic.endswith("/image_raw"):
+                self._subscribe_camera(topic)
+
+    def _subscribe_camera(self, topic: str) -> None:
+        if topic not in self._cameras:
+            self._cameras.add(topic)
+            self.create_subscription(Image, topic, lambda m, t=topic: self.view.on_image(t, m), QOS)
 
 
 def _finish(node: FoxgloveBridgeNode) -> int:
