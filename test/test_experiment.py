@@ -112,8 +112,8 @@ def test_spec_refuses_a_design_without_flow_first():
 TINY = ["--config", "config/franka_sim.yaml", "--demos", "2", "--demo-seed", "1000",
         "--no-human", "--variants", "flow,ch", "--seeds", "0", "--steps", "3",
         "--batch-size", "4", "--d-model", "16", "--expert-layers", "1", "--lambdas", "0",
-        "--ks", "none", "--eval-seeds", "10000", "--duration", "2", "--parallel", "2",
-        "--no-progress"]
+        "--ks", "none", "--eval-seeds", "10000", "--duration", "2", "--stack-episodes", "0",
+        "--parallel", "2", "--no-progress"]
 
 
 @pytest.fixture(scope="module")

@@ -39,8 +39,8 @@ class ExperimentSpec:
             the same for every run.
         lambdas: reg's lambda sweep; ``ks``: the K sweep of ``k_variant``.
         eval_seeds: held-out scene seeds (``eval --seeds`` syntax), ``duration`` s per episode.
-        stack_episodes: episodes of the stack protocol per evaluated run (0: none), over the
-            first ``stack_train_seeds`` training seeds of each variant.
+        stack_episodes: episodes of the stack protocol per evaluated run (0: none; the full
+            design: 10), over the first ``stack_train_seeds`` training seeds of each variant.
         jobs: ``eval --jobs``; ``parallel``: stages of one kind run at a time; ``device``: ``train --device``; ``num_threads``: torch threads
             per training run.
     """
@@ -64,7 +64,7 @@ class ExperimentSpec:
     k_variant: str = "ch"
     eval_seeds: str = "10000-10019"
     duration: float = 30.0
-    stack_episodes: int = 0
+    stack_episodes: int = 10
     stack_train_seeds: int = 1
     jobs: int = 1
     parallel: int = 1
