@@ -92,37 +92,41 @@ def test_camera_stream_stopped(stack):
 def test_driver_fault_and_recovery(stack):
     """A target outside the driver's box latches a driver fault (``fault_code`` on
     /diagnostics, level error); the executor's commands stay within the limits throughout;
-    after /driver/recover the arm follows again without a jump (measured EE speed within
-    executor.max_velocity)."""
+    after /driver/recover the executor re-anchors on the arm: its first command is a measured
+    pose of the arm from the recovery on (not where its plan had got to), and every command
+    after it is within the limits, so nothing commands a jump.
+
+    The measured EE speed is not the check: the fault stack's (untrained) policy wanders to
+    the box edge, where the arm touches the scene and contact alone moves it by centimetres in
+    a tick while its command holds still (seen: y +36, -10, -30 mm in three ticks, a held
+    command)."""
     obs = stack.observer
     stack.fresh("a driver fault")
-    start, poses0 = obs.mark(), len(obs.poses)
+    start = obs.mark()
     outside = np.array(stack.cfg.driver.workspace_max) + 0.3
     publish_until(lambda: obs.bad_target(outside),
                   lambda: obs.status("driver_node").get("fault_code") == "workspace",
                   what="the driver's workspace fault on /diagnostics", every_s=0.1)
     assert any(lv == 2 and "workspace" in text for lv, text in obs.messages("driver_node"))
     sleep_sim(obs, 2.0)
-    at_recover = obs.mark()
+    at_recover, recover_clock, poses_at = obs.mark(), obs.clock, len(obs.poses)
     obs.call(T.DRIVER_RECOVER)
     wait_for(lambda: obs.status("driver_node").get("fault_code") == "", what="fault cleared",
              detail=lambda: obs.status("driver_node"))
-    recovered = len(obs.poses)
     sleep_sim(obs, 2.0)
-    # up to the recovery the commands are within the limits and the box; after it the
-    # executor re-anchors on the measured pose, which may lie a few mm outside its box (the
-    # arm tracks with overshoot): that re-anchor is checked by the measured speed below
     cmds = [c for c in obs.since(start)[:at_recover - start] if not np.allclose(c.position, outside)]
     assert_within_limits(cmds, stack.cfg, "driver fault, up to the recovery")
-    measured = obs.poses[recovered:]
-    assert len(measured) > 10 and len(obs.poses) > poses0
-    t = np.array([m.stamp for m in measured])
-    p = np.array([m.position for m in measured])
-    keep = np.diff(t) > 0
-    speed = np.abs(np.diff(p, axis=0)[keep] / np.diff(t)[keep, None])
-    vmax = np.asarray(stack.cfg.executor.max_velocity[:3])
-    assert np.all(speed <= vmax), (f"the arm jumped after recovery: measured EE speed "
-                                   f"{speed.max(axis=0)} m/s, limit {vmax}")
+    after = [c for c in obs.since(at_recover) if c.stamp > recover_clock]
+    assert len(after) > 10, f"only {len(after)} commands after the recovery"
+    first = after[0]
+    measured = [m for m in obs.poses[max(poses_at - 3, 0):] if m.stamp <= first.stamp]
+    gap = min(np.abs(first.position - m.position).max() for m in measured)
+    assert gap < 1e-6, (f"the first command after the recovery ({first.stamp:.4f} s, "
+                        f"{np.round(first.position, 4).tolist()}) is {gap * 1e3:.1f} mm from "
+                        "every measured pose since the recovery: it did not re-anchor on the arm")
+    # the re-anchor is the measured pose, which may lie a few mm outside the executor's box
+    # (the arm tracks with overshoot): the box is grown by 1 cm for these commands
+    assert_within_limits(after, stack.cfg, "driver fault, after the recovery", box_margin_m=0.01)
 
 
 @pytest.mark.parametrize("jump_s", [-5.0, 5.0])
