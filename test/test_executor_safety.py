@@ -185,6 +185,25 @@ def test_stop_request_decelerates_and_rejects_further_chunks():
     assert ex.submit(np.zeros((50, 7)), t + 1.0, t + 1.0).reason == "not_running"
 
 
+@pytest.mark.parametrize("blend", ["none", "ruckig", "ensemble"])
+def test_stop_while_holding_at_the_box_edge_does_not_move_the_command(blend):
+    """Found by the stop property (a stream it generated when run after other test files): a
+    reset pose on the box face is pulled inside on the first tick, the hold then stands
+    still, and ``stop()`` planned a stop from that tick's finite differences, moving a held
+    command again (8 um, 'stopping' after 'holding'). Holding, ``stop()`` stays holding."""
+    import property_streams as ps
+    from test_executor_properties import NOMINAL
+
+    s = ps.Stream(blend=blend, T=3, W=1, rate_hz=10.0, control_rate_hz=0.0, blend_steps=1,
+                  arms=("arm",), interpolation="cubic", start=((-0.9, 0.0, 0.0, 0.0, 0.0, 0.0),),
+                  chunks=(ps.ChunkEvent(gap_s=0.0, latency_s=0.25, kind="random", seed=0),),
+                  stop_at_s=0.25, switch=None, faults=())
+    run = ps.run_stream(s, tail_s=ps._tail(s, NOMINAL))
+    assert run.stopped_at is not None and not run.accepted_at
+    assert [c.state for c in run.cmds].count("stopping") == 0, [c.state for c in run.cmds]
+    assert not ps.stop_problems(run, NOMINAL)
+
+
 def test_executor_config_validation_names_key_and_allowed_values():
     with pytest.raises(ConfigError, match=r"executor.blend = 'smooth': must be one of \['none', "
                                           r"'ruckig', 'hermite', 'crossfade', 'ensemble'\]"):

@@ -66,6 +66,7 @@ from hermite_vla_ros.executor.limiter import Limits
 from hermite_vla_ros.executor.path import ChunkPath, PoseSample
 from hermite_vla_ros.executor.seams import registry
 from hermite_vla_ros.executor.seams.base import SeamStrategy, Takeover, Transition
+from hermite_vla_ros.executor.status import StatusMixin
 from hermite_vla_ros.executor.stopping import StopMoveMixin
 from hermite_vla_ros.executor.stops import MoveTrajectory, StopTrajectory, stop_time_bound
 from hermite_vla_ros.executor.types import (ExecutorState, ExecutorStats, SubmitResult,
@@ -76,7 +77,7 @@ from vla_contracts.poses import EETarget, Pose
 from vla_contracts.rotations import quat_normalize
 
 
-class ChunkExecutor(StopMoveMixin, LimitStageMixin):
+class ChunkExecutor(StopMoveMixin, LimitStageMixin, StatusMixin):
     """Chunk scheduler + seam blender + limiter for ``spec.arms`` (see module docstring).
 
     Args:
@@ -171,10 +172,18 @@ class ChunkExecutor(StopMoveMixin, LimitStageMixin):
         self._started = True
 
     def stop(self, now: float) -> None:
-        """Drop all chunks, decelerate to rest (jerk-limited) and hold; no more requests."""
+        """Drop all chunks, decelerate to rest (jerk-limited) and hold; no more requests.
+        Already ``holding``: stay there (the hold's command is constant; a stop planned from
+        the finite differences of its first tick, e.g. a reset pose pulled into the box,
+        would move the command again)."""
         self._started = False
-        if self._last is not None:
-            self._begin_stop(watchdog=False)
+        if self._last is None:
+            return
+        if self._state == "holding" and self._transition is None:
+            self._active = self._pending = None
+            self._drop_seam_chunks()
+            return
+        self._begin_stop(watchdog=False)
 
     def reconfigure(self, **changes: object) -> None:
         """Change seam parameters (``config.RUNTIME_KEYS``) while running; they apply from the
@@ -385,26 +394,3 @@ class ChunkExecutor(StopMoveMixin, LimitStageMixin):
             return False
         self.stats.requests += 1
         return True
-
-    # ------------------------------------------------------------------ diagnostics
-    def diagnostics(self) -> dict[str, str]:
-        """Flat key/value status for ``/diagnostics`` (values as strings)."""
-        out = {"state": self._state, "blend": self.cfg.blend, "chunk_seq": str(self.chunk_seq),
-               "latency_estimate_s": f"{self.latency.estimate:.4f}",
-               "latency_samples": str(self.latency.count),
-               "stop_time_bound_s": f"{self.stop_time_bound_s:.3f}"}
-        out.update(self.stats.as_values())
-        return out
-
-    def health(self) -> tuple[str, str]:
-        """``(level, message)`` for ``/diagnostics``: ``error`` once a position had to be
-        clipped to the box (the last resort) or a plan failed; ``warn`` while stopping, after
-        a watchdog stop or a clock jump; else ``ok``. The message names the reason."""
-        st = self.stats
-        if st.limit_hits["workspace_clip"] or st.ruckig_errors:
-            return "error", (f"{self._state}: workspace_clip={st.limit_hits['workspace_clip']} "
-                             f"ruckig_errors={st.ruckig_errors} {st.last_reject}").strip()
-        if self._state == "stopping" or st.watchdog_stops or st.clock_jumps:
-            return "warn", (f"{self._state}: watchdog_stops={st.watchdog_stops} "
-                            f"clock_jumps={st.clock_jumps}")
-        return "ok", self._state
