@@ -320,13 +320,17 @@ def _same(x, y, tol: float = 1e-12) -> bool:
 
 def clock_problems(run: Run) -> list[str]:
     """Motion clock: regular ticks advance it by the ``now`` increment, a clock fault by a
-    positive step of at most one control period (any positive step while the command does
-    not change: at rest nothing can step)."""
+    positive step of at most one control period (any positive step at rest, where nothing can
+    step: the command unchanged by the tick, or the executor holding still before it, which
+    takes a long forward step as elapsed time even when a chunk starts on that tick; the
+    limits on the arm's time, :func:`arm_times`, still judge that chunk's first step)."""
     t, out, faults = motion_times(run), [], fault_ticks(run)
     for k in range(1, len(t)):
         dm, dn = t[k] - t[k - 1], run.nows[k] - run.nows[k - 1]
-        at_rest = all(_same(run.cmds[k].targets[a], run.cmds[k - 1].targets[a])
-                      for a in run.spec.arms)
+        prev = run.cmds[k - 1]
+        at_rest = all(_same(run.cmds[k].targets[a], prev.targets[a]) for a in run.spec.arms) or (
+            prev.state == "holding" and (k < 2 or all(
+                _same(prev.targets[a], run.cmds[k - 2].targets[a]) for a in run.spec.arms)))
         if k in faults:
             if not (0 < dm <= run.period * (1 + 1e-6) or (dm > 0 and at_rest)):
                 out.append(f"tick {k}: clock fault (now {dn:+.4f} s) moved the motion clock by "
