@@ -13,6 +13,7 @@ Times: stamps in stack-clock s.
 """
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
@@ -36,8 +37,6 @@ def assert_within_limits(cmds: list[Command], cfg, what: str, nominal: bool = Fa
     Times are the header stamps, or with ``nominal`` the arrival order at the control period
     (the arm takes one command per lock-step tick whatever the node clock said: a clock jump).
     """
-    import dataclasses
-
     from motion_checks import check_commands
 
     assert len(cmds) >= 3, f"{what}: only {len(cmds)} commands in the window"

@@ -172,18 +172,11 @@ class ChunkExecutor(StopMoveMixin, LimitStageMixin, StatusMixin):
         self._started = True
 
     def stop(self, now: float) -> None:
-        """Drop all chunks, decelerate to rest (jerk-limited) and hold; no more requests.
-        Already ``holding``: stay there (the hold's command is constant; a stop planned from
-        the finite differences of its first tick, e.g. a reset pose pulled into the box,
-        would move the command again)."""
+        """Drop all chunks, decelerate to rest (jerk-limited) and hold; no more requests
+        (already ``holding``: stay there, see ``_plan_stop``)."""
         self._started = False
-        if self._last is None:
-            return
-        if self._state == "holding" and self._transition is None:
-            self._active = self._pending = None
-            self._drop_seam_chunks()
-            return
-        self._begin_stop(watchdog=False)
+        if self._last is not None:
+            self._begin_stop(watchdog=False)
 
     def reconfigure(self, **changes: object) -> None:
         """Change seam parameters (``config.RUNTIME_KEYS``) while running; they apply from the

@@ -36,8 +36,14 @@ class StopMoveMixin:
         self._plan_stop(start)
 
     def _plan_stop(self, start: MotionState | None = None) -> None:
-        """Decelerate to rest from ``start`` (default: the last command); state ``stopping``."""
+        """Decelerate to rest from ``start`` (default: the last command); state ``stopping``.
+        Already ``holding`` with nothing planned: stay holding. The hold's command is
+        constant (the final limiter brings any residue to rest), and a stop planned from the
+        finite differences of its first tick (e.g. a reset pose pulled inside the box) would
+        move the held command again."""
         self._settling = False
+        if start is None and self._state == "holding" and self._transition is None:
+            return
         try:
             self._transition = StopTrajectory(start if start is not None else self._last,
                                               self._stop_amax, self._stop_jmax,
