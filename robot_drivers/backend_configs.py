@@ -30,8 +30,10 @@ class FrankaConfig:
             gripper motion is sent (the hand takes one command at a time).
         stream_form: how each tick's target becomes a franky motion (robot_drivers/
             franka_streaming.py: ``replace``, ``feedforward``, ``timed``, ``lookahead``,
-            ``velocity``; measured by ``scripts/franka_track_circle.py``).
+            ``predict``, ``velocity``; measured by ``scripts/franka_track_circle.py``).
         velocity_gain: position-error gain of the ``velocity`` stream form (1/s).
+        cutoff_frequency: libfranka's first-order low-pass filter on the command (Hz, franky's
+            default 100; 1000 = off); the timed stream forms plan ahead by its lag.
     """
 
     host: str = "127.0.0.1"
@@ -41,16 +43,22 @@ class FrankaConfig:
     gripper_speed: float = 0.05
     gripper_force: float = 20.0
     gripper_deadband: float = 0.05
-    stream_form: Literal["replace", "feedforward", "timed", "lookahead", "velocity"] = "lookahead"
+    stream_form: Literal["replace", "feedforward", "timed", "lookahead", "predict",
+                         "velocity"] = "predict"
     velocity_gain: float = 10.0
+    cutoff_frequency: float = 100.0
 
     def __post_init__(self) -> None:
+        from robot_drivers.franka_streaming import NO_FILTER_HZ, STREAM_FORMS
+
         _positive("franka", gripper_speed=self.gripper_speed, gripper_force=self.gripper_force,
                   velocity_gain=self.velocity_gain)
-        forms = ("replace", "feedforward", "timed", "lookahead", "velocity")
-        if self.stream_form not in forms:
+        if self.stream_form not in STREAM_FORMS:
             raise ValueError(f"franka.stream_form = {self.stream_form!r}: must be one of "
-                             f"{list(forms)}")
+                             f"{list(STREAM_FORMS)}")
+        if not 0.0 < self.cutoff_frequency <= NO_FILTER_HZ:
+            raise ValueError(f"franka.cutoff_frequency = {self.cutoff_frequency}: must be in "
+                             f"(0, {NO_FILTER_HZ:g}] Hz ({NO_FILTER_HZ:g} = no filter)")
         if not 0.0 < self.relative_dynamics_factor <= 1.0:
             raise ValueError(
                 f"franka.relative_dynamics_factor = {self.relative_dynamics_factor}: "

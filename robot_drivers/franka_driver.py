@@ -3,11 +3,13 @@
 Each tick's absolute EE target is sent as an asynchronous franky motion in
 ``config.stream_form`` (robot_drivers/franka_streaming.py); a new motion replaces the running
 one and franky plans it from the robot's commanded state with its jerk-limited planner. The
-default ``lookahead`` is a waypoint at the target with the stream's velocity (finite
-differences of the targets), timed to arrive when it is due, then a brake point; the original
-``replace`` form (a ``CartesianMotion`` planned to rest at every target) lags a moving target
-(franky-sim, 8 cm circle of period 2 s streamed at 30 Hz: 3.5 mm RMS command stream against
-0.8-1.9 mm, with half the jerk; ``scripts/franka_track_circle.py`` measures every form). Waypoint
+default ``predict`` is a waypoint at the target with the stream's velocity (finite
+differences of the targets), timed to arrive when it is due (ahead by the command latency:
+franky's next cycle and libfranka's low-pass filter at ``config.cutoff_frequency``), then the
+next target extrapolated along the stream, then a brake point, both inside the workspace
+box; the original ``replace`` form (a ``CartesianMotion`` planned to rest at every target)
+lags a moving target (franky-sim, 8 cm circle of period 2 s streamed at 30 Hz: ~3.5 mm RMS
+command stream against ~0.7 mm; ``scripts/franka_track_circle.py`` measures every form). Waypoint
 velocities are kept within 80 % of the scaled Cartesian limits, so a jump in the stream is
 planned, not refused. The gripper goes through ``franky.Gripper`` (one asynchronous
 move/grasp at a time). Errors
@@ -30,7 +32,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from robot_drivers.base import ArmState, Driver, DriverError, RobotState
-from robot_drivers.franka_streaming import TargetRate, build_motion
+from robot_drivers.franka_streaming import TargetRate, build_motion, command_latency
 from robot_drivers.targets import TargetRules
 
 from vla_contracts.poses import EETarget, Pose
@@ -232,19 +234,25 @@ class FrankaDriver(Driver):
         with self._lock:
             lin, ang, period, due = self._rate.update(position, quat, self.clock())
             try:
-                measured = None
+                commanded = None
                 if cfg.stream_form == "velocity":
-                    pose = robot.current_cartesian_state.pose.end_effector_pose
-                    measured = (np.asarray(pose.translation, dtype=float),
-                                np.asarray(pose.quaternion, dtype=float))
-                motion = build_motion(self._franky, cfg.stream_form, position, quat, lin, ang,
-                                      period, due, measured, cfg.velocity_gain,
-                                      self._max_speed)
-                robot.move(motion, asynchronous=True)
+                    pose = robot.state.O_T_EE_c
+                    commanded = (np.asarray(pose.translation, dtype=float),
+                                 np.asarray(pose.quaternion, dtype=float))
+                motion = build_motion(
+                    self._franky, cfg.stream_form, position, quat, lin, ang, period, due,
+                    commanded, cfg.velocity_gain, self._max_speed,
+                    latency=command_latency(cfg.cutoff_frequency),
+                    acceleration=self._rate.acceleration, clamp=self._clamp)
+                robot.move(motion, asynchronous=True, cutoff_frequency=cfg.cutoff_frequency)
             except self._errors as exc:
                 self._set_fault("franka_motion", f"franky rejected the motion: {exc}")
                 return
         self._command_gripper(float(target.gripper))
+
+    def _clamp(self, position: np.ndarray) -> np.ndarray:
+        """``position`` (m) moved into the workspace box (for extrapolated waypoints)."""
+        return np.clip(position, self.workspace.lower, self.workspace.upper)
 
     def _command_gripper(self, closure: float) -> None:
         if self._gripper is None or not np.isfinite(closure):

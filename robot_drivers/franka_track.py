@@ -12,7 +12,13 @@ franky-sim's URDF and TCP in a pinocchio model of our own).
 
 Metrics (after ``settle_s`` of start-up), each against the circle at the same instant:
 - ``cmd``: franky's command stream, what a stream form decides (a real FR3 servo tracks
-  its command closely): (RMS mm, max mm, jerk RMS m/s^3, jerk max m/s^3).
+  its command closely): (RMS mm, max mm, jerk RMS m/s^3, jerk max m/s^3). The command
+  franky-sim applies in its step from t to t + 1 ms is franky's answer to the state of time
+  t, the planned pose for t + 1 ms (libfranka's convention; checked by matching franky's
+  own control signals against the simulator's record), so it is compared with the circle at
+  t + ``COMMAND_LEAD_S`` (``cmd_unshifted_mm``: the RMS against the circle at t, as measured
+  before). ``lag_ms`` is the mean along-path error over the speed (positive: behind),
+  ``off_mm`` the RMS of the error across the path.
 - ``arm``: the same for the simulated arm (franky-sim's joint PD lags its command by
   kv/kp = 0.1 s, and does not follow the 8 cm / 2 s circle at all).
 - ``tick_rms_mm``: the EE pose franky reports, at the ticks (what tests sampled before; on
@@ -38,6 +44,7 @@ from robot_drivers.franka_driver import FrankaDriver
 from vla_contracts.poses import EETarget, Pose
 
 JERK_GRID_S = 0.01
+COMMAND_LEAD_S = 0.001  # franky's command at step t is its planned pose for t + 1 ms
 
 
 @dataclass(frozen=True)
@@ -56,11 +63,15 @@ class TrackResult:
     late_ms: tuple[float, float]  # command sent after its tick (robot time): median, max
     fault: str
     wall_s: float
+    lag_ms: float = float("nan")  # mean along-path error of the command / speed
+    off_mm: float = float("nan")  # RMS of the command's error across the path
+    cmd_unshifted_mm: float = float("nan")  # command RMS against the circle at t (no lead)
 
     def line(self) -> str:
         def part(v: tuple[float, float, float, float]) -> str:
             return f"rms {v[0]:6.2f} max {v[1]:6.2f} mm jerk rms {v[2]:7.1f} max {v[3]:7.1f}"
-        return (f"{self.form:12s} command: {part(self.cmd)} | arm: {part(self.arm)} | "
+        return (f"{self.form:12s} command: {part(self.cmd)} lag {self.lag_ms:5.2f} ms off "
+                f"{self.off_mm:5.2f} mm | arm: {part(self.arm)} | "
                 f"reported tick-rms {self.tick_rms_mm:5.2f} mm | late p50 {self.late_ms[0]:.1f} "
                 f"max {self.late_ms[1]:.1f} ms  {self.fault or 'ok'} "
                 f"({self.wall_s:.1f} s)")
@@ -145,10 +156,12 @@ def _jerk(t: np.ndarray, p: np.ndarray) -> np.ndarray:
 
 
 def _wait(fsim: FrankySim, seconds: float, drv: FrankaDriver) -> None:
-    """Sleep ``seconds`` of robot time (or until the driver faults)."""
+    """Sleep ``seconds`` of robot time (or until the driver faults). Sleeps half the time
+    left (0.2-2 ms): polling the simulator's clock every 0.5 ms took the interpreter lock
+    from its 1 kHz thread often enough to make it miss franky's commands."""
     end = fsim.time + seconds
     while fsim.time < end and drv.fault is None:
-        time.sleep(0.0005)
+        time.sleep(min(0.002, max(0.0002, 0.5 * (end - fsim.time))))
 
 
 def _commanded(cmds: list[tuple[float, str, np.ndarray]], start: np.ndarray
@@ -219,10 +232,19 @@ def track_circle(fsim: FrankySim, form: str, radius: float = 0.08, period_s: flo
         raise DriverError(f"franky-sim recorded only {int(keep.sum())} steps and "
                           f"{int(keep_c.sum())} commands of the circle (fault: {fault or None})")
     arm = fsim.ee_positions(np.array([r[1] for r in rec])[keep])
+    tk, pk = tc[keep_c], pc[keep_c]
+    err = pk - circle(tk + COMMAND_LEAD_S)
+    phase = omega * (tk + COMMAND_LEAD_S)
+    along = np.sum(err * np.stack([0 * phase, np.cos(phase), np.sin(phase)], axis=1), axis=1)
+    across = np.linalg.norm(err - along[:, None] * np.stack(
+        [0 * phase, np.cos(phase), np.sin(phase)], axis=1), axis=1)
     return TrackResult(
-        form=form, cmd=_stats(tc[keep_c], pc[keep_c], circle(tc[keep_c])),
+        form=form, cmd=_stats(tk, pk, circle(tk + COMMAND_LEAD_S)),
         arm=_stats(ts[keep], arm, circle(ts[keep])),
         tick_rms_mm=float(np.sqrt(np.mean(np.square(tick_err)))) * 1e3 if tick_err
         else float("nan"), late_ms=(float(np.median(late)) * 1e3, float(np.max(late)) * 1e3),
-        fault=fault, wall_s=time.monotonic() - wall0)
+        fault=fault, wall_s=time.monotonic() - wall0,
+        lag_ms=float(-np.mean(along) / (radius * omega)) * 1e3,
+        off_mm=float(np.sqrt(np.mean(across ** 2))) * 1e3,
+        cmd_unshifted_mm=float(np.sqrt(np.mean(np.sum((pk - circle(tk)) ** 2, axis=1)))) * 1e3)
 

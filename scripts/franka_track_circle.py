@@ -24,6 +24,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from robot_drivers.backend_configs import FrankaConfig  # noqa: E402
 from robot_drivers.franka_streaming import STREAM_FORMS  # noqa: E402
 from robot_drivers.franka_track import FrankySim, TrackResult, track_circle  # noqa: E402
 
@@ -47,10 +48,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rate", type=float, default=30.0, help="stream rate, Hz")
     ap.add_argument("--duration", type=float, default=4.0, help="robot seconds per run")
     ap.add_argument("--dynamics", type=float, default=0.4, help="relative_dynamics_factor")
+    ap.add_argument("--cutoff", type=float, default=None,
+                    help="libfranka low-pass cutoff, Hz (default: the driver's, 100; 1000 = off)")
     ap.add_argument("--json", action="store_true", help="print the runs as JSON lines too")
     args = ap.parse_args(argv)
     if args.repeats < 1 or args.radius <= 0 or args.period <= 0 or args.rate <= 0:
         ap.error("--repeats, --radius, --period and --rate must be positive")
+    config = None if args.cutoff is None else FrankaConfig(cutoff_frequency=args.cutoff)
     runs: dict[str, list[TrackResult]] = {f: [] for f in args.forms}
     for _ in range(args.repeats):
         for form in args.forms:
@@ -58,7 +62,7 @@ def main(argv: list[str] | None = None) -> int:
             try:
                 r = track_circle(fsim, form, radius=args.radius, period_s=args.period,
                                  rate_hz=args.rate, duration_s=args.duration,
-                                 dynamics=args.dynamics)
+                                 dynamics=args.dynamics, config=config)
             finally:
                 fsim.close()
             runs[form].append(r)
@@ -68,16 +72,22 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\nmedian over {args.repeats} run(s): {args.radius * 100:g} cm circle, period "
           f"{args.period:g} s, streamed at {args.rate:g} Hz")
     print(f"{'form':12s} {'cmd rms':>8s} {'cmd max':>8s} {'cmd jerk':>9s} {'jerk max':>9s} "
-          f"{'arm rms':>8s} {'arm jerk':>9s} {'reported':>9s}  faults")
+          f"{'lag ms':>7s} {'off':>6s} {'at t':>6s} {'arm rms':>8s} {'arm jerk':>9s} "
+          f"{'reported':>9s}  faults")
     for form, rs in runs.items():
         def med(values: list[float]) -> float:
             return float(np.median(values))
         faults = sum(bool(r.fault) for r in rs)
         print(f"{form:12s} {med([r.cmd[0] for r in rs]):8.2f} {med([r.cmd[1] for r in rs]):8.2f} "
               f"{med([r.cmd[2] for r in rs]):9.1f} {med([r.cmd[3] for r in rs]):9.1f} "
+              f"{med([r.lag_ms for r in rs]):7.2f} {med([r.off_mm for r in rs]):6.2f} "
+              f"{med([r.cmd_unshifted_mm for r in rs]):6.2f} "
               f"{med([r.arm[0] for r in rs]):8.2f} {med([r.arm[2] for r in rs]):9.1f} "
               f"{med([r.tick_rms_mm for r in rs]):9.2f}  {faults}/{len(rs)}")
-    print("(mm for errors, m/s^3 for jerk; 'reported' = franky's EE pose at the ticks)")
+    print("(mm for errors, m/s^3 for jerk; the command against the circle 1 ms on, its "
+          "planned time; 'lag' = mean along-path\nerror / speed, 'off' = RMS across the path, "
+          "'at t' = RMS against the circle at the step's own time; 'reported' = franky's EE "
+          "pose at the ticks)")
     return 0
 
 
