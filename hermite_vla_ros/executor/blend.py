@@ -20,14 +20,17 @@ Constructors raise :class:`BlendError` when Ruckig fails; callers then stop or h
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 import ruckig
 
-from hermite_vla_ros.executor.path import PoseSample
 from hermite_vla_ros.executor.fastrot import from_rel_rotvec, rel_rotvec
+from hermite_vla_ros.executor.path import PoseSample, velocity_f
+from hermite_vla_ros.executor.seam_floats import (WIDEN, add_error_f, fill_input, floats, planner,
+                                                  start_error_f)
 
 
 PATH_SHARE = 0.9
@@ -94,14 +97,11 @@ def from_chart(x: np.ndarray, q_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray
 
 
 def ruckig_input(n_dof: int, x0, v0, a0, vmax, amax, jmax) -> ruckig.InputParameter:
+    """A new Ruckig input from ``x0, v0, a0`` (6n,) with the limits widened to the start
+    (stops and moves; the seams fill one reused input, :func:`fill_input`)."""
     inp = ruckig.InputParameter(n_dof)
-    amax = np.maximum(amax, np.abs(a0) * (1 + 1e-9))
-    inp.current_position = list(map(float, x0))
-    inp.current_velocity = list(map(float, v0))
-    inp.current_acceleration = list(map(float, a0))
-    inp.max_velocity = list(map(float, np.maximum(vmax, np.abs(v0) * (1 + 1e-9))))
-    inp.max_acceleration = list(map(float, amax))
-    inp.max_jerk = list(map(float, jmax))
+    fill_input(inp, floats(x0), floats(v0), floats(a0), floats(vmax), floats(amax),
+               floats(jmax))
     return inp
 
 
@@ -130,34 +130,19 @@ def start_error(start: MotionState, path: Path, h: float,
     exact continuous state when it came from a planned trajectory). So a path through the
     commanded motion has (to O(h^2)) zero error and the command's velocity and acceleration
     stay continuous through the seam."""
-    p0, q0 = start_pose if start_pose is not None else (start.position, start.quat)
-    s = [path.sample(start.t + k * h) for k in (-1, 0, 1, 2)]  # each path sample once
-    ref = s[1]
-    e0 = to_chart(p0, q0, ref.quat) - to_chart(ref.position, ref.quat, ref.quat)
-    v = [np.concatenate([(b.position - a.position) / h, rel_rotvec(b.quat, a.quat) / h], -1)
-         for a, b in zip(s[:-1], s[1:])]  # backward differences at t0, t0 + h, t0 + 2h
-    v_back, v_fwd, a_fwd = v[0], v[1], (v[2] - v[1]) / h
-    if start.continuous is not None:
-        v_cmd, a_cmd = start.continuous
-    else:
-        v_cmd, a_cmd = start.velocity + 0.5 * h * start.acceleration, start.acceleration
-    de0 = (v_cmd - (v_fwd - 0.5 * h * a_fwd)).reshape(-1)
-    dde0 = (a_cmd - a_fwd).reshape(-1)
-    return e0, de0, dde0, (start.velocity - v_back).reshape(-1)
+    return tuple(np.array(x) for x in start_error_f(start, path, h, start_pose))
 
 
 def continues(start: MotionState, path: Path, h: float, tol: float = 1e-9) -> bool:
     """True when ``path`` passes through the last commanded pose with the same (finite-
     difference) velocity: the new chunk continues the motion exactly and needs no seam."""
-    e0, _, _, dv = start_error(start, path, h)
-    return bool(np.all(np.abs(e0) < tol) and np.all(np.abs(dv) * h < tol))
+    e0, _, _, dv = start_error_f(start, path, h)
+    return all(abs(x) < tol for x in e0) and all(abs(x) * h < tol for x in dv)
 
 
 def add_error(path: Path, t: float, e: np.ndarray) -> PoseSample:
     """``path(t)`` displaced by the flat chart error ``e`` (6n,) (position m, rotation vector rad)."""
-    ref = path.sample(t)
-    e = np.asarray(e, dtype=np.float64).reshape(-1, 6)
-    return PoseSample(ref.position + e[:, :3], from_rel_rotvec(e[:, 3:], ref.quat), ref.gripper)
+    return add_error_f(path, t, floats(e))
 
 
 RAMP_SHARE = 0.15
@@ -212,6 +197,48 @@ def min_acceleration_limits(e0: np.ndarray, v0: np.ndarray, a0: np.ndarray, dura
     return acc, jerk
 
 
+def _min_acceleration_limits_f(e0: list[float], v0: list[float], a0: list[float],
+                               duration_s: float, amax: list[float], jmax: list[float]
+                               ) -> tuple[list[float], list[float]]:
+    """:func:`min_acceleration_limits` in plain floats (flat lists): per DOF the same
+    operations in the same order, the four ``(sigma, root)`` cases unrolled (``sigma = -1``
+    negates exactly: ``(-2 x) / T = -(2 x / T)``, ``y - v = y + (-1) v``; ``sign(side) in
+    {sigma, 0}`` is ``side >= 0`` resp. ``<= 0``, false for nan as there)."""
+    T = max(float(duration_s), 1e-6)
+    T2 = T ** 2
+    factor = SYNC_MARGIN / (1.0 - 2.0 * RAMP_SHARE)
+    rt = RAMP_SHARE * T
+    acc_out, jerk_out = [], []
+    inf = math.inf
+    for x, v, a0_, am, jm in zip(e0, v0, a0, amax, jmax):
+        disc = math.sqrt(max(4 * x * x / T2 + 4 * x * v / T + 2 * v * v, 0.0))
+        p = 2.0 * x / T
+        vv = v * abs(v)
+        best = inf
+        y = p + disc  # sigma +1, root +1
+        A = (y + v) / T
+        if A > 0 and y >= 0 and x + vv / (2 * A) >= 0:
+            best = A
+        y = p - disc  # sigma +1, root -1
+        A = (y + v) / T
+        if A > 0 and y >= 0 and A < best and x + vv / (2 * A) >= 0:
+            best = A
+        y = disc - p  # sigma -1, root +1 (-p + disc)
+        A = (y - v) / T
+        if A > 0 and y >= 0 and A < best and x + vv / (2 * A) <= 0:
+            best = A
+        y = -p - disc  # sigma -1, root -1
+        A = (y - v) / T
+        if A > 0 and y >= 0 and A < best and x + vv / (2 * A) <= 0:
+            best = A
+        best = (best if best != inf else 0.0) * factor
+        floor = abs(a0_) * WIDEN
+        acc = max(min(max(best, 1e-6 * am), am), floor)
+        acc_out.append(acc)
+        jerk_out.append(min(max(acc / rt, 1e-6 * jm), jm))
+    return acc_out, jerk_out
+
+
 class RuckigBlend:
     """Jerk-limited transition from ``start`` onto ``path``, arriving ``duration_s`` later.
 
@@ -219,7 +246,10 @@ class RuckigBlend:
     from the start's position/velocity/acceleration error to zero error, velocity and
     acceleration (a target at rest: every duration above the minimum is reachable), with
     ``minimum_duration = duration_s``; jerk lowered per axis to the least that finishes in
-    time. Longer than ``duration_s`` only when the limits force it.
+    time. Longer than ``duration_s`` only when the limits force it. Planned in plain floats
+    with one reused Ruckig instance per thread (:mod:`~hermite_vla_ros.executor.seam_floats`);
+    sampled with one Ruckig ``at_time`` per tick (``sample`` and ``state`` at one time share
+    it).
 
     Args:
         start: current commanded motion (``t`` = time of the last command).
@@ -248,50 +278,59 @@ class RuckigBlend:
                  soft: bool | str = True) -> None:
         self.t0 = start.t
         self.path = path
-        e0, de0, dde0, _ = start_error(start, path, h, start_pose)
-        n_dof = e0.size
-        otg = ruckig.Ruckig(n_dof)
-        v_room = np.maximum(vmax - np.abs(path.velocity(start.t).reshape(-1)), 0.05 * vmax)
-        a_path = start.start_acceleration().reshape(-1) - dde0  # leave room for the path's own
-        amax = np.maximum(PATH_SHARE * amax - np.abs(a_path), 0.1 * amax)
-        jmax = PATH_SHARE * jmax
-        inp = ruckig_input(n_dof, e0, de0, dde0, v_room, amax, jmax)
+        self._at_cache: tuple[float, tuple] | None = None
+        e0, de0, dde0, _ = start_error_f(start, path, h, start_pose)
+        n_dof = len(e0)
+        otg, inp = planner(n_dof)
+        vmax, amax, jmax = floats(vmax), floats(amax), floats(jmax)
+        v_path = velocity_f(path, start.t)
+        v_room = [max(m - abs(v), 0.05 * m) for m, v in zip(vmax, v_path)]
+        a_start = start.start_acceleration().reshape(-1).tolist()
+        a_path = [a - d for a, d in zip(a_start, dde0)]  # leave room for the path's own
+        amax = [max(PATH_SHARE * m - abs(a), 0.1 * m) for m, a in zip(amax, a_path)]
+        jmax = [PATH_SHARE * m for m in jmax]
+        fill_input(inp, e0, de0, dde0, v_room, amax, jmax)
         inp.target_position = [0.0] * n_dof
         inp.target_velocity = [0.0] * n_dof
         inp.target_acceleration = [0.0] * n_dof
+        inp.minimum_duration = None
         want = float(duration_s)
         if soft == "min_acceleration":
             inp.minimum_duration = want
             self._plan_min_acceleration(otg, inp, e0, de0, dde0, want, amax, jmax)
             return
-        jerk = self._soft_jerk(otg, inp, jmax, want) if soft else jmax
+        if soft:
+            jerk = self._soft_jerk(otg, inp, np.array(jmax), want).tolist()
+        else:
+            jerk = jmax
         inp.minimum_duration = want  # after the jerk search (it needs the time-optimal plans)
         while True:  # should a synchronised duration be blocked for some axis: raise its jerk
-            inp.max_jerk = list(map(float, jerk))
+            inp.max_jerk = jerk
             self.traj = plan_ruckig(otg, inp, "seam transition")
-            if self.traj.duration <= want + 1e-9 or np.all(jerk >= jmax):
+            if self.traj.duration <= want + 1e-9 or all(j >= m for j, m in zip(jerk, jmax)):
                 break
-            jerk = np.minimum(jerk * 4.0, jmax)
+            jerk = [min(j * 4.0, m) for j, m in zip(jerk, jmax)]
         self.duration = self.traj.duration
 
     def _plan_min_acceleration(self, otg: ruckig.Ruckig, inp: ruckig.InputParameter,
-                               e0: np.ndarray, de0: np.ndarray, dde0: np.ndarray, want: float,
-                               amax: np.ndarray, jmax: np.ndarray) -> None:
+                               e0: list[float], de0: list[float], dde0: list[float], want: float,
+                               amax: list[float], jmax: list[float]) -> None:
         """One Ruckig call at the closed-form limits (:func:`min_acceleration_limits`); only
         a plan more than :data:`LATE_SHARE` longer than asked (the jerk ramps' estimate was
         short, e.g. for a large start acceleration) is re-planned with 1.5x the
         acceleration (and 2.25x the jerk), at most twice."""
-        acc, jerk = min_acceleration_limits(e0, de0, dde0, want, amax, jmax)
-        floor = np.abs(dde0) * (1 + 1e-9)
+        acc, jerk = _min_acceleration_limits_f(e0, de0, dde0, want, amax, jmax)
+        floor = [abs(a) * WIDEN for a in dde0]
         for _ in range(3):
-            inp.max_acceleration = list(map(float, acc))
-            inp.max_jerk = list(map(float, jerk))
+            inp.max_acceleration = acc
+            inp.max_jerk = jerk
             self.traj = plan_ruckig(otg, inp, "seam transition")
             if self.traj.duration <= want * (1 + LATE_SHARE) + 1e-9 or (
-                    np.all(acc >= np.maximum(amax, floor)) and np.all(jerk >= jmax)):
+                    all(a >= max(m, f) for a, m, f in zip(acc, amax, floor))
+                    and all(j >= m for j, m in zip(jerk, jmax))):
                 break
-            acc = np.maximum(np.minimum(acc * 1.5, amax), floor)
-            jerk = np.minimum(jerk * 2.25, jmax)
+            acc = [max(min(a * 1.5, m), f) for a, m, f in zip(acc, amax, floor)]
+            jerk = [min(j * 2.25, m) for j, m in zip(jerk, jmax)]
         self.duration = self.traj.duration
 
     @staticmethod
@@ -324,15 +363,20 @@ class RuckigBlend:
     def done(self, t: float) -> bool:
         return t - self.t0 >= self.duration - 1e-9
 
-    def sample(self, t: float) -> PoseSample:
+    def _at(self, t: float) -> tuple[list[float], list[float], list[float]]:
+        """The error trajectory's (position, velocity, acceleration) at ``t`` (s), clamped to
+        the plan; the last one is kept (``sample`` and ``state`` ask at the same tick)."""
         tau = min(max(t - self.t0, 0.0), self.duration)
-        e, _, _ = self.traj.at_time(tau)
-        return add_error(self.path, t, np.asarray(e))
+        hit = self._at_cache
+        if hit is None or hit[0] != tau:
+            hit = self._at_cache = (tau, self.traj.at_time(tau))
+        return hit[1]
+
+    def sample(self, t: float) -> PoseSample:
+        return add_error_f(self.path, t, self._at(t)[0])
 
     def state(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Continuous velocity and acceleration (n, 6) of the command at ``t``."""
-        tau = min(max(t - self.t0, 0.0), self.duration)
-        _, de, dde = self.traj.at_time(tau)
-        n = len(de) // 6
-        return (self.path.velocity(t) + np.asarray(de).reshape(n, 6),
-                np.asarray(dde).reshape(n, 6))
+        _, de, dde = self._at(t)
+        v = [a + b for a, b in zip(velocity_f(self.path, t), de)]
+        return np.array(v).reshape(-1, 6), np.array(dde).reshape(-1, 6)

@@ -17,7 +17,8 @@ import numpy as np
 
 from hermite_vla_ros.executor.blend import BlendError, MotionState, RuckigBlend
 from hermite_vla_ros.executor.limiter import guard
-from hermite_vla_ros.executor.limits import finite_differences, violations
+from hermite_vla_ros.executor.fastrot import rel_rotvecs_f
+from hermite_vla_ros.executor.limits import LIMIT_TOL, finite_differences, violations
 from hermite_vla_ros.executor.path import FunctionPath, HoldPath, PoseSample
 from hermite_vla_ros.executor.seams.base import Transition
 from vla_contracts.poses import Pose
@@ -28,6 +29,34 @@ most once per ``REPLAN_SPACING`` of the seam duration (0: at every such tick; me
 noisy chunks, re-planning at every tick keeps the command closest to its reference)."""
 
 REPLAN_SPACING = 0.0
+
+
+def _exceeds_f(last: MotionState, s: PoseSample, h: float, box_lo: np.ndarray,
+               box_hi: np.ndarray, vmax: np.ndarray, amax: np.ndarray, jmax: np.ndarray
+               ) -> bool | None:
+    """Whether the box-clipped command ``s`` exceeds a limit on its finite differences after
+    ``last`` (:func:`~hermite_vla_ros.executor.limits.finite_differences` and
+    :func:`~hermite_vla_ros.executor.limits.violations`, the same operations per DOF in plain
+    floats); None where the float path does not apply (not float64, nan)."""
+    pos = s.position
+    if not (isinstance(pos, np.ndarray) and pos.dtype == np.float64 and h != 0.0):
+        return None
+    lo, hi = box_lo.tolist(), box_hi.tolist()
+    rot = rel_rotvecs_f(list(zip(np.asarray(s.quat, dtype=np.float64).tolist(),
+                                 last.quat.tolist())))
+    v: list[float] = []
+    for p, q, r in zip(pos.tolist(), last.position.tolist(), rot):
+        v += [(min(max(x, a), b) - y) / h for x, y, a, b in zip(p, q, lo, hi)]
+        v += [w / h for w in r]
+    tol = 1 + LIMIT_TOL
+    for vi, v0, a0, vm, am, jm in zip(v, last.velocity.reshape(-1).tolist(),
+                                      last.acceleration.reshape(-1).tolist(), vmax.tolist(),
+                                      amax.tolist(), jmax.tolist()):
+        ai = (vi - v0) / h
+        ji = (ai - a0) / h
+        if not (abs(vi) <= vm * tol and abs(ai) <= am * tol and abs(ji) <= jm * tol):
+            return True  # (or nan: the numpy check decides)
+    return False
 
 
 class LimitStageMixin:
@@ -42,10 +71,13 @@ class LimitStageMixin:
         s = desired
         limited = False
         if self._state == "running" and source is None:
-            v, a, j = finite_differences(last, np.clip(s.position, self._box_lo, self._box_hi),
-                                         s.quat, h)
-            hits = violations(v, a, j, self._vmax, self._amax, self._jmax)
-            limited = any(hits.values())
+            limited = _exceeds_f(last, s, h, self._box_lo, self._box_hi, self._vmax,
+                                 self._amax, self._jmax)
+            if limited is None or limited:  # the numpy check (and the hits it counts)
+                v, a, j = finite_differences(last, np.clip(s.position, self._box_lo,
+                                                           self._box_hi), s.quat, h)
+                hits = violations(v, a, j, self._vmax, self._amax, self._jmax)
+                limited = any(hits.values())
         if limited:  # replace by a Ruckig transition onto the same reference
             for k, hit in hits.items():
                 self.stats.limit_hits[k] += int(hit)

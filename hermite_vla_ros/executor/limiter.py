@@ -28,11 +28,12 @@ passes unchanged (bit-exact); otherwise the clamped motion replaces it.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from hermite_vla_ros.executor.fastrot import from_rel_rotvec, rel_rotvec
+from hermite_vla_ros.executor.fastrot import from_rel_rotvec, rel_rotvec, rel_rotvecs_f
 
 SHRINK = 1.0 - 1e-9
 """The limits used inside are this much tighter (absorbs floating-point round-off)."""
@@ -154,6 +155,10 @@ def guard(position: np.ndarray, quat: np.ndarray, velocity: np.ndarray,
           lim: Limits) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, GuardReport]:
     """The command to emit ``h`` seconds after the last one.
 
+    The usual case (the wish inside every interval, far from the walls) is decided in plain
+    floats (:func:`_pass_f`: the same operations per DOF as below, ~7 numpy calls instead of
+    ~30); any other goes through the numpy implementation (:func:`_guard_np`).
+
     Args:
         position, quat: last emitted command (n, 3) m / (n, 4) xyzw.
         velocity, acceleration: its backward differences (n, 6) (linear, angular).
@@ -166,6 +171,66 @@ def guard(position: np.ndarray, quat: np.ndarray, velocity: np.ndarray,
         satisfy every interval, else the limited command; with the emitted command's backward
         differences (n, 6) (:func:`hermite_vla_ros.executor.limits.finite_differences`).
     """
+    fast = _pass_f(position, quat, velocity, acceleration, want_position, want_quat, h, lim)
+    if fast is not None:
+        return fast
+    return _guard_np(position, quat, velocity, acceleration, want_position, want_quat, h, lim)
+
+
+def _kin_f(lim: Limits) -> tuple[list[float], list[float], list[float]]:
+    """``lim.vmax``, ``amax``, ``jmax`` times :data:`SHRINK` as float lists, cached per
+    limits object (like :func:`_box_constants`)."""
+    key = ("kin", id(lim))
+    hit = _BOX_CACHE.get(key)
+    if hit is not None and hit[0] is lim:
+        return hit[1]
+    kin = ((lim.vmax * SHRINK).tolist(), (lim.amax * SHRINK).tolist(),
+           (lim.jmax * SHRINK).tolist())
+    if len(_BOX_CACHE) > 256:
+        _BOX_CACHE.clear()
+    _BOX_CACHE[key] = (lim, kin)
+    return kin
+
+
+def _pass_f(position: np.ndarray, quat: np.ndarray, velocity: np.ndarray,
+            acceleration: np.ndarray, want_position: np.ndarray, want_quat: np.ndarray,
+            h: float, lim: Limits) -> tuple | None:
+    """:func:`guard`'s result when the wish passes unchanged (every ``a'`` inside its
+    interval, the box's fast path), computed in plain floats; None otherwise."""
+    n = position.shape[0]
+    if h <= 0 or not (position.dtype == want_position.dtype == velocity.dtype == np.float64):
+        return None
+    tr, wall_hi, wall_lo, reach_max = _box_constants(lim, n, h)
+    x = position.reshape(-1)
+    if not ((wall_hi - x >= reach_max).all() and (x - wall_lo >= reach_max).all()):
+        return None
+    vmax, amax, jmax = _kin_f(lim)
+    p0, p1 = position.tolist(), want_position.tolist()
+    rot = rel_rotvecs_f(list(zip(want_quat.tolist(), quat.tolist())))
+    v_want: list[float] = []
+    for a, b, r in zip(p0, p1, rot):
+        v_want += [(y - x_) / h for x_, y in zip(a, b)]
+        v_want += [w / h for w in r]
+    v0, a0 = velocity.reshape(-1).tolist(), acceleration.reshape(-1).tolist()
+    hh = h * h
+    a_want = []
+    for vw, v, a, vm, am, jm in zip(v_want, v0, a0, vmax, amax, jmax):
+        aw = (vw - v) / h
+        hi_v = jm * (math.sqrt(hh + 2.0 * max(vm - v, 0.0) / jm) - h)
+        lo_v = -jm * (math.sqrt(hh + 2.0 * max(vm + v, 0.0) / jm) - h)
+        lo = max(max(a - jm * h, -am), lo_v)
+        hi = max(min(min(a + jm * h, am), hi_v), lo)
+        if not lo <= aw <= hi:  # clamped (or nan): the numpy path decides
+            return None
+        a_want.append(aw)
+    return (want_position, want_quat, np.array(v_want).reshape(n, 6),
+            np.array(a_want).reshape(n, 6), GuardReport())
+
+
+def _guard_np(position: np.ndarray, quat: np.ndarray, velocity: np.ndarray,
+              acceleration: np.ndarray, want_position: np.ndarray, want_quat: np.ndarray,
+              h: float, lim: Limits) -> tuple:
+    """:func:`guard` in numpy (every case)."""
     n = position.shape[0]
     vmax, amax, jmax = lim.vmax * SHRINK, lim.amax * SHRINK, lim.jmax * SHRINK
     v0, a0 = velocity.reshape(-1), acceleration.reshape(-1)

@@ -8,6 +8,13 @@ Between step times the translation is linear, or (``cubic``) a C1 cubic Hermite 
 the step positions with Catmull-Rom tangents (no velocity staircase at control rates above the
 chunk rate; collinear equal steps stay exactly linear); rotation is geodesic. Before ``s`` it
 is the anchor, after the last step the last pose. Shapes use ``n`` = number of arms.
+
+Every path also answers in plain floats (:meth:`ChunkPath.samples_f`, :func:`samples_f`,
+:func:`velocity_f`: per instant one row per arm, ``samples_f`` several instants with one numpy
+call for their sines and cosines): the seam planner's path samples cost no per-sample numpy
+calls. The numpy methods (``sample``, ``velocity``) are built on them, with the arithmetic of
+the former numpy implementations element for element (bit for bit:
+test/test_executor_fastpath.py).
 """
 from __future__ import annotations
 
@@ -17,55 +24,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hermite_vla_ros.executor.fastrot import quat_from_rotvec, quat_mul, rel_rotvec
+from hermite_vla_ros.executor.fastrot import (Row, from_rotvecs_f, qmul_f, quat_from_rotvec,
+                                              quat_mul, rel_rotvecs_f)
+from hermite_vla_ros.executor.integrate import euler_xyz_to_quat_fast, integrate_chunk_fast
 from vla_contracts.rotations import quat_to_rotvec
 
-
-def euler_xyz_to_quat_fast(euler: np.ndarray) -> np.ndarray:
-    """:func:`vla_contracts.rotations.euler_xyz_to_quat` (scipy ``from_euler("xyz")``) bit for
-    bit: scipy composes the elementary quaternions ``z * (y * x)`` with its product formula;
-    these are that product's non-zero terms in the same order (the dropped terms are exact
-    zeros), without scipy's per-call overhead. (..., 3) rad -> (..., 4) xyzw."""
-    e = np.asarray(euler, dtype=np.float64)
-    half = e / 2
-    c, s = np.cos(half), np.sin(half)
-    cx, cy, cz = c[..., 0], c[..., 1], c[..., 2]
-    sx, sy, sz = s[..., 0], s[..., 1], s[..., 2]
-    a0, a1, a2, a3 = cy * sx, cx * sy, -(sy * sx), cy * cx  # y * x
-    out = np.empty(e.shape[:-1] + (4,))
-    out[..., 0] = cz * a0 - sz * a1
-    out[..., 1] = cz * a1 + sz * a0
-    out[..., 2] = cz * a2 + a3 * sz
-    out[..., 3] = cz * a3 - sz * a2
-    return out
-
-
-def integrate_chunk_fast(anchor_pos: np.ndarray, anchor_quat: np.ndarray, d_pos: np.ndarray,
-                         d_euler: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`vla_contracts.deltas.integrate_chunk`, bit for bit (the same products in the same
-    order), with the sequential quaternion composition in plain floats instead of one small
-    numpy call per step (a chunk is integrated at every submission: ~20x faster for T = 50).
-    Shapes: (n, 3), (n, 4), (T, n, 3), (T, n, 3) -> (T + 1, n, 3), (T + 1, n, 4), (T, n, 4)."""
-    T = d_pos.shape[0]
-    step_q = euler_xyz_to_quat_fast(d_euler)
-    positions = np.empty((T + 1,) + anchor_pos.shape)
-    positions[0] = anchor_pos
-    positions[1:] = anchor_pos[None] + np.cumsum(d_pos, axis=0)
-    quats = np.empty((T + 1,) + anchor_quat.shape)
-    quats[0] = anchor_quat
-    steps = step_q.tolist()
-    for arm, q in enumerate(np.asarray(anchor_quat, dtype=np.float64).tolist()):
-        bx, by, bz, bw = q
-        rows = [q]
-        for i in range(T):
-            ax, ay, az, aw = steps[i][arm]
-            bx, by, bz, bw = (aw * bx + ax * bw + ay * bz - az * by,
-                              aw * by - ax * bz + ay * bw + az * bx,
-                              aw * bz + ax * by - ay * bx + az * bw,
-                              aw * bw - ax * bx - ay * by - az * bz)
-            rows.append((bx, by, bz, bw))
-        quats[:, arm] = rows
-    return positions, quats, step_q
+__all__ = ["ChunkPath", "FunctionPath", "HoldPath", "LandingPath", "PoseSample",
+           "euler_xyz_to_quat_fast", "integrate_chunk_fast", "samples_f", "velocity_f",
+           "gripper_of"]
 
 
 @dataclass
@@ -75,6 +41,15 @@ class PoseSample:
     position: np.ndarray
     quat: np.ndarray
     gripper: np.ndarray
+
+
+FloatSample = tuple[list[Row], list[Row], object]
+"""One instant in plain floats: position rows (n x 3, m), xyzw rows (n x 4) and a gripper
+token (:meth:`ChunkPath.gripper_at` turns it into the (n,) array)."""
+
+
+def _is_f64(*arrays: np.ndarray | None) -> bool:
+    return all(a is None or (isinstance(a, np.ndarray) and a.dtype == np.float64) for a in arrays)
 
 
 @dataclass
@@ -92,6 +67,8 @@ class ChunkPath:
         t_start: time of the first tick taken from this chunk (None until it is used).
         tangents: (T + 1, n, 3) per-step position tangents for cubic interpolation (None =
             linear).
+
+    The arrays are not changed after construction (the float rows are cached from them).
     """
 
     seq: int
@@ -103,6 +80,7 @@ class ChunkPath:
     grippers: np.ndarray
     t_start: float | None = field(default=None)
     tangents: np.ndarray | None = field(default=None, repr=False)
+    _rows: tuple | None = field(default=None, init=False, repr=False, compare=False)
 
     @classmethod
     def integrate(cls, seq: int, chunk: np.ndarray, stamp: float, dt: float,
@@ -138,8 +116,75 @@ class ChunkPath:
         u = (t - self.stamp) / self.dt
         return int(min(max(math.ceil(u - 1e-6) - 1, 0), self.T))
 
+    def _step(self, j: int) -> tuple:
+        """Step ``j``'s rows in plain floats, cached per step (a tick touches one or two steps;
+        converting only those keeps a seam tick from converting the whole chunk): (position
+        rows, tangent rows or None, quat rows, step rotation-vector rows or None past the end)."""
+        rows = self._rows
+        if rows is None:
+            rows = self._rows = ({}, {}, _is_f64(self.positions, self.quats, self.step_rotvecs,
+                                                 self.tangents))
+        hit = rows[0].get(j)
+        if hit is None:
+            hit = rows[0][j] = (self.positions[j].tolist(),
+                                None if self.tangents is None else self.tangents[j].tolist(),
+                                [tuple(q) for q in self.quats[j].tolist()],
+                                self.step_rotvecs[j].tolist() if j < self.T else None)
+        return hit
+
+    def samples_f(self, times: list[float]) -> list[FloatSample]:
+        """:meth:`sample` at each of ``times`` (s) in plain floats (one sin/cos call for all;
+        the last few instants are remembered: the path does not change)."""
+        self._step(0)
+        memo, ok = self._rows[1], self._rows[2]
+        if not ok:
+            return [_to_float(self._sample_np(t)) for t in times]
+        stamp, dt, T = self.stamp, self.dt, self.T
+        out, rots, slots = [], [], []
+        for t in times:
+            hit = memo.get(t)
+            if hit is not None:
+                out.append(hit)
+                continue
+            u = (t - stamp) / dt
+            j = int(min(max(math.floor(u), 0), T - 1))
+            f = min(max(u - j, 0.0), 1.0)
+            Pj, Tj, Qj, Rj = self._step(j)
+            Pk, Tk = self._step(j + 1)[:2]
+            if Tj is not None and 0.0 < f < 1.0:
+                f2, f3 = f * f, f * f * f
+                c0, c1, c2, c3 = 2 * f3 - 3 * f2 + 1, f3 - 2 * f2 + f, -2 * f3 + 3 * f2, f3 - f2
+                pos = [[c0 * a + c1 * b + c2 * c + c3 * d for a, b, c, d in zip(pa, ta, pb, tb)]
+                       for pa, ta, pb, tb in zip(Pj, Tj, Pk, Tk)]
+            else:
+                pos = [[a + f * (b - a) for a, b in zip(pa, pb)] for pa, pb in zip(Pj, Pk)]
+            g = int(min(max(math.ceil(u - 1e-6) - 1, 0), T - 1))
+            if f > 0:
+                slots.append((len(out), len(rots), Qj, t))
+                rots.extend([f * x, f * y, f * z] for x, y, z in Rj)
+                out.append((pos, None, g))
+            else:
+                out.append(memo.setdefault(t, (pos, Qj, g)))
+        if slots:
+            qs = from_rotvecs_f(rots)
+            for i, k, Qj, t in slots:
+                pos, _, g = out[i]
+                out[i] = memo[t] = (pos, [qmul_f(qs[k + a], q) for a, q in enumerate(Qj)], g)
+        if len(memo) > 16:
+            memo.clear()
+        return out
+
+    def gripper_at(self, token: object) -> np.ndarray:
+        """The gripper array (n,) of a :data:`FloatSample` from :meth:`samples_f`."""
+        return self.grippers[token].copy()
+
     def sample(self, t: float) -> PoseSample:
         """Pose of every arm at time ``t`` (s)."""
+        pos, quat, g = self.samples_f([t])[0]
+        return PoseSample(np.array(pos), np.array(quat), self.gripper_at(g))
+
+    def _sample_np(self, t: float) -> PoseSample:
+        """:meth:`sample` in numpy (arrays that are not float64)."""
         u = (t - self.stamp) / self.dt
         j = int(min(max(math.floor(u), 0), self.T - 1))
         f = min(max(u - j, 0.0), 1.0)
@@ -152,19 +197,64 @@ class ChunkPath:
         quat = quat_mul(quat_from_rotvec(f * self.step_rotvecs[j]), self.quats[j]) if f > 0 \
             else self.quats[j].copy()
         g = int(min(max(math.ceil(u - 1e-6) - 1, 0), self.T - 1))
-        return PoseSample(pos, quat, self.grippers[g].copy())
+        return PoseSample(pos, quat, g)
+
+    def velocity_f(self, t: float) -> list[float]:
+        """:meth:`velocity` flat (6n,) in plain floats."""
+        u = (t - self.stamp) / self.dt
+        n = self.positions.shape[1]
+        if u < -1e-9 or u >= self.T - 1e-9:
+            return [0.0] * (6 * n)
+        j = int(min(max(math.floor(u + 1e-9), 0), self.T - 1))
+        Pj, _, _, Rj = self._step(j)
+        if not self._rows[2]:
+            return self._velocity_np(t).reshape(-1).tolist()
+        dt, out = self.dt, []
+        for pa, pb, r in zip(Pj, self._step(j + 1)[0], Rj):
+            out += [(b - a) / dt for a, b in zip(pa, pb)]
+            out += [x / dt for x in r]
+        return out
 
     def velocity(self, t: float) -> np.ndarray:
         """Chart velocity (n, 6) at time ``t``: linear m/s then angular rad/s (base frame).
 
         At a step time the outgoing step's velocity is returned; outside the chunk, zero.
         """
+        return np.array(self.velocity_f(t)).reshape(-1, 6)
+
+    def _velocity_np(self, t: float) -> np.ndarray:
         u = (t - self.stamp) / self.dt
-        if u < -1e-9 or u >= self.T - 1e-9:
-            return np.zeros((self.positions.shape[1], 6))
         j = int(min(max(math.floor(u + 1e-9), 0), self.T - 1))
         lin = (self.positions[j + 1] - self.positions[j]) / self.dt
         return np.concatenate([lin, self.step_rotvecs[j] / self.dt], axis=-1)
+
+
+def _to_float(s: PoseSample) -> FloatSample:
+    return (np.asarray(s.position, dtype=np.float64).tolist(),
+            [tuple(q) for q in np.asarray(s.quat, dtype=np.float64).tolist()], s.gripper)
+
+
+def samples_f(path: object, times: list[float]) -> list[FloatSample]:
+    """``path.sample`` at ``times`` (s) in plain floats, for any path (a gripper token that
+    :func:`gripper_of` resolves)."""
+    fast = getattr(path, "samples_f", None)
+    if fast is not None:
+        return fast(times)
+    return [_to_float(path.sample(t)) for t in times]
+
+
+def gripper_of(path: object, token: object) -> np.ndarray:
+    """The gripper array (n,) of a :data:`FloatSample` of ``path``."""
+    at = getattr(path, "gripper_at", None)
+    return at(token) if at is not None else token
+
+
+def velocity_f(path: object, t: float) -> list[float]:
+    """``path.velocity(t)`` flat (6n,) in plain floats, for any path."""
+    fast = getattr(path, "velocity_f", None)
+    if fast is not None:
+        return fast(t)
+    return np.asarray(path.velocity(t), dtype=np.float64).reshape(-1).tolist()
 
 
 @dataclass
@@ -177,6 +267,10 @@ class HoldPath:
     def sample(self, t: float) -> PoseSample:
         return PoseSample(self.pose.position.copy(), self.pose.quat.copy(),
                           self.pose.gripper.copy())
+
+    def samples_f(self, times: list[float]) -> list[FloatSample]:
+        one = _to_float(self.pose)
+        return [(one[0], one[1], self.pose.gripper.copy()) for _ in times]
 
     def velocity(self, t: float) -> np.ndarray:
         return np.zeros((self.pose.position.shape[0], 6))
@@ -193,11 +287,17 @@ class FunctionPath:
     def sample(self, t: float) -> PoseSample:
         return self._f(t)
 
+    def velocity_f(self, t: float) -> list[float]:
+        """:meth:`velocity` flat (6n,) in plain floats."""
+        (pa, qa, _), (pb, qb, _) = _to_float(self._f(t)), _to_float(self._f(t + self._eps))
+        eps, out = self._eps, []
+        for ra, rb, w in zip(pa, pb, rel_rotvecs_f(list(zip(qb, qa)))):
+            out += [(b - a) / eps for a, b in zip(ra, rb)]
+            out += [x / eps for x in w]
+        return out
+
     def velocity(self, t: float) -> np.ndarray:
-        a, b = self._f(t), self._f(t + self._eps)
-        lin = (b.position - a.position) / self._eps
-        ang = rel_rotvec(b.quat, a.quat) / self._eps
-        return np.concatenate([lin, ang], axis=-1)
+        return np.array(self.velocity_f(t)).reshape(-1, 6)
 
 
 class LandingPath:
@@ -208,23 +308,65 @@ class LandingPath:
 
     A seam planned onto this reference (instead of the chunk itself) arrives at the chunk's
     landing pose, velocity and acceleration without copying the chunk's own step-to-step
-    wiggles inside the seam window (they are the noise floor of the windowed seam metric)."""
+    wiggles inside the seam window (they are the noise floor of the windowed seam metric).
+    Computed in plain floats (rows per arm)."""
 
     def __init__(self, path: "ChunkPath | HoldPath | FunctionPath", t_land: float,
                  h: float) -> None:
         self.t_land = float(t_land)
-        s0, s1, s2 = (path.sample(t_land + k * h) for k in (0, 1, 2))
-        self._pose = s0
-        self._a = (s2.position - 2 * s1.position + s0.position) / (h * h)
-        self._v = (s1.position - s0.position) / h - 0.5 * h * self._a
-        self._w = rel_rotvec(s1.quat, s0.quat) / h
+        s0, s1, s2 = samples_f(path, [t_land + k * h for k in (0, 1, 2)])
+        self._p, self._q = s0[0], s0[1]
+        self._gripper = gripper_of(path, s0[2])
+        hh = h * h
+        self._a = [[(c - 2 * b + a) / hh for a, b, c in zip(r0, r1, r2)]
+                   for r0, r1, r2 in zip(s0[0], s1[0], s2[0])]
+        self._v = [[(b - a) / h - 0.5 * h * acc for a, b, acc in zip(r0, r1, ra)]
+                   for r0, r1, ra in zip(s0[0], s1[0], self._a)]
+        self._w = [[x / h for x in w] for w in rel_rotvecs_f(list(zip(s1[1], s0[1])))]
+        self._memo: dict[float, FloatSample] = {}
+
+    def samples_f(self, times: list[float]) -> list[FloatSample]:
+        """:meth:`sample` at ``times`` (s) in plain floats (one sin/cos call)."""
+        out, rots, slots, memo = [], [], [], self._memo
+        for t in times:
+            hit = memo.get(t)
+            if hit is not None:
+                out.append(hit)
+                continue
+            d = t - self.t_land
+            dd = 0.5 * d * d
+            pos = [[p + d * v + dd * a for p, v, a in zip(rp, rv, ra)]
+                   for rp, rv, ra in zip(self._p, self._v, self._a)]
+            if d != 0.0:
+                slots.append((len(out), len(rots)))
+                rots.extend([d * x for x in w] for w in self._w)
+                out.append((pos, None, t))
+            else:
+                out.append(memo.setdefault(t, (pos, self._q, None)))
+        if slots:
+            qs = from_rotvecs_f(rots)
+            for i, k in slots:
+                t = out[i][2]
+                out[i] = memo[t] = (out[i][0],
+                                    [qmul_f(qs[k + a], q) for a, q in enumerate(self._q)], None)
+        if len(memo) > 16:
+            memo.clear()
+        return out
+
+    def gripper_at(self, token: object) -> np.ndarray:
+        return self._gripper.copy()
 
     def sample(self, t: float) -> PoseSample:
-        d = t - self.t_land
-        q = quat_mul(quat_from_rotvec(d * self._w), self._pose.quat) if d != 0.0 \
-            else self._pose.quat.copy()
-        return PoseSample(self._pose.position + d * self._v + (0.5 * d * d) * self._a, q,
-                          self._pose.gripper.copy())
+        pos, quat, _ = self.samples_f([t])[0]
+        return PoseSample(np.array(pos), np.array(quat), self._gripper.copy())
+
+    def velocity_f(self, t: float) -> list[float]:
+        """:meth:`velocity` flat (6n,) in plain floats."""
+        d, out = t - self.t_land, []
+        for rv, ra, w in zip(self._v, self._a, self._w):
+            out += [v + d * a for v, a in zip(rv, ra)]
+            out += w
+        return out
 
     def velocity(self, t: float) -> np.ndarray:
-        return np.concatenate([self._v + (t - self.t_land) * self._a, self._w], axis=-1)
+        return np.array(self.velocity_f(t)).reshape(-1, 6)

@@ -1,0 +1,109 @@
+"""The seam planner's state and path arithmetic in plain floats (no per-sample numpy calls).
+
+A numpy call on a (6,) array costs ~1 us warm and ~10 us in a tick whose caches are cold
+(a seam tick, which runs code the other ticks do not); these functions do the operations of
+the numpy formulations in :mod:`hermite_vla_ros.executor.blend` per element in the same
+order (IEEE-754 gives the same bits; test/test_executor_fastpath.py), on flat ``6n`` float
+lists (per arm ``x y z`` m then rotation vector rad, and their derivatives), and keep one
+Ruckig instance per thread (:func:`planner`).
+"""
+from __future__ import annotations
+
+import threading
+from typing import TYPE_CHECKING
+
+import numpy as np
+import ruckig
+
+from hermite_vla_ros.executor.fastrot import from_rotvecs_f, qmul_f, rel_rotvecs_f
+from hermite_vla_ros.executor.path import PoseSample, gripper_of, samples_f
+
+if TYPE_CHECKING:  # blend imports this module
+    from hermite_vla_ros.executor.blend import MotionState, Path
+
+
+def floats(x: object) -> list[float]:
+    """``x`` (any shape) as a flat list of Python floats."""
+    return np.asarray(x, dtype=np.float64).reshape(-1).tolist()
+
+
+WIDEN = 1 + 1e-9
+
+
+def fill_input(inp: ruckig.InputParameter, x0: list[float], v0: list[float], a0: list[float],
+               vmax: list[float], amax: list[float], jmax: list[float]) -> None:
+    """Start state and limits (flat float lists, 6n): the velocity and acceleration limits
+    are raised to the start's own ``|v0|``, ``|a0|`` (times ``1 + 1e-9``) where it exceeds
+    them (Ruckig refuses a start outside its limits)."""
+    inp.current_position = x0
+    inp.current_velocity = v0
+    inp.current_acceleration = a0
+    inp.max_velocity = [max(m, abs(v) * WIDEN) for m, v in zip(vmax, v0)]
+    inp.max_acceleration = [max(m, abs(a) * WIDEN) for m, a in zip(amax, a0)]
+    inp.max_jerk = jmax
+
+
+_LOCAL = threading.local()
+
+
+def planner(n_dof: int) -> tuple[ruckig.Ruckig, ruckig.InputParameter]:
+    """One Ruckig instance and input per thread and DOF count, reused by every seam (its
+    fields are all set before each use: building them costs ~10 us per seam)."""
+    cache = getattr(_LOCAL, "planners", None)
+    if cache is None:
+        cache = _LOCAL.planners = {}
+    hit = cache.get(n_dof)
+    if hit is None:
+        hit = cache[n_dof] = (ruckig.Ruckig(n_dof), ruckig.InputParameter(n_dof))
+    return hit
+
+
+def start_error_f(start: MotionState, path: Path, h: float,
+                  start_pose: tuple[np.ndarray, np.ndarray] | None = None
+                  ) -> tuple[list[float], list[float], list[float], list[float]]:
+    """:func:`start_error` as flat float lists (6n each): four path samples with one sin/cos
+    call, the five rotation vectors with one arctan2 call, no other numpy calls."""
+    p0, q0 = start_pose if start_pose is not None else (start.position, start.quat)
+    s = samples_f(path, [start.t + k * h for k in (-1, 0, 1, 2)])  # each path sample once
+    (ref_p, ref_q, _) = s[1]
+    n = len(ref_p)
+    q0r = np.asarray(q0, dtype=np.float64).tolist()
+    pairs = list(zip(q0r, ref_q)) + list(zip(ref_q, ref_q))
+    for a, b in zip(s[:-1], s[1:]):
+        pairs += list(zip(b[1], a[1]))
+    rv = rel_rotvecs_f(pairs)
+    e0: list[float] = []
+    for arm, (pp, pr) in enumerate(zip(np.asarray(p0, dtype=np.float64).tolist(), ref_p)):
+        e0 += [a - b for a, b in zip(pp, pr)]
+        e0 += [a - b for a, b in zip(rv[arm], rv[n + arm])]
+    v = []  # backward differences at t0, t0 + h, t0 + 2h
+    for k, (a, b) in enumerate(zip(s[:-1], s[1:])):
+        row: list[float] = []
+        for arm, (pa, pb) in enumerate(zip(a[0], b[0])):
+            row += [(y - x) / h for x, y in zip(pa, pb)]
+            row += [x / h for x in rv[(2 + k) * n + arm]]
+        v.append(row)
+    v_back, v_fwd = v[0], v[1]
+    a_fwd = [(y - x) / h for x, y in zip(v[1], v[2])]
+    vel = start.velocity.reshape(-1).tolist()
+    cont = start.continuous
+    if cont is not None:
+        v_cmd, a_cmd = cont[0].reshape(-1).tolist(), cont[1].reshape(-1).tolist()
+    else:
+        hh = 0.5 * h
+        a_cmd = start.acceleration.reshape(-1).tolist()
+        v_cmd = [x + hh * y for x, y in zip(vel, a_cmd)]
+    hh = 0.5 * h
+    de0 = [c - (f - hh * a) for c, f, a in zip(v_cmd, v_fwd, a_fwd)]
+    dde0 = [c - a for c, a in zip(a_cmd, a_fwd)]
+    return e0, de0, dde0, [x - y for x, y in zip(vel, v_back)]
+
+
+def add_error_f(path: Path, t: float, e: list[float]) -> PoseSample:
+    """:func:`add_error` with ``e`` a flat float list (6n)."""
+    pos, quat, g = samples_f(path, [t])[0]
+    rows = [e[i:i + 6] for i in range(0, len(e), 6)]
+    qe = from_rotvecs_f([r[3:] for r in rows])
+    p = [[a + b for a, b in zip(pa, r[:3])] for pa, r in zip(pos, rows)]
+    q = [qmul_f(a, b) for a, b in zip(qe, quat)]
+    return PoseSample(np.array(p), np.array(q), gripper_of(path, g))
