@@ -44,7 +44,7 @@ class FrankaConfig:
     gripper_force: float = 20.0
     gripper_deadband: float = 0.05
     stream_form: Literal["replace", "feedforward", "timed", "lookahead", "predict",
-                         "velocity"] = "predict"
+                         "velocity"] = "lookahead"
     velocity_gain: float = 10.0
     cutoff_frequency: float = 100.0
 

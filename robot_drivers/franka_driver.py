@@ -3,13 +3,13 @@
 Each tick's absolute EE target is sent as an asynchronous franky motion in
 ``config.stream_form`` (robot_drivers/franka_streaming.py); a new motion replaces the running
 one and franky plans it from the robot's commanded state with its jerk-limited planner. The
-default ``predict`` is a waypoint at the target with the stream's velocity (finite
+default ``lookahead`` is a waypoint at the target with the stream's velocity (finite
 differences of the targets), timed to arrive when it is due (ahead by the command latency:
-franky's next cycle and libfranka's low-pass filter at ``config.cutoff_frequency``), then the
-next target extrapolated along the stream, then a brake point, both inside the workspace
-box; the original ``replace`` form (a ``CartesianMotion`` planned to rest at every target)
-lags a moving target (franky-sim, 8 cm circle of period 2 s streamed at 30 Hz: ~3.5 mm RMS
-command stream against ~0.7 mm; ``scripts/franka_track_circle.py`` measures every form). Waypoint
+franky's next cycle and libfranka's low-pass filter at ``config.cutoff_frequency``), then a
+brake point inside the workspace box (``predict`` puts the next target, extrapolated, before
+it); the original ``replace`` form (a ``CartesianMotion`` planned to rest at every target)
+lags a moving target (franky-sim, 8 cm circle of period 2 s streamed at 30 Hz: 3.9 mm RMS
+command stream against 0.6-0.75 mm; ``scripts/franka_track_circle.py`` measures every form). Waypoint
 velocities are kept within 80 % of the scaled Cartesian limits, so a jump in the stream is
 planned, not refused. The gripper goes through ``franky.Gripper`` (one asynchronous
 move/grasp at a time). Errors

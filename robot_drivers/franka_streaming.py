@@ -222,8 +222,9 @@ def build_motion(franky: Any, form: str, position: np.ndarray, quat: np.ndarray,
             (:func:`command_latency`); the timed forms plan to arrive that much earlier.
         acceleration: the stream's acceleration (6,) (m/s^2, rad/s^2; ``predict``
             extrapolates with it; None: zero).
-        clamp: maps a position into the workspace box (``predict`` and ``lookahead`` pass
-            their extrapolated waypoints through it; None: no box).
+        clamp: maps a position into the workspace box (the timed forms pass their waypoints
+            through it: the whole-ms shift and the extrapolation must not leave the box;
+            None: no box).
 
     Raises:
         ValueError: unknown ``form`` (the message lists the known ones), or ``velocity``
@@ -243,7 +244,7 @@ def build_motion(franky: Any, form: str, position: np.ndarray, quat: np.ndarray,
     arrive = max(due - latency, MIN_PERIOD_S)
     if form in ("timed", "lookahead", "predict"):
         shift = _ms(arrive) * 1e-3 - arrive  # franky's whole milliseconds: move along
-        p1, q1 = position + lin * shift, rotate(quat, ang * shift)
+        p1, q1 = box(position + lin * shift), rotate(quat, ang * shift)
         wps = [_waypoint(f, p1, q1, arrive, lin, ang)]
         step = _ms(period) * 1e-3
         if form == "lookahead":  # a late next target finds the arm braking along the stream

@@ -1,8 +1,8 @@
 """Franka stream forms: the rate and due times of a target stream (pure), the franky motion
 each form builds for one target (exact waypoints), and the 8 cm / 2 s circle against
 franky-sim streamed with the original form (``replace``: each target planned to rest) and
-the default (``predict``: a timed waypoint with the stream's velocity, the next target
-extrapolated, then a brake point)."""
+the default (``lookahead``: a waypoint with the stream's velocity timed to arrive when due,
+then a brake point)."""
 from __future__ import annotations
 
 import numpy as np
@@ -172,25 +172,62 @@ def test_velocity_form_corrects_the_commanded_pose_at_the_due_time():
                                v + 10.0 * (p - cmd[0] - v * dt), atol=1e-12)
 
 
+class _RecordingRobot:
+    """Stands in for franky.Robot in ``FrankaDriver._send``: records each move."""
+
+    def __init__(self) -> None:
+        self.moves: list[tuple[object, dict]] = []
+
+    def move(self, motion, **kwargs) -> None:
+        self.moves.append((motion, kwargs))
+
+
+def test_driver_streams_predict_with_the_latency_the_box_and_the_cutoff():
+    """The driver's own wiring: the filter's cutoff goes to franky, the timed waypoint is
+    ahead by that filter's lag plus one cycle, the extrapolated waypoints stay in the box."""
+    franky = pytest.importorskip("franky")
+    from robot_drivers.franka_driver import FrankaDriver
+    from robot_drivers.workspace import WorkspaceBox
+    from vla_contracts.poses import EETarget, Pose
+
+    now = {"t": 10.0}
+    cfg = FrankaConfig(cutoff_frequency=400.0, stream_form="predict")
+    drv = FrankaDriver(arms=("arm",), config=cfg,
+                       workspace=WorkspaceBox(upper=(0.9, 0.03, 1.0)),
+                       clock=lambda: now["t"])
+    drv._robot, drv._franky, drv._errors = _RecordingRobot(), franky, (RuntimeError,)
+    dt, v = 0.04, 0.25  # the stream moves +y towards the box face at y = 0.03
+    for k in range(4):
+        now["t"] = 10.0 + k * dt
+        drv._send({"arm": EETarget(Pose(np.array([0.5, v * k * dt, 0.4]), Q0), 0.0)})
+    motion, kwargs = drv._robot.moves[-1]
+    assert kwargs == {"asynchronous": True, "cutoff_frequency": 400.0}
+    wps = _wps(motion)
+    assert wps[0][3] == round((dt - command_latency(400.0)) * 1e3) == 39  # 40 - 1.4 ms
+    assert wps[0][0][1] == pytest.approx(0.03)  # the whole-ms shift would leave the box
+    assert wps[1][0][1] == pytest.approx(0.03) and wps[2][0][1] == pytest.approx(0.03)
+    np.testing.assert_allclose(wps[1][2], 0.0, atol=1e-12)
+
+
 @pytest.mark.timeout(120)
 def test_default_stream_tracks_the_fast_circle_better_without_more_jerk():
-    """franky's 1 kHz command stream on the 8 cm / 2 s circle: the default form (predict)
+    """franky's 1 kHz command stream on the 8 cm / 2 s circle: the default form (lookahead)
     is closer to the circle than the original, with less jerk (measured on this machine,
-    medians of 5 runs: replace ~3.5 mm RMS, predict ~0.7 mm; jerk RMS ~630 against
-    ~300-370 m/s^3; scripts/franka_track_circle.py)."""
+    medians of 3-5 runs: replace 3.9 mm RMS, lookahead 0.6-0.75 mm; jerk RMS 530-630 against
+    330-380 m/s^3; scripts/franka_track_circle.py)."""
     pytest.importorskip("franky")
     pytest.importorskip("franky_sim")
     from robot_drivers.franka_track import FrankySim, track_circle
 
-    assert FrankaConfig().stream_form == "predict"
+    assert FrankaConfig().stream_form == "lookahead"
     results = {}
-    for form in ("replace", "predict"):
+    for form in ("replace", "lookahead"):
         fsim = FrankySim()
         try:
             results[form] = track_circle(fsim, form, duration_s=3.0)
         finally:
             fsim.close()
-    old, new = results["replace"], results["predict"]
+    old, new = results["replace"], results["lookahead"]
     assert not old.fault and not new.fault, (old.fault, new.fault)
     # single runs scatter on franky-sim (its reported commanded acceleration, which franky
     # starts every replacing motion from, is garbage at times near the top of the circle)
