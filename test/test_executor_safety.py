@@ -206,7 +206,7 @@ def test_stop_while_holding_at_the_box_edge_does_not_move_the_command(blend):
 
 def test_executor_config_validation_names_key_and_allowed_values():
     with pytest.raises(ConfigError, match=r"executor.blend = 'smooth': must be one of \['none', "
-                                          r"'ruckig', 'hermite', 'crossfade', 'ensemble'\]"):
+                                          r"'ruckig', 'hermite', 'crossfade', 'ensemble', 'centred'\]"):
         from_ros_parameters({"executor.blend": "smooth"})
     with pytest.raises(ConfigError, match="control_rate_hz"):
         from_ros_parameters({"executor.control_rate_hz": 500.0})

@@ -1,6 +1,6 @@
 """Seam strategies come from a registry: the core runs any registered strategy by name.
 
-A sixth strategy is registered here, from the test, without touching the executor core.
+A seventh strategy is registered here, from the test, without touching the executor core.
 """
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ from hermite_vla_ros.executor.synthetic import HOME, FlatPolicy, FlatSource, run
 from vla_contracts.chunk_spec import ChunkSpec
 
 SPEC = ChunkSpec(T=30, W=10, rate_hz=30.0)
-FIVE = ("none", "ruckig", "hermite", "crossfade", "ensemble")
+BUILTIN = ("none", "ruckig", "hermite", "crossfade", "ensemble", "centred")
 
 
 class Plain(SeamStrategy):
@@ -52,9 +52,9 @@ def sixth():
     registry.unregister("counting")
 
 
-def test_registry_lists_the_five_builtin_strategies():
-    assert registry.names() == FIVE
-    for name in FIVE:
+def test_registry_lists_the_six_builtin_strategies():
+    assert registry.names() == BUILTIN
+    for name in BUILTIN:
         assert isinstance(registry.create(name), SeamStrategy)
 
 
@@ -72,7 +72,7 @@ def test_each_executor_has_its_own_strategy_state():
 
 
 def test_unknown_strategy_error_lists_the_known_ones():
-    allowed = r"\['none', 'ruckig', 'hermite', 'crossfade', 'ensemble'\]"
+    allowed = r"\['none', 'ruckig', 'hermite', 'crossfade', 'ensemble', 'centred'\]"
     with pytest.raises(ConfigError, match=r"executor.blend = 'smooth': must be one of " + allowed):
         ExecutorConfig(blend="smooth")
     with pytest.raises(ConfigError, match=r"^executor.blend = 'smooth': must be one of " + allowed):
@@ -88,12 +88,12 @@ def test_register_refuses_taken_names_and_non_strategies():
         registry.register("bad", object)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="no seam strategy"):
         registry.unregister("never_registered")
-    assert registry.names() == FIVE
+    assert registry.names() == BUILTIN
 
 
-def test_a_sixth_strategy_runs_without_touching_the_core(sixth):
-    assert registry.names() == FIVE + ("plain", "counting")
-    with pytest.raises(ConfigError, match=r"must be one of \[.*'ensemble', 'plain', 'counting'\]"):
+def test_another_strategy_runs_without_touching_the_core(sixth):
+    assert registry.names() == BUILTIN + ("plain", "counting")
+    with pytest.raises(ConfigError, match=r"must be one of \[.*'centred', 'plain', 'counting'\]"):
         ExecutorConfig(blend="smooth")
     ref = run_stream(SPEC, ExecutorConfig(blend="none"), 6.0, latency_s=0.1)
     r = run_stream(SPEC, ExecutorConfig(blend="plain"), 6.0, latency_s=0.1)
@@ -131,7 +131,7 @@ def test_the_core_does_not_branch_on_strategy_names():
     code = Path(core.__file__).read_text()
     body = code.split('"""', 2)[2]  # past the module docstring
     assert not re.search(r"blend\s*(==|!=)\s*[\"']|blend\s+in\s+[(\[]\s*[\"']", body)
-    for name in FIVE[1:]:
+    for name in BUILTIN[1:]:
         assert f'"{name}"' not in body
 
 

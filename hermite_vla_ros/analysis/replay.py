@@ -53,6 +53,9 @@ class ReplayResult:
     report: dict
     replayed: np.ndarray | None = None
     """(N,) bool: command ticks the executor produced (the others are the recorded ones)."""
+    unblended: np.ndarray | None = None
+    """(N, 3) position of the newest chunk in use at each tick, without seam treatment or
+    limits (m; NaN where none is): of a ``none`` replay, plain concatenation itself."""
 
 
 def infer_spec(data: BagData, W: int | None = None) -> ChunkSpec:
@@ -161,7 +164,9 @@ def _run(main: BagData, per_arm: dict[str, BagData], spec: ChunkSpec, cfg: Execu
     """One pass of the executor core over every episode.
 
     Returns:
-        ``(positions, quats, replayed mask, [(seam tick ns, chunk index)], submit counts)``.
+        ``(positions, quats, replayed mask, [(seam tick ns, chunk index)], submit counts,
+        unblended positions)`` (the last: the newest chunk's own position at each tick, NaN
+        where none is in use).
     """
     cmd = main.command
     blend = cfg.blend
@@ -169,6 +174,7 @@ def _run(main: BagData, per_arm: dict[str, BagData], spec: ChunkSpec, cfg: Execu
     out_pos = np.array(cmd.pos, copy=True)
     out_quat = np.array(cmd.quat, copy=True)
     replayed = np.zeros(len(cmd), dtype=bool)
+    raw = np.full((len(cmd), 3), np.nan)  # the newest chunk's own position (no seam, no limits)
     out_seams: list[tuple[int, int]] = []
     results: dict[str, int] = {}
     for ep in episodes:
@@ -219,9 +225,12 @@ def _run(main: BagData, per_arm: dict[str, BagData], spec: ChunkSpec, cfg: Execu
             target = tc.targets[main.arm].pose
             out_pos[ti], out_quat[ti] = target.position, target.quat_xyzw
             replayed[ti] = True
+            own = ex.unblended(tc.motion_time)
+            if own is not None:
+                raw[ti] = own.position[ex.arms.index(main.arm)]
             if tc.is_seam:
                 out_seams.append((t_ns, seq_index.get(tc.chunk_seq, -1)))
-    return out_pos, out_quat, replayed, out_seams, results
+    return out_pos, out_quat, replayed, out_seams, results, raw
 
 
 def replay(path: str | Path, blend: str, *, arm: str | None = None,
@@ -277,8 +286,8 @@ def replay(path: str | Path, blend: str, *, arm: str | None = None,
             if n == 0:
                 break
         cal["seams_match"] = sorted(t for t, _ in rs) == sorted(int(x) for x in seams)
-    out_pos, out_quat, replayed, seam_rows, results = _run(main, per_arm, spec, cfg, episodes,
-                                                           arrival, period_ns)
+    out_pos, out_quat, replayed, seam_rows, results, raw = _run(main, per_arm, spec, cfg,
+                                                                episodes, arrival, period_ns)
     out_seams = [t for t, _ in seam_rows]
     replay_cmd = PoseSeries(cmd.stamp_ns, cmd.log_ns, out_pos, out_quat, cmd.frame_id)
     rep_data = BagData(path=f"{main.path} (replay --blend {blend})", arm=main.arm, arms=main.arms,
@@ -317,7 +326,7 @@ def replay(path: str | Path, blend: str, *, arm: str | None = None,
                                                  "strategy")},
         "replayed": rep_m, "notes": notes,
     })
-    return ReplayResult(rep_data, report, replayed)
+    return ReplayResult(rep_data, report, replayed, raw)
 
 
 def write_replay_bag(result: ReplayResult, out: str | Path) -> Path:

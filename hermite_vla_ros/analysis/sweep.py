@@ -69,8 +69,17 @@ def replay_sweep(bag: str | Path, strategies: Sequence[str], steps: Sequence[int
                 analyze(none.data, k).metrics["window"]
             mask = none.replayed if none.replayed is not None else slice(None)
             dev = np.linalg.norm(r.data.command.pos - ref, axis=1)[mask]
-            rows.append(_row(blend, b, r.report["rho"], r.report["window"], nw, dev))
+            own = np.linalg.norm(r.data.command.pos - r.unblended, axis=1)[mask]
+            rows.append(_row(blend, b, r.report["rho"], r.report["window"], nw, dev,
+                             _concat_deviation(own)))
     return rows
+
+
+def _concat_deviation(dev: np.ndarray) -> dict:
+    """RMS / max (mm) of the deviation from plain concatenation of the run's own chunks."""
+    dev = dev[np.isfinite(dev)]
+    return {"concat_deviation_rms_mm": float(np.sqrt(np.mean(dev ** 2)) * 1e3) if dev.size else None,
+            "concat_deviation_max_mm": float(np.max(dev) * 1e3) if dev.size else None}
 
 
 def _stream_window(r, k: int) -> dict:
@@ -101,7 +110,8 @@ def synthetic_sweep(spec: ChunkSpec, base: ExecutorConfig, strategies: Sequence[
             k = SW.window_ticks(b if b is not None else base.blend_steps, 1.0)
             dev = np.linalg.norm(r.positions - r.unblended, axis=-1)[r.running].reshape(-1)
             rows.append(_row(blend, b, seam_ratio(r.positions, r.seams, r.running)[0],
-                             _stream_window(r, k), _stream_window(none, k), dev))
+                             _stream_window(r, k), _stream_window(none, k), dev,
+                             _concat_deviation(dev)))
     return rows
 
 
@@ -113,13 +123,16 @@ def print_sweep(rows: list[dict], title: str) -> None:
     """Table of a sweep's rows."""
     print(title)
     print(f"{'strategy':<10} {'steps':>5} {'k':>3} {'rho':>6} {'win/int':>7} {'vs none':>7} "
-          f"{'floor':>6} {'win jerk m/s^3':>14} {'dev RMS mm':>10} {'dev max mm':>10}")
+          f"{'floor':>6} {'win jerk m/s^3':>14} {'dev RMS mm':>10} {'dev max mm':>10} "
+          f"{'concat RMS':>10} {'concat max':>10}")
     for r in rows:
         print(f"{r['blend']:<10} {_fmt(r['blend_steps'], '5d'):>5} {_fmt(r['k'], '3d'):>3} "
               f"{_fmt(r['rho'], '6.2f')} {_fmt(r['windowed_rho'], '7.2f')} "
               f"{_fmt(r['windowed_vs_none'], '7.2f')} {_fmt(r['noise_floor_rho'], '6.2f')} "
               f"{_fmt(r['window_jerk_rms_si'], '14.1f')} {_fmt(r['deviation_rms_mm'], '10.3f')} "
-              f"{_fmt(r['deviation_max_mm'], '10.2f')}")
+              f"{_fmt(r['deviation_max_mm'], '10.2f')} "
+              f"{_fmt(r.get('concat_deviation_rms_mm'), '10.3f')} "
+              f"{_fmt(r.get('concat_deviation_max_mm'), '10.2f')}")
 
 
 def plot_sweep(panels: dict[str, list[dict]], out: str | Path) -> Path:

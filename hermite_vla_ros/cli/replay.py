@@ -1,5 +1,5 @@
 """``hermite-vla replay BAG --blend STRATEGY [--config YAML] [--set KEY=VALUE ...] [--W N]
-[--arm NAME] [--json] [--bag-out DIR]``.
+[--arm NAME] [--json] [--bag-out DIR]`` (or ``--sweep``, or ``--bound``).
 
 Re-runs the bag's recorded ``/action_chunk`` stream (recorded stamps, arrival times and arm
 state) through the executor core with another seam strategy or parameters and reports the
@@ -28,6 +28,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         choices=list(registry.names()), help="strategies of --sweep")
     parser.add_argument("--steps", type=int, nargs="+", default=None,
                         help="blend_steps values of --sweep (default 1 2 3 4 5 6 8 10)")
+    parser.add_argument("--bound", action="store_true",
+                        help="print the least RMS deviation from the none replay that any blend "
+                             "of each --steps length can have with per-seam rho <= 1.1 and a "
+                             "windowed seam <= 1/3 of none's (analysis/seam_bound.py), for a "
+                             "blend starting at the handover and one centred on it")
     parser.add_argument("--plot", default=None, metavar="PNG",
                         help="with --sweep: write the trade-off curve as a PNG")
     parser.add_argument("--config", default=None,
@@ -74,12 +79,30 @@ def _sweep(args: argparse.Namespace, cfg) -> int:
     return 0
 
 
+def _bound(args: argparse.Namespace, cfg) -> int:
+    from hermite_vla_ros.analysis.seam_bound import replay_bounds
+
+    rows = replay_bounds(args.bag, tuple(args.steps or (4, 5, 6, 8)), config=cfg,
+                         overrides=_overrides(args.set), W=args.W, arm=args.arm)
+    if args.json:
+        print_json({"bag": args.bag, "bound": rows})
+        return 0
+    print(f"least RMS deviation from the none replay of {args.bag} at per-seam rho <= 1.1 and "
+          f"windowed seam <= 1/3 of none's (lead: window ticks before the handover)")
+    print(f"{'steps':>5s} {'k':>3s} {'lead':>4s} {'bound mm':>9s} {'seams':>6s} "
+          f"{'no blend fits':>13s}")
+    for r in rows:
+        print(f"{r['blend_steps']:5d} {r['k']:3d} {r['lead']:4d} {r['bound_rms_mm']:9.3f} "
+              f"{r['n_seams']:6d} {r['infeasible']:13d}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     from hermite_vla_ros.analysis.replay import replay, write_replay_bag
 
-    if not args.sweep and args.blend is None:
+    if not args.sweep and not args.bound and args.blend is None:
         print("error: replay needs --blend STRATEGY (one of "
-              f"{list(registry.names())}) or --sweep")
+              f"{list(registry.names())}), --sweep or --bound")
         return 2
     try:
         cfg = None
@@ -89,6 +112,8 @@ def run(args: argparse.Namespace) -> int:
             cfg = load_config(args.config).executor
         if args.sweep:
             return _sweep(args, cfg)
+        if args.bound:
+            return _bound(args, cfg)
         result = replay(args.bag, args.blend, arm=args.arm, config=cfg,
                         overrides=_overrides(args.set), W=args.W)
         if args.bag_out:

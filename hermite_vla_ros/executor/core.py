@@ -16,18 +16,19 @@ Semantics:
   ``s`` (from a short history), its per-step deltas summed (translation) and composed on
   SO(3) (rotation); step ``i`` is scheduled at ``s + (i + 1) dt``. Grippers are absolute.
 - **Receding horizon**: a chunk starts at the first tick after it is accepted (if nothing
-  else runs) or when the running chunk has run ``W`` steps (``t_start + W dt``); a later
-  chunk that is not there yet lets the running one continue up to its last step.
+  else runs) or when the running chunk has run ``W`` steps (its horizon end), half a seam
+  earlier for ``centred`` (:mod:`~hermite_vla_ros.executor.handover`); a later chunk that is
+  not there yet lets the running one continue up to its last step.
 - **Latency alignment**: a chunk takes over at its scheduled time, so the steps that
   elapsed since its stamp are skipped (``skipped_steps``). Discarded with a counted reason
   (:data:`~hermite_vla_ros.executor.types.REJECT_REASONS`, see ``validate.py``); a newer
   chunk replaces a waiting one.
-- **Requests**: ``TickCommand.request_chunk`` turns true once per chunk at
-  ``t_start + W dt - (latency estimate + request_margin_s)``, immediately while running with
+- **Requests**: ``TickCommand.request_chunk`` turns true once per chunk at its horizon end
+  minus (latency estimate + request_margin_s + the seam's lead), immediately while running with
   nothing to execute, and again after ``request_timeout_s`` without an answer. The latency
   estimate is a windowed quantile of request->arrival times (forgets warm-up spikes).
 - **Seams** (``blend``): a strategy from :mod:`hermite_vla_ros.executor.seams.registry`
-  (``none``, ``ruckig``, ``hermite``, ``crossfade``, ``ensemble``; interface
+  (``none``, ``ruckig``, ``hermite``, ``crossfade``, ``ensemble``, ``centred``; interface
   :class:`~hermite_vla_ros.executor.seams.base.SeamStrategy`). At a handover the core asks
   it to take the new chunk over (it may return a transition to follow), every tick it
   samples the strategy's reference; a strategy that keeps past chunks (``ensemble``) gets
@@ -56,16 +57,17 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from hermite_vla_ros.executor.blend import BlendError, MotionState
+from hermite_vla_ros.executor.blend import MotionState
 from hermite_vla_ros.executor.clock import MotionClock
 from hermite_vla_ros.executor.config import ExecutorConfig
+from hermite_vla_ros.executor.handover import HandoverMixin
 from hermite_vla_ros.executor.history import PoseHistory
 from hermite_vla_ros.executor.latency import LatencyEstimator, RequestScheduler
 from hermite_vla_ros.executor.limit_stage import LimitStageMixin
 from hermite_vla_ros.executor.limiter import Limits
 from hermite_vla_ros.executor.path import ChunkPath, PoseSample
 from hermite_vla_ros.executor.seams import registry
-from hermite_vla_ros.executor.seams.base import SeamStrategy, Takeover, Transition
+from hermite_vla_ros.executor.seams.base import SeamStrategy, Transition
 from hermite_vla_ros.executor.status import StatusMixin
 from hermite_vla_ros.executor.stopping import StopMoveMixin
 from hermite_vla_ros.executor.stops import MoveTrajectory, StopTrajectory, stop_time_bound
@@ -77,7 +79,7 @@ from vla_contracts.poses import EETarget, Pose
 from vla_contracts.rotations import quat_normalize
 
 
-class ChunkExecutor(StopMoveMixin, LimitStageMixin, StatusMixin):
+class ChunkExecutor(HandoverMixin, StopMoveMixin, LimitStageMixin, StatusMixin):
     """Chunk scheduler + seam blender + limiter for ``spec.arms`` (see module docstring).
 
     Args:
@@ -128,6 +130,8 @@ class ChunkExecutor(StopMoveMixin, LimitStageMixin, StatusMixin):
     # ------------------------------------------------------------------ lifecycle
     def _clear_chunks(self) -> None:
         self._active: ChunkPath | None = None  # newest chunk in use
+        self._horizon_end = -np.inf  # when the running chunk has run W steps (s, motion time)
+        self._lead_old: tuple[ChunkPath | None, float] = (None, 0.0)  # a leading seam's old chunk
         self._pending: ChunkPath | None = None
         self._drop_seam_chunks()
         self._transition: Transition | None = None
@@ -283,52 +287,6 @@ class ChunkExecutor(StopMoveMixin, LimitStageMixin, StatusMixin):
         return {a: EETarget(Pose(m.position[i].copy(), m.quat[i].copy()), float(m.gripper[i]))
                 for i, a in enumerate(self.arms)}
 
-    def _schedule(self, now: float, measured: Mapping[str, Pose] | None) -> tuple[bool, int]:
-        """Hand over to the waiting chunk when it is due. Returns (is_seam, skipped steps)."""
-        pending = self._pending
-        if not self._started or pending is None:
-            return False, 0
-        active = self._active
-        if not self._seam.keeps_past_chunks and active is not None and self._state == "running":
-            horizon_end = active.t_start + self.spec.W * self.dt
-            if now < horizon_end - 0.5 * self.control_period and now <= active.end_time:
-                return False, 0
-        self._pending = None
-        skipped = pending.steps_before(now)
-        if pending.T - skipped < self.cfg.min_remaining_steps:
-            self.note_rejection("too_late", f"chunk {pending.seq}: {skipped} of {pending.T} steps "
-                                f"elapsed at takeover; need >= executor.min_remaining_steps = "
-                                f"{self.cfg.min_remaining_steps} left")
-            self._requests.clear()  # ask again at once
-            return False, 0
-        self._handover(pending, now, measured)
-        return True, skipped
-
-    def _handover(self, new: ChunkPath, now: float, measured: Mapping[str, Pose] | None) -> None:
-        old = self._active
-        start = self._last
-        start_pose = None
-        if self.cfg.blend_from == "measured" and measured is not None and set(measured) >= set(self.arms):
-            start_pose = (np.array([measured[a].position for a in self.arms], float),
-                          quat_normalize(np.array([measured[a].quat_xyzw for a in self.arms], float)))
-        new.t_start = now
-        self._active = new
-        self.stats.chunks_executed += 1
-        self._state = "running"
-        self._transition, self._settling = None, False
-        self._reference = self._seam
-        seam = Takeover(start, old, new, start_pose, self._seam_duration, self.control_period, self._vmax,
-                        self._amax, self._jmax, self.cfg)
-        try:
-            self._transition = self._seam.take_over(seam)
-        except BlendError as exc:
-            self._ruckig_failed(exc)
-
-    @property
-    def _seam_duration(self) -> float:
-        """Length of a seam transition: ``min(blend_steps, W)`` chunk steps (s)."""
-        return min(self.cfg.blend_steps, self.spec.W) * self.dt
-
     def _drop_seam_chunks(self) -> None:
         """The strategy forgets its chunks and is the reference again (see reconfigure)."""
         self._seam.clear()
@@ -370,20 +328,3 @@ class ChunkExecutor(StopMoveMixin, LimitStageMixin, StatusMixin):
             if self._transition is not None:
                 return self._transition.sample(now)
         return self._last.pose()
-
-    def unblended(self, t: float) -> PoseSample | None:
-        """Pose of the newest chunk in use at ``t`` without any seam treatment or limits (the
-        path ``none`` would follow from the same history); None when no chunk is in use."""
-        return self._active.sample(t) if self._active is not None else None
-
-    # ------------------------------------------------------------------ requests
-    def _want_request(self, now: float) -> bool:
-        if not self._started or self._pending is not None:
-            return False
-        newest = self._active
-        running = newest is not None and self._state == "running"
-        if not self._requests.want(now, newest.seq if running else None,
-                                   newest.t_start if running else None):
-            return False
-        self.stats.requests += 1
-        return True

@@ -68,7 +68,7 @@ class LatencyEstimator:
 class RequestScheduler:
     """When to ask for the next chunk so that inference latency is hidden.
 
-    One request per chunk in use, at ``t_start + W dt - (latency estimate + margin)``; at
+    One request per chunk in use, at ``start + W dt - (latency estimate + margin + lead)``; at
     once when nothing is running; repeated after ``timeout_s`` without an answer. The time
     from a request to the next accepted chunk feeds the latency estimator.
 
@@ -97,10 +97,13 @@ class RequestScheduler:
             self.latency.add(now - self._request_time)
             self._request_time = None
 
-    def want(self, now: float, newest_seq: int | None, newest_start: float | None) -> bool:
-        """Whether to request now, given the newest chunk in use (None when none runs)."""
+    def want(self, now: float, newest_seq: int | None, newest_start: float | None,
+             extra_lead_s: float = 0.0) -> bool:
+        """Whether to request now, given the newest chunk in use (None when none runs) and its
+        nominal start (s; its horizon ends ``W dt`` later); ``extra_lead_s``: how long before
+        that horizon end the next chunk takes over (a centred seam, ``executor.blend_lead``)."""
         if newest_seq is not None:
-            lead = self.latency.estimate + self._margin
+            lead = self.latency.estimate + self._margin + extra_lead_s
             if now < newest_start + self._horizon - lead - 1e-9:
                 return False
         if self._request_time is not None:  # outstanding: repeat only after the timeout

@@ -63,6 +63,8 @@ class Takeover:
         start_pose: measured (position (n, 3), quat (n, 4)) to start from when
             ``executor.blend_from`` is ``measured`` and a measurement is there, else None.
         duration_s: requested seam length ``min(blend_steps, W) * dt`` (s).
+        horizon_end: when the old chunk would have run ``W`` steps (s; None when nothing ran),
+            the handover of plain concatenation (after ``new.t_start`` for a leading seam).
         control_period: control tick period (s).
         vmax, amax, jmax: per-DOF command limits (6n,) (m/s, m/s^2, m/s^3; rad/s ...).
         config: the executor configuration in force.
@@ -73,6 +75,7 @@ class Takeover:
     new: ChunkPath
     start_pose: tuple[np.ndarray, np.ndarray] | None
     duration_s: float
+    horizon_end: float | None
     control_period: float
     vmax: np.ndarray
     amax: np.ndarray
@@ -96,6 +99,10 @@ class SeamStrategy(ABC):
     Subclasses implement :meth:`take_over`; the defaults of the other methods suit a strategy
     that replaces the running chunk after ``W`` steps and follows it alone.
     """
+
+    lead_share: ClassVar[float] = 0.0
+    """Share of a seam (``blend_steps``) by which the next chunk takes over before the running
+    chunk's horizon end (and is requested earlier): 0 = at the horizon end; ``centred``: 0.5."""
 
     keeps_past_chunks: ClassVar[bool] = False
     """True: every chunk still covering a tick is mixed, a new chunk joins at once (``W``

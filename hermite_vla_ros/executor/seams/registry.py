@@ -7,6 +7,7 @@ its tests. The executor core never looks at the name.
 from __future__ import annotations
 
 from hermite_vla_ros.executor.seams.base import SeamStrategy
+from hermite_vla_ros.executor.seams.centred import CentredSeam
 from hermite_vla_ros.executor.seams.crossfade import CrossfadeSeam
 from hermite_vla_ros.executor.seams.ensemble import EnsembleSeam
 from hermite_vla_ros.executor.seams.hermite import HermiteSeam
@@ -19,8 +20,9 @@ STRATEGIES: dict[str, type[SeamStrategy]] = {
     "hermite": HermiteSeam,
     "crossfade": CrossfadeSeam,
     "ensemble": EnsembleSeam,
+    "centred": CentredSeam,
 }
-"""Registered strategies in listing order (the built-in five first)."""
+"""Registered strategies in listing order (the built-in six first)."""
 
 
 def names() -> tuple[str, ...]:
