@@ -26,6 +26,14 @@ Metrics (after ``settle_s`` of start-up), each against the circle at the same in
 - jerk: third differences of the position on a 10 ms grid (1 kHz samples averaged per
   10 ms, which removes the 1 ms quantisation).
 
+Single runs scatter because of franky-sim: franky starts every replacing motion from the
+commanded acceleration the robot reports, which franky-sim derives from its IK joint targets
+(5 iterations from an arm that sags far from the command); near the top of the 8 cm / 2 s
+circle it reports up to 24 m/s^2 (the circle's is 0.79) and the motion planned from it
+swings 2-10 mm off for a few ticks, in a third to a half of the runs at
+``relative_dynamics_factor`` 0.4 (every run at 0.3, none seen at 0.6 and 1.0). A real FR3
+reports its command.
+
 Used by ``scripts/franka_track_circle.py`` and test/test_franka_streaming.py.
 """
 from __future__ import annotations
