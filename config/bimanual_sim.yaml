@@ -9,12 +9,12 @@
       arms: [left, right]
       frame_id: base
     executor:                # chunk_executor_node (hermite_vla_ros/executor/config.py)
-      blend: ruckig          # none | ruckig | hermite | crossfade | ensemble
+      blend: centred         # centred | ruckig | none | hermite | crossfade | ensemble (README "Seams")
       blend_steps: 6         # seam transition length, chunk steps (capped at chunk.W; README "Seams": sweep)
-      blend_profile: landing # ruckig seam shape: landing | min_acceleration | min_jerk
+      blend_profile: landing # ruckig seam shape (and centred's fallback): landing | min_acceleration | min_jerk
       ensemble_decay: 0.1    # ACT weight exp(-m * i) per chunk of age (ensemble only)
       blend_from: commanded  # commanded | measured: where a ruckig/hermite seam starts
-      control_rate_hz: 0.0   # 0 = chunk rate; up to 250 Hz (interpolates between steps)
+      control_rate_hz: 0.0   # 0 = chunk rate; up to 1000 Hz (interpolates between steps)
       interpolation: cubic   # cubic (C1) | linear translation between chunk steps
       autostart: false       # true: start once the first measured pose is seen (else /executor/start)
       latency_initial_s: 0.1

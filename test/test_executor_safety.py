@@ -221,7 +221,7 @@ def test_executor_config_validation_names_key_and_allowed_values():
 @pytest.mark.parametrize("platform", ["franka_sim", "bimanual_sim"])
 def test_platform_configs_carry_executor_section(platform):
     cfg = load_config(platform)
-    assert cfg.executor.blend == "ruckig" and cfg.executor.blend_steps >= 1
+    assert cfg.executor.blend == "centred" and cfg.executor.blend_steps >= 1
     again = from_ros_parameters(flat_parameters(cfg))
     assert again.executor == cfg.executor
     ChunkExecutor(cfg.chunk, cfg.executor)  # consistent with the chunk section

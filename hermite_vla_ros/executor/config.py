@@ -29,15 +29,18 @@ class ExecutorConfig:
 
     Attributes:
         blend: seam strategy, a name in :mod:`hermite_vla_ros.executor.seams.registry`:
-            ``none`` (plain concatenation), ``ruckig`` (jerk-limited
+            ``centred`` (the default: the next chunk takes over half a seam before the horizon
+            end and plain concatenation's jump is spread evenly around it, ruckig when it cannot
+            be), ``none`` (plain concatenation), ``ruckig`` (jerk-limited
             transition onto the new chunk reaching it ``blend_steps`` later), ``hermite``
             (cubic Hermite bridge matching position and velocity at both ends),
             ``crossfade`` (linear weight from old to new chunk over ``blend_steps``) or
             ``ensemble`` (ACT-style exponential temporal ensembling of every chunk covering
             a step).
-        blend_steps: length of a seam transition in chunk steps (ruckig, hermite,
+        blend_steps: length of a seam transition in chunk steps (centred, ruckig, hermite,
             crossfade), capped at ``chunk.W``; ruckig takes longer only when the limits
-            force it.
+            force it; a centred seam is half a control period shorter (it is centred between
+            the two ticks where plain concatenation jumps) and even values suit it.
         blend_profile: shape of a ``ruckig`` seam's error trajectory of ``blend_steps``:
             ``min_acceleration`` (the least peak acceleration arriving in time, closed form,
             one Ruckig call: the lowest windowed seam per deviation, see README "Seams") or
@@ -91,7 +94,7 @@ class ExecutorConfig:
         diagnostics_period_s: the node publishes ``/diagnostics`` this often (s).
     """
 
-    blend: str = "ruckig"  # a name in seams.registry (checked in __post_init__)
+    blend: str = "centred"  # a name in seams.registry (checked in __post_init__)
     blend_steps: int = 6
     blend_profile: Literal["landing", "min_acceleration", "min_jerk"] = "landing"
     ensemble_decay: float = 0.1
