@@ -232,7 +232,9 @@ def test_default_stream_tracks_the_fast_circle_better_without_more_jerk():
     # single runs scatter on franky-sim (its reported commanded acceleration, which franky
     # starts every replacing motion from, is garbage at times near the top of the circle;
     # lookahead 0.3-4.6 mm RMS, replace 3.4-4.2 mm)
-    assert new.cmd[0] < old.cmd[0], f"{new.line()}\n{old.line()}"
+    # the mean lag along the path is robust to those swings: lookahead 1.6-5 ms, replace 13-15
+    assert new.lag_ms < 0.5 * old.lag_ms, f"{new.line()}\n{old.line()}"
+    assert new.cmd[0] < 1.5 * old.cmd[0], f"{new.line()}\n{old.line()}"
     # jerk RMS per run: lookahead 260-460, replace 525-680 m/s^3
     assert new.cmd[2] < 0.95 * old.cmd[2], f"jerk: {new.line()}\n{old.line()}"
     assert old.cmd[0] > 2.0  # the original form really lags this circle (the 4.8 mm)
