@@ -2,13 +2,20 @@
 against deviation from the un-blended path (``replay --sweep``, ``bench-executor --seams
 --sweep``), as rows, a table and a matplotlib PNG.
 
-Deviation is measured per tick against the stream ``none`` produces from the same chunks
-(the un-blended path): for a bag, the ``none`` replay of its chunks; for the synthetic
-stream, each newest chunk's own path (:meth:`ChunkExecutor.unblended`). The windowed seam
-(:mod:`hermite_vla_ros.analysis.seam_window`) of every row uses the row's own blend length as
-its window, and each row also carries ``none``'s windowed seam over that same window, so
-``windowed_vs_none`` compares like with like. ``ensemble`` has no blend length: it runs once
-(its row has ``blend_steps`` None).
+Two deviations per row, per tick (m, reported in mm):
+
+- ``concat_deviation_*``: from **plain concatenation** of the run's own chunks (each chunk's
+  integrated path, switched where ``none`` would switch; :meth:`ChunkExecutor.unblended`): what
+  the policy commanded under receding horizon, with no seam treatment and no limits. This is
+  the README's "deviation" and the plot's x axis. ``none`` itself deviates from it where the
+  final limiter smooths a jump larger than the limits allow.
+- ``deviation_*``: from the commands the ``none`` replay of a bag produces (plain concatenation
+  after the final limiter); for the synthetic stream the same as the first.
+
+The windowed seam (:mod:`hermite_vla_ros.analysis.seam_window`) of every row uses the row's
+own blend length as its window, and each row also carries ``none``'s windowed seam over that
+same window, so ``windowed_vs_none`` compares like with like. ``ensemble`` has no blend
+length: it runs once (its row has ``blend_steps`` None).
 """
 from __future__ import annotations
 
@@ -136,8 +143,10 @@ def print_sweep(rows: list[dict], title: str) -> None:
 
 
 def plot_sweep(panels: dict[str, list[dict]], out: str | Path) -> Path:
-    """PNG: per panel (title -> rows) windowed seam / interior against deviation RMS, one
-    curve per strategy, points labelled with ``blend_steps``; ``none`` as a star."""
+    """PNG: per panel (title -> rows) windowed seam / interior against the RMS deviation from
+    plain concatenation of the run's own chunks (from the none replay's path where a row has
+    no such figure), one curve per strategy, points labelled with ``blend_steps``; ``none``
+    (whose deviation is the final limiter's) as a star."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -145,6 +154,8 @@ def plot_sweep(panels: dict[str, list[dict]], out: str | Path) -> Path:
 
     fig, axes = plt.subplots(1, len(panels), figsize=(6.0 * len(panels), 4.6), squeeze=False)
     for ax, (title, rows) in zip(axes[0], panels.items()):
+        rows = [{**r, "deviation_rms_mm": r.get("concat_deviation_rms_mm", r["deviation_rms_mm"])}
+                for r in rows]  # x: deviation from plain concatenation of the run's own chunks
         curves = [r["deviation_rms_mm"] for r in rows if r["blend_steps"] is not None
                   and r["deviation_rms_mm"] is not None]
         x_max = 1.15 * max(curves) if curves else None  # a far single point goes to the edge
@@ -169,7 +180,7 @@ def plot_sweep(panels: dict[str, list[dict]], out: str | Path) -> Path:
         if floor:
             ax.axhline(float(np.median(floor)), color="grey", linestyle=":", linewidth=1,
                        label="noise floor")
-        ax.set_xlabel("deviation from the un-blended path, RMS [mm]")
+        ax.set_xlabel("deviation from plain concatenation of the chunks, RMS [mm]")
         ax.set_ylabel("windowed seam / interior median")
         ax.set_title(title, fontsize=9)
         ax.set_yscale("log")
