@@ -11,6 +11,7 @@ def test_bench_executor_json_report(capsys):
     assert main(["bench-executor", "--seconds", "4", "--rates", "0", "250", "--json",
                  "--strategies", "none", "ruckig"]) == 0
     out = json.loads(capsys.readouterr().out)
+    assert len(out["setup"]["load_average"]) == 3  # the timings' context on a shared machine
     rows = {(t["blend"], t["control_hz"]) for t in out["timing"]}
     assert rows == {("none", 30.0), ("none", 250.0), ("ruckig", 30.0), ("ruckig", 250.0)}
     for t in out["timing"]:

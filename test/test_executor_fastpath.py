@@ -16,6 +16,7 @@ from hermite_vla_ros.executor.blend import MotionState
 from hermite_vla_ros.executor.limit_stage import _exceeds_f
 from hermite_vla_ros.executor.limits import finite_differences, violations
 from hermite_vla_ros.executor.path import ChunkPath, FunctionPath, HoldPath, LandingPath, PoseSample
+from hermite_vla_ros.executor.seam_floats import min_acceleration_limits_f
 from vla_contracts import rotations as R
 
 
@@ -92,8 +93,12 @@ def _chunk(rng, n: int, cubic: bool, scale: float = 1e-3) -> ChunkPath:
     chunk[..., 6] = rng.uniform(-0.2, 1.2, (T, n))
     p = rng.normal(0, 0.3, (n, 3))
     q = R.quat_normalize(rng.normal(size=(n, 4)))
-    return ChunkPath.integrate(1, chunk.reshape(T, 7 * n), float(rng.uniform(0, 5)),
-                               1 / 30, p, q, cubic=cubic)
+    c = ChunkPath.integrate(1, chunk.reshape(T, 7 * n), float(rng.uniform(0, 5)), 1 / 30, p, q,
+                            cubic=cubic)
+    # the step rotation vectors (computed in floats) are the shared function's
+    assert np.array_equal(c.step_rotvecs,
+                          R.quat_to_rotvec(R.euler_xyz_to_quat(chunk[..., 3:6])))
+    return c
 
 
 def _same(a: PoseSample, b: PoseSample) -> bool:
@@ -148,8 +153,11 @@ def test_start_error_and_add_error_bit_exact():
         lp = LandingPath(c, t + 0.2, h)
         ref_lp = RefLanding(lambda s: ref_chunk_sample(c, s), t + 0.2, h)
         fn = FunctionPath(c.sample)
+        fn_rows = FunctionPath(c.sample, rows=lambda ts: [(p, q, (c, g))
+                                                          for p, q, g in c.samples_f(ts)])
         for path, ref in ((c, lambda s: ref_chunk_sample(c, s)), (lp, ref_lp.sample),
-                          (fn, lambda s: ref_chunk_sample(c, s))):
+                          (fn, lambda s: ref_chunk_sample(c, s)),
+                          (fn_rows, lambda s: ref_chunk_sample(c, s))):
             got = B.start_error(st, path, h, pose)
             want = ref_start_error(st, ref, h, pose)
             assert all(np.array_equal(a, b) for a, b in zip(got, want))
@@ -176,8 +184,8 @@ def test_min_acceleration_limits_floats_bit_exact():
         T = float(rng.uniform(0.005, 0.5))
         am, jm = rng.uniform(0.01, 10, n), rng.uniform(1, 1e4, n)
         want = B.min_acceleration_limits(x, v, a0, T, am, jm)
-        got = B._min_acceleration_limits_f(x.tolist(), v.tolist(), a0.tolist(), T, am.tolist(),
-                                           jm.tolist())
+        got = min_acceleration_limits_f(x.tolist(), v.tolist(), a0.tolist(), T, am.tolist(),
+                                        jm.tolist(), B.RAMP_SHARE, B.SYNC_MARGIN)
         assert np.array_equal(want[0], got[0]) and np.array_equal(want[1], got[1])
 
 
@@ -233,7 +241,7 @@ def test_guard_and_limit_check_floats_match_numpy():
         want_p = pos + h * vel[:, :3] + 0.5 * h * h * (acc[:, :3] + rng.normal(0, 300 * sc,
                                                                                  (n, 3)))
         want_q = R.from_rel_rotvec(h * vel[:, 3:] + rng.normal(0, h * h * 100 * sc, (n, 3)), quat)
-        got = L.guard(pos, quat, vel, acc, want_p, want_q, h, lim)
+        got = L.guard_f(pos, quat, vel, acc, want_p, want_q, h, lim)[:5]
         ref = L._guard_np(pos, quat, vel, acc, want_p, want_q, h, lim)
         assert all(np.array_equal(a, b) for a, b in zip(got[:4], ref[:4]))
         assert dataclasses.asdict(got[4]) == dataclasses.asdict(ref[4])

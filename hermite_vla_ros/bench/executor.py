@@ -4,8 +4,9 @@
 is ticked on the wall clock (``time.sleep`` to each deadline, the way a node's timer wakes)
 while a :class:`~policy_server.local_policy.LocalPolicy` runs inference back to back on
 another thread; the lateness of a tick is when its command is ready minus its deadline (us).
-The executor refuses control rates above ``MAX_CONTROL_RATE_HZ`` (250 Hz), so at 1000 Hz
-only the timer's wake-up lateness is measured (a tick of nothing), and the report says so.
+Above ``MAX_CONTROL_RATE_HZ`` (1000 Hz) only the timer's wake-up lateness is measured (a tick
+of nothing), and the report says so. The real node's own timer at 1 kHz:
+:mod:`hermite_vla_ros.bench.executor_node_timer`.
 
 *Seam-blend cost*: per-tick compute of each strategy on a seam tick vs. ``none``, on the fake
 clock (the loop of ``bench-executor``, :func:`hermite_vla_ros.executor.synthetic.run_stream`).

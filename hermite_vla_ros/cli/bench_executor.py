@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 
 import numpy as np
 
@@ -73,6 +74,14 @@ def _setup(args: argparse.Namespace) -> tuple[ChunkSpec, ExecutorConfig]:
         spec, ex = ChunkSpec(T=50, W=20, rate_hz=30.0), ExecutorConfig()
     spec = dataclasses.replace(spec, T=args.T or spec.T, W=args.W or spec.W)
     return spec, ex
+
+
+def _load_average() -> list[float]:
+    """The 1/5/15-minute load average (the timings' context on a shared machine)."""
+    try:
+        return [round(x, 2) for x in os.getloadavg()]
+    except OSError:  # not available on this platform
+        return []
 
 
 def _us(x: np.ndarray, q: float) -> float:
@@ -134,6 +143,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"error: {exc}")
         return 2
     policy = FlatPolicy(seed=args.seed)
+    load = _load_average()
     for cfg in list(cfgs.values())[:1]:  # warm-up (imports, caches) outside the timings
         run_stream(spec, cfg, 1.0, policy=policy, latency_s=args.latency)
     timing, seams = [], []
@@ -167,14 +177,15 @@ def run(args: argparse.Namespace) -> int:
         t["p50_vs_none"] = t["tick_p50_us"] / ref if ref else None
     header = {"T": spec.T, "W": spec.W, "chunk_rate_hz": spec.rate_hz, "arms": list(spec.arms),
               "seconds": args.seconds, "latency_s": args.latency, "seed": args.seed,
-              "blend_steps": base.blend_steps}
+              "blend_steps": base.blend_steps, "load_average": load}
     if args.json:
         print_json({"setup": header, "timing": [] if args.seams else timing,
                     "seams": seams}, default=float)
         return 0
     print(f"chunk executor on a synthetic jumping-seam stream: T={spec.T} W={spec.W} "
           f"{spec.rate_hz:g} Hz, arms {list(spec.arms)}, {args.seconds:g} s per run, "
-          f"latency {args.latency:g} s, blend_steps {base.blend_steps}")
+          f"latency {args.latency:g} s, blend_steps {base.blend_steps}; load average "
+          f"{'/'.join(f'{x:.2f}' for x in load)} (1/5/15 min, at the start)")
     if not args.seams:
         print(f"\n{'strategy':<10} {'ctrl Hz':>7} {'ticks':>6} {'tick p50 us':>11} "
               f"{'p99 us':>8} {'max us':>8} {'vs none':>7} {'seam p50':>8} {'p99':>7} "

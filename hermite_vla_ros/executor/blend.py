@@ -20,8 +20,7 @@ Constructors raise :class:`BlendError` when Ruckig fails; callers then stop or h
 """
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
@@ -29,7 +28,8 @@ import ruckig
 
 from hermite_vla_ros.executor.fastrot import from_rel_rotvec, rel_rotvec
 from hermite_vla_ros.executor.path import PoseSample, velocity_f
-from hermite_vla_ros.executor.seam_floats import (WIDEN, add_error_f, fill_input, floats, planner,
+from hermite_vla_ros.executor.seam_floats import (WIDEN, add_error_f, const_floats, fill_input,
+                                                  floats, min_acceleration_limits_f, planner,
                                                   start_error_f)
 
 
@@ -64,13 +64,44 @@ class MotionState:
     gripper: np.ndarray
     cont_source: object | None = None  # planned trajectory with .state(t), evaluated lazily
     _cont: tuple[np.ndarray, np.ndarray] | None = None
+    floats: tuple | None = field(default=None, repr=False, compare=False)
+    """Optional plain-float copy (position rows, quat rows, velocity (6n), acceleration (6n))
+    of the arrays above, equal to them (set by the limiter stage, read by the seam planner)."""
+    _cont_f: tuple[list[float], list[float]] | None = field(default=None, repr=False,
+                                                            compare=False)
 
     @property
     def continuous(self) -> tuple[np.ndarray, np.ndarray] | None:
         """(velocity, acceleration) (n, 6) of the planned trajectory at ``t``, if any."""
         if self.cont_source is not None and self._cont is None:
-            self._cont = self.cont_source.state(self.t)
+            f = self._cont_f if self._cont_f is not None else self.continuous_f()
+            self._cont = (np.array(f[0]).reshape(-1, 6), np.array(f[1]).reshape(-1, 6))
         return self._cont
+
+    def continuous_f(self) -> tuple[list[float], list[float]] | None:
+        """:attr:`continuous` as flat float lists (6n each), evaluated once."""
+        if self.cont_source is None:
+            return None
+        if self._cont_f is None:
+            if self._cont is not None:
+                c = self._cont
+            else:
+                state_f = getattr(self.cont_source, "state_f", None)
+                c = state_f(self.t) if state_f is not None else self.cont_source.state(self.t)
+            self._cont_f = (floats(c[0]), floats(c[1]))
+        return self._cont_f
+
+    def drop_continuous(self) -> None:
+        """Forget the planned trajectory (the command left it)."""
+        self.cont_source, self._cont, self._cont_f = None, None, None
+
+    def velocity_f(self) -> list[float]:
+        """:attr:`velocity` flat (6n) as floats."""
+        return self.floats[2] if self.floats is not None else floats(self.velocity)
+
+    def acceleration_f(self) -> list[float]:
+        """:attr:`acceleration` flat (6n) as floats."""
+        return self.floats[3] if self.floats is not None else floats(self.acceleration)
 
     def pose(self) -> PoseSample:
         """The commanded poses and grippers as a (copied) :class:`PoseSample`."""
@@ -197,48 +228,6 @@ def min_acceleration_limits(e0: np.ndarray, v0: np.ndarray, a0: np.ndarray, dura
     return acc, jerk
 
 
-def _min_acceleration_limits_f(e0: list[float], v0: list[float], a0: list[float],
-                               duration_s: float, amax: list[float], jmax: list[float]
-                               ) -> tuple[list[float], list[float]]:
-    """:func:`min_acceleration_limits` in plain floats (flat lists): per DOF the same
-    operations in the same order, the four ``(sigma, root)`` cases unrolled (``sigma = -1``
-    negates exactly: ``(-2 x) / T = -(2 x / T)``, ``y - v = y + (-1) v``; ``sign(side) in
-    {sigma, 0}`` is ``side >= 0`` resp. ``<= 0``, false for nan as there)."""
-    T = max(float(duration_s), 1e-6)
-    T2 = T ** 2
-    factor = SYNC_MARGIN / (1.0 - 2.0 * RAMP_SHARE)
-    rt = RAMP_SHARE * T
-    acc_out, jerk_out = [], []
-    inf = math.inf
-    for x, v, a0_, am, jm in zip(e0, v0, a0, amax, jmax):
-        disc = math.sqrt(max(4 * x * x / T2 + 4 * x * v / T + 2 * v * v, 0.0))
-        p = 2.0 * x / T
-        vv = v * abs(v)
-        best = inf
-        y = p + disc  # sigma +1, root +1
-        A = (y + v) / T
-        if A > 0 and y >= 0 and x + vv / (2 * A) >= 0:
-            best = A
-        y = p - disc  # sigma +1, root -1
-        A = (y + v) / T
-        if A > 0 and y >= 0 and A < best and x + vv / (2 * A) >= 0:
-            best = A
-        y = disc - p  # sigma -1, root +1 (-p + disc)
-        A = (y - v) / T
-        if A > 0 and y >= 0 and A < best and x + vv / (2 * A) <= 0:
-            best = A
-        y = -p - disc  # sigma -1, root -1
-        A = (y - v) / T
-        if A > 0 and y >= 0 and A < best and x + vv / (2 * A) <= 0:
-            best = A
-        best = (best if best != inf else 0.0) * factor
-        floor = abs(a0_) * WIDEN
-        acc = max(min(max(best, 1e-6 * am), am), floor)
-        acc_out.append(acc)
-        jerk_out.append(min(max(acc / rt, 1e-6 * jm), jm))
-    return acc_out, jerk_out
-
-
 class RuckigBlend:
     """Jerk-limited transition from ``start`` onto ``path``, arriving ``duration_s`` later.
 
@@ -282,10 +271,11 @@ class RuckigBlend:
         e0, de0, dde0, _ = start_error_f(start, path, h, start_pose)
         n_dof = len(e0)
         otg, inp = planner(n_dof)
-        vmax, amax, jmax = floats(vmax), floats(amax), floats(jmax)
+        vmax, amax, jmax = const_floats(vmax), const_floats(amax), const_floats(jmax)
         v_path = velocity_f(path, start.t)
         v_room = [max(m - abs(v), 0.05 * m) for m, v in zip(vmax, v_path)]
-        a_start = start.start_acceleration().reshape(-1).tolist()
+        cont = start.continuous_f()
+        a_start = start.acceleration_f() if cont is None else cont[1]
         a_path = [a - d for a, d in zip(a_start, dde0)]  # leave room for the path's own
         amax = [max(PATH_SHARE * m - abs(a), 0.1 * m) for m, a in zip(amax, a_path)]
         jmax = [PATH_SHARE * m for m in jmax]
@@ -319,7 +309,8 @@ class RuckigBlend:
         a plan more than :data:`LATE_SHARE` longer than asked (the jerk ramps' estimate was
         short, e.g. for a large start acceleration) is re-planned with 1.5x the
         acceleration (and 2.25x the jerk), at most twice."""
-        acc, jerk = _min_acceleration_limits_f(e0, de0, dde0, want, amax, jmax)
+        acc, jerk = min_acceleration_limits_f(e0, de0, dde0, want, amax, jmax, RAMP_SHARE,
+                                              SYNC_MARGIN)
         floor = [abs(a) * WIDEN for a in dde0]
         for _ in range(3):
             inp.max_acceleration = acc
@@ -375,8 +366,12 @@ class RuckigBlend:
     def sample(self, t: float) -> PoseSample:
         return add_error_f(self.path, t, self._at(t)[0])
 
+    def state_f(self, t: float) -> tuple[list[float], list[float]]:
+        """Continuous velocity and acceleration (flat 6n floats) of the command at ``t``."""
+        _, de, dde = self._at(t)
+        return [a + b for a, b in zip(velocity_f(self.path, t), de)], list(dde)
+
     def state(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Continuous velocity and acceleration (n, 6) of the command at ``t``."""
-        _, de, dde = self._at(t)
-        v = [a + b for a, b in zip(velocity_f(self.path, t), de)]
-        return np.array(v).reshape(-1, 6), np.array(dde).reshape(-1, 6)
+        v, a = self.state_f(t)
+        return np.array(v).reshape(-1, 6), np.array(a).reshape(-1, 6)

@@ -150,14 +150,30 @@ def _largest_viable(x: np.ndarray, v: np.ndarray, lo: np.ndarray, hi: np.ndarray
     return best
 
 
+def guard_f(position: np.ndarray, quat: np.ndarray, velocity: np.ndarray,
+            acceleration: np.ndarray, want_position: np.ndarray, want_quat: np.ndarray, h: float,
+            lim: Limits, last_floats: tuple | None = None, want_rows: tuple | None = None
+            ) -> tuple:
+    """:func:`guard`, given plain-float copies of the last command (``MotionState.floats``)
+    and of the wish (``PoseSample.rows``) where there are, and returning a sixth element: the
+    emitted command as (position rows, quat rows, velocity (6n), acceleration (6n)) floats
+    when it passed unchanged, else None."""
+    fast = _pass_f(position, quat, velocity, acceleration, want_position, want_quat, h, lim,
+                   last_floats, want_rows)
+    if fast is not None:
+        return fast
+    return guard(position, quat, velocity, acceleration, want_position, want_quat, h,
+                 lim) + (None,)  # (looked up at call time: the mutation tests replace it)
+
+
 def guard(position: np.ndarray, quat: np.ndarray, velocity: np.ndarray,
           acceleration: np.ndarray, want_position: np.ndarray, want_quat: np.ndarray, h: float,
           lim: Limits) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, GuardReport]:
     """The command to emit ``h`` seconds after the last one.
 
-    The usual case (the wish inside every interval, far from the walls) is decided in plain
-    floats (:func:`_pass_f`: the same operations per DOF as below, ~7 numpy calls instead of
-    ~30); any other goes through the numpy implementation (:func:`_guard_np`).
+    The executor calls :func:`guard_f`, which decides the usual case (the wish inside every
+    interval, far from the walls) in plain floats (the same operations per DOF, ~4 numpy calls
+    instead of ~30) and hands any other to this function.
 
     Args:
         position, quat: last emitted command (n, 3) m / (n, 4) xyzw.
@@ -171,9 +187,6 @@ def guard(position: np.ndarray, quat: np.ndarray, velocity: np.ndarray,
         satisfy every interval, else the limited command; with the emitted command's backward
         differences (n, 6) (:func:`hermite_vla_ros.executor.limits.finite_differences`).
     """
-    fast = _pass_f(position, quat, velocity, acceleration, want_position, want_quat, h, lim)
-    if fast is not None:
-        return fast
     return _guard_np(position, quat, velocity, acceleration, want_position, want_quat, h, lim)
 
 
@@ -194,24 +207,30 @@ def _kin_f(lim: Limits) -> tuple[list[float], list[float], list[float]]:
 
 def _pass_f(position: np.ndarray, quat: np.ndarray, velocity: np.ndarray,
             acceleration: np.ndarray, want_position: np.ndarray, want_quat: np.ndarray,
-            h: float, lim: Limits) -> tuple | None:
-    """:func:`guard`'s result when the wish passes unchanged (every ``a'`` inside its
+            h: float, lim: Limits, last_floats: tuple | None = None,
+            want_rows: tuple | None = None) -> tuple | None:
+    """:func:`guard_f`'s result when the wish passes unchanged (every ``a'`` inside its
     interval, the box's fast path), computed in plain floats; None otherwise."""
     n = position.shape[0]
     if h <= 0 or not (position.dtype == want_position.dtype == velocity.dtype == np.float64):
         return None
-    tr, wall_hi, wall_lo, reach_max = _box_constants(lim, n, h)
-    x = position.reshape(-1)
-    if not ((wall_hi - x >= reach_max).all() and (x - wall_lo >= reach_max).all()):
-        return None
+    if last_floats is not None:
+        p0, q0, v0, a0 = last_floats
+    else:
+        p0, q0 = position.tolist(), quat.tolist()
+        v0, a0 = velocity.reshape(-1).tolist(), acceleration.reshape(-1).tolist()
+    p1, q1 = want_rows if want_rows is not None else (want_position.tolist(), want_quat.tolist())
+    walls = _walls_f(lim, n, h)
+    for (x, y, z), (hx, hy, hz, lx, ly, lz, rx, ry, rz) in zip(p0, walls):
+        if not (hx - x >= rx and hy - y >= ry and hz - z >= rz
+                and x - lx >= rx and y - ly >= ry and z - lz >= rz):
+            return None  # near a wall: the box search decides
     vmax, amax, jmax = _kin_f(lim)
-    p0, p1 = position.tolist(), want_position.tolist()
-    rot = rel_rotvecs_f(list(zip(want_quat.tolist(), quat.tolist())))
+    rot = rel_rotvecs_f(list(zip(q1, q0)))
     v_want: list[float] = []
     for a, b, r in zip(p0, p1, rot):
         v_want += [(y - x_) / h for x_, y in zip(a, b)]
         v_want += [w / h for w in r]
-    v0, a0 = velocity.reshape(-1).tolist(), acceleration.reshape(-1).tolist()
     hh = h * h
     a_want = []
     for vw, v, a, vm, am, jm in zip(v_want, v0, a0, vmax, amax, jmax):
@@ -224,7 +243,24 @@ def _pass_f(position: np.ndarray, quat: np.ndarray, velocity: np.ndarray,
             return None
         a_want.append(aw)
     return (want_position, want_quat, np.array(v_want).reshape(n, 6),
-            np.array(a_want).reshape(n, 6), GuardReport())
+            np.array(a_want).reshape(n, 6), GuardReport(), (p1, q1, v_want, a_want))
+
+
+def _walls_f(lim: Limits, n: int, h: float) -> list[tuple[float, ...]]:
+    """Per arm the fast-path constants of :func:`_brake_for_box` as floats: (upper walls,
+    lower walls, reach) x (x, y, z), cached with them."""
+    key = ("walls", id(lim), n, float(h))
+    hit = _BOX_CACHE.get(key)
+    if hit is not None and hit[0] is lim:
+        return hit[1]
+    _, wall_hi, wall_lo, reach = _box_constants(lim, n, h)
+    hi, lo, r = wall_hi.tolist(), wall_lo.tolist(), reach.tolist()
+    rows = [tuple(hi[3 * a:3 * a + 3] + lo[3 * a:3 * a + 3] + r[3 * a:3 * a + 3])
+            for a in range(n)]
+    if len(_BOX_CACHE) > 256:
+        _BOX_CACHE.clear()
+    _BOX_CACHE[key] = (lim, rows)
+    return rows
 
 
 def _guard_np(position: np.ndarray, quat: np.ndarray, velocity: np.ndarray,

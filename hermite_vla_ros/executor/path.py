@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hermite_vla_ros.executor.fastrot import (Row, from_rotvecs_f, qmul_f, quat_from_rotvec,
-                                              quat_mul, rel_rotvecs_f)
+                                              quat_mul, rel_rotvecs_f, to_rotvecs_f)
 from hermite_vla_ros.executor.integrate import euler_xyz_to_quat_fast, integrate_chunk_fast
 from vla_contracts.rotations import quat_to_rotvec
 
@@ -36,11 +36,14 @@ __all__ = ["ChunkPath", "FunctionPath", "HoldPath", "LandingPath", "PoseSample",
 
 @dataclass
 class PoseSample:
-    """Poses of every arm at one instant: position (n, 3) m, quat (n, 4) xyzw, gripper (n,)."""
+    """Poses of every arm at one instant: position (n, 3) m, quat (n, 4) xyzw, gripper (n,);
+    ``rows``: optionally the same position and quat as plain-float rows (the arrays are not
+    changed after construction)."""
 
     position: np.ndarray
     quat: np.ndarray
     gripper: np.ndarray
+    rows: tuple | None = field(default=None, repr=False, compare=False)
 
 
 FloatSample = tuple[list[Row], list[Row], object]
@@ -99,8 +102,12 @@ class ChunkPath:
             tangents[1:-1] = 0.5 * (positions[2:] - positions[:-2])
             tangents[0] = positions[1] - positions[0]
             tangents[-1] = positions[-1] - positions[-2]
-        return cls(seq, float(stamp), float(dt), positions, quats, quat_to_rotvec(step_q),
+        rotvecs = np.array(to_rotvecs_f(step_q.reshape(-1, 4).tolist())).reshape(T, n, 3) \
+            if step_q.dtype == np.float64 else quat_to_rotvec(step_q)  # (shared's, in floats)
+        path = cls(seq, float(stamp), float(dt), positions, quats, rotvecs,
                    np.clip(per_arm[:, :, 6], 0.0, 1.0), tangents=tangents)
+        path._flat()  # here (submission), not on the seam tick that first samples it
+        return path
 
     @property
     def T(self) -> int:
@@ -117,26 +124,40 @@ class ChunkPath:
         return int(min(max(math.ceil(u - 1e-6) - 1, 0), self.T))
 
     def _step(self, j: int) -> tuple:
-        """Step ``j``'s rows in plain floats, cached per step (a tick touches one or two steps;
-        converting only those keeps a seam tick from converting the whole chunk): (position
-        rows, tangent rows or None, quat rows, step rotation-vector rows or None past the end)."""
+        """Step ``j``'s rows in plain floats (position rows, tangent rows or None, quat rows,
+        step rotation-vector rows), cached per step, cut from one flat float list of the whole
+        chunk (:meth:`_flat`: no numpy call on the tick that samples)."""
         rows = self._rows
         if rows is None:
-            rows = self._rows = ({}, {}, _is_f64(self.positions, self.quats, self.step_rotvecs,
-                                                 self.tangents))
+            rows = self._flat()
         hit = rows[0].get(j)
         if hit is None:
-            hit = rows[0][j] = (self.positions[j].tolist(),
-                                None if self.tangents is None else self.tangents[j].tolist(),
-                                [tuple(q) for q in self.quats[j].tolist()],
-                                self.step_rotvecs[j].tolist() if j < self.T else None)
+            flat, n = rows[3], self.positions.shape[1]
+            arms = [flat[(j * n + a) * 13:(j * n + a + 1) * 13] for a in range(n)]
+            hit = rows[0][j] = ([r[0:3] for r in arms],
+                                None if self.tangents is None else [r[3:6] for r in arms],
+                                [tuple(r[6:10]) for r in arms], [r[10:13] for r in arms])
         return hit
+
+    def _flat(self) -> tuple:
+        """(per-step rows cache, instant memo, float64?, flat list of the (T + 1, n, 13)
+        positions | tangents | quats | step rotvecs), built once (at integration)."""
+        n, T = self.positions.shape[1], self.T
+        allf = np.empty((T + 1, n, 13))
+        allf[:, :, 0:3] = self.positions
+        allf[:, :, 3:6] = 0.0 if self.tangents is None else self.tangents
+        allf[:, :, 6:10] = self.quats
+        allf[:T, :, 10:13] = self.step_rotvecs
+        allf[T, :, 10:13] = 0.0
+        ok = _is_f64(self.positions, self.quats, self.step_rotvecs, self.tangents)
+        self._rows = ({}, {}, ok, allf.reshape(-1).tolist())
+        return self._rows
 
     def samples_f(self, times: list[float]) -> list[FloatSample]:
         """:meth:`sample` at each of ``times`` (s) in plain floats (one sin/cos call for all;
         the last few instants are remembered: the path does not change)."""
-        self._step(0)
-        memo, ok = self._rows[1], self._rows[2]
+        rows = self._rows if self._rows is not None else self._flat()
+        memo, ok = rows[1], rows[2]
         if not ok:
             return [_to_float(self._sample_np(t)) for t in times]
         stamp, dt, T = self.stamp, self.dt, self.T
@@ -181,7 +202,7 @@ class ChunkPath:
     def sample(self, t: float) -> PoseSample:
         """Pose of every arm at time ``t`` (s)."""
         pos, quat, g = self.samples_f([t])[0]
-        return PoseSample(np.array(pos), np.array(quat), self.gripper_at(g))
+        return PoseSample(np.array(pos), np.array(quat), self.gripper_at(g), rows=(pos, quat))
 
     def _sample_np(self, t: float) -> PoseSample:
         """:meth:`sample` in numpy (arrays that are not float64)."""
@@ -230,6 +251,8 @@ class ChunkPath:
 
 
 def _to_float(s: PoseSample) -> FloatSample:
+    if s.rows is not None:
+        return s.rows[0], s.rows[1], s.gripper
     return (np.asarray(s.position, dtype=np.float64).tolist(),
             [tuple(q) for q in np.asarray(s.quat, dtype=np.float64).tolist()], s.gripper)
 
@@ -278,18 +301,36 @@ class HoldPath:
 
 class FunctionPath:
     """Adapter giving a pose function ``f(t) -> PoseSample`` the path interface
-    (``velocity`` by a forward difference over ``eps`` seconds)."""
+    (``velocity`` by a forward difference over ``eps`` seconds).
 
-    def __init__(self, f: Callable[[float], PoseSample], eps: float = 1e-4) -> None:
+    ``rows``: optionally the same function in plain floats, ``rows(times)`` -> the samples
+    with gripper tokens ``(path, token)`` (resolved by ``path.gripper_at``), or None where it
+    does not apply at the moment (then ``f`` is used); it must give exactly what ``f``
+    gives."""
+
+    def __init__(self, f: Callable[[float], PoseSample], eps: float = 1e-4,
+                 rows: Callable[[list[float]], list[FloatSample] | None] | None = None) -> None:
         self._f = f
         self._eps = eps
+        self._rows = rows
 
     def sample(self, t: float) -> PoseSample:
         return self._f(t)
 
+    def samples_f(self, times: list[float]) -> list[FloatSample]:
+        """:meth:`sample` at ``times`` (s) in plain floats."""
+        got = self._rows(times) if self._rows is not None else None
+        return got if got is not None else [_to_float(self._f(t)) for t in times]
+
+    def gripper_at(self, token: object) -> np.ndarray:
+        """The gripper array (n,) of a :data:`FloatSample` from :meth:`samples_f`."""
+        if isinstance(token, tuple):
+            return token[0].gripper_at(token[1])
+        return token
+
     def velocity_f(self, t: float) -> list[float]:
         """:meth:`velocity` flat (6n,) in plain floats."""
-        (pa, qa, _), (pb, qb, _) = _to_float(self._f(t)), _to_float(self._f(t + self._eps))
+        (pa, qa, _), (pb, qb, _) = self.samples_f([t, t + self._eps])
         eps, out = self._eps, []
         for ra, rb, w in zip(pa, pb, rel_rotvecs_f(list(zip(qb, qa)))):
             out += [(b - a) / eps for a, b in zip(ra, rb)]
@@ -358,7 +399,7 @@ class LandingPath:
 
     def sample(self, t: float) -> PoseSample:
         pos, quat, _ = self.samples_f([t])[0]
-        return PoseSample(np.array(pos), np.array(quat), self._gripper.copy())
+        return PoseSample(np.array(pos), np.array(quat), self._gripper.copy(), rows=(pos, quat))
 
     def velocity_f(self, t: float) -> list[float]:
         """:meth:`velocity` flat (6n,) in plain floats."""

@@ -9,6 +9,7 @@ Ruckig instance per thread (:func:`planner`).
 """
 from __future__ import annotations
 
+import math
 import threading
 from typing import TYPE_CHECKING
 
@@ -25,6 +26,23 @@ if TYPE_CHECKING:  # blend imports this module
 def floats(x: object) -> list[float]:
     """``x`` (any shape) as a flat list of Python floats."""
     return np.asarray(x, dtype=np.float64).reshape(-1).tolist()
+
+
+_CONST: dict[int, tuple[np.ndarray, list[float]]] = {}
+
+
+def const_floats(x: np.ndarray) -> list[float]:
+    """:func:`floats` of an array used as a constant (the executor's limit arrays, never
+    changed in place), cached per array object."""
+    hit = _CONST.get(id(x))
+    if hit is not None and hit[0] is x:
+        return hit[1]
+    out = floats(x)
+    if isinstance(x, np.ndarray):
+        if len(_CONST) > 64:
+            _CONST.clear()
+        _CONST[id(x)] = (x, out)
+    return out
 
 
 WIDEN = 1 + 1e-9
@@ -63,17 +81,21 @@ def start_error_f(start: MotionState, path: Path, h: float,
                   ) -> tuple[list[float], list[float], list[float], list[float]]:
     """:func:`start_error` as flat float lists (6n each): four path samples with one sin/cos
     call, the five rotation vectors with one arctan2 call, no other numpy calls."""
-    p0, q0 = start_pose if start_pose is not None else (start.position, start.quat)
     s = samples_f(path, [start.t + k * h for k in (-1, 0, 1, 2)])  # each path sample once
     (ref_p, ref_q, _) = s[1]
     n = len(ref_p)
-    q0r = np.asarray(q0, dtype=np.float64).tolist()
+    if start_pose is not None:
+        p0r, q0r = (np.asarray(x, dtype=np.float64).tolist() for x in start_pose)
+    elif start.floats is not None:
+        p0r, q0r = start.floats[0], start.floats[1]
+    else:
+        p0r, q0r = start.position.tolist(), start.quat.tolist()
     pairs = list(zip(q0r, ref_q)) + list(zip(ref_q, ref_q))
     for a, b in zip(s[:-1], s[1:]):
         pairs += list(zip(b[1], a[1]))
     rv = rel_rotvecs_f(pairs)
     e0: list[float] = []
-    for arm, (pp, pr) in enumerate(zip(np.asarray(p0, dtype=np.float64).tolist(), ref_p)):
+    for arm, (pp, pr) in enumerate(zip(p0r, ref_p)):
         e0 += [a - b for a, b in zip(pp, pr)]
         e0 += [a - b for a, b in zip(rv[arm], rv[n + arm])]
     v = []  # backward differences at t0, t0 + h, t0 + 2h
@@ -85,13 +107,13 @@ def start_error_f(start: MotionState, path: Path, h: float,
         v.append(row)
     v_back, v_fwd = v[0], v[1]
     a_fwd = [(y - x) / h for x, y in zip(v[1], v[2])]
-    vel = start.velocity.reshape(-1).tolist()
-    cont = start.continuous
+    vel = start.velocity_f()
+    cont = start.continuous_f()
     if cont is not None:
-        v_cmd, a_cmd = cont[0].reshape(-1).tolist(), cont[1].reshape(-1).tolist()
+        v_cmd, a_cmd = cont
     else:
         hh = 0.5 * h
-        a_cmd = start.acceleration.reshape(-1).tolist()
+        a_cmd = start.acceleration_f()
         v_cmd = [x + hh * y for x, y in zip(vel, a_cmd)]
     hh = 0.5 * h
     de0 = [c - (f - hh * a) for c, f, a in zip(v_cmd, v_fwd, a_fwd)]
@@ -106,4 +128,48 @@ def add_error_f(path: Path, t: float, e: list[float]) -> PoseSample:
     qe = from_rotvecs_f([r[3:] for r in rows])
     p = [[a + b for a, b in zip(pa, r[:3])] for pa, r in zip(pos, rows)]
     q = [qmul_f(a, b) for a, b in zip(qe, quat)]
-    return PoseSample(np.array(p), np.array(q), gripper_of(path, g))
+    return PoseSample(np.array(p), np.array(q), gripper_of(path, g), rows=(p, q))
+
+
+def min_acceleration_limits_f(e0: list[float], v0: list[float], a0: list[float],
+                              duration_s: float, amax: list[float], jmax: list[float],
+                              ramp_share: float, margin: float
+                              ) -> tuple[list[float], list[float]]:
+    """``blend.min_acceleration_limits`` in plain floats (flat lists; ``ramp_share`` and
+    ``margin``: its ``RAMP_SHARE`` and ``SYNC_MARGIN``): per DOF the same
+    operations in the same order, the four ``(sigma, root)`` cases unrolled (``sigma = -1``
+    negates exactly: ``(-2 x) / T = -(2 x / T)``, ``y - v = y + (-1) v``; ``sign(side) in
+    {sigma, 0}`` is ``side >= 0`` resp. ``<= 0``, false for nan as there)."""
+    T = max(float(duration_s), 1e-6)
+    T2 = T ** 2
+    factor = margin / (1.0 - 2.0 * ramp_share)
+    rt = ramp_share * T
+    acc_out, jerk_out = [], []
+    inf = math.inf
+    for x, v, a0_, am, jm in zip(e0, v0, a0, amax, jmax):
+        disc = math.sqrt(max(4 * x * x / T2 + 4 * x * v / T + 2 * v * v, 0.0))
+        p = 2.0 * x / T
+        vv = v * abs(v)
+        best = inf
+        y = p + disc  # sigma +1, root +1
+        A = (y + v) / T
+        if A > 0 and y >= 0 and x + vv / (2 * A) >= 0:
+            best = A
+        y = p - disc  # sigma +1, root -1
+        A = (y + v) / T
+        if A > 0 and y >= 0 and A < best and x + vv / (2 * A) >= 0:
+            best = A
+        y = disc - p  # sigma -1, root +1 (-p + disc)
+        A = (y - v) / T
+        if A > 0 and y >= 0 and A < best and x + vv / (2 * A) <= 0:
+            best = A
+        y = -p - disc  # sigma -1, root -1
+        A = (y - v) / T
+        if A > 0 and y >= 0 and A < best and x + vv / (2 * A) <= 0:
+            best = A
+        best = (best if best != inf else 0.0) * factor
+        floor = abs(a0_) * WIDEN
+        acc = max(min(max(best, 1e-6 * am), am), floor)
+        acc_out.append(acc)
+        jerk_out.append(min(max(acc / rt, 1e-6 * jm), jm))
+    return acc_out, jerk_out

@@ -1,0 +1,160 @@
+"""Timer lateness of the real ``chunk_executor_node`` at a high control rate (rclpy, no policy).
+
+The node runs unchanged on its own ``SingleThreadedExecutor`` thread (as on the robot, where
+it is a process of its own) with ``executor.control_rate_hz`` set; a harness node on a second
+thread plays driver and policy: it publishes the measured pose (100 Hz) and answers every
+chunk request at once with a :class:`~hermite_vla_ros.executor.synthetic.FlatPolicy` chunk
+stamped with the request's stamp (so the chunks' seams jump, as in ``bench-executor``). The
+node's tick callback is wrapped (a subclass, the node itself is not changed) to record, at
+its start, ``Timer.time_until_next_call``: rcl has already moved the timer's next call one
+period on, so the callback started ``period - time_until_next_call`` after its due time
+(its *lateness*, modulo a period; periods skipped entirely are counted from the intervals).
+
+Usage (a ROS 2 Jazzy environment; localhost discovery on a domain in 150..199)::
+
+    python -m hermite_vla_ros.bench.executor_node_timer --rate 1000 --seconds 5 --blend ruckig
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import tempfile
+import threading
+import time
+from typing import Any
+
+import numpy as np
+
+
+def _quantiles(x: list[float]) -> dict[str, float]:
+    a = np.asarray(x, float) * 1e6
+    if a.size == 0:
+        return {"n": 0, "p50_us": float("nan"), "p99_us": float("nan"), "max_us": float("nan")}
+    return {"n": int(a.size), "p50_us": float(np.median(a)),
+            "p99_us": float(np.percentile(a, 99)), "max_us": float(a.max())}
+
+
+def node_timer_lateness(blend: str = "ruckig", rate_hz: float = 1000.0, seconds: float = 5.0,
+                        warmup_s: float = 2.0, domain_id: int | None = None) -> dict[str, Any]:
+    """Spin the executor node at ``rate_hz`` for ``warmup_s + seconds`` (s) against the
+    harness; return the tick callbacks' lateness and compute time (us) over the last
+    ``seconds``, all ticks and seam ticks, and the periods skipped.
+
+    Raises:
+        RuntimeError: the node never started running chunks (no seam in the window).
+    """
+    from hermite_vla_ros.ros_env import apply_ros_environment
+
+    apply_ros_environment(domain_id if domain_id is not None else random.randint(150, 199),
+                          log_dir=os.environ.get("ROS_LOG_DIR") or tempfile.mkdtemp(
+                              prefix="hvr_node_timer_"))
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    import rclpy
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from std_msgs.msg import Header
+
+    from hermite_vla_ros.executor.synthetic import HOME, FlatPolicy
+    from hermite_vla_ros.messages import chunk_to_msg, from_stamp, pose_to_msg
+    from hermite_vla_ros.nodes.chunk_executor_node import ChunkExecutorNode
+    from vla_contracts import topics as T
+    from vla_contracts.chunk_spec import ChunkSpec
+
+    spec = ChunkSpec(T=50, W=20, rate_hz=30.0)
+    period = 1.0 / rate_hz
+    records: list[tuple[float, float, float, bool]] = []  # start, lateness, compute, seam
+
+    class TimedNode(ChunkExecutorNode):
+        def _on_tick(self) -> None:
+            t0 = time.perf_counter()
+            left = self._timer.time_until_next_call()
+            seams = self.core.stats.seams
+            super()._on_tick()
+            late = period - (left or 0) * 1e-9
+            records.append((t0, late, time.perf_counter() - t0, self.core.stats.seams != seams))
+
+    class Harness(Node):
+        def __init__(self, context) -> None:
+            super().__init__("executor_timer_harness", context=context)
+            self.policy, self.k = FlatPolicy(), 0
+            self.chunk_pub = self.create_publisher(
+                __import__("trajectory_msgs.msg", fromlist=["JointTrajectory"]).JointTrajectory,
+                T.ACTION_CHUNK, 10)
+            self.pose_pub = self.create_publisher(PoseStamped, T.ee_pose("arm"), 10)
+            self.create_subscription(Header, T.CHUNK_REQUEST, self._request, 10)
+            self.create_timer(0.01, self._pose)
+
+        def _pose(self) -> None:
+            now = self.get_clock().now().nanoseconds * 1e-9
+            self.pose_pub.publish(pose_to_msg(HOME, now, "base"))
+
+        def _request(self, msg: Header) -> None:
+            stamp = from_stamp(msg.stamp)
+            self.chunk_pub.publish(chunk_to_msg(self.policy.chunk(self.k, stamp, spec), stamp,
+                                                spec))
+            self.k += 1
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    params = [Parameter("chunk.T", value=spec.T), Parameter("chunk.W", value=spec.W),
+              Parameter("chunk.rate_hz", value=spec.rate_hz),
+              Parameter("executor.control_rate_hz", value=float(rate_hz)),
+              Parameter("executor.blend", value=blend),
+              Parameter("executor.autostart", value=True),
+              Parameter("driver.mujoco.control_hz", value=float(rate_hz)),  # the config checks
+              Parameter("driver.mujoco.physics_hz", value=float(rate_hz))]  # these agree
+    node = TimedNode(context=ctx, parameter_overrides=params)
+    harness = Harness(ctx)
+    executors, threads = [], []
+    for n in (node, harness):
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(n)
+        executors.append(ex)
+        threads.append(threading.Thread(target=ex.spin, daemon=True))
+    try:
+        for th in threads:
+            th.start()
+        time.sleep(warmup_s + seconds)
+    finally:
+        for ex in executors:
+            ex.shutdown(timeout_sec=5.0)
+        for th in threads:
+            th.join(timeout=5.0)
+        node.destroy_node()
+        harness.destroy_node()
+        rclpy.shutdown(context=ctx)
+    end = records[-1][0] if records else 0.0
+    window = [r for r in records if r[0] >= end - seconds]
+    if not any(r[3] for r in window):
+        raise RuntimeError(f"no seam in the last {seconds:g} s: the node did not run chunks "
+                           f"({len(records)} ticks; stats {node.core.stats})")
+    starts = np.array([r[0] for r in window])
+    skipped = int(np.sum(np.maximum(np.round(np.diff(starts) / period) - 1, 0)))
+    return {"blend": blend, "rate_hz": rate_hz, "seconds": seconds, "ticks": len(window),
+            "expected_ticks": int(round(seconds * rate_hz)), "skipped_periods": skipped,
+            "lateness": _quantiles([r[1] for r in window]),
+            "seam_lateness": _quantiles([r[1] for r in window if r[3]]),
+            "compute": _quantiles([r[2] for r in window]),
+            "seam_compute": _quantiles([r[2] for r in window if r[3]]),
+            "load_average": [round(x, 2) for x in os.getloadavg()]}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--rate", type=float, default=1000.0, help="control rate (Hz)")
+    p.add_argument("--seconds", type=float, default=5.0, help="measured seconds")
+    p.add_argument("--blend", nargs="+", default=["ruckig"], help="seam strategies, one run each")
+    p.add_argument("--domain", type=int, default=None, help="ROS_DOMAIN_ID (default 150..199)")
+    args = p.parse_args(argv)
+    for blend in args.blend:
+        print(json.dumps(node_timer_lateness(blend, args.rate, args.seconds,
+                                             domain_id=args.domain)))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
