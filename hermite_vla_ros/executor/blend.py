@@ -279,10 +279,7 @@ class RuckigBlend:
         a_path = [a - d for a, d in zip(a_start, dde0)]  # leave room for the path's own
         amax = [max(PATH_SHARE * m - abs(a), 0.1 * m) for m, a in zip(amax, a_path)]
         jmax = [PATH_SHARE * m for m in jmax]
-        fill_input(inp, e0, de0, dde0, v_room, amax, jmax)
-        inp.target_position = [0.0] * n_dof
-        inp.target_velocity = [0.0] * n_dof
-        inp.target_acceleration = [0.0] * n_dof
+        fill_input(inp, e0, de0, dde0, v_room, amax, jmax)  # (target: zero, set by planner)
         inp.minimum_duration = None
         want = float(duration_s)
         if soft == "min_acceleration":

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hermite_vla_ros.executor.fastrot import (Row, from_rotvecs_f, qmul_f, quat_from_rotvec,
-                                              quat_mul, rel_rotvecs_f, to_rotvecs_f)
+                                              quat_mul, rel_rotvecs_f)
 from hermite_vla_ros.executor.integrate import euler_xyz_to_quat_fast, integrate_chunk_fast
 from vla_contracts.rotations import quat_to_rotvec
 
@@ -102,9 +102,7 @@ class ChunkPath:
             tangents[1:-1] = 0.5 * (positions[2:] - positions[:-2])
             tangents[0] = positions[1] - positions[0]
             tangents[-1] = positions[-1] - positions[-2]
-        rotvecs = np.array(to_rotvecs_f(step_q.reshape(-1, 4).tolist())).reshape(T, n, 3) \
-            if step_q.dtype == np.float64 else quat_to_rotvec(step_q)  # (shared's, in floats)
-        path = cls(seq, float(stamp), float(dt), positions, quats, rotvecs,
+        path = cls(seq, float(stamp), float(dt), positions, quats, quat_to_rotvec(step_q),
                    np.clip(per_arm[:, :, 6], 0.0, 1.0), tangents=tangents)
         path._flat()  # here (submission), not on the seam tick that first samples it
         return path
@@ -395,6 +393,7 @@ class LandingPath:
         return out
 
     def gripper_at(self, token: object) -> np.ndarray:
+        """The path's gripper at ``t_land`` (n,) (a copy)."""
         return self._gripper.copy()
 
     def sample(self, t: float) -> PoseSample:

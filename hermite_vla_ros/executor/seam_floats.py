@@ -65,14 +65,20 @@ _LOCAL = threading.local()
 
 
 def planner(n_dof: int) -> tuple[ruckig.Ruckig, ruckig.InputParameter]:
-    """One Ruckig instance and input per thread and DOF count, reused by every seam (its
-    fields are all set before each use: building them costs ~10 us per seam)."""
+    """One Ruckig instance and input per thread and DOF count, reused by every seam (building
+    them costs ~10 us per seam): the target (zero, at rest) is set here once, every other
+    field the seams use before each use (:class:`~hermite_vla_ros.executor.blend.RuckigBlend`;
+    nothing else may change the target)."""
     cache = getattr(_LOCAL, "planners", None)
     if cache is None:
         cache = _LOCAL.planners = {}
     hit = cache.get(n_dof)
     if hit is None:
-        hit = cache[n_dof] = (ruckig.Ruckig(n_dof), ruckig.InputParameter(n_dof))
+        inp = ruckig.InputParameter(n_dof)
+        inp.target_position = [0.0] * n_dof  # every seam's target: zero error, at rest
+        inp.target_velocity = [0.0] * n_dof
+        inp.target_acceleration = [0.0] * n_dof
+        hit = cache[n_dof] = (ruckig.Ruckig(n_dof), inp)
     return hit
 
 
