@@ -104,7 +104,6 @@ class ChunkPath:
             tangents[-1] = positions[-1] - positions[-2]
         path = cls(seq, float(stamp), float(dt), positions, quats, quat_to_rotvec(step_q),
                    np.clip(per_arm[:, :, 6], 0.0, 1.0), tangents=tangents)
-        path._flat()  # here (submission), not on the seam tick that first samples it
         return path
 
     @property
@@ -137,9 +136,16 @@ class ChunkPath:
                                 [tuple(r[6:10]) for r in arms], [r[10:13] for r in arms])
         return hit
 
+    def prepare(self) -> None:
+        """Build the float rows now (~20-40 us) unless built: the executor does it on a
+        plain tick while the chunk waits, so that neither its submission nor the seam tick
+        that first samples it pays for it."""
+        if self._rows is None:
+            self._flat()
+
     def _flat(self) -> tuple:
         """(per-step rows cache, instant memo, float64?, flat list of the (T + 1, n, 13)
-        positions | tangents | quats | step rotvecs), built once (at integration)."""
+        positions | tangents | quats | step rotvecs), built once."""
         n, T = self.positions.shape[1], self.T
         allf = np.empty((T + 1, n, 13))
         allf[:, :, 0:3] = self.positions
