@@ -10,12 +10,12 @@ chunk rate; collinear equal steps stay exactly linear); rotation is geodesic. Be
 is the anchor, after the last step the last pose. Shapes use ``n`` = number of arms.
 
 Every path also answers in plain floats (:meth:`ChunkPath.samples_f`, :func:`samples_f`,
-:func:`velocity_f`: per instant one row per arm, ``samples_f`` several instants with one numpy
-call for their sines and cosines): the seam planner's path samples cost no per-sample numpy
-calls. The numpy methods (``sample``, ``velocity``) are built on them, with the arithmetic of
-the former numpy implementations element for element (bit for bit:
-test/test_executor_fastpath.py). The landing reference is in :mod:`hermite_vla_ros.executor.landing`
-(importable from here).
+:func:`velocity_f`: per instant one row per arm, several instants per call, sin/cos from
+:mod:`hermite_vla_ros.executor.fastrot`): the seam planner's path samples make no numpy calls.
+The numpy methods (``sample``, ``velocity``) are built on them, with the arithmetic of the
+former numpy implementations element for element (bit for bit:
+test/test_executor_fastpath.py). The landing reference is in
+:mod:`hermite_vla_ros.executor.landing` (importable from here).
 """
 from __future__ import annotations
 
