@@ -31,7 +31,8 @@ def test_latency_estimate_forgets_warmup_spikes():
 
 
 def test_request_lead_follows_latency_estimate():
-    cfg = ExecutorConfig(latency_initial_s=0.2, request_margin_s=0.0, latency_warmup_samples=0)
+    cfg = ExecutorConfig(blend="ruckig", latency_initial_s=0.2, request_margin_s=0.0,
+                         latency_warmup_samples=0)  # no seam lead (centred's: test_executor_centred)
     ex = ChunkExecutor(SPEC, cfg)
     ex.reset({"arm": HOME}, {"arm": 0.0}, 0.0)
     ex.start(0.0)
@@ -44,7 +45,8 @@ def test_request_lead_follows_latency_estimate():
     # the chunk started at tick 8; W = 20 steps -> handover at tick 28; lead 0.2 s = 6 steps
     assert reqs == [22]
     # no answer: asked again after request_timeout_s while the chunk still runs
-    ex2 = ChunkExecutor(SPEC, ExecutorConfig(request_timeout_s=0.5, latency_warmup_samples=0))
+    ex2 = ChunkExecutor(SPEC, ExecutorConfig(blend="ruckig", request_timeout_s=0.5,
+                                             latency_warmup_samples=0))
     ex2.reset({"arm": HOME}, {"arm": 0.0}, 0.0)
     ex2.start(0.0)
     ex2.tick(DT)

@@ -28,7 +28,8 @@ ROS_SHELLS = {"driver/ros2_control_bridge.py", "stack/launcher.py", "stack/launc
               "stack/runner.py", "stack/domain.py", "teleop/session.py",
               "bench/stack.py",  # runs policy_node against a bench node publishing cameras
               "bench/recorder.py",  # feeds the recorder CDR-serialised messages
-              "bench/lockstep.py"}  # driver + executor nodes in-process vs as processes
+              "bench/lockstep.py",  # driver + executor nodes in-process vs as processes
+              "bench/executor_node_timer.py"}  # the real executor node's 1 kHz timer lateness
 
 
 def _imports(path: Path) -> set[str]:
