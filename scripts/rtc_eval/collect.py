@@ -11,7 +11,8 @@ from diag import diag
 from agree import agreement, chunks
 
 RUNS = [("none", "off"), ("ruckig", "off"), ("none", "guided"), ("ruckig", "guided"),
-        ("ruckig", "hard"), ("ruckig", "guided_b1"), ("ruckig", "off2")]
+        ("ruckig", "hard"), ("ruckig", "guided_b1"), ("ruckig", "off2"), ("centred", "off"),
+        ("centred", "guided")]
 rows, out = [], {}
 for blend, rtc in RUNS:
     d = Path(f"runs/rtc_eval/{blend}_{rtc}")

@@ -15,7 +15,8 @@ for name, policy in {"off": {}, "guided": {"rtc": "guided"}, "hard": {"rtc": "ha
     d["/**"]["ros__parameters"]["policy"].update(policy)
     yaml.safe_dump(d, open(f"runs/rtc_eval/franka_sim_rtc_{name}.yaml", "w"), sort_keys=False)
 PY
-for run in "none off" "ruckig off" "none guided" "ruckig guided" "ruckig hard" "ruckig guided_b1"; do
+for run in "none off" "ruckig off" "none guided" "ruckig guided" "ruckig hard" "ruckig guided_b1" \
+    "centred off" "centred guided"; do
   set -- $run
   nice -n 10 .venv/bin/hermite-vla eval --protocol stack --config runs/rtc_eval/franka_sim_rtc_$2.yaml \
     --checkpoint models/franka_sim_state_ch --seeds 10000-10009 --duration 60 --blend $1 \
