@@ -220,19 +220,20 @@ def test_default_stream_tracks_the_fast_circle_better_without_more_jerk():
     from robot_drivers.franka_track import FrankySim, track_circle
 
     assert FrankaConfig().stream_form == "lookahead"
-    results = {}
-    for form in ("replace", "lookahead"):
-        fsim = FrankySim()
-        try:
-            results[form] = track_circle(fsim, form, duration_s=3.0)
-        finally:
-            fsim.close()
-    old, new = results["replace"], results["lookahead"]
-    assert not old.fault and not new.fault, (old.fault, new.fault)
+    runs = {"replace": [], "lookahead": []}
+    for _ in range(3):  # interleaved, like scripts/franka_track_circle.py --repeats
+        for form in runs:
+            fsim = FrankySim()
+            try:
+                runs[form].append(track_circle(fsim, form, duration_s=3.0))
+            finally:
+                fsim.close()
+    assert not any(r.fault for rs in runs.values() for r in rs)
     # single runs scatter on franky-sim (its reported commanded acceleration, which franky
     # starts every replacing motion from, is garbage at times near the top of the circle;
-    # lookahead 0.3-4.6 mm RMS, replace 3.4-4.2 mm)
-    # the mean lag along the path is robust to those swings: lookahead 1.6-5 ms, replace 13-15
+    # lookahead 0.3-11 mm RMS, replace 3.4-4.2 mm; one CI run had lookahead at 12.9 ms lag):
+    # compare the median run of each form by its lag (lookahead 1.6-5 ms, replace 13-15)
+    old, new = (sorted(rs, key=lambda r: r.lag_ms)[1] for rs in (runs["replace"], runs["lookahead"]))
     assert new.lag_ms < 0.5 * old.lag_ms, f"{new.line()}\n{old.line()}"
     assert new.cmd[0] < 1.5 * old.cmd[0], f"{new.line()}\n{old.line()}"
     # jerk RMS per run: lookahead 260-460, replace 525-680 m/s^3
