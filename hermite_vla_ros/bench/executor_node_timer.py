@@ -66,16 +66,24 @@ def node_timer_lateness(blend: str = "ruckig", rate_hz: float = 1000.0, seconds:
 
     spec = ChunkSpec(T=50, W=20, rate_hz=30.0)
     period = 1.0 / rate_hz
-    records: list[tuple[float, float, float, bool]] = []  # start, lateness, compute, seam
+    records: list[tuple[float, float, float, bool, float]] = []
+    # (start, lateness, compute up to the published command, seam, after_tick)
 
     class TimedNode(ChunkExecutorNode):
         def _on_tick(self) -> None:
             t0 = time.perf_counter()
             left = self._timer.time_until_next_call()
             seams = self.core.stats.seams
+            self._t_out = None
             super()._on_tick()
+            t2 = time.perf_counter()
             late = period - (left or 0) * 1e-9
-            records.append((t0, late, time.perf_counter() - t0, self.core.stats.seams != seams))
+            t1 = self._t_out if self._t_out is not None else t2
+            records.append((t0, late, t1 - t0, self.core.stats.seams != seams, t2 - t1))
+
+        def _after_tick(self) -> None:
+            self._t_out = time.perf_counter()
+            super()._after_tick()
 
     class Harness(Node):
         def __init__(self, context) -> None:
@@ -140,6 +148,7 @@ def node_timer_lateness(blend: str = "ruckig", rate_hz: float = 1000.0, seconds:
             "seam_lateness": _quantiles([r[1] for r in window if r[3]]),
             "compute": _quantiles([r[2] for r in window]),
             "seam_compute": _quantiles([r[2] for r in window if r[3]]),
+            "after_tick": _quantiles([r[4] for r in window]),
             "load_average": [round(x, 2) for x in os.getloadavg()]}
 
 

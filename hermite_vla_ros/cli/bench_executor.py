@@ -151,19 +151,27 @@ def run(args: argparse.Namespace) -> int:
         r = run_stream(spec, cfg, args.seconds, policy=policy, latency_s=args.latency)
         hz = r.executor.control_rate_hz
         st = r.executor.stats
+        # a chunk after rest takes over at the next tick: its integration and plan are on it
+        start = r.seams & ~np.concatenate([[False], r.running[:-1]])
+        run_seam = r.seams & ~start
         timing.append({"blend": blend, "control_hz": hz, "ticks": int(r.tick_s.size),
                        "tick_p50_us": _us(r.tick_s, 0.5), "tick_p99_us": _us(r.tick_s, 0.99),
                        "tick_max_us": _us(r.tick_s, 1.0),
-                       "seam_tick_p50_us": _us(r.tick_s[r.seams], 0.5),
-                       "seam_tick_p99_us": _us(r.tick_s[r.seams], 0.99),
+                       "seam_tick_p50_us": _us(r.tick_s[run_seam], 0.5),
+                       "seam_tick_p99_us": _us(r.tick_s[run_seam], 0.99),
+                       "start_seam_max_us": _us(r.tick_s[start], 1.0), "start_seams": int(start.sum()),
                        "submit_p50_us": _us(r.submit_s, 0.5),
                        "submit_p99_us": _us(r.submit_s, 0.99),
                        "cpu_tick_p50_us": _us(r.tick_cpu_s, 0.5),
                        "cpu_tick_p99_us": _us(r.tick_cpu_s, 0.99),
-                       "cpu_seam_tick_p50_us": _us(r.tick_cpu_s[r.seams], 0.5),
-                       "cpu_seam_tick_p99_us": _us(r.tick_cpu_s[r.seams], 0.99),
+                       "cpu_seam_tick_p50_us": _us(r.tick_cpu_s[run_seam], 0.5),
+                       "cpu_seam_tick_p99_us": _us(r.tick_cpu_s[run_seam], 0.99),
                        "cpu_submit_p50_us": _us(r.submit_cpu_s, 0.5),
-                       "cpu_submit_p99_us": _us(r.submit_cpu_s, 0.99), "seams": st.seams,
+                       "cpu_submit_p99_us": _us(r.submit_cpu_s, 0.99),
+                       "after_p50_us": _us(r.after_s, 0.5), "after_p99_us": _us(r.after_s, 0.99),
+                       "after_max_us": _us(r.after_s, 1.0),
+                       "period_p99_us": _us(r.tick_s + r.after_s, 0.99),
+                       "period_max_us": _us(r.tick_s + r.after_s, 1.0), "seams": st.seams,
                        "limit_hits": sum(st.limit_hits.values()),
                        "rejected": sum(st.rejections.values()), "watchdog_stops": st.watchdog_stops})
         if abs(hz - spec.rate_hz) < 1e-9:
@@ -189,14 +197,16 @@ def run(args: argparse.Namespace) -> int:
     if not args.seams:
         print(f"\n{'strategy':<10} {'ctrl Hz':>7} {'ticks':>6} {'tick p50 us':>11} "
               f"{'p99 us':>8} {'max us':>8} {'vs none':>7} {'seam p50':>8} {'p99':>7} "
-              f"{'submit p50':>10} {'p99':>7} {'seams':>5} {'limit':>5}")
+              f"{'submit p50':>10} {'p99':>7} {'seams':>5} {'limit':>5} {'start seam':>10}")
         for t in timing:
             ratio = f"{t['p50_vs_none']:.2f}x" if t["p50_vs_none"] else "-"
             print(f"{t['blend']:<10} {t['control_hz']:>7g} {t['ticks']:>6} "
                   f"{t['tick_p50_us']:>11.1f} {t['tick_p99_us']:>8.1f} {t['tick_max_us']:>8.1f} "
                   f"{ratio:>7} {t['seam_tick_p50_us']:>8.1f} {t['seam_tick_p99_us']:>7.1f} "
                   f"{t['submit_p50_us']:>10.1f} {t['submit_p99_us']:>7.1f} "
-                  f"{t['seams']:>5} {t['limit_hits']:>5}")
+                  f"{t['seams']:>5} {t['limit_hits']:>5} {t['start_seam_max_us']:>10.1f}")
+        print("seam p50 / p99: handovers while running; start seam: the largest tick that took a "
+              "chunk over from rest (its integration and plan fall on that tick)")
         print("\nthe same as thread CPU time (time.thread_time: without the waits for a core "
               "that dominate wall-clock tails on a loaded machine)")
         print(f"{'strategy':<10} {'ctrl Hz':>7} {'tick p50 us':>11} {'p99 us':>8} "
@@ -206,6 +216,14 @@ def run(args: argparse.Namespace) -> int:
                   f"{t['cpu_tick_p99_us']:>8.1f} {t['cpu_seam_tick_p50_us']:>8.1f} "
                   f"{t['cpu_seam_tick_p99_us']:>7.1f} {t['cpu_submit_p50_us']:>10.1f} "
                   f"{t['cpu_submit_p99_us']:>7.1f}")
+        print("\nafter_tick (work for later ticks once the command is out: chunk integration, "
+              "the next seam's plan) and the whole period's compute (tick + after_tick), wall us")
+        print(f"{'strategy':<10} {'ctrl Hz':>7} {'after p50':>9} {'p99':>7} {'max':>7} "
+              f"{'tick+after p99':>14} {'max':>7}")
+        for t in timing:
+            print(f"{t['blend']:<10} {t['control_hz']:>7g} {t['after_p50_us']:>9.1f} "
+                  f"{t['after_p99_us']:>7.1f} {t['after_max_us']:>7.1f} "
+                  f"{t['period_p99_us']:>14.1f} {t['period_max_us']:>7.1f}")
     print(f"\nseams at the chunk rate ({spec.rate_hz:g} Hz): rho = median seam / median interior "
           f"step of the commanded translation deltas")
     print(f"windowed: largest step change within k = {base.blend_steps} ticks after each "

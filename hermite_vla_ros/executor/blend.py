@@ -30,7 +30,7 @@ from hermite_vla_ros.executor.fastrot import from_rel_rotvec, rel_rotvec
 from hermite_vla_ros.executor.path import PoseSample, velocity_f
 from hermite_vla_ros.executor.seam_floats import (WIDEN, add_error_f, const_floats, fill_input,
                                                   floats, min_acceleration_limits_f, planner,
-                                                  start_error_f)
+                                                  on_path_errors_f, start_error_f)
 
 
 PATH_SHARE = 0.9
@@ -167,7 +167,7 @@ def start_error(start: MotionState, path: Path, h: float,
 def continues(start: MotionState, path: Path, h: float, tol: float = 1e-9) -> bool:
     """True when ``path`` passes through the last commanded pose with the same (finite-
     difference) velocity: the new chunk continues the motion exactly and needs no seam."""
-    e0, _, _, dv = start_error_f(start, path, h)
+    e0, dv = on_path_errors_f(start, path, h)
     return all(abs(x) < tol for x in e0) and all(abs(x) * h < tol for x in dv)
 
 

@@ -60,6 +60,7 @@ import numpy as np
 from hermite_vla_ros.executor.blend import MotionState
 from hermite_vla_ros.executor.clock import MotionClock
 from hermite_vla_ros.executor.config import ExecutorConfig
+from hermite_vla_ros.executor.deferred import DeferredChunk
 from hermite_vla_ros.executor.handover import HandoverMixin
 from hermite_vla_ros.executor.history import PoseHistory
 from hermite_vla_ros.executor.latency import LatencyEstimator, RequestScheduler
@@ -132,7 +133,10 @@ class ChunkExecutor(HandoverMixin, StopMoveMixin, LimitStageMixin, StatusMixin):
         self._active: ChunkPath | None = None  # newest chunk in use
         self._horizon_end = -np.inf  # when the running chunk has run W steps (s, motion time)
         self._lead_old: tuple[ChunkPath | None, float] = (None, 0.0)  # a leading seam's old chunk
-        self._pending: ChunkPath | None = None
+        self._pending: DeferredChunk | None = None  # accepted, waiting to take over
+        self._prepared: DeferredChunk | None = None  # the last one the strategy prepared
+        self._retired: list = []  # dropped at a handover, freed by after_tick
+        self._ahead_of: MotionState | None = None  # the command the strategy looked ahead from
         self._drop_seam_chunks()
         self._transition: Transition | None = None
         self._requests.clear()
@@ -232,12 +236,12 @@ class ChunkExecutor(HandoverMixin, StopMoveMixin, LimitStageMixin, StatusMixin):
             return self.note_rejection(reason, detail)
         anchor_p, anchor_q = self._history.at(stamp)
         self._seq += 1
-        path = ChunkPath.integrate(self._seq, np.asarray(chunk, float), stamp, self.dt,
-                                   anchor_p, anchor_q, cubic=self.cfg.interpolation == "cubic")
+        # integrated on the next plain ticks (executor/deferred.py), not here
+        self._pending = DeferredChunk(self._seq, np.array(chunk, dtype=float), stamp, self.dt,
+                                      anchor_p, anchor_q, self.cfg.interpolation == "cubic")
         self._requests.answered(now)
-        self._pending = path
         self.stats.chunks_accepted += 1
-        return SubmitResult(True, skipped_steps=skipped, seq=path.seq)
+        return SubmitResult(True, skipped_steps=skipped, seq=self._seq)
 
     def note_clock_jump(self, delta_s: float) -> None:
         """The node clock jumped by ``delta_s`` (s) between two ticks (the node's clock jump

@@ -6,7 +6,8 @@ simulator (:mod:`hermite_vla_ros.analysis.sim_record`). All times are seconds in
 executor's clock.
 
 Per tick at ``now``: every answered request whose arrival time is ``<= now`` (1 ns
-tolerance) is submitted, oldest arrival first; then the executor ticks; a tick that asks for
+tolerance) is submitted, oldest arrival first; then the executor ticks (and runs its
+``after_tick``, as the node does once the command is published); a tick that asks for
 a chunk sends request ``k`` (0, 1, ...) to the source, which returns the chunk conditioned on
 the observation at ``now`` and its arrival time.
 """
@@ -63,14 +64,16 @@ class Submitted:
 @dataclass
 class Tick:
     """One control tick: time ``now`` (s), the command, the wall-clock compute time of
-    ``tick`` (s), the chunks submitted just before it, and the thread CPU time of ``tick``
-    (s)."""
+    ``tick`` (s), the chunks submitted just before it, the thread CPU time of ``tick`` (s),
+    and the wall-clock time of the ``after_tick`` that followed it (s)."""
 
     now: float
     cmd: TickCommand
     seconds: float
     submitted: list[Submitted] = field(default_factory=list)
     cpu_seconds: float = 0.0
+    after_seconds: float = 0.0
+    """wall-clock time of the :meth:`ChunkExecutor.after_tick` call that followed (s)"""
 
 
 def fake_clock(ex: ChunkExecutor, times: Iterable[float], source: ChunkSource, *,
@@ -107,8 +110,11 @@ def fake_clock(ex: ChunkExecutor, times: Iterable[float], source: ChunkSource, *
         cmd = ex.tick(now, meas)
         t1, c1 = time.perf_counter(), time.thread_time()
         seconds, cpu = t1 - t0, c1 - c0
+        t0 = time.perf_counter()
+        ex.after_tick()  # what a node does once the command is published
+        after = time.perf_counter() - t0
         if cmd.request_chunk and (max_chunks is None or k < max_chunks):
             arrival, chunk = source.answer(k, now)
             heapq.heappush(inflight, (arrival, now, k, chunk))
             k += 1
-        yield Tick(now, cmd, seconds, submitted, cpu)
+        yield Tick(now, cmd, seconds, submitted, cpu, after)

@@ -6,7 +6,7 @@ from collections import deque
 
 import numpy as np
 
-from hermite_vla_ros.executor.fastrot import from_rel_rotvec, rel_rotvec
+from hermite_vla_ros.executor.fastrot import from_rotvecs_f, qmul_f, rel_rotvecs_f
 
 
 class PoseHistory:
@@ -53,6 +53,11 @@ class PoseHistory:
         k = bisect.bisect_right(ts, t)
         t0, t1 = ts[k - 1], ts[k]
         f = (t - t0) / (t1 - t0) if t1 > t0 else 1.0
-        p = self._p[k - 1] + f * (self._p[k] - self._p[k - 1])
-        q = from_rel_rotvec(f * rel_rotvec(self._q[k], self._q[k - 1]), self._q[k - 1])
-        return p, q
+        # the numpy form p0 + f (p1 - p0), exp(f log(q1 q0*)) q0 in plain floats, element for
+        # element (fastrot): a chunk's submission pays a few numpy calls instead of thirty
+        p0, p1 = self._p[k - 1].tolist(), self._p[k].tolist()
+        q0, q1 = self._q[k - 1].tolist(), self._q[k].tolist()
+        p = [[a + f * (b - a) for a, b in zip(ra, rb)] for ra, rb in zip(p0, p1)]
+        rel = [tuple(f * x for x in r) for r in rel_rotvecs_f(list(zip(q1, q0)))]
+        q = [qmul_f(e, r) for e, r in zip(from_rotvecs_f(rel), q0)]
+        return np.array(p, dtype=np.float64), np.array(q, dtype=np.float64)

@@ -8,7 +8,6 @@ from __future__ import annotations
 import math
 from collections import deque
 
-import numpy as np
 
 
 def quantile(values, q: float) -> float:
@@ -44,7 +43,7 @@ class LatencyEstimator:
 
     def add(self, latency_s: float) -> None:
         """Record one measured latency (s); negative or non-finite samples are ignored."""
-        if np.isfinite(latency_s) and latency_s >= 0:
+        if math.isfinite(latency_s) and latency_s >= 0:
             self._seen += 1
             if self._seen <= self._warmup:
                 return

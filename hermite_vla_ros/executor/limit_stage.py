@@ -110,9 +110,6 @@ class LimitStageMixin:
                 out.drop_continuous()
         if report.deviation > REPLAN_TOL and not report.braked:  # braking: the box is the plan
             self._replan_after_guard(out)
-        pending = getattr(self, "_pending", None)
-        if pending is not None and not limited:  # a chunk waits: its float rows now (a plain
-            pending.prepare()                    # tick), not on its seam or its submission
         return out, limited or report.changed
 
     def _replan_onto_reference(self, start: MotionState) -> Transition | None:

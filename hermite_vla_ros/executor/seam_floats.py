@@ -127,6 +127,28 @@ def start_error_f(start: MotionState, path: Path, h: float,
     return e0, de0, dde0, [x - y for x, y in zip(vel, v_back)]
 
 
+def on_path_errors_f(start: MotionState, path: Path, h: float) -> tuple[list[float], list[float]]:
+    """The pose error ``e0`` and the backward-velocity error (the first and last outputs of
+    :func:`start_error_f`, with its arithmetic: the same values) from two path samples
+    instead of four: what :func:`~hermite_vla_ros.executor.blend.continues` needs."""
+    s = samples_f(path, [start.t - h, start.t])
+    (ref_p, ref_q, _) = s[1]
+    n = len(ref_p)
+    if start.floats is not None:
+        p0r, q0r = start.floats[0], start.floats[1]
+    else:
+        p0r, q0r = start.position.tolist(), start.quat.tolist()
+    rv = rel_rotvecs_f(list(zip(q0r, ref_q)) + list(zip(ref_q, ref_q)) + list(zip(ref_q, s[0][1])))
+    e0: list[float] = []
+    v_back: list[float] = []
+    for arm, (pp, pr) in enumerate(zip(p0r, ref_p)):
+        e0 += [a - b for a, b in zip(pp, pr)]
+        e0 += [a - b for a, b in zip(rv[arm], rv[n + arm])]
+        v_back += [(y - x) / h for x, y in zip(s[0][0][arm], pr)]
+        v_back += [x / h for x in rv[2 * n + arm]]
+    return e0, [x - y for x, y in zip(start.velocity_f(), v_back)]
+
+
 def add_error_f(path: Path, t: float, e: list[float]) -> PoseSample:
     """:func:`add_error` with ``e`` a flat float list (6n)."""
     pos, quat, g = samples_f(path, [t])[0]

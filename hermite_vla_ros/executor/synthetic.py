@@ -82,6 +82,8 @@ class StreamResult:
         tick_s: wall-clock compute time of each ``tick`` call (N,) s.
         submit_s: wall-clock compute time of each ``submit`` call (M,) s.
         tick_cpu_s, submit_cpu_s: the same as thread CPU time (s; without waits for a core).
+        after_s: wall-clock time of the ``after_tick`` call after each tick (N,) s (work for
+            later ticks, once the command is out).
         executor: the executor after the run (stats, latency estimate).
     """
 
@@ -97,6 +99,7 @@ class StreamResult:
     submits: list = field(default_factory=list)
     tick_cpu_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     submit_cpu_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    after_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 @dataclass(frozen=True)
@@ -147,7 +150,7 @@ def run_stream(spec: ChunkSpec, cfg: ExecutorConfig, duration_s: float,
     ex.start(0.0)
     n = int(round(duration_s / h))
     times, pos, quat, seams, running, tick_s, submits = [], [], [], [], [], [], []
-    unblended, submit_s, tick_cpu, submit_cpu = [], [], [], []
+    unblended, submit_s, tick_cpu, submit_cpu, after_s = [], [], [], [], []
     for tick in fake_clock(ex, (i * h for i in range(1, n + 1)), source, max_chunks=max_chunks):
         now, cmd = tick.now, tick.cmd
         submits += [s.result for s in tick.submitted]
@@ -155,6 +158,7 @@ def run_stream(spec: ChunkSpec, cfg: ExecutorConfig, duration_s: float,
         submit_cpu += [s.cpu_seconds for s in tick.submitted]
         tick_s.append(tick.seconds)
         tick_cpu.append(tick.cpu_seconds)
+        after_s.append(tick.after_seconds)
         times.append(now)
         pos.append(np.array([cmd.targets[a].pose.position for a in spec.arms]))
         quat.append(np.array([cmd.targets[a].pose.quat_xyzw for a in spec.arms]))
@@ -164,7 +168,8 @@ def run_stream(spec: ChunkSpec, cfg: ExecutorConfig, duration_s: float,
         unblended.append(ref.position if ref is not None else np.full((len(spec.arms), 3), np.nan))
     return StreamResult(np.array(times), np.array(pos), np.array(quat), np.array(seams),
                         np.array(running), np.array(unblended), np.array(tick_s),
-                        np.array(submit_s), ex, submits, np.array(tick_cpu), np.array(submit_cpu))
+                        np.array(submit_s), ex, submits, np.array(tick_cpu), np.array(submit_cpu),
+                        np.array(after_s))
 
 
 def seam_ratio(positions: np.ndarray, seams: np.ndarray,

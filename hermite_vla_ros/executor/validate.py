@@ -2,6 +2,8 @@
 checks of a chunk against the executor's clock and chunks (numpy only)."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from hermite_vla_ros.executor.config import ExecutorConfig
@@ -40,12 +42,21 @@ def check_chunk(chunk: object, spec: ChunkSpec, cfg: ExecutorConfig) -> tuple[st
     a = raw.astype(np.float64)
     if a.shape != (spec.T, spec.D):
         return "bad_shape", f"chunk has shape {a.shape}; expected (T={spec.T}, D={spec.D}) with channels {list(spec.joint_names)}"
+    n = len(spec.arms)
+    per_arm = a.reshape(spec.T, n, 7)
+    if surely_valid(a, per_arm, cfg):
+        return "", ""
+    return exact_value_checks(a, per_arm, spec, cfg)
+
+
+def exact_value_checks(a: np.ndarray, per_arm: np.ndarray, spec: ChunkSpec,
+                       cfg: ExecutorConfig) -> tuple[str, str]:
+    """The value checks of :func:`check_chunk` one by one, naming the first failure, on the
+    float chunk ``a`` (T, D) and its view ``per_arm`` (T, n, 7)."""
     bad = ~np.isfinite(a)
     if bad.any():
         i, j = np.argwhere(bad)[0]
         return "non_finite", f"chunk[{i}, {j}] ({spec.joint_names[j]}) = {a[i, j]}; every value must be finite"
-    n = len(spec.arms)
-    per_arm = a.reshape(spec.T, n, 7)
     step = np.linalg.norm(per_arm[:, :, 0:3], axis=-1)
     if step.max() > cfg.max_step_translation_m:
         i, k = np.unravel_index(np.argmax(step), step.shape)
@@ -77,6 +88,36 @@ def check_chunk(chunk: object, spec: ChunkSpec, cfg: ExecutorConfig) -> tuple[st
     return "", ""
 
 
+SURE_MARGIN = 1e-9
+"""Relative margin of :func:`surely_valid` below each bound (far above its rounding)."""
+
+
+def surely_valid(a: np.ndarray, per_arm: np.ndarray, cfg: ExecutorConfig) -> bool:
+    """True when the chunk passes every value check of :func:`check_chunk` with a margin:
+    the same bounds in a dozen numpy calls instead of fifty (a chunk is validated on its
+    submission, which at 1 kHz has to fit between two ticks). The geodesic angle of a step
+    ``from_euler("xyz", e)`` is ``2 acos |w|`` with ``w = cx cy cz + sx sy sz`` (cosines and
+    sines of the half angles), so ``angle <= max`` is ``|w| >= cos(max / 2)``. False means
+    "not sure" (including within the margin of a bound): the exact checks decide and name
+    what is wrong."""
+    if not math.isfinite(float(a.sum())):
+        return False
+    x = per_arm[:, :, 0:3]
+    if float(np.einsum("tni,tni->tn", x, x).max()) > (cfg.max_step_translation_m
+                                                      * (1 - SURE_MARGIN)) ** 2:
+        return False
+    e = per_arm[:, :, 3:6]
+    r = cfg.max_step_rotation_rad * (1 - SURE_MARGIN)
+    if float(np.abs(e).max()) > r:
+        return False
+    half = e * 0.5
+    w = np.abs(np.cos(half).prod(axis=-1) + np.sin(half).prod(axis=-1))
+    if float(w.min()) < math.cos(min(r, math.pi) / 2) + SURE_MARGIN:
+        return False
+    g = per_arm[:, :, 6]
+    return float(g.min()) >= -1e-6 and float(g.max()) <= 1 + 1e-6
+
+
 def _stamp_problem(stamp: object, now: object) -> str:
     """Why ``stamp`` / ``now`` (s) cannot be used for timing, or "" when they can."""
     try:
@@ -84,9 +125,9 @@ def _stamp_problem(stamp: object, now: object) -> str:
     except (TypeError, ValueError):
         return (f"stamp {stamp!r} / now {now!r} is not a number; allowed: a finite stamp "
                 f">= 0 s and a finite now")
-    if not np.isfinite(now_s):
+    if not math.isfinite(now_s):
         return f"executor clock now = {now_s} s is not finite; allowed: a finite now"
-    if not np.isfinite(stamp_s) or stamp_s < 0:
+    if not math.isfinite(stamp_s) or stamp_s < 0:
         return f"stamp {stamp_s} s is not a valid time; allowed: a finite stamp >= 0 s"
     return ""
 
@@ -94,7 +135,7 @@ def _stamp_problem(stamp: object, now: object) -> str:
 def elapsed_steps(stamp: float, now: float, spec: ChunkSpec) -> int:
     """Steps of a chunk stamped ``stamp`` scheduled strictly before ``now`` (step i at
     ``stamp + (i + 1) dt``)."""
-    return int(min(max(np.ceil((now - stamp) / spec.dt - 1e-6) - 1, 0), spec.T))
+    return int(min(max(math.ceil((now - stamp) / spec.dt - 1e-6) - 1, 0), spec.T))
 
 
 def check_timing(stamp: float, now: float, spec: ChunkSpec, cfg: ExecutorConfig,

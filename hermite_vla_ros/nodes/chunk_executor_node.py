@@ -204,6 +204,12 @@ class ChunkExecutorNode(Node):
         if now - self._last_diag >= self.cfg.executor.diagnostics_period_s:
             self._last_diag = now
             self._publish_diagnostics(now)
+        self._after_tick()
+
+    def _after_tick(self) -> None:
+        """Once the command is out: the core's work for later ticks (chunk integration, the
+        next seam's plan; ChunkExecutor.after_tick)."""
+        self.core.after_tick()
 
     def _publish_diagnostics(self, now: float) -> None:
         values = self.core.diagnostics()

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, ClassVar, Protocol
 import numpy as np
 
 from hermite_vla_ros.executor.blend import MotionState, continues
-from hermite_vla_ros.executor.path import ChunkPath, PoseSample
+from hermite_vla_ros.executor.path import ChunkPath, PoseSample, samples_f
 
 if TYPE_CHECKING:  # executor.config reads the registry, which imports this module
     from hermite_vla_ros.executor.config import ExecutorConfig
@@ -87,8 +87,10 @@ class Takeover:
         finite-difference velocity) and the start is the commanded pose: nothing to blend."""
         if self.start_pose is not None:
             return False
-        at = self.new.sample(self.start.t)  # one sample settles the usual case (a jump)
-        if np.any(np.abs(at.position - self.start.position) >= CONTINUES_TOL):
+        # one sample (in plain floats) settles the usual case: a jump
+        pos = samples_f(self.new, [self.start.t])[0][0]
+        cmd = self.start.floats[0] if self.start.floats is not None else self.start.position.tolist()
+        if any(abs(a - b) >= CONTINUES_TOL for ra, rb in zip(pos, cmd) for a, b in zip(ra, rb)):
             return False
         return continues(self.start, self.new, self.control_period, CONTINUES_TOL)
 
@@ -125,6 +127,20 @@ class SeamStrategy(ABC):
     def exhausted(self, now: float, active: ChunkPath | None, in_transition: bool) -> bool:
         """True when nothing is left to execute at ``now`` (the core then stops to rest)."""
         return active is None or (now > active.end_time + END_TOL_S and not in_transition)
+
+    def prepare(self, old: ChunkPath | None, new: ChunkPath, horizon_end: float,
+                control_period: float) -> None:
+        """``new`` waits to take over from ``old`` (running, horizon end ``horizon_end`` s):
+        precompute what does not depend on the command's state, so that the seam tick does
+        not pay for it (called once per waiting chunk on a plain tick; the default does
+        nothing). :meth:`take_over` must give the same result with or without it."""
+
+    def ahead(self, seam: Takeover) -> None:
+        """The next tick will most likely hand ``seam.new`` over from ``seam.start`` (this
+        tick's command; ``seam.new.t_start`` the predicted tick time): plan now, after the
+        command is out, so that :meth:`take_over` at that tick can reuse it. Only for a
+        strategy whose :meth:`take_over` changes nothing but its result; it must return the
+        same result with or without this call (the default does nothing)."""
 
     def resume(self, active: ChunkPath | None) -> None:
         """Switched to at run time while ``active`` runs (None: nothing runs)."""
