@@ -73,7 +73,8 @@ def test_one_short_episode_through_the_stack(tmp_path, ros_domain):
     # the runner's live seam rho and the bag's agree: the same method on the same ticks and
     # seams. Not to the bit: on a loaded machine the live subscriber can miss a command the
     # recorder got, or place a tick at the episode's edge differently; one tick of ~120
-    # moves the median by ~1e-4 (seen: 3.5e-5), a different method by far more (e.g. the
+    # moves the median by ~1e-4 (seen: 3.5e-5), a missed tick next to one of the ~5 seams
+    # more (seen in a fresh-clone CI run: 5.3e-3), a different method by far more (e.g. the
     # pre-chunk hold kept: ~1e-1)
-    assert r.extra["live_seam_rho"] == pytest.approx(r.rho, rel=1e-3)
+    assert r.extra["live_seam_rho"] == pytest.approx(r.rho, rel=2e-2)
     assert (tmp_path / "seeds_10000-10000.yaml").exists()

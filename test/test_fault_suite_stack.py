@@ -103,6 +103,9 @@ def test_driver_fault_and_recovery(stack):
     obs = stack.observer
     stack.fresh("a driver fault")
     start = obs.mark()
+    # commands before the fault, so the limit check has a window: the fault can latch on the
+    # first bad target, and while it holds nothing is commanded (seen: 1 command in the window)
+    sleep_sim(obs, 0.3)
     outside = np.array(stack.cfg.driver.workspace_max) + 0.3
     publish_until(lambda: obs.bad_target(outside),
                   lambda: obs.status("driver_node").get("fault_code") == "workspace",
