@@ -1,8 +1,10 @@
 """Timer lateness of the real ``chunk_executor_node`` at a high control rate (rclpy, no policy).
 
 The node runs unchanged on its own ``SingleThreadedExecutor`` thread (as on the robot, where
-it is a process of its own) with ``executor.control_rate_hz`` set; a harness node on a second
-thread plays driver and policy: it publishes the measured pose (100 Hz) and answers every
+it is a process of its own) with ``executor.control_rate_hz`` set; a harness node in a
+process of its own (``--harness process``, the default: as on the robot) or on a second thread
+of the node's process (``--harness thread``: sharing the node's GIL) plays driver and policy:
+it publishes the measured pose (100 Hz) and answers every
 chunk request at once with a :class:`~hermite_vla_ros.executor.synthetic.FlatPolicy` chunk
 stamped with the request's stamp (so the chunks' seams jump, as in ``bench-executor``). The
 node's tick callback is wrapped (a subclass, the node itself is not changed) to record, at
@@ -13,11 +15,13 @@ period on, so the callback started ``period - time_until_next_call`` after its d
 Usage (a ROS 2 Jazzy environment; localhost discovery on a domain in 150..199)::
 
     python -m hermite_vla_ros.bench.executor_node_timer --rate 1000 --seconds 5 --blend ruckig
+    python -m hermite_vla_ros.bench.executor_node_timer --blend centred --harness process thread
 """
 from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import os
 import random
 import tempfile
@@ -36,32 +40,87 @@ def _quantiles(x: list[float]) -> dict[str, float]:
             "p99_us": float(np.percentile(a, 99)), "max_us": float(a.max())}
 
 
+def _make_harness(ctx, spec):
+    """The harness node (driver and policy stand-in, see the module docstring)."""
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.node import Node
+    from std_msgs.msg import Header
+    from trajectory_msgs.msg import JointTrajectory
+
+    from hermite_vla_ros.executor.synthetic import HOME, FlatPolicy
+    from hermite_vla_ros.messages import chunk_to_msg, from_stamp, pose_to_msg
+    from vla_contracts import topics as T
+
+    class Harness(Node):
+        def __init__(self, context) -> None:
+            super().__init__("executor_timer_harness", context=context)
+            self.policy, self.k = FlatPolicy(), 0
+            self.chunk_pub = self.create_publisher(JointTrajectory, T.ACTION_CHUNK, 10)
+            self.pose_pub = self.create_publisher(PoseStamped, T.ee_pose("arm"), 10)
+            self.create_subscription(Header, T.CHUNK_REQUEST, self._request, 10)
+            self.create_timer(0.01, self._pose)
+
+        def _pose(self) -> None:
+            now = self.get_clock().now().nanoseconds * 1e-9
+            self.pose_pub.publish(pose_to_msg(HOME, now, "base"))
+
+        def _request(self, msg: Header) -> None:
+            stamp = from_stamp(msg.stamp)
+            self.chunk_pub.publish(chunk_to_msg(self.policy.chunk(self.k, stamp, spec), stamp,
+                                                spec))
+            self.k += 1
+
+    return Harness(ctx)
+
+
+def _harness_process(domain_id: int, log_dir: str, seconds: float) -> None:
+    """The harness spun in a process of its own for ``seconds`` (s), as on the robot where
+    driver and policy are other processes (no shared GIL with the node)."""
+    from hermite_vla_ros.ros_env import apply_ros_environment
+
+    apply_ros_environment(domain_id, log_dir=log_dir)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from vla_contracts.chunk_spec import ChunkSpec
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    harness = _make_harness(ctx, ChunkSpec(T=50, W=20, rate_hz=30.0))
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(harness)
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.05)
+    harness.destroy_node()
+    rclpy.shutdown(context=ctx)
+
+
 def node_timer_lateness(blend: str = "ruckig", rate_hz: float = 1000.0, seconds: float = 5.0,
-                        warmup_s: float = 2.0, domain_id: int | None = None) -> dict[str, Any]:
+                        warmup_s: float = 2.0, domain_id: int | None = None,
+                        harness: str = "process") -> dict[str, Any]:
     """Spin the executor node at ``rate_hz`` for ``warmup_s + seconds`` (s) against the
-    harness; return the tick callbacks' lateness and compute time (us) over the last
-    ``seconds``, all ticks and seam ticks, and the periods skipped.
+    harness (``process``: a process of its own; ``thread``: a second thread of this one,
+    sharing the GIL with the node); return the tick callbacks' lateness and compute time (us)
+    over the last ``seconds``, all ticks and seam ticks, and the periods skipped.
 
     Raises:
         RuntimeError: the node never started running chunks (no seam in the window).
     """
     from hermite_vla_ros.ros_env import apply_ros_environment
 
-    apply_ros_environment(domain_id if domain_id is not None else random.randint(150, 199),
-                          log_dir=os.environ.get("ROS_LOG_DIR") or tempfile.mkdtemp(
-                              prefix="hvr_node_timer_"))
+    if harness not in ("process", "thread"):
+        raise ValueError(f"harness {harness!r}; allowed: 'process', 'thread'")
+    domain = domain_id if domain_id is not None else random.randint(150, 199)
+    log_dir = os.environ.get("ROS_LOG_DIR") or tempfile.mkdtemp(prefix="hvr_node_timer_")
+    apply_ros_environment(domain, log_dir=log_dir)
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     import rclpy
-    from geometry_msgs.msg import PoseStamped
     from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
     from rclpy.parameter import Parameter
-    from std_msgs.msg import Header
 
-    from hermite_vla_ros.executor.synthetic import HOME, FlatPolicy
-    from hermite_vla_ros.messages import chunk_to_msg, from_stamp, pose_to_msg
     from hermite_vla_ros.nodes.chunk_executor_node import ChunkExecutorNode
-    from vla_contracts import topics as T
     from vla_contracts.chunk_spec import ChunkSpec
 
     spec = ChunkSpec(T=50, W=20, rate_hz=30.0)
@@ -85,27 +144,6 @@ def node_timer_lateness(blend: str = "ruckig", rate_hz: float = 1000.0, seconds:
             self._t_out = time.perf_counter()
             super()._after_tick()
 
-    class Harness(Node):
-        def __init__(self, context) -> None:
-            super().__init__("executor_timer_harness", context=context)
-            self.policy, self.k = FlatPolicy(), 0
-            self.chunk_pub = self.create_publisher(
-                __import__("trajectory_msgs.msg", fromlist=["JointTrajectory"]).JointTrajectory,
-                T.ACTION_CHUNK, 10)
-            self.pose_pub = self.create_publisher(PoseStamped, T.ee_pose("arm"), 10)
-            self.create_subscription(Header, T.CHUNK_REQUEST, self._request, 10)
-            self.create_timer(0.01, self._pose)
-
-        def _pose(self) -> None:
-            now = self.get_clock().now().nanoseconds * 1e-9
-            self.pose_pub.publish(pose_to_msg(HOME, now, "base"))
-
-        def _request(self, msg: Header) -> None:
-            stamp = from_stamp(msg.stamp)
-            self.chunk_pub.publish(chunk_to_msg(self.policy.chunk(self.k, stamp, spec), stamp,
-                                                spec))
-            self.k += 1
-
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     params = [Parameter("chunk.T", value=spec.T), Parameter("chunk.W", value=spec.W),
@@ -116,9 +154,16 @@ def node_timer_lateness(blend: str = "ruckig", rate_hz: float = 1000.0, seconds:
               Parameter("driver.mujoco.control_hz", value=float(rate_hz)),  # the config checks
               Parameter("driver.mujoco.physics_hz", value=float(rate_hz))]  # these agree
     node = TimedNode(context=ctx, parameter_overrides=params)
-    harness = Harness(ctx)
+    nodes, proc = [node], None
+    if harness == "thread":
+        nodes.append(_make_harness(ctx, spec))
+    else:
+        proc = multiprocessing.get_context("spawn").Process(
+            target=_harness_process, args=(domain, log_dir, warmup_s + seconds + 2.0),
+            daemon=True)
+        proc.start()
     executors, threads = [], []
-    for n in (node, harness):
+    for n in nodes:
         ex = SingleThreadedExecutor(context=ctx)
         ex.add_node(n)
         executors.append(ex)
@@ -132,9 +177,13 @@ def node_timer_lateness(blend: str = "ruckig", rate_hz: float = 1000.0, seconds:
             ex.shutdown(timeout_sec=5.0)
         for th in threads:
             th.join(timeout=5.0)
-        node.destroy_node()
-        harness.destroy_node()
+        for n in nodes:
+            n.destroy_node()
         rclpy.shutdown(context=ctx)
+        if proc is not None:
+            proc.join(timeout=10.0)
+            if proc.is_alive():
+                proc.kill()
     end = records[-1][0] if records else 0.0
     window = [r for r in records if r[0] >= end - seconds]
     if not any(r[3] for r in window):
@@ -142,7 +191,8 @@ def node_timer_lateness(blend: str = "ruckig", rate_hz: float = 1000.0, seconds:
                            f"({len(records)} ticks; stats {node.core.stats})")
     starts = np.array([r[0] for r in window])
     skipped = int(np.sum(np.maximum(np.round(np.diff(starts) / period) - 1, 0)))
-    return {"blend": blend, "rate_hz": rate_hz, "seconds": seconds, "ticks": len(window),
+    return {"blend": blend, "harness": harness, "rate_hz": rate_hz, "seconds": seconds,
+            "ticks": len(window),
             "expected_ticks": int(round(seconds * rate_hz)), "skipped_periods": skipped,
             "lateness": _quantiles([r[1] for r in window]),
             "seam_lateness": _quantiles([r[1] for r in window if r[3]]),
@@ -158,10 +208,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seconds", type=float, default=5.0, help="measured seconds")
     p.add_argument("--blend", nargs="+", default=["ruckig"], help="seam strategies, one run each")
     p.add_argument("--domain", type=int, default=None, help="ROS_DOMAIN_ID (default 150..199)")
+    p.add_argument("--harness", choices=("process", "thread"), nargs="+", default=["process"],
+                   help="where the driver/policy harness runs: a process of its own (as on "
+                        "the robot) or a thread of the node's process (sharing its GIL)")
     args = p.parse_args(argv)
-    for blend in args.blend:
-        print(json.dumps(node_timer_lateness(blend, args.rate, args.seconds,
-                                             domain_id=args.domain)))
+    for where in args.harness:
+        for blend in args.blend:
+            print(json.dumps(node_timer_lateness(blend, args.rate, args.seconds,
+                                                 domain_id=args.domain, harness=where)))
     return 0
 
 
