@@ -17,6 +17,7 @@ import pytest
 from hermite_vla_ros.executor.config import ExecutorConfig
 from hermite_vla_ros.executor.core import ChunkExecutor
 from hermite_vla_ros.executor.seams import registry
+from hermite_vla_ros.executor.seams import hermite as hermite_seam
 from hermite_vla_ros.executor.seams import ruckig as ruckig_seam
 from hermite_vla_ros.executor.synthetic import HOME, FlatPolicy, run_stream
 from vla_contracts.chunk_spec import ChunkSpec
@@ -90,13 +91,13 @@ def test_after_tick_changes_no_command(blend, rate_hz, blend_from):
 
 
 class _PlanSpy:
-    """Counts the Ruckig seam plans made inside ``ChunkExecutor.tick``."""
+    """Counts the seam plans (``cls`` constructed) made inside ``ChunkExecutor.tick``."""
 
-    def __init__(self, monkeypatch) -> None:
+    def __init__(self, monkeypatch, cls) -> None:
         self.in_tick = False
         self.in_tick_plans = 0
         self.plans = 0
-        orig_tick, orig_init = ChunkExecutor.tick, ruckig_seam.LandingBlend.__init__
+        orig_tick, orig_init = ChunkExecutor.tick, cls.__init__
         spy = self
 
         def tick(ex, *a, **k):
@@ -112,20 +113,22 @@ class _PlanSpy:
             orig_init(blend, *a, **k)
 
         monkeypatch.setattr(ChunkExecutor, "tick", tick)
-        monkeypatch.setattr(ruckig_seam.LandingBlend, "__init__", init)
+        monkeypatch.setattr(cls, "__init__", init)
 
 
-@pytest.mark.parametrize("blend", ["ruckig", "centred"])
-def test_seam_plans_leave_the_seam_tick(monkeypatch, blend):
+@pytest.mark.parametrize("blend,plan", [("ruckig", ruckig_seam.LandingBlend),
+                                        ("centred", ruckig_seam.LandingBlend),
+                                        ("hermite", hermite_seam.HermiteBlend)])
+def test_seam_plans_leave_the_seam_tick(monkeypatch, blend, plan):
     """With after_tick (what run_stream and the node do), only the start from rest plans on a
     tick; without it every seam does (so the spy sees plans where they happen)."""
     cfg = ExecutorConfig(blend=blend, control_rate_hz=1000.0)
-    spy = _PlanSpy(monkeypatch)
+    spy = _PlanSpy(monkeypatch, plan)
     r = run_stream(SPEC, cfg, 4.0, policy=FlatPolicy(seed=3))
     planned_on_ticks = spy.in_tick_plans
     assert r.executor.stats.seams >= 5 and spy.plans >= 1
     assert planned_on_ticks <= 1, f"{planned_on_ticks} seam plans on ticks with after_tick"
-    if blend == "ruckig":  # every running seam of ruckig plans: without after_tick, on ticks
+    if blend != "centred":  # every running seam of these plans: without after_tick, on ticks
         spy.in_tick_plans = 0
         _run(dataclasses.replace(cfg), 3, 4.0, after=False, stop_at=99.0)
         assert spy.in_tick_plans >= 5

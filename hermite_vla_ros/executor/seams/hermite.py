@@ -9,7 +9,8 @@ import numpy as np
 
 from hermite_vla_ros.executor.blend import MotionState, Path, add_error, start_error
 from hermite_vla_ros.executor.path import PoseSample
-from hermite_vla_ros.executor.seams.base import SeamStrategy, Takeover, Transition
+from hermite_vla_ros.executor.seams.ahead import AheadPlanned
+from hermite_vla_ros.executor.seams.base import Takeover, Transition
 from policy_server.hermite.basis import hermite_basis
 
 
@@ -39,11 +40,11 @@ class HermiteBlend:
         return add_error(self.path, t, h00 * self.e0 + h10 * self.m0)
 
 
-class HermiteSeam(SeamStrategy):
+class HermiteSeam(AheadPlanned):
     """Bridge each seam with a :class:`HermiteBlend` (none when the new chunk continues the
-    commanded motion exactly)."""
+    commanded motion exactly); planned a tick ahead (:mod:`.ahead`)."""
 
-    def take_over(self, seam: Takeover) -> Transition | None:
+    def plan(self, seam: Takeover) -> Transition | None:
         if seam.continues_exactly():
             return None
         return HermiteBlend(seam.start, seam.new, seam.duration_s, seam.control_period,

@@ -3,32 +3,17 @@
 """
 from __future__ import annotations
 
-from hermite_vla_ros.executor.blend import BlendError, RuckigBlend
+from hermite_vla_ros.executor.blend import RuckigBlend
 from hermite_vla_ros.executor.path import LandingPath
-from hermite_vla_ros.executor.seams.base import SeamStrategy, Takeover, Transition
+from hermite_vla_ros.executor.seams.ahead import AheadPlanned
+from hermite_vla_ros.executor.seams.base import Takeover, Transition
 
 
-class RuckigSeam(SeamStrategy):
+class RuckigSeam(AheadPlanned):
     """Plan a Ruckig error-space transition at each seam (none when the new chunk continues
-    the commanded motion exactly)."""
+    the commanded motion exactly); planned a tick ahead (:mod:`.ahead`)."""
 
-    def __init__(self) -> None:
-        self._ahead: tuple | None = None  # (key, transition) planned by ahead()
-
-    def ahead(self, seam: Takeover) -> None:
-        self._ahead = None
-        try:
-            self._ahead = (plan_key(seam), self.take_over(seam))
-        except BlendError:
-            pass  # take_over plans again at the seam and reports it there
-
-    def clear(self) -> None:
-        self._ahead = None
-
-    def take_over(self, seam: Takeover) -> Transition | None:
-        pre, self._ahead = self._ahead, None
-        if pre is not None and same_key(pre[0], plan_key(seam)):
-            return pre[1]  # the same plan: nothing it depends on changed since
+    def plan(self, seam: Takeover) -> Transition | None:
         if seam.continues_exactly():
             return None
         profile = seam.config.blend_profile
@@ -36,18 +21,6 @@ class RuckigSeam(SeamStrategy):
             return LandingBlend(seam)
         return RuckigBlend(seam.start, seam.new, seam.duration_s, seam.control_period,
                            seam.vmax, seam.amax, seam.jmax, seam.start_pose, soft=profile)
-
-
-def plan_key(seam: Takeover) -> tuple:
-    """What the plan depends on (not ``new.t_start``): the objects (the command, the chunks,
-    the config and the limit arrays, never changed in place) and the values."""
-    return (seam.start, seam.old, seam.new, seam.config, seam.vmax, seam.amax, seam.jmax,
-            seam.start_pose is None, seam.duration_s, seam.control_period)
-
-
-def same_key(a: tuple, b: tuple) -> bool:
-    """Two :func:`plan_key` tuples name the same objects and equal values."""
-    return all(x is y or (isinstance(x, (bool, float)) and x == y) for x, y in zip(a, b))
 
 
 class LandingBlend(RuckigBlend):
