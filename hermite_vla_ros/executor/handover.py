@@ -103,7 +103,10 @@ class HandoverMixin:
         seam = self._takeover(new, now, start_pose)
         horizon_end = seam.horizon_end
         self._horizon_end = (now if horizon_end is None else horizon_end) + self.spec.W * self.dt
-        # what is dropped here is freed by after_tick (freeing a chunk costs ~50 us)
+        # what is dropped here is freed by after_tick (freeing a chunk costs ~50 us), or here
+        # at the next handover when nobody calls after_tick (replay, tests)
+        if self._retired:
+            self._retired.clear()
         self._retired += [self._lead_old, old, self._transition]
         self._lead_old = (old, horizon_end) if horizon_end is not None else (None, 0.0)
         self._active = new
