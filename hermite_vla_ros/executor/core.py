@@ -10,6 +10,7 @@ Usage::
     ex.start(now)
     res = ex.submit(chunk, stamp, now)            # chunk T x D, stamp = its observation stamp
     cmd = ex.tick(now, measured={"arm": pose})    # every control tick; cmd.targets per arm
+    ex.after_tick()                               # once cmd is published: work for later ticks
 
 Semantics:
 - **Integration**: a chunk stamped ``s`` is anchored on the executor's own *commanded* pose at
@@ -40,6 +41,10 @@ Semantics:
   :mod:`~hermite_vla_ros.executor.limit_stage`, the last of which is the final limiter
   (:mod:`hermite_vla_ros.executor.limiter`): velocity/acceleration/jerk per axis on the
   command's own differences, braking before the workspace box.
+- **Critical path**: ``submit`` validates and stores a chunk; its integration and the next
+  seam's plan are done by ``after_tick`` once a command is out (``executor/handover.py``,
+  ``executor/deferred.py``, ``SeamStrategy.prepare`` / ``ahead``), or else on the tick that
+  needs them, with the same commands.
 - **Watchdog / stop**: when nothing is left to run (the running chunk exhausted with nothing
   waiting, or more than one seam past its last step), on ``stop()`` and on any planning
   failure the command decelerates to rest within the stop limits
