@@ -12,14 +12,12 @@ integration gives, bit for bit. Times in seconds.
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from hermite_vla_ros.executor.path import ChunkPath
+from hermite_vla_ros.executor.path import ChunkPath, StepTimes
 
 
-class DeferredChunk:
+class DeferredChunk(StepTimes):
     """A validated chunk and its anchor; integrated on demand.
 
     Args:
@@ -41,16 +39,6 @@ class DeferredChunk:
         self._chunk, self._anchor, self._cubic = chunk, (anchor_p, anchor_q), cubic
         self._path: ChunkPath | None = None
         self._stage = 0
-
-    @property
-    def end_time(self) -> float:
-        """Time of the last step (s)."""
-        return self.stamp + self.T * self.dt
-
-    def steps_before(self, t: float) -> int:
-        """Steps scheduled strictly before ``t`` (:meth:`ChunkPath.steps_before`)."""
-        u = (t - self.stamp) / self.dt
-        return int(min(max(math.ceil(u - 1e-6) - 1, 0), self.T))
 
     @property
     def ready(self) -> bool:

@@ -56,8 +56,28 @@ def _is_f64(*arrays: np.ndarray | None) -> bool:
     return all(a is None or (isinstance(a, np.ndarray) and a.dtype == np.float64) for a in arrays)
 
 
+class StepTimes:
+    """Step timing of a chunk stamped ``stamp`` (s) with ``T`` steps of ``dt`` (s): step
+    ``i`` is scheduled at ``stamp + (i + 1) dt`` (shared by :class:`ChunkPath` and the
+    not yet integrated :class:`~hermite_vla_ros.executor.deferred.DeferredChunk`)."""
+
+    stamp: float
+    dt: float
+    T: int
+
+    @property
+    def end_time(self) -> float:
+        """Time of the last step (s)."""
+        return self.stamp + self.T * self.dt
+
+    def steps_before(self, t: float) -> int:
+        """Number of steps scheduled strictly before time ``t`` (elapsed steps)."""
+        u = (t - self.stamp) / self.dt
+        return int(min(max(math.ceil(u - 1e-6) - 1, 0), self.T))
+
+
 @dataclass
-class ChunkPath:
+class ChunkPath(StepTimes):
     """One accepted chunk integrated into absolute poses.
 
     Attributes:
@@ -110,16 +130,6 @@ class ChunkPath:
     @property
     def T(self) -> int:
         return self.grippers.shape[0]
-
-    @property
-    def end_time(self) -> float:
-        """Time of the last step (s)."""
-        return self.stamp + self.T * self.dt
-
-    def steps_before(self, t: float) -> int:
-        """Number of steps scheduled strictly before time ``t`` (elapsed steps)."""
-        u = (t - self.stamp) / self.dt
-        return int(min(max(math.ceil(u - 1e-6) - 1, 0), self.T))
 
     def _step(self, j: int) -> tuple:
         """Step ``j``'s rows in plain floats (position rows, tangent rows or None, quat rows,
