@@ -93,7 +93,8 @@ def test_driver_fault_and_recovery(stack):
     """A target outside the driver's box latches a driver fault (``fault_code`` on
     /diagnostics, level error); the executor's commands stay within the limits throughout;
     after /driver/recover the executor re-anchors on the arm: its first command is a measured
-    pose of the arm from the recovery on (not where its plan had got to), and every command
+    pose of the arm from the recovery on, clamped into the driver's box (not where its plan
+    had got to), and every command
     after it is within the limits, so nothing commands a jump.
 
     The measured EE speed is not the check: the fault stack's (untrained) policy wanders to
@@ -131,7 +132,11 @@ def test_driver_fault_and_recovery(stack):
     # 2.4 and 6.2 mm, with the arm moved by contact); then the anchor lies within one tick's
     # measured motion of a recorded pose
     steps = [np.abs(b.position - a.position).max() for a, b in zip(measured, measured[1:])]
-    tol = max([1e-6] + steps)
+    # the anchor is clamped into the driver's box (a hold outside it would fault again; seen:
+    # the arm at x = 0.854 after contact, the box ends at 0.85, only 2 commands after)
+    lo, hi = np.array(stack.cfg.driver.workspace_min), np.array(stack.cfg.driver.workspace_max)
+    outside = max(np.abs(np.clip(m.position, lo, hi) - m.position).max() for m in measured)
+    tol = max([1e-6] + steps) + outside
     assert gap <= tol, (f"the first command after the recovery ({first.stamp:.4f} s, "
                         f"{np.round(first.position, 4).tolist()}) is {gap * 1e3:.1f} mm from "
                         f"every measured pose since the recovery (their largest tick-to-tick "

@@ -42,6 +42,8 @@ import dataclasses
 import math
 import sys
 
+import numpy as np
+
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from geometry_msgs.msg import PoseStamped
@@ -161,7 +163,11 @@ class ChunkExecutorNode(Node):
         if not self._gripper_arms <= set(self._grippers):
             return
         now = self._now()
-        poses = {a: p for a, (p, _) in self._poses.items()}
+        # a hold outside the driver's box would latch its workspace fault again (contact can
+        # leave the arm a few mm outside it): anchor on the nearest pose inside the box
+        lo, hi = self.cfg.driver.workspace_min, self.cfg.driver.workspace_max
+        poses = {a: Pose(np.clip(np.asarray(p.position, float), lo, hi), p.quat_xyzw)
+                 for a, (p, _) in self._poses.items()}
         grippers = {a: self._grippers.get(a, 0.0) for a in self.arms}
         self.core.reset(poses, grippers, now)
         self._reset_after = None
