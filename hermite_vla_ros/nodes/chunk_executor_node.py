@@ -22,7 +22,8 @@ Those first poses and grippers are the *home* of the node. ``reset`` drops every
 nothing, forgets the poses and grippers it had and re-anchors on the first measured poses
 stamped strictly after the call (and, for arms that publish a gripper state, a gripper state
 received after it), so a simulated driver's episode reset (a teleport) is picked up with no
-command step: the first command after ``reset`` is the new measured pose. ``suspend`` drops
+command step: the first command after ``reset`` is the new measured pose (clamped into the
+driver's workspace box, where a hold outside it would latch the driver's fault). ``suspend`` drops
 everything and commands nothing until the next ``reset`` (the runner suspends the executor
 across a driver's teleport, so no command of the old episode reaches the new one). ``home``
 moves from the current command to the home poses on a jerk-limited trajectory within the stop
