@@ -254,3 +254,21 @@ def test_guard_and_limit_check_floats_match_numpy():
         assert _exceeds_f(last, s, h, lim.box_lo, lim.box_hi, lim.vmax, lim.amax,
                           lim.jmax) == hits
     assert passed > 300 and clamped > 300  # both paths were exercised
+
+
+def test_box_reach_in_floats_is_stopping_reach_at_any_step():
+    """The fast path's reach (``_walls_f``) is ``Limits.stopping_reach`` bit for bit at every
+    step ``h``, and nothing is cached per ``h`` (a real clock gives a new ``h`` every tick:
+    keying by it missed the cache on every tick and rebuilt the constants)."""
+    rng = np.random.default_rng(11)
+    lim = _lim(2)
+    L._walls_f(lim, 2, 1e-3)
+    size = len(L._CACHE)
+    for h in rng.uniform(2e-4, 0.05, 500):
+        rows = L._walls_f(lim, 2, float(h))
+        ref = lim.stopping_reach(float(h))
+        for k, row in enumerate(rows):
+            assert row[6:] == tuple(ref[6 * k:6 * k + 3].tolist())
+            assert row[:3] == tuple((lim.box_hi - L.BOX_MARGIN_M).tolist())
+            assert row[3:6] == tuple((lim.box_lo + L.BOX_MARGIN_M).tolist())
+    assert len(L._CACHE) == size

@@ -190,19 +190,28 @@ def guard(position: np.ndarray, quat: np.ndarray, velocity: np.ndarray,
     return _guard_np(position, quat, velocity, acceleration, want_position, want_quat, h, lim)
 
 
-def _kin_f(lim: Limits) -> tuple[list[float], list[float], list[float]]:
-    """``lim.vmax``, ``amax``, ``jmax`` times :data:`SHRINK` as float lists, cached per
-    limits object (like :func:`_box_constants`)."""
-    key = ("kin", id(lim))
-    hit = _BOX_CACHE.get(key)
+_CACHE: dict[tuple[str, int, int], tuple] = {}
+
+
+def _per_limits(kind: str, lim: Limits, n: int, build):
+    """``build(lim, n)``, cached per (kind, limits object, number of arms): constants that do
+    not depend on the step ``h`` (it varies from tick to tick on a real clock, so nothing
+    is keyed by it)."""
+    key = (kind, id(lim), n)
+    hit = _CACHE.get(key)
     if hit is not None and hit[0] is lim:
         return hit[1]
-    kin = ((lim.vmax * SHRINK).tolist(), (lim.amax * SHRINK).tolist(),
-           (lim.jmax * SHRINK).tolist())
-    if len(_BOX_CACHE) > 256:
-        _BOX_CACHE.clear()
-    _BOX_CACHE[key] = (lim, kin)
-    return kin
+    value = build(lim, n)
+    if len(_CACHE) > 256:
+        _CACHE.clear()
+    _CACHE[key] = (lim, value)
+    return value
+
+
+def _kin_f(lim: Limits) -> tuple[list[float], list[float], list[float]]:
+    """``lim.vmax``, ``amax``, ``jmax`` times :data:`SHRINK` as float lists (cached)."""
+    return _per_limits("kin", lim, 0, lambda l, _: (
+        (l.vmax * SHRINK).tolist(), (l.amax * SHRINK).tolist(), (l.jmax * SHRINK).tolist()))
 
 
 def _pass_f(position: np.ndarray, quat: np.ndarray, velocity: np.ndarray,
@@ -247,20 +256,29 @@ def _pass_f(position: np.ndarray, quat: np.ndarray, velocity: np.ndarray,
 
 
 def _walls_f(lim: Limits, n: int, h: float) -> list[tuple[float, ...]]:
-    """Per arm the fast-path constants of :func:`_brake_for_box` as floats: (upper walls,
-    lower walls, reach) x (x, y, z), cached with them."""
-    key = ("walls", id(lim), n, float(h))
-    hit = _BOX_CACHE.get(key)
-    if hit is not None and hit[0] is lim:
-        return hit[1]
-    _, wall_hi, wall_lo, reach = _box_constants(lim, n, h)
-    hi, lo, r = wall_hi.tolist(), wall_lo.tolist(), reach.tolist()
-    rows = [tuple(hi[3 * a:3 * a + 3] + lo[3 * a:3 * a + 3] + r[3 * a:3 * a + 3])
-            for a in range(n)]
-    if len(_BOX_CACHE) > 256:
-        _BOX_CACHE.clear()
-    _BOX_CACHE[key] = (lim, rows)
+    """Per arm the fast-path constants of :func:`_brake_for_box` as floats at the step ``h``
+    (s): (upper walls, lower walls, reach) x (x, y, z). The reach is
+    :meth:`Limits.stopping_reach` at the velocity limit, computed here with the same
+    floating-point operations (so the same values); the rest is cached."""
+    rows = []
+    for walls, coef in _per_limits("walls", lim, n, _wall_rows):
+        reach = tuple(u * h + w * (k1 + 2 * h) + k2 + 1e-6 for u, w, k1, k2 in coef)
+        rows.append(walls + reach)
     return rows
+
+
+def _wall_rows(lim: Limits, n: int) -> list[tuple[tuple[float, ...], tuple]]:
+    """Per arm: (upper walls + lower walls (6 floats), per translation DOF the terms of
+    :meth:`Limits.stopping_reach` at the velocity limit ``(v, w, 2 a / j, w^2 / (2 a))``)."""
+    tr, wall_hi, wall_lo = _box_walls(lim, n)
+    hi, lo = wall_hi.tolist(), wall_lo.tolist()
+    v, a, j = lim.vmax[tr].tolist(), lim.amax[tr].tolist(), lim.jmax[tr].tolist()
+    coef = []
+    for u, aa, jj in zip(v, a, j):
+        w = u + aa * aa / jj
+        coef.append((u, w, 2 * aa / jj, w * w / (2 * aa)))
+    return [(tuple(hi[3 * k:3 * k + 3] + lo[3 * k:3 * k + 3]), tuple(coef[3 * k:3 * k + 3]))
+            for k in range(n)]
 
 
 def _guard_np(position: np.ndarray, quat: np.ndarray, velocity: np.ndarray,
@@ -294,24 +312,12 @@ def _guard_np(position: np.ndarray, quat: np.ndarray, velocity: np.ndarray,
     return clipped, q, v, (v - velocity) / h, report
 
 
-_BOX_CACHE: dict[tuple[int, int, float], tuple] = {}
-
-
-def _box_constants(lim: Limits, n: int, h: float) -> tuple:
-    """Per (limits, arms, step) constants of :func:`_brake_for_box`: translation mask of the
-    flat layout, walls (3n,) and :meth:`Limits.stopping_reach` at the velocity limit (an upper
-    bound of the reach from any state: it grows with the speed), cached."""
-    key = (id(lim), n, float(h))
-    hit = _BOX_CACHE.get(key)
-    if hit is not None and hit[0] is lim:
-        return hit[1]
-    tr = (np.arange(6 * n) % 6) < 3  # translation DOFs of the flat (6n,) layout
-    consts = (tr, np.tile(lim.box_hi, n) - BOX_MARGIN_M, np.tile(lim.box_lo, n) + BOX_MARGIN_M,
-              lim.stopping_reach(h)[tr])
-    if len(_BOX_CACHE) > 256:
-        _BOX_CACHE.clear()
-    _BOX_CACHE[key] = (lim, consts)
-    return consts
+def _box_walls(lim: Limits, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Translation mask of the flat (6n,) layout and the walls (3n,) the braking aims at,
+    :data:`BOX_MARGIN_M` inside the box (cached)."""
+    return _per_limits("box", lim, n, lambda l, k: (
+        (np.arange(6 * k) % 6) < 3, np.tile(l.box_hi, k) - BOX_MARGIN_M,
+        np.tile(l.box_lo, k) + BOX_MARGIN_M))
 
 
 def _brake_for_box(position: np.ndarray, v0: np.ndarray, a_new: np.ndarray, lo: np.ndarray,
@@ -320,7 +326,9 @@ def _brake_for_box(position: np.ndarray, v0: np.ndarray, a_new: np.ndarray, lo: 
     """Limit the translation DOFs' ``a_new`` (within ``[lo, hi]``) near a wall so that
     braking stops inside the box (the lower wall is the upper one seen from ``-x``)."""
     n = position.shape[0]
-    tr, wall_hi, wall_lo, reach_max = _box_constants(lim, n, h)
+    tr, wall_hi, wall_lo = _box_walls(lim, n)
+    # the reach at the velocity limit: an upper bound of the reach from any viable state
+    reach_max = lim.stopping_reach(h)[tr]
     x = position.reshape(-1)
     if (wall_hi - x >= reach_max).all() and (x - wall_lo >= reach_max).all():
         return a_new  # farther from every wall than any viable state can reach (fast path)
