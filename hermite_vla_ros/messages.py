@@ -89,12 +89,20 @@ def msg_to_chunk(msg: JointTrajectory, spec: ChunkSpec) -> tuple[np.ndarray, flo
 def pose_to_msg(pose: Pose, stamp_s: float, frame_id: str) -> PoseStamped:
     """Pose (position m, quaternion xyzw) -> PoseStamped."""
     msg = PoseStamped()
-    msg.header.stamp = to_stamp(stamp_s)
     msg.header.frame_id = frame_id
-    p, q = np.asarray(pose.position, float), np.asarray(pose.quat_xyzw, float)
-    msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(v) for v in p)
+    return set_pose_msg(msg, pose, stamp_s)
+
+
+def set_pose_msg(msg: PoseStamped, pose: Pose, stamp_s: float) -> PoseStamped:
+    """Write ``pose`` and the stamp ``stamp_s`` (s) into ``msg`` (the frame is kept): a node
+    publishing every tick reuses one message (publishing serializes it at once)."""
+    stamp = to_stamp(stamp_s)
+    msg.header.stamp.sec, msg.header.stamp.nanosec = stamp.sec, stamp.nanosec
+    p, q = pose.position, pose.quat_xyzw
+    pos = msg.pose.position
+    pos.x, pos.y, pos.z = float(p[0]), float(p[1]), float(p[2])
     o = msg.pose.orientation
-    o.x, o.y, o.z, o.w = (float(v) for v in q)
+    o.x, o.y, o.z, o.w = float(q[0]), float(q[1]), float(q[2]), float(q[3])
     return msg
 
 

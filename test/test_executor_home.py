@@ -167,7 +167,12 @@ def test_reset_reanchors_only_on_poses_stamped_after_it(ros):
     # a pre-reset sample stamped at the reset time arrives late (in flight across the reset)
     for a in h.spec.arms:
         h.pose_pub[a].publish(pose_to_msg(HOME, t_reset, "base"))
-    wait_for(lambda: all(a in node._poses for a in h.spec.arms), what="the late poses at the node")
+    h.measured = {a: None for a in h.spec.arms}
+
+    def late_poses_read() -> bool:  # the node reads poses at its ticks (polled_inputs)
+        _run(node, h, 1, commanding=False)
+        return all(a in node._poses for a in h.spec.arms)
+    wait_for(late_poses_read, what="the late poses read by a tick of the node")
     away_l = Pose(HOME.position + [0.0, 0.1, 0.0], HOME.quat_xyzw)
     away_r = Pose(HOME.position + [0.0, -0.1, 0.0], HOME.quat_xyzw)
     h.measured = {"left": away_l, "right": None}  # the right arm's fresh pose comes a tick later

@@ -4,7 +4,8 @@ The node runs unchanged on its own ``SingleThreadedExecutor`` thread (as on the 
 it is a process of its own) with ``executor.control_rate_hz`` set; a harness node in a
 process of its own (``--harness process``, the default: as on the robot) or on a second thread
 of the node's process (``--harness thread``: sharing the node's GIL) plays driver and policy:
-it publishes the measured pose (100 Hz) and answers every
+it publishes the measured pose and gripper state (``--pose-rate``, default the control
+rate: a driver publishes them every driver tick) and answers every
 chunk request at once with a :class:`~hermite_vla_ros.executor.synthetic.FlatPolicy` chunk
 stamped with the request's stamp (so the chunks' seams jump, as in ``bench-executor``). The
 node's tick callback is wrapped (a subclass, the node itself is not changed) to record, at
@@ -40,11 +41,11 @@ def _quantiles(x: list[float]) -> dict[str, float]:
             "p99_us": float(np.percentile(a, 99)), "max_us": float(a.max())}
 
 
-def _make_harness(ctx, spec):
+def _make_harness(ctx, spec, pose_rate_hz: float):
     """The harness node (driver and policy stand-in, see the module docstring)."""
     from geometry_msgs.msg import PoseStamped
     from rclpy.node import Node
-    from std_msgs.msg import Header
+    from std_msgs.msg import Float64, Header
     from trajectory_msgs.msg import JointTrajectory
 
     from hermite_vla_ros.executor.synthetic import HOME, FlatPolicy
@@ -57,12 +58,14 @@ def _make_harness(ctx, spec):
             self.policy, self.k = FlatPolicy(), 0
             self.chunk_pub = self.create_publisher(JointTrajectory, T.ACTION_CHUNK, 10)
             self.pose_pub = self.create_publisher(PoseStamped, T.ee_pose("arm"), 10)
+            self.grip_pub = self.create_publisher(Float64, T.gripper_state("arm"), 10)
             self.create_subscription(Header, T.CHUNK_REQUEST, self._request, 10)
-            self.create_timer(0.01, self._pose)
+            self.create_timer(1.0 / pose_rate_hz, self._pose)
 
         def _pose(self) -> None:
             now = self.get_clock().now().nanoseconds * 1e-9
             self.pose_pub.publish(pose_to_msg(HOME, now, "base"))
+            self.grip_pub.publish(Float64(data=0.0))
 
         def _request(self, msg: Header) -> None:
             stamp = from_stamp(msg.stamp)
@@ -73,7 +76,7 @@ def _make_harness(ctx, spec):
     return Harness(ctx)
 
 
-def _harness_process(domain_id: int, log_dir: str, seconds: float) -> None:
+def _harness_process(domain_id: int, log_dir: str, seconds: float, pose_rate_hz: float) -> None:
     """The harness spun in a process of its own for ``seconds`` (s), as on the robot where
     driver and policy are other processes (no shared GIL with the node)."""
     from hermite_vla_ros.ros_env import apply_ros_environment
@@ -87,7 +90,7 @@ def _harness_process(domain_id: int, log_dir: str, seconds: float) -> None:
 
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
-    harness = _make_harness(ctx, ChunkSpec(T=50, W=20, rate_hz=30.0))
+    harness = _make_harness(ctx, ChunkSpec(T=50, W=20, rate_hz=30.0), pose_rate_hz)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(harness)
     end = time.monotonic() + seconds
@@ -99,11 +102,14 @@ def _harness_process(domain_id: int, log_dir: str, seconds: float) -> None:
 
 def node_timer_lateness(blend: str = "ruckig", rate_hz: float = 1000.0, seconds: float = 5.0,
                         warmup_s: float = 2.0, domain_id: int | None = None,
-                        harness: str = "process") -> dict[str, Any]:
+                        harness: str = "process", pose_rate_hz: float | None = None
+                        ) -> dict[str, Any]:
     """Spin the executor node at ``rate_hz`` for ``warmup_s + seconds`` (s) against the
     harness (``process``: a process of its own; ``thread``: a second thread of this one,
-    sharing the GIL with the node); return the tick callbacks' lateness and compute time (us)
-    over the last ``seconds``, all ticks and seam ticks, and the periods skipped.
+    sharing the GIL with the node) publishing the measured pose and gripper at
+    ``pose_rate_hz`` (default ``rate_hz``); return the tick callbacks' lateness and compute
+    time (us) over the last ``seconds``, all ticks and seam ticks, and the periods skipped.
+    The node is spun the way :func:`hermite_vla_ros.nodes.node_main.run_node` spins it.
 
     Raises:
         RuntimeError: the node never started running chunks (no seam in the window).
@@ -121,6 +127,7 @@ def node_timer_lateness(blend: str = "ruckig", rate_hz: float = 1000.0, seconds:
     from rclpy.parameter import Parameter
 
     from hermite_vla_ros.nodes.chunk_executor_node import ChunkExecutorNode
+    from hermite_vla_ros.nodes.node_main import SIGNAL_POLL_S
     from vla_contracts.chunk_spec import ChunkSpec
 
     spec = ChunkSpec(T=50, W=20, rate_hz=30.0)
@@ -154,31 +161,32 @@ def node_timer_lateness(blend: str = "ruckig", rate_hz: float = 1000.0, seconds:
               Parameter("driver.mujoco.control_hz", value=float(rate_hz)),  # the config checks
               Parameter("driver.mujoco.physics_hz", value=float(rate_hz))]  # these agree
     node = TimedNode(context=ctx, parameter_overrides=params)
-    nodes, proc = [node], None
+    pose_rate = float(pose_rate_hz or rate_hz)
+    proc, harness_node, harness_ex, harness_thread = None, None, None, None
     if harness == "thread":
-        nodes.append(_make_harness(ctx, spec))
+        harness_node = _make_harness(ctx, spec, pose_rate)
+        harness_ex = SingleThreadedExecutor(context=ctx)
+        harness_ex.add_node(harness_node)
+        harness_thread = threading.Thread(target=harness_ex.spin, daemon=True)
+        harness_thread.start()
     else:
         proc = multiprocessing.get_context("spawn").Process(
-            target=_harness_process, args=(domain, log_dir, warmup_s + seconds + 2.0),
+            target=_harness_process, args=(domain, log_dir, warmup_s + seconds + 2.0, pose_rate),
             daemon=True)
         proc.start()
-    executors, threads = [], []
-    for n in nodes:
-        ex = SingleThreadedExecutor(context=ctx)
-        ex.add_node(n)
-        executors.append(ex)
-        threads.append(threading.Thread(target=ex.spin, daemon=True))
-    try:
-        for th in threads:
-            th.start()
-        time.sleep(warmup_s + seconds)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    try:  # the node's loop of run_node, on this (the main) thread
+        end_at = time.monotonic() + warmup_s + seconds
+        while time.monotonic() < end_at:
+            ex.spin_once(timeout_sec=SIGNAL_POLL_S)
     finally:
-        for ex in executors:
-            ex.shutdown(timeout_sec=5.0)
-        for th in threads:
-            th.join(timeout=5.0)
-        for n in nodes:
-            n.destroy_node()
+        ex.shutdown(timeout_sec=5.0)
+        if harness_ex is not None:
+            harness_ex.shutdown(timeout_sec=5.0)
+            harness_thread.join(timeout=5.0)
+            harness_node.destroy_node()
+        node.destroy_node()
         rclpy.shutdown(context=ctx)
         if proc is not None:
             proc.join(timeout=10.0)
@@ -191,7 +199,8 @@ def node_timer_lateness(blend: str = "ruckig", rate_hz: float = 1000.0, seconds:
                            f"({len(records)} ticks; stats {node.core.stats})")
     starts = np.array([r[0] for r in window])
     skipped = int(np.sum(np.maximum(np.round(np.diff(starts) / period) - 1, 0)))
-    return {"blend": blend, "harness": harness, "rate_hz": rate_hz, "seconds": seconds,
+    return {"blend": blend, "harness": harness, "rate_hz": rate_hz, "pose_rate_hz": pose_rate,
+            "seconds": seconds,
             "ticks": len(window),
             "expected_ticks": int(round(seconds * rate_hz)), "skipped_periods": skipped,
             "lateness": _quantiles([r[1] for r in window]),
@@ -211,11 +220,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--harness", choices=("process", "thread"), nargs="+", default=["process"],
                    help="where the driver/policy harness runs: a process of its own (as on "
                         "the robot) or a thread of the node's process (sharing its GIL)")
+    p.add_argument("--pose-rate", type=float, default=None,
+                   help="measured pose + gripper rate of the harness (Hz; default: --rate, as a "
+                        "driver publishing every driver tick)")
     args = p.parse_args(argv)
     for where in args.harness:
         for blend in args.blend:
             print(json.dumps(node_timer_lateness(blend, args.rate, args.seconds,
-                                                 domain_id=args.domain, harness=where)))
+                                                 domain_id=args.domain, harness=where,
+                                                 pose_rate_hz=args.pose_rate)))
     return 0
 
 

@@ -4,7 +4,11 @@ Thin shell over :class:`hermite_vla_ros.executor.core.ChunkExecutor` (all schedu
 alignment, blending, limits and the watchdog live there):
 
 - subscribes ``/action_chunk`` (JointTrajectory; a malformed message is rejected with a
-  logged, counted reason ``malformed_msg``), ``/<arm>/ee_pose`` and ``/<arm>/gripper_state``;
+  logged, counted reason ``malformed_msg``), ``/<arm>/ee_pose`` and ``/<arm>/gripper_state``
+  (these two are read by each tick, the newest since the last one, not through executor
+  callbacks: :mod:`hermite_vla_ros.nodes.polled_inputs`; chunks and poses are read from their
+  serialized bytes, :mod:`hermite_vla_ros.messages_cdr`: both keep a 1 kHz tick's period
+  free of rclpy's per-message cost);
 - on a timer at ``executor.control_rate_hz`` (0 = the chunk rate) on the node clock (sim time
   under ``use_sim_time``) publishes ``/<arm>/ee_command`` (PoseStamped) and
   ``/<arm>/gripper_command`` (Float64), ``/executor/seam`` (Header, stamp = the first tick
@@ -50,6 +54,7 @@ from rcl_interfaces.msg import SetParametersResult
 from geometry_msgs.msg import PoseStamped
 from rclpy.clock import JumpThreshold
 from rclpy.duration import Duration
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from std_msgs.msg import Float64, Header
@@ -58,11 +63,13 @@ from trajectory_msgs.msg import JointTrajectory
 
 from vla_contracts import topics as T
 from hermite_vla_ros.nodes.node_main import run_node
+from hermite_vla_ros.nodes.polled_inputs import (
+    PolledGroup, chunk_from_bytes, pose_from_bytes, take_latest)
 from hermite_vla_ros.config import ConfigError, StackConfig, flat_parameters, from_ros_parameters
 from hermite_vla_ros.executor.config import RUNTIME_KEYS
 from hermite_vla_ros.executor.core import ChunkExecutor
 from hermite_vla_ros.messages import (
-    ChunkFormatError, diagnostics_msg, msg_to_chunk, msg_to_pose, pose_to_msg, to_stamp)
+    ChunkFormatError, diagnostics_msg, pose_to_msg, set_pose_msg, to_stamp)
 from hermite_vla_ros.stack.episode import home_reply
 from vla_contracts.poses import Pose
 
@@ -92,20 +99,39 @@ class ChunkExecutorNode(Node):
         self.ticks = 0
         self.malformed = 0
 
-        self._pub_cmd = {a: self.create_publisher(PoseStamped, T.ee_command(a), T.PUBLISH_DEPTH) for a in self.arms}
-        self._pub_grip = {a: self.create_publisher(Float64, T.gripper_command(a), T.PUBLISH_DEPTH) for a in self.arms}
-        self._pub_seam = self.create_publisher(Header, T.SEAM, T.PUBLISH_DEPTH)
-        self._pub_request = self.create_publisher(Header, T.CHUNK_REQUEST, T.PUBLISH_DEPTH)
-        self._pub_diag = self.create_publisher(DiagnosticArray, T.DIAGNOSTICS, T.PUBLISH_DEPTH)
-        self.create_subscription(JointTrajectory, T.ACTION_CHUNK, self._on_chunk, QoSProfile(depth=10))
+        # no default QoS event handlers on the publishers: each is a waitable the executor
+        # adds to its wait set on every wake (1000 per second at 1 kHz); an incompatible
+        # subscriber is still reported on its own side
+        quiet = {"event_callbacks": PublisherEventCallbacks(use_default_callbacks=False)}
+
+        def pub(kind, topic):
+            return self.create_publisher(kind, topic, T.PUBLISH_DEPTH, **quiet)
+        self._pub_cmd = {a: pub(PoseStamped, T.ee_command(a)) for a in self.arms}
+        self._pub_grip = {a: pub(Float64, T.gripper_command(a)) for a in self.arms}
+        self._pub_seam = pub(Header, T.SEAM)
+        self._pub_request = pub(Header, T.CHUNK_REQUEST)
+        self._pub_diag = pub(DiagnosticArray, T.DIAGNOSTICS)
+        self._cmd_msg = {a: pose_to_msg(Pose(np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0])), 0.0,
+                                        self.spec.frame_id) for a in self.arms}
+        self._grip_msg = {a: Float64() for a in self.arms}  # reused every tick
+        # chunks and poses are read from their serialized bytes (messages_cdr: rclpy's
+        # deserialization of a chunk alone is ~0.4 ms, most of a 1 kHz tick)
+        self.create_subscription(JointTrajectory, T.ACTION_CHUNK, self._on_chunk_bytes,
+                                 QoSProfile(depth=10), raw=True)
         self.create_subscription(DiagnosticArray, T.DIAGNOSTICS, self._on_diagnostics, 50)
         self._driver_fault = ""  # the driver's latched fault code ("" = none)
         self._resume_after_fault = False
+        # the measured poses and grippers (every driver tick, up to 1 kHz) are read by the
+        # control tick itself, the newest of each (polled_inputs), not through callbacks
+        polled = PolledGroup()
+        self._inputs = []
         for arm in self.arms:
-            self.create_subscription(PoseStamped, T.ee_pose(arm), self._pose_cb(arm),
-                                     qos_profile_sensor_data)
-            self.create_subscription(Float64, T.gripper_state(arm), self._gripper_cb(arm),
-                                     qos_profile_sensor_data)
+            for kind, topic, callback, raw in (
+                    (PoseStamped, T.ee_pose(arm), self._pose_cb(arm), True),
+                    (Float64, T.gripper_state(arm), self._gripper_cb(arm), False)):
+                sub = self.create_subscription(kind, topic, callback, qos_profile_sensor_data,
+                                               raw=raw, callback_group=polled)
+                self._inputs.append((sub, callback))
         self.create_service(Trigger, T.EXECUTOR_START, self._on_start)
         self.create_service(Trigger, T.EXECUTOR_STOP, self._on_stop)
         self.create_service(Trigger, T.EXECUTOR_RESET, self._on_reset)
@@ -136,14 +162,14 @@ class ChunkExecutorNode(Node):
 
     # ------------------------------------------------------------------ inputs
     def _pose_cb(self, arm: str):
-        def cb(msg: PoseStamped) -> None:
+        """The ``ee_pose`` handler of ``arm`` (the serialized message)."""
+        def cb(raw: bytes) -> None:
             try:
-                pose, stamp = msg_to_pose(msg)
+                self._poses[arm] = pose_from_bytes(raw)
             except ValueError as exc:
                 self.get_logger().warning(f"{arm} ee_pose ignored: {exc}",
                                           throttle_duration_sec=5.0)
                 return
-            self._poses[arm] = (pose, stamp)
             self._maybe_reset()
         return cb
 
@@ -179,21 +205,30 @@ class ChunkExecutorNode(Node):
             self._start_pending = False
         self.get_logger().info(f"holding measured pose; started={self.core.started}")
 
-    def _on_chunk(self, msg: JointTrajectory) -> None:
-        now = self._now()
+    def _on_chunk_bytes(self, raw: bytes) -> None:
+        """A serialized ``/action_chunk`` (polled_inputs.chunk_from_bytes)."""
         try:
-            chunk, stamp = msg_to_chunk(msg, self.spec)
+            chunk, stamp = chunk_from_bytes(raw, self.spec)
         except ChunkFormatError as exc:
             self.malformed += 1
             self.core.note_rejection("malformed_msg", str(exc))
             self.get_logger().warning(f"chunk rejected (malformed_msg): {exc}")
             return
-        res = self.core.submit(chunk, stamp, now)
+        res = self.core.submit(chunk, stamp, self._now())
         if not res.accepted:
             self.get_logger().warning(f"chunk rejected ({res.reason}): {res.detail}")
 
     # ------------------------------------------------------------------ control tick
+    def _read_inputs(self) -> None:
+        """The newest measured pose and gripper state of every arm that arrived since the
+        last tick (each through its callback)."""
+        for sub, callback in self._inputs:
+            msg = take_latest(sub)
+            if msg is not None:
+                callback(msg)
+
     def _on_tick(self) -> None:
+        self._read_inputs()
         now = self._now()
         if now <= 0.0:  # sim time not received yet
             return
@@ -202,8 +237,10 @@ class ChunkExecutorNode(Node):
         self.ticks += 1
         if cmd.targets is not None:
             for arm, target in cmd.targets.items():
-                self._pub_cmd[arm].publish(pose_to_msg(target.pose, now, self.spec.frame_id))
-                self._pub_grip[arm].publish(Float64(data=float(target.gripper)))
+                self._pub_cmd[arm].publish(set_pose_msg(self._cmd_msg[arm], target.pose, now))
+                grip = self._grip_msg[arm]
+                grip.data = float(target.gripper)
+                self._pub_grip[arm].publish(grip)
         if cmd.is_seam:
             self._pub_seam.publish(Header(stamp=to_stamp(cmd.seam_stamp), frame_id=self.spec.frame_id))
         if cmd.request_chunk:

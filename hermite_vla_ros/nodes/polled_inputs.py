@@ -1,0 +1,90 @@
+"""How the executor node takes its inputs at a 1 kHz tick: polled, and from raw bytes.
+
+A driver publishes its measured pose and gripper state every driver tick (up to 1 kHz). As
+callbacks, each message would wake the node's single-threaded executor, whose wake costs
+~100-150 us of Python on the 2-core CI machine (it rebuilds the wait set from every entity),
+on top of the message: at 1 kHz that alone fills the tick's period. The executor node only
+needs the newest pose at each tick, so these subscriptions belong to a callback group the
+executor never waits on (:class:`PolledGroup`), and the tick takes what arrived since the
+last one (:func:`take_latest`), the way rclpy's executor takes a message before a callback.
+DDS keeps the newest ``depth`` samples of the subscription's QoS meanwhile.
+
+Chunks and poses arrive as serialized bytes (``raw=True``) and are read by
+:mod:`hermite_vla_ros.messages_cdr` (rclpy's deserialization of one chunk is ~0.4 ms);
+:func:`chunk_from_bytes` and :func:`pose_from_bytes` fall back to rclpy's deserializer and the
+checks of :mod:`hermite_vla_ros.messages` for anything else, so errors name the problem.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped
+from rclpy.callback_groups import CallbackGroup
+from rclpy.serialization import deserialize_message
+from rclpy.subscription import Subscription
+from trajectory_msgs.msg import JointTrajectory
+
+from hermite_vla_ros.messages import ChunkFormatError, msg_to_chunk, msg_to_pose
+from hermite_vla_ros.messages_cdr import chunk_positions, pose_of
+from vla_contracts.chunk_spec import ChunkSpec
+from vla_contracts.poses import Pose
+
+
+class PolledGroup(CallbackGroup):
+    """A callback group whose entities the executor never waits on nor runs: their owner
+    reads them (:func:`take_latest`)."""
+
+    def can_execute(self, entity) -> bool:
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        return False
+
+    def ending_execution(self, entity) -> None:
+        return None
+
+
+def take_latest(sub: Subscription) -> Any | None:
+    """The newest message waiting on ``sub`` (bytes for a raw subscription), dropping the
+    older ones; None when nothing arrived since the last call."""
+    latest = None
+    with sub.handle:
+        while True:
+            got = sub.handle.take_message(sub.msg_type, sub.raw)
+            if got is None:
+                return latest
+            latest = got[0]
+
+
+def chunk_from_bytes(raw: bytes, spec: ChunkSpec) -> tuple[np.ndarray, float]:
+    """A serialized ``/action_chunk`` -> (T x D chunk, stamp s).
+
+    Raises:
+        ChunkFormatError: what does not match ``spec`` (names, counts, widths, non-finite
+            values), or bytes rclpy cannot deserialize either.
+    """
+    got = chunk_positions(raw, spec)
+    if got is not None:
+        return got
+    try:
+        msg = deserialize_message(raw, JointTrajectory)
+    except Exception as exc:  # noqa: BLE001 (whatever rclpy raises on bad bytes)
+        raise ChunkFormatError(f"unreadable JointTrajectory bytes ({len(raw)} B): {exc}") from None
+    return msg_to_chunk(msg, spec)
+
+
+def pose_from_bytes(raw: bytes) -> tuple[Pose, float]:
+    """A serialized ``PoseStamped`` -> (Pose, stamp s).
+
+    Raises:
+        ValueError: non-finite values, a zero quaternion, or bytes rclpy cannot deserialize.
+    """
+    got = pose_of(raw)
+    if got is not None:
+        return got
+    try:
+        msg = deserialize_message(raw, PoseStamped)
+    except Exception as exc:  # noqa: BLE001
+        raise ValueError(f"unreadable PoseStamped bytes ({len(raw)} B): {exc}") from None
+    return msg_to_pose(msg)
