@@ -24,7 +24,10 @@ allowed by the jerk, acceleration and velocity limits *and* the viability condit
 braking jerk keeps it, so the interval is never empty. Near a box wall ``a'`` is further
 limited to values from which the braking policy (jerk ``-jmax`` down to ``-amax``) stops
 before the wall (a short forward simulation at the same ``h``). A command inside all intervals
-passes unchanged (bit-exact); otherwise the clamped motion replaces it.
+passes unchanged (bit-exact); otherwise the clamped motion replaces it. All of it runs in
+plain floats (:func:`_decide_f`, :func:`_limit_f`; the box braking in
+:mod:`hermite_vla_ros.executor.box_brake_f`) with the operations of the numpy formulation
+(:func:`_guard_np`, used for non-finite input), so both give the same bits.
 """
 from __future__ import annotations
 
@@ -33,17 +36,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hermite_vla_ros.executor.fastrot import from_rel_rotvec, rel_rotvec, rel_rotvecs_f
+from hermite_vla_ros.executor.box_brake_f import brake_for_box_f, mn, mx, near_dofs, reach_coef
+from hermite_vla_ros.executor.box_brake_f import largest_viable_np as _largest_viable
+from hermite_vla_ros.executor.box_brake_f import viability_bounds as _viability_bounds
+from hermite_vla_ros.executor.fastrot import (from_rel_rotvec, from_rotvecs_f, qmul_f, rel_rotvec,
+                                              rel_rotvecs_f)
 
 SHRINK = 1.0 - 1e-9
 """The limits used inside are this much tighter (absorbs floating-point round-off)."""
 
 BOX_MARGIN_M = 1e-9
 """Braking aims this far inside the workspace box (m)."""
-
-_GRID = 9  # candidates per refinement round of the box search
-_ROUNDS = 3
-_MAX_SIM_STEPS = 100_000
 
 
 @dataclass(frozen=True)
@@ -89,67 +92,6 @@ class GuardReport:
         return self.clamped or self.braked or self.hard_clip
 
 
-def _viability_bounds(v: np.ndarray, h: float, vmax: np.ndarray, jmax: np.ndarray
-                      ) -> tuple[np.ndarray, np.ndarray]:
-    """Interval of ``a'`` (per DOF) for which ``v' = v + h a'`` is viable: ``v' + a'|a'|/(2J)``
-    within ``[-vmax, vmax]``."""
-    up = np.maximum(vmax - v, 0.0)
-    dn = np.maximum(vmax + v, 0.0)
-    hi = jmax * (np.sqrt(h * h + 2.0 * up / jmax) - h)
-    lo = -jmax * (np.sqrt(h * h + 2.0 * dn / jmax) - h)
-    return lo, hi
-
-
-def _peak(x: np.ndarray, v: np.ndarray, a: np.ndarray, h: float, lim: tuple) -> np.ndarray:
-    """Largest position reached when braking (jerk ``-J`` down to ``-A``, kept viable) from
-    the post-step state ``(x, v, a)`` (arrays of one shape) at step ``h``, until moving down."""
-    vmax, amax, jmax = lim
-    x, v, a = x.copy(), v.copy(), a.copy()
-    peak = x.copy()
-    live = (v > 0) | (a > 0)
-    for _ in range(_MAX_SIM_STEPS):
-        if not live.any():
-            break
-        lo_v, _ = _viability_bounds(v, h, vmax, jmax)
-        a = np.where(live, np.maximum(a - jmax * h, np.maximum(-amax, lo_v)), a)
-        v = np.where(live, v + h * a, v)
-        x = np.where(live, x + h * v, x)
-        peak = np.maximum(peak, x)
-        live = live & ((v > 0) | (a > 0))
-    return peak
-
-
-def _largest_viable(x: np.ndarray, v: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-                    wall: np.ndarray, h: float, lim: tuple) -> np.ndarray:
-    """Largest ``a'`` in ``[lo, hi]`` (per DOF, arrays (m,)) whose braking peak stays <=
-    ``wall``, to within ``(hi - lo) / (_GRID - 1)^_ROUNDS``; ``lo`` (the strongest braking
-    available, viable for a constant ``h``) where no grid value is."""
-    m = x.size
-    lim_k = tuple(np.repeat(z, _GRID) for z in lim)
-    walls = np.repeat(wall, _GRID)
-
-    def ok(cand: np.ndarray) -> np.ndarray:  # cand (m, _GRID) -> bool (m, _GRID)
-        vv = v[:, None] + h * cand
-        xx = x[:, None] + h * vv
-        return (_peak(xx.ravel(), vv.ravel(), cand.ravel(), h, lim_k) <= walls).reshape(m, _GRID)
-
-    best = lo.copy()
-    a_lo, a_hi = lo.copy(), hi.copy()
-    rows = np.arange(m)
-    for _ in range(_ROUNDS):
-        grid = a_lo[:, None] + (a_hi - a_lo)[:, None] * np.linspace(0.0, 1.0, _GRID)
-        grid[:, 0], grid[:, -1] = a_lo, a_hi  # the ends exactly (a viable wish passes unchanged)
-        good = ok(grid)
-        any_good = good.any(axis=1)
-        k = np.where(any_good, _GRID - 1 - np.argmax(good[:, ::-1], axis=1), 0)
-        best = np.where(any_good, np.maximum(best, grid[rows, k]), best)
-        if good[:, -1].all():
-            break
-        nxt = np.minimum(k + 1, _GRID - 1)
-        a_lo, a_hi = grid[rows, k], grid[rows, nxt]
-    return best
-
-
 def guard_f(position: np.ndarray, quat: np.ndarray, velocity: np.ndarray,
             acceleration: np.ndarray, want_position: np.ndarray, want_quat: np.ndarray, h: float,
             lim: Limits, last_floats: tuple | None = None, want_rows: tuple | None = None
@@ -158,12 +100,23 @@ def guard_f(position: np.ndarray, quat: np.ndarray, velocity: np.ndarray,
     and of the wish (``PoseSample.rows``) where there are, and returning a sixth element: the
     emitted command as (position rows, quat rows, velocity (6n), acceleration (6n)) floats
     when it passed unchanged, else None."""
-    fast = _pass_f(position, quat, velocity, acceleration, want_position, want_quat, h, lim,
-                   last_floats, want_rows)
-    if fast is not None:
-        return fast
-    return guard(position, quat, velocity, acceleration, want_position, want_quat, h,
-                 lim) + (None,)  # (looked up at call time: the mutation tests replace it)
+    got = _floats_in(position, quat, velocity, acceleration, want_position, want_quat, h,
+                     last_floats, want_rows)
+    r = _decide_f(*got, h, lim) if got is not None else None
+    if r is not None and not (r[4] or r[5]):
+        return _passed(want_position, want_quat, got, r)
+    _PENDING.append((position, quat, velocity, acceleration, want_position, want_quat, h,
+                     lim, got, r))  # what guard's float path would compute again
+    try:
+        return guard(position, quat, velocity, acceleration, want_position, want_quat, h,
+                     lim) + (None,)  # (looked up at call time: the mutation tests replace it)
+    finally:
+        _PENDING.clear()
+
+
+_PENDING: list[tuple] = []
+"""guard_f's float inputs and :func:`_decide_f` result for the :func:`guard` call it makes
+(identified by its arguments' identity; cleared when that call returns)."""
 
 
 def guard(position: np.ndarray, quat: np.ndarray, velocity: np.ndarray,
@@ -172,8 +125,9 @@ def guard(position: np.ndarray, quat: np.ndarray, velocity: np.ndarray,
     """The command to emit ``h`` seconds after the last one.
 
     The executor calls :func:`guard_f`, which decides the usual case (the wish inside every
-    interval, far from the walls) in plain floats (the same operations per DOF, ~4 numpy calls
-    instead of ~30) and hands any other to this function.
+    interval and, near a wall, braking inside the box) in plain floats (the same operations
+    per DOF, ~4 numpy calls instead of ~30) and hands any other to this function, which
+    computes it in floats too (:func:`_limit_f`) unless a value is not finite (numpy).
 
     Args:
         position, quat: last emitted command (n, 3) m / (n, 4) xyzw.
@@ -187,6 +141,9 @@ def guard(position: np.ndarray, quat: np.ndarray, velocity: np.ndarray,
         satisfy every interval, else the limited command; with the emitted command's backward
         differences (n, 6) (:func:`hermite_vla_ros.executor.limits.finite_differences`).
     """
+    got = _limit_f(position, quat, velocity, acceleration, want_position, want_quat, h, lim)
+    if got is not None:
+        return got
     return _guard_np(position, quat, velocity, acceleration, want_position, want_quat, h, lim)
 
 
@@ -219,8 +176,27 @@ def _pass_f(position: np.ndarray, quat: np.ndarray, velocity: np.ndarray,
             h: float, lim: Limits, last_floats: tuple | None = None,
             want_rows: tuple | None = None) -> tuple | None:
     """:func:`guard_f`'s result when the wish passes unchanged (every ``a'`` inside its
-    interval, the box's fast path), computed in plain floats; None otherwise."""
-    n = position.shape[0]
+    interval and, near a wall, braking from it stays inside the box), else None."""
+    got = _floats_in(position, quat, velocity, acceleration, want_position, want_quat, h,
+                     last_floats, want_rows)
+    r = _decide_f(*got, h, lim) if got is not None else None
+    return None if r is None or r[4] or r[5] else _passed(want_position, want_quat, got, r)
+
+
+def _passed(want_position: np.ndarray, want_quat: np.ndarray, got: tuple, r: tuple) -> tuple:
+    """guard_f's result for a wish that passes (``got``: :func:`_floats_in`, ``r``:
+    :func:`_decide_f`)."""
+    n, (p1, q1), (v_want, a_want) = len(got[0]), got[4:], r[:2]
+    return (want_position, want_quat, np.array(v_want).reshape(n, 6),
+            np.array(a_want).reshape(n, 6), GuardReport(), (p1, q1, v_want, a_want))
+
+
+def _floats_in(position: np.ndarray, quat: np.ndarray, velocity: np.ndarray,
+               acceleration: np.ndarray, want_position: np.ndarray, want_quat: np.ndarray,
+               h: float, last_floats: tuple | None = None, want_rows: tuple | None = None
+               ) -> tuple | None:
+    """(p0, q0, v0, a0, p1, q1): the last command (rows, flat 6n) and the wish (rows) as
+    plain floats; None where the float paths do not apply (``h <= 0``, not float64)."""
     if h <= 0 or not (position.dtype == want_position.dtype == velocity.dtype == np.float64):
         return None
     if last_floats is not None:
@@ -229,30 +205,108 @@ def _pass_f(position: np.ndarray, quat: np.ndarray, velocity: np.ndarray,
         p0, q0 = position.tolist(), quat.tolist()
         v0, a0 = velocity.reshape(-1).tolist(), acceleration.reshape(-1).tolist()
     p1, q1 = want_rows if want_rows is not None else (want_position.tolist(), want_quat.tolist())
+    return p0, q0, v0, a0, p1, q1
+
+
+def _decide_f(p0: list, q0: list, v0: list, a0: list, p1: list, q1: list, h: float,
+              lim: Limits) -> tuple | None:
+    """:func:`_guard_np`'s intervals and box braking in plain floats (the same operations;
+    ties of ``np.maximum`` / ``np.minimum`` as numpy breaks them): ``(v_want, a_want, rot,
+    a_new, clamped, braked)`` (flat 6n lists; ``rot`` the wish's rotation vectors per arm), or
+    None where a value is not finite (numpy decides)."""
+    n = len(p0)
     walls = _walls_f(lim, n, h)
+    near = None
     for (x, y, z), (hx, hy, hz, lx, ly, lz, rx, ry, rz) in zip(p0, walls):
         if not (hx - x >= rx and hy - y >= ry and hz - z >= rz
                 and x - lx >= rx and y - ly >= ry and z - lz >= rz):
-            return None  # near a wall: the box search decides
-    vmax, amax, jmax = _kin_f(lim)
+            near = near_dofs(p0, walls, v0, h, _reach_coef(lim, n))  # the exact reach
+            if near is None:
+                return None
+            break
+    kin = vmax, amax, jmax = _kin_f(lim)
     rot = rel_rotvecs_f(list(zip(q1, q0)))
     v_want: list[float] = []
     for a, b, r in zip(p0, p1, rot):
         v_want += [(y - x_) / h for x_, y in zip(a, b)]
         v_want += [w / h for w in r]
     hh = h * h
-    a_want = []
+    a_want, los, his = [], [], []
+    inside = True
     for vw, v, a, vm, am, jm in zip(v_want, v0, a0, vmax, amax, jmax):
         aw = (vw - v) / h
         hi_v = jm * (math.sqrt(hh + 2.0 * max(vm - v, 0.0) / jm) - h)
         lo_v = -jm * (math.sqrt(hh + 2.0 * max(vm + v, 0.0) / jm) - h)
-        lo = max(max(a - jm * h, -am), lo_v)
-        hi = max(min(min(a + jm * h, am), hi_v), lo)
-        if not lo <= aw <= hi:  # clamped (or nan): the numpy path decides
-            return None
+        lo = a - jm * h
+        lo = lo if lo > -am else -am
+        lo = lo if lo > lo_v else lo_v
+        hi = a + jm * h
+        hi = hi if hi < am else am
+        hi = hi if hi < hi_v else hi_v
+        hi = hi if hi > lo else lo
+        if not lo <= aw <= hi:  # clamped (or nan)
+            inside = False
         a_want.append(aw)
-    return (want_position, want_quat, np.array(v_want).reshape(n, 6),
-            np.array(a_want).reshape(n, 6), GuardReport(), (p1, q1, v_want, a_want))
+        los.append(lo)
+        his.append(hi)
+    if not math.isfinite(h + sum(a_want) + sum(los) + sum(his)):
+        return None
+    a_new = a_want if inside else [mn(mx(w, lo), hi) for w, lo, hi in zip(a_want, los, his)]
+    clamped = a_new != a_want
+    out = brake_for_box_f(near, v0, a_new, los, his, h, kin) if near else a_new
+    if out is None:
+        return None
+    return v_want, a_want, rot, out, clamped, out != a_new
+
+
+def _limit_f(position: np.ndarray, quat: np.ndarray, velocity: np.ndarray,
+             acceleration: np.ndarray, want_position: np.ndarray, want_quat: np.ndarray,
+             h: float, lim: Limits) -> tuple | None:
+    """:func:`_guard_np`'s result in plain floats (the same operations), or None where numpy
+    decides (a value not finite, a position exactly 0: ``np.clip``'s signed zeros)."""
+    args = (position, quat, velocity, acceleration, want_position, want_quat, h, lim)
+    pend = [p for p in _PENDING[:] if all(a is b for a, b in zip(p, args))]
+    if pend:
+        got, r = pend[0][8:]
+    else:
+        got = _floats_in(*args[:7])
+        r = _decide_f(*got, h, lim) if got is not None else None
+    if r is None:
+        return None
+    p0, q0, v0, _, p1, q1 = got
+    n = len(p0)
+    v_want, a_want, rot, a_new, clamped, braked = r
+    if not (clamped or braked):
+        return (want_position, want_quat, np.array(v_want).reshape(n, 6),
+                np.array(a_want).reshape(n, 6), GuardReport())
+    box_lo, box_hi = _per_limits("boxf", lim, 0, lambda l, _: (l.box_lo.tolist(),
+                                                               l.box_hi.tolist()))
+    pos, quats, v = [], [], []
+    hard = False
+    for k in range(n):
+        vn = [b + h * c for b, c in zip(v0[6 * k:6 * k + 6], a_new[6 * k:6 * k + 6])]
+        row = []
+        for x_, u, lo, hi in zip(p0[k], vn, box_lo, box_hi):
+            p = x_ + h * u
+            if p == 0.0:
+                return None
+            c = p if p > lo else lo  # np.clip: min(max(p, lo), hi)
+            c = c if c < hi else hi
+            hard = hard or abs(c - p) > 1e-12
+            row.append(c)
+        if vn[3:] != v_want[6 * k + 3:6 * k + 6]:
+            qk = qmul_f(from_rotvecs_f([tuple(h * u for u in vn[3:])])[0], q0[k])
+            rk = rel_rotvecs_f([(qk, q0[k])])[0]
+        else:
+            qk, rk = q1[k], rot[k]
+        pos.append(row)
+        quats.append(qk)
+        v += [(c - x_) / h for c, x_ in zip(row, p0[k])] + [w / h for w in rk]
+    dev = max(max(abs(c - y) for row, want in zip(pos, p1) for c, y in zip(row, want)),
+              max(abs(w) for r_ in rel_rotvecs_f(list(zip(quats, q1))) for w in r_))
+    report = GuardReport(clamped=clamped, braked=braked, hard_clip=hard, deviation=dev)
+    return (np.array(pos), np.array(quats), np.array(v).reshape(n, 6),
+            np.array([(c - b) / h for c, b in zip(v, v0)]).reshape(n, 6), report)
 
 
 def _walls_f(lim: Limits, n: int, h: float) -> list[tuple[float, ...]]:
@@ -279,6 +333,11 @@ def _wall_rows(lim: Limits, n: int) -> list[tuple[tuple[float, ...], tuple]]:
         coef.append((u, w, 2 * aa / jj, w * w / (2 * aa)))
     return [(tuple(hi[3 * k:3 * k + 3] + lo[3 * k:3 * k + 3]), tuple(coef[3 * k:3 * k + 3]))
             for k in range(n)]
+
+
+def _reach_coef(lim: Limits, n: int) -> list:
+    """:func:`~hermite_vla_ros.executor.box_brake_f.reach_coef` of ``lim`` (cached)."""
+    return _per_limits("reach", lim, n, lambda l, k: reach_coef(l.vmax, l.amax, l.jmax, k))
 
 
 def _guard_np(position: np.ndarray, quat: np.ndarray, velocity: np.ndarray,
