@@ -104,3 +104,28 @@ def test_unknown_driver_backend_lists_known(tmp_path):
     p = _write(tmp_path, "    driver: {backend: kuka}\n")
     with pytest.raises(ConfigError, match=r"driver\.backend = 'kuka': must be one of \['mujoco', 'franka', 'arx', 'ros2_control'\]"):
         load_config(p)
+
+
+def test_thread_priority_range_is_named(tmp_path):
+    for bad in (-1, 100):
+        p = _write(tmp_path, f"    executor:\n      thread_priority: {bad}\n")
+        with pytest.raises(ConfigError, match=r"thread_priority must be 0 .* 1\.\.99, got "
+                                              + str(bad)):
+            load_config(p)
+    p = _write(tmp_path, "    executor:\n      thread_priority: 50\n")
+    assert load_config(p).executor.thread_priority == 50
+
+
+def test_thread_priority_zero_keeps_the_scheduler_and_a_refusal_is_explained(monkeypatch):
+    import os
+
+    from hermite_vla_ros.nodes.realtime import set_thread_priority
+
+    before = os.sched_getscheduler(0)
+    assert set_thread_priority(0) is None and os.sched_getscheduler(0) == before
+
+    def refuse(*_):
+        raise PermissionError(1, "Operation not permitted")
+    monkeypatch.setattr(os, "sched_setscheduler", refuse)
+    msg = set_thread_priority(50)
+    assert "SCHED_FIFO priority 50 refused" in msg and "CAP_SYS_NICE" in msg

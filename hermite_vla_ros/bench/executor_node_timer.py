@@ -17,6 +17,7 @@ Usage (a ROS 2 Jazzy environment; localhost discovery on a domain in 150..199)::
 
     python -m hermite_vla_ros.bench.executor_node_timer --rate 1000 --seconds 5 --blend ruckig
     python -m hermite_vla_ros.bench.executor_node_timer --blend centred --harness process thread
+    python -m hermite_vla_ros.bench.executor_node_timer --blend centred --thread-priority 0 50
 """
 from __future__ import annotations
 
@@ -25,6 +26,8 @@ import json
 import multiprocessing
 import os
 import random
+import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -102,12 +105,14 @@ def _harness_process(domain_id: int, log_dir: str, seconds: float, pose_rate_hz:
 
 def node_timer_lateness(blend: str = "ruckig", rate_hz: float = 1000.0, seconds: float = 5.0,
                         warmup_s: float = 2.0, domain_id: int | None = None,
-                        harness: str = "process", pose_rate_hz: float | None = None
-                        ) -> dict[str, Any]:
+                        harness: str = "process", pose_rate_hz: float | None = None,
+                        thread_priority: int = 0) -> dict[str, Any]:
     """Spin the executor node at ``rate_hz`` for ``warmup_s + seconds`` (s) against the
     harness (``process``: a process of its own; ``thread``: a second thread of this one,
     sharing the GIL with the node) publishing the measured pose and gripper at
-    ``pose_rate_hz`` (default ``rate_hz``); return the tick callbacks' lateness and compute
+    ``pose_rate_hz`` (default ``rate_hz``), with ``executor.thread_priority`` set to
+    ``thread_priority`` (0 = normal scheduler, 1..99 = SCHED_FIFO; this process's main thread
+    then keeps it); return the tick callbacks' lateness and compute
     time (us) over the last ``seconds``, all ticks and seam ticks, and the periods skipped.
     The node is spun the way :func:`hermite_vla_ros.nodes.node_main.run_node` spins it.
 
@@ -127,7 +132,7 @@ def node_timer_lateness(blend: str = "ruckig", rate_hz: float = 1000.0, seconds:
     from rclpy.parameter import Parameter
 
     from hermite_vla_ros.nodes.chunk_executor_node import ChunkExecutorNode
-    from hermite_vla_ros.nodes.node_main import SIGNAL_POLL_S
+    from hermite_vla_ros.nodes.node_main import SIGNAL_POLL_S, freeze_startup_objects
     from vla_contracts.chunk_spec import ChunkSpec
 
     spec = ChunkSpec(T=50, W=20, rate_hz=30.0)
@@ -158,6 +163,7 @@ def node_timer_lateness(blend: str = "ruckig", rate_hz: float = 1000.0, seconds:
               Parameter("executor.control_rate_hz", value=float(rate_hz)),
               Parameter("executor.blend", value=blend),
               Parameter("executor.autostart", value=True),
+              Parameter("executor.thread_priority", value=int(thread_priority)),
               Parameter("driver.mujoco.control_hz", value=float(rate_hz)),  # the config checks
               Parameter("driver.mujoco.physics_hz", value=float(rate_hz))]  # these agree
     node = TimedNode(context=ctx, parameter_overrides=params)
@@ -176,6 +182,7 @@ def node_timer_lateness(blend: str = "ruckig", rate_hz: float = 1000.0, seconds:
         proc.start()
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
+    freeze_startup_objects()
     try:  # the node's loop of run_node, on this (the main) thread
         end_at = time.monotonic() + warmup_s + seconds
         while time.monotonic() < end_at:
@@ -200,6 +207,7 @@ def node_timer_lateness(blend: str = "ruckig", rate_hz: float = 1000.0, seconds:
     starts = np.array([r[0] for r in window])
     skipped = int(np.sum(np.maximum(np.round(np.diff(starts) / period) - 1, 0)))
     return {"blend": blend, "harness": harness, "rate_hz": rate_hz, "pose_rate_hz": pose_rate,
+            "thread_priority": thread_priority,
             "seconds": seconds,
             "ticks": len(window),
             "expected_ticks": int(round(seconds * rate_hz)), "skipped_periods": skipped,
@@ -223,12 +231,28 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--pose-rate", type=float, default=None,
                    help="measured pose + gripper rate of the harness (Hz; default: --rate, as a "
                         "driver publishing every driver tick)")
+    p.add_argument("--thread-priority", type=int, nargs="+", default=[0],
+                   help="executor.thread_priority, one run each (0 = normal scheduler, "
+                        "1..99 = SCHED_FIFO; each run is a process of its own)")
     args = p.parse_args(argv)
-    for where in args.harness:
-        for blend in args.blend:
-            print(json.dumps(node_timer_lateness(blend, args.rate, args.seconds,
-                                                 domain_id=args.domain, harness=where,
-                                                 pose_rate_hz=args.pose_rate)))
+    runs = [(w, b, pr) for w in args.harness for b in args.blend for pr in args.thread_priority]
+    if len(runs) == 1:
+        print(json.dumps(node_timer_lateness(runs[0][1], args.rate, args.seconds,
+                                             domain_id=args.domain, harness=runs[0][0],
+                                             pose_rate_hz=args.pose_rate,
+                                             thread_priority=runs[0][2])))
+        return 0
+    for where, blend, priority in runs:  # a fresh process each: the scheduling stays with it
+        cmd = [sys.executable, "-m", "hermite_vla_ros.bench.executor_node_timer", "--rate", str(args.rate), "--seconds",
+               str(args.seconds), "--blend", blend, "--harness", where,
+               "--thread-priority", str(priority)]
+        cmd += ["--domain", str(args.domain)] if args.domain is not None else []
+        cmd += ["--pose-rate", str(args.pose_rate)] if args.pose_rate is not None else []
+        out = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        lines = [ln for ln in out.stdout.splitlines() if ln.startswith("{")]
+        if out.returncode or not lines:
+            raise RuntimeError(f"{' '.join(cmd)} failed ({out.returncode}): {out.stderr[-2000:]}")
+        print(lines[-1], flush=True)
     return 0
 
 

@@ -92,6 +92,11 @@ class ExecutorConfig:
             (s), or any backward step, is a clock jump: motion advances by one control period
             instead (executor/clock.py).
         diagnostics_period_s: the node publishes ``/diagnostics`` this often (s).
+        thread_priority: 0 = the normal scheduler; 1..99 = the node's control thread (the one
+            that spins its timer) asks for ``SCHED_FIFO`` at this priority, like
+            ros2_control's ``controller_manager`` ``thread_priority``, for control rates of
+            several hundred Hz (README "1 kHz"); refused without ``CAP_SYS_NICE`` or an
+            ``rtprio`` limit: the node logs a warning and runs on the normal scheduler.
     """
 
     blend: str = "centred"  # a name in seams.registry (checked in __post_init__)
@@ -123,6 +128,7 @@ class ExecutorConfig:
     history_s: float = 5.0
     max_tick_gap_s: float = 0.5
     diagnostics_period_s: float = 0.5
+    thread_priority: int = 0
 
     def __post_init__(self) -> None:
         allowed = list(registry.names())
@@ -154,6 +160,9 @@ class ExecutorConfig:
                      "max_step_translation_m", "max_step_rotation_rad"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"executor.{name} must be > 0, got {getattr(self, name)}")
+        if not 0 <= self.thread_priority <= 99:
+            raise ValueError(f"executor.thread_priority must be 0 (normal scheduler) or a "
+                             f"SCHED_FIFO priority 1..99, got {self.thread_priority}")
         if self.min_remaining_steps < 1:
             raise ValueError(
                 f"executor.min_remaining_steps must be >= 1, got {self.min_remaining_steps}"

@@ -63,6 +63,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from vla_contracts import topics as T
 from hermite_vla_ros.nodes.node_main import run_node
+from hermite_vla_ros.nodes.realtime import set_thread_priority
 from hermite_vla_ros.nodes.polled_inputs import (
     PolledGroup, chunk_from_bytes, pose_from_bytes, take_latest)
 from hermite_vla_ros.config import ConfigError, StackConfig, flat_parameters, from_ros_parameters
@@ -145,6 +146,10 @@ class ChunkExecutorNode(Node):
                           min_backward=Duration(nanoseconds=-1), on_clock_change=False),
             post_callback=self._on_clock_jump)
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        refused = set_thread_priority(self.cfg.executor.thread_priority)  # the spinning thread
+        if refused:
+            self.get_logger().warning(f"executor.thread_priority: {refused}; running on the "
+                                      "normal scheduler")
         self.get_logger().info(
             f"chunk executor: blend={self.cfg.executor.blend} arms={list(self.arms)} "
             f"T={self.spec.T} W={self.spec.W} chunk {self.spec.rate_hz:g} Hz, control "
