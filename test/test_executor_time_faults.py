@@ -72,6 +72,29 @@ def test_a_clock_jump_between_ticks_is_absorbed_and_fresh_chunks_fit():
     assert not _limits_ok(ex, cmds) and cmds[-1].state == "running"
 
 
+@pytest.mark.parametrize("jump_s", [5.0, -2.0])
+def test_a_chunk_stamped_on_a_jumped_clock_before_the_tick_sees_the_jump(jump_s):
+    """No clock callback: the first sign of the jump is a chunk submitted at the jumped time
+    (stamped on that clock). It is mapped on the new clock, so it runs at once; it used to be
+    mapped with the old offset, 5 s in the future: the executor waited for it with the arm
+    still (found by the clock-fault property test)."""
+    ex = _running()
+    cmds, now = [ex.tick(DT)], DT
+    for k in range(40):
+        if k == 10:
+            now += jump_s
+        if k % 5 == 0:
+            res = ex.submit(_moving_chunk(), now, now)
+            assert res.accepted, res
+        now += DT
+        cmds.append(ex.tick(now))
+    assert ex.stats.clock_jumps == 1 and ex.stats.last_clock_jump_s == pytest.approx(jump_s)
+    assert not _limits_ok(ex, cmds)
+    xs = np.array([c.targets["arm"].pose.position[0] for c in cmds])
+    assert np.diff(xs)[11:14].min() > 0  # the motion went on at once, on the new chunk
+    assert np.allclose(np.diff([c.motion_time for c in cmds]), DT)
+
+
 @pytest.mark.parametrize("back_and_forth", [False, True])
 def test_a_tick_at_the_clock_jump_target_is_a_new_tick(back_and_forth):
     """The stack's pattern: the jump callback reports the node clock's jump, and the next

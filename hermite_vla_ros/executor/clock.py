@@ -12,6 +12,7 @@ with a counted reason; the executor stops and resumes on fresh chunks).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 
 class MotionClock:
@@ -54,6 +55,19 @@ class MotionClock:
         self.jumps += 1
         self.last_jump_s = float(delta_s)
         self._jumped = True
+
+    def jump_at(self, now: float, moving: Callable[[], bool]) -> float | None:
+        """The node-clock step (s) a time ``now`` between two ticks (a chunk's arrival)
+        shows to be a jump, judged as :meth:`advance` judges a tick (``moving()`` asked only
+        for a long forward step), or None: the caller notes it (:meth:`note_jump`) before
+        mapping a stamp taken on the jumped clock, which the next tick would otherwise do
+        only after the stamp was mapped with the old offset."""
+        if self.last_node is None or self._jumped or not math.isfinite(now):
+            return None
+        step = now - self.last_node
+        if step < -1e-9 or (step > self.max_gap_s and moving()):
+            return step
+        return None
 
     def advance(self, now: float, moving: bool = True) -> float | None:
         """Motion time of a tick at node time ``now``; None for a repeated tick (``now`` equal

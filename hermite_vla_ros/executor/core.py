@@ -233,6 +233,9 @@ class ChunkExecutor(HandoverMixin, StopMoveMixin, LimitStageMixin, StatusMixin):
             return self.note_rejection("not_running", "executor is not started (call start / the "
                                        "start service after a pose has been seen)")
         newest = self._active
+        jump = self._clock.jump_at(now, lambda: self._state != "holding" or not self._at_rest())
+        if jump is not None:  # the clock jumped since the last tick: map on the new clock
+            self.note_clock_jump(jump)
         stamp, now = self._clock.to_motion(stamp), self._clock.to_motion(now)
         reason, detail, skipped = check_timing(
             stamp, now, self.spec, self.cfg, newest.stamp if newest is not None else None,
