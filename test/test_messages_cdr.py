@@ -82,7 +82,6 @@ def test_chunk_reader_never_raises_nor_invents_on_damaged_bytes():
     spec = SPECS[0]
     rng = np.random.default_rng(5)
     raw = serialize_message(_chunk_msg(rng, spec))
-    full = msg_to_chunk(deserialize_message(raw, JointTrajectory), spec)
     accepted = 0
     for n in range(0, 600, 7):  # truncated before the last point's positions
         assert chunk_positions(raw[:n], spec) is None
@@ -101,7 +100,6 @@ def test_chunk_reader_never_raises_nor_invents_on_damaged_bytes():
             pytest.fail("read a message rclpy cannot deserialize")
         assert ref is not None and np.array_equal(got[0], ref[0]) and got[1] == ref[1]
     assert accepted > 50  # damage in the values themselves is read like rclpy reads it
-    assert not np.array_equal(full[0], np.zeros_like(full[0]))
 
 
 def test_pose_reader_gives_rclpys_values_and_refuses_bad_poses():

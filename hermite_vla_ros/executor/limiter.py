@@ -100,9 +100,8 @@ def guard_f(position: np.ndarray, quat: np.ndarray, velocity: np.ndarray,
     and of the wish (``PoseSample.rows``) where there are, and returning a sixth element: the
     emitted command as (position rows, quat rows, velocity (6n), acceleration (6n)) floats
     when it passed unchanged, else None."""
-    got = _floats_in(position, quat, velocity, acceleration, want_position, want_quat, h,
-                     last_floats, want_rows)
-    r = _decide_f(*got, h, lim) if got is not None else None
+    got, r = _floats_decided(position, quat, velocity, acceleration, want_position, want_quat,
+                             h, lim, last_floats, want_rows)
     if r is not None and not (r[4] or r[5]):
         return _passed(want_position, want_quat, got, r)
     _PENDING.append((position, quat, velocity, acceleration, want_position, want_quat, h,
@@ -115,8 +114,9 @@ def guard_f(position: np.ndarray, quat: np.ndarray, velocity: np.ndarray,
 
 
 _PENDING: list[tuple] = []
-"""guard_f's float inputs and :func:`_decide_f` result for the :func:`guard` call it makes
-(identified by its arguments' identity; cleared when that call returns)."""
+"""At most one entry: guard_f's float inputs and :func:`_decide_f` result for the
+:func:`guard` call it makes (identified by its arguments' identity; cleared when that call
+returns)."""
 
 
 def guard(position: np.ndarray, quat: np.ndarray, velocity: np.ndarray,
@@ -177,10 +177,20 @@ def _pass_f(position: np.ndarray, quat: np.ndarray, velocity: np.ndarray,
             want_rows: tuple | None = None) -> tuple | None:
     """:func:`guard_f`'s result when the wish passes unchanged (every ``a'`` inside its
     interval and, near a wall, braking from it stays inside the box), else None."""
+    got, r = _floats_decided(position, quat, velocity, acceleration, want_position, want_quat,
+                             h, lim, last_floats, want_rows)
+    return None if r is None or r[4] or r[5] else _passed(want_position, want_quat, got, r)
+
+
+def _floats_decided(position: np.ndarray, quat: np.ndarray, velocity: np.ndarray,
+                    acceleration: np.ndarray, want_position: np.ndarray, want_quat: np.ndarray,
+                    h: float, lim: Limits, last_floats: tuple | None = None,
+                    want_rows: tuple | None = None) -> tuple[tuple | None, tuple | None]:
+    """(:func:`_floats_in`, :func:`_decide_f` on them): either None where floats do not
+    decide."""
     got = _floats_in(position, quat, velocity, acceleration, want_position, want_quat, h,
                      last_floats, want_rows)
-    r = _decide_f(*got, h, lim) if got is not None else None
-    return None if r is None or r[4] or r[5] else _passed(want_position, want_quat, got, r)
+    return got, (_decide_f(*got, h, lim) if got is not None else None)
 
 
 def _passed(want_position: np.ndarray, want_quat: np.ndarray, got: tuple, r: tuple) -> tuple:
@@ -265,12 +275,10 @@ def _limit_f(position: np.ndarray, quat: np.ndarray, velocity: np.ndarray,
     """:func:`_guard_np`'s result in plain floats (the same operations), or None where numpy
     decides (a value not finite, a position exactly 0: ``np.clip``'s signed zeros)."""
     args = (position, quat, velocity, acceleration, want_position, want_quat, h, lim)
-    pend = [p for p in _PENDING[:] if all(a is b for a, b in zip(p, args))]
-    if pend:
-        got, r = pend[0][8:]
+    if _PENDING and all(a is b for a, b in zip(_PENDING[0], args)):
+        got, r = _PENDING[0][8:]  # guard_f's, for this very call
     else:
-        got = _floats_in(*args[:7])
-        r = _decide_f(*got, h, lim) if got is not None else None
+        got, r = _floats_decided(*args)
     if r is None:
         return None
     p0, q0, v0, _, p1, q1 = got

@@ -70,7 +70,7 @@ from hermite_vla_ros.config import ConfigError, StackConfig, flat_parameters, fr
 from hermite_vla_ros.executor.config import RUNTIME_KEYS
 from hermite_vla_ros.executor.core import ChunkExecutor
 from hermite_vla_ros.messages import (
-    ChunkFormatError, diagnostics_msg, pose_to_msg, set_pose_msg, to_stamp)
+    ChunkFormatError, diagnostics_msg, set_pose_msg, to_stamp)
 from hermite_vla_ros.stack.episode import home_reply
 from vla_contracts.poses import Pose
 
@@ -112,9 +112,9 @@ class ChunkExecutorNode(Node):
         self._pub_seam = pub(Header, T.SEAM)
         self._pub_request = pub(Header, T.CHUNK_REQUEST)
         self._pub_diag = pub(DiagnosticArray, T.DIAGNOSTICS)
-        self._cmd_msg = {a: pose_to_msg(Pose(np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0])), 0.0,
-                                        self.spec.frame_id) for a in self.arms}
-        self._grip_msg = {a: Float64() for a in self.arms}  # reused every tick
+        self._cmd_msg = {a: PoseStamped(header=Header(frame_id=self.spec.frame_id))
+                         for a in self.arms}  # reused every tick (publish serializes at once)
+        self._grip_msg = {a: Float64() for a in self.arms}
         # chunks and poses are read from their serialized bytes (messages_cdr: rclpy's
         # deserialization of a chunk alone is ~0.4 ms, most of a 1 kHz tick)
         self.create_subscription(JointTrajectory, T.ACTION_CHUNK, self._on_chunk_bytes,

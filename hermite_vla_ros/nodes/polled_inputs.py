@@ -64,14 +64,8 @@ def chunk_from_bytes(raw: bytes, spec: ChunkSpec) -> tuple[np.ndarray, float]:
         ChunkFormatError: what does not match ``spec`` (names, counts, widths, non-finite
             values), or bytes rclpy cannot deserialize either.
     """
-    got = chunk_positions(raw, spec)
-    if got is not None:
-        return got
-    try:
-        msg = deserialize_message(raw, JointTrajectory)
-    except Exception as exc:  # noqa: BLE001 (whatever rclpy raises on bad bytes)
-        raise ChunkFormatError(f"unreadable JointTrajectory bytes ({len(raw)} B): {exc}") from None
-    return msg_to_chunk(msg, spec)
+    return _read(raw, lambda b: chunk_positions(b, spec), JointTrajectory,
+                 lambda m: msg_to_chunk(m, spec), ChunkFormatError)
 
 
 def pose_from_bytes(raw: bytes) -> tuple[Pose, float]:
@@ -80,11 +74,17 @@ def pose_from_bytes(raw: bytes) -> tuple[Pose, float]:
     Raises:
         ValueError: non-finite values, a zero quaternion, or bytes rclpy cannot deserialize.
     """
-    got = pose_of(raw)
+    return _read(raw, pose_of, PoseStamped, msg_to_pose, ValueError)
+
+
+def _read(raw: bytes, fast, msg_type, check, error: type[Exception]):
+    """``fast(raw)``, or where it returns None: rclpy's deserializer then ``check`` (which
+    raises ``error`` naming the problem); bytes rclpy cannot read raise ``error`` too."""
+    got = fast(raw)
     if got is not None:
         return got
     try:
-        msg = deserialize_message(raw, PoseStamped)
-    except Exception as exc:  # noqa: BLE001
-        raise ValueError(f"unreadable PoseStamped bytes ({len(raw)} B): {exc}") from None
-    return msg_to_pose(msg)
+        msg = deserialize_message(raw, msg_type)
+    except Exception as exc:  # noqa: BLE001 (whatever rclpy raises on bad bytes)
+        raise error(f"unreadable {msg_type.__name__} bytes ({len(raw)} B): {exc}") from None
+    return check(msg)
