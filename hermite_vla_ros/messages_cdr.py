@@ -1,4 +1,4 @@
-"""The executor node's two inputs read straight from their serialized bytes (no rclpy).
+"""The executor node's messages read and written straight as serialized bytes (no rclpy).
 
 Why: at a 1 kHz control rate the executor node's single thread has ~1 ms per tick for
 everything. rclpy's deserialization of a ``JointTrajectory`` chunk (T = 50 points) builds 50
@@ -10,7 +10,10 @@ little-endian CDR, other joint names or counts, velocities in the points, non-fi
 a short buffer) returns ``None`` and the caller takes rclpy's deserializer and the checks of
 :func:`hermite_vla_ros.messages.msg_to_chunk` / :func:`~hermite_vla_ros.messages.msg_to_pose`,
 so every error message still comes from one place. ``test/test_messages_cdr.py`` checks the
-reader against rclpy's serializer.
+reader against rclpy's serializer. The node's gripper state (``Float64``) is read the same way,
+and its per-tick commands are written here (:class:`PoseStampedWriter`, :func:`float64_bytes`)
+and published as bytes: rclpy's conversion of a ``PoseStamped`` costs ~3x the publish of its
+bytes; ``test/test_messages_cdr_write.py`` checks the bytes against rclpy's serializer.
 
 Layout read (XCDR1 / plain CDR, little-endian, encapsulation ``00 01``; offsets are counted
 from the end of the 4-byte encapsulation header, every primitive aligned to its size):
@@ -18,7 +21,7 @@ from the end of the 4-byte encapsulation header, every primitive aligned to its 
 NUL, bytes); ``JointTrajectory`` = Header, sequence<string> joint_names, sequence<
 JointTrajectoryPoint> points; a point = sequence<float64> positions, velocities,
 accelerations, effort, then ``Duration`` (int32, uint32); ``PoseStamped`` = Header, 3 + 4
-float64.
+float64; ``Float64`` = one float64.
 """
 from __future__ import annotations
 
@@ -36,6 +39,7 @@ CDR_LE = b"\x00\x01"
 _U32 = struct.Struct("<I")
 _STAMP = struct.Struct("<iI")
 _POSE = struct.Struct("<7d")
+_F64 = struct.Struct("<d")
 _HEAD = 4  # encapsulation header bytes
 
 
@@ -129,3 +133,60 @@ def pose_of(raw: bytes) -> tuple[Pose, float] | None:
     if not (math.isfinite(x + y + z) and math.isfinite(norm)) or norm < 1e-9:
         return None
     return Pose(np.array([x, y, z]), quat / norm), stamp
+
+
+def float64_of(raw: bytes) -> float | None:
+    """A serialized ``std_msgs/Float64`` -> its finite value; None for anything else."""
+    if len(raw) < _HEAD + 8 or raw[:2] != CDR_LE:
+        return None
+    (value,) = _F64.unpack_from(raw, _HEAD)
+    return value if math.isfinite(value) else None
+
+
+def _stamp_parts(stamp_s: float) -> tuple[int, int]:
+    """(sec, nanosec) of ``stamp_s`` (s), as :func:`hermite_vla_ros.messages.to_stamp`.
+
+    Raises:
+        ValueError: ``stamp_s`` is negative or not finite.
+    """
+    if not math.isfinite(stamp_s) or stamp_s < 0:
+        raise ValueError(f"stamp must be a finite non-negative number of seconds, got "
+                         f"{stamp_s!r}")
+    ns = int(round(stamp_s * 1e9))
+    return ns // 1_000_000_000, ns % 1_000_000_000
+
+
+class PoseStampedWriter:
+    """Serialized ``PoseStamped`` messages of one ``frame_id`` (a buffer rewritten in place:
+    only the stamp and the 7 values change from one tick's command to the next).
+
+    Args:
+        frame_id: the header's frame.
+    """
+
+    def __init__(self, frame_id: str) -> None:
+        name = frame_id.encode() + b"\0"
+        self._values_at = _HEAD + _align(12 + len(name), 8)
+        buf = bytearray(self._values_at + _POSE.size)
+        buf[:_HEAD] = CDR_LE + b"\0\0"
+        _U32.pack_into(buf, _HEAD + 8, len(name))
+        buf[_HEAD + 12:_HEAD + 12 + len(name)] = name
+        self._buf = buf
+
+    def write(self, position, quat_xyzw, stamp_s: float) -> bytes:
+        """The bytes of the pose ``position`` (3, m) / ``quat_xyzw`` (4) stamped ``stamp_s``
+        (s); what ``serialize_message`` gives for the same message, bit for bit.
+
+        Raises:
+            ValueError: ``stamp_s`` is negative or not finite.
+        """
+        _STAMP.pack_into(self._buf, _HEAD, *_stamp_parts(stamp_s))
+        p, q = position, quat_xyzw
+        _POSE.pack_into(self._buf, self._values_at, float(p[0]), float(p[1]), float(p[2]),
+                        float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+        return bytes(self._buf)
+
+
+def float64_bytes(value: float) -> bytes:
+    """The serialized ``std_msgs/Float64`` of ``value``."""
+    return CDR_LE + b"\0\0" + _F64.pack(float(value))

@@ -221,7 +221,11 @@ def test_node_topics_services_seams_and_sim_time(ros_exec):
     bad = chunk_to_msg(h.chunk(), h.sim, spec)
     bad.joint_names = ["x"] * spec.D
     h.chunk_pub.publish(bad)
-    wait_for(lambda: node.malformed == 1, what="the malformed chunk at the executor")
+    for _ in range(300):  # chunks are read by the ticks (nodes/chunk_intake.py)
+        if node.malformed:
+            break
+        _run(node, h, 1)
+    assert node.malformed == 1, "the malformed chunk was not read by 300 ticks"
     _run(node, h, 12)
     diag = _diag(h, lambda d: int(d["rejected.malformed_msg"]) >= 1,
                  "diagnostics: the malformed chunk counted")

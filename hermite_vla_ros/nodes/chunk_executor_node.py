@@ -5,15 +5,17 @@ alignment, blending, limits and the watchdog live there):
 
 - subscribes ``/action_chunk`` (JointTrajectory; a malformed message is rejected with a
   logged, counted reason ``malformed_msg``), ``/<arm>/ee_pose`` and ``/<arm>/gripper_state``
-  (these two are read by each tick, the newest since the last one, not through executor
-  callbacks: :mod:`hermite_vla_ros.nodes.polled_inputs`; chunks and poses are read from their
-  serialized bytes, :mod:`hermite_vla_ros.messages_cdr`: both keep a 1 kHz tick's period
-  free of rclpy's per-message cost);
+  (all three are read by each tick, not through executor callbacks: the newest pose and
+  gripper state, every chunk (:mod:`hermite_vla_ros.nodes.polled_inputs`,
+  :mod:`hermite_vla_ros.nodes.chunk_intake`); they are read from their serialized bytes and
+  the commands written as bytes, :mod:`hermite_vla_ros.messages_cdr`: this keeps a 1 kHz
+  tick's period free of rclpy's per-message cost);
 - on a timer at ``executor.control_rate_hz`` (0 = the chunk rate) on the node clock (sim time
   under ``use_sim_time``) publishes ``/<arm>/ee_command`` (PoseStamped) and
   ``/<arm>/gripper_command`` (Float64), ``/executor/seam`` (Header, stamp = the first tick
   from a new chunk), ``/executor/chunk_request`` (Header, stamp = now) when the core asks,
-  and ``/diagnostics`` every ``executor.diagnostics_period_s``;
+  and ``/diagnostics`` every ``executor.diagnostics_period_s`` (once the tick's command is
+  out);
 - services ``/executor/start``, ``/executor/stop``, ``/executor/reset``, ``/executor/suspend``
   and ``/executor/home`` (std_srvs/Trigger);
 - ``ros2 param set`` of ``executor.blend``, ``blend_steps``, ``blend_profile``,
@@ -57,6 +59,7 @@ from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64, Header
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
@@ -64,13 +67,14 @@ from trajectory_msgs.msg import JointTrajectory
 from vla_contracts import topics as T
 from hermite_vla_ros.nodes.node_main import run_node
 from hermite_vla_ros.nodes.realtime import set_thread_priority
+from hermite_vla_ros.nodes.runtime_params import apply_runtime_parameters
+from hermite_vla_ros.nodes.chunk_intake import ChunkIntake
 from hermite_vla_ros.nodes.polled_inputs import (
-    PolledGroup, chunk_from_bytes, pose_from_bytes, take_latest)
-from hermite_vla_ros.config import ConfigError, StackConfig, flat_parameters, from_ros_parameters
-from hermite_vla_ros.executor.config import RUNTIME_KEYS
+    PolledGroup, gripper_from_bytes, pose_from_bytes, take_latest)
+from hermite_vla_ros.config import StackConfig, flat_parameters, from_ros_parameters
 from hermite_vla_ros.executor.core import ChunkExecutor
-from hermite_vla_ros.messages import (
-    ChunkFormatError, diagnostics_msg, set_pose_msg, to_stamp)
+from hermite_vla_ros.messages import diagnostics_msg, to_stamp
+from hermite_vla_ros.messages_cdr import PoseStampedWriter, float64_bytes
 from hermite_vla_ros.stack.episode import home_reply
 from vla_contracts.poses import Pose
 
@@ -97,6 +101,7 @@ class ChunkExecutorNode(Node):
         self.home: tuple[dict[str, Pose], dict[str, float]] | None = None  # first anchor
         self._start_pending = self.cfg.executor.autostart
         self._last_diag = -1e9
+        self._diag_due: float | None = None  # a tick's time whose diagnostics are not out yet
         self.ticks = 0
         self.malformed = 0
 
@@ -112,26 +117,25 @@ class ChunkExecutorNode(Node):
         self._pub_seam = pub(Header, T.SEAM)
         self._pub_request = pub(Header, T.CHUNK_REQUEST)
         self._pub_diag = pub(DiagnosticArray, T.DIAGNOSTICS)
-        self._cmd_msg = {a: PoseStamped(header=Header(frame_id=self.spec.frame_id))
-                         for a in self.arms}  # reused every tick (publish serializes at once)
-        self._grip_msg = {a: Float64() for a in self.arms}
-        # chunks and poses are read from their serialized bytes (messages_cdr: rclpy's
-        # deserialization of a chunk alone is ~0.4 ms, most of a 1 kHz tick)
-        self.create_subscription(JointTrajectory, T.ACTION_CHUNK, self._on_chunk_bytes,
-                                 QoSProfile(depth=10), raw=True)
-        self.create_subscription(DiagnosticArray, T.DIAGNOSTICS, self._on_diagnostics, 50)
+        self._cmd_bytes = PoseStampedWriter(self.spec.frame_id)  # commands published as bytes
+        self.create_subscription(DiagnosticArray, T.DIAGNOSTICS, self._on_diagnostics_bytes,
+                                 50, raw=True)
         self._driver_fault = ""  # the driver's latched fault code ("" = none)
         self._resume_after_fault = False
-        # the measured poses and grippers (every driver tick, up to 1 kHz) are read by the
-        # control tick itself, the newest of each (polled_inputs), not through callbacks
+        # chunks, measured poses and grippers (every driver tick, up to 1 kHz) are read by
+        # the control tick itself from their bytes (polled_inputs, chunk_intake; rclpy's
+        # deserialization of a chunk alone is ~0.4 ms, most of a 1 kHz tick), not by callbacks
         polled = PolledGroup()
+        self._chunks = ChunkIntake(
+            self.create_subscription(JointTrajectory, T.ACTION_CHUNK, lambda raw: None,
+                                     QoSProfile(depth=10), raw=True, callback_group=polled),
+            self.spec, self.core.control_period, self._on_chunk, self._on_malformed)
         self._inputs = []
         for arm in self.arms:
-            for kind, topic, callback, raw in (
-                    (PoseStamped, T.ee_pose(arm), self._pose_cb(arm), True),
-                    (Float64, T.gripper_state(arm), self._gripper_cb(arm), False)):
+            for kind, topic, callback in ((PoseStamped, T.ee_pose(arm), self._pose_cb(arm)),
+                                          (Float64, T.gripper_state(arm), self._gripper_cb(arm))):
                 sub = self.create_subscription(kind, topic, callback, qos_profile_sensor_data,
-                                               raw=raw, callback_group=polled)
+                                               raw=True, callback_group=polled)
                 self._inputs.append((sub, callback))
         self.create_service(Trigger, T.EXECUTOR_START, self._on_start)
         self.create_service(Trigger, T.EXECUTOR_STOP, self._on_stop)
@@ -179,8 +183,14 @@ class ChunkExecutorNode(Node):
         return cb
 
     def _gripper_cb(self, arm: str):
-        def cb(msg: Float64) -> None:
-            self._grippers[arm] = float(msg.data)
+        """The ``gripper_state`` handler of ``arm`` (the serialized message)."""
+        def cb(raw: bytes) -> None:
+            try:
+                self._grippers[arm] = gripper_from_bytes(raw)
+            except ValueError as exc:
+                self.get_logger().warning(f"{arm} gripper_state ignored: {exc}",
+                                          throttle_duration_sec=5.0)
+                return
             self._gripper_arms.add(arm)
             self._maybe_reset()
         return cb
@@ -210,15 +220,14 @@ class ChunkExecutorNode(Node):
             self._start_pending = False
         self.get_logger().info(f"holding measured pose; started={self.core.started}")
 
-    def _on_chunk_bytes(self, raw: bytes) -> None:
-        """A serialized ``/action_chunk`` (polled_inputs.chunk_from_bytes)."""
-        try:
-            chunk, stamp = chunk_from_bytes(raw, self.spec)
-        except ChunkFormatError as exc:
-            self.malformed += 1
-            self.core.note_rejection("malformed_msg", str(exc))
-            self.get_logger().warning(f"chunk rejected (malformed_msg): {exc}")
-            return
+    def _on_malformed(self, reason: str) -> None:
+        """An ``/action_chunk`` message that is no valid chunk (chunk_intake)."""
+        self.malformed += 1
+        self.core.note_rejection("malformed_msg", reason)
+        self.get_logger().warning(f"chunk rejected (malformed_msg): {reason}")
+
+    def _on_chunk(self, chunk: np.ndarray, stamp: float) -> None:
+        """A chunk read from ``/action_chunk`` (chunk_intake), stamped ``stamp`` (s)."""
         res = self.core.submit(chunk, stamp, self._now())
         if not res.accepted:
             self.get_logger().warning(f"chunk rejected ({res.reason}): {res.detail}")
@@ -234,6 +243,7 @@ class ChunkExecutorNode(Node):
 
     def _on_tick(self) -> None:
         self._read_inputs()
+        self._chunks.at_tick()
         now = self._now()
         if now <= 0.0:  # sim time not received yet
             return
@@ -242,22 +252,30 @@ class ChunkExecutorNode(Node):
         self.ticks += 1
         if cmd.targets is not None:
             for arm, target in cmd.targets.items():
-                self._pub_cmd[arm].publish(set_pose_msg(self._cmd_msg[arm], target.pose, now))
-                grip = self._grip_msg[arm]
-                grip.data = float(target.gripper)
-                self._pub_grip[arm].publish(grip)
+                pose = target.pose
+                self._pub_cmd[arm].publish(self._cmd_bytes.write(pose.position, pose.quat_xyzw,
+                                                                 now))
+                self._pub_grip[arm].publish(float64_bytes(target.gripper))
         if cmd.is_seam:
             self._pub_seam.publish(Header(stamp=to_stamp(cmd.seam_stamp), frame_id=self.spec.frame_id))
         if cmd.request_chunk:
             self._pub_request.publish(Header(stamp=to_stamp(now), frame_id=self.spec.frame_id))
         if now - self._last_diag >= self.cfg.executor.diagnostics_period_s:
-            self._last_diag = now
-            self._publish_diagnostics(now)
+            self._last_diag = self._diag_due = now
         self._after_tick()
 
     def _after_tick(self) -> None:
-        """Once the command is out: the core's work for later ticks (chunk integration, the
-        next seam's plan; ChunkExecutor.after_tick)."""
+        """Once the command is out: the work for later ticks. Split (above 400 Hz,
+        chunk_intake) one job per period, the first of: a chunk's next stage, the due
+        diagnostics, the core's (chunk integration, the next seam's plan;
+        ChunkExecutor.after_tick)."""
+        if self._chunks.after_tick() and self._chunks.split:
+            return
+        if self._diag_due is not None:
+            self._publish_diagnostics(self._diag_due)
+            self._diag_due = None
+            if self._chunks.split:
+                return
         self.core.after_tick()
 
     def _publish_diagnostics(self, now: float) -> None:
@@ -270,27 +288,13 @@ class ChunkExecutorNode(Node):
                                                ",".join(self.arms), values, to_stamp(now)))
 
     def _on_set_parameters(self, params) -> SetParametersResult:
-        """Run-time ``executor.*`` changes (seam strategy and its settings; they apply from
-        the next handover); anything that shapes the chunk or the control loop is refused."""
-        changes, fixed = {}, []
-        for p in params:
-            section, _, key = p.name.partition(".")
-            if section == "executor":
-                changes[key] = p.value
-            elif section in StackConfig.__dataclass_fields__:
-                fixed.append(p.name)
-        if fixed:
-            return SetParametersResult(successful=False, reason=(
-                f"{fixed} cannot change while the node runs (restart it); changeable: "
-                f"{['executor.' + k for k in RUNTIME_KEYS]}"))
+        """Run-time ``executor.*`` changes (runtime_params; they apply from the next
+        handover); anything that shapes the chunk or the control loop is refused."""
+        result, changes = apply_runtime_parameters(params, self.core)
         if changes:
-            try:
-                self.core.reconfigure(**changes)
-            except ConfigError as exc:
-                return SetParametersResult(successful=False, reason=str(exc))
             self.cfg = dataclasses.replace(self.cfg, executor=self.core.cfg)
             self.get_logger().info(f"executor reconfigured: {changes}")
-        return SetParametersResult(successful=True)
+        return result
 
     # ------------------------------------------------------------------ services
     def _on_start(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
@@ -309,12 +313,21 @@ class ChunkExecutorNode(Node):
         return response
 
     def _forget(self, reset_after: float) -> None:
-        """A fresh idle core (nothing commanded); re-anchor on poses stamped > reset_after."""
+        """A fresh idle core (nothing commanded); re-anchor on poses stamped > reset_after.
+        A chunk still being read is dropped (counted ``not_running``)."""
         self.core = ChunkExecutor(self.spec, self.cfg.executor)
+        if self._chunks.drop():
+            self.core.note_rejection("not_running", "chunk arrived before a reset / suspend")
         self._poses.clear()
         self._grippers.clear()
         self._reset_after = reset_after
         self._start_pending = False
+
+    def _on_diagnostics_bytes(self, raw: bytes) -> None:
+        """A serialized ``/diagnostics`` array: read only when it may hold the driver's
+        status (the node's own arrays, every ``diagnostics_period_s``, are ~40 key-values)."""
+        if b"driver_node" in raw:
+            self._on_diagnostics(deserialize_message(raw, DiagnosticArray))
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         """Follow the driver's latched fault (``fault_code`` of status ``driver_node``): while

@@ -9,24 +9,26 @@ executor never waits on (:class:`PolledGroup`), and the tick takes what arrived 
 last one (:func:`take_latest`), the way rclpy's executor takes a message before a callback.
 DDS keeps the newest ``depth`` samples of the subscription's QoS meanwhile.
 
-Chunks and poses arrive as serialized bytes (``raw=True``) and are read by
+Chunks, poses and gripper states arrive as serialized bytes (``raw=True``) and are read by
 :mod:`hermite_vla_ros.messages_cdr` (rclpy's deserialization of one chunk is ~0.4 ms);
-:func:`chunk_from_bytes` and :func:`pose_from_bytes` fall back to rclpy's deserializer and the
+:func:`chunk_from_bytes`, :func:`pose_from_bytes` and :func:`gripper_from_bytes` fall back to rclpy's deserializer and the
 checks of :mod:`hermite_vla_ros.messages` for anything else, so errors name the problem.
 """
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
+from std_msgs.msg import Float64
 from rclpy.callback_groups import CallbackGroup
 from rclpy.serialization import deserialize_message
 from rclpy.subscription import Subscription
 from trajectory_msgs.msg import JointTrajectory
 
 from hermite_vla_ros.messages import ChunkFormatError, msg_to_chunk, msg_to_pose
-from hermite_vla_ros.messages_cdr import chunk_positions, pose_of
+from hermite_vla_ros.messages_cdr import chunk_positions, float64_of, pose_of
 from vla_contracts.chunk_spec import ChunkSpec
 from vla_contracts.poses import Pose
 
@@ -43,6 +45,13 @@ class PolledGroup(CallbackGroup):
 
     def ending_execution(self, entity) -> None:
         return None
+
+
+def take_one(sub: Subscription) -> Any | None:
+    """The oldest message waiting on ``sub`` (bytes for a raw subscription); None when none."""
+    with sub.handle:
+        got = sub.handle.take_message(sub.msg_type, sub.raw)
+    return None if got is None else got[0]
 
 
 def take_latest(sub: Subscription) -> Any | None:
@@ -75,6 +84,23 @@ def pose_from_bytes(raw: bytes) -> tuple[Pose, float]:
         ValueError: non-finite values, a zero quaternion, or bytes rclpy cannot deserialize.
     """
     return _read(raw, pose_of, PoseStamped, msg_to_pose, ValueError)
+
+
+def gripper_from_bytes(raw: bytes) -> float:
+    """A serialized ``Float64`` gripper state -> its value (0 = open, 1 = closed).
+
+    Raises:
+        ValueError: a non-finite value, or bytes rclpy cannot deserialize.
+    """
+    return _read(raw, float64_of, Float64, _finite_gripper, ValueError)
+
+
+def _finite_gripper(msg: Float64) -> float:
+    value = float(msg.data)
+    if not math.isfinite(value):
+        raise ValueError(f"gripper state {value} is not finite; allowed: a finite value "
+                         "(0 = open, 1 = closed)")
+    return value
 
 
 def _read(raw: bytes, fast, msg_type, check, error: type[Exception]):
