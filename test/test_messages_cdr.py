@@ -155,3 +155,24 @@ def test_node_readers_fall_back_to_rclpy_and_name_the_problem():
         pose_from_bytes(serialize_message(bad))
     with pytest.raises(ValueError, match="unreadable PoseStamped"):
         pose_from_bytes(b"\x00\x01\x00\x00\x01")
+
+
+def test_driver_fault_codes_read_only_the_drivers_statuses():
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+    from hermite_vla_ros.nodes.polled_inputs import driver_fault_codes
+
+    def array(*statuses):
+        return serialize_message(DiagnosticArray(status=[
+            DiagnosticStatus(name=name, values=[KeyValue(key=k, value=v) for k, v in kv])
+            for name, kv in statuses]))
+
+    own = array(("chunk_executor", [("fault_code", "x"), ("state", "running")]))
+    assert driver_fault_codes(own) == []
+    assert driver_fault_codes(b"\x00\x01\x00\x00" + b"\xff" * 30) == []  # never read
+    both = array(("chunk_executor", [("fault_code", "x")]),
+                 ("driver_node", [("state", "ok"), ("fault_code", "workspace")]),
+                 ("driver_node", [("fault_code", "")]), ("driver_node", [("state", "ok")]))
+    assert driver_fault_codes(both) == ["workspace", ""]
+    with pytest.raises(ValueError, match="unreadable DiagnosticArray"):
+        driver_fault_codes(b"\x00\x01\x00\x00driver_node")

@@ -59,18 +59,18 @@ from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
-from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64, Header
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from vla_contracts import topics as T
 from hermite_vla_ros.nodes.node_main import run_node
+from hermite_vla_ros.nodes.paced_gc import PacedCollector
 from hermite_vla_ros.nodes.realtime import set_thread_priority
 from hermite_vla_ros.nodes.runtime_params import apply_runtime_parameters
 from hermite_vla_ros.nodes.chunk_intake import ChunkIntake
 from hermite_vla_ros.nodes.polled_inputs import (
-    PolledGroup, gripper_from_bytes, pose_from_bytes, take_latest)
+    PolledGroup, driver_fault_codes, gripper_from_bytes, pose_from_bytes, take_latest)
 from hermite_vla_ros.config import StackConfig, flat_parameters, from_ros_parameters
 from hermite_vla_ros.executor.core import ChunkExecutor
 from hermite_vla_ros.messages import diagnostics_msg, to_stamp
@@ -101,7 +101,7 @@ class ChunkExecutorNode(Node):
         self.home: tuple[dict[str, Pose], dict[str, float]] | None = None  # first anchor
         self._start_pending = self.cfg.executor.autostart
         self._last_diag = -1e9
-        self._diag_due: float | None = None  # a tick's time whose diagnostics are not out yet
+        self._diag_due: float | DiagnosticArray | None = None  # due at (s) / built, not out
         self.ticks = 0
         self.malformed = 0
 
@@ -130,10 +130,15 @@ class ChunkExecutorNode(Node):
             self.create_subscription(JointTrajectory, T.ACTION_CHUNK, lambda raw: None,
                                      QoSProfile(depth=10), raw=True, callback_group=polled),
             self.spec, self.core.control_period, self._on_chunk, self._on_malformed)
+        # split (above 400 Hz): garbage collection too is deferred work after a tick (paced_gc)
+        self._gc = PacedCollector() if self._chunks.split else None
         self._inputs = []
         for arm in self.arms:
-            for kind, topic, callback in ((PoseStamped, T.ee_pose(arm), self._pose_cb(arm)),
-                                          (Float64, T.gripper_state(arm), self._gripper_cb(arm))):
+            for kind, topic, what, read, store in (
+                    (PoseStamped, T.ee_pose(arm), "ee_pose", pose_from_bytes, self._poses),
+                    (Float64, T.gripper_state(arm), "gripper_state", gripper_from_bytes,
+                     self._grippers)):
+                callback = self._input_cb(arm, what, read, store)
                 sub = self.create_subscription(kind, topic, callback, qos_profile_sensor_data,
                                                raw=True, callback_group=polled)
                 self._inputs.append((sub, callback))
@@ -159,6 +164,11 @@ class ChunkExecutorNode(Node):
             f"T={self.spec.T} W={self.spec.W} chunk {self.spec.rate_hz:g} Hz, control "
             f"{self.core.control_rate_hz:g} Hz")
 
+    def destroy_node(self) -> None:
+        if self._gc is not None:
+            self._gc.close()
+        super().destroy_node()
+
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
@@ -170,28 +180,17 @@ class ChunkExecutorNode(Node):
             "stamped before the jump will be refused", throttle_duration_sec=1.0)
 
     # ------------------------------------------------------------------ inputs
-    def _pose_cb(self, arm: str):
-        """The ``ee_pose`` handler of ``arm`` (the serialized message)."""
+    def _input_cb(self, arm: str, what: str, read, store: dict):
+        """The handler of ``arm``'s serialized ``what`` (``ee_pose`` / ``gripper_state``):
+        ``store[arm] = read(raw)``, a bad message ignored with the reason."""
         def cb(raw: bytes) -> None:
             try:
-                self._poses[arm] = pose_from_bytes(raw)
+                store[arm] = read(raw)
             except ValueError as exc:
-                self.get_logger().warning(f"{arm} ee_pose ignored: {exc}",
-                                          throttle_duration_sec=5.0)
+                self.get_logger().warning(f"{arm} {what} ignored: {exc}", throttle_duration_sec=5.0)
                 return
-            self._maybe_reset()
-        return cb
-
-    def _gripper_cb(self, arm: str):
-        """The ``gripper_state`` handler of ``arm`` (the serialized message)."""
-        def cb(raw: bytes) -> None:
-            try:
-                self._grippers[arm] = gripper_from_bytes(raw)
-            except ValueError as exc:
-                self.get_logger().warning(f"{arm} gripper_state ignored: {exc}",
-                                          throttle_duration_sec=5.0)
-                return
-            self._gripper_arms.add(arm)
+            if store is self._grippers:
+                self._gripper_arms.add(arm)
             self._maybe_reset()
         return cb
 
@@ -265,27 +264,34 @@ class ChunkExecutorNode(Node):
         self._after_tick()
 
     def _after_tick(self) -> None:
-        """Once the command is out: the work for later ticks. Split (above 400 Hz,
-        chunk_intake) one job per period, the first of: a chunk's next stage, the due
-        diagnostics, the core's (chunk integration, the next seam's plan;
-        ChunkExecutor.after_tick)."""
-        if self._chunks.after_tick() and self._chunks.split:
+        """Once the command is out, the work for later ticks; split (above 400 Hz) one job
+        per period, the first of: a chunk's next stage (chunk_intake), the diagnostics' next
+        (build, publish), a due garbage collection (paced_gc), the core's (after_tick)."""
+        split = self._chunks.split
+        if self._chunks.after_tick() and split:
             return
         if self._diag_due is not None:
-            self._publish_diagnostics(self._diag_due)
+            if isinstance(self._diag_due, float):
+                self._diag_due = self._diagnostics(self._diag_due)
+                if split:
+                    return
+            self._pub_diag.publish(self._diag_due)
             self._diag_due = None
-            if self._chunks.split:
+            if split:
                 return
+        if self._gc is not None and self._gc.step():
+            return
         self.core.after_tick()
 
-    def _publish_diagnostics(self, now: float) -> None:
+    def _diagnostics(self, now: float) -> DiagnosticArray:
+        """The ``/diagnostics`` array of the tick at ``now`` (s)."""
         values = self.core.diagnostics()
         values["ticks"] = str(self.ticks)
         values["waiting_for_pose"] = str(self._reset_after is not None).lower()
         values["suspended"] = str(self._reset_after == math.inf).lower()
         level, message = self.core.health()
-        self._pub_diag.publish(diagnostics_msg("chunk_executor", level, message,
-                                               ",".join(self.arms), values, to_stamp(now)))
+        return diagnostics_msg("chunk_executor", level, message, ",".join(self.arms), values,
+                               to_stamp(now))
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         """Run-time ``executor.*`` changes (runtime_params; they apply from the next
@@ -313,8 +319,8 @@ class ChunkExecutorNode(Node):
         return response
 
     def _forget(self, reset_after: float) -> None:
-        """A fresh idle core (nothing commanded); re-anchor on poses stamped > reset_after.
-        A chunk still being read is dropped (counted ``not_running``)."""
+        """A fresh idle core (nothing commanded; a chunk still being read is dropped, counted
+        ``not_running``); re-anchor on poses stamped > reset_after."""
         self.core = ChunkExecutor(self.spec, self.cfg.executor)
         if self._chunks.drop():
             self.core.note_rejection("not_running", "chunk arrived before a reset / suspend")
@@ -324,22 +330,19 @@ class ChunkExecutorNode(Node):
         self._start_pending = False
 
     def _on_diagnostics_bytes(self, raw: bytes) -> None:
-        """A serialized ``/diagnostics`` array: read only when it may hold the driver's
-        status (the node's own arrays, every ``diagnostics_period_s``, are ~40 key-values)."""
-        if b"driver_node" in raw:
-            self._on_diagnostics(deserialize_message(raw, DiagnosticArray))
-
-    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
-        """Follow the driver's latched fault (``fault_code`` of status ``driver_node``): while
-        the arm holds in a fault nothing is commanded (as suspended: the plan would run away
-        from the held arm); once the fault clears (``/driver/recover``) the executor
-        re-anchors on the measured poses stamped after that, and a started executor starts
-        again there, so the policy resumes from where the arm is, without a jump."""
-        for status in msg.status:
-            if status.name != "driver_node":
-                continue
-            code = next((kv.value for kv in status.values if kv.key == "fault_code"), None)
-            if code is None or code == self._driver_fault:
+        """Follow the driver's latched fault (``fault_code`` of status ``driver_node`` in a
+        serialized ``/diagnostics`` array, polled_inputs.driver_fault_codes): while the arm
+        holds in a fault nothing is commanded (as suspended: the plan would run away from the
+        held arm); once the fault clears (``/driver/recover``) the executor re-anchors on the
+        measured poses stamped after that, and a started executor starts again there, so the
+        policy resumes from where the arm is, without a jump."""
+        try:
+            codes = driver_fault_codes(raw)
+        except ValueError as exc:
+            self.get_logger().warning(f"/diagnostics ignored: {exc}", throttle_duration_sec=5.0)
+            return
+        for code in codes:
+            if code == self._driver_fault:
                 continue
             if code and not self._driver_fault:
                 self._resume_after_fault = self._reset_after != math.inf and (

@@ -20,6 +20,7 @@ import math
 from typing import Any
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from std_msgs.msg import Float64
 from rclpy.callback_groups import CallbackGroup
@@ -101,6 +102,29 @@ def _finite_gripper(msg: Float64) -> float:
         raise ValueError(f"gripper state {value} is not finite; allowed: a finite value "
                          "(0 = open, 1 = closed)")
     return value
+
+
+def driver_fault_codes(raw: bytes) -> list[str]:
+    """The ``fault_code`` values of the ``driver_node`` statuses in a serialized
+    ``/diagnostics`` array, in order ("" = no fault). Arrays without such a status (the
+    executor node's own, ~40 key-values every ``diagnostics_period_s``) are not deserialized.
+
+    Raises:
+        ValueError: bytes that name ``driver_node`` but rclpy cannot deserialize.
+    """
+    if b"driver_node" not in raw:
+        return []
+    try:
+        msg = deserialize_message(raw, DiagnosticArray)
+    except Exception as exc:  # noqa: BLE001 (whatever rclpy raises on bad bytes)
+        raise ValueError(f"unreadable DiagnosticArray bytes ({len(raw)} B): {exc}") from None
+    codes = []
+    for status in msg.status:
+        if status.name == "driver_node":
+            code = next((kv.value for kv in status.values if kv.key == "fault_code"), None)
+            if code is not None:
+                codes.append(code)
+    return codes
 
 
 def _read(raw: bytes, fast, msg_type, check, error: type[Exception]):
