@@ -5,8 +5,8 @@ alignment, blending, limits and the watchdog live there):
 
 - subscribes ``/action_chunk`` (JointTrajectory; a malformed message is rejected with a
   logged, counted reason ``malformed_msg``), ``/<arm>/ee_pose`` and ``/<arm>/gripper_state``
-  (all three are read by each tick, not through executor callbacks: the newest pose and
-  gripper state, every chunk (:mod:`hermite_vla_ros.nodes.polled_inputs`,
+  (all three are read by the ticks, not through executor callbacks: the newest pose and
+  gripper state (every ``INPUTS_EVERY_S`` once anchored), every chunk (:mod:`hermite_vla_ros.nodes.polled_inputs`,
   :mod:`hermite_vla_ros.nodes.chunk_intake`); they are read from their serialized bytes and
   the commands written as bytes, :mod:`hermite_vla_ros.messages_cdr`: this keeps a 1 kHz
   tick's period free of rclpy's per-message cost);
@@ -58,7 +58,7 @@ from rclpy.clock import JumpThreshold
 from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from rclpy.qos import QoSProfile
 from std_msgs.msg import Float64, Header
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
@@ -70,7 +70,7 @@ from hermite_vla_ros.nodes.realtime import set_thread_priority
 from hermite_vla_ros.nodes.runtime_params import apply_runtime_parameters
 from hermite_vla_ros.nodes.chunk_intake import ChunkIntake
 from hermite_vla_ros.nodes.polled_inputs import (
-    PolledGroup, driver_fault_codes, gripper_from_bytes, pose_from_bytes, take_latest)
+    INPUTS_EVERY_S, MeasuredInputs, PolledGroup, driver_fault_codes)
 from hermite_vla_ros.config import StackConfig, flat_parameters, from_ros_parameters
 from hermite_vla_ros.executor.core import ChunkExecutor
 from hermite_vla_ros.messages import diagnostics_msg, to_stamp
@@ -93,9 +93,6 @@ class ChunkExecutorNode(Node):
         self.spec = self.cfg.chunk
         self.core = ChunkExecutor(self.spec, self.cfg.executor)
         self.arms = tuple(self.spec.arms)
-        self._poses: dict[str, tuple[Pose, float]] = {}
-        self._grippers: dict[str, float] = {}
-        self._gripper_arms: set[str] = set()  # arms that ever published a gripper state
         # re-anchor on poses stamped > this (s); None = anchored; inf = suspended
         self._reset_after: float | None = -math.inf
         self.home: tuple[dict[str, Pose], dict[str, float]] | None = None  # first anchor
@@ -132,16 +129,10 @@ class ChunkExecutorNode(Node):
             self.spec, self.core.control_period, self._on_chunk, self._on_malformed)
         # split (above 400 Hz): garbage collection too is deferred work after a tick (paced_gc)
         self._gc = PacedCollector() if self._chunks.split else None
-        self._inputs = []
-        for arm in self.arms:
-            for kind, topic, what, read, store in (
-                    (PoseStamped, T.ee_pose(arm), "ee_pose", pose_from_bytes, self._poses),
-                    (Float64, T.gripper_state(arm), "gripper_state", gripper_from_bytes,
-                     self._grippers)):
-                callback = self._input_cb(arm, what, read, store)
-                sub = self.create_subscription(kind, topic, callback, qos_profile_sensor_data,
-                                               raw=True, callback_group=polled)
-                self._inputs.append((sub, callback))
+        self._measured = MeasuredInputs(self, self.arms, polled, self._maybe_reset,
+                                        max(1, round(INPUTS_EVERY_S / self.core.control_period)))
+        m = self._measured  # the same dicts, cleared (never replaced) by _forget
+        self._poses, self._grippers, self._gripper_arms = m.poses, m.grippers, m.gripper_arms
         self.create_service(Trigger, T.EXECUTOR_START, self._on_start)
         self.create_service(Trigger, T.EXECUTOR_STOP, self._on_stop)
         self.create_service(Trigger, T.EXECUTOR_RESET, self._on_reset)
@@ -180,20 +171,6 @@ class ChunkExecutorNode(Node):
             "stamped before the jump will be refused", throttle_duration_sec=1.0)
 
     # ------------------------------------------------------------------ inputs
-    def _input_cb(self, arm: str, what: str, read, store: dict):
-        """The handler of ``arm``'s serialized ``what`` (``ee_pose`` / ``gripper_state``):
-        ``store[arm] = read(raw)``, a bad message ignored with the reason."""
-        def cb(raw: bytes) -> None:
-            try:
-                store[arm] = read(raw)
-            except ValueError as exc:
-                self.get_logger().warning(f"{arm} {what} ignored: {exc}", throttle_duration_sec=5.0)
-                return
-            if store is self._grippers:
-                self._gripper_arms.add(arm)
-            self._maybe_reset()
-        return cb
-
     def _maybe_reset(self) -> None:
         """Anchor the core on the first complete set of fresh measured poses (every arm's pose
         stamped after the reset; a fresh gripper state of every arm that publishes one)."""
@@ -232,16 +209,10 @@ class ChunkExecutorNode(Node):
             self.get_logger().warning(f"chunk rejected ({res.reason}): {res.detail}")
 
     # ------------------------------------------------------------------ control tick
-    def _read_inputs(self) -> None:
-        """The newest measured pose and gripper state of every arm that arrived since the
-        last tick (each through its callback)."""
-        for sub, callback in self._inputs:
-            msg = take_latest(sub)
-            if msg is not None:
-                callback(msg)
-
     def _on_tick(self) -> None:
-        self._read_inputs()
+        # every tick while anchoring or blending from the measured pose (the only uses)
+        self._measured.read(self._reset_after is not None
+                            or self.core.cfg.blend_from == "measured")
         self._chunks.at_tick()
         now = self._now()
         if now <= 0.0:  # sim time not received yet

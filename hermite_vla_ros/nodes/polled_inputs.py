@@ -6,8 +6,10 @@ callbacks, each message would wake the node's single-threaded executor, whose wa
 on top of the message: at 1 kHz that alone fills the tick's period. The executor node only
 needs the newest pose at each tick, so these subscriptions belong to a callback group the
 executor never waits on (:class:`PolledGroup`), and the tick takes what arrived since the
-last one (:func:`take_latest`), the way rclpy's executor takes a message before a callback.
-DDS keeps the newest ``depth`` samples of the subscription's QoS meanwhile.
+last one (:func:`take_latest`), the way rclpy's executor takes a message before a callback
+(:class:`MeasuredInputs`; once anchored, every :data:`INPUTS_EVERY_S` unless the seams start
+from the measured pose). DDS keeps the newest ``depth`` samples of the subscription's QoS
+meanwhile.
 
 Chunks, poses and gripper states arrive as serialized bytes (``raw=True``) and are read by
 :mod:`hermite_vla_ros.messages_cdr` (rclpy's deserialization of one chunk is ~0.4 ms);
@@ -17,6 +19,7 @@ checks of :mod:`hermite_vla_ros.messages` for anything else, so errors name the 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -46,6 +49,65 @@ class PolledGroup(CallbackGroup):
 
     def ending_execution(self, entity) -> None:
         return None
+
+
+INPUTS_EVERY_S = 0.01
+"""Read period (s) of the measured poses and grippers when only the newest matters now and
+then (every tick at 100 Hz and below; a read is ~50-90 us of a 1 kHz tick in the executor
+node, and a DDS lock held by a receive thread sometimes stalls it for a few ms)."""
+
+
+class MeasuredInputs:
+    """The measured pose (``ee_pose``) and gripper state of every arm, from polled raw
+    subscriptions of ``node`` in ``group``; a bad message is ignored with the reason (a
+    warning of ``node``'s logger, throttled).
+
+    Args:
+        node: the subscribing node.
+        arms: the arms.
+        group: a :class:`PolledGroup`.
+        on_input: called after each message taken.
+        every: :meth:`read` takes messages every ``every``-th call unless told each time.
+    """
+
+    def __init__(self, node: Any, arms: tuple[str, ...], group: CallbackGroup,
+                 on_input: Callable[[], None], every: int) -> None:
+        from rclpy.qos import qos_profile_sensor_data
+        from vla_contracts import topics as T
+
+        self.poses: dict[str, tuple[Pose, float]] = {}  # arm -> (pose, stamp s)
+        self.grippers: dict[str, float] = {}
+        self.gripper_arms: set[str] = set()  # arms that ever published a gripper state
+        self._log, self._on_input, self._every, self._calls = node.get_logger(), on_input, every, 0
+        self._subs = []
+        for arm in arms:
+            for kind, topic, what in ((PoseStamped, T.ee_pose(arm), "ee_pose"),
+                                      (Float64, T.gripper_state(arm), "gripper_state")):
+                sub = node.create_subscription(kind, topic, lambda raw: None,
+                                               qos_profile_sensor_data, raw=True,
+                                               callback_group=group)
+                self._subs.append((sub, arm, what))
+
+    def read(self, every_call: bool) -> None:
+        """Take the newest message of each subscription that arrived since the last read:
+        now when ``every_call``, else on every ``every``-th call."""
+        self._calls += 1
+        if not every_call and self._calls % self._every:
+            return
+        for sub, arm, what in self._subs:
+            raw = take_latest(sub)
+            if raw is None:
+                continue
+            try:
+                if what == "ee_pose":
+                    self.poses[arm] = pose_from_bytes(raw)
+                else:
+                    self.grippers[arm] = gripper_from_bytes(raw)
+                    self.gripper_arms.add(arm)
+            except ValueError as exc:
+                self._log.warning(f"{arm} {what} ignored: {exc}", throttle_duration_sec=5.0)
+                continue
+            self._on_input()
 
 
 def take_one(sub: Subscription) -> Any | None:
