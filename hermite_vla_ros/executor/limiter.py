@@ -32,7 +32,6 @@ plain floats (:func:`_decide_f`, :func:`_limit_f`; the box braking in
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -41,56 +40,8 @@ from hermite_vla_ros.executor.box_brake_f import largest_viable_np as _largest_v
 from hermite_vla_ros.executor.box_brake_f import viability_bounds as _viability_bounds
 from hermite_vla_ros.executor.fastrot import (from_rel_rotvec, from_rotvecs_f, qmul_f, rel_rotvec,
                                               rel_rotvecs_f)
-
-SHRINK = 1.0 - 1e-9
-"""The limits used inside are this much tighter (absorbs floating-point round-off)."""
-
-BOX_MARGIN_M = 1e-9
-"""Braking aims this far inside the workspace box (m)."""
-
-
-@dataclass(frozen=True)
-class Limits:
-    """Per-DOF limits, flat ``(6n,)`` each (per arm x y z roll pitch yaw), and the box.
-
-    Attributes:
-        vmax, amax, jmax: velocity, acceleration, jerk limits (m/s.., rad/s..).
-        box_lo, box_hi: workspace corners (3,) m, applied to every arm's position.
-    """
-
-    vmax: np.ndarray
-    amax: np.ndarray
-    jmax: np.ndarray
-    box_lo: np.ndarray
-    box_hi: np.ndarray
-
-    def stopping_reach(self, h: float, speed: np.ndarray | None = None) -> np.ndarray:
-        """Upper bound on the distance (m, per DOF) the next step plus the braking policy
-        travel from a viable state moving at ``speed`` (m/s, default the limit) at step ``h``
-        (s): the box check is skipped farther from a wall. Velocity after the step is at most
-        ``u = min(speed + a h, vmax)``; braking adds at most ``a^2 / j`` to it while the
-        acceleration turns, over ``2 a / j + 2 h``, then decelerates at ``a``."""
-        v, a, j = self.vmax, self.amax, self.jmax
-        u = v if speed is None else np.minimum(np.abs(speed) + a * h, v)
-        w = u + a * a / j
-        return u * h + w * (2 * a / j + 2 * h) + w * w / (2 * a) + 1e-6
-
-
-@dataclass
-class GuardReport:
-    """What :func:`guard` changed: ``clamped`` (jerk/acceleration/velocity interval bit),
-    ``braked`` (the box braking bit), ``hard_clip`` (position clipped: last resort) and
-    ``deviation`` (largest |commanded - desired| position m / rotation rad)."""
-
-    clamped: bool = False
-    braked: bool = False
-    hard_clip: bool = False
-    deviation: float = 0.0
-
-    @property
-    def changed(self) -> bool:
-        return self.clamped or self.braked or self.hard_clip
-
+from hermite_vla_ros.executor.limiter_types import (  # noqa: F401 (_CACHE: read by the tests)
+    BOX_MARGIN_M, SHRINK, GuardReport, Limits, _CACHE, _per_limits)
 
 def guard_f(position: np.ndarray, quat: np.ndarray, velocity: np.ndarray,
             acceleration: np.ndarray, want_position: np.ndarray, want_quat: np.ndarray, h: float,
@@ -145,24 +96,6 @@ def guard(position: np.ndarray, quat: np.ndarray, velocity: np.ndarray,
     if got is not None:
         return got
     return _guard_np(position, quat, velocity, acceleration, want_position, want_quat, h, lim)
-
-
-_CACHE: dict[tuple[str, int, int], tuple] = {}
-
-
-def _per_limits(kind: str, lim: Limits, n: int, build):
-    """``build(lim, n)``, cached per (kind, limits object, number of arms): constants that do
-    not depend on the step ``h`` (it varies from tick to tick on a real clock, so nothing
-    is keyed by it)."""
-    key = (kind, id(lim), n)
-    hit = _CACHE.get(key)
-    if hit is not None and hit[0] is lim:
-        return hit[1]
-    value = build(lim, n)
-    if len(_CACHE) > 256:
-        _CACHE.clear()
-    _CACHE[key] = (lim, value)
-    return value
 
 
 def _kin_f(lim: Limits) -> tuple[list[float], list[float], list[float]]:
