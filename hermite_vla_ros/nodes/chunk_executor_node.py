@@ -6,8 +6,9 @@ alignment, blending, limits and the watchdog live there):
 - subscribes ``/action_chunk`` (JointTrajectory; a malformed message is rejected with a
   logged, counted reason ``malformed_msg``), ``/<arm>/ee_pose`` and ``/<arm>/gripper_state``
   (all three are read by the ticks, not through executor callbacks: the newest pose and
-  gripper state (every ``INPUTS_EVERY_S`` once anchored), every chunk (:mod:`hermite_vla_ros.nodes.polled_inputs`,
-  :mod:`hermite_vla_ros.nodes.chunk_intake`); they are read from their serialized bytes and
+  gripper state (every ``INPUTS_EVERY_S`` once anchored), every chunk
+  (:mod:`hermite_vla_ros.nodes.polled_inputs`, :mod:`hermite_vla_ros.nodes.chunk_intake`);
+  they are read from their serialized bytes and
   the commands written as bytes, :mod:`hermite_vla_ros.messages_cdr`: this keeps a 1 kHz
   tick's period free of rclpy's per-message cost);
 - on a timer at ``executor.control_rate_hz`` (0 = the chunk rate) on the node clock (sim time
@@ -156,7 +157,7 @@ class ChunkExecutorNode(Node):
             f"{self.core.control_rate_hz:g} Hz")
 
     def destroy_node(self) -> None:
-        if self._gc is not None:
+        if getattr(self, "_gc", None) is not None:  # (also after a failed __init__)
             self._gc.close()
         super().destroy_node()
 

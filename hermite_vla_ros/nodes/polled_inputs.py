@@ -13,8 +13,9 @@ meanwhile.
 
 Chunks, poses and gripper states arrive as serialized bytes (``raw=True``) and are read by
 :mod:`hermite_vla_ros.messages_cdr` (rclpy's deserialization of one chunk is ~0.4 ms);
-:func:`chunk_from_bytes`, :func:`pose_from_bytes` and :func:`gripper_from_bytes` fall back to rclpy's deserializer and the
-checks of :mod:`hermite_vla_ros.messages` for anything else, so errors name the problem.
+:func:`chunk_from_bytes`, :func:`pose_from_bytes` and :func:`gripper_from_bytes` fall back
+to rclpy's deserializer and the checks of :mod:`hermite_vla_ros.messages` for anything else,
+so errors name the problem.
 """
 from __future__ import annotations
 
