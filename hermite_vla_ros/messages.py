@@ -5,7 +5,6 @@ Uses the message packages only (no rclpy), so node shells and tests share one de
 """
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable, Mapping
 
 import numpy as np
@@ -14,6 +13,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from hermite_vla_ros.messages_cdr import stamp_parts
 from vla_contracts.chunk_spec import ChunkSpec
 from vla_contracts.poses import Pose
 
@@ -27,11 +27,9 @@ class ChunkFormatError(ValueError):
 
 
 def to_stamp(sec: float) -> Time:
-    """Float seconds -> builtin_interfaces/Time (non-negative)."""
-    if not math.isfinite(sec) or sec < 0:
-        raise ValueError(f"stamp must be a finite non-negative number of seconds, got {sec!r}")
-    ns = int(round(sec * 1e9))
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    """Float seconds -> builtin_interfaces/Time (non-negative; ValueError otherwise)."""
+    s, ns = stamp_parts(sec)
+    return Time(sec=s, nanosec=ns)
 
 
 def from_stamp(t: Time) -> float:

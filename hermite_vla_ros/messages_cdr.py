@@ -143,8 +143,9 @@ def float64_of(raw: bytes) -> float | None:
     return value if math.isfinite(value) else None
 
 
-def _stamp_parts(stamp_s: float) -> tuple[int, int]:
-    """(sec, nanosec) of ``stamp_s`` (s), as :func:`hermite_vla_ros.messages.to_stamp`.
+def stamp_parts(stamp_s: float) -> tuple[int, int]:
+    """(sec, nanosec) of ``stamp_s`` (s), rounded to the nearest nanosecond (the fields of
+    ``builtin_interfaces/Time``; :func:`hermite_vla_ros.messages.to_stamp` builds one).
 
     Raises:
         ValueError: ``stamp_s`` is negative or not finite.
@@ -180,7 +181,7 @@ class PoseStampedWriter:
         Raises:
             ValueError: ``stamp_s`` is negative or not finite.
         """
-        _STAMP.pack_into(self._buf, _HEAD, *_stamp_parts(stamp_s))
+        _STAMP.pack_into(self._buf, _HEAD, *stamp_parts(stamp_s))
         p, q = position, quat_xyzw
         _POSE.pack_into(self._buf, self._values_at, float(p[0]), float(p[1]), float(p[2]),
                         float(q[0]), float(q[1]), float(q[2]), float(q[3]))

@@ -171,7 +171,7 @@ def test_reset_reanchors_only_on_poses_stamped_after_it(ros):
 
     def late_poses_read() -> bool:  # the node reads poses at its ticks (polled_inputs)
         _run(node, h, 1, commanding=False)
-        return all(a in node._poses for a in h.spec.arms)
+        return all(a in node._measured.poses for a in h.spec.arms)
     wait_for(late_poses_read, what="the late poses read by a tick of the node")
     away_l = Pose(HOME.position + [0.0, 0.1, 0.0], HOME.quat_xyzw)
     away_r = Pose(HOME.position + [0.0, -0.1, 0.0], HOME.quat_xyzw)

@@ -99,7 +99,8 @@ class ChunkExecutorNode(Node):
         self.home: tuple[dict[str, Pose], dict[str, float]] | None = None  # first anchor
         self._start_pending = self.cfg.executor.autostart
         self._last_diag = -1e9
-        self._diag_due: float | DiagnosticArray | None = None  # due at (s) / built, not out
+        self._diag_due: float | None = None  # the tick time of diagnostics not built yet (s)
+        self._diag_msg: DiagnosticArray | None = None  # built, not published yet
         self.ticks = 0
         self.malformed = 0
 
@@ -132,8 +133,6 @@ class ChunkExecutorNode(Node):
         self._gc = PacedCollector() if self._chunks.split else None
         self._measured = MeasuredInputs(self, self.arms, polled, self._maybe_reset,
                                         max(1, round(INPUTS_EVERY_S / self.core.control_period)))
-        m = self._measured  # the same dicts, cleared (never replaced) by _forget
-        self._poses, self._grippers, self._gripper_arms = m.poses, m.grippers, m.gripper_arms
         self.create_service(Trigger, T.EXECUTOR_START, self._on_start)
         self.create_service(Trigger, T.EXECUTOR_STOP, self._on_stop)
         self.create_service(Trigger, T.EXECUTOR_RESET, self._on_reset)
@@ -175,19 +174,19 @@ class ChunkExecutorNode(Node):
     def _maybe_reset(self) -> None:
         """Anchor the core on the first complete set of fresh measured poses (every arm's pose
         stamped after the reset; a fresh gripper state of every arm that publishes one)."""
-        if self._reset_after is None or len(self._poses) < len(self.arms):
+        if self._reset_after is None or len(self._measured.poses) < len(self.arms):
             return
-        if any(stamp <= self._reset_after for _, stamp in self._poses.values()):
+        if any(stamp <= self._reset_after for _, stamp in self._measured.poses.values()):
             return
-        if not self._gripper_arms <= set(self._grippers):
+        if not self._measured.gripper_arms <= set(self._measured.grippers):
             return
         now = self._now()
         # a hold outside the driver's box would latch its workspace fault again (contact can
         # leave the arm a few mm outside it): anchor on the nearest pose inside the box
         lo, hi = self.cfg.driver.workspace_min, self.cfg.driver.workspace_max
         poses = {a: Pose(np.clip(np.asarray(p.position, float), lo, hi), p.quat_xyzw)
-                 for a, (p, _) in self._poses.items()}
-        grippers = {a: self._grippers.get(a, 0.0) for a in self.arms}
+                 for a, (p, _) in self._measured.poses.items()}
+        grippers = {a: self._measured.grippers.get(a, 0.0) for a in self.arms}
         self.core.reset(poses, grippers, now)
         self._reset_after = None
         if self.home is None:
@@ -218,7 +217,8 @@ class ChunkExecutorNode(Node):
         now = self._now()
         if now <= 0.0:  # sim time not received yet
             return
-        measured = {a: p for a, (p, _) in self._poses.items()} if len(self._poses) == len(self.arms) else None
+        poses = self._measured.poses
+        measured = {a: p for a, (p, _) in poses.items()} if len(poses) == len(self.arms) else None
         cmd = self.core.tick(now, measured)
         self.ticks += 1
         if cmd.targets is not None:
@@ -243,12 +243,12 @@ class ChunkExecutorNode(Node):
         if self._chunks.after_tick() and split:
             return
         if self._diag_due is not None:
-            if isinstance(self._diag_due, float):
-                self._diag_due = self._diagnostics(self._diag_due)
-                if split:
-                    return
-            self._pub_diag.publish(self._diag_due)
-            self._diag_due = None
+            self._diag_msg, self._diag_due = self._diagnostics(self._diag_due), None
+            if split:
+                return
+        if self._diag_msg is not None:
+            self._pub_diag.publish(self._diag_msg)
+            self._diag_msg = None
             if split:
                 return
         if self._gc is not None and self._gc.step():
@@ -296,8 +296,8 @@ class ChunkExecutorNode(Node):
         self.core = ChunkExecutor(self.spec, self.cfg.executor)
         if self._chunks.drop():
             self.core.note_rejection("not_running", "chunk arrived before a reset / suspend")
-        self._poses.clear()
-        self._grippers.clear()
+        self._measured.poses.clear()
+        self._measured.grippers.clear()
         self._reset_after = reset_after
         self._start_pending = False
 

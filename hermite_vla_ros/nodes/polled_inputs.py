@@ -82,12 +82,14 @@ class MeasuredInputs:
         self._log, self._on_input, self._every, self._calls = node.get_logger(), on_input, every, 0
         self._subs = []
         for arm in arms:
-            for kind, topic, what in ((PoseStamped, T.ee_pose(arm), "ee_pose"),
-                                      (Float64, T.gripper_state(arm), "gripper_state")):
+            for kind, topic, what, read, store in (
+                    (PoseStamped, T.ee_pose(arm), "ee_pose", pose_from_bytes, self.poses),
+                    (Float64, T.gripper_state(arm), "gripper_state", gripper_from_bytes,
+                     self.grippers)):
                 sub = node.create_subscription(kind, topic, lambda raw: None,
                                                qos_profile_sensor_data, raw=True,
                                                callback_group=group)
-                self._subs.append((sub, arm, what))
+                self._subs.append((sub, arm, what, read, store))
 
     def read(self, every_call: bool) -> None:
         """Take the newest message of each subscription that arrived since the last read:
@@ -95,19 +97,17 @@ class MeasuredInputs:
         self._calls += 1
         if not every_call and self._calls % self._every:
             return
-        for sub, arm, what in self._subs:
+        for sub, arm, what, read, store in self._subs:
             raw = take_latest(sub)
             if raw is None:
                 continue
             try:
-                if what == "ee_pose":
-                    self.poses[arm] = pose_from_bytes(raw)
-                else:
-                    self.grippers[arm] = gripper_from_bytes(raw)
-                    self.gripper_arms.add(arm)
+                store[arm] = read(raw)
             except ValueError as exc:
                 self._log.warning(f"{arm} {what} ignored: {exc}", throttle_duration_sec=5.0)
                 continue
+            if store is self.grippers:
+                self.gripper_arms.add(arm)
             self._on_input()
 
 
