@@ -60,9 +60,10 @@ class ChunkIntake:
         one's bytes when none is in the stages."""
         if not self.split:
             while (raw := take_one(self._sub)) is not None:
-                read = self._parse(raw)
-                if read is not None:
-                    self._submit(*read)
+                self._read_bytes(raw)
+                if self._read is not None:
+                    self._submit(*self._read)
+                    self._read = None
         elif self._raw is None and self._read is None:
             self._raw = take_one(self._sub)
 
@@ -70,7 +71,8 @@ class ChunkIntake:
         """Once a tick's command is out: the next stage of a split chunk (read its bytes, or
         submit it). Returns whether there was one."""
         if self._raw is not None:
-            self._read, self._raw = self._parse(self._raw), None
+            raw, self._raw = self._raw, None
+            self._read_bytes(raw)
             return True
         if self._read is not None:
             read, self._read = self._read, None
@@ -84,10 +86,8 @@ class ChunkIntake:
         self._raw = self._read = None
         return dropped
 
-    def _parse(self, raw: bytes) -> tuple[np.ndarray, float] | None:
-        """(chunk, stamp s) of ``raw``, or None after reporting why it is no valid chunk."""
+    def _read_bytes(self, raw: bytes) -> None:
         try:
-            return chunk_from_bytes(raw, self._spec)
+            self._read = chunk_from_bytes(raw, self._spec)
         except ChunkFormatError as exc:
             self._malformed(str(exc))
-            return None

@@ -28,14 +28,12 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from std_msgs.msg import Float64
 from rclpy.callback_groups import CallbackGroup
-from rclpy.qos import qos_profile_sensor_data
 from rclpy.serialization import deserialize_message
 from rclpy.subscription import Subscription
 from trajectory_msgs.msg import JointTrajectory
 
 from hermite_vla_ros.messages import ChunkFormatError, msg_to_chunk, msg_to_pose
 from hermite_vla_ros.messages_cdr import chunk_positions, float64_of, pose_of
-from vla_contracts import topics as T
 from vla_contracts.chunk_spec import ChunkSpec
 from vla_contracts.poses import Pose
 
@@ -75,6 +73,9 @@ class MeasuredInputs:
 
     def __init__(self, node: Any, arms: tuple[str, ...], group: CallbackGroup,
                  on_input: Callable[[], None], every: int) -> None:
+        from rclpy.qos import qos_profile_sensor_data
+        from vla_contracts import topics as T
+
         self.poses: dict[str, tuple[Pose, float]] = {}  # arm -> (pose, stamp s)
         self.grippers: dict[str, float] = {}
         self.gripper_arms: set[str] = set()  # arms that ever published a gripper state
@@ -121,9 +122,12 @@ def take_latest(sub: Subscription) -> Any | None:
     """The newest message waiting on ``sub`` (bytes for a raw subscription), dropping the
     older ones; None when nothing arrived since the last call."""
     latest = None
-    while (got := take_one(sub)) is not None:
-        latest = got
-    return latest
+    with sub.handle:
+        while True:
+            got = sub.handle.take_message(sub.msg_type, sub.raw)
+            if got is None:
+                return latest
+            latest = got[0]
 
 
 def chunk_from_bytes(raw: bytes, spec: ChunkSpec) -> tuple[np.ndarray, float]:
