@@ -36,6 +36,7 @@
       workspace_min: [0.155, -0.595, -0.015]    # 5 mm inside driver.workspace_min
       workspace_max: [0.845, 0.595, 0.795]    # 5 mm inside driver.workspace_max
       history_s: 5.0
+      late_tick_factor: 2.0   # a tick later than this many periods: resend the held command, resume from rest
       diagnostics_period_s: 0.5
     model:
       variant: reg

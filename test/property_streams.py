@@ -55,6 +55,9 @@ class Stream:
     stop_at_s: float | None = None
     switch: tuple[float, str, int] | None = None  # (time s, blend, blend_steps)
     faults: tuple[tuple[float, str, float], ...] = ()  # (time s, backward|forward|repeat, s)
+    jitter: float = 0.0  # each tick period off by up to this share (+-), some ticks early
+    late: tuple[tuple[float, float], ...] = ()  # (time s, gap in control periods) late ticks
+    tick_seed: int = 0  # the jitter's draws
 
 
 @dataclass
@@ -85,20 +88,27 @@ def _start_pose(draw) -> tuple[float, ...]:
     return tuple(p + r)
 
 
+EARLY_SHARE = 0.03
+"""With jitter, this share of the ticks comes early: after 2-50 % of a period (a timer catching
+up)."""
+
+
 @st.composite
-def streams(draw, blend: str, faults: bool = False) -> Stream:
-    """A chunk stream for strategy ``blend`` (see the module docstring)."""
+def streams(draw, blend: str, faults: bool = False, control_rates: tuple[float, ...] | None = None,
+            max_chunks: int = 6) -> Stream:
+    """A chunk stream for strategy ``blend`` (see the module docstring); ``control_rates``:
+    the control rates to draw from (Hz; default 0 = the chunk rate, 2x, 5x and 250 Hz)."""
     T = draw(st.integers(2, 24))
     W = draw(st.integers(1, T))
     rate = draw(st.sampled_from([10.0, 15.0, 30.0]))
-    control = draw(st.sampled_from([0.0, 2 * rate, 5 * rate, 250.0]))
+    control = draw(st.sampled_from(control_rates or [0.0, 2 * rate, 5 * rate, 250.0]))
     arms = draw(st.sampled_from([("arm",), ("arm",), ("left", "right")]))
     dt = 1.0 / rate
     gap = st.one_of(st.floats(0.0, dt), st.floats(0.5 * W * dt, 1.5 * W * dt),
                     st.floats(dt, T * dt), st.floats(T * dt, T * dt + 1.0))
     latency = st.one_of(st.floats(0.0, 3 * dt), st.floats(0.0, 0.4), st.floats(0.9, 1.2))
     chunks = draw(st.lists(st.builds(ChunkEvent, gap, latency, st.sampled_from(KINDS),
-                                     st.integers(0, 2**31)), min_size=1, max_size=6))
+                                     st.integers(0, 2**31)), min_size=1, max_size=max_chunks))
     span = sum(c.gap_s for c in chunks) + T * dt
     stop = draw(st.one_of(st.none(), st.floats(0.0, span)))
     switch = draw(st.one_of(st.none(), st.tuples(st.floats(0.0, span),
@@ -111,9 +121,14 @@ def streams(draw, blend: str, faults: bool = False) -> Stream:
                   "repeat": st.just(0.0)}
         times = draw(st.lists(st.floats(0.0, span), min_size=1, max_size=4))
         fault_list = tuple((at, kd, draw(amount[kd])) for at in sorted(times) for kd in [draw(kind)])
+    jitter = draw(st.one_of(st.just(0.0), st.floats(0.0, 0.2)))
+    factor = ExecutorConfig.late_tick_factor  # gaps on both sides of it (in control periods)
+    late = draw(st.lists(st.tuples(st.floats(0.0, span), st.one_of(
+        st.floats(1.05, factor - 0.01), st.floats(factor + 0.01, 12.0))), max_size=3))
     return Stream(blend, T, W, rate, control, draw(st.integers(1, 8)), arms,
                   draw(st.sampled_from(["cubic", "linear"])),
-                  tuple(_start_pose(draw) for _ in arms), tuple(chunks), stop, switch, fault_list)
+                  tuple(_start_pose(draw) for _ in arms), tuple(chunks), stop, switch, fault_list,
+                  jitter, tuple(sorted(late)), draw(st.integers(0, 2**31)))
 
 
 # ---------------------------------------------------------------------- chunk contents
@@ -168,10 +183,27 @@ def executor_for(s: Stream, **overrides) -> tuple[ChunkExecutor, ChunkSpec, Exec
     return ChunkExecutor(spec, cfg), spec, cfg
 
 
+def tick_steps(s: Stream, period: float, max_gap_s: float):
+    """The real time between ticks (s), one after the other: the control period, off by up to
+    ``s.jitter`` (and now and then early), and the late ticks' gaps when they are due (kept
+    within ``max_gap_s``: a longer gap is a clock jump, :mod:`hermite_vla_ros.executor.clock`)."""
+    rng = np.random.default_rng(s.tick_seed)
+    late, real = list(s.late), 0.0
+    while True:
+        step = period
+        if s.jitter:
+            step = period * (rng.uniform(0.02, 0.5) if rng.uniform() < EARLY_SHARE
+                             else 1.0 + rng.uniform(-s.jitter, s.jitter))
+        if late and late[0][0] <= real + step:
+            step = min(late.pop(0)[1] * period, 0.95 * max_gap_s)
+        real += step
+        yield step
+
+
 def run_stream(s: Stream, tail_s: float, hold_s: float = 0.2, **overrides) -> Run:
-    """Drive an executor through ``s`` on the node clock (ticks every control period), then
-    up to ``tail_s`` more seconds, ending early once it has held for ``hold_s`` after every
-    event of the stream."""
+    """Drive an executor through ``s`` on the node clock (ticks every control period, or as
+    :func:`tick_steps` says), then up to ``tail_s`` more seconds, ending early once it has held
+    for ``hold_s`` after every event of the stream."""
     ex, spec, cfg = executor_for(s, **overrides)
     period = 1.0 / ex.control_rate_hz
     poses = [Pose(np.array(x[:3]), Rotation.from_rotvec(x[3:]).as_quat()) for x in s.start]
@@ -181,12 +213,15 @@ def run_stream(s: Stream, tail_s: float, hold_s: float = 0.2, **overrides) -> Ru
     arrivals = np.cumsum([c.gap_s for c in s.chunks])
     events_end = max([arrivals[-1], s.stop_at_s or 0.0, s.switch[0] if s.switch else 0.0]
                      + [f[0] for f in s.faults])
-    n_ticks = int(math.ceil((events_end + tail_s) / period)) + 1
+    end = events_end + tail_s + period
     faults = list(s.faults)
     offset, i, last_dir, switched, held_since = 0.0, 0, {}, False, None
     start = [np.array(x[:3]) for x in s.start]
-    for k in range(1, n_ticks + 1):
-        base = k * period
+    base, k = 0.0, 0
+    for step in tick_steps(s, period, cfg.max_tick_gap_s):
+        base, k = base + step, k + 1
+        if base > end and run.cmds:
+            break
         repeat = False
         while faults and faults[0][0] <= base:
             _, kind, amount = faults.pop(0)
@@ -267,7 +302,8 @@ def limit_violations(run: Run, limits: Limits, real_time: bool = False) -> list[
     quat = np.array([[p.quat_xyzw for p in run.start_poses]]
                     + [[c.targets[a].pose.quat_xyzw for a in arms] for c in run.cmds])
     grip = np.array([[0.0] * len(arms)] + [[c.targets[a].gripper for a in arms] for c in run.cmds])
-    return check_commands(t, pos, quat, limits, grip, arms, from_rest=True)
+    return check_commands(t, pos, quat, limits, grip, arms, from_rest=True, period=run.period,
+                          late_tick_factor=run.cfg.late_tick_factor)
 
 
 def _report(what: str, s: Stream, found: list) -> str:
@@ -288,6 +324,7 @@ def stop_problems(run: Run, limits: Limits) -> list[str]:
     if run.stopped_at is not None:
         deadline = min(deadline, run.stopped_at + bound)
     held = None
+    late_s = run.cfg.late_tick_factor * run.period * (1 + 1e-6)
     for k, (now, cmd) in enumerate(zip(run.nows, run.cmds)):
         while acc and acc[0] <= now:
             last_acc = acc.pop(0)
@@ -299,7 +336,8 @@ def stop_problems(run: Run, limits: Limits) -> list[str]:
         if now >= deadline and cmd.state != "holding":
             out.append(f"tick {k} t={now:.4f}: state {cmd.state!r}, not holding by "
                        f"{deadline:.3f} s (bound {bound:.2f} s)")
-        if not acc and held is None and cmd.state == "holding" and now >= (
+        late = now - (run.nows[k - 1] if k else 0.0) > late_s  # holds, then resumes (reset: 0)
+        if not acc and held is None and cmd.state == "holding" and not late and now >= (
                 run.accepted_at[-1] if run.accepted_at else 0.0):
             held = cmd
         elif held is not None:

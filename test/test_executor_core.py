@@ -93,11 +93,11 @@ def test_rotation_composed_on_so3_not_by_adding_euler():
 
 def test_latency_alignment_skips_exactly_the_elapsed_steps():
     ex = _executor("none")
-    for i in range(1, 31):
-        ex.tick(i * DT)  # hold until t = 1.0 s
+    for i in range(1, 34):
+        ex.tick(i * DT)  # hold until t = 1.1 s (every tick: a gap would be a late tick)
     stamp = 30 * DT
     chunk = np.zeros((SPEC.T, 7))
-    chunk[:, 0] = 0.001 * (np.arange(SPEC.T) + 1)  # distinct per-step deltas
+    chunk[:, 0] = 0.0002 * (np.arange(SPEC.T) + 1)  # distinct per-step deltas, within limits
     res = ex.submit(chunk, stamp, stamp + 3.4 * DT)
     assert res.accepted and res.skipped_steps == 3  # steps 0, 1, 2 were due before now
     cmd = ex.tick(34 * DT)

@@ -1,20 +1,15 @@
 """The executor's plain-float seam and tick arithmetic (executor/path.py float methods,
-executor/seam_floats.py, the float paths of executor/limiter.py and limit_stage.py) gives the
-numpy formulations' results bit for bit: the reference implementations below are the numpy
+executor/seam_floats.py) gives the numpy formulations' results bit for bit: the reference implementations below are the numpy
 code these replaced (so recorded bags keep replaying exactly)."""
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
 import pytest
 
 from hermite_vla_ros.executor import blend as B
-from hermite_vla_ros.executor import limiter as L
 from hermite_vla_ros.executor.blend import MotionState
-from hermite_vla_ros.executor.limit_stage import _exceeds_f
-from hermite_vla_ros.executor.limits import finite_differences, violations
 from hermite_vla_ros.executor.path import ChunkPath, FunctionPath, HoldPath, LandingPath, PoseSample
 from hermite_vla_ros.executor.seam_floats import min_acceleration_limits_f
 from vla_contracts import rotations as R
@@ -79,7 +74,8 @@ def ref_start_error(start: MotionState, sample, h: float, start_pose=None):
     if start.continuous is not None:
         v_cmd, a_cmd = start.continuous
     else:
-        v_cmd, a_cmd = start.velocity + 0.5 * h * start.acceleration, start.acceleration
+        p = start.steps[0]  # the command's velocity at start.t over its own last step
+        v_cmd, a_cmd = start.velocity + 0.5 * p * start.acceleration, start.acceleration
     return (e0, (v_cmd - (v_fwd - 0.5 * h * a_fwd)).reshape(-1), (a_cmd - a_fwd).reshape(-1),
             (start.velocity - v_back).reshape(-1))
 
@@ -107,9 +103,10 @@ def _same(a: PoseSample, b: PoseSample) -> bool:
 
 
 def _start(rng, n: int, t: float, cont: bool) -> MotionState:
+    p = float(rng.choice([1e-3, 1 / 30])) * float(rng.uniform(0.8, 1.2))  # a jittered step
     st = MotionState(t, rng.normal(0, 0.3, (n, 3)), R.quat_normalize(rng.normal(size=(n, 4))),
                      rng.normal(0, 0.05, (n, 6)), rng.normal(0, 0.5, (n, 6)),
-                     np.zeros(n))
+                     np.zeros(n), steps=(p, p))
     if cont:
         st._cont = (rng.normal(0, 0.05, (n, 6)), rng.normal(0, 0.5, (n, 6)))
         st.cont_source = object()
@@ -216,59 +213,3 @@ def test_reused_planner_plans_what_a_fresh_ruckig_plans():
     mine = ruckig.Trajectory(6)
     otg.calculate(inp, mine)
     assert fresh.duration == mine.duration and fresh.at_time(0.05) == mine.at_time(0.05)
-
-
-def _lim(n: int) -> L.Limits:
-    return L.Limits(np.tile([0.5, 0.5, 0.5, 1.0, 1.0, 1.0], n), np.tile([5.0] * 3 + [10.0] * 3, n),
-                    np.tile([500.0] * 3 + [1000.0] * 3, n), np.array([0.2, -0.5, 0.05]),
-                    np.array([0.8, 0.5, 0.7]))
-
-
-def test_guard_and_limit_check_floats_match_numpy():
-    rng = np.random.default_rng(5)
-    passed = clamped = 0
-    for i in range(3000):
-        n = int(rng.integers(1, 3))
-        lim = _lim(n)
-        h = float(rng.choice([1e-3, 4e-3, 1 / 30]))
-        near = i % 5 == 0  # some start near a wall: the box path
-        pos = rng.uniform([0.2, -0.5, 0.05], [0.8, 0.5, 0.7], (n, 3)) if near else \
-            rng.uniform([0.4, -0.2, 0.3], [0.6, 0.2, 0.45], (n, 3))
-        quat = R.quat_normalize(rng.normal(size=(n, 4)))
-        vel = rng.normal(0, 0.1, (n, 6))
-        acc = rng.normal(0, 2.0, (n, 6))
-        sc = 10.0 ** rng.uniform(-3, 0)
-        want_p = pos + h * vel[:, :3] + 0.5 * h * h * (acc[:, :3] + rng.normal(0, 300 * sc,
-                                                                                 (n, 3)))
-        want_q = R.from_rel_rotvec(h * vel[:, 3:] + rng.normal(0, h * h * 100 * sc, (n, 3)), quat)
-        got = L.guard_f(pos, quat, vel, acc, want_p, want_q, h, lim)[:5]
-        ref = L._guard_np(pos, quat, vel, acc, want_p, want_q, h, lim)
-        assert all(np.array_equal(a, b) for a, b in zip(got[:4], ref[:4]))
-        assert dataclasses.asdict(got[4]) == dataclasses.asdict(ref[4])
-        passed += L._pass_f(pos, quat, vel, acc, want_p, want_q, h, lim) is not None
-        clamped += ref[4].changed
-        last = MotionState(0.0, pos, quat, vel, acc, np.zeros(n))
-        s = PoseSample(want_p, want_q, np.zeros(n))
-        v, a, j = finite_differences(last, np.clip(want_p, lim.box_lo, lim.box_hi), want_q, h)
-        hits = any(violations(v, a, j, lim.vmax, lim.amax, lim.jmax).values())
-        assert _exceeds_f(last, s, h, lim.box_lo, lim.box_hi, lim.vmax, lim.amax,
-                          lim.jmax) == hits
-    assert passed > 300 and clamped > 300  # both paths were exercised
-
-
-def test_box_reach_in_floats_is_stopping_reach_at_any_step():
-    """The fast path's reach (``_walls_f``) is ``Limits.stopping_reach`` bit for bit at every
-    step ``h``, and nothing is cached per ``h`` (a real clock gives a new ``h`` every tick:
-    keying by it missed the cache on every tick and rebuilt the constants)."""
-    rng = np.random.default_rng(11)
-    lim = _lim(2)
-    L._walls_f(lim, 2, 1e-3)
-    size = len(L._CACHE)
-    for h in rng.uniform(2e-4, 0.05, 500):
-        rows = L._walls_f(lim, 2, float(h))
-        ref = lim.stopping_reach(float(h))
-        for k, row in enumerate(rows):
-            assert row[6:] == tuple(ref[6 * k:6 * k + 3].tolist())
-            assert row[:3] == tuple((lim.box_hi - L.BOX_MARGIN_M).tolist())
-            assert row[3:6] == tuple((lim.box_lo + L.BOX_MARGIN_M).tolist())
-    assert len(L._CACHE) == size

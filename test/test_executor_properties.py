@@ -1,14 +1,17 @@
 """Property tests of the chunk executor: for generated chunk streams the limits, the box, the
-grippers and the stop hold at every tick (issue 12: the executor's guarantee).
+grippers and the stop hold at every tick, however the ticks come (the executor's guarantee).
 
-Streams (test/property_streams.py, :func:`streams`): every seam strategy, random W/T and chunk rates, control rates
-0 (= chunk rate), 2x, 5x and 250 Hz, per-step deltas up to the validation bounds (random,
-max-size, zig-zag, reversals between chunks, drift into a box face from a pose near it,
-rotating chunks, all-zero chunks), arrival gaps and latencies (including chunks that stop
-coming and stale ones), a run-time strategy switch and ``stop()`` at random times; the clock
-fault tests add backward jumps (up to 3 s), forward jumps (up to 10 s) and repeated stamps.
-Checks are test/motion_checks.py on the executor's motion clock ``TickCommand.motion_time``
-(the tick stamp until that field exists).
+Streams (test/property_streams.py, :func:`streams`): every seam strategy, random W/T and chunk
+rates, control rates 0 (= chunk rate), 2x, 5x and 250 Hz (and 1 kHz in a property of its own),
+per-step deltas up to the validation bounds (random, max-size, zig-zag, reversals between
+chunks, drift into a box face from a pose near it, rotating chunks, all-zero chunks), arrival
+gaps and latencies (including chunks that stop coming and stale ones), a run-time strategy
+switch and ``stop()`` at random times; on a real clock: tick periods jittered up to +-20 %,
+some ticks early (2-50 % of a period), and late ticks on both sides of
+``executor.late_tick_factor``; the clock fault tests add backward jumps (up to 3 s), forward
+jumps (up to 10 s) and repeated stamps. Checks are test/motion_checks.py (divided differences
+on the stamps, a new segment from rest after a late tick) on the executor's motion clock
+``TickCommand.motion_time``, or for clock faults the time the arm lives in.
 
 Deterministic (``derandomize``, no database); ``HERMITE_PROPERTY_EXAMPLES_SCALE`` scales the
 number of streams for a long local run.
@@ -29,7 +32,8 @@ from property_streams import (Stream, _report, _tail, clock_problems, limit_viol
                               run_stream, stop_problems, streams)
 
 SCALE = float(os.environ.get("HERMITE_PROPERTY_EXAMPLES_SCALE", "1"))
-EXAMPLES_LIMITS, EXAMPLES_STOP, EXAMPLES_CLOCK = (max(1, int(n * SCALE)) for n in (2000, 300, 60))
+EXAMPLES_LIMITS, EXAMPLES_STOP, EXAMPLES_CLOCK, EXAMPLES_KHZ = (
+    max(1, int(n * SCALE)) for n in (2000, 300, 60, 40))
 """Generated streams per strategy for each property (CI sizing: see the report in issue 12);
 ``HERMITE_PROPERTY_EXAMPLES_SCALE=10`` runs ten times as many for a long local run."""
 
@@ -59,6 +63,19 @@ def test_limits_box_and_grippers_hold_at_every_tick(blend):
         assert not motion, _report("velocity/acceleration/jerk violations", s, motion)
         other = [v for v in found if v not in motion]
         assert not other, _report("box/gripper/repeat violations", s, other)
+    prop()
+
+
+@pytest.mark.parametrize("blend", BLENDS)
+def test_limits_hold_at_1_khz_on_a_real_clock(blend):
+    """1 kHz, where the jerk limit binds every tick: jittered periods, early and late ticks
+    (shorter streams: a second is a thousand ticks)."""
+    @_settings(EXAMPLES_KHZ)
+    @given(streams(blend, control_rates=(1000.0,), max_chunks=2))
+    def prop(s: Stream):
+        run = run_stream(s, tail_s=LIMIT_TAIL_S)
+        found = limit_violations(run, NOMINAL)
+        assert not found, _report("limit violations at 1 kHz", s, found)
     prop()
 
 
@@ -135,20 +152,33 @@ def test_a_limiter_that_does_not_limit_is_caught():
     assert _nominal_violations(s, **loose)
 
 
+@pytest.mark.parametrize("blend", ["centred", "none"])
+def test_a_limiter_at_1_1x_the_limits_is_caught(blend):
+    """Ten per cent too loose is enough to be caught: the executor limited at 1.1x the limits
+    breaks the nominal ones on some generated stream (jittered, late ticks and all)."""
+    cfg = ExecutorConfig()
+    loose = {k: tuple(1.1 * x for x in getattr(cfg, k))
+             for k in ("max_velocity", "max_acceleration", "max_jerk")}
+    s = find(streams(blend), lambda s: _nominal_violations(s, **loose), settings=FIND)
+    assert _nominal_violations(s, **loose)
+
+
 def test_a_pass_through_final_limiter_is_caught(monkeypatch):
     """The executor's final limiting step (``limiter.guard``, which every command passes)
     replaced by a pass-through: the limit property must find a violating stream."""
     import sys
 
     from hermite_vla_ros.executor import limiter
+    from hermite_vla_ros.executor.limits import divided_differences_f
 
-    from hermite_vla_ros.executor.limits import finite_differences
-    from hermite_vla_ros.executor.blend import MotionState
-
-    def pass_through(position, quat, velocity, acceleration, want_position, want_quat, h, lim):
-        last = MotionState(0.0, position, quat, velocity, acceleration, np.zeros(len(position)))
-        v, a, _ = finite_differences(last, want_position, want_quat, h)
-        return want_position, want_quat, v, a, limiter.GuardReport()
+    def pass_through(last, want_position, want_quat, t, lim, want_rows=None):
+        rows = (want_position.tolist(), [tuple(r) for r in want_quat.tolist()])
+        v, a, _ = divided_differences_f(last, rows[0], rows[1], t)
+        n = len(want_position)
+        p = last.steps[0] if last.steps[0] is not None else t - last.t
+        return limiter.Guarded(want_position, want_quat, np.array(v).reshape(n, 6),
+                               np.array(a).reshape(n, 6), limiter.GuardReport(),
+                               (rows[0], rows[1], v, a), (t - last.t, p), None)
 
     users = [m for name, m in list(sys.modules.items()) if name.startswith(
         "hermite_vla_ros.executor") and getattr(m, "guard", None) is limiter.guard]

@@ -37,7 +37,7 @@ def test_request_lead_follows_latency_estimate():
     ex.reset({"arm": HOME}, {"arm": 0.0}, 0.0)
     ex.start(0.0)
     assert ex.tick(DT).request_chunk  # nothing runs: ask at once
-    assert not ex.tick(2 * DT).request_chunk  # outstanding
+    assert not any(ex.tick(i * DT).request_chunk for i in range(2, 8))  # outstanding
     chunk = FlatPolicy().chunk(0, DT, SPEC)
     assert ex.submit(chunk, DT, DT + 0.2).accepted  # measured latency: 0.2 s
     start = 8

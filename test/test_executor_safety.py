@@ -106,8 +106,8 @@ def test_waiting_chunk_takes_over_after_W_steps_with_aligned_skip(ex):
 
 def test_chunk_too_late_at_takeover_is_discarded_and_replaced():
     e = ChunkExecutor(SPEC, ExecutorConfig(blend="none", min_remaining_steps=7))
-    e.reset({"arm": HOME}, {"arm": 0.0}, 0.0)
-    e.start(0.0)
+    e.reset({"arm": HOME}, {"arm": 0.0}, 30 * DT)  # (the first tick one period later)
+    e.start(30 * DT)
     assert e.submit(_good(), 30 * DT, 30 * DT).accepted
     ticks = {i: e.tick(i * DT) for i in range(31, 34)}
     assert ticks[33].request_chunk  # lead 0.12 s before the handover at tick 36

@@ -50,11 +50,14 @@ class Path(Protocol):
 
 @dataclass
 class MotionState:
-    """Commanded motion at time ``t``: position (n, 3), quat (n, 4), backward finite-
-    difference velocity and acceleration (n, 6) (linear then angular, base frame), gripper
-    (n,), and, when the command came from a planned trajectory (``cont_source``), that
-    trajectory's exact continuous velocity and acceleration (:attr:`continuous`), which a
-    following transition starts from (so that the two join with continuous acceleration)."""
+    """Commanded motion at time ``t``: position (n, 3), quat (n, 4), the divided-difference
+    velocity ``(x_k - x_{k-1}) / p`` and acceleration ``2 (v_k - v_{k-1}) / (p + q)`` (n, 6)
+    (linear then angular, base frame) over the last two steps ``steps = (p, q)`` (s; None:
+    at rest before, held as long as the next step), gripper (n,), and, when the command came
+    from a planned trajectory (``cont_source``), that trajectory's exact continuous velocity
+    and acceleration (:attr:`continuous`), which a following transition starts from (so that
+    the two join with continuous acceleration). ``brake``: the final limiter's braking
+    certificates still followed (:mod:`hermite_vla_ros.executor.limiter`)."""
 
     t: float
     position: np.ndarray
@@ -67,6 +70,8 @@ class MotionState:
     floats: tuple | None = field(default=None, repr=False, compare=False)
     """Optional plain-float copy (position rows, quat rows, velocity (6n), acceleration (6n))
     of the arrays above, equal to them (set by the limiter stage, read by the seam planner)."""
+    steps: tuple[float | None, float | None] = (None, None)
+    brake: dict | None = field(default=None, repr=False, compare=False)
     _cont_f: tuple[list[float], list[float]] | None = field(default=None, repr=False,
                                                             compare=False)
 
@@ -102,6 +107,16 @@ class MotionState:
     def acceleration_f(self) -> list[float]:
         """:attr:`acceleration` flat (6n) as floats."""
         return self.floats[3] if self.floats is not None else floats(self.acceleration)
+
+    def slope_f(self) -> list[float]:
+        """The velocity at ``t`` (flat 6n floats) of the quadratic through the last three
+        commands, ``v + p a / 2``: the command's velocity to second order (its exact
+        continuous one when it came from a planned trajectory is :meth:`continuous_f`)."""
+        p = self.steps[0]
+        if p is None:
+            return list(self.velocity_f())
+        hp = 0.5 * p
+        return [v + hp * a for v, a in zip(self.velocity_f(), self.acceleration_f())]
 
     def pose(self) -> PoseSample:
         """The commanded poses and grippers as a (copied) :class:`PoseSample`."""

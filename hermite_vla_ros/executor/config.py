@@ -91,6 +91,11 @@ class ExecutorConfig:
         max_tick_gap_s: a forward step of the node clock between two ticks larger than this
             (s), or any backward step, is a clock jump: motion advances by one control period
             instead (executor/clock.py).
+        late_tick_factor: a tick that comes more than this many control periods after the
+            previous one (and at most ``max_tick_gap_s`` after it) is *late*: the driver has
+            held the last command meanwhile, so the executor sends that command again and
+            resumes from rest there, with a jerk-limited start (``stats.late_ticks`` on
+            ``/diagnostics``); the limits hold from rest in the new segment. Must be > 1.
         diagnostics_period_s: the node publishes ``/diagnostics`` this often (s).
         thread_priority: 0 = the normal scheduler; 1..99 = the node's control thread (the one
             that spins its timer) asks for ``SCHED_FIFO`` at this priority, like
@@ -127,6 +132,7 @@ class ExecutorConfig:
     workspace_max: Vec3 = (0.9, 0.9, 1.0)
     history_s: float = 5.0
     max_tick_gap_s: float = 0.5
+    late_tick_factor: float = 2.0
     diagnostics_period_s: float = 0.5
     thread_priority: int = 0
 
@@ -160,6 +166,10 @@ class ExecutorConfig:
                      "max_step_translation_m", "max_step_rotation_rad"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"executor.{name} must be > 0, got {getattr(self, name)}")
+        if not self.late_tick_factor > 1.0:
+            raise ValueError(f"executor.late_tick_factor must be > 1 control period (a tick "
+                             f"later than that many periods resumes from rest), got "
+                             f"{self.late_tick_factor}")
         if not 0 <= self.thread_priority <= 99:
             raise ValueError(f"executor.thread_priority must be 0 (normal scheduler) or a "
                              f"SCHED_FIFO priority 1..99, got {self.thread_priority}")

@@ -40,7 +40,7 @@ Semantics:
 - **Limits**: every command passes the limiter stages of
   :mod:`~hermite_vla_ros.executor.limit_stage`, the last of which is the final limiter
   (:mod:`hermite_vla_ros.executor.limiter`): velocity/acceleration/jerk per axis on the
-  command's own differences, braking before the workspace box.
+  command's own divided differences, braking before the workspace box.
 - **Critical path**: ``submit`` validates and stores a chunk; its integration and the next
   seam's plan are done by ``after_tick`` once a command is out (``executor/handover.py``,
   ``executor/deferred.py``, ``SeamStrategy.prepare`` / ``ahead``), or else on the tick that
@@ -54,7 +54,11 @@ Semantics:
 - **Time**: motion runs on a monotonic motion clock (:mod:`hermite_vla_ros.executor.clock`):
   equal to the node clock while it ticks regularly; a backward jump, or a forward one over
   ``max_tick_gap_s``, advances motion by one control period (``stats.clock_jumps``), so the
-  command never steps. ``TickCommand.motion_time`` is that clock.
+  command never steps. ``TickCommand.motion_time`` is that clock. The limits hold on any tick
+  times (jitter, early ticks, any rate: :mod:`~hermite_vla_ros.executor.limiter`); a tick
+  more than ``late_tick_factor`` periods after the last one (and within ``max_tick_gap_s``)
+  is *late*: the driver held the last command meanwhile, so the executor sends it again and
+  resumes from rest there (``stats.late_ticks``; ``_late_tick``).
 """
 from __future__ import annotations
 
@@ -83,6 +87,10 @@ from hermite_vla_ros.executor.validate import check_chunk, check_timing
 from vla_contracts.chunk_spec import ChunkSpec
 from vla_contracts.poses import EETarget, Pose
 from vla_contracts.rotations import quat_normalize
+
+LATE_TOL = 1e-6
+"""Relative slack on ``late_tick_factor`` periods (stamps of exactly that many periods, e.g.
+one lock-step tick missed twice, round either way)."""
 
 
 class ChunkExecutor(HandoverMixin, StopMoveMixin, LimitStageMixin, StatusMixin):
@@ -120,6 +128,7 @@ class ChunkExecutor(HandoverMixin, StopMoveMixin, LimitStageMixin, StatusMixin):
                              f"control periods ({1.5 * self.control_period:.4g} s at "
                              f"{self.control_rate_hz:g} Hz), or every tick would count as a clock jump")
         self._clock = MotionClock(self.control_period, config.max_tick_gap_s)
+        self._late_gap_s = config.late_tick_factor * self.control_period * (1.0 + LATE_TOL)
         self.latency = LatencyEstimator(config.latency_initial_s, config.latency_window,
                                         config.latency_quantile, config.latency_warmup_samples)
         self._requests = RequestScheduler(self.latency, spec.W * spec.dt, config.request_margin_s,
@@ -278,8 +287,8 @@ class ChunkExecutor(HandoverMixin, StopMoveMixin, LimitStageMixin, StatusMixin):
         if self._clock.jumps != jumps:
             self.stats.clock_jumps += 1
             self.stats.last_clock_jump_s = self._clock.last_jump_s
-        elif t - self._last.t > self._clock.max_gap_s:  # a long gap at rest: elapsed time, but
-            self._last.t = t - self.control_period   # the next step is one period for the arm
+        elif t - self._last.t > self._late_gap_s:  # the driver held the last command meanwhile
+            return self._late_tick(now, t)
         seam, skipped = self._schedule(t, measured)
         if self._started and self._state == "running" and self._exhausted(t):
             self._begin_stop(watchdog=True)
@@ -294,6 +303,38 @@ class ChunkExecutor(HandoverMixin, StopMoveMixin, LimitStageMixin, StatusMixin):
         request = self._want_request(t)
         return TickCommand(now, self._state, self._targets(cmd), seam, now if seam else None,
                            request, self.chunk_seq, skipped if seam else 0, limited, t)
+
+    def _late_tick(self, now: float, t: float) -> TickCommand:
+        """A tick more than ``late_tick_factor`` periods after the last one (``t`` motion
+        time): the driver has held the last command over the gap, so send it again and resume
+        from rest there. What was planned from the moving command is dropped: a running
+        chunk is rejoined by a jerk-limited transition from rest (its schedule goes on in
+        time: the gap's steps are skipped, as latency alignment skips steps), a stop is over,
+        a move is planned again from here."""
+        last = self._last
+        moving = self._state != "holding" or not self._at_rest()
+        if moving:
+            self.stats.late_ticks += 1
+            self.stats.last_late_tick_s = float(t - last.t)
+        n = len(self.arms)
+        zeros = [0.0] * (6 * n)
+        rows = (last.floats[0], last.floats[1]) if last.floats is not None else (
+            last.position.tolist(), [tuple(r) for r in last.quat.tolist()])
+        held = MotionState(t, last.position.copy(), last.quat.copy(), np.zeros((n, 6)),
+                           np.zeros((n, 6)), last.gripper.copy(),
+                           floats=(rows[0], rows[1], zeros, zeros))
+        self._last = held
+        self._history.add(t, held.position, held.quat)
+        self._settling = False
+        tr, self._transition, self._finished = self._transition, None, None
+        if self._state == "running" and self._active is not None:
+            self._replan_onto_reference(held)
+        elif self._state == "moving" and isinstance(tr, MoveTrajectory):
+            self._move_to, self._state = tr.target, "holding"  # planned again from rest
+        elif self._state != "running":
+            self._state = "holding"
+        return TickCommand(now, self._state, self._targets(held), False, None,
+                           self._want_request(t), self.chunk_seq, 0, moving, t)
 
     def _targets(self, m: MotionState) -> dict[str, EETarget]:
         return {a: EETarget(Pose(m.position[i].copy(), m.quat[i].copy()), float(m.gripper[i]))

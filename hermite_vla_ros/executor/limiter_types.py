@@ -30,32 +30,24 @@ class Limits:
     box_lo: np.ndarray
     box_hi: np.ndarray
 
-    def stopping_reach(self, h: float, speed: np.ndarray | None = None) -> np.ndarray:
-        """Upper bound on the distance (m, per DOF) the next step plus the braking policy
-        travel from a viable state moving at ``speed`` (m/s, default the limit) at step ``h``
-        (s): the box check is skipped farther from a wall. Velocity after the step is at most
-        ``u = min(speed + a h, vmax)``; braking adds at most ``a^2 / j`` to it while the
-        acceleration turns, over ``2 a / j + 2 h``, then decelerates at ``a``."""
-        v, a, j = self.vmax, self.amax, self.jmax
-        u = v if speed is None else np.minimum(np.abs(speed) + a * h, v)
-        w = u + a * a / j
-        return u * h + w * (2 * a / j + 2 * h) + w * w / (2 * a) + 1e-6
-
 
 @dataclass
 class GuardReport:
-    """What :func:`guard` changed: ``clamped`` (jerk/acceleration/velocity interval bit),
-    ``braked`` (the box braking bit), ``hard_clip`` (position clipped: last resort) and
-    ``deviation`` (largest |commanded - desired| position m / rotation rad)."""
+    """What :func:`guard` changed: ``clamped`` (an axis's jerk/acceleration/velocity
+    interval bit), ``braked`` (braking before the box bit), ``braking`` (an axis followed its
+    braking certificate: no wish-following command was viable), ``hard_clip`` (position
+    clipped to the box: round-off only) and ``deviation`` (largest |commanded - desired|
+    position m / rotation rad)."""
 
     clamped: bool = False
     braked: bool = False
+    braking: bool = False
     hard_clip: bool = False
     deviation: float = 0.0
 
     @property
     def changed(self) -> bool:
-        return self.clamped or self.braked or self.hard_clip
+        return self.clamped or self.braked or self.braking or self.hard_clip
 
 
 _CACHE: dict[tuple[str, int, int], tuple] = {}

@@ -117,10 +117,9 @@ def start_error_f(start: MotionState, path: Path, h: float,
     cont = start.continuous_f()
     if cont is not None:
         v_cmd, a_cmd = cont
-    else:
-        hh = 0.5 * h
+    else:  # the command's velocity at start.t over its own last step (any tick times)
         a_cmd = start.acceleration_f()
-        v_cmd = [x + hh * y for x, y in zip(vel, a_cmd)]
+        v_cmd = start.slope_f()
     hh = 0.5 * h
     de0 = [c - (f - hh * a) for c, f, a in zip(v_cmd, v_fwd, a_fwd)]
     dde0 = [c - a for c, a in zip(a_cmd, a_fwd)]

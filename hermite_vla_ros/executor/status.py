@@ -22,12 +22,15 @@ class StatusMixin:
     def health(self) -> tuple[str, str]:
         """``(level, message)`` for ``/diagnostics``: ``error`` once a position had to be
         clipped to the box (the last resort) or a plan failed; ``warn`` while stopping, after
-        a watchdog stop or a clock jump; else ``ok``. The message names the reason."""
+        a watchdog stop, a clock jump or a late tick (resumed from rest); else ``ok``. The
+        message names the reason."""
         st = self.stats
         if st.limit_hits["workspace_clip"] or st.ruckig_errors:
             return "error", (f"{self._state}: workspace_clip={st.limit_hits['workspace_clip']} "
                              f"ruckig_errors={st.ruckig_errors} {st.last_reject}").strip()
-        if self._state == "stopping" or st.watchdog_stops or st.clock_jumps:
+        if self._state == "stopping" or st.watchdog_stops or st.clock_jumps or st.late_ticks:
+            late = (f" late_ticks={st.late_ticks} (resumed from rest after a "
+                    f"{st.last_late_tick_s:.3f} s gap)") if st.late_ticks else ""
             return "warn", (f"{self._state}: watchdog_stops={st.watchdog_stops} "
-                            f"clock_jumps={st.clock_jumps}")
+                            f"clock_jumps={st.clock_jumps}{late}")
         return "ok", self._state

@@ -46,8 +46,7 @@ class StopMoveMixin:
             return
         try:
             self._transition = StopTrajectory(start if start is not None else self._last,
-                                              self._stop_amax, self._stop_jmax,
-                                              self.control_period, self._jmax)
+                                              self._stop_amax, self._stop_jmax, self._jmax)
             self._state = "stopping"
         except BlendError as exc:  # the final limiter alone brings the hold to rest
             self.stats.ruckig_errors += 1

@@ -37,16 +37,16 @@ class StopTrajectory:
     """Jerk-limited deceleration to rest, then standstill (see module docstring).
 
     Args:
-        start: current commanded motion.
+        start: current commanded motion (its velocity at ``start.t``: the planned trajectory's
+            when it came from one, else the slope of its last divided differences).
         amax, jmax: per-DOF stop limits (6n,).
-        h: control period (s) of the finite differences in ``start``.
         jerk_limit: per-DOF normal jerk limit (6n,) of phase 1 (default ``jmax``).
     """
 
     within_limits = True
     """Planned within the limits (see :attr:`RuckigBlend.within_limits`)."""
 
-    def __init__(self, start: MotionState, amax: np.ndarray, jmax: np.ndarray, h: float,
+    def __init__(self, start: MotionState, amax: np.ndarray, jmax: np.ndarray,
                  jerk_limit: np.ndarray | None = None) -> None:
         self.t0 = start.t
         self.q_ref = start.quat.copy()
@@ -55,8 +55,8 @@ class StopTrajectory:
         x0 = to_chart(start.position, start.quat, self.q_ref)
         if start.continuous is not None:
             v0, a0 = (x.reshape(-1).astype(float) for x in start.continuous)
-        else:  # backward differences -> state at start.t (second order)
-            v0 = (start.velocity + 0.5 * h * start.acceleration).reshape(-1)
+        else:  # divided differences -> state at start.t (second order, its own last step)
+            v0 = np.array(start.slope_f(), dtype=float)
             a0 = start.acceleration.reshape(-1).astype(float)
         j1 = np.asarray(jmax if jerk_limit is None else jerk_limit, float)
         over = np.abs(a0) > amax

@@ -21,11 +21,13 @@ REJECT_REASONS: tuple[str, ...] = (
 
 
 LIMIT_KINDS: tuple[str, ...] = ("velocity", "acceleration", "jerk", "final", "workspace_brake",
-                                 "workspace_clip")
+                                 "braking", "workspace_clip")
 """``limit_hits`` keys: ticks whose reference exceeded velocity/acceleration/jerk (replaced by a
 transition), ticks the final limiter changed (``final``: the velocity/acceleration/jerk
-interval; ``workspace_brake``: braking before the box), and ticks whose position had to be
-clipped to the box (``workspace_clip``: the last resort, an error)."""
+interval; ``workspace_brake``: braking before the box; ``braking``: an axis followed its
+braking trajectory, no command nearer the wish keeping the limits on every later tick), and
+ticks whose position had to be clipped to the box (``workspace_clip``: round-off only, an
+error)."""
 
 
 @dataclass(frozen=True)
@@ -95,6 +97,8 @@ class ExecutorStats:
     replans: int = 0
     clock_jumps: int = 0
     last_clock_jump_s: float = 0.0
+    late_ticks: int = 0  # ticks after a gap over late_tick_factor periods: resumed from rest
+    last_late_tick_s: float = 0.0  # the last such gap (s)
     last_reject: str = ""
 
     def as_values(self) -> dict[str, str]:
@@ -106,6 +110,8 @@ class ExecutorStats:
                "watchdog_stops": str(self.watchdog_stops), "ruckig_errors": str(self.ruckig_errors),
                "replans": str(self.replans), "clock_jumps": str(self.clock_jumps),
                "last_clock_jump_s": f"{self.last_clock_jump_s:.6g}",
+               "late_ticks": str(self.late_ticks),
+               "last_late_tick_s": f"{self.last_late_tick_s:.6g}",
                "last_reject": self.last_reject}
         out.update({f"rejected.{k}": str(v) for k, v in self.rejections.items()})
         out.update({f"limit_hits.{k}": str(v) for k, v in self.limit_hits.items()})

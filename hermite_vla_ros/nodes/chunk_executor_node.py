@@ -219,8 +219,15 @@ class ChunkExecutorNode(Node):
             return
         poses = self._measured.poses
         measured = {a: p for a, (p, _) in poses.items()} if len(poses) == len(self.arms) else None
+        late = self.core.stats.late_ticks
         cmd = self.core.tick(now, measured)
         self.ticks += 1
+        if self.core.stats.late_ticks != late:
+            self.get_logger().warning(
+                f"control tick {self.core.stats.last_late_tick_s * 1e3:.1f} ms after the last "
+                f"(over executor.late_tick_factor = {self.cfg.executor.late_tick_factor:g} "
+                "periods): the driver held the last command; resending it and resuming from "
+                "rest", throttle_duration_sec=1.0)
         if cmd.targets is not None:
             for arm, target in cmd.targets.items():
                 pose = target.pose
