@@ -10,7 +10,8 @@
       frame_id: base
     executor:
       blend: none
-      blend_steps: 5
+      blend_steps: 6
+      blend_profile: landing
       ensemble_decay: 0.1
       blend_from: commanded
       control_rate_hz: 0.0
@@ -71,6 +72,7 @@
       - 0.595
       - 0.795
       history_s: 5.0
+      late_tick_factor: 2.0
       diagnostics_period_s: 0.5
     model:
       variant: reg

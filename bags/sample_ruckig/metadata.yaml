@@ -3,15 +3,15 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data: null
   duration:
-    nanoseconds: 42266666667
+    nanoseconds: 35233333333
   files:
   - duration:
-      nanoseconds: 42266666667
-    message_count: 6599
+      nanoseconds: 35233333333
+    message_count: 5225
     path: sample_ruckig_0.mcap
     starting_time:
       nanoseconds_since_epoch: 0
-  message_count: 6599
+  message_count: 5225
   relative_file_paths:
   - sample_ruckig_0.mcap
   ros_distro: rosbags
@@ -25,21 +25,21 @@ rosbag2_bagfile_information:
       serialization_format: cdr
       type: trajectory_msgs/msg/JointTrajectory
       type_description_hash: RIHS01_179b33eba59d676f6d967ac71fe35e7ca2f64b2f3928f4a018cec115e213796e
-    message_count: 34
+    message_count: 36
   - topic_metadata:
       name: /executor/chunk_request
       offered_qos_profiles: ''
       serialization_format: cdr
       type: std_msgs/msg/Header
       type_description_hash: RIHS01_f49fb3ae2cf070f793645ff749683ac6b06203e41c891e17701b1cb597ce6a01
-    message_count: 34
+    message_count: 36
   - topic_metadata:
       name: /executor/seam
       offered_qos_profiles: ''
       serialization_format: cdr
       type: std_msgs/msg/Header
       type_description_hash: RIHS01_f49fb3ae2cf070f793645ff749683ac6b06203e41c891e17701b1cb597ce6a01
-    message_count: 34
+    message_count: 36
   - topic_metadata:
       name: /episode
       offered_qos_profiles: ''
@@ -60,47 +60,47 @@ rosbag2_bagfile_information:
       serialization_format: cdr
       type: diagnostic_msgs/msg/DiagnosticArray
       type_description_hash: RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
-    message_count: 237
+    message_count: 204
   - topic_metadata:
       name: /joint_states
       offered_qos_profiles: ''
       serialization_format: cdr
       type: sensor_msgs/msg/JointState
       type_description_hash: RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
-    message_count: 1269
+    message_count: 993
   - topic_metadata:
       name: /task/status
       offered_qos_profiles: ''
       serialization_format: cdr
       type: std_msgs/msg/String
       type_description_hash: RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18
-    message_count: 49
+    message_count: 36
   - topic_metadata:
       name: /arm/ee_command
       offered_qos_profiles: ''
       serialization_format: cdr
       type: geometry_msgs/msg/PoseStamped
       type_description_hash: RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
-    message_count: 1199
+    message_count: 946
   - topic_metadata:
       name: /arm/gripper_command
       offered_qos_profiles: ''
       serialization_format: cdr
       type: std_msgs/msg/Float64
       type_description_hash: RIHS01_705ba9c3d1a09df43737eb67095534de36fd426c0587779bda2bc51fe790182a
-    message_count: 1199
+    message_count: 946
   - topic_metadata:
       name: /arm/ee_pose
       offered_qos_profiles: ''
       serialization_format: cdr
       type: geometry_msgs/msg/PoseStamped
       type_description_hash: RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
-    message_count: 1269
+    message_count: 993
   - topic_metadata:
       name: /arm/gripper_state
       offered_qos_profiles: ''
       serialization_format: cdr
       type: std_msgs/msg/Float64
       type_description_hash: RIHS01_705ba9c3d1a09df43737eb67095534de36fd426c0587779bda2bc51fe790182a
-    message_count: 1269
+    message_count: 993
   version: 8

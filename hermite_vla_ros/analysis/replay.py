@@ -178,7 +178,10 @@ def _run(main: BagData, per_arm: dict[str, BagData], spec: ChunkSpec, cfg: Execu
     out_seams: list[tuple[int, int]] = []
     results: dict[str, int] = {}
     for ep in episodes:
-        ticks = np.nonzero((cmd.log_ns >= ep.start_ns) & (cmd.log_ns <= ep.end_ns))[0]
+        # a command stamped after the episode's end but logged with it is the stop's (the
+        # runner stops the executor at the end, racing the next tick): not part of the run
+        ticks = np.nonzero((cmd.log_ns >= ep.start_ns) & (cmd.log_ns <= ep.end_ns)
+                           & (cmd.stamp_ns <= ep.end_ns))[0]
         if len(ticks) < 2:
             continue
         t0 = int(cmd.stamp_ns[ticks[0]])
