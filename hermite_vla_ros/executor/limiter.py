@@ -180,19 +180,23 @@ def _axis(x: float, d_w: float, v: float, a: float, h: float, H2: float, H3: flo
     a_w = (v_w - v) / H2
     if not math.isfinite(a_w):
         return 0.0, CERTIFICATE
-    room_hi, room_lo = vm - v, vm + v  # velocity room above / below for the braking slope
-    hi_via = 2.0 * room_hi / (K + math.sqrt(K * K + 2.0 * room_hi / jm)) if room_hi >= 0.0 \
-        else room_hi / K
-    lo_via = -2.0 * room_lo / (K + math.sqrt(K * K + 2.0 * room_lo / jm)) if room_lo >= 0.0 \
-        else -room_lo / K
-    lo = max(a - jm * H3, -am, (-vm - v) / H2, lo_via)
-    hi = min(a + jm * H3, am, (vm - v) / H2, hi_via)
-    if not lo <= hi:
-        return 0.0, CERTIFICATE
-    if lo <= a_w <= hi:
-        c, d, code = a_w, d_w, PASSED
+    lo = max(a - jm * H3, -am, (-vm - v) / H2)
+    hi = min(a + jm * H3, am, (vm - v) / H2)
+    c = a_w if lo <= a_w <= hi else (lo if a_w < lo else hi)
+    s = v + K * c  # the braking's velocity peak within vmax: most ticks decide it here
+    if not (s + max(c, 0.0) ** 2 / (2.0 * jm) <= vm and s - min(c, 0.0) ** 2 / (2.0 * jm) >= -vm):
+        room_hi, room_lo = vm - v, vm + v  # the a' bounds of that condition (closed form)
+        hi_via = 2.0 * room_hi / (K + math.sqrt(K * K + 2.0 * room_hi / jm)) if room_hi >= 0.0 \
+            else room_hi / K
+        lo_via = -2.0 * room_lo / (K + math.sqrt(K * K + 2.0 * room_lo / jm)) if room_lo >= 0.0 \
+            else -room_lo / K
+        lo, hi = max(lo, lo_via), min(hi, hi_via)
+        if not lo <= hi:
+            return 0.0, CERTIFICATE
+        c = a_w if lo <= a_w <= hi else (lo if a_w < lo else hi)
+    if c == a_w:
+        d, code = d_w, PASSED
     else:
-        c = lo if a_w < lo else hi
         d, code = h * (v + H2 * c), CLAMPED
     if box is None:
         return d, code

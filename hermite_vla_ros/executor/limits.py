@@ -45,6 +45,12 @@ def violations(v: Sequence[float], a: Sequence[float], j: Sequence[float],
                ) -> dict[str, bool]:
     """Which per-axis limits (flat 6n each) the differences exceed (or are NaN against)."""
     tol = 1 + LIMIT_TOL
-    return {name: any(not abs(x) <= m * tol for x, m in zip(xs, ms))
-            for name, xs, ms in (("velocity", v, vmax), ("acceleration", a, amax),
-                                 ("jerk", j, jmax))}
+    out = {}
+    for name, xs, ms in (("velocity", v, vmax), ("acceleration", a, amax), ("jerk", j, jmax)):
+        hit = False
+        for x, m in zip(xs, ms):
+            if not abs(x) <= m * tol:
+                hit = True
+                break
+        out[name] = hit
+    return out
