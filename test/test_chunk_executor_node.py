@@ -89,9 +89,10 @@ class Harness(Node):
             c[:, 13] = 1.0
         return c
 
-    def step(self) -> None:
-        """Advance sim time by one chunk step and publish the clock (+ measured poses)."""
-        self.sim += 1.0 / RATE
+    def step(self, by_s: float | None = None) -> None:
+        """Advance sim time by one chunk step (or ``by_s`` s) and publish the clock (+
+        measured poses)."""
+        self.sim += 1.0 / RATE if by_s is None else by_s
         clock = Clock()
         clock.clock = to_stamp(self.sim)
         self.clock_pub.publish(clock)
@@ -254,6 +255,38 @@ def test_node_topics_services_seams_and_sim_time(ros_exec):
     after = [c for c in h.cmds["arm"] if c[0] > t_reset]
     # (ticks before the service was handled still hold the old pose)
     assert any(np.allclose(c[1], HOME.position, atol=1e-12) for c in after)  # the measured pose
+
+
+def test_node_late_tick_resends_the_held_command_and_names_it(ros_exec):
+    """Sim time leaps 0.3 s between two ticks while a chunk runs (a stalled tick, under
+    ``max_tick_gap_s``): the node sends the held command again, resumes from rest within the
+    limits, and says so on /diagnostics."""
+    from motion_checks import Limits, check_commands
+
+    spec = ChunkSpec(T=10, W=5, rate_hz=RATE)
+    node, h = ros_exec(spec, autostart=True, diagnostics_period_s=0.2)
+    _wait_discovery(node, h)
+    h.publish_pose = True
+    _run(node, h, 40)
+    assert node.core.state == "running"
+    ticks = node.ticks
+    h.step(0.3)
+    wait_for(lambda: node.ticks > ticks, what="the late tick")
+    _run(node, h, 30)
+    with h.lock:
+        cmds = list(h.cmds["arm"])
+    stamps = np.array([c[0] for c in cmds])
+    k = int(np.argmax(np.diff(stamps) > 0.25)) + 1
+    np.testing.assert_array_equal(cmds[k][1], cmds[k - 1][1])  # the held command, again
+    assert cmds[-1][1][0] > cmds[k][1][0] + 0.005  # and on it went
+    pos = np.array([c[1] for c in cmds])[:, None, :]
+    quat = np.tile(HOME.quat_xyzw, (len(cmds), 1, 1))
+    cfg = node.core.cfg
+    bad = check_commands(stamps, pos, quat, Limits.from_config(cfg), from_rest=True,
+                         period=1.0 / RATE, late_tick_factor=cfg.late_tick_factor)
+    assert not bad, "; ".join(str(v) for v in bad[:5])
+    diag = _diag(h, lambda d: int(d["late_ticks"]) == 1, "diagnostics: late_ticks 1")
+    assert float(diag["last_late_tick_s"]) == pytest.approx(0.3, abs=1e-6)
 
 
 def test_node_bimanual_one_chunk_drives_two_arms(ros_exec):

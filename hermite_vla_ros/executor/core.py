@@ -334,7 +334,7 @@ class ChunkExecutor(HandoverMixin, StopMoveMixin, LimitStageMixin, StatusMixin):
         elif self._state != "running":
             self._state = "holding"
         return TickCommand(now, self._state, self._targets(held), False, None,
-                           self._want_request(t), self.chunk_seq, 0, moving, t)
+                           self._want_request(t), self.chunk_seq, 0, False, t)
 
     def _targets(self, m: MotionState) -> dict[str, EETarget]:
         return {a: EETarget(Pose(m.position[i].copy(), m.quat[i].copy()), float(m.gripper[i]))
