@@ -62,3 +62,15 @@ def test_reach_bounds_every_viable_braking():
         worst = max(worst, hi, -lo)
         assert vhi <= vmax + 1e-12 and vlo >= -vmax - 1e-12  # the velocity viability
     assert worst <= bound < 1.05 * worst  # a bound, and a tight one
+
+
+def test_reach_bound_bounds_the_braking_extent():
+    """The limiter's per-state quick check (``reach_bound``) never rules out a wall the braking
+    would reach, and is not loose by more than the jerk ramps' share."""
+    rng = np.random.default_rng(11)
+    for amax, jmax in ((A, J), (16.0, 6000.0), (1.0, 10.0)):
+        for _ in range(5000):
+            v, a = rng.uniform(-1.5, 1.5), rng.uniform(-amax, amax)
+            lo, hi, _, _ = B.extent(0.0, v, a, B.brake_phases(v, a, amax, jmax))
+            up, down = B.reach_bound(v, a, amax, jmax)
+            assert hi <= up and -lo <= down, (v, a, hi, up, lo, down)

@@ -15,6 +15,7 @@ Examples::
     hermite-vla bench-executor --config franka_sim --seconds 60 --json
     hermite-vla bench-executor --seams               # seam report only (chunk rate)
     hermite-vla bench-executor --seams --sweep --plot sweep.png   # blend_steps trade-off
+    hermite-vla bench-executor --rates 1000 --wall-mm 30           # braking before a wall
 
 The seam report also gives the windowed seam metrics
 (:mod:`hermite_vla_ros.analysis.seam_window`: the largest step change within the blend
@@ -32,7 +33,8 @@ import numpy as np
 
 from hermite_vla_ros.executor.config import ExecutorConfig
 from hermite_vla_ros.executor.seams import registry
-from hermite_vla_ros.executor.synthetic import FlatPolicy, mean_deviation, run_stream, seam_ratio
+from hermite_vla_ros.executor.synthetic import (HOME, FlatPolicy, mean_deviation, run_stream,
+                                                seam_ratio)
 from vla_contracts.chunk_spec import ChunkSpec
 from hermite_vla_ros.cli.json_output import print_json
 
@@ -61,6 +63,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="blend_steps values of --sweep (default 1 2 3 4 5 6 8 10)")
     parser.add_argument("--plot", default=None, metavar="PNG",
                         help="with --sweep: write the trade-off curve as a PNG")
+    parser.add_argument("--wall-mm", type=float, default=None, metavar="MM",
+                        help="move the workspace box's +y wall to MM mm beyond the start pose, "
+                             "so the stream's circle presses against it (the braking ticks "
+                             "are timed apart)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -73,6 +79,13 @@ def _setup(args: argparse.Namespace) -> tuple[ChunkSpec, ExecutorConfig]:
     else:
         spec, ex = ChunkSpec(T=50, W=20, rate_hz=30.0), ExecutorConfig()
     spec = dataclasses.replace(spec, T=args.T or spec.T, W=args.W or spec.W)
+    if args.wall_mm is not None:
+        if not args.wall_mm > 0:
+            raise ValueError(f"--wall-mm must be > 0 mm (the wall beyond the start pose), got "
+                             f"{args.wall_mm}")
+        hi = list(ex.workspace_max)
+        hi[1] = float(HOME.position[1]) + args.wall_mm * 1e-3
+        ex = dataclasses.replace(ex, workspace_max=tuple(hi))
     return spec, ex
 
 
@@ -172,6 +185,9 @@ def run(args: argparse.Namespace) -> int:
                        "after_max_us": _us(r.after_s, 1.0),
                        "period_p99_us": _us(r.tick_s + r.after_s, 0.99),
                        "period_max_us": _us(r.tick_s + r.after_s, 1.0), "seams": st.seams,
+                       "brake_ticks": int(r.braked.sum()),
+                       "brake_tick_p50_us": _us(r.tick_s[r.braked], 0.5),
+                       "brake_tick_p99_us": _us(r.tick_s[r.braked], 0.99),
                        "limit_hits": sum(st.limit_hits.values()),
                        "rejected": sum(st.rejections.values()), "watchdog_stops": st.watchdog_stops})
         if abs(hz - spec.rate_hz) < 1e-9:
@@ -207,6 +223,13 @@ def run(args: argparse.Namespace) -> int:
                   f"{t['seams']:>5} {t['limit_hits']:>5} {t['start_seam_max_us']:>10.1f}")
         print("seam p50 / p99: handovers while running; start seam: the largest tick that took a "
               "chunk over from rest (its integration and plan fall on that tick)")
+        if args.wall_mm is not None:
+            print(f"\nbraking before the +y wall {args.wall_mm:g} mm beyond the start pose")
+            print(f"{'strategy':<10} {'ctrl Hz':>7} {'braking ticks':>13} {'p50 us':>8} "
+                  f"{'p99 us':>8}")
+            for t in timing:
+                print(f"{t['blend']:<10} {t['control_hz']:>7g} {t['brake_ticks']:>13} "
+                      f"{t['brake_tick_p50_us']:>8.1f} {t['brake_tick_p99_us']:>8.1f}")
         print("\nthe same as thread CPU time (time.thread_time: without the waits for a core "
               "that dominate wall-clock tails on a loaded machine)")
         print(f"{'strategy':<10} {'ctrl Hz':>7} {'tick p50 us':>11} {'p99 us':>8} "

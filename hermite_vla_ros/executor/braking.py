@@ -85,6 +85,21 @@ def _roots(c2: float, c1: float, c0: float, d: float) -> list[float]:
     return [t for t in out if 0.0 < t < d]
 
 
+def reach_bound(v: float, a: float, amax: float, jmax: float) -> tuple[float, float]:
+    """Closed-form bounds (m) on how far the braking from ``(v, a)`` goes up and down: with
+    ``U`` the largest speed it reaches that way (``v + a|a| / (2 jmax)``, clipped at 0), at
+    most ``2 amax U / jmax`` while the acceleration turns, ``U^2 / (2 amax)`` while it
+    decelerates and ``amax^3 / (2 jmax^2)`` in the last ramp (without a constant phase, ``3
+    amax U / jmax``, which the same sum bounds). Cheaper than :func:`extent`, for ruling a
+    wall out."""
+    up = max(v + max(a, 0.0) ** 2 / (2.0 * jmax), 0.0)
+    down = max(-v + max(-a, 0.0) ** 2 / (2.0 * jmax), 0.0)
+    ramp = amax ** 3 / (2.0 * jmax * jmax)
+    k, half = 2.0 * amax / jmax, 0.5 / amax
+    return (up * k + up * up * half + ramp) * (1.0 + 1e-9) + 1e-12, \
+        (down * k + down * down * half + ramp) * (1.0 + 1e-9) + 1e-12
+
+
 def reach(vmax: float, amax: float, jmax: float) -> float:
     """An upper bound (m) on how far the braking from any state with ``|v| <= vmax`` and
     ``|a| <= amax`` travels: the extent from ``(v, a) = (vmax, amax)``, which bounds every

@@ -43,7 +43,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from hermite_vla_ros.executor.braking import brake_phases, extent, reach, sample
+from hermite_vla_ros.executor.braking import brake_phases, extent, reach, reach_bound, sample
 from hermite_vla_ros.executor.fastrot import from_rotvecs_f, qmul_f, rel_rotvecs_f
 from hermite_vla_ros.executor.limiter_types import (BOX_MARGIN_M, SHRINK, GuardReport, Limits,
                                                     _per_limits)
@@ -51,8 +51,11 @@ from hermite_vla_ros.executor.limiter_types import (BOX_MARGIN_M, SHRINK, GuardR
 __all__ = ["Guarded", "Limits", "GuardReport", "guard", "BOX_SEARCH_ITERATIONS"]
 
 BOX_SEARCH_ITERATIONS = 30
-"""Bisection steps for the largest ``a'`` whose braking stays inside the box (the interval
-shrinks 2^30-fold: the braking boundary is met to ~1e-8 of the jerk interval)."""
+"""At most this many regula-falsi steps for the ``a'`` whose braking just stays inside the
+box (usually a few: it stops within :data:`WALL_TOL_M` of the wall)."""
+
+WALL_TOL_M = 1e-7
+"""The box search stops once the braking ends this close inside the wall (m)."""
 
 PASSED, CLAMPED, BRAKED, CERTIFICATE = 0, 1, 2, 3
 """Per-axis outcome: the wish unchanged; ``a'`` clamped into the interval; clamped further for
@@ -205,6 +208,11 @@ def _axis(x: float, d_w: float, v: float, a: float, h: float, H2: float, H3: flo
     if wall_hi - x1 >= rch and x1 - wall_lo >= rch:
         return d, code  # farther from both walls than any viable braking reaches
     top, bottom = max(wall_hi, x), min(wall_lo, x)  # never farther out than it is
+    v1 = (x1 - x) / h
+    a1 = (v1 - v) / H2
+    up, down = reach_bound(v1 + 0.5 * h * a1, a1, am, jm)
+    if x1 + up <= top and x1 - down >= bottom:
+        return d, code  # this braking cannot reach either wall
     c_wish = c
 
     def span(c_: float) -> tuple[float, float]:
@@ -218,25 +226,44 @@ def _axis(x: float, d_w: float, v: float, a: float, h: float, H2: float, H3: flo
 
     lo_x, hi_x = span(c)
     if hi_x > top:
-        c = _bisect(lambda c_: span(c_)[1] <= top, lo, c)
+        c = _boundary(lambda c_: span(c_)[1] - top, lo, c, hi_x - top)
     elif lo_x < bottom:
-        c = _bisect(lambda c_: span(c_)[0] >= bottom, hi, c)
+        c = _boundary(lambda c_: bottom - span(c_)[0], hi, c, bottom - lo_x)
     else:
         return d, code
-    if c is None or not (bottom <= span(c)[0] and span(c)[1] <= top):
+    if c is None:
+        return 0.0, CERTIFICATE
+    lo_x, hi_x = span(c)
+    if not (bottom <= lo_x and hi_x <= top):
         return 0.0, CERTIFICATE
     return h * (v + H2 * c), BRAKED
 
 
-def _bisect(ok, good: float, bad: float) -> float | None:
-    """The value nearest ``bad`` between ``good`` and ``bad`` where ``ok`` holds (``ok`` is
-    monotone along the segment), or None when it fails at ``good`` too."""
-    if not ok(good):
+def _boundary(excess, good: float, bad: float, excess_bad: float) -> float | None:
+    """The value nearest ``bad`` between ``good`` and ``bad`` where ``excess(c) <= 0`` (m past
+    the wall, monotone along the segment; ``excess_bad`` its value at ``bad``), or None when
+    it is positive at ``good`` too. Regula falsi with the Illinois step (a few evaluations:
+    the excess is smooth in ``a'``), stopped within :data:`WALL_TOL_M` of the wall or after
+    :data:`BOX_SEARCH_ITERATIONS`; the result always has ``excess <= 0``."""
+    e_good = excess(good)
+    if e_good > 0.0:
         return None
+    e_bad, side = excess_bad, 0
     for _ in range(BOX_SEARCH_ITERATIONS):
-        mid = 0.5 * (good + bad)
-        if ok(mid):
-            good = mid
+        if e_good > -WALL_TOL_M or good == bad:
+            break
+        mid = good - e_good * (bad - good) / (e_bad - e_good)
+        if not min(good, bad) < mid < max(good, bad):
+            mid = 0.5 * (good + bad)
+        e_mid = excess(mid)
+        if e_mid <= 0.0:
+            good, e_good = mid, e_mid
+            if side == -1:
+                e_bad *= 0.5  # Illinois: the stale end's weight halves
+            side = -1
         else:
-            bad = mid
+            bad, e_bad = mid, e_mid
+            if side == 1:
+                e_good *= 0.5
+            side = 1
     return good

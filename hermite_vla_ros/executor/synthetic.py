@@ -85,6 +85,7 @@ class StreamResult:
         after_s: wall-clock time of the ``after_tick`` call after each tick (N,) s (work for
             later ticks, once the command is out).
         executor: the executor after the run (stats, latency estimate).
+        braked: (N,) True where the final limiter braked before the workspace box.
     """
 
     times: np.ndarray
@@ -100,6 +101,7 @@ class StreamResult:
     tick_cpu_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     submit_cpu_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     after_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    braked: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
 
 
 @dataclass(frozen=True)
@@ -150,9 +152,12 @@ def run_stream(spec: ChunkSpec, cfg: ExecutorConfig, duration_s: float,
     ex.start(0.0)
     n = int(round(duration_s / h))
     times, pos, quat, seams, running, tick_s, submits = [], [], [], [], [], [], []
-    unblended, submit_s, tick_cpu, submit_cpu, after_s = [], [], [], [], []
+    unblended, submit_s, tick_cpu, submit_cpu, after_s, braked = [], [], [], [], [], []
+    brakes = 0
     for tick in fake_clock(ex, (i * h for i in range(1, n + 1)), source, max_chunks=max_chunks):
         now, cmd = tick.now, tick.cmd
+        braked.append(ex.stats.limit_hits["workspace_brake"] != brakes)
+        brakes = ex.stats.limit_hits["workspace_brake"]
         submits += [s.result for s in tick.submitted]
         submit_s += [s.seconds for s in tick.submitted]
         submit_cpu += [s.cpu_seconds for s in tick.submitted]
@@ -169,7 +174,7 @@ def run_stream(spec: ChunkSpec, cfg: ExecutorConfig, duration_s: float,
     return StreamResult(np.array(times), np.array(pos), np.array(quat), np.array(seams),
                         np.array(running), np.array(unblended), np.array(tick_s),
                         np.array(submit_s), ex, submits, np.array(tick_cpu), np.array(submit_cpu),
-                        np.array(after_s))
+                        np.array(after_s), np.array(braked, bool))
 
 
 def seam_ratio(positions: np.ndarray, seams: np.ndarray,
