@@ -28,10 +28,10 @@ the last interval only reads up to 1.25x the limit under jitter for a trajectory
 ticks microseconds apart, where no position in floating point resolves a jerk).
 
 - **Segments**: with ``period`` and ``late_tick_factor`` given, a step longer than
-  ``late_tick_factor * period`` is a late tick: the driver held the previous command over the
-  gap, so a new segment starts at that sample. The sample must repeat the held command
-  (to ``abs_tol``: ``resume``, else the arm would see a step), and the differences restart
-  from rest there.
+  ``late_tick_factor * period`` (``LATE_TOL`` relative slack) is a late tick: the driver held
+  the previous command over the gap, so a new segment starts at that sample. The sample must
+  repeat the held command (to ``abs_tol``: ``resume``, else the arm would see a step), and
+  the differences restart from rest there.
 - ``from_rest``: the first segment starts at rest (``v = a = 0`` there, e.g. the reset pose);
   a rest start is modelled as the first sample held at two earlier instants spaced like the
   first step, so sample 1 already gets a velocity, acceleration and jerk. Otherwise velocity
@@ -57,6 +57,9 @@ QUANTITIES: tuple[str, ...] = ("velocity", "acceleration", "jerk", "workspace", 
                                "repeat", "time", "finite", "resume")
 REL_TOL = 1e-6
 ABS_TOL = 1e-9
+LATE_TOL = 1e-6
+"""Relative slack on ``late_tick_factor * period``, as the executor's (a step of exactly that
+many periods rounds either way)."""
 POS_TOL = 1e-12
 """Round-off of a commanded position (m) or rotation (rad) the differences are judged with."""
 
@@ -172,7 +175,7 @@ def check_commands(times: np.ndarray, positions: np.ndarray, quats: np.ndarray,
             x = float(g[ok[r], i])
             out.append(Violation(int(ok[r]), float(t[ok[r]]), names[i], "", "gripper", x,
                                  float(x > 0)))
-    late = np.inf if period is None else float(period) * float(late_tick_factor)
+    late = np.inf if period is None else float(period) * float(late_tick_factor) * (1 + LATE_TOL)
     segments: list[list[int]] = []  # samples with a positive time step to the previous kept one
     for k in ok:
         k = int(k)

@@ -211,6 +211,7 @@ def node_timer_lateness(blend: str = "ruckig", rate_hz: float = 1000.0, seconds:
             "seconds": seconds,
             "ticks": len(window),
             "expected_ticks": int(round(seconds * rate_hz)), "skipped_periods": skipped,
+            "late_ticks": node.core.stats.late_ticks,  # (whole run) resumed from rest
             "lateness": _quantiles([r[1] for r in window]),
             "seam_lateness": _quantiles([r[1] for r in window if r[3]]),
             "compute": _quantiles([r[2] for r in window]),
