@@ -296,3 +296,15 @@ def test_cubic_interpolation_is_exact_at_steps_and_smooth_between():
         acc[interp] = np.abs(np.diff(xs, 2)[8:-8]).max() / h**2
         assert ex.stats.limit_hits["acceleration"] == 0
     assert acc["cubic"] < 0.3 * acc["linear"]  # no velocity staircase
+
+
+def test_a_reset_pose_outside_the_box_is_held_inside_it():
+    """A measured pose 5 mm past the box top (contact): the executor holds the nearest pose
+    inside its box, so no command leaves the box (the limiter lets nothing farther out, but
+    does not pull a hold in)."""
+    ex = ChunkExecutor(SPEC, ExecutorConfig(workspace_max=(0.9, 0.9, 0.36)))
+    outside = Pose(np.array([0.45, 0.0, 0.365]), HOME.quat_xyzw)
+    ex.reset({"arm": outside}, {"arm": 0.0}, 0.0)
+    ex.start(0.0)
+    zs = [ex.tick(i * DT).targets["arm"].pose.position[2] for i in range(1, 10)]
+    assert zs == [0.36] * 9

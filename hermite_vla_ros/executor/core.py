@@ -160,7 +160,10 @@ class ChunkExecutor(HandoverMixin, StopMoveMixin, LimitStageMixin, StatusMixin):
         self._last_replan_t = -np.inf  # motion time of the last re-plan after the final limiter
 
     def reset(self, poses: Mapping[str, Pose], grippers: Mapping[str, float], now: float) -> None:
-        """Forget all chunks and counters; hold ``poses`` (and ``grippers``), not started.
+        """Forget all chunks and counters; hold ``poses`` (and ``grippers``), not started. A
+        position outside the workspace box (a measured pose after contact) is held at the
+        nearest point inside it: the command never leaves the box, and the arm tracks those
+        few mm in.
 
         Raises:
             ValueError: an arm is missing or unknown, or a quaternion is zero.
@@ -169,7 +172,8 @@ class ChunkExecutor(HandoverMixin, StopMoveMixin, LimitStageMixin, StatusMixin):
             raise ValueError(f"reset needs a pose and a gripper for exactly the arms "
                              f"{list(self.arms)}; got poses for {sorted(poses)}, grippers for "
                              f"{sorted(grippers)}")
-        p = np.array([np.asarray(poses[a].position, float) for a in self.arms])
+        p = np.clip(np.array([np.asarray(poses[a].position, float) for a in self.arms]),
+                    self._box_lo, self._box_hi)
         q = quat_normalize(np.array([np.asarray(poses[a].quat_xyzw, float) for a in self.arms]))
         g = np.clip(np.array([float(grippers[a]) for a in self.arms]), 0.0, 1.0)
         n = len(self.arms)

@@ -30,7 +30,8 @@ nothing, forgets the poses and grippers it had and re-anchors on the first measu
 stamped strictly after the call (and, for arms that publish a gripper state, a gripper state
 received after it), so a simulated driver's episode reset (a teleport) is picked up with no
 command step: the first command after ``reset`` is the new measured pose (clamped into the
-driver's workspace box, where a hold outside it would latch the driver's fault). ``suspend`` drops
+executor's workspace box, inside the driver's, where a hold outside it would latch the driver's
+fault). ``suspend`` drops
 everything and commands nothing until the next ``reset`` (the runner suspends the executor
 across a driver's teleport, so no command of the old episode reaches the new one). ``home``
 moves from the current command to the home poses on a jerk-limited trajectory within the stop
@@ -181,11 +182,10 @@ class ChunkExecutorNode(Node):
         if not self._measured.gripper_arms <= set(self._measured.grippers):
             return
         now = self._now()
-        # a hold outside the driver's box would latch its workspace fault again (contact can
-        # leave the arm a few mm outside it): anchor on the nearest pose inside the box
-        lo, hi = self.cfg.driver.workspace_min, self.cfg.driver.workspace_max
-        poses = {a: Pose(np.clip(np.asarray(p.position, float), lo, hi), p.quat_xyzw)
-                 for a, (p, _) in self._measured.poses.items()}
+        # (contact can leave the arm a few mm outside the box: the core holds the nearest pose
+        # inside its box, which lies inside the driver's, where a hold outside would latch the
+        # driver's workspace fault again)
+        poses = {a: p for a, (p, _) in self._measured.poses.items()}
         grippers = {a: self._measured.grippers.get(a, 0.0) for a in self.arms}
         self.core.reset(poses, grippers, now)
         self._reset_after = None
