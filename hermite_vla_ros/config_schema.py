@@ -3,8 +3,10 @@
 Type hints drive validation: ``int``, ``float``, ``bool``, ``str``, ``Literal[...]`` (the
 allowed values are listed in the error), ``tuple[X, ...]``, fixed ``tuple[X, Y, Z]``,
 ``dict[str, X]``, ``X | None`` and nested dataclasses. Unknown keys are rejected with the list
-of known ones; a ``ValueError`` from a dataclass's ``__post_init__`` is re-raised naming the
-section. Pure Python: no rclpy.
+of known ones. Ranges come from each field's schema (:mod:`vla_contracts.param_schema`: bounds,
+allowed values, length, finite floats) and are checked here under the full dotted key; a
+``ValueError`` from a dataclass's ``__post_init__`` (the cross-field checks) is re-raised
+naming the section. Pure Python: no rclpy.
 """
 from __future__ import annotations
 
@@ -14,10 +16,12 @@ import typing
 from collections.abc import Mapping
 from typing import Any, Literal, TypeVar, get_args, get_origin, get_type_hints
 
+from vla_contracts.param_schema import ParamError, check_value, rule_of
+
 C = TypeVar("C")
 
 
-class ConfigError(ValueError):
+class ConfigError(ParamError):
     """A configuration key or value is invalid; the message names key, value and what is allowed."""
 
 
@@ -87,8 +91,8 @@ def build(cls: type[C], data: Mapping[str, Any] | None, where: str) -> C:
     """Instantiate dataclass ``cls`` from ``data``; missing keys take the field defaults.
 
     Raises:
-        ConfigError: unknown key, wrong type, disallowed value, or a failed ``__post_init__``
-            check; the message starts with the dotted key path ``where``.
+        ConfigError: unknown key, wrong type, a value outside the field's schema range, or a
+            failed ``__post_init__`` check; the message starts with the dotted key ``where``.
     """
     if data is None:
         data = {}
@@ -102,6 +106,11 @@ def build(cls: type[C], data: Mapping[str, Any] | None, where: str) -> C:
     if unknown:
         raise ConfigError(f"{where}: unknown key(s) {unknown}; known keys: {sorted(fields)}")
     kwargs = {k: _coerce(v, hints[k], f"{where}.{k}") for k, v in data.items()}
+    for k, v in kwargs.items():
+        try:
+            check_value(f"{where}.{k}", v, rule_of(fields[k], hints[k]), hints[k])
+        except ParamError as exc:
+            raise ConfigError(str(exc)) from None
     try:
         return cls(**kwargs)
     except ConfigError:

@@ -6,6 +6,7 @@ from typing import Literal
 
 from robot_drivers.backend_configs import ArxConfig, FrankaConfig, Ros2ControlConfig
 from robot_drivers.mujoco_sim.config import MujocoConfig
+from vla_contracts.param_schema import check_params, param
 
 
 @dataclass(frozen=True)
@@ -26,23 +27,20 @@ class DriverConfig:
     """
 
     backend: Literal["mujoco", "franka", "arx", "ros2_control"] = "mujoco"
-    command_timeout_s: float = 0.25
+    command_timeout_s: float = param(0.25, gt=0)
     workspace_min: tuple[float, float, float] = (-0.9, -0.9, -0.05)
     workspace_max: tuple[float, float, float] = (0.9, 0.9, 1.0)
     # driver_node settings (added by the driver_node engineer, issue 7 part 2)
-    real_time_factor: float = 1.0
-    lockstep_wait_s: float = 0.25
+    real_time_factor: float = param(1.0, ge=0, allowed="a finite number >= 0 (0 = as fast as "
+                                                     "commands arrive)")
+    lockstep_wait_s: float = param(0.25, ge=0)
     mujoco: MujocoConfig = field(default_factory=MujocoConfig)
     franka: FrankaConfig = field(default_factory=FrankaConfig)
     arx: ArxConfig = field(default_factory=ArxConfig)
     ros2_control: Ros2ControlConfig = field(default_factory=Ros2ControlConfig)
 
     def __post_init__(self) -> None:
+        check_params(self, "driver")
         if any(lo >= hi for lo, hi in zip(self.workspace_min, self.workspace_max)):
             raise ValueError(f"driver.workspace_min {list(self.workspace_min)} must be below "
                              f"workspace_max {list(self.workspace_max)} on every axis")
-        if self.real_time_factor < 0 or self.lockstep_wait_s < 0 or self.command_timeout_s <= 0:
-            raise ValueError(
-                f"driver.real_time_factor ({self.real_time_factor}) and lockstep_wait_s "
-                f"({self.lockstep_wait_s}) must be >= 0, command_timeout_s "
-                f"({self.command_timeout_s}) > 0")

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from vla_contracts.param_schema import check_params, param
+
 SMOOTH_CHANNELS: tuple[str, ...] = ("dx", "dy", "dz", "droll", "dpitch", "dyaw")
 GRIPPER_CHANNEL = "gripper"
 DEFAULT_CHANNELS: tuple[str, ...] = SMOOTH_CHANNELS + (GRIPPER_CHANNEL,)
@@ -36,25 +38,20 @@ class ChunkSpec:
         frame_id: frame the EE deltas are expressed in.
     """
 
-    T: int = 50
-    W: int = 20
-    K: int = 2
-    rate_hz: float = 30.0
-    arms: tuple[str, ...] = ("arm",)
+    T: int = param(50, ge=2)
+    W: int = param(20, ge=1, allowed="in [1, chunk.T]")
+    K: int = param(2, ge=1, allowed="in [1, chunk.T - 1]")
+    rate_hz: float = param(30.0, gt=0)
+    arms: tuple[str, ...] = param(("arm",), min_items=1, unique=True)
     channels: tuple[str, ...] = DEFAULT_CHANNELS
     frame_id: str = "base"
 
     def __post_init__(self) -> None:
-        if self.T < 2:
-            raise ValueError(f"chunk.T must be >= 2 steps, got {self.T}")
-        if not 1 <= self.W <= self.T:
+        check_params(self, "chunk")
+        if not self.W <= self.T:
             raise ValueError(f"chunk.W must be in [1, T={self.T}], got {self.W}")
-        if not 1 <= self.K <= self.T - 1:
+        if not self.K <= self.T - 1:
             raise ValueError(f"chunk.K must be in [1, T-1={self.T - 1}], got {self.K}")
-        if not self.rate_hz > 0:
-            raise ValueError(f"chunk.rate_hz must be > 0 Hz, got {self.rate_hz}")
-        if not self.arms or len(set(self.arms)) != len(self.arms):
-            raise ValueError(f"chunk.arms must be non-empty and unique, got {list(self.arms)}")
         if tuple(self.channels) != DEFAULT_CHANNELS:
             raise ValueError(
                 f"chunk.channels must be {list(DEFAULT_CHANNELS)} (6 EE deltas then gripper), "

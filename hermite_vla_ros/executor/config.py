@@ -11,16 +11,13 @@ from typing import Literal
 
 from hermite_vla_ros.config_schema import ConfigError
 from hermite_vla_ros.executor.seams import registry
+from vla_contracts.param_schema import check_params, param, runtime_keys
 
 Vec6 = tuple[float, float, float, float, float, float]
 Vec3 = tuple[float, float, float]
 
 MAX_CONTROL_RATE_HZ = 1000.0
 
-RUNTIME_KEYS: tuple[str, ...] = ("blend", "blend_steps", "blend_profile", "ensemble_decay",
-                                  "blend_from")
-"""Executor parameters that may change while running (``ros2 param set``); the others need a
-restart."""
 
 
 @dataclass(frozen=True)
@@ -104,86 +101,50 @@ class ExecutorConfig:
             ``rtprio`` limit: the node logs a warning and runs on the normal scheduler.
     """
 
-    blend: str = "centred"  # a name in seams.registry (checked in __post_init__)
-    blend_steps: int = 6
-    blend_profile: Literal["landing", "min_acceleration", "min_jerk"] = "landing"
-    ensemble_decay: float = 0.1
-    blend_from: Literal["commanded", "measured"] = "commanded"
-    control_rate_hz: float = 0.0
+    # a name in seams.registry (checked in __post_init__: the registry is the list)
+    blend: str = param("centred", runtime=True,
+                       allowed=f"a seam strategy in the registry, e.g. one of {list(registry.names())}")
+    blend_steps: int = param(6, ge=1, runtime=True)
+    blend_profile: Literal["landing", "min_acceleration", "min_jerk"] = param("landing",
+                                                                             runtime=True)
+    ensemble_decay: float = param(0.1, ge=0, runtime=True)
+    blend_from: Literal["commanded", "measured"] = param("commanded", runtime=True)
+    control_rate_hz: float = param(0.0, ge=0, le=MAX_CONTROL_RATE_HZ, allowed=(
+        f"0 (= chunk rate) or in (0, {MAX_CONTROL_RATE_HZ:g}] Hz"))
     interpolation: Literal["cubic", "linear"] = "cubic"
     autostart: bool = False
-    latency_initial_s: float = 0.1
-    latency_warmup_samples: int = 1
-    latency_window: int = 10
-    latency_quantile: float = 0.5
-    request_margin_s: float = 0.02
-    request_timeout_s: float = 1.0
-    max_chunk_age_s: float = 1.0
-    future_tolerance_s: float = 0.05
-    min_remaining_steps: int = 2
-    max_step_translation_m: float = 0.02
-    max_step_rotation_rad: float = 0.1
-    max_velocity: Vec6 = (1.0, 1.0, 1.0, 2.0, 2.0, 2.0)
-    max_acceleration: Vec6 = (8.0, 8.0, 8.0, 16.0, 16.0, 16.0)
-    max_jerk: Vec6 = (3000.0, 3000.0, 3000.0, 6000.0, 6000.0, 6000.0)
-    stop_max_acceleration: Vec6 = (1.0, 1.0, 1.0, 2.0, 2.0, 2.0)
-    stop_max_jerk: Vec6 = (10.0, 10.0, 10.0, 20.0, 20.0, 20.0)
+    latency_initial_s: float = param(0.1, ge=0)
+    latency_warmup_samples: int = param(1, ge=0)
+    latency_window: int = param(10, ge=1)
+    latency_quantile: float = param(0.5, ge=0, le=1)
+    request_margin_s: float = param(0.02, ge=0)
+    request_timeout_s: float = param(1.0, gt=0)
+    max_chunk_age_s: float = param(1.0, gt=0)
+    future_tolerance_s: float = param(0.05, ge=0)
+    min_remaining_steps: int = param(2, ge=1)
+    max_step_translation_m: float = param(0.02, gt=0)
+    max_step_rotation_rad: float = param(0.1, gt=0)
+    max_velocity: Vec6 = param((1.0, 1.0, 1.0, 2.0, 2.0, 2.0), gt=0)
+    max_acceleration: Vec6 = param((8.0, 8.0, 8.0, 16.0, 16.0, 16.0), gt=0)
+    max_jerk: Vec6 = param((3000.0, 3000.0, 3000.0, 6000.0, 6000.0, 6000.0), gt=0)
+    stop_max_acceleration: Vec6 = param((1.0, 1.0, 1.0, 2.0, 2.0, 2.0), gt=0)
+    stop_max_jerk: Vec6 = param((10.0, 10.0, 10.0, 20.0, 20.0, 20.0), gt=0)
     workspace_min: Vec3 = (-0.9, -0.9, -0.05)
     workspace_max: Vec3 = (0.9, 0.9, 1.0)
-    history_s: float = 5.0
-    max_tick_gap_s: float = 0.5
-    late_tick_factor: float = 2.0
-    diagnostics_period_s: float = 0.5
-    thread_priority: int = 0
+    history_s: float = param(5.0, gt=0)
+    max_tick_gap_s: float = param(0.5, gt=0)
+    late_tick_factor: float = param(2.0, gt=1.0, allowed=(
+        "a finite number > 1 control period (a tick later than that many periods resumes "
+        "from rest)"))
+    diagnostics_period_s: float = param(0.5, gt=0)
+    thread_priority: int = param(0, ge=0, le=99, allowed=(
+        "0 (normal scheduler) or a SCHED_FIFO priority 1..99"))
 
     def __post_init__(self) -> None:
         allowed = list(registry.names())
         if self.blend not in allowed:  # the registry is the list, in Literal-field style
             raise ConfigError(f"executor.blend = {self.blend!r}: must be one of {allowed}")
-        if self.blend_steps < 1:
-            raise ValueError(f"executor.blend_steps must be >= 1 chunk step, got {self.blend_steps}")
-        if self.ensemble_decay < 0:
-            raise ValueError(f"executor.ensemble_decay must be >= 0, got {self.ensemble_decay}")
-        if not (self.control_rate_hz == 0 or 0 < self.control_rate_hz <= MAX_CONTROL_RATE_HZ):
-            raise ValueError(
-                f"executor.control_rate_hz must be 0 (= chunk rate) or in (0, "
-                f"{MAX_CONTROL_RATE_HZ:g}] Hz, got {self.control_rate_hz}"
-            )
-        if self.latency_warmup_samples < 0:
-            raise ValueError(f"executor.latency_warmup_samples must be >= 0, got "
-                             f"{self.latency_warmup_samples}")
-        if self.latency_window < 1:
-            raise ValueError(f"executor.latency_window must be >= 1, got {self.latency_window}")
-        if not 0 <= self.latency_quantile <= 1:
-            raise ValueError(
-                f"executor.latency_quantile must be in [0, 1], got {self.latency_quantile}"
-            )
-        for name in ("latency_initial_s", "request_margin_s", "future_tolerance_s"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"executor.{name} must be >= 0 s, got {getattr(self, name)}")
-        for name in ("request_timeout_s", "max_chunk_age_s", "history_s", "diagnostics_period_s",
-                     "max_tick_gap_s",
-                     "max_step_translation_m", "max_step_rotation_rad"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"executor.{name} must be > 0, got {getattr(self, name)}")
-        if not self.late_tick_factor > 1.0:
-            raise ValueError(f"executor.late_tick_factor must be > 1 control period (a tick "
-                             f"later than that many periods resumes from rest), got "
-                             f"{self.late_tick_factor}")
-        if not 0 <= self.thread_priority <= 99:
-            raise ValueError(f"executor.thread_priority must be 0 (normal scheduler) or a "
-                             f"SCHED_FIFO priority 1..99, got {self.thread_priority}")
-        if self.min_remaining_steps < 1:
-            raise ValueError(
-                f"executor.min_remaining_steps must be >= 1, got {self.min_remaining_steps}"
-            )
-        for name in ("max_velocity", "max_acceleration", "max_jerk", "stop_max_acceleration",
-                     "stop_max_jerk"):
-            if any(not v > 0 for v in getattr(self, name)):
-                raise ValueError(
-                    f"executor.{name} must be 6 positive per-axis limits (x y z roll pitch yaw),"
-                    f" got {list(getattr(self, name))}"
-                )
+        check_params(self, "executor")
         if any(lo >= hi for lo, hi in zip(self.workspace_min, self.workspace_max)):
             raise ValueError(
                 f"executor.workspace_min {list(self.workspace_min)} must be below "
@@ -219,3 +180,8 @@ class ExecutorConfig:
                 f"{MAX_CONTROL_RATE_HZ:g}] Hz"
             )
         return rate
+
+
+RUNTIME_KEYS: tuple[str, ...] = runtime_keys(ExecutorConfig)
+"""Executor parameters that may change while running (``ros2 param set``), the fields the
+schema marks ``runtime=True``; the others need a restart."""

@@ -20,8 +20,9 @@ alignment, blending, limits and the watchdog live there):
 - services ``/executor/start``, ``/executor/stop``, ``/executor/reset``, ``/executor/suspend``
   and ``/executor/home`` (std_srvs/Trigger);
 - ``ros2 param set`` of ``executor.blend``, ``blend_steps``, ``blend_profile``,
-  ``ensemble_decay``, ``blend_from`` at run time (validated; they apply from the next handover and show in
-  ``/diagnostics`` key ``blend``); other sections and keys are refused with the reason.
+  ``ensemble_decay``, ``blend_from`` at run time (the parameters the schema marks changeable,
+  :mod:`hermite_vla_ros.node_params`; validated; they apply from the next handover and show in
+  ``/diagnostics`` key ``blend``); every other parameter is read-only (``ros2 param describe``).
 
 Nothing is commanded before a measured pose of every arm has been seen: the core is reset
 onto the first complete set of measured poses (and started then when ``executor.autostart``).
@@ -43,7 +44,8 @@ driver reports a fault on ``/diagnostics`` (``fault_code``) nothing is commanded
 (``/driver/recover``) the executor re-anchors like ``reset`` does and a started executor starts
 again on the measured pose.
 
-Parameters: the platform YAML (``--ros-args --params-file config/<platform>.yaml``).
+Parameters: the platform YAML (``--ros-args --params-file config/<platform>.yaml``); the node
+declares ``chunk.*`` and ``executor.*`` with their descriptors (nodes/param_descriptors.py).
 """
 from __future__ import annotations
 
@@ -73,7 +75,9 @@ from hermite_vla_ros.nodes.runtime_params import apply_runtime_parameters
 from hermite_vla_ros.nodes.chunk_intake import ChunkIntake
 from hermite_vla_ros.nodes.polled_inputs import (
     INPUTS_EVERY_S, MeasuredInputs, PolledGroup, driver_fault_codes)
-from hermite_vla_ros.config import StackConfig, flat_parameters, from_ros_parameters
+from hermite_vla_ros.config import StackConfig
+from hermite_vla_ros.node_params import NODE_SCHEMAS
+from hermite_vla_ros.nodes.param_descriptors import declare_node_parameters
 from hermite_vla_ros.executor.core import ChunkExecutor
 from hermite_vla_ros.messages import diagnostics_msg, to_stamp
 from hermite_vla_ros.messages_cdr import PoseStampedWriter, float64_bytes
@@ -85,13 +89,9 @@ class ChunkExecutorNode(Node):
     """ROS shell of the chunk executor (see module docstring)."""
 
     def __init__(self, **kwargs) -> None:
-        super().__init__("chunk_executor_node",
-                         automatically_declare_parameters_from_overrides=True, **kwargs)
-        flat = {name: self.get_parameter(name).value for name in self._parameters}
-        self.cfg: StackConfig = from_ros_parameters(flat, "chunk_executor_node parameters")
-        for name, value in flat_parameters(self.cfg).items():  # every effective value visible
-            if name.split(".", 1)[0] in ("chunk", "executor") and not self.has_parameter(name):
-                self.declare_parameter(name, value)
+        super().__init__("chunk_executor_node", **kwargs)
+        self.cfg: StackConfig
+        self.cfg, _ = declare_node_parameters(self, NODE_SCHEMAS["chunk_executor_node"])
         self.spec = self.cfg.chunk
         self.core = ChunkExecutor(self.spec, self.cfg.executor)
         self.arms = tuple(self.spec.arms)

@@ -29,7 +29,9 @@ from std_srvs.srv import Trigger
 
 from vla_contracts import topics as T
 from hermite_vla_ros.nodes.node_main import run_node
-from hermite_vla_ros.config import ConfigError, from_ros_parameters
+from hermite_vla_ros.config import ConfigError
+from hermite_vla_ros.node_params import NODE_SCHEMAS
+from hermite_vla_ros.nodes.param_descriptors import declare_node_parameters
 from hermite_vla_ros.driver.loop import DriverLoop
 from hermite_vla_ros.messages import diagnostics_msg, msg_to_pose, pose_to_msg, to_stamp
 from robot_drivers.base import Driver, DriverError, RobotState
@@ -52,10 +54,9 @@ class DriverNode(Node):
     """One driver, its publishers, command subscriptions and services over a :class:`DriverLoop`."""
 
     def __init__(self, **kwargs) -> None:
-        super().__init__("driver_node", automatically_declare_parameters_from_overrides=True,
-                         **kwargs)
-        flat = {k: p.value for k, p in self._parameters.items()}
-        self.cfg = cfg = from_ros_parameters(flat, "driver_node parameters")
+        super().__init__("driver_node", **kwargs)
+        self.cfg, _ = declare_node_parameters(self, NODE_SCHEMAS["driver_node"])
+        cfg = self.cfg
         self.arms = tuple(cfg.chunk.arms)
         self.frame_id = cfg.chunk.frame_id
         self.driver = make_driver(self, cfg)

@@ -26,7 +26,8 @@ from sensor_msgs.msg import Image
 from std_msgs.msg import Float64, Header, String
 from trajectory_msgs.msg import JointTrajectory
 
-from hermite_vla_ros.config import from_ros_parameters
+from hermite_vla_ros.node_params import NODE_SCHEMAS
+from hermite_vla_ros.nodes.param_descriptors import declare_node_parameters
 from hermite_vla_ros.foxglove.live import LiveView
 from hermite_vla_ros.messages import ChunkFormatError, msg_to_chunk
 from hermite_vla_ros.nodes.node_main import run_node
@@ -40,14 +41,9 @@ class FoxgloveBridgeNode(Node):
     """Forwards the stack's topics to a :class:`LiveView`."""
 
     def __init__(self, **kwargs) -> None:
-        super().__init__("foxglove_bridge_node", automatically_declare_parameters_from_overrides=True,
-                         **kwargs)
-        flat = {k: p.value for k, p in self._parameters.items()}
-        self.cfg = from_ros_parameters(flat, "foxglove_bridge_node parameters")
-        host = str(flat.get("foxglove_host", "127.0.0.1"))
-        port = flat.get("foxglove_port", 8765)
-        if not isinstance(port, int) or not 0 <= port <= 65535:
-            raise ValueError(f"foxglove_port must be an integer in 0..65535, got {port!r}")
+        super().__init__("foxglove_bridge_node", **kwargs)
+        self.cfg, flat = declare_node_parameters(self, NODE_SCHEMAS["foxglove_bridge_node"])
+        host, port = flat["foxglove_host"], flat["foxglove_port"]  # validated (node_params)
         cameras = [T.camera_image(n) for n in
                    dict.fromkeys((*self.cfg.model.cameras, *self.cfg.driver.mujoco.cameras))]
         self.view = LiveView(self.cfg.chunk, host=host, port=port, image_topics=tuple(cameras))

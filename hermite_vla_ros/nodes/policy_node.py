@@ -30,7 +30,9 @@ from trajectory_msgs.msg import JointTrajectory
 
 from vla_contracts import topics as T
 from hermite_vla_ros.nodes.node_main import run_node
-from hermite_vla_ros.config import StackConfig, from_ros_parameters
+from hermite_vla_ros.config import StackConfig
+from hermite_vla_ros.node_params import NODE_SCHEMAS
+from hermite_vla_ros.nodes.param_descriptors import declare_node_parameters
 from hermite_vla_ros.messages import chunk_to_msg, diagnostics_msg, from_stamp, msg_to_pose
 from hermite_vla_ros.policy.observation import ObservationAssembler, StaleObservation
 from hermite_vla_ros.policy.inference import InferenceRequest, InferenceResult, InferenceWorker
@@ -45,9 +47,9 @@ class PolicyNode(Node):
     """Answers chunk requests with chunks computed off the callback threads."""
 
     def __init__(self, policy: Policy | None = None, **kwargs) -> None:
-        super().__init__("policy_node", automatically_declare_parameters_from_overrides=True, **kwargs)
-        flat = {name: self.get_parameter(name).value for name in self._parameters}
-        self.cfg: StackConfig = from_ros_parameters(flat, "policy_node parameters")
+        super().__init__("policy_node", **kwargs)
+        self.cfg: StackConfig
+        self.cfg, _ = declare_node_parameters(self, NODE_SCHEMAS["policy_node"])
         t_policy = time.perf_counter()
         if policy is None:
             policy, self.backend = create_policy(self.cfg)

@@ -27,7 +27,8 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from vla_contracts import topics as T
 from hermite_vla_ros.nodes.node_main import run_node
-from hermite_vla_ros.config import from_ros_parameters
+from hermite_vla_ros.node_params import NODE_SCHEMAS
+from hermite_vla_ros.nodes.param_descriptors import declare_node_parameters
 from hermite_vla_ros.messages import diagnostics_msg
 from hermite_vla_ros.recorder.bag_writer import BagWriteError, SplitBagWriter
 from hermite_vla_ros.recorder.threaded import ThreadedRecorder
@@ -53,10 +54,8 @@ class RecorderNode(Node):
     """Subscribes to every recorded topic as it appears and feeds the bag writer."""
 
     def __init__(self, **kwargs) -> None:
-        super().__init__("recorder_node", automatically_declare_parameters_from_overrides=True,
-                         **kwargs)
-        flat = {k: p.value for k, p in self._parameters.items()}
-        self.cfg = from_ros_parameters(flat, "recorder_node parameters")
+        super().__init__("recorder_node", **kwargs)
+        self.cfg, flat = declare_node_parameters(self, NODE_SCHEMAS["recorder_node"])
         rc = self.cfg.recorder
         bag = flat.get("bag_path") or str(Path(rc.bag_dir) / time.strftime("run_%Y%m%d_%H%M%S", time.gmtime()))
         writer = SplitBagWriter(bag, split_bytes=int(rc.split_size_mb * (1 << 20)),

@@ -1,8 +1,9 @@
 """Run-time ``ros2 param set`` of the chunk executor node's seam settings (no node state).
 
-Only ``executor.*`` keys of :data:`~hermite_vla_ros.executor.config.RUNTIME_KEYS` change
-while the node runs (they apply from the next handover); a key of another section of the
-stack config is refused with the reason, naming what can change.
+Which parameters may change is the node's schema (:mod:`hermite_vla_ros.node_params`: the
+``executor.*`` fields marked ``runtime=True``); every other parameter is declared read-only,
+and rclpy refuses a set of it before this callback runs. The values are validated by the
+executor's own config (they apply from the next handover).
 """
 from __future__ import annotations
 
@@ -11,9 +12,12 @@ from collections.abc import Iterable
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.parameter import Parameter
 
-from hermite_vla_ros.config import ConfigError, StackConfig
-from hermite_vla_ros.executor.config import RUNTIME_KEYS
+from hermite_vla_ros.config import ConfigError
 from hermite_vla_ros.executor.core import ChunkExecutor
+from hermite_vla_ros.node_params import NODE_SCHEMAS
+
+RUNTIME = frozenset(NODE_SCHEMAS["chunk_executor_node"].runtime_keys())
+"""The dotted keys the chunk executor node lets change while it runs."""
 
 
 def apply_runtime_parameters(params: Iterable[Parameter],
@@ -23,17 +27,13 @@ def apply_runtime_parameters(params: Iterable[Parameter],
     Returns:
         (the result for rclpy, the changes applied: key -> value, empty when refused).
     """
-    changes, fixed = {}, []
-    for p in params:
-        section, _, key = p.name.partition(".")
-        if section == "executor":
-            changes[key] = p.value
-        elif section in StackConfig.__dataclass_fields__:
-            fixed.append(p.name)
-    if fixed:
+    params = list(params)
+    fixed = [p.name for p in params if p.name not in RUNTIME]
+    if fixed:  # (read-only parameters never get here; this guards a schema slip)
         return SetParametersResult(successful=False, reason=(
             f"{fixed} cannot change while the node runs (restart it); changeable: "
-            f"{['executor.' + k for k in RUNTIME_KEYS]}")), {}
+            f"{sorted(RUNTIME)}")), {}
+    changes = {p.name.removeprefix("executor."): p.value for p in params}
     if changes:
         try:
             core.reconfigure(**changes)

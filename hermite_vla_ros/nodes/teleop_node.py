@@ -28,7 +28,8 @@ from std_msgs.msg import Float64, Header, String
 from trajectory_msgs.msg import JointTrajectory
 
 from vla_contracts import topics as T
-from hermite_vla_ros.config import from_ros_parameters
+from hermite_vla_ros.node_params import NODE_SCHEMAS
+from hermite_vla_ros.nodes.param_descriptors import declare_node_parameters
 from hermite_vla_ros.messages import chunk_to_msg, from_stamp
 from hermite_vla_ros.nodes.node_main import run_node
 from hermite_vla_ros.teleop.config import teleop_from_parameters
@@ -41,9 +42,8 @@ class TeleopNode(Node):
     """Device -> chunks and episode events (see module docstring)."""
 
     def __init__(self, **kwargs) -> None:
-        super().__init__("teleop_node", automatically_declare_parameters_from_overrides=True, **kwargs)
-        flat = {name: self.get_parameter(name).value for name in self._parameters}
-        self.cfg = from_ros_parameters(flat, "teleop_node parameters")
+        super().__init__("teleop_node", **kwargs)
+        self.cfg, flat = declare_node_parameters(self, NODE_SCHEMAS["teleop_node"])
         self.teleop = teleop_from_parameters(flat)
         ex = self.cfg.executor
         self.teleop.check(self.cfg.chunk, ex.max_step_translation_m, ex.max_step_rotation_rad)

@@ -5,6 +5,7 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 from vla_contracts.action_prefix import DEFAULT_MAX_GUIDANCE, RTC_SETTINGS
+from vla_contracts.param_schema import check_params, param
 
 
 @dataclass(frozen=True)
@@ -57,12 +58,14 @@ class PolicyNodeConfig:
     cameras: tuple[str, ...] = ()
     camera_map: tuple[str, ...] = ()
     objects: tuple[str, ...] = ()
-    max_obs_age_s: float = 0.5
+    max_obs_age_s: float = param(0.5, gt=0)
     default_instruction: str = ""
     seed: int = 0
-    torch_threads: int = 1
-    rtc: Any = "off"  # one of RTC_SETTINGS (Any: any wrong type gets the list of valid values)
-    rtc_max_guidance: float = DEFAULT_MAX_GUIDANCE
+    torch_threads: int = param(1, ge=0, allowed=">= 0 (0 = torch's default)")
+    # one of RTC_SETTINGS, checked in __post_init__ (Any: a bare YAML `off` is false, and any
+    # wrong type gets the list of valid values)
+    rtc: Any = param("off", allowed=f"one of {list(RTC_SETTINGS)}")
+    rtc_max_guidance: float = param(DEFAULT_MAX_GUIDANCE, gt=0)
 
     def __post_init__(self) -> None:
         if self.rtc is False:  # YAML 1.1 reads a bare `off` as false
@@ -70,13 +73,7 @@ class PolicyNodeConfig:
         if isinstance(self.rtc, bool) or not isinstance(self.rtc, str) \
                 or self.rtc not in RTC_SETTINGS:
             raise ValueError(f"policy.rtc = {self.rtc!r}: must be one of {list(RTC_SETTINGS)}")
-        if not (self.rtc_max_guidance > 0 and self.rtc_max_guidance < float("inf")):
-            raise ValueError(f"policy.rtc_max_guidance must be a finite number > 0, got "
-                             f"{self.rtc_max_guidance}")
-        if self.torch_threads < 0:
-            raise ValueError(f"policy.torch_threads must be >= 0 (0 = torch default), got {self.torch_threads}")
-        if not self.max_obs_age_s > 0:
-            raise ValueError(f"policy.max_obs_age_s must be > 0 s, got {self.max_obs_age_s}")
+        check_params(self, "policy")
         for entry in self.camera_map:
             if entry.count("=") != 1 or not all(entry.split("=")):
                 raise ValueError(f"policy.camera_map entry {entry!r} must look like "

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from vla_contracts.param_schema import check_params, param
+
 
 @dataclass(frozen=True)
 class RecorderConfig:
@@ -31,25 +33,16 @@ class RecorderConfig:
     topics: tuple[str, ...] = ()
     all_topics: bool = False
     bag_dir: str = "bags"
-    split_size_mb: float = 0.0
-    split_duration_s: float = 0.0
-    chunk_size_kb: int = 1024
-    flush_interval_s: float = 1.0
-    max_queue_mb: float = 256.0
-    discovery_period_s: float = 0.2
-    qos_depth: int = 200
+    split_size_mb: float = param(0.0, ge=0, allowed="a finite number >= 0 (0 = off)")
+    split_duration_s: float = param(0.0, ge=0, allowed="a finite number >= 0 (0 = off)")
+    chunk_size_kb: int = param(1024, ge=1)
+    flush_interval_s: float = param(1.0, gt=0)
+    max_queue_mb: float = param(256.0, gt=0)
+    discovery_period_s: float = param(0.2, gt=0)
+    qos_depth: int = param(200, ge=1)
 
     def __post_init__(self) -> None:
-        for name in ("split_size_mb", "split_duration_s"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"recorder.{name} must be >= 0 (0 = off), got {getattr(self, name)}")
-        for name in ("flush_interval_s", "max_queue_mb", "discovery_period_s"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"recorder.{name} must be > 0, got {getattr(self, name)}")
-        if self.chunk_size_kb < 1:
-            raise ValueError(f"recorder.chunk_size_kb must be >= 1 KiB, got {self.chunk_size_kb}")
-        if self.qos_depth < 1:
-            raise ValueError(f"recorder.qos_depth must be >= 1, got {self.qos_depth}")
+        check_params(self, "recorder")
         bad = [t for t in self.topics if not t.startswith("/")]
         if bad:
             raise ValueError(f"recorder.topics must be absolute names starting with '/', got {bad}")

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from vla_contracts.param_schema import check_params, param
+
 
 @dataclass(frozen=True)
 class RunConfig:
@@ -23,21 +25,14 @@ class RunConfig:
             another stack already running on the same ROS domain (then it refuses to start).
     """
 
-    episodes: int = 1
-    episode_timeout_s: float = 30.0
+    episodes: int = param(1, ge=1)
+    episode_timeout_s: float = param(30.0, gt=0)
     instruction: str = ""
-    ready_timeout_s: float = 90.0
-    settle_s: float = 1.0
-    shutdown_timeout_s: float = 10.0
+    ready_timeout_s: float = param(90.0, gt=0)
+    settle_s: float = param(1.0, ge=0)
+    shutdown_timeout_s: float = param(10.0, gt=0)
     stop_on_success: bool = True
-    discovery_wait_s: float = 1.0
+    discovery_wait_s: float = param(1.0, ge=0)
 
     def __post_init__(self) -> None:
-        if self.episodes < 1:
-            raise ValueError(f"run.episodes must be >= 1, got {self.episodes}")
-        for name in ("episode_timeout_s", "ready_timeout_s", "shutdown_timeout_s"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"run.{name} must be > 0 s, got {getattr(self, name)}")
-        if self.settle_s < 0 or self.discovery_wait_s < 0:
-            raise ValueError(f"run.settle_s and run.discovery_wait_s must be >= 0 s, got "
-                             f"{self.settle_s}, {self.discovery_wait_s}")
+        check_params(self, "run")

@@ -8,10 +8,10 @@ closed), ``start`` / ``success`` / ``discard`` (episode keys) and ``quit``.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, fields
 
 from vla_contracts.chunk_spec import ChunkSpec
+from vla_contracts.param_schema import ParamError, check_params, param
 
 AXES = ("x", "y", "z", "roll", "pitch", "yaw")
 ROLES = ("deadman", "gripper", "start", "success", "discard", "quit")
@@ -63,14 +63,14 @@ class TeleopConfig:
     device: str = "keyboard"
     device_path: str = ""
     arm: str = ""
-    max_speed_m_s: float = 0.1
-    max_rot_speed_rad_s: float = 0.5
-    deadband: float = 0.1
-    motion_horizon_s: float = 0.5
-    poll_hz: float = 60.0
-    key_hold_s: float = 0.5
+    max_speed_m_s: float = param(0.1, gt=0)
+    max_rot_speed_rad_s: float = param(0.5, gt=0)
+    deadband: float = param(0.1, ge=0, lt=1)
+    motion_horizon_s: float = param(0.5, gt=0)
+    poll_hz: float = param(60.0, gt=0)
+    key_hold_s: float = param(0.5, gt=0)
     buttons: dict[str, str] = field(default_factory=dict)
-    wait_subscribers: int = 0
+    wait_subscribers: int = param(0, ge=0)
 
     def check(self, spec: ChunkSpec, max_step_translation_m: float,
               max_step_rotation_rad: float) -> None:
@@ -81,14 +81,10 @@ class TeleopConfig:
             raise TeleopConfigError(f"teleop.device {self.device!r}: allowed {list(DEVICE_KINDS)}")
         if self.arm and self.arm not in spec.arms:
             raise TeleopConfigError(f"teleop.arm {self.arm!r} is not one of chunk.arms {list(spec.arms)}")
-        positive = {"max_speed_m_s": self.max_speed_m_s, "max_rot_speed_rad_s": self.max_rot_speed_rad_s,
-                    "motion_horizon_s": self.motion_horizon_s, "poll_hz": self.poll_hz,
-                    "key_hold_s": self.key_hold_s}
-        for name, value in positive.items():
-            if not (math.isfinite(value) and value > 0):
-                raise TeleopConfigError(f"teleop.{name} must be a positive number, got {value}")
-        if not 0.0 <= self.deadband < 1.0:
-            raise TeleopConfigError(f"teleop.deadband must be in [0, 1), got {self.deadband}")
+        try:
+            check_params(self, "teleop")
+        except ParamError as exc:
+            raise TeleopConfigError(str(exc)) from None
         if self.max_speed_m_s * spec.dt > max_step_translation_m:
             raise TeleopConfigError(
                 f"teleop.max_speed_m_s {self.max_speed_m_s} m/s is {self.max_speed_m_s * spec.dt:.4g} "
@@ -102,8 +98,6 @@ class TeleopConfig:
         bad = sorted(set(self.buttons) - set(ROLES))
         if bad:
             raise TeleopConfigError(f"teleop.buttons: unknown role(s) {bad}; roles: {list(ROLES)}")
-        if self.wait_subscribers < 0:
-            raise TeleopConfigError(f"teleop.wait_subscribers must be >= 0, got {self.wait_subscribers}")
 
     @property
     def kind(self) -> str:

@@ -10,6 +10,8 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from vla_contracts.param_schema import check_params, param
+
 Variant = Literal["flow", "reg", "ch", "dh"]
 BasisName = Literal["hermite", "poly", "bernstein", "bspline"]
 TextEncoderName = Literal["minilm", "hashed"]
@@ -42,37 +44,26 @@ class TrainConfig:
         num_threads: torch CPU threads (0 keeps torch's default).
     """
 
-    steps: int = 3000
-    batch_size: int = 32
-    lr: float = 3e-4
-    min_lr: float = 3e-5
-    warmup_steps: int = 100
-    weight_decay: float = 1e-4
-    grad_clip: float = 1.0
-    val_fraction: float = 0.1
-    val_every: int = 250
-    ckpt_every: int = 1000
-    log_every: int = 10
+    steps: int = param(3000, ge=1)
+    batch_size: int = param(32, ge=1)
+    lr: float = param(3e-4, gt=0)
+    min_lr: float = param(3e-5, gt=0)
+    warmup_steps: int = param(100, ge=0)
+    weight_decay: float = param(1e-4, ge=0)
+    grad_clip: float = param(1.0, ge=0, allowed="a finite number >= 0 (0 disables)")
+    val_fraction: float = param(0.1, ge=0, lt=1)
+    val_every: int = param(250, ge=0, allowed=">= 0 (0 disables)")
+    ckpt_every: int = param(1000, ge=0, allowed=">= 0 (0: only the final checkpoint)")
+    log_every: int = param(10, ge=1)
     seed: int = 0
-    num_threads: int = 0
+    num_threads: int = param(0, ge=0, allowed=">= 0 (0 keeps torch's default)")
 
     def __post_init__(self) -> None:
-        for name in ("steps", "batch_size"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"model.train.{name} must be >= 1, got {getattr(self, name)}")
-        for name in ("warmup_steps", "val_every", "ckpt_every", "num_threads"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"model.train.{name} must be >= 0, got {getattr(self, name)}")
-        if self.log_every < 1:
-            raise ValueError(f"model.train.log_every must be >= 1, got {self.log_every}")
-        if not 0 < self.min_lr <= self.lr:
+        check_params(self, "model.train")
+        if not self.min_lr <= self.lr:
             raise ValueError(
                 f"model.train needs 0 < min_lr <= lr, got min_lr={self.min_lr}, lr={self.lr}"
             )
-        if not 0.0 <= self.val_fraction < 1.0:
-            raise ValueError(f"model.train.val_fraction must be in [0, 1), got {self.val_fraction}")
-        if self.weight_decay < 0 or self.grad_clip < 0:
-            raise ValueError("model.train.weight_decay and grad_clip must be >= 0")
 
 
 @dataclass(frozen=True)
@@ -126,23 +117,23 @@ class ModelConfig:
     basis: BasisName = "hermite"
     observation: ObservationMode = "images"
     objects: tuple[str, ...] = ("pot", "lid", "block")
-    state_tokens: int = 4
-    cameras: tuple[str, ...] = ("scene", "wrist")
-    image_size: tuple[int, int] = (96, 96)
-    d_model: int = 128
-    cnn_channels: tuple[int, ...] = (16, 32, 64, 128)
-    image_tokens: int = 2
-    expert_layers: int = 3
-    heads: int = 4
-    ff_mult: int = 2
+    state_tokens: int = param(4, ge=1)
+    cameras: tuple[str, ...] = param(("scene", "wrist"), min_items=1, unique=True)
+    image_size: tuple[int, int] = param((96, 96), ge=16)
+    d_model: int = param(128, ge=1)
+    cnn_channels: tuple[int, ...] = param((16, 32, 64, 128), min_items=1, ge=1)
+    image_tokens: int = param(2, ge=1)
+    expert_layers: int = param(3, ge=1)
+    heads: int = param(4, ge=1)
+    ff_mult: int = param(2, ge=1)
     text_encoder: TextEncoderName = "minilm"
-    vocab_size: int = 1024
-    max_prompt_tokens: int = 16
-    lambda_hermite: float = 10.0
-    aux_hidden: int = 512
-    bins: int = 256
-    flow_steps: int = 10
-    t_min: float = 1e-3
+    vocab_size: int = param(1024, ge=1)
+    max_prompt_tokens: int = param(16, ge=1)
+    lambda_hermite: float = param(10.0, ge=0)
+    aux_hidden: int = param(512, ge=1)
+    bins: int = param(256, ge=2)
+    flow_steps: int = param(10, ge=1)
+    t_min: float = param(1e-3, gt=0, lt=1)
     ch_supervision: ChSupervision = "trajectory"
     ch_residual: bool = True
     train: TrainConfig = field(default_factory=TrainConfig)
@@ -150,42 +141,13 @@ class ModelConfig:
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
             raise ValueError(f"model.variant = {self.variant!r}: must be one of {list(VARIANTS)}")
-        if self.text_encoder not in ("minilm", "hashed"):
-            raise ValueError(f"model.text_encoder = {self.text_encoder!r}: must be one of "
-                             "['minilm', 'hashed']")
-        if self.observation not in OBSERVATION_MODES:
-            raise ValueError(f"model.observation = {self.observation!r}: must be one of "
-                             f"{list(OBSERVATION_MODES)}")
+        check_params(self, "model")  # ranges, and the Literal fields' allowed values
         if self.observation == "state" and (not self.objects
                                             or len(set(self.objects)) != len(self.objects)):
             raise ValueError(f"model.objects must be non-empty and unique in the state "
                              f"observation mode, got {self.objects}")
-        if self.state_tokens < 1:
-            raise ValueError(f"model.state_tokens must be >= 1, got {self.state_tokens}")
-        if self.basis not in BASES:
-            raise ValueError(f"model.basis = {self.basis!r}: must be one of {list(BASES)}")
-        if not self.cameras or len(set(self.cameras)) != len(self.cameras):
-            raise ValueError(f"model.cameras must be non-empty and unique, got {self.cameras}")
-        if len(self.image_size) != 2 or min(self.image_size) < 16:
-            raise ValueError(f"model.image_size must be (H, W) >= 16 px, got {self.image_size}")
-        if not self.cnn_channels:
-            raise ValueError("model.cnn_channels must list at least one conv stage")
-        positive = ("d_model", "image_tokens", "expert_layers", "heads", "ff_mult",
-                    "vocab_size", "max_prompt_tokens", "aux_hidden", "flow_steps")
-        for name in positive:
-            if getattr(self, name) < 1:
-                raise ValueError(f"model.{name} must be >= 1, got {getattr(self, name)}")
         if self.d_model % self.heads:
             raise ValueError(f"model.d_model={self.d_model} must be divisible by heads={self.heads}")
-        if self.lambda_hermite < 0:
-            raise ValueError(f"model.lambda_hermite must be >= 0, got {self.lambda_hermite}")
-        if self.bins < 2:
-            raise ValueError(f"model.bins must be >= 2, got {self.bins}")
-        if not 0 < self.t_min < 1:
-            raise ValueError(f"model.t_min must be in (0, 1), got {self.t_min}")
-        if self.ch_supervision not in CH_SUPERVISIONS:
-            raise ValueError(f"model.ch_supervision = {self.ch_supervision!r}: must be one of "
-                             f"{list(CH_SUPERVISIONS)}")
         if not isinstance(self.ch_residual, bool):
             raise ValueError(f"model.ch_residual must be a bool, got {self.ch_residual!r}")
         if self.variant == "ch" and self.ch_supervision == "theta_fd" and self.basis != "hermite":

@@ -4,6 +4,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+from vla_contracts.param_schema import check_params, param
+
 CAMERA_NAMES: tuple[str, ...] = ("scene", "wrist")
 
 
@@ -49,47 +51,33 @@ class MujocoConfig:
     home: tuple[float, ...] = ()
     tcp_xyz: tuple[float, float, float] | None = None
     tcp_rpy: tuple[float, float, float] | None = None
-    physics_hz: float = 600.0
-    control_hz: float = 30.0
+    physics_hz: float = param(600.0, gt=0)
+    control_hz: float = param(30.0, gt=0)
     clock: Literal["lockstep", "realtime"] = "lockstep"
     seed: int = 0
-    cameras: tuple[str, ...] = CAMERA_NAMES
-    camera_width: int = 96
-    camera_height: int = 96
-    camera_hz: float = 10.0
-    arm_spacing_m: float = 0.9
-    kp: float = 4000.0
-    kv: float = 200.0
-    ik_damping: float = 1e-3
-    posture_gain: float = 0.05
-    gripper_force: float = 20.0
+    cameras: tuple[str, ...] = param(CAMERA_NAMES, one_of=CAMERA_NAMES, unique=True)
+    camera_width: int = param(96, ge=8, le=1024)
+    camera_height: int = param(96, ge=8, le=1024)
+    camera_hz: float = param(10.0, gt=0)
+    arm_spacing_m: float = param(0.9, gt=0)
+    kp: float = param(4000.0, gt=0)
+    kv: float = param(200.0, ge=0)
+    ik_damping: float = param(1e-3, ge=0)
+    posture_gain: float = param(0.05, ge=0, le=1)
+    gripper_force: float = param(20.0, gt=0)
     grasp_assist: bool = False
     randomize: bool = True
 
     def __post_init__(self) -> None:
-        if not self.control_hz > 0:
-            raise ValueError(f"mujoco.control_hz must be > 0 Hz, got {self.control_hz}")
+        check_params(self, "mujoco")
         ratio = self.physics_hz / self.control_hz
-        if self.physics_hz <= 0 or abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise ValueError(
                 f"mujoco.physics_hz ({self.physics_hz}) must be a positive integer multiple "
                 f"of control_hz ({self.control_hz}), e.g. {self.control_hz * 20:g}")
-        bad = [c for c in self.cameras if c not in CAMERA_NAMES]
-        if bad or len(set(self.cameras)) != len(self.cameras):
-            raise ValueError(f"mujoco.cameras {list(self.cameras)}: each must be one of "
-                             f"{list(CAMERA_NAMES)}, no repeats")
-        if not (8 <= self.camera_width <= 1024 and 8 <= self.camera_height <= 1024):
-            raise ValueError(f"mujoco camera size {self.camera_width}x{self.camera_height} px: "
-                             "width and height must be in [8, 1024]")
-        if not self.camera_hz > 0:
-            raise ValueError(f"mujoco.camera_hz must be > 0 Hz, got {self.camera_hz}")
-        if self.kp <= 0 or self.kv < 0:
-            raise ValueError(f"mujoco.kp must be > 0 and kv >= 0, got kp={self.kp} kv={self.kv}")
         if self.ee_frame and not self.urdf_path:
             raise ValueError("mujoco.ee_frame needs mujoco.urdf_path (the preset's URDF has "
                              "its own frame)")
-        if not self.arm_spacing_m > 0:
-            raise ValueError(f"mujoco.arm_spacing_m must be > 0 m, got {self.arm_spacing_m}")
 
     @property
     def substeps(self) -> int:

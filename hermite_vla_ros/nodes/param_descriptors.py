@@ -1,0 +1,109 @@
+"""rclpy ``ParameterDescriptor``\\ s from the parameter schema, and the declaration every node
+makes at start-up.
+
+:func:`declare_node_parameters` reads the node's parameter overrides (the platform YAML of
+``--params-file``, ``-p`` arguments, ``parameter_overrides=``), validates them all as one
+:class:`~hermite_vla_ros.config.StackConfig` (a bad key or value raises ``ConfigError`` on one
+line before anything else starts), then declares each parameter of the node's schema
+(:mod:`hermite_vla_ros.node_params`) with its effective value and a descriptor carrying the
+description, the range (``FloatingPointRange`` / ``IntegerRange``, the closed hull of the
+bounds; for arrays, per item), the allowed values in words (``additional_constraints``, exact
+about open bounds and finiteness) and ``read_only``. ``ros2 param describe`` shows them; rclpy
+itself refuses a run-time set of a read-only parameter and, for a scalar number, one outside
+the range. A parameter whose value is unset (``None``) or an empty list is declared with its
+type and no value (ROS cannot hold an untyped empty list).
+"""
+from __future__ import annotations
+
+import sys
+from typing import Any
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from hermite_vla_ros.config import StackConfig, from_ros_parameters
+from hermite_vla_ros.config_schema import to_mapping
+from hermite_vla_ros.node_params import NodeSchema
+from vla_contracts.param_schema import ParamSpec
+
+INT64_MAX = 2**63 - 1
+_SCALAR = {bool: Parameter.Type.BOOL, int: Parameter.Type.INTEGER,
+           float: Parameter.Type.DOUBLE, str: Parameter.Type.STRING}
+_ARRAY = {bool: Parameter.Type.BOOL_ARRAY, int: Parameter.Type.INTEGER_ARRAY,
+          float: Parameter.Type.DOUBLE_ARRAY, str: Parameter.Type.STRING_ARRAY}
+
+
+def ros_type(spec: ParamSpec) -> Parameter.Type:
+    """The ROS parameter type of ``spec`` (``Literal``, ``Any`` with a string default and a
+    ``dict`` of ``role=button`` items are strings)."""
+    scalar = spec.scalar_hint
+    if scalar not in _SCALAR:
+        scalar = str
+    return (_ARRAY if spec.is_list else _SCALAR)[scalar]
+
+
+def _range(spec: ParamSpec) -> dict[str, Any]:
+    rule, scalar = spec.rule, spec.scalar_hint
+    lo, hi = rule.lower, rule.upper
+    if scalar not in (int, float) or (lo is None and hi is None) or rule.one_of is not None:
+        return {}
+    if scalar is int:
+        lo_i = -INT64_MAX - 1 if lo is None else int(lo) + (1 if rule.ge is None else 0)
+        hi_i = INT64_MAX if hi is None else int(hi) - (1 if rule.le is None else 0)
+        return {"integer_range": [IntegerRange(from_value=lo_i, to_value=hi_i, step=1)]}
+    return {"floating_point_range": [FloatingPointRange(
+        from_value=-sys.float_info.max if lo is None else float(lo),
+        to_value=sys.float_info.max if hi is None else float(hi), step=0.0)]}
+
+
+def descriptor(spec: ParamSpec, read_only: bool) -> ParameterDescriptor:
+    """The rclpy descriptor of ``spec``."""
+    allowed = spec.allowed
+    return ParameterDescriptor(
+        name=spec.name, type=ros_type(spec).value, description=spec.description,
+        additional_constraints=allowed if allowed else "", read_only=read_only, **_range(spec))
+
+
+def _flat(tree: Any, prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in tree.items():
+        name = f"{prefix}.{key}" if prefix else key
+        if isinstance(value, dict) and not name.startswith("teleop."):
+            out.update(_flat(value, name))
+        else:
+            out[name] = value
+    return out
+
+
+def _ros_value(value: Any) -> Any:
+    if isinstance(value, dict):  # teleop.buttons: role -> button
+        return ",".join(f"{k}={v}" for k, v in value.items())
+    if isinstance(value, (list, tuple)):
+        return list(value)
+    return value
+
+
+def declare_node_parameters(node: Node, schema: NodeSchema) -> tuple[StackConfig, dict[str, Any]]:
+    """Validate the overrides of ``node`` and declare its schema's parameters.
+
+    Returns:
+        (the StackConfig, the flat parameters: the overrides with the effective values of
+        every declared parameter; ``teleop.*`` as given).
+
+    Raises:
+        ConfigError: a bad key or value anywhere in the parameter file, on one line naming it.
+    """
+    overrides = {name: p.value for name, p in node._parameter_overrides.items()}
+    cfg = from_ros_parameters(overrides, f"{schema.node} parameters")
+    effective = _flat(to_mapping(cfg))
+    effective.update(schema.extra_values(overrides))
+    flat = {**overrides, **effective}
+    declared = []
+    for spec in schema.specs():
+        value = _ros_value(flat.get(spec.name, spec.default))
+        if value is None or value == []:
+            value = ros_type(spec)  # typed, no value
+        declared.append((spec.name, value, descriptor(spec, schema.read_only(spec))))
+    node.declare_parameters("", declared, ignore_override=True)
+    return cfg, flat
