@@ -40,7 +40,8 @@ class DriverConfig:
     ros2_control: Ros2ControlConfig = field(default_factory=Ros2ControlConfig)
 
     def __post_init__(self) -> None:
-        check_params(self, "driver")
+        # (the backend name is checked where the driver is made: it lists every backend)
+        check_params(self, "driver", skip=("backend",))
         if any(lo >= hi for lo, hi in zip(self.workspace_min, self.workspace_max)):
             raise ValueError(f"driver.workspace_min {list(self.workspace_min)} must be below "
                              f"workspace_max {list(self.workspace_max)} on every axis")

@@ -209,10 +209,11 @@ def test_node_topics_services_seams_and_sim_time(ros_exec):
     assert ok.successful
     (bad,) = h.set_params([Parameter("executor.blend", value="smooth")])
     assert not bad.successful and "'crossfade'" in bad.reason
+    # (fixed keys are read-only in the node's schema: rclpy refuses them, naming the key)
     (fixed,) = h.set_params([Parameter("chunk.T", value=20)])
-    assert not fixed.successful and "restart" in fixed.reason
+    assert not fixed.successful and "read-only parameter: chunk.T" in fixed.reason
     (fixed,) = h.set_params([Parameter("executor.control_rate_hz", value=250.0)])
-    assert not fixed.successful and "blend_steps" in fixed.reason
+    assert not fixed.successful and "read-only parameter: executor.control_rate_hz" in fixed.reason
     n_seams = len(h.seams)
     _run(node, h, 30)
     _diag(h, lambda d: d["blend"] == "hermite", "diagnostics: blend=hermite")

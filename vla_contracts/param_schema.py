@@ -249,16 +249,17 @@ def _scalar_ok(v: Any, rule: ParamRule) -> bool:
     return rule.number_ok(v)
 
 
-def check_params(obj: Any, section: str) -> None:
+def check_params(obj: Any, section: str, *, skip: tuple[str, ...] = ()) -> None:
     """Check every field of the config dataclass ``obj`` against its schema range (called by
     its ``__post_init__``; ``section`` prefixes the keys in messages, e.g. ``executor``).
+    Fields named in ``skip`` are left to a later check (a name looked up in a registry).
 
     Raises:
         ParamError: the first field out of range, naming ``<section>.<field>``.
     """
     hints = _hints(type(obj))
     for f in dataclasses.fields(obj):
-        if f.init:
+        if f.init and f.name not in skip:
             check_value(f"{section}.{f.name}" if section else f.name, getattr(obj, f.name),
                         rule_of(f, hints[f.name]), hints[f.name])
 
