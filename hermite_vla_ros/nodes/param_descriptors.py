@@ -89,7 +89,8 @@ def declare_node_parameters(node: Node, schema: NodeSchema) -> tuple[StackConfig
 
     Returns:
         (the StackConfig, the flat parameters: the overrides with the effective values of
-        every declared parameter; ``teleop.*`` as given).
+        every declared parameter, the node's own ones as ROS values: ``teleop.buttons`` as
+        ``role=button,...``).
 
     Raises:
         ConfigError: a bad key or value anywhere in the parameter file, on one line naming it.
@@ -97,7 +98,7 @@ def declare_node_parameters(node: Node, schema: NodeSchema) -> tuple[StackConfig
     overrides = {name: p.value for name, p in node._parameter_overrides.items()}
     cfg = from_ros_parameters(overrides, f"{schema.node} parameters")
     effective = _flat(to_mapping(cfg))
-    effective.update(schema.extra_values(overrides))
+    effective.update({k: _ros_value(v) for k, v in schema.extra_values(overrides).items()})
     flat = {**overrides, **effective}
     declared = []
     for spec in schema.specs():
