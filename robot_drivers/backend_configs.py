@@ -6,11 +6,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-
-def _positive(section: str, **values: float) -> None:
-    for name, value in values.items():
-        if not value > 0:
-            raise ValueError(f"{section}.{name} = {value}: must be > 0")
+from robot_drivers.franka_streaming import NO_FILTER_HZ, STREAM_FORMS
+from vla_contracts.param_schema import check_params, param
 
 
 @dataclass(frozen=True)
@@ -38,35 +35,22 @@ class FrankaConfig:
 
     host: str = "127.0.0.1"
     realtime: Literal["enforce", "ignore"] = "ignore"
-    relative_dynamics_factor: float = 0.3
+    relative_dynamics_factor: float = param(0.3, gt=0, le=1)
     gripper: bool = True
-    gripper_speed: float = 0.05
-    gripper_force: float = 20.0
-    gripper_deadband: float = 0.05
+    gripper_speed: float = param(0.05, gt=0)
+    gripper_force: float = param(20.0, gt=0)
+    gripper_deadband: float = param(0.05, ge=0, lt=1)
     stream_form: Literal["replace", "feedforward", "timed", "lookahead", "predict",
                          "velocity"] = "lookahead"
-    velocity_gain: float = 10.0
-    cutoff_frequency: float = 100.0
+    velocity_gain: float = param(10.0, gt=0)
+    cutoff_frequency: float = param(100.0, gt=0, le=NO_FILTER_HZ, allowed=(
+        f"a finite number in (0, {NO_FILTER_HZ:g}] Hz ({NO_FILTER_HZ:g} = no filter)"))
 
     def __post_init__(self) -> None:
-        from robot_drivers.franka_streaming import NO_FILTER_HZ, STREAM_FORMS
-
-        _positive("franka", gripper_speed=self.gripper_speed, gripper_force=self.gripper_force,
-                  velocity_gain=self.velocity_gain)
-        if self.stream_form not in STREAM_FORMS:
+        check_params(self, "franka")  # ranges, and the stream_form Literal
+        if self.stream_form not in STREAM_FORMS:  # (the Literal and the streaming forms agree)
             raise ValueError(f"franka.stream_form = {self.stream_form!r}: must be one of "
                              f"{list(STREAM_FORMS)}")
-        if not 0.0 < self.cutoff_frequency <= NO_FILTER_HZ:
-            raise ValueError(f"franka.cutoff_frequency = {self.cutoff_frequency}: must be in "
-                             f"(0, {NO_FILTER_HZ:g}] Hz ({NO_FILTER_HZ:g} = no filter)")
-        if not 0.0 < self.relative_dynamics_factor <= 1.0:
-            raise ValueError(
-                f"franka.relative_dynamics_factor = {self.relative_dynamics_factor}: "
-                "must be in (0, 1]"
-            )
-        if not 0.0 <= self.gripper_deadband < 1.0:
-            raise ValueError(
-                f"franka.gripper_deadband = {self.gripper_deadband}: must be in [0, 1)")
 
 
 @dataclass(frozen=True)
@@ -83,10 +67,10 @@ class ArxConfig:
 
     model: str = "X5"
     interfaces: tuple[str, ...] = ("can0",)
-    preview_time_s: float = 0.05
+    preview_time_s: float = param(0.05, gt=0)
 
     def __post_init__(self) -> None:
-        _positive("arx", preview_time_s=self.preview_time_s)
+        check_params(self, "arx")
         if not self.interfaces:
             raise ValueError("arx.interfaces: needs one CAN interface per arm, e.g. ['can0']")
 
@@ -129,22 +113,15 @@ class Ros2ControlConfig:
     ee_frame: str = ""
     joint_prefix: str = ""
     gripper_topic: str = ""
-    point_time_s: float = 0.1
+    point_time_s: float = param(0.1, gt=0)
     point_fields: Literal["positions", "velocities", "accelerations"] = "accelerations"
-    lookahead_points: int = 2
+    lookahead_points: int = param(2, ge=0, le=10)
     stamp_trajectories: bool = False
-    state_timeout_s: float = 0.5
-    connect_timeout_s: float = 5.0
+    state_timeout_s: float = param(0.5, gt=0)
+    connect_timeout_s: float = param(5.0, gt=0)
 
     def __post_init__(self) -> None:
-        _positive("ros2_control", point_time_s=self.point_time_s,
-                  state_timeout_s=self.state_timeout_s, connect_timeout_s=self.connect_timeout_s)
-        if self.point_fields not in ("positions", "velocities", "accelerations"):
-            raise ValueError(f"ros2_control.point_fields = {self.point_fields!r}: must be one "
-                             "of ['positions', 'velocities', 'accelerations']")
-        if not 0 <= self.lookahead_points <= 10:
-            raise ValueError(f"ros2_control.lookahead_points = {self.lookahead_points}: must "
-                             "be in [0, 10]")
+        check_params(self, "ros2_control")  # ranges, and the point_fields Literal
         if self.urdf_path and not self.ee_frame:
             raise ValueError("ros2_control.ee_frame: required when urdf_path is set (the URDF "
                              "link whose pose is the EE pose)")
