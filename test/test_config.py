@@ -129,3 +129,17 @@ def test_thread_priority_zero_keeps_the_scheduler_and_a_refusal_is_explained(mon
     monkeypatch.setattr(os, "sched_setscheduler", refuse)
     msg = set_thread_priority(50)
     assert "SCHED_FIFO priority 50 refused" in msg and "CAP_SYS_NICE" in msg
+
+
+@pytest.mark.parametrize("key, value", [
+    ("max_velocity", "[.inf, 1.0, 1.0, 2.0, 2.0, 2.0]"),
+    ("max_jerk", "[3000.0, .nan, 3000.0, 6000.0, 6000.0, 6000.0]"),
+    ("stop_max_acceleration", "[1.0, 1.0, 1.0, 2.0, 2.0, -.inf]"),
+    ("max_acceleration", "[8.0, 8.0, 0.0, 16.0, 16.0, 16.0]"),
+    ("request_timeout_s", ".inf"),
+])
+def test_limits_must_be_finite_and_positive(tmp_path, key, value):
+    """An infinite limit would turn the limiter off; zero or nan are no limit either."""
+    p = _write(tmp_path, f"    executor:\n      {key}: {value}\n")
+    with pytest.raises(ConfigError, match=rf"executor\.{key} must be .*finite number > 0, got"):
+        load_config(p)

@@ -23,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 import inspect
 import math
+import re
 import types
 import typing
 from dataclasses import dataclass
@@ -273,9 +274,17 @@ def _hints(cls: type) -> dict[str, Any]:
     return _HINTS[cls]
 
 
+_ROLE = re.compile(r":[a-z]+:`~?([^`]+)`")
+
+
+def _plain(text: str) -> str:
+    """Docstring markup to plain text (``ros2 param describe`` shows it as is)."""
+    return _ROLE.sub(r"\1", text).replace("``", "")
+
+
 def describe_fields(cls: type) -> dict[str, str]:
     """Field name -> its description from the ``Attributes:`` section of ``cls``'s docstring,
-    on one line."""
+    on one line, without reST markup."""
     doc = inspect.getdoc(cls) or ""
     out: dict[str, str] = {}
     lines = doc.splitlines()
@@ -300,7 +309,7 @@ def describe_fields(cls: type) -> dict[str, str]:
             out[name] = rest.strip()
         elif name is not None:
             out[name] = f"{out[name]} {text}".strip()
-    return out
+    return {k: _plain(v) for k, v in out.items()}
 
 
 @dataclass(frozen=True)

@@ -103,7 +103,7 @@ class ExecutorConfig:
 
     # a name in seams.registry (checked in __post_init__: the registry is the list)
     blend: str = param("centred", runtime=True,
-                       allowed=f"a seam strategy in the registry, e.g. one of {list(registry.names())}")
+                       allowed=f"a registered seam strategy (built in: {list(registry.names())})")
     blend_steps: int = param(6, ge=1, runtime=True)
     blend_profile: Literal["landing", "min_acceleration", "min_jerk"] = param("landing",
                                                                              runtime=True)
