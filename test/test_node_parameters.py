@@ -127,9 +127,14 @@ def test_the_recorder_node_declares_its_own_parameter_too(ros, tmp_path):
         "a finite number > 0")
     values = _result(client.get_parameters(["bag_path"]), "get").values
     assert values[0].string_value == bag
-    # an empty list is declared with its type and no value
+    # an empty list is a typed empty array, and every value can be read at once (ros2 param
+    # dump): rclpy answers nothing for a request naming a parameter without a value
     assert got["recorder.topics"].type == ParameterType.PARAMETER_STRING_ARRAY
     assert node.cfg.recorder.topics == ()
+    values = _result(client.get_parameters(sorted(specs)), "get all").values
+    assert len(values) == len(specs)
+    topics = values[sorted(specs).index("recorder.topics")]
+    assert topics.type == ParameterType.PARAMETER_STRING_ARRAY and list(topics.string_array_value) == []
 
 
 def test_a_schema_range_reaches_the_descriptor():

@@ -52,7 +52,7 @@ class ParamRule:
         min_items: a tuple holds at least this many items.
         max_items: a tuple holds at most this many items.
         unique: a tuple's items are all different.
-        finite: floats must be finite (no inf, no nan).
+        finite: floats must be finite (no inf); nan is never accepted.
         runtime: the parameter may change while the node runs (else it is read-only).
         allowed: wording of the range for messages and descriptors, when the plain bounds do
             not say what the values mean (e.g. ``0 (= chunk rate) or (0, 1000] Hz``); the

@@ -10,8 +10,8 @@ description, the range (``FloatingPointRange`` / ``IntegerRange``, the closed hu
 bounds; for arrays, per item), the allowed values in words (``additional_constraints``, exact
 about open bounds and finiteness) and ``read_only``. ``ros2 param describe`` shows them; rclpy
 itself refuses a run-time set of a read-only parameter and, for a scalar number, one outside
-the range. A parameter whose value is unset (``None``) or an empty list is declared with its
-type and no value (ROS cannot hold an untyped empty list).
+the range. A parameter whose value is unset (``None``) or an empty list is declared as an
+empty array of its type.
 """
 from __future__ import annotations
 
@@ -100,11 +100,28 @@ def declare_node_parameters(node: Node, schema: NodeSchema) -> tuple[StackConfig
     effective = _flat(to_mapping(cfg))
     effective.update({k: _ros_value(v) for k, v in schema.extra_values(overrides).items()})
     flat = {**overrides, **effective}
-    declared = []
+    declared, empty = [], []
     for spec in schema.specs():
         value = _ros_value(flat.get(spec.name, spec.default))
+        d = descriptor(spec, schema.read_only(spec))
         if value is None or value == []:
-            value = ros_type(spec)  # typed, no value
-        declared.append((spec.name, value, descriptor(spec, schema.read_only(spec))))
+            empty.append((Parameter(spec.name, ros_type(spec), []), d))
+        else:
+            declared.append((spec.name, value, d))
     node.declare_parameters("", declared, ignore_override=True)
+    _declare_empty_arrays(node, empty)
     return cfg, flat
+
+
+def _declare_empty_arrays(node: Node, params: list[tuple[Parameter, ParameterDescriptor]]) -> None:
+    """Declare typed empty arrays (an unset ``X | None`` tuple is one too).
+
+    ``declare_parameters`` infers an empty list's type as a byte array, and a parameter
+    declared with only its type has no value, which makes rclpy's ``get_parameters`` service
+    answer nothing for any request naming it (``ros2 param dump`` would show nothing). rclpy's
+    own declaration step takes the typed value and its descriptor as given.
+    """
+    for param_, d in params:
+        if node.has_parameter(param_.name):
+            raise ValueError(f"parameter {param_.name!r} declared twice")
+        node._declare_parameter_common([param_], {param_.name: d})
