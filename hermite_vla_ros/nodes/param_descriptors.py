@@ -15,6 +15,7 @@ empty array of its type.
 """
 from __future__ import annotations
 
+import math
 import sys
 from typing import Any
 
@@ -44,13 +45,17 @@ def ros_type(spec: ParamSpec) -> Parameter.Type:
 
 
 def _range(spec: ParamSpec) -> dict[str, Any]:
+    """The descriptor's closed range: the hull of the schema bounds (an open bound of an
+    integer moves in by one; a missing one is the type's extreme)."""
     rule, scalar = spec.rule, spec.scalar_hint
     lo, hi = rule.lower, rule.upper
     if scalar not in (int, float) or (lo is None and hi is None) or rule.one_of is not None:
         return {}
     if scalar is int:
-        lo_i = -INT64_MAX - 1 if lo is None else int(lo) + (1 if rule.ge is None else 0)
-        hi_i = INT64_MAX if hi is None else int(hi) - (1 if rule.le is None else 0)
+        lo_i = (-INT64_MAX - 1 if lo is None
+                else math.ceil(lo) if rule.ge is not None else math.floor(lo) + 1)
+        hi_i = (INT64_MAX if hi is None
+                else math.floor(hi) if rule.le is not None else math.ceil(hi) - 1)
         return {"integer_range": [IntegerRange(from_value=lo_i, to_value=hi_i, step=1)]}
     return {"floating_point_range": [FloatingPointRange(
         from_value=-sys.float_info.max if lo is None else float(lo),
@@ -66,10 +71,11 @@ def descriptor(spec: ParamSpec, read_only: bool) -> ParameterDescriptor:
 
 
 def _flat(tree: Any, prefix: str = "") -> dict[str, Any]:
+    """Nested sections -> dotted keys (every leaf kept, None and empty lists too)."""
     out: dict[str, Any] = {}
     for key, value in tree.items():
         name = f"{prefix}.{key}" if prefix else key
-        if isinstance(value, dict) and not name.startswith("teleop."):
+        if isinstance(value, dict):
             out.update(_flat(value, name))
         else:
             out[name] = value
