@@ -151,8 +151,9 @@ def from_ros_parameters(flat: dict[str, Any], source: str = "<ros parameters>") 
 
 
 def flat_parameters(cfg: StackConfig) -> dict[str, Any]:
-    """StackConfig -> flat dotted parameters (for ``declare_parameter``); empty lists and
-    None values are left out because ROS parameters cannot hold them untyped."""
+    """StackConfig -> flat dotted parameters (parameter overrides, ``-p key:=value``); empty
+    lists and None values are left out because ROS parameters cannot hold them untyped (the
+    nodes declare them typed, from the schema: ``nodes/param_descriptors.py``)."""
     out: dict[str, Any] = {}
 
     def walk(prefix: str, value: Any) -> None:
