@@ -19,7 +19,7 @@ from typing import Any
 from hermite_vla_ros.config import StackConfig
 from hermite_vla_ros.config_schema import ConfigError, build, to_mapping
 from hermite_vla_ros.teleop.config import TeleopConfig, teleop_from_parameters
-from vla_contracts.param_schema import ParamSpec, check_params, param, schema
+from vla_contracts.param_schema import ParamSpec, param, schema
 
 __all__ = ["NodeSchema", "NODE_SCHEMAS", "FoxgloveParams", "RecorderNodeParams", "node_schema"]
 
@@ -93,9 +93,7 @@ class NodeSchema:
         out: dict[str, Any] = {}
         for cls, prefix in self.extras:
             if cls is TeleopConfig:
-                teleop = teleop_from_parameters(flat)
-                check_params(teleop, prefix)
-                values = to_mapping(teleop)
+                values = to_mapping(teleop_from_parameters(flat))
             else:
                 names = {f.name for f in dataclasses.fields(cls)}
                 mine = {k.removeprefix(f"{prefix}."): v for k, v in flat.items()

@@ -22,6 +22,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from hermite_vla_ros.config import ConfigError, StackConfig, from_mapping
+from hermite_vla_ros.node_params import NODE_SCHEMAS, node_schema
 from vla_contracts.param_schema import ParamSpec, schema
 
 SPECS = schema(StackConfig)
@@ -221,3 +222,36 @@ def test_an_unknown_key_is_refused_naming_it_and_the_known_ones(section, leaf, v
         return
     msg = _refused(f"{section}.{leaf}", value, names=(section, repr(leaf), "known keys"))
     assert msg.startswith("fuzz.yaml: "), msg
+
+
+NODE_EXTRAS = [(node.node, s) for node in NODE_SCHEMAS.values() for cls, prefix in node.extras
+               for s in schema(cls, prefix)]
+
+
+def _extra_refused(node: str, key: str, value) -> None:
+    try:
+        node_schema(node).extra_values({key: value})
+    except ValueError as exc:  # ConfigError, TeleopConfigError
+        msg = str(exc)
+    else:
+        pytest.fail(f"{node}: {key} = {value!r} accepted")
+    assert "\n" not in msg and key in msg, msg
+
+
+@pytest.mark.parametrize("node, spec", NODE_EXTRAS, ids=lambda v: getattr(v, "name", v))
+@BOUNDED
+@given(data=st.data())
+def test_a_nodes_own_parameters_refuse_bad_values_naming_the_key(node, spec, data):
+    strategies = [_wrong_type(spec) if spec.scalar_hint is not str else
+                  st.one_of(st.integers(), st.floats(allow_nan=False), st.booleans())]
+    if _has_range(spec):
+        strategies.append(_out_of_range(spec))
+    if spec.scalar_hint is float:
+        strategies.append(st.sampled_from([math.inf, math.nan]))
+    _extra_refused(node, spec.name, data.draw(st.one_of(strategies)))
+
+
+def test_the_nodes_own_parameters_are_fuzzed():
+    names = {s.name for _, s in NODE_EXTRAS}
+    assert {"foxglove_port", "foxglove_host", "bag_path", "teleop.max_speed_m_s",
+            "teleop.deadband", "teleop.buttons"} <= names

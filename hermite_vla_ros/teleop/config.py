@@ -8,8 +8,9 @@ closed), ``start`` / ``success`` / ``discard`` (episode keys) and ``quit``.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 
+from hermite_vla_ros.config_schema import ConfigError, build
 from vla_contracts.chunk_spec import ChunkSpec
 from vla_contracts.param_schema import ParamError, check_params, param
 
@@ -121,36 +122,20 @@ def parse_buttons(text: str) -> dict[str, str]:
 
 
 def teleop_from_parameters(flat: dict[str, object]) -> TeleopConfig:
-    """TeleopConfig from flat ROS parameters (``teleop.<name>``; others are ignored).
+    """TeleopConfig from flat ROS parameters (``teleop.<name>``; others are ignored), typed and
+    range-checked by the schema (``teleop.buttons`` is ``role=button,...`` text).
 
     Raises:
-        TeleopConfigError: an unknown ``teleop.*`` key (the known ones are listed) or a value
-            of the wrong type.
+        TeleopConfigError: an unknown ``teleop.*`` key (the known ones are listed), a value of
+            the wrong type or out of range, naming the key.
     """
-    known = {f.name: f for f in fields(TeleopConfig)}
-    values: dict[str, object] = {}
-    for key, value in flat.items():
-        if not key.startswith("teleop."):
-            continue
-        name = key.removeprefix("teleop.")
-        if name not in known:
-            raise TeleopConfigError(f"unknown parameter {key!r}; known: "
-                                    f"{sorted('teleop.' + k for k in known)}")
-        default = known[name].default
-        try:
-            if name == "buttons":
-                value = parse_buttons(str(value))
-            elif isinstance(default, bool):
-                value = bool(value)
-            elif isinstance(default, int):
-                value = int(value)
-            elif isinstance(default, float):
-                value = float(value)
-            else:
-                value = str(value)
-        except (TypeError, ValueError) as exc:
-            if isinstance(exc, TeleopConfigError):
-                raise
-            raise TeleopConfigError(f"{key}={value!r}: expected {type(default).__name__}") from None
-        values[name] = value
-    return TeleopConfig(**values)
+    values = {k.removeprefix("teleop."): v for k, v in flat.items() if k.startswith("teleop.")}
+    if "buttons" in values:
+        if not isinstance(values["buttons"], str):
+            raise TeleopConfigError(f"teleop.buttons = {values['buttons']!r}: must be "
+                                    "role=button text, e.g. 'deadman=0,gripper=1'")
+        values["buttons"] = parse_buttons(values["buttons"])
+    try:
+        return build(TeleopConfig, values, "teleop")
+    except ConfigError as exc:
+        raise TeleopConfigError(str(exc)) from None
