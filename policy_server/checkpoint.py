@@ -35,7 +35,7 @@ from safetensors.torch import save_file as save_torch
 from vla_contracts.chunk_spec import ChunkSpec
 from policy_server.models.config import ModelConfig
 from policy_server.models.inputs import model_state_dim
-from policy_server.models.nets import DHNet, PolicyNet, build_net
+from policy_server.models.nets import PolicyNet, build_net
 from policy_server.normalization import QuantileNormalizer, Stats
 
 FORMAT = "hermite-vla-checkpoint"
@@ -192,8 +192,7 @@ def load_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> Loa
         raise CheckpointError(f"{root / STATS_FILE}: theta range shape {stats.theta_lo.shape}, "
                               f"expected {(net.basis.n_coef, spec.D_c)}")
     net.load_state_dict(weights, strict=True)
-    if isinstance(net, DHNet):
-        net.set_ranges(stats.theta_lo, stats.theta_hi)
+    net.load_stats(stats)
     net.to(device).eval()
     return LoadedCheckpoint(root, net, spec, model, stats, int(config.get("step", 0)))
 

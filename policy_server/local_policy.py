@@ -1,4 +1,4 @@
-"""In-process :class:`~policy_server.policy.Policy` backed by a checkpoint (all four variants).
+"""In-process :class:`~policy_server.policy.Policy` backed by a checkpoint (any registered head).
 
 Inference runs under ``torch.inference_mode``; the flow sampler's noise comes from a private
 ``torch.Generator`` seeded at construction and on :meth:`LocalPolicy.reset`, so the same
@@ -19,10 +19,11 @@ from vla_contracts.chunk_spec import ChunkSpec
 from policy_server.models.config import ModelConfig
 from policy_server.models.inputs import ObservationBatcher, observation_spec
 from policy_server.models.nets import PolicyNet
-from policy_server.models.rtc import sample_rtc
+from policy_server.models.heads.registry import rtc_head_names
+from policy_server.models.rtc import PrefixGuidance
 from policy_server.normalization import Stats
-from vla_contracts.action_prefix import (PREFIX_KEY, RTC_HEADS, RTC_MODES, ActionPrefix,
-                                         PrefixError, check_head, soft_weights)
+from vla_contracts.action_prefix import (PREFIX_KEY, RTC_MODES, ActionPrefix, PrefixError,
+                                         check_head, soft_weights)
 
 DEVICES = ("cpu", "cuda")
 
@@ -66,7 +67,9 @@ class LocalPolicy:
         self.spec, self.model, self.stats = spec, model, stats
         self.seed = int(seed)
         self._batcher = ObservationBatcher(spec, model, stats.state, self.device)
-        self._sample = torch.compile(self.net.sample) if compile else self.net.sample
+        self._sample = torch.compile(self.net.sample_actions) if compile \
+            else self.net.sample_actions
+        self._rtc_heads = rtc_head_names()
         self._generator = torch.Generator(device="cpu")
         self._generator.manual_seed(self.seed)
         self._metadata = {
@@ -81,8 +84,8 @@ class LocalPolicy:
             "device": str(self.device),
             "checkpoint": str(checkpoint) if checkpoint is not None else None,
             "num_parameters": sum(p.numel() for p in self.net.parameters()),
-            "rtc": {"modes": list(RTC_MODES) if model.variant in RTC_HEADS else [],
-                    "key": PREFIX_KEY, "heads": list(RTC_HEADS)},
+            "rtc": {"modes": list(RTC_MODES) if self.net.supports_rtc else [],
+                    "key": PREFIX_KEY, "heads": list(self._rtc_heads)},
         }
 
     @classmethod
@@ -124,7 +127,7 @@ class LocalPolicy:
         then restore the noise generator."""
         for _ in range(n):
             out = self.infer(self.dummy_observation())
-        if n and self.model.variant in RTC_HEADS:
+        if n and self.net.supports_rtc:
             self.infer(self.dummy_observation(), ActionPrefix(out["actions"][1:], 1, "guided"))
         self.reset()
 
@@ -160,7 +163,7 @@ class LocalPolicy:
                 out.append(None)
                 continue
             p = ActionPrefix.from_wire(raw)
-            check_head(self.model.variant, p.mode)
+            check_head(self.model.variant, p.mode, self._rtc_heads)
             if p.actions.shape[1] != self.spec.D or p.length > self.spec.T:
                 raise PrefixError(f"{PREFIX_KEY}.actions has shape {list(p.actions.shape)}; "
                                   f"this policy needs (P <= T = {self.spec.T}, D = "
@@ -187,11 +190,11 @@ class LocalPolicy:
             else:
                 frozen[b, :p.frozen_steps] = True
         dev, dt = ctx.device, ctx.dtype
-        return sample_rtc(self.net, ctx, self._generator,
-                          torch.as_tensor(target, dtype=dt, device=dev),
-                          torch.as_tensor(weights, dtype=dt, device=dev),
-                          torch.as_tensor(frozen, device=dev), torch.as_tensor(guided, device=dev),
-                          torch.as_tensor(beta, dtype=dt, device=dev))
+        return self.net.sample_actions(ctx, self._generator, PrefixGuidance(
+            torch.as_tensor(target, dtype=dt, device=dev),
+            torch.as_tensor(weights, dtype=dt, device=dev),
+            torch.as_tensor(frozen, device=dev), torch.as_tensor(guided, device=dev),
+            torch.as_tensor(beta, dtype=dt, device=dev)))
 
     def infer_batch(self, observations: list[dict[str, Any]]) -> list[dict[str, Any]]:
         """Chunks for several observations in one forward pass (server micro-batching).

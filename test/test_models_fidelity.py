@@ -24,7 +24,7 @@ from policy_server.data.chunks import ChunkDataset, compute_stats
 from policy_server.hermite import hermite_operator, knot_grid
 from policy_server.local_policy import LocalPolicy
 from policy_server.models.config import ModelConfig, TrainConfig
-from policy_server.models import losses
+from policy_server.models.heads import ch, dh
 from policy_server.models.losses import TrainingModel
 from policy_server.models.nets import CHNet, DHNet
 from policy_server.training.trainer import Trainer
@@ -51,7 +51,7 @@ def test_dh_gripper_loss_is_binary_cross_entropy_of_the_binarised_state():
     y = torch.tensor([0.0, 0.0, 1.0, 1.0], dtype=torch.float64).view(1, -1, 1)
     z = torch.tensor([-2.0, 0.5, 1.5, -6.0], dtype=torch.float64).view(1, -1, 1)
     z.requires_grad_(True)
-    loss = losses.dh_gripper_loss(z, a_g)
+    loss = dh.dh_gripper_loss(z, a_g)
     expected = (F.softplus(z) - y * z).mean()  # -y log s(z) - (1 - y) log(1 - s(z))
     assert torch.allclose(loss, expected, atol=1e-12)
     loss.backward()
@@ -60,14 +60,14 @@ def test_dh_gripper_loss_is_binary_cross_entropy_of_the_binarised_state():
     # the gradient pushes a closed step's logit up and an open step's logit down
     assert grad[2] < 0 and grad[3] < 0 and grad[0] > 0 and grad[1] > 0
     # a partly closed target (0.7) is the closed class: same loss as a fully closed one
-    same = losses.dh_gripper_loss(z.detach(), _normalised_gripper([0.0, 0.3, 1.0, 1.0]))
+    same = dh.dh_gripper_loss(z.detach(), _normalised_gripper([0.0, 0.3, 1.0, 1.0]))
     assert torch.allclose(loss.detach(), same, atol=1e-12)
 
 
 def test_dh_gripper_loss_punishes_a_confident_wrong_logit_more_than_mse():
     closed = _normalised_gripper([1.0])
     wrong = torch.tensor([[[-6.0]]], dtype=torch.float64, requires_grad=True)
-    ce = losses.dh_gripper_loss(wrong, closed)
+    ce = dh.dh_gripper_loss(wrong, closed)
     mse = (torch.sigmoid(wrong) - 1.0) ** 2  # regression on the probability, at most 1
     assert float(ce.detach()) > 5.9 and float(mse.detach()) < 1.0
     ce.backward()
@@ -79,7 +79,7 @@ def test_dh_gripper_loss_punishes_a_confident_wrong_logit_more_than_mse():
 
 def test_dh_gripper_loss_refuses_mismatched_shapes():
     with pytest.raises(ValueError, match="logits.*shape"):
-        losses.dh_gripper_loss(torch.zeros(2, 10, 1), torch.zeros(2, 9, 1))
+        dh.dh_gripper_loss(torch.zeros(2, 10, 1), torch.zeros(2, 9, 1))
 
 
 def test_dh_training_loss_uses_the_gripper_logits_with_cross_entropy():
@@ -107,7 +107,7 @@ def test_dh_inference_gives_binary_gripper_values(tmp_path):
         net.gripper_head[2].bias.copy_(torch.linspace(-3, 3, SPEC.T))
         ctx = net.context({"scene": torch.rand(2, 3, 16, 16) * 2 - 1}, torch.randn(2, 8),
                           torch.randint(0, 64, (2, 4)))
-        out = net.sample(ctx)[..., list(SPEC.gripper_index)]
+        out = net.sample_actions(ctx)[..., list(SPEC.gripper_index)]
         logits = net.gripper_logits(ctx)
     assert set(out.unique().tolist()) == {-1.0, 1.0}
     assert torch.equal(out > 0, logits > 0)  # the class: probability thresholded at 0.5
@@ -157,18 +157,18 @@ def test_theta_targets_come_from_the_hermite_operator():
     basis = make_basis("hermite", SPEC.T, SPEC.K)
     op = hermite_operator(SPEC.T, SPEC.K)
     a = _smooth_chunks()
-    fd = losses.ch_theta_target(basis, a, "theta_fd")
-    lsq = losses.ch_theta_target(basis, a, "theta_lsq")
+    fd = ch.ch_theta_target(basis, a, "theta_fd")
+    lsq = ch.ch_theta_target(basis, a, "theta_lsq")
     assert np.allclose(fd.numpy(), op.encode(a.numpy()), atol=1e-12)
     assert np.allclose(lsq.numpy(), op.lstsq(a.numpy()), atol=1e-9)
     # a chunk in the span of H is reproduced exactly by its least-squares coordinates
     theta0 = torch.randn(4, basis.n_coef, 6, dtype=torch.float64)
     in_span = torch.tensor(op.H) @ theta0
-    assert torch.allclose(losses.ch_theta_target(basis, in_span, "theta_lsq"), theta0, atol=1e-9)
+    assert torch.allclose(ch.ch_theta_target(basis, in_span, "theta_lsq"), theta0, atol=1e-9)
     # an affine chunk is reproduced exactly by the finite-difference coordinates
     affine = 0.3 + 0.05 * torch.arange(SPEC.T, dtype=torch.float64).view(1, -1, 1).repeat(1, 1, 6)
     H = torch.tensor(op.H)
-    assert torch.allclose(H @ losses.ch_theta_target(basis, affine, "theta_fd"), affine, atol=1e-12)
+    assert torch.allclose(H @ ch.ch_theta_target(basis, affine, "theta_fd"), affine, atol=1e-12)
     # FD coordinates hit the chunk at every knot; LS minimises the trajectory error
     knots = list(knot_grid(SPEC.T, SPEC.K).knots)
     assert torch.allclose((H @ fd)[:, knots], a[:, knots], atol=1e-12)
@@ -182,7 +182,7 @@ def test_theta_targets_come_from_the_hermite_operator():
 def test_theta_lsq_target_for_a_non_hermite_basis_is_its_least_squares_fit():
     basis = make_basis("bspline", SPEC.T, SPEC.K)
     a = _smooth_chunks()
-    target = losses.ch_theta_target(basis, a, "theta_lsq")
+    target = ch.ch_theta_target(basis, a, "theta_lsq")
     assert np.allclose(target.numpy(), basis.lstsq(a.numpy()), atol=1e-9)
 
 
@@ -219,7 +219,7 @@ def test_every_ch_supervision_gives_a_finite_loss_of_its_documented_terms(superv
         assert set(terms) == {"x0", "grip", "total"}
         assert terms["total"] == pytest.approx(x0 + grip, rel=1e-5)
         return
-    target = losses.ch_theta_target(net.basis, a_c, supervision)
+    target = ch.ch_theta_target(net.basis, a_c, supervision)
     th = float(F.mse_loss(theta, target))
     assert terms["theta"] == pytest.approx(th, rel=1e-5)
     expected = th + grip

@@ -11,7 +11,7 @@ from policy_server.hermite.quantize import dequantize, quantize
 from policy_server.local_policy import LocalPolicy
 from policy_server.models.inputs import ObservationError
 from policy_server.models.losses import TrainingModel
-from policy_server.models.nets import CHNet, DHNet, FlowNet, build_net
+from policy_server.models.nets import CHNet, DHNet, FlowNet, RegNet, build_net
 from policy_server.policy import Policy
 from test_models_fixtures import SPEC, one_torch_thread, synthetic_episodes, tiny_model  # noqa: F401
 
@@ -64,7 +64,7 @@ def test_dh_samples_are_decoded_quantised_coordinates():
     torch.manual_seed(1)
     net = DHNet(SPEC, tiny_model("dh", bins=16)).eval()
     with torch.no_grad():
-        out = net.sample(_ctx(net, 2))
+        out = net.sample_actions(_ctx(net, 2))
     smooth = out[..., list(SPEC.smooth_index)].double().numpy()
     theta = net.basis.lstsq(smooth)  # recovers the coordinates (H has full column rank)
     lo, hi = net.theta_lo.double().numpy(), net.theta_hi.double().numpy()
@@ -175,7 +175,8 @@ def test_device_selection_is_validated(tmp_path):
 
 def test_build_net_classes():
     assert type(build_net(SPEC, tiny_model("flow"))) is FlowNet
-    assert type(build_net(SPEC, tiny_model("reg"))) is FlowNet
+    assert type(build_net(SPEC, tiny_model("reg"))) is RegNet  # FlowNet's network, Reg's loss
+    assert issubclass(RegNet, FlowNet) and RegNet.velocity is FlowNet.velocity
     assert type(build_net(SPEC, tiny_model("ch"))) is CHNet
     assert type(build_net(SPEC, tiny_model("dh"))) is DHNet
     assert load_checkpoint  # imported API used by other tests

@@ -26,7 +26,7 @@ metadata lists ``rtc`` (:func:`supports_rtc`).
 """
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -38,8 +38,6 @@ RTC_MODES: tuple[str, ...] = ("guided", "hard")
 """Sampler modes a prefix can ask for (``off`` = no prefix is sent)."""
 RTC_SETTINGS: tuple[str, ...] = ("off",) + RTC_MODES
 """Values of the ``policy.rtc`` option."""
-RTC_HEADS: tuple[str, ...] = ("flow", "reg", "ch")
-"""Model variants whose sampler is a flow ODE and so can inpaint; ``dh`` cannot."""
 DEFAULT_MAX_GUIDANCE = 5.0
 """The paper's clipped guidance weight beta."""
 MAX_ABS = 1e6
@@ -126,15 +124,22 @@ class ActionPrefix:
                    value.get("max_guidance", DEFAULT_MAX_GUIDANCE))
 
 
-def check_head(variant: str, setting: str = "guided") -> None:
+def check_head(variant: str, setting: str, rtc_heads: Sequence[str]) -> None:
     """Refuse RTC for a head whose sampler is not a flow ODE.
 
+    Args:
+        variant: the policy's head (``model.variant``).
+        setting: ``off`` or a mode of :data:`RTC_MODES`.
+        rtc_heads: the heads that take a prefix (the server's head registry,
+            ``policy_server.models.heads.registry.rtc_head_names``, or its metadata
+            ``rtc.heads``).
+
     Raises:
-        PrefixError: ``variant`` is not one of :data:`RTC_HEADS` while ``setting`` is on.
+        PrefixError: ``variant`` is not one of ``rtc_heads`` while ``setting`` is on.
     """
-    if setting != "off" and variant not in RTC_HEADS:
+    if setting != "off" and variant not in rtc_heads:
         raise PrefixError(f"real-time chunking (rtc = {setting!r}) needs a flow-based head "
-                          f"{list(RTC_HEADS)}; the policy's head {variant!r} is not sampled "
+                          f"{list(rtc_heads)}; the policy's head {variant!r} is not sampled "
                           "by a flow ODE (dh decodes tokens autoregressively), so set rtc: off")
 
 

@@ -89,15 +89,16 @@ def make_planner(cfg: Any, metadata: Mapping[str, Any]) -> tuple[PrefixPlanner |
     server would refuse or ignore the key.
 
     Raises:
-        PrefixError: rtc is on and the policy's head is not flow-based (``dh``; the message
-            names the heads that support it).
+        PrefixError: rtc is on and the policy's head is not among the heads its metadata
+            lists as taking a prefix (``rtc.heads``; the message names them).
     """
     pc = cfg.policy
     if pc.rtc == "off":
         return None, ""
     variant = str(metadata.get("variant") or metadata.get("action_spec", {}).get("variant", ""))
-    if variant:
-        check_head(variant, pc.rtc)
+    rtc = metadata.get("rtc")
+    if variant and isinstance(rtc, Mapping) and "heads" in rtc:  # the server's own head list
+        check_head(variant, pc.rtc, tuple(rtc["heads"]))
     if not supports_rtc(metadata):
         return None, (f"policy.rtc = {pc.rtc!r} ignored: the policy (variant {variant!r}) does "
                       "not advertise real-time chunking in its metadata ('rtc'), so no prefix "

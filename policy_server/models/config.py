@@ -10,12 +10,12 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-Variant = Literal["flow", "reg", "ch", "dh"]
+from policy_server.models.heads import registry as heads
+
 BasisName = Literal["hermite", "poly", "bernstein", "bspline"]
 TextEncoderName = Literal["minilm", "hashed"]
 ObservationMode = Literal["images", "state"]
 OBSERVATION_MODES: tuple[str, ...] = ("images", "state")
-VARIANTS: tuple[str, ...] = ("flow", "reg", "ch", "dh")
 BASES: tuple[str, ...] = ("hermite", "poly", "bernstein", "bspline")
 ChSupervision = Literal["trajectory", "theta_fd", "theta_lsq"]
 CH_SUPERVISIONS: tuple[str, ...] = ("trajectory", "theta_fd", "theta_lsq")
@@ -80,8 +80,9 @@ class ModelConfig:
     """Network sizes, variant and loss settings.
 
     Attributes:
-        variant: ``flow`` (baseline flow matching), ``reg`` (baseline + training-only
-            auxiliary Hermite head), ``ch`` (Hermite scaffold + residual, x0-prediction) or
+        variant: the action head, a name in :mod:`policy_server.models.heads.registry`;
+            built in: ``flow`` (baseline flow matching), ``reg`` (baseline + training-only
+            auxiliary Hermite head), ``ch`` (Hermite scaffold + residual, x0-prediction),
             ``dh`` (quantised Hermite tokens, segment-level autoregression).
         basis: trajectory basis used by reg / ch / dh: ``hermite`` or the paper's ablation
             bases ``poly`` (global cubic), ``bernstein`` (per-segment cubic), ``bspline``
@@ -122,7 +123,7 @@ class ModelConfig:
         train: optimiser settings.
     """
 
-    variant: Variant = "reg"
+    variant: str = "reg"
     basis: BasisName = "hermite"
     observation: ObservationMode = "images"
     objects: tuple[str, ...] = ("pot", "lid", "block")
@@ -148,8 +149,7 @@ class ModelConfig:
     train: TrainConfig = field(default_factory=TrainConfig)
 
     def __post_init__(self) -> None:
-        if self.variant not in VARIANTS:
-            raise ValueError(f"model.variant = {self.variant!r}: must be one of {list(VARIANTS)}")
+        heads.check_name(self.variant)
         if self.text_encoder not in ("minilm", "hashed"):
             raise ValueError(f"model.text_encoder = {self.text_encoder!r}: must be one of "
                              "['minilm', 'hashed']")
@@ -188,7 +188,7 @@ class ModelConfig:
                              f"{list(CH_SUPERVISIONS)}")
         if not isinstance(self.ch_residual, bool):
             raise ValueError(f"model.ch_residual must be a bool, got {self.ch_residual!r}")
-        if self.variant == "ch" and self.ch_supervision == "theta_fd" and self.basis != "hermite":
+        if self.ch_supervision == "theta_fd" and self.basis != "hermite":
             raise ValueError(f"model.ch_supervision = 'theta_fd' needs basis 'hermite' (the "
                              f"finite-difference encoder is Hermite's), got {self.basis!r}; "
                              "use 'theta_lsq' or 'trajectory' for other bases")

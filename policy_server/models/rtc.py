@@ -1,6 +1,6 @@
 """Real-time chunking in the flow sampler (Black et al. 2025), normalised action units.
 
-The sampler is the networks' Euler loop (:meth:`PolicyNet.euler`): ``a_t = t eps + (1 - t) a``
+The sampler is the flow heads' Euler loop (:meth:`FlowMatchingNet.euler`): ``a_t = t eps + (1 - t) a``
 from ``t = 1`` (noise) to ``t = 0``, ``x <- x - v / N``, with the denoised estimate
 ``a0_hat = x - t v`` (for ``ch`` exactly its x0 prediction ``B theta + r``). Given the
 prefix ``Y`` (B, T, D) and per-step weights ``w`` (B, T):
@@ -25,9 +25,13 @@ Rows without a prefix have zero weight and no frozen rows: their sample is the p
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
 import torch
 
-from policy_server.models.nets import PolicyNet
+if TYPE_CHECKING:
+    from policy_server.models.heads.base import FlowMatchingNet
 
 
 def guidance_weight(t: float, beta: torch.Tensor) -> torch.Tensor:
@@ -39,24 +43,40 @@ def guidance_weight(t: float, beta: torch.Tensor) -> torch.Tensor:
     return torch.clamp(beta, max=ratio)
 
 
-def sample_rtc(net: PolicyNet, ctx: torch.Tensor, generator: torch.Generator | None,
-               target: torch.Tensor, weights: torch.Tensor, frozen: torch.Tensor,
-               guided: torch.Tensor, beta: torch.Tensor) -> torch.Tensor:
-    """Euler sampling conditioned on a prefix (normalised units).
+@dataclass(frozen=True)
+class PrefixGuidance:
+    """A batch's real-time-chunking prefixes as tensors (normalised units).
 
-    Args:
-        net: a flow-based network (``flow`` / ``reg`` / ``ch``; ``velocity(x, t, ctx)``).
-        ctx: context tokens (B, L, d).
-        generator: the noise generator (the same draws as the plain sampler).
+    Attributes:
         target: the prefix on the chunk grid, (B, T, D) (anything where weights are 0).
         weights: soft mask (B, T) for guided rows (0 = no guidance).
         frozen: bool (B, T), rows replaced in hard mode.
         guided: bool (B,), which batch rows use guidance (the others use ``frozen``).
         beta: (B,) guidance clip.
+    """
+
+    target: torch.Tensor
+    weights: torch.Tensor
+    frozen: torch.Tensor
+    guided: torch.Tensor
+    beta: torch.Tensor
+
+
+def sample_rtc(net: "FlowMatchingNet", ctx: torch.Tensor, generator: torch.Generator | None,
+               prefix: PrefixGuidance) -> torch.Tensor:
+    """Euler sampling conditioned on a prefix (normalised units).
+
+    Args:
+        net: a head sampled by the flow ODE (``supports_rtc``; ``velocity(x, t, ctx)``).
+        ctx: context tokens (B, L, d).
+        generator: the noise generator (the same draws as the plain sampler).
+        prefix: the prefixes (:class:`PrefixGuidance`).
 
     Must run with autograd available (``torch.no_grad`` is fine: the VJP enables it locally;
     ``torch.inference_mode`` is not).
     """
+    target, weights, frozen = prefix.target, prefix.weights, prefix.frozen
+    guided, beta = prefix.guided, prefix.beta
     eps = net.noise(ctx.shape[0], generator, ctx)
     x = eps
     n = net.flow_steps

@@ -7,8 +7,8 @@ same batches and noise as an uninterrupted run would from step s on.
 Output directory layout::
 
     <out>/checkpoints/step_<n>/   training checkpoints (weights + train state, resumable)
-    <out>/final/                  inference export of the last step (no train state; for Reg
-                                  no auxiliary head)
+    <out>/final/                  inference export of the last step (no train state, no
+                                  training parts such as Reg's auxiliary head)
     <out>/history.jsonl           one JSON line per logged / validated step
 
 Under ``torchrun`` or ``train --nproc N`` (environment ``WORLD_SIZE > 1``) the run is
@@ -39,7 +39,6 @@ from policy_server.data.chunks import ChunkDataset, check_episodes, compute_stat
 from policy_server.data.episodes import Episode
 from policy_server.models.config import ModelConfig
 from policy_server.models.losses import TrainingModel
-from policy_server.models.nets import DHNet
 from policy_server.normalization import Stats
 from policy_server.training import distributed as ddp
 from policy_server.training.schedule import lr_at
@@ -132,8 +131,7 @@ class Trainer:
             self.start_step = int(train_meta["step"])
         else:
             self.stats = compute_stats(train_eps, spec, model, seed=self.tc.seed)
-        if isinstance(self.model.net, DHNet):
-            self.model.net.set_ranges(self.stats.theta_lo, self.stats.theta_hi)
+        self.model.net.load_stats(self.stats)
         self.train_set = ChunkDataset(train_eps, spec, model, self.stats)
         self.val_set = ChunkDataset(val_eps, spec, model, self.stats) if val_eps else None
         self.opt = torch.optim.AdamW(self.model.parameters(), lr=self.tc.lr,
