@@ -36,9 +36,11 @@ def _round(url: str, obs: dict, clients: int, per_client: int) -> tuple[float, f
 
 
 def main() -> int:
+    from policy_server.models.heads.registry import head_names
+
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--config", default="franka_sim")
-    ap.add_argument("--variant", default="flow", choices=["flow", "reg", "ch", "dh"])
+    ap.add_argument("--variant", default="flow", choices=head_names())
     ap.add_argument("--image-size", type=int, default=64)
     ap.add_argument("--replicas", type=int, default=2)
     ap.add_argument("--num-cpus", type=int, default=2, help="CPUs of the local Ray instance")

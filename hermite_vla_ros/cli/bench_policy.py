@@ -19,12 +19,14 @@ import numpy as np
 
 from hermite_vla_ros.config import ConfigError, load_config
 from hermite_vla_ros.cli.json_output import print_json
+from policy_server.models.heads.registry import head_names
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", default="franka_sim", help="platform YAML or bundled name")
-    parser.add_argument("--variants", default="flow,reg,ch,dh",
-                        help="comma-separated variants (default flow,reg,ch,dh)")
+    parser.add_argument("--variants", default=",".join(head_names()),
+                        help="comma-separated variants (default: every registered head, "
+                             f"{','.join(head_names())})")
     parser.add_argument("--checkpoint", action="append", default=[],
                         help="time these checkpoints instead of fresh default-size models")
     parser.add_argument("--iters", type=int, default=100, help="timed calls per variant")

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 from hermite_vla_ros.cli.json_output import print_json
+from policy_server.models.heads.registry import head_names
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -33,7 +34,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         "temporary untrained one with --image-size images)")
     parser.add_argument("--config", default="franka_sim",
                         help="platform config for the chunk/model of the temporary checkpoint")
-    parser.add_argument("--variant", default=None, choices=["flow", "reg", "ch", "dh"],
+    parser.add_argument("--variant", default=None, choices=head_names(),
                         help="variant of the temporary checkpoint (default: config's)")
     parser.add_argument("--image-size", type=int, default=224, help="camera images, pixels")
     parser.add_argument("--requests", type=int, default=30, help="sequential round trips")

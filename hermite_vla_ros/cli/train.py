@@ -21,6 +21,7 @@ import dataclasses
 from pathlib import Path
 
 from hermite_vla_ros.config import ConfigError, load_config
+from policy_server.models.heads.registry import head_names
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -28,7 +29,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data", required=True, action="append",
                         help="episode directory, rosbag2 directory, .mcap or LeRobot dataset "
                              "directory (repeatable)")
-    parser.add_argument("--variant", choices=["flow", "reg", "ch", "dh"],
+    parser.add_argument("--variant", choices=head_names(),
                         help="override model.variant")
     parser.add_argument("--out", required=True, help="output directory of the run")
     parser.add_argument("--observation", choices=["images", "state"],

@@ -36,9 +36,12 @@ def register(name: str, head: HeadTarget) -> None:
     if isinstance(head, str):
         if head.count(":") != 1:
             raise ValueError(f"head {name!r}: {head!r} must be 'module:Class'")
-    elif not isinstance(head, type):
-        raise ValueError(f"head {name!r} must be a PolicyNet subclass or 'module:Class', got "
-                         f"{head!r}")
+    else:
+        from policy_server.models.heads.base import PolicyNet  # a class: torch is loaded
+
+        if not (isinstance(head, type) and issubclass(head, PolicyNet)):
+            raise ValueError(f"head {name!r} must be a PolicyNet subclass or 'module:Class', "
+                             f"got {head!r}")
     _HEADS[name] = head
 
 
