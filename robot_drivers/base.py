@@ -5,7 +5,7 @@ Units: metres, radians, seconds; quaternions are ``x, y, z, w``; gripper 0 = ope
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import ClassVar
 
@@ -74,6 +74,25 @@ class Driver(ABC):
     arms: tuple[str, ...] = ("arm",)
     _fault: Fault | None = field(default=None, init=False, repr=False)
     target_rules: ClassVar[TargetRules] = TargetRules()
+    paced_by_command_stamps: ClassVar[bool] = False
+    """Capability: the backend times its output by the stamps of the commands it gets, so its
+    host hands it the newest command's stamp (:meth:`use_command_stamps`)."""
+
+    def use_command_stamps(self, newest_stamp: Callable[[], float]) -> None:
+        """Take the host's source of the newest command's stamp (s, the host's clock); only
+        for a backend that declares ``paced_by_command_stamps``.
+
+        Raises:
+            DriverError: this backend is not paced by command stamps.
+        """
+        raise DriverError(f"{type(self).__name__} is not paced by command stamps "
+                          "(paced_by_command_stamps is False)")
+
+    def joint_states_source(self) -> str | None:
+        """Where the arm's own software already publishes its joint states (a topic of the
+        host's middleware) when the backend reads them from there, else None; the host then
+        does not publish them a second time."""
+        return None
 
     @abstractmethod
     def connect(self) -> None:

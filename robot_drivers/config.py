@@ -2,8 +2,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
-
+from robot_drivers import registry
 from robot_drivers.backend_configs import ArxConfig, FrankaConfig, Ros2ControlConfig
 from robot_drivers.mujoco_sim.config import MujocoConfig
 
@@ -13,7 +12,9 @@ class DriverConfig:
     """Which backend drives the arm(s), and its settings.
 
     Attributes:
-        backend: ``mujoco`` (stand-in), ``franka``, ``arx`` or ``ros2_control``.
+        backend: a backend of :mod:`robot_drivers.registry`: ``mujoco`` (stand-in),
+            ``franka``, ``arx``, or ``ros2_control`` (registered by hermite_vla_ros). Its
+            settings are the section of the same name below.
         command_timeout_s: a command older than this makes the driver hold position (s).
         workspace_min: lower corner of the allowed EE position box, arm base frame (m).
         workspace_max: upper corner of the allowed EE position box, arm base frame (m).
@@ -25,7 +26,7 @@ class DriverConfig:
             ~110 ms on 2 cores at load 9-11 (main job, README "Performance"; 0.1 timed out).
     """
 
-    backend: Literal["mujoco", "franka", "arx", "ros2_control"] = "mujoco"
+    backend: str = "mujoco"
     command_timeout_s: float = 0.25
     workspace_min: tuple[float, float, float] = (-0.9, -0.9, -0.05)
     workspace_max: tuple[float, float, float] = (0.9, 0.9, 1.0)
@@ -38,6 +39,7 @@ class DriverConfig:
     ros2_control: Ros2ControlConfig = field(default_factory=Ros2ControlConfig)
 
     def __post_init__(self) -> None:
+        registry.check_name(self.backend)
         if any(lo >= hi for lo, hi in zip(self.workspace_min, self.workspace_max)):
             raise ValueError(f"driver.workspace_min {list(self.workspace_min)} must be below "
                              f"workspace_max {list(self.workspace_max)} on every axis")

@@ -209,9 +209,11 @@ def test_unknown_backend_lists_all_including_ros2_control():
     from hermite_vla_ros.nodes.driver_node import make_driver
     from robot_drivers.base import DriverError
 
-    cfg = _cfg(backend="kuka")
-    with pytest.raises(DriverError, match=r"'kuka'; known backends: \['arx', 'franka', 'mujoco', 'ros2_control'\]"):
-        make_driver(None, cfg)
+    with pytest.raises(ValueError, match=r"driver.backend = 'kuka': must be one of "
+                                         r"\['mujoco', 'franka', 'arx', 'ros2_control'\]"):
+        _cfg(backend="kuka")
+    with pytest.raises(DriverError, match=r"'ros2_control' needs \['node'\] from its host"):
+        make_driver(None, _cfg(backend="ros2_control"))  # the ROS-side backend needs the node
 
 
 def test_dual_arm_lockstep_one_prefix_per_arm(ros):

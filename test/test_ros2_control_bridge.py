@@ -144,6 +144,9 @@ def test_ik_to_joint_trajectory_reaches_ee_target(bridge):
     assert 0.0 < times[0] < times[1] < times[2] <= (LEAD_PERIODS + 1.5) * MAX_PERIOD_S + 1e-9
     # driver_node does not echo /joint_states: the arm's own broadcaster is the only publisher
     assert node.count_publishers(T.JOINT_STATES) == 1
+    # the bridge declares that it is paced by command stamps: the node handed it the source
+    assert node.driver.paced_by_command_stamps
+    assert node.driver.command_stamp == node.core.buffer.newest_stamp
     # (a loaded machine can delay a command past command_timeout_s for a moment: wait for OK)
     wait_for(lambda: c.level() == DiagnosticStatus.OK, what="an OK diagnostic")
 

@@ -110,6 +110,7 @@ class Ros2ControlBridge(Driver):
     # the newest command's stamp (s, stack clock), set by driver_node; None: arrival times
     command_stamp: Callable[[], float] | None = field(default=None, repr=False)
     target_rules = TargetRules(label="ros2_control", arms="known", pose="rotation")
+    paced_by_command_stamps = True
 
     def __post_init__(self) -> None:
         if self.node is None:
@@ -125,6 +126,12 @@ class Ros2ControlBridge(Driver):
     def joint_states_topic(self) -> str:
         """Topic the arm's own driver publishes joint states on (driver_node does not echo it)."""
         return self.config.ros2_control.joint_states_topic
+
+    def joint_states_source(self) -> str:
+        return self.joint_states_topic
+
+    def use_command_stamps(self, newest_stamp: Callable[[], float]) -> None:
+        self.command_stamp = newest_stamp
 
     def _prefix(self, arm: str) -> str:
         rc = self.config.ros2_control
@@ -285,3 +292,9 @@ class Ros2ControlBridge(Driver):
             io.stream.reset()
             io.last_stamp, io.last_key = None, b""
         self._fault = None
+
+
+def create(config: DriverConfig, arms: tuple[str, ...], node: Node) -> Ros2ControlBridge:
+    """Registry factory (``driver.backend: ros2_control``, :mod:`hermite_vla_ros.driver.backends`):
+    an unconnected bridge on the hosting ``node``."""
+    return Ros2ControlBridge(node=node, config=config, arms=tuple(arms))

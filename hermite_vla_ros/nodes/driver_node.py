@@ -33,19 +33,13 @@ from hermite_vla_ros.config import ConfigError, from_ros_parameters
 from hermite_vla_ros.driver.loop import DriverLoop
 from hermite_vla_ros.messages import diagnostics_msg, msg_to_pose, pose_to_msg, to_stamp
 from robot_drivers.base import Driver, DriverError, RobotState
-from robot_drivers.registry import create_driver, known_backends
+from robot_drivers.registry import create_driver
 
 
-def make_driver(node: Node, cfg) -> Driver:
-    """The configured backend; ``ros2_control`` is built on this node (it speaks ROS)."""
-    if cfg.driver.backend == "ros2_control":
-        from hermite_vla_ros.driver.ros2_control_bridge import Ros2ControlBridge
-
-        return Ros2ControlBridge(node=node, config=cfg.driver, arms=tuple(cfg.chunk.arms))
-    if cfg.driver.backend not in known_backends():
-        raise DriverError(f"unknown driver backend {cfg.driver.backend!r}; known backends: "
-                          f"{sorted([*known_backends(), 'ros2_control'])}")
-    return create_driver(cfg.driver, tuple(cfg.chunk.arms))
+def make_driver(node: Node | None, cfg) -> Driver:
+    """The configured backend (:mod:`robot_drivers.registry`); a backend that needs the node
+    (ROS-side, such as ``ros2_control``) is built on ``node``."""
+    return create_driver(cfg.driver, tuple(cfg.chunk.arms), node=node)
 
 
 class DriverNode(Node):
@@ -63,8 +57,8 @@ class DriverNode(Node):
         self.core = DriverLoop(self.driver, cfg, self._publish,
                                lambda: self.get_clock().now().nanoseconds * 1e-9,
                                self._on_failure, commanders=self._commanders)
-        if hasattr(self.driver, "command_stamp"):  # ros2_control: rates from command stamps
-            self.driver.command_stamp = self.core.buffer.newest_stamp
+        if self.driver.paced_by_command_stamps:  # e.g. ros2_control: rates from the stamps
+            self.driver.use_command_stamps(self.core.buffer.newest_stamp)
         self._make_io()
         self.core.start()
         self.get_logger().info(
@@ -90,7 +84,7 @@ class DriverNode(Node):
 
     # ------------------------------------------------------------------ I/O
     def _make_io(self) -> None:
-        echo_joints = getattr(self.driver, "joint_states_topic", None) == T.JOINT_STATES
+        echo_joints = self.driver.joint_states_source() == T.JOINT_STATES
         sim = self.core.simulated
         pub = self.create_publisher
         self._pub_joints = None if echo_joints else pub(JointState, T.JOINT_STATES, T.PUBLISH_DEPTH)
