@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+
 from robot_drivers import registry
 from robot_drivers.backend_configs import ArxConfig, FrankaConfig, Ros2ControlConfig
 from robot_drivers.mujoco_sim.config import MujocoConfig

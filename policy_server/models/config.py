@@ -116,8 +116,9 @@ class ModelConfig:
         ch_supervision: CH's training target (docs/method.md section 4, the paper's
             supervision ablation): ``trajectory`` (the decoded chunk, the paper's default),
             ``theta_fd`` (the coordinates from the Hermite finite-difference encoder;
-            ``basis: hermite`` only) or ``theta_lsq`` (the least-squares coordinates; needs
-            an identifiable basis). Used by ``ch`` only.
+            ``basis: hermite`` only, refused with another basis whatever the head) or
+            ``theta_lsq`` (the least-squares coordinates; needs an identifiable basis). Used
+            by ``ch`` only.
         ch_residual: CH predicts the per-step residual ``r`` (True, the paper) or outputs
             the scaffold ``B theta`` alone (no residual head). Used by ``ch`` only.
         train: optimiser settings.
