@@ -88,3 +88,23 @@ def test_a_registered_toy_head_trains_through_the_trainer_and_serves(toy, tmp_pa
         ctx = policy.net.context(*policy._batcher([obs]))
         with pytest.raises(ValueError, match="does not support real-time chunking"):
             policy.net.sample_actions(ctx, None, prefix=object())
+
+
+def test_the_node_checks_the_head_against_the_servers_own_rtc_list(toy):
+    """policy_node knows no head names: it refuses rtc for a head the server's metadata does
+    not list under ``rtc.heads``, and with no such list (an older server) sends no prefix."""
+    import dataclasses
+
+    from hermite_vla_ros.config import load_config
+    from hermite_vla_ros.policy.prefix import make_planner
+
+    cfg = load_config("franka_sim")
+    cfg = dataclasses.replace(cfg, policy=dataclasses.replace(cfg.policy, rtc="guided"))
+    served = {"variant": toy, "rtc": {"modes": [], "heads": list(registry.rtc_head_names())}}
+    with pytest.raises(PrefixError, match=r"\['flow', 'reg', 'ch'\]; the policy's head "
+                                          r"'mean_chunk'"):
+        make_planner(cfg, served)
+    planner, note = make_planner(cfg, {"variant": toy})
+    assert planner is None and "does not advertise real-time chunking" in note
+    ok = {"variant": "ch", "rtc": {"modes": ["guided", "hard"], "heads": ["ch"]}}
+    assert make_planner(cfg, ok)[0] is not None
