@@ -41,12 +41,16 @@ class DriverEntry:
             ``DriverConfig``), or None for a backend without settings.
         needs: keyword arguments the host must pass to :func:`create_driver` (``node``: the
             rclpy node of a ROS-side backend).
+        simulated: the backend is a simulator (its driver a
+            :class:`~robot_drivers.base.SimulatedDriver`): the stack runs on its clock
+            (``use_sim_time``), known before the driver is built.
     """
 
     name: str
     factory: Union[str, Factory]
     config_class: type | None
     needs: tuple[str, ...] = ()
+    simulated: bool = False
 
     def load(self) -> Factory:
         """The factory callable."""
@@ -137,6 +141,7 @@ def create_driver(config: "DriverConfig", arms: tuple[str, ...], **host: Any) ->
 
 # The built-in backends of this package, one line each (ros2_control is registered by
 # hermite_vla_ros: its bridge speaks ROS).
-register(DriverEntry("mujoco", "robot_drivers.mujoco_sim.driver:create", MujocoConfig))
+register(DriverEntry("mujoco", "robot_drivers.mujoco_sim.driver:create", MujocoConfig,
+                     simulated=True))
 register(DriverEntry("franka", "robot_drivers.franka_driver:create", FrankaConfig))
 register(DriverEntry("arx", "robot_drivers.arx_driver:create", ArxConfig))

@@ -64,6 +64,15 @@ def test_every_entry_names_the_driver_config_section_of_its_settings_class():
         assert hints[name] is registry.entry(name).config_class, name
 
 
+def test_the_simulated_flag_matches_the_driver_class():
+    from robot_drivers.base import SimulatedDriver
+
+    cfg = load_config("franka_sim")
+    assert registry.entry("mujoco").simulated
+    assert isinstance(registry.create_driver(cfg.driver, ("arm",)), SimulatedDriver)
+    assert not any(registry.entry(n).simulated for n in ("franka", "arx", "ros2_control"))
+
+
 def test_ros2_control_is_registered_by_hermite_vla_ros_and_needs_the_node():
     e = registry.entry("ros2_control")
     assert e.needs == ("node",) and e.factory.startswith("hermite_vla_ros.driver.")

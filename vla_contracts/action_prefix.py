@@ -140,7 +140,7 @@ def check_head(variant: str, setting: str, rtc_heads: Sequence[str]) -> None:
     if setting != "off" and variant not in rtc_heads:
         raise PrefixError(f"real-time chunking (rtc = {setting!r}) needs a flow-based head "
                           f"{list(rtc_heads)}; the policy's head {variant!r} is not sampled "
-                          "by a flow ODE (dh decodes tokens autoregressively), so set rtc: off")
+                          "by a flow ODE (its sampler takes no prefix), so set rtc: off")
 
 
 def supports_rtc(metadata: Mapping[str, Any]) -> bool:

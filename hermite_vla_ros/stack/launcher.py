@@ -23,6 +23,8 @@ from hermite_vla_ros.stack.launch_session import LaunchSession
 from hermite_vla_ros.stack.processes import (
     START_ORDER, STOP_ORDER, ProcessGroup, node_command, node_overrides)
 from hermite_vla_ros.stack.runner import StackError
+from robot_drivers import registry as driver_registry
+
 
 @dataclass
 class StackOptions:
@@ -115,7 +117,7 @@ def run_stack(cfg: StackConfig, opts: StackOptions, log=print) -> StackResult:
     """Run the whole stack; returns a :class:`StackResult` (never leaves children behind)."""
     from hermite_vla_ros.stack.runner import StackRunner  # rclpy: imported on use (light --help)
 
-    sim = cfg.driver.backend == "mujoco"
+    sim = driver_registry.entry(cfg.driver.backend).simulated
     episodes = opts.episodes or cfg.run.episodes
     duration = opts.duration_s or cfg.run.episode_timeout_s
     stop_on_success = cfg.run.stop_on_success if opts.stop_on_success is None else opts.stop_on_success

@@ -32,6 +32,7 @@ from hermite_vla_ros.stack.launch_session import LaunchSession
 from hermite_vla_ros.stack.launcher import StackResult, _wait, _wait_ready
 from hermite_vla_ros.stack.processes import node_command, node_overrides
 from hermite_vla_ros.stack.runner import StackError, StackRunner
+from robot_drivers import registry as driver_registry
 
 DEMO_START_ORDER = ["recorder_node", "driver_node", "chunk_executor_node", "teleop_node"]
 DEMO_STOP_ORDER = ["teleop_node", "chunk_executor_node", "driver_node", "recorder_node"]
@@ -134,7 +135,7 @@ class DemoSession(StackRunner):
 
 def run_demos(cfg: StackConfig, opts: DemoOptions, log=print) -> StackResult:
     """Run a demonstration session; returns a StackResult (never leaves children behind)."""
-    sim = cfg.driver.backend == "mujoco"
+    sim = driver_registry.entry(cfg.driver.backend).simulated
     log_dir = Path(opts.log_dir or (Path(opts.bag).parent / f"{Path(opts.bag).name}_logs"))
     result = StackResult(bag=opts.bag)
     launch = LaunchSession(opts.domain_id, log_dir, "record-demos", log)
