@@ -3,7 +3,8 @@ test_heads_legacy_outputs.py (run as a script, once with the code from before th
 registry and once with the current code).
 
 Usage: ``python head_outputs_recorder.py <create_dir> <load_dir> <bundled_dir> <out.npz>``:
-writes one untrained tiny checkpoint per built-in head into ``create_dir``, then loads the
+writes two untrained tiny checkpoints per built-in head into ``create_dir`` (the models
+tests' configuration and test/tiny_model.py's node-test one, two cameras), then loads the
 checkpoints in ``load_dir`` and the bundled one and records, per checkpoint, the sampled
 chunks (plain, batched, with a guided and a hard real-time-chunking prefix, or the refusal
 of a prefix), and for the tiny ones the training loss terms and every gradient on a fixed
@@ -16,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import yaml
 
 from policy_server.checkpoint import create_untrained_checkpoint, load_checkpoint
 from policy_server.local_policy import LocalPolicy
@@ -33,6 +35,15 @@ def tiny(variant: str) -> ModelConfig:
                        cnn_channels=(8, 16), image_tokens=1, expert_layers=1, heads=2,
                        ff_mult=2, aux_hidden=64, bins=64, text_encoder="hashed",
                        vocab_size=64, max_prompt_tokens=4, lambda_hermite=2.0)
+
+
+def tiny_node_model(variant: str) -> tuple[ChunkSpec, ModelConfig]:
+    """The chunk and model of test/tiny_model.py's parameter file (beside this script)."""
+    from tiny_model import tiny_params_yaml
+
+    params = yaml.safe_load(tiny_params_yaml(variant))["/**"]["ros__parameters"]
+    chunk = {k: tuple(v) if isinstance(v, list) else v for k, v in params["chunk"].items()}
+    return ChunkSpec(**chunk), ModelConfig.from_dict(params["model"])
 
 
 def observations(policy: LocalPolicy, n: int, seed: int) -> list[dict]:
@@ -70,7 +81,7 @@ def record_sampling(name: str, path: Path, out: dict[str, np.ndarray]) -> None:
         try:
             out[f"{name}/{mode}"] = policy.infer(obs[1], ActionPrefix(prefix, 2, mode))["actions"]
         except PrefixError as exc:
-            out[f"{name}/{mode}_refused"] = np.array(str(exc))
+            out[f"{name}/{mode}_refused"] = np.array(type(exc).__name__)  # not its wording
 
 
 def record_loss(name: str, path: Path, out: dict[str, np.ndarray]) -> None:
@@ -78,11 +89,13 @@ def record_loss(name: str, path: Path, out: dict[str, np.ndarray]) -> None:
     torch.manual_seed(11)
     model = TrainingModel(ck.spec, ck.model)
     model.net = ck.net.train()  # the checkpoint's weights (and DH's quantisation range)
+    m, spec = ck.model, ck.spec
     g = torch.Generator().manual_seed(3)
-    batch = {"images": {"scene": torch.rand(4, 3, 16, 16, generator=g) * 2 - 1},
-             "state": torch.randn(4, 8, generator=g),
-             "tokens": torch.randint(0, 64, (4, 4), generator=g),
-             "actions": torch.randn(4, SPEC.T, SPEC.D, generator=g).clamp(-1, 1)}
+    batch = {"images": {c: torch.rand(4, 3, *m.image_size, generator=g) * 2 - 1
+                        for c in m.cameras},
+             "state": torch.randn(4, spec.state_dim, generator=g),
+             "tokens": torch.randint(0, m.vocab_size, (4, m.max_prompt_tokens), generator=g),
+             "actions": torch.randn(4, spec.T, spec.D, generator=g).clamp(-1, 1)}
     torch.manual_seed(12)
     loss, terms = model.loss(batch)
     loss.backward()
@@ -97,10 +110,13 @@ def main(create_dir: str, load_dir: str, bundled: str, out_file: str) -> None:
     torch.set_num_threads(1)
     for i, head in enumerate(HEADS):
         create_untrained_checkpoint(Path(create_dir) / head, SPEC, tiny(head), seed=20 + i)
+        create_untrained_checkpoint(Path(create_dir) / f"node_{head}", *tiny_node_model(head),
+                                    seed=30 + i)
     out: dict[str, np.ndarray] = {}
     for head in HEADS:
-        record_sampling(head, Path(load_dir) / head, out)
-        record_loss(head, Path(load_dir) / head, out)
+        for name in (head, f"node_{head}"):
+            record_sampling(name, Path(load_dir) / name, out)
+            record_loss(name, Path(load_dir) / name, out)
     record_sampling("bundled", Path(bundled), out)
     np.savez(out_file, **out)
 

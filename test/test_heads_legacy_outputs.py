@@ -3,8 +3,9 @@
 The reference comes from the code itself as it was before the heads became plug-ins: the
 test takes that revision's ``policy_server`` and ``vla_contracts`` from git history (the last
 revision whose ``nets.py`` still held the ``NETS`` dict), runs ``head_outputs_recorder.py``
-with it, then runs the same recorder with the current code. The old code writes one untrained
-checkpoint per built-in head; both versions load those and the bundled
+with it, then runs the same recorder with the current code. The old code writes untrained
+checkpoints per built-in head (the models tests' tiny configuration and test/tiny_model.py's);
+both versions load those and the bundled
 ``models/franka_sim_state_ch`` and record sampled chunks (plain, batched, real-time chunking
 guided and hard) and, for the tiny checkpoints, the loss terms and gradients on fixed seeds.
 Every array must be equal bit for bit, and freshly created checkpoints must hold the same
@@ -81,8 +82,9 @@ def recorded(tmp_path_factory):
 def test_old_checkpoints_give_bit_identical_outputs(recorded):
     old, new, _ = recorded
     assert sorted(new) == sorted(old)
-    for head in ("flow", "reg", "ch", "dh", "bundled"):  # every head was recorded
-        assert f"{head}/plain0" in old
+    for head in ("flow", "reg", "ch", "dh"):  # every head and fixture was recorded
+        assert f"{head}/plain0" in old and f"node_{head}/grad_net.encoder.norm.weight" in old
+    assert "bundled/plain0" in old
     assert any(k.startswith("reg/grad_aux.") for k in old)  # Reg's auxiliary head learns
     assert "dh/guided_refused" in old and "ch/guided" in old and "bundled/hard" in old
     differ = [k for k in old if old[k].dtype != new[k].dtype or old[k].shape != new[k].shape
@@ -92,7 +94,7 @@ def test_old_checkpoints_give_bit_identical_outputs(recorded):
 
 def test_fresh_checkpoints_hold_the_same_weights(recorded):
     _, _, tmp = recorded
-    for head in ("flow", "reg", "ch", "dh"):
+    for head in ("flow", "reg", "ch", "dh", "node_flow", "node_reg", "node_ch", "node_dh"):
         for name in ("model.safetensors", "stats.safetensors"):
             a = (tmp / "old_ck" / head / name).read_bytes()
             b = (tmp / "new_ck" / head / name).read_bytes()
