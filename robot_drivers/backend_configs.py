@@ -1,5 +1,6 @@
 """Configuration of the hardware backends (sections ``driver.franka``, ``driver.arx``,
-``driver.ros2_control``). The workspace box is shared by all backends:
+``driver.ros2_control``; each backend's entry in :mod:`robot_drivers.registry` names its
+class here as ``config_class``). The workspace box is shared by all backends:
 ``driver.workspace_min`` / ``driver.workspace_max`` (see robot_drivers/workspace.py)."""
 from __future__ import annotations
 

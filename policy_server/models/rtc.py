@@ -1,9 +1,9 @@
 """Real-time chunking in the flow sampler (Black et al. 2025), normalised action units.
 
-The sampler is the flow heads' Euler loop (:meth:`FlowMatchingNet.euler`): ``a_t = t eps + (1 - t) a``
-from ``t = 1`` (noise) to ``t = 0``, ``x <- x - v / N``, with the denoised estimate
-``a0_hat = x - t v`` (for ``ch`` exactly its x0 prediction ``B theta + r``). Given the
-prefix ``Y`` (B, T, D) and per-step weights ``w`` (B, T):
+The sampler is the flow heads' Euler loop (:meth:`FlowMatchingNet.euler`):
+``a_t = t eps + (1 - t) a`` from ``t = 1`` (noise) to ``t = 0``, ``x <- x - v / N``, with the
+denoised estimate ``a0_hat = x - t v`` (for ``ch`` exactly its x0 prediction
+``B theta + r``). Given the prefix ``Y`` (B, T, D) and per-step weights ``w`` (B, T):
 
 - ``hard``: after every step the rows with ``frozen`` set are replaced by
   ``t' eps + (1 - t') Y`` (the same initial noise ``eps``), so at ``t' = 0`` they equal
