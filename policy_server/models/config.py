@@ -10,14 +10,13 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from policy_server.models.heads import registry as heads
 from vla_contracts.param_schema import check_params, param
 
-Variant = Literal["flow", "reg", "ch", "dh"]
 BasisName = Literal["hermite", "poly", "bernstein", "bspline"]
 TextEncoderName = Literal["minilm", "hashed"]
 ObservationMode = Literal["images", "state"]
 OBSERVATION_MODES: tuple[str, ...] = ("images", "state")
-VARIANTS: tuple[str, ...] = ("flow", "reg", "ch", "dh")
 BASES: tuple[str, ...] = ("hermite", "poly", "bernstein", "bspline")
 ChSupervision = Literal["trajectory", "theta_fd", "theta_lsq"]
 CH_SUPERVISIONS: tuple[str, ...] = ("trajectory", "theta_fd", "theta_lsq")
@@ -71,8 +70,9 @@ class ModelConfig:
     """Network sizes, variant and loss settings.
 
     Attributes:
-        variant: ``flow`` (baseline flow matching), ``reg`` (baseline + training-only
-            auxiliary Hermite head), ``ch`` (Hermite scaffold + residual, x0-prediction) or
+        variant: the action head, a name in :mod:`policy_server.models.heads.registry`;
+            built in: ``flow`` (baseline flow matching), ``reg`` (baseline + training-only
+            auxiliary Hermite head), ``ch`` (Hermite scaffold + residual, x0-prediction),
             ``dh`` (quantised Hermite tokens, segment-level autoregression).
         basis: trajectory basis used by reg / ch / dh: ``hermite`` or the paper's ablation
             bases ``poly`` (global cubic), ``bernstein`` (per-segment cubic), ``bspline``
@@ -106,14 +106,15 @@ class ModelConfig:
         ch_supervision: CH's training target (docs/method.md section 4, the paper's
             supervision ablation): ``trajectory`` (the decoded chunk, the paper's default),
             ``theta_fd`` (the coordinates from the Hermite finite-difference encoder;
-            ``basis: hermite`` only) or ``theta_lsq`` (the least-squares coordinates; needs
-            an identifiable basis). Used by ``ch`` only.
+            ``basis: hermite`` only, refused with another basis whatever the head) or
+            ``theta_lsq`` (the least-squares coordinates; needs an identifiable basis). Used
+            by ``ch`` only.
         ch_residual: CH predicts the per-step residual ``r`` (True, the paper) or outputs
             the scaffold ``B theta`` alone (no residual head). Used by ``ch`` only.
         train: optimiser settings.
     """
 
-    variant: Variant = "reg"
+    variant: str = "reg"
     basis: BasisName = "hermite"
     observation: ObservationMode = "images"
     objects: tuple[str, ...] = ("pot", "lid", "block")
@@ -139,8 +140,7 @@ class ModelConfig:
     train: TrainConfig = field(default_factory=TrainConfig)
 
     def __post_init__(self) -> None:
-        if self.variant not in VARIANTS:
-            raise ValueError(f"model.variant = {self.variant!r}: must be one of {list(VARIANTS)}")
+        heads.check_name(self.variant)
         check_params(self, "model")  # ranges, and the Literal fields' allowed values
         if self.observation == "state" and (not self.objects
                                             or len(set(self.objects)) != len(self.objects)):
@@ -150,7 +150,7 @@ class ModelConfig:
             raise ValueError(f"model.d_model={self.d_model} must be divisible by heads={self.heads}")
         if not isinstance(self.ch_residual, bool):
             raise ValueError(f"model.ch_residual must be a bool, got {self.ch_residual!r}")
-        if self.variant == "ch" and self.ch_supervision == "theta_fd" and self.basis != "hermite":
+        if self.ch_supervision == "theta_fd" and self.basis != "hermite":
             raise ValueError(f"model.ch_supervision = 'theta_fd' needs basis 'hermite' (the "
                              f"finite-difference encoder is Hermite's), got {self.basis!r}; "
                              "use 'theta_lsq' or 'trajectory' for other bases")
