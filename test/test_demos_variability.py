@@ -114,7 +114,10 @@ def test_demos_record_cameras_at_camera_hz(driver, tmp_path):
         rec = run_expert_episode(drv, CFG.chunk, 14, cameras=True, max_steps=60)
     finally:
         drv.close()
-    img = rec.images["scene"].astype(int)
+    img = rec.images["scene"][rec.frame_index["scene"]].astype(int)  # the frame of each step
     changed = np.flatnonzero(np.abs(np.diff(img, axis=0)).reshape(len(img) - 1, -1).max(1) > 0)
     assert len(changed) > 5 and set(np.diff(changed)) == {3}  # 30 Hz / 10 Hz
+    assert len(rec.images["scene"]) == 20  # each rendered frame stored once
+    assert np.array_equal(rec.frame_index["scene"], np.arange(60) // 3)
+    assert np.allclose(rec.frame_age["scene"], (np.arange(60) % 3) * CFG.chunk.dt, atol=1e-9)
     assert rec.objects.shape == (60, 21)

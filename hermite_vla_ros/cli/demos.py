@@ -92,7 +92,8 @@ def run(args: argparse.Namespace) -> int:
             if ok or args.keep_failed:
                 ep = Episode(images=rec.images, state=rec.state, actions=rec.actions,
                              prompt=rec.prompt, dt=rec.dt, objects=rec.objects,
-                             chunks=rec.chunks,
+                             chunks=rec.chunks, frame_index=rec.frame_index,
+                             frame_age=rec.frame_age,
                              meta={"source": "scripted_expert", "seed": seed, "success": ok,
                                    "human": args.human, "dart_noise_m": args.dart_noise,
                                    "camera_hz": mj.camera_hz if cameras else None,

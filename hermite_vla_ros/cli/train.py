@@ -3,7 +3,10 @@
 Data sources (``--data``, repeatable): a directory of ``episode_*.npz`` files (the format of
 :mod:`policy_server.data.episodes`, written by ``hermite-vla demos``), a rosbag2 directory or a
 bare ``.mcap`` recorded by the stack, or a LeRobot dataset directory (v3.0 or v2.1, detected by
-``meta/info.json``; :mod:`policy_server.data.lerobot`). Model and schedule come from the
+``meta/info.json``; :mod:`policy_server.data.lerobot`). With the ``images`` observation the
+frames are moved, one episode at a time, into a frame store in ``<out>/frames`` and read per
+batch (:mod:`policy_server.data.frame_store`); training prints the time per step and the peak
+resident memory. Model and schedule come from the
 config's ``model`` section; the flags below override single values.
 
 Data-parallel training (PyTorch DDP; gloo on CPU, NCCL on CUDA): ``--nproc N`` starts N
@@ -57,6 +60,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ckpt-every", type=int, help="override model.train.ckpt_every")
     parser.add_argument("--seed", type=int, help="override model.train.seed")
     parser.add_argument("--num-threads", type=int, help="override model.train.num_threads")
+    parser.add_argument("--random-shift", dest="random_shift_px", type=int,
+                        help="override model.train.random_shift_px (image augmentation, px)")
     parser.add_argument("--resume", help="training checkpoint directory to continue from")
     parser.add_argument("--device", default="cpu", help="cpu or cuda (default cpu)")
     parser.add_argument("--nproc", type=int, default=1,
@@ -65,27 +70,57 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
-def load_sources(paths: list[str], arms, cameras, dt: float):
-    """Episodes from every ``--data`` source, in order."""
+def iter_sources(paths: list[str], arms, cameras, dt: float):
+    """Episodes from every ``--data`` source, in order, one at a time where the source allows
+    (episode files are read one by one; a bag or LeRobot dataset is read whole)."""
     from policy_server.data.bags import episodes_from_bag
-    from policy_server.data.episodes import EpisodeFormatError, episode_files, load_episodes
+    from policy_server.data.episodes import EpisodeFormatError, episode_files, load_episode
     from policy_server.data.lerobot import is_lerobot_dir, load_lerobot
     from vla_contracts.bags.source import looks_like_bag
 
-    episodes = []
     for raw in paths:
         p = Path(raw)
         if is_lerobot_dir(p):  # meta/info.json
-            episodes += load_lerobot(p, cameras)
+            yield from load_lerobot(p, cameras)
         elif p.is_dir() and episode_files(p):
-            episodes += load_episodes(p)
+            yield from (load_episode(f) for f in episode_files(p))
         elif looks_like_bag(p):  # .mcap, rosbag2 directory, also one left open
-            episodes += episodes_from_bag(p, arms, cameras, dt)
+            yield from episodes_from_bag(p, arms, cameras, dt)
         else:
             raise EpisodeFormatError(f"--data {raw}: not an episode directory (episode_*.npz), "
                                      "a rosbag2 directory, a .mcap file or a LeRobot dataset "
                                      "directory (meta/info.json)")
-    return episodes
+
+
+def load_sources(paths: list[str], arms, cameras, dt: float):
+    """Episodes from every ``--data`` source, in order (all in memory)."""
+    return list(iter_sources(paths, arms, cameras, dt))
+
+
+def prepare_episodes(paths: list[str], cfg, model, out: Path, say=print):
+    """The training episodes without images and their :class:`FrameStore` (``images``
+    observation: built in ``<out>/frames``, one episode in memory at a time; ``state``:
+    no store, images dropped as they are read)."""
+    import os
+    import time
+
+    from policy_server.data.episodes import Episode
+    from policy_server.data.frame_store import build_frame_store
+
+    source = iter_sources(paths, cfg.chunk.arms, model.cameras, cfg.chunk.dt)
+    if model.observation != "images":
+        return [e if e.objects is None else  # check_episodes names what is missing
+                Episode({}, e.state, e.actions, e.prompt, e.dt, e.meta, e.objects, e.chunks)
+                for e in source], None
+    rank = int(os.environ.get("RANK", "0") or 0)
+    where = out / ("frames" if rank == 0 else f"frames_rank{rank}")
+    t0 = time.perf_counter()
+    store, episodes = build_frame_store(source, model.cameras, model.image_size, where)
+    rows = ", ".join(f"{n} {c}" for c, n in store.rows.items())
+    h, w = model.image_size
+    say(f"frames: {rows} frames of {h}x{w} ({store.nbytes() / 2 ** 20:.0f} MiB, read per "
+        f"batch) in {where}, built in {time.perf_counter() - t0:.1f} s")
+    return episodes, store
 
 
 def run(args: argparse.Namespace) -> int:
@@ -146,20 +181,22 @@ def _train(args: argparse.Namespace, spawned: bool = False) -> int:
                                    ("lr", args.lr), ("warmup_steps", args.warmup),
                                    ("val_every", args.val_every),
                                    ("ckpt_every", args.ckpt_every), ("seed", args.seed),
-                                   ("num_threads", args.num_threads)) if v is not None}
+                                   ("num_threads", args.num_threads),
+                                   ("random_shift_px", args.random_shift_px)) if v is not None}
         if "lr" in train and model.train.min_lr > train["lr"]:
             train["min_lr"] = train["lr"] * 0.1
         model = dataclasses.replace(model, **top,
                                     train=dataclasses.replace(model.train, **train))
         if args.K is not None:
             cfg = dataclasses.replace(cfg, chunk=dataclasses.replace(cfg.chunk, K=args.K))
-        episodes = load_sources(args.data, cfg.chunk.arms, model.cameras, cfg.chunk.dt)
+        episodes, frames = prepare_episodes(args.data, cfg, model, Path(args.out), say)
         steps = sum(e.length for e in episodes)
         say(f"{len(episodes)} episodes, {steps} steps; variant={model.variant} "
               f"basis={model.basis} T={cfg.chunk.T} K={cfg.chunk.K} D={cfg.chunk.D} "
               f"observation={model.observation}")
         trainer = Trainer(cfg.chunk, model, episodes, args.out, resume=args.resume,
-                          device=args.device, progress=not args.no_progress)
+                          device=args.device, progress=not args.no_progress, log=say,
+                          frames=frames)
         result = trainer.run()
     except (ConfigError, EpisodeFormatError, CheckpointError, ValueError) as exc:
         print(f"error: {exc}")

@@ -8,7 +8,10 @@ the chunk executor's receding horizon. After the expert finishes, the pose is he
 ``settle_steps`` (zero deltas) so the scene comes to rest before the task is scored.
 
 Cameras are read at every step but render at the driver's ``camera_hz`` (10 Hz by default)
-and hold the last frame in between, as the stack's camera topics do at deployment. Every
+and hold the last frame in between, as the stack's camera topics do at deployment. Each
+rendered frame is stored once (a new render stamp); every step stores the index of the latest
+frame and its age (sim time of the step minus the frame's render stamp), which is what the
+policy gets at deployment: the latest published frame, which may be older than the step. Every
 step also records the objects' poses (privileged simulator state,
 :mod:`policy_server.data.objects`, base frame of the first arm).
 
@@ -43,7 +46,10 @@ class EpisodeRecord:
     """What one expert rollout produced.
 
     Attributes:
-        images: camera name -> uint8 (N, H, W, 3) (empty when recorded without cameras).
+        images: camera name -> uint8 (M, H, W, 3), each rendered frame once (empty when
+            recorded without cameras).
+        frame_index: camera name -> int64 (N,) row of ``images`` seen at each step.
+        frame_age: camera name -> float32 (N,) age of that frame at the step (s).
         state: float32 (N, 8 * n_arms) measured EE pose xyz + quat xyzw + gripper.
         actions: float32 (N, 7 * n_arms) EE deltas + absolute gripper per step.
         prompt: the task instruction.
@@ -74,6 +80,8 @@ class EpisodeRecord:
     objects: np.ndarray = field(default_factory=lambda: np.zeros((0, 21), np.float32))
     chunks: np.ndarray | None = None
     executed: np.ndarray = field(default_factory=lambda: np.zeros((0, 7), np.float32))
+    frame_index: dict[str, np.ndarray] = field(default_factory=dict)
+    frame_age: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 def state_vector(state: RobotState, arms: tuple[str, ...]) -> np.ndarray:
@@ -130,6 +138,9 @@ def run_expert_episode(driver: MujocoDriver, spec: ChunkSpec, seed: int,
     cmd = {a: st.arms[a].ee_pose for a in arms}
     grip = {a: 0.0 for a in arms}
     frames: dict[str, list[np.ndarray]] = {}
+    stamps: dict[str, float] = {}
+    frame_index: dict[str, list[int]] = {}
+    frame_age: dict[str, list[float]] = {}
     states, objects, actions, executed, chunks, step_t, render_t = [], [], [], [], [], [], []
     queue: list[np.ndarray] = []
     settle = 0
@@ -159,7 +170,11 @@ def run_expert_episode(driver: MujocoDriver, spec: ChunkSpec, seed: int,
         if cameras:
             t0 = time.perf_counter()
             for name, f in driver.read_cameras().items():
-                frames.setdefault(name, []).append(f.rgb)
+                if stamps.get(name) != f.stamp:  # a new render
+                    frames.setdefault(name, []).append(f.rgb)
+                    stamps[name] = f.stamp
+                frame_index.setdefault(name, []).append(len(frames[name]) - 1)
+                frame_age.setdefault(name, []).append(max(0.0, driver.sim_time - f.stamp))
             render_t.append(time.perf_counter() - t0)
         states.append(state_vector(driver.read_state(), arms))
         objects.append(object_vector(driver, arms[0]))
@@ -181,4 +196,6 @@ def run_expert_episode(driver: MujocoDriver, spec: ChunkSpec, seed: int,
         actions=acts, prompt=prompt, dt=spec.dt, status=driver.task_status(), seed=seed,
         step_ms=np.asarray(step_t) * 1e3, render_ms=np.asarray(render_t) * 1e3,
         objects=np.stack(objects), chunks=np.stack(chunks) if dart else None,
-        executed=np.stack(executed).astype(np.float32))
+        executed=np.stack(executed).astype(np.float32),
+        frame_index={k: np.asarray(v, np.int64) for k, v in frame_index.items()},
+        frame_age={k: np.asarray(v, np.float32) for k, v in frame_age.items()})

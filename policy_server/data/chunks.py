@@ -18,10 +18,12 @@ import torch
 
 from policy_server.bases import make_basis
 from vla_contracts.chunk_spec import STATE_GRIPPER_OFFSET, STATE_PER_ARM, ChunkSpec
+from policy_server.data.augment import draw_shifts, random_shift
 from policy_server.data.episodes import Episode, EpisodeFormatError
+from policy_server.data.frame_store import FrameStore, in_memory_store
 from policy_server.models.config import ModelConfig
 from policy_server.data.objects import OBJECT_POSE_DIM
-from policy_server.models.inputs import images_to_tensor, model_state
+from policy_server.models.inputs import model_state
 from policy_server.models.text import prompt_features
 from policy_server.normalization import QuantileNormalizer, Stats
 
@@ -78,11 +80,11 @@ def check_episodes(episodes: Sequence[Episode], spec: ChunkSpec, cfg: ModelConfi
             raise EpisodeFormatError(f"episode {i} carries expert chunks of shape "
                                      f"{ep.chunks.shape[1:]}, chunk needs (T={spec.T}, "
                                      f"D={spec.D})")
-        missing = [c for c in cfg.cameras if c not in ep.images] \
+        missing = [c for c in cfg.cameras if c not in ep.frame_index] \
             if cfg.observation == "images" else []
         if missing:
             raise EpisodeFormatError(f"episode {i} lacks cameras {missing}; model.cameras = "
-                                     f"{list(cfg.cameras)}, episode has {sorted(ep.images)}")
+                                     f"{list(cfg.cameras)}, episode has {ep.cameras}")
         if ep.actions.shape[1] != spec.D or ep.state.shape[1] != spec.state_dim:
             raise EpisodeFormatError(
                 f"episode {i} has D={ep.actions.shape[1]}, state {ep.state.shape[1]}; chunk "
@@ -117,30 +119,46 @@ def compute_stats(episodes: Sequence[Episode], spec: ChunkSpec, cfg: ModelConfig
 
 
 class ChunkDataset:
-    """All (observation, chunk) samples of some episodes, held in memory as tensors.
+    """All (observation, chunk) samples of some episodes.
 
-    Images are resized once to ``cfg.image_size`` and kept as uint8; :meth:`batch` returns
+    Frames stay uint8 in a :class:`FrameStore` (once per rendered frame, at
+    ``cfg.image_size``), read per batch; each sample keeps the row of the latest frame at its
+    step (``Episode.frame_index``), so a step sees the frame the policy would get at
+    deployment. State, chunks and prompt features are held as tensors. :meth:`batch` returns
     float model inputs with normalised state and actions.
+
+    Args:
+        episodes: with images, or without (frames moved into ``frames`` by
+            :func:`policy_server.data.frame_store.build_frame_store`).
+        frames: the store the image-less episodes' ``frame_index`` rows refer to; default:
+            the episodes' own frames are put into an in-memory store.
     """
 
     def __init__(self, episodes: Sequence[Episode], spec: ChunkSpec, cfg: ModelConfig,
-                 stats: Stats) -> None:
+                 stats: Stats, frames: FrameStore | None = None) -> None:
         check_episodes(episodes, spec, cfg)
         self.spec, self.cfg, self.stats = spec, cfg, stats
-        cams = cfg.cameras if cfg.observation == "images" else ()
-        imgs: dict[str, list[torch.Tensor]] = {c: [] for c in cams}
+        cams = tuple(cfg.cameras) if cfg.observation == "images" else ()
+        if cams and frames is None:
+            frames, episodes = in_memory_store(episodes, cams, cfg.image_size)
+        self.frames = frames
         states, chunks, tokens = [], [], []
+        rows: dict[str, list[np.ndarray]] = {c: [] for c in cams}
+        ages: dict[str, list[np.ndarray]] = {c: [] for c in cams}
         for ep in episodes:
             for cam in cams:
-                x = images_to_tensor(ep.images[cam], cfg.image_size)
-                imgs[cam].append(((x + 1.0) * 127.5).round().clamp(0, 255).to(torch.uint8))
+                rows[cam].append(ep.frame_index[cam])
+                ages[cam].append(ep.frame_age[cam])
             states.append(stats.state.normalize(model_state(ep.state, ep.objects, cfg)))
             cut = np.stack([sample_chunk(ep, i, spec) for i in range(ep.length)])
-            chunks.append(stats.action.normalize(cut.astype(np.float64)))
+            chunks.append(stats.action.normalize(cut.astype(np.float64)).astype(np.float32))
             feats = prompt_features(ep.prompt, cfg.text_encoder, cfg.vocab_size,
                                     cfg.max_prompt_tokens)
             tokens += [feats] * ep.length
-        self.images = {c: torch.cat(v) for c, v in imgs.items()}
+        self.frame_rows = {c: np.concatenate(v) for c, v in rows.items()}
+        """camera -> int64 (n_samples,) store row of the frame each sample sees."""
+        self.frame_age = {c: np.concatenate(v) for c, v in ages.items()}
+        """camera -> float32 (n_samples,) age of that frame at the sample's step (s)."""
         self.state = torch.as_tensor(np.concatenate(states), dtype=torch.float32)
         self.actions = torch.as_tensor(np.concatenate(chunks), dtype=torch.float32)
         self.tokens = torch.as_tensor(np.stack(tokens))
@@ -148,11 +166,21 @@ class ChunkDataset:
     def __len__(self) -> int:
         return int(self.state.shape[0])
 
-    def batch(self, index: np.ndarray | Sequence[int],
-              device: torch.device | str = "cpu") -> dict:
-        """Model inputs for the samples ``index``."""
-        idx = torch.as_tensor(np.asarray(index), dtype=torch.long)
-        images = {c: (v[idx].to(device, torch.float32) / 127.5 - 1.0)
-                  for c, v in self.images.items()}
+    def batch(self, index: np.ndarray | Sequence[int], device: torch.device | str = "cpu",
+              shift_px: int = 0, shifts: np.ndarray | None = None) -> dict:
+        """Model inputs for the samples ``index``; with ``shift_px > 0`` the images are
+        shifted by up to that many pixels (training augmentation,
+        :func:`policy_server.data.augment.random_shift`) at the crop offsets ``shifts``
+        (``(len(index), n_cameras, 2)``, in ``cfg.cameras`` order; default drawn here)."""
+        index = np.asarray(index, dtype=np.int64)
+        idx = torch.as_tensor(index)
+        if shift_px and shifts is None:
+            shifts = draw_shifts(len(index), len(self.frame_rows), shift_px)
+        images = {}
+        for k, (cam, rows) in enumerate(self.frame_rows.items()):
+            assert self.frames is not None
+            x = torch.from_numpy(self.frames.read(cam, rows[index])).permute(0, 3, 1, 2)
+            x = x.to(device, torch.float32) / 127.5 - 1.0
+            images[cam] = random_shift(x, shift_px, shifts[:, k]) if shift_px else x
         return {"images": images, "state": self.state[idx].to(device),
                 "tokens": self.tokens[idx].to(device), "actions": self.actions[idx].to(device)}

@@ -2,7 +2,13 @@
 
 An :class:`Episode` of N steps at period ``dt`` (seconds) holds, for step i:
 
-- ``images[cam][i]``: uint8 (H, W, 3) RGB seen at step i;
+- ``images[cam]``: uint8 (M, H, W, 3) RGB, every frame the camera rendered, once each (a
+  camera renders slower than the control rate, so M < N; older files hold one frame per
+  step, M = N);
+- ``frame_index[cam][i]``: int64, the row of ``images[cam]`` holding the latest frame at
+  step i, i.e. what the policy gets at deployment (the latest published frame);
+- ``frame_age[cam][i]``: float32 seconds from that frame's render stamp to step i (>= 0; 0
+  for per-step files, whose frame ages are unknown);
 - ``state[i]``: float32 ``8 * n_arms`` (per arm: EE position xyz m, quaternion xyzw, gripper
   0 open .. 1 closed) measured at step i;
 - ``actions[i]``: float32 D, the action taken at step i in ChunkSpec conventions: per arm the
@@ -15,11 +21,14 @@ An :class:`Episode` of N steps at period ``dt`` (seconds) holds, for step i:
   step i (noise-injected demonstrations); training then uses it instead of cutting
   ``actions[i : i + T]``.
 
-An episode needs at least one camera or the ``objects`` array.
+An episode needs at least one camera or the ``objects`` array. An episode whose frames were
+moved into a :class:`policy_server.data.frame_store.FrameStore` for training keeps
+``frame_index`` (rows of the store) and ``frame_age`` with ``images`` empty.
 
-File keys (format_version 1): ``format_version``, ``prompt`` (str), ``dt``, ``state``,
-``actions``, ``image.<cam>`` per camera, and optional ``objects``, ``chunks``, ``meta`` (a JSON
-string).
+File keys (format_version 2): ``format_version``, ``prompt`` (str), ``dt``, ``state``,
+``actions``, ``image.<cam>``, ``frame_index.<cam>`` and ``frame_age.<cam>`` per camera, and
+optional ``objects``, ``chunks``, ``meta`` (a JSON string). Format 1 files (one frame per step,
+no ``frame_index`` / ``frame_age``) are read too.
 """
 from __future__ import annotations
 
@@ -31,7 +40,8 @@ from typing import Any
 
 import numpy as np
 
-EPISODE_FORMAT_VERSION = 1
+EPISODE_FORMAT_VERSION = 2
+READABLE_EPISODE_VERSIONS = (1, 2)
 EPISODE_GLOB = "episode_*.npz"
 
 
@@ -44,7 +54,7 @@ class Episode:
     """One demonstration (see the module docstring for the per-step meaning).
 
     Attributes:
-        images: camera name -> uint8 (N, H, W, 3).
+        images: camera name -> uint8 (M, H, W, 3), each rendered frame once.
         state: float32 (N, 8 * n_arms).
         actions: float32 (N, D).
         prompt: language instruction.
@@ -52,6 +62,10 @@ class Episode:
         meta: free-form JSON-able info (task, success, seed, source, ...).
         objects: float32 (N, 7 * n_objects) or None.
         chunks: float32 (N, T, D) or None.
+        frame_index: camera name -> int64 (N,) row of the latest frame at each step (default:
+            one frame per step, ``arange(N)``).
+        frame_age: camera name -> float32 (N,) seconds since that frame was rendered (default
+            zeros).
     """
 
     images: dict[str, np.ndarray]
@@ -62,6 +76,8 @@ class Episode:
     meta: dict[str, Any] = field(default_factory=dict)
     objects: np.ndarray | None = None
     chunks: np.ndarray | None = None
+    frame_index: dict[str, np.ndarray] = field(default_factory=dict)
+    frame_age: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.state = np.asarray(self.state, dtype=np.float32)
@@ -71,11 +87,26 @@ class Episode:
         if self.chunks is not None:
             self.chunks = np.asarray(self.chunks, dtype=np.float32)
         self.images = {str(k): np.asarray(v) for k, v in self.images.items()}
+        n = self.length
+        self.frame_index = {str(c): np.asarray(self.frame_index.get(c, np.arange(n)),
+                                               dtype=np.int64)
+                            for c in (*self.images, *self.frame_index)}
+        self.frame_age = {c: np.asarray(self.frame_age.get(c, np.zeros(n)), dtype=np.float32)
+                          for c in self.frame_index}
         self.validate()
 
     @property
     def length(self) -> int:
         return int(self.state.shape[0])
+
+    @property
+    def cameras(self) -> list[str]:
+        """Camera names (also those whose frames live in a frame store)."""
+        return sorted(self.frame_index)
+
+    def step_frames(self, cam: str) -> np.ndarray:
+        """uint8 (N, H, W, 3): the frame seen at every step (held frames repeated)."""
+        return self.images[cam][self.frame_index[cam]]
 
     def validate(self) -> None:
         """Raise :class:`EpisodeFormatError` naming the first inconsistency."""
@@ -87,7 +118,7 @@ class Episode:
         if self.actions.shape != (n, 7 * n_arms):
             raise EpisodeFormatError(f"actions must be (N={n}, D={7 * n_arms}) for {n_arms} "
                                      f"arm(s), got {self.actions.shape}")
-        if not self.images and self.objects is None:
+        if not self.frame_index and self.objects is None:
             raise EpisodeFormatError("an episode needs at least one camera in images or the "
                                      "objects array")
         if self.objects is not None and (self.objects.ndim != 2 or self.objects.shape[0] != n
@@ -101,9 +132,22 @@ class Episode:
             raise EpisodeFormatError(f"chunks must be finite (N={n}, T, D={7 * n_arms}), got "
                                      f"{self.chunks.shape}")
         for cam, img in self.images.items():
-            if img.dtype != np.uint8 or img.ndim != 4 or img.shape[0] != n or img.shape[3] != 3:
-                raise EpisodeFormatError(f"images[{cam!r}] must be uint8 (N={n}, H, W, 3), "
+            if img.dtype != np.uint8 or img.ndim != 4 or img.shape[0] < 1 or img.shape[3] != 3:
+                raise EpisodeFormatError(f"images[{cam!r}] must be uint8 (M >= 1, H, W, 3), "
                                          f"got {img.dtype} {img.shape}")
+        for cam, idx in self.frame_index.items():
+            rows = self.images[cam].shape[0] if cam in self.images else None
+            if idx.shape != (n,) or (n and idx.min() < 0) or \
+                    (rows is not None and idx.max() >= rows):
+                raise EpisodeFormatError(f"frame_index[{cam!r}] must be (N={n},) rows in "
+                                         f"[0, {rows}), got shape {idx.shape}")
+            if np.any(np.diff(idx) < 0):
+                raise EpisodeFormatError(f"frame_index[{cam!r}] must not decrease (a step sees "
+                                         "its latest frame)")
+            age = self.frame_age[cam]
+            if age.shape != (n,) or not np.all(np.isfinite(age)) or np.any(age < 0):
+                raise EpisodeFormatError(f"frame_age[{cam!r}] must be (N={n},) finite seconds "
+                                         f">= 0, got shape {age.shape}")
         if not np.all(np.isfinite(self.state)) or not np.all(np.isfinite(self.actions)):
             raise EpisodeFormatError("state / actions contain NaN or inf")
         if not isinstance(self.prompt, str):
@@ -132,6 +176,12 @@ def save_episode(directory: str | Path, episode: Episode, index: int | None = No
         index = max(existing, default=-1) + 1
     path = out / f"episode_{index:06d}.npz"
     arrays = {f"image.{cam}": img for cam, img in episode.images.items()}
+    if episode.frame_index and not episode.images:
+        raise EpisodeFormatError(f"the frames of cameras {episode.cameras} are in a frame "
+                                 "store; save the episode they were taken from")
+    arrays |= {f"frame_index.{c}": episode.frame_index[c].astype(np.int32)
+               for c in episode.images}
+    arrays |= {f"frame_age.{c}": episode.frame_age[c] for c in episode.images}
     for key in ("objects", "chunks"):
         if getattr(episode, key) is not None:
             arrays[key] = getattr(episode, key)
@@ -159,14 +209,19 @@ def load_episode(path: str | Path) -> Episode:
     if missing:
         raise EpisodeFormatError(f"{p}: missing keys {missing}; present: {sorted(data)}")
     version = int(data["format_version"])
-    if version != EPISODE_FORMAT_VERSION:
+    if version not in READABLE_EPISODE_VERSIONS:
         raise EpisodeFormatError(f"{p}: episode format_version {version} is not supported "
-                                 f"(this build reads {EPISODE_FORMAT_VERSION})")
-    images = {k.split(".", 1)[1]: v for k, v in data.items() if k.startswith("image.")}
+                                 f"(this build reads {list(READABLE_EPISODE_VERSIONS)})")
+
+    def per_camera(prefix: str) -> dict[str, np.ndarray]:
+        return {k.split(".", 1)[1]: v for k, v in data.items() if k.startswith(prefix)}
+
     meta = json.loads(str(data["meta"])) if "meta" in data else {}
     try:
-        return Episode(images, data["state"], data["actions"], str(data["prompt"]),
-                       float(data["dt"]), meta, data.get("objects"), data.get("chunks"))
+        return Episode(per_camera("image."), data["state"], data["actions"],
+                       str(data["prompt"]), float(data["dt"]), meta, data.get("objects"),
+                       data.get("chunks"), per_camera("frame_index."),
+                       per_camera("frame_age."))
     except EpisodeFormatError as exc:
         raise EpisodeFormatError(f"{p}: {exc}") from None
 

@@ -116,7 +116,7 @@ class LeRobotWriter:
     def _columns(self, ep: Episode) -> dict[str, np.ndarray]:
         cols = {F.STATE_KEY: ep.state, F.ACTION_KEY: ep.actions, F.OBJECTS_KEY: ep.objects,
                 F.CHUNK_KEY: ep.chunks}
-        cols |= {F.IMAGE_PREFIX + c: img for c, img in ep.images.items()}
+        cols |= {F.IMAGE_PREFIX + c: ep.step_frames(c) for c in ep.images}  # one per step
         return {k: v for k, v in cols.items() if v is not None}
 
     def add(self, ep: Episode) -> None:

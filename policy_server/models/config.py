@@ -14,6 +14,11 @@ Variant = Literal["flow", "reg", "ch", "dh"]
 BasisName = Literal["hermite", "poly", "bernstein", "bspline"]
 TextEncoderName = Literal["minilm", "hashed"]
 ObservationMode = Literal["images", "state"]
+ImagePool = Literal["spatial_softmax", "avg"]
+IMAGE_POOLS: tuple[str, ...] = ("spatial_softmax", "avg")
+LEGACY_MODEL_VALUES: dict[str, Any] = {"image_pool": "avg", "language_film": False}
+"""Values of model keys that checkpoints written before the key existed were trained with
+(:meth:`ModelConfig.from_dict` fills them in when a stored config lacks the key)."""
 OBSERVATION_MODES: tuple[str, ...] = ("images", "state")
 VARIANTS: tuple[str, ...] = ("flow", "reg", "ch", "dh")
 BASES: tuple[str, ...] = ("hermite", "poly", "bernstein", "bspline")
@@ -40,6 +45,8 @@ class TrainConfig:
         log_every: steps between progress-bar loss updates.
         seed: seeds parameter init, batch order, flow noise and flow times.
         num_threads: torch CPU threads (0 keeps torch's default).
+        random_shift_px: random-shift augmentation of training images (DrQ): each image is
+            shifted by up to this many pixels per axis, border repeated (0 disables).
     """
 
     steps: int = 3000
@@ -55,12 +62,14 @@ class TrainConfig:
     log_every: int = 10
     seed: int = 0
     num_threads: int = 0
+    random_shift_px: int = 4
 
     def __post_init__(self) -> None:
         for name in ("steps", "batch_size"):
             if getattr(self, name) < 1:
                 raise ValueError(f"model.train.{name} must be >= 1, got {getattr(self, name)}")
-        for name in ("warmup_steps", "val_every", "ckpt_every", "num_threads"):
+        for name in ("warmup_steps", "val_every", "ckpt_every", "num_threads",
+                     "random_shift_px"):
             if getattr(self, name) < 0:
                 raise ValueError(f"model.train.{name} must be >= 0, got {getattr(self, name)}")
         if self.log_every < 1:
@@ -97,8 +106,16 @@ class ModelConfig:
         image_size: ``(height, width)`` pixels the encoder sees; other sizes are resized.
         d_model: width of context tokens and action-expert features ``h``.
         cnn_channels: channels of the stride-2 conv stages of the image encoder.
-        image_tokens: the last conv map is average-pooled to ``image_tokens x image_tokens``
-            tokens per camera.
+        image_tokens: ``image_tokens x image_tokens`` context tokens per camera.
+        image_pool: how the last conv map becomes tokens: ``spatial_softmax`` (a 1x1 conv to
+            ``keypoints`` maps, each reduced to its expected image position, as in robomimic
+            and diffusion policy; the 2 * keypoints coordinates are projected to the tokens)
+            or ``avg`` (average-pooled to the token grid).
+        keypoints: ``spatial_softmax`` keypoints per camera.
+        language_film: the instruction conditions the image features (FiLM: a per-channel
+            scale and shift of every conv stage, computed from the instruction embedding)
+            and the action expert's queries (added like the flow-time embedding); False: the
+            instruction is only one context token.
         expert_layers: transformer decoder layers of the action expert.
         heads: attention heads (``d_model`` must be divisible by it).
         ff_mult: feed-forward width as a multiple of ``d_model``.
@@ -132,6 +149,9 @@ class ModelConfig:
     d_model: int = 128
     cnn_channels: tuple[int, ...] = (16, 32, 64, 128)
     image_tokens: int = 2
+    image_pool: ImagePool = "spatial_softmax"
+    keypoints: int = 32
+    language_film: bool = True
     expert_layers: int = 3
     heads: int = 4
     ff_mult: int = 2
@@ -175,6 +195,12 @@ class ModelConfig:
         for name in positive:
             if getattr(self, name) < 1:
                 raise ValueError(f"model.{name} must be >= 1, got {getattr(self, name)}")
+        if self.image_pool not in IMAGE_POOLS:
+            raise ValueError(f"model.image_pool = {self.image_pool!r}: must be one of "
+                             f"{list(IMAGE_POOLS)}")
+        if self.keypoints < 1 or not isinstance(self.language_film, bool):
+            raise ValueError(f"model.keypoints must be >= 1 and model.language_film a bool, "
+                             f"got {self.keypoints}, {self.language_film!r}")
         if self.d_model % self.heads:
             raise ValueError(f"model.d_model={self.d_model} must be divisible by heads={self.heads}")
         if self.lambda_hermite < 0:
@@ -207,7 +233,9 @@ class ModelConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> "ModelConfig":
-        """Inverse of :meth:`to_dict`.
+        """Inverse of :meth:`to_dict`; keys a stored config lacks because it predates them
+        get the value it was trained with (``LEGACY_MODEL_VALUES``), other absent keys the
+        defaults.
 
         Raises:
             ValueError: an unknown key (the known ones are listed) or an invalid value.
@@ -216,7 +244,7 @@ class ModelConfig:
         unknown = sorted(set(data) - known)
         if unknown:
             raise ValueError(f"unknown model key(s) {unknown}; known keys: {sorted(known)}")
-        kw = dict(data)
+        kw = {**{k: v for k, v in LEGACY_MODEL_VALUES.items() if k not in data}, **data}
         for name in ("cameras", "image_size", "cnn_channels", "objects"):
             if name in kw:
                 kw[name] = tuple(kw[name])

@@ -2,7 +2,16 @@
 
 Context tokens ``c`` (B x N_ctx x d): per camera ``image_tokens^2`` tokens from a small CNN
 (shared weights, a learned per-camera embedding added), one proprioception token, one
-instruction token. Images enter as float in [-1, 1], shape (B, 3, H, W).
+instruction token, always the last (``INSTRUCTION_TOKEN``). Images enter as float in [-1, 1],
+shape (B, 3, H, W).
+
+With ``model.language_film`` the instruction token also FiLM-conditions every conv stage of
+the CNN (the visual features depend on what was asked), and the action expert adds it to its
+queries (:class:`policy_server.models.expert.ActionExpert`).
+
+The CNN is sized for a CPU (GroupNorm, spatial softmax: the kind robomimic and diffusion
+policy use on small data): at 96 x 96 with channels (16, 32, 64, 128) it costs about 11 M
+multiply-adds per image, where a ResNet-18 costs about 330 M.
 
 ``model.observation = "state"`` (privileged simulator state): no image encoder; an MLP maps
 the normalised state vector (proprioception + object poses) to ``state_tokens`` tokens, plus
@@ -16,13 +25,44 @@ from torch import nn
 from policy_server.models.config import ModelConfig
 from policy_server.models.text import TextEncoder
 
+INSTRUCTION_TOKEN = -1
+"""Index of the instruction token in the context tokens (both observation modes)."""
+
+
+class SpatialSoftmax(nn.Module):
+    """Feature maps (B, C, h, w) -> a 1x1 conv to ``keypoints`` maps, a softmax over each
+    map's pixels, and the expected (x, y) position in [-1, 1] of each: (B, 2 * keypoints)
+    (Levine et al. 2016; robomimic's and diffusion policy's image encoders)."""
+
+    def __init__(self, channels: int, keypoints: int) -> None:
+        super().__init__()
+        self.to_maps = nn.Conv2d(channels, keypoints, 1)
+        self.log_temperature = nn.Parameter(torch.zeros(()))
+
+    def forward(self, f: torch.Tensor) -> torch.Tensor:
+        maps = self.to_maps(f)
+        b, k, h, w = maps.shape
+        attn = torch.softmax(maps.flatten(2) / self.log_temperature.exp(), -1)  # (B, k, h*w)
+        ys = torch.linspace(-1.0, 1.0, h, device=f.device, dtype=f.dtype)
+        xs = torch.linspace(-1.0, 1.0, w, device=f.device, dtype=f.dtype)
+        grid_y, grid_x = torch.meshgrid(ys, xs, indexing="ij")
+        pos = torch.stack([grid_x.flatten(), grid_y.flatten()], -1)  # (h*w, 2)
+        return (attn @ pos).flatten(1)
+
 
 class ImageEncoder(nn.Module):
-    """Stride-2 conv stages (GroupNorm + GELU), average-pooled to a grid of tokens."""
+    """Stride-2 conv stages (GroupNorm, optional FiLM, GELU), reduced to ``grid^2`` tokens by
+    a spatial softmax (``pool = "spatial_softmax"``) or average pooling (``"avg"``).
 
-    def __init__(self, channels: tuple[int, ...], grid: int, d_model: int) -> None:
+    With ``film_dim`` set, :meth:`forward` takes a conditioning vector (B, film_dim) (the
+    instruction) that scales and shifts every stage's normalised channels: ``x * (1 + gamma)
+    + beta`` (FiLM, Perez et al. 2018).
+    """
+
+    def __init__(self, channels: tuple[int, ...], grid: int, d_model: int,
+                 pool: str = "avg", keypoints: int = 32, film_dim: int | None = None) -> None:
         super().__init__()
-        layers: list[nn.Module] = []
+        layers: list[nn.Module] = []  # conv, norm, act per stage (checkpoint keys conv.<n>)
         c_in = 3
         for i, c in enumerate(channels):
             k = 5 if i == 0 else 3
@@ -30,13 +70,32 @@ class ImageEncoder(nn.Module):
                        nn.GroupNorm(min(8, c), c), nn.GELU()]
             c_in = c
         self.conv = nn.Sequential(*layers)
-        self.pool = nn.AdaptiveAvgPool2d(grid)
-        self.proj = nn.Linear(c_in, d_model)
+        self.channels = tuple(channels)
+        self.film = nn.Linear(film_dim, 2 * sum(channels)) if film_dim else None
+        self.grid, self.d_model, self.pool_kind = grid, d_model, pool
+        if pool == "spatial_softmax":
+            self.keypoints = SpatialSoftmax(c_in, keypoints)
+            self.proj = nn.Linear(2 * keypoints, grid * grid * d_model)
+        else:
+            self.pool = nn.AdaptiveAvgPool2d(grid)
+            self.proj = nn.Linear(c_in, d_model)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """(B, 3, H, W) -> (B, grid^2, d_model)."""
-        f = self.pool(self.conv(x))
-        return self.proj(f.flatten(2).transpose(1, 2))
+    def forward(self, x: torch.Tensor, cond: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, 3, H, W) [+ cond (B, film_dim)] -> (B, grid^2, d_model)."""
+        film = None
+        if self.film is not None:
+            if cond is None:
+                raise ValueError("this image encoder is FiLM-conditioned: pass cond")
+            film = torch.split(self.film(cond), [c for c in self.channels for _ in (0, 1)], -1)
+        for i in range(len(self.channels)):
+            x = self.conv[3 * i + 1](self.conv[3 * i](x))
+            if film is not None:
+                gamma, beta = film[2 * i], film[2 * i + 1]
+                x = x * (1.0 + gamma[:, :, None, None]) + beta[:, :, None, None]
+            x = self.conv[3 * i + 2](x)
+        if self.pool_kind == "spatial_softmax":
+            return self.proj(self.keypoints(x)).view(-1, self.grid * self.grid, self.d_model)
+        return self.proj(self.pool(x).flatten(2).transpose(1, 2))
 
 
 class StateEncoder(nn.Module):
@@ -72,14 +131,16 @@ class ObservationEncoder(nn.Module):
                                           cfg.d_model, cfg.state_tokens)
             return
         self.cameras = tuple(cfg.cameras)
-        self.image = ImageEncoder(tuple(cfg.cnn_channels), cfg.image_tokens, cfg.d_model)
+        self.image = ImageEncoder(tuple(cfg.cnn_channels), cfg.image_tokens, cfg.d_model,
+                                  cfg.image_pool, cfg.keypoints,
+                                  cfg.d_model if cfg.language_film else None)
         self.camera_embed = nn.Parameter(torch.zeros(len(self.cameras), 1, cfg.d_model))
         self.state = nn.Sequential(nn.Linear(state_dim, cfg.d_model), nn.GELU(),
                                    nn.Linear(cfg.d_model, cfg.d_model))
 
     @property
     def n_tokens_per_camera(self) -> int:
-        return self.image.pool.output_size ** 2  # type: ignore[operator]
+        return self.image.grid ** 2
 
     def forward(self, images: dict[str, torch.Tensor], state: torch.Tensor,
                 tokens: torch.Tensor) -> torch.Tensor:
@@ -88,9 +149,12 @@ class ObservationEncoder(nn.Module):
         if self.mode == "state":
             return self.norm(torch.cat([self.state_mlp(state), self.text(tokens)], 1))
         batch = state.shape[0]
+        lang = self.text(tokens)
         stacked = torch.cat([images[c] for c in self.cameras], 0)
-        feats = self.image(stacked).view(len(self.cameras), batch, -1, self.camera_embed.shape[-1])
+        cond = lang[:, 0].repeat(len(self.cameras), 1) if self.image.film is not None else None
+        feats = self.image(stacked, cond).view(len(self.cameras), batch, -1,
+                                               self.camera_embed.shape[-1])
         feats = feats + self.camera_embed.unsqueeze(1)
         img_tokens = feats.permute(1, 0, 2, 3).reshape(batch, -1, feats.shape[-1])
-        ctx = torch.cat([img_tokens, self.state(state).unsqueeze(1), self.text(tokens)], 1)
+        ctx = torch.cat([img_tokens, self.state(state).unsqueeze(1), lang], 1)
         return self.norm(ctx)

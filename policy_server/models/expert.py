@@ -39,11 +39,18 @@ class DecoderStack(nn.Module):
 
 
 class ActionExpert(nn.Module):
-    """(noised chunk a_t, flow time t, context c) -> features h (B x T x d)."""
+    """(noised chunk a_t, flow time t, context c) -> features h (B x T x d).
+
+    With ``language``, the instruction token (the context's last,
+    ``policy_server.models.encoder.INSTRUCTION_TOKEN``) is projected and added to every query,
+    as the flow-time embedding is, so the head is conditioned on it directly, not only through
+    cross-attention.
+    """
 
     def __init__(self, T: int, D: int, d_model: int, heads: int, layers: int,
-                 ff_mult: int) -> None:
+                 ff_mult: int, language: bool = False) -> None:
         super().__init__()
+        self.language = nn.Linear(d_model, d_model) if language else None
         self.d_model = d_model
         self.action_in = nn.Linear(D, d_model)
         self.pos = nn.Parameter(torch.randn(1, T, d_model) * 0.02)
@@ -54,4 +61,6 @@ class ActionExpert(nn.Module):
     def forward(self, a_t: torch.Tensor, t: torch.Tensor, ctx: torch.Tensor) -> torch.Tensor:
         temb = self.time_mlp(time_embedding(t, self.d_model)).unsqueeze(1)
         x = self.action_in(a_t) + self.pos + temb
+        if self.language is not None:
+            x = x + self.language(ctx[:, -1:])
         return self.blocks(x, ctx)

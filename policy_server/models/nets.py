@@ -99,7 +99,7 @@ class FlowNet(PolicyNet):
     def __init__(self, spec: ChunkSpec, cfg: ModelConfig) -> None:
         super().__init__(spec, cfg)
         self.expert = ActionExpert(spec.T, spec.D, cfg.d_model, cfg.heads, cfg.expert_layers,
-                                   cfg.ff_mult)
+                                   cfg.ff_mult, language=cfg.language_film)
         self.velocity_head = nn.Linear(cfg.d_model, spec.D)
 
     def velocity(self, a_t: torch.Tensor, t: torch.Tensor, ctx: torch.Tensor):
@@ -132,7 +132,7 @@ class CHNet(PolicyNet):
     def __init__(self, spec: ChunkSpec, cfg: ModelConfig) -> None:
         super().__init__(spec, cfg)
         self.expert = ActionExpert(spec.T, spec.D, cfg.d_model, cfg.heads, cfg.expert_layers,
-                                   cfg.ff_mult)
+                                   cfg.ff_mult, language=cfg.language_film)
         self.theta_head = mlp(cfg.d_model, cfg.aux_hidden, self.basis.n_coef * spec.D_c)
         self.residual_head = nn.Linear(cfg.d_model, spec.D_c) if cfg.ch_residual else None
         self.gripper_head = nn.Linear(cfg.d_model, self.n_grip)

@@ -10,6 +10,15 @@ Output directory layout::
     <out>/final/                  inference export of the last step (no train state; for Reg
                                   no auxiliary head)
     <out>/history.jsonl           one JSON line per logged / validated step
+    <out>/frames/                 the training frames (``hermite-vla train`` builds it:
+                                  :mod:`policy_server.data.frame_store`)
+
+Camera frames are read per batch from a :class:`FrameStore` (uint8, once per rendered frame),
+so memory does not grow with the number of frames. Every logged step records its wall time
+(``step_ms``: batch reading, forward, backward, optimiser; ``step_cpu_ms`` its CPU time over
+all threads) and the process's peak resident
+memory so far (``peak_rss_mb``); :meth:`Trainer.run` logs both at every validation and at the
+end.
 
 Under ``torchrun`` or ``train --nproc N`` (environment ``WORLD_SIZE > 1``) the run is
 data-parallel (PyTorch DDP, :mod:`policy_server.training.distributed`): each process takes
@@ -19,6 +28,9 @@ from __future__ import annotations
 
 import json
 import math
+import resource
+import sys
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
@@ -35,8 +47,10 @@ from policy_server.checkpoint import (
     save_checkpoint,
 )
 from vla_contracts.chunk_spec import ChunkSpec
+from policy_server.data.augment import draw_shifts
 from policy_server.data.chunks import ChunkDataset, check_episodes, compute_stats
 from policy_server.data.episodes import Episode
+from policy_server.data.frame_store import FrameStore
 from policy_server.models.config import ModelConfig
 from policy_server.models.losses import TrainingModel
 from policy_server.models.nets import DHNet
@@ -45,6 +59,12 @@ from policy_server.training import distributed as ddp
 from policy_server.training.schedule import lr_at
 
 VAL_BATCHES = 4
+
+
+def peak_rss_mb() -> float:
+    """Peak resident memory of this process so far (MiB; ``getrusage``'s ``ru_maxrss``)."""
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / (2 ** 20 if sys.platform == "darwin" else 2 ** 10)  # bytes on macOS
 
 
 @dataclass
@@ -90,7 +110,9 @@ class Trainer:
     def __init__(self, spec: ChunkSpec, model: ModelConfig, episodes: Sequence[Episode],
                  out_dir: str | Path, resume: str | Path | None = None,
                  device: str | torch.device = "cpu", progress: bool = True,
-                 log: Callable[[str], None] = print) -> None:
+                 log: Callable[[str], None] = print, frames: FrameStore | None = None) -> None:
+        """``episodes`` with images, or without (frames moved into ``frames``, see
+        :class:`ChunkDataset`)."""
         self.spec, self.cfg, self.tc = spec, model, model.train
         from policy_server.local_policy import resolve_device
 
@@ -134,8 +156,11 @@ class Trainer:
             self.stats = compute_stats(train_eps, spec, model, seed=self.tc.seed)
         if isinstance(self.model.net, DHNet):
             self.model.net.set_ranges(self.stats.theta_lo, self.stats.theta_hi)
-        self.train_set = ChunkDataset(train_eps, spec, model, self.stats)
-        self.val_set = ChunkDataset(val_eps, spec, model, self.stats) if val_eps else None
+        self.train_set = ChunkDataset(train_eps, spec, model, self.stats, frames)
+        self.val_set = ChunkDataset(val_eps, spec, model, self.stats, frames) \
+            if val_eps else None
+        self.step_ms: list[float] = []  # wall time per step
+        self.step_cpu_ms: list[float] = []  # CPU time of the process (all threads) per step
         self.opt = torch.optim.AdamW(self.model.parameters(), lr=self.tc.lr,
                                      weight_decay=self.tc.weight_decay)
         if train_meta is not None:
@@ -212,13 +237,20 @@ class Trainer:
             lr = lr_at(step, tc.steps, tc.lr, tc.min_lr, tc.warmup_steps)
             for g in self.opt.param_groups:
                 g["lr"] = lr
+            t0, c0 = time.perf_counter(), time.process_time()
             torch.manual_seed(_step_seed(tc.seed, step))
             index = self._batch_index(step)
+            shift = tc.random_shift_px if self.train_set.frame_rows else 0
+            shifts = draw_shifts(len(index), len(self.train_set.frame_rows), shift) \
+                if shift else None
             if self.dist is None:
-                loss, terms = self.model.loss(self.train_set.batch(index, self.device))
+                loss, terms = self.model.loss(self.train_set.batch(index, self.device, shift,
+                                                                   shifts))
             else:  # this rank's slice of the same global batch; DDP averages the gradients
                 assert self.ddp_model is not None
-                batch = self.train_set.batch(ddp.shard(index, self.dist), self.device)
+                batch = self.train_set.batch(ddp.shard(index, self.dist), self.device, shift,
+                                             None if shifts is None else
+                                             ddp.shard(shifts, self.dist))
                 loss, terms = self.ddp_model(batch)
                 terms = ddp.mean_terms(terms, self.dist, self.device)
             if not math.isfinite(terms["total"]):
@@ -229,20 +261,27 @@ class Trainer:
             if tc.grad_clip > 0:
                 torch.nn.utils.clip_grad_norm_(self.model.parameters(), tc.grad_clip)
             self.opt.step()
+            self.step_ms.append((time.perf_counter() - t0) * 1e3)
+            self.step_cpu_ms.append((time.process_time() - c0) * 1e3)
             done = step + 1
             if done % tc.log_every == 0 or done == tc.steps:
                 bar.set_postfix({k: f"{v:.4f}" for k, v in terms.items()}, refresh=False)
                 self._record({"step": done, "lr": lr, **{f"train_{k}": v
-                                                         for k, v in terms.items()}})
+                                                         for k, v in terms.items()},
+                              "step_ms": self.step_ms[-1], "step_cpu_ms": self.step_cpu_ms[-1],
+                              "peak_rss_mb": peak_rss_mb()})
             if self.main and tc.val_every and (done % tc.val_every == 0 or done == tc.steps):
                 val = self.validate()
                 if val is not None:
                     self._record({"step": done, **{f"val_{k}": v for k, v in val.items()}})
                     bar.write(f"step {done}: val " + " ".join(f"{k}={v:.4f}"
-                                                              for k, v in val.items()))
+                                                              for k, v in val.items())
+                              + f"; {self.cost_line()}")
             if tc.ckpt_every and done % tc.ckpt_every == 0:
                 last_ckpt = self._save_main(done)
         bar.close()
+        if self.main and self.step_ms:
+            self.log(f"training cost: {self.cost_line()}")
         if last_ckpt is None or not last_ckpt.name.endswith(f"{tc.steps:06d}"):
             last_ckpt = self._save_main(tc.steps)
         final = self.out / "final"
@@ -250,6 +289,16 @@ class Trainer:
             export_inference(last_ckpt, final)
         self._barrier()
         return TrainResult(final, last_ckpt, tc.steps, self.history)
+
+    def cost_line(self) -> str:
+        """``<median> ms per step (<cpu> ms CPU; batch B, last <n> steps), peak RSS <x> MiB``
+        (CPU time counts all threads and does not grow when other jobs share the cores)."""
+        recent, cpu = self.step_ms[-200:], self.step_cpu_ms[-200:]
+        med = float(np.median(recent)) if recent else float("nan")
+        med_cpu = float(np.median(cpu)) if cpu else float("nan")
+        return (f"{med:.1f} ms per step ({med_cpu:.1f} ms CPU; median, batch "
+                f"{self.tc.batch_size}, last {len(recent)} steps), peak RSS "
+                f"{peak_rss_mb():.0f} MiB")
 
     def _save_main(self, step: int) -> Path:
         """Rank 0 saves the checkpoint after ``step``; every rank waits for it."""
