@@ -21,6 +21,7 @@ import tempfile
 from pathlib import Path
 
 from hermite_vla_ros.config import StackConfig
+from hermite_vla_ros.policy.camera_check import check_cameras
 from policy_server.policy import Policy
 
 BACKENDS = ("local", "remote")
@@ -96,6 +97,7 @@ def create_policy(cfg: StackConfig) -> tuple[Policy, str]:
         use_checkpoint(ckpt)  # prompt embeddings cached with the checkpoint (no text encoder)
         policy = LocalPolicy.from_checkpoint(ckpt, device=pc.device, seed=pc.seed)
         _check_layout(policy.metadata, cfg, f"checkpoint {ckpt}")
+        check_cameras(policy.metadata, cfg, f"checkpoint {ckpt}")
         return policy, f"local checkpoint {ckpt}{note}"
     if pc.backend == "remote":
         from policy_server.server.client import WebsocketClientPolicy
@@ -105,6 +107,7 @@ def create_policy(cfg: StackConfig) -> tuple[Policy, str]:
         client_cfg = dataclasses.replace(client_cfg, **{k: v for k, v in overrides.items() if v})
         policy = WebsocketClientPolicy(client_cfg)
         _check_layout(policy.metadata, cfg, f"policy server {client_cfg.url}")
+        check_cameras(policy.metadata, cfg, f"policy server {client_cfg.url}")
         return policy, f"remote policy server {client_cfg.url}"
     raise ValueError(f"policy.backend = {pc.backend!r}: must be one of {list(BACKENDS)}")
 
@@ -115,7 +118,8 @@ def check_checkpoint(cfg: StackConfig, path: str | Path) -> Path:
     against ``cfg.chunk`` as :func:`create_policy` does. Returns the resolved path.
 
     Raises:
-        ValueError: a bad device, or a chunk layout that differs from ``cfg.chunk``.
+        ValueError: a bad device, a chunk layout that differs from ``cfg.chunk``, or cameras
+            the driver does not publish (:func:`check_cameras`).
         policy_server.checkpoint.CheckpointError: missing, incomplete or corrupt checkpoint.
     """
     from policy_server.local_policy import LocalPolicy, resolve_device
@@ -124,6 +128,7 @@ def check_checkpoint(cfg: StackConfig, path: str | Path) -> Path:
     ckpt = resolve_checkpoint(path)
     policy = LocalPolicy.from_checkpoint(ckpt, device="cpu", warmup=False, seed=cfg.policy.seed)
     _check_layout(policy.metadata, cfg, f"checkpoint {ckpt}")
+    check_cameras(policy.metadata, cfg, f"checkpoint {ckpt}")
     return ckpt
 
 
