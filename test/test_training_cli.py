@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -30,6 +31,11 @@ def test_train_on_episode_dir_then_resume_and_load(tmp_path, capsys):
     out = capsys.readouterr().out
     assert rc == 0, out
     assert "3 episodes, 36 steps; variant=reg" in out
+    assert "frames: 36 scene frames of 16x16" in out  # moved into the run's frame store
+    cost = re.search(r"training cost: ([\d.]+) ms per step \(([\d.]+) ms CPU; median, batch "
+                     r"(\d+), last 6 steps\), peak RSS (\d+) MiB", out)
+    assert cost, out
+    assert float(cost[1]) > 0 and float(cost[2]) > 0 and 50 < int(cost[4]) < 6000
     assert "val flow=" in out and "hermite=" in out  # flow and Hermite terms separately
     final = tmp_path / "run" / "final"
     assert (tmp_path / "run" / "checkpoints" / "step_000003").is_dir()
@@ -37,7 +43,7 @@ def test_train_on_episode_dir_then_resume_and_load(tmp_path, capsys):
     assert p.metadata["variant"] == "reg"
     assert p.infer(p.dummy_observation())["actions"].shape == (10, 7)
     hist = [json.loads(line) for line in (tmp_path / "run" / "history.jsonl").open()]
-    assert {"train_flow", "train_hermite"} <= set(hist[0])
+    assert {"train_flow", "train_hermite", "step_ms", "peak_rss_mb"} <= set(hist[0])
     rc = main(["train", "--config", str(cfg), "--data", str(tmp_path / "demos"), "--variant",
                "reg", "--out", str(tmp_path / "more"), "--steps", "8", "--no-progress",
                "--resume", str(tmp_path / "run" / "checkpoints" / "step_000006")])
