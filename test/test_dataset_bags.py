@@ -185,3 +185,16 @@ def test_wrong_type_on_a_training_topic_is_named(tmp_path):
         w.write(c, 1, TS.serialize_cdr(M["std_msgs/msg/String"](data="x"), "std_msgs/msg/String"))
     with pytest.raises(EpisodeFormatError, match="training expects 'geometry_msgs/msg/PoseStamped'"):
         episodes_from_bag(path, ["arm"], ["scene"], 0.1)
+
+
+def test_bag_images_are_stored_once_with_their_age(tmp_path):
+    """On a grid finer than the camera rate each received image is kept once; every step
+    points at the latest image received by then and knows how old it is."""
+    bag = write_stack_bag(tmp_path / "run")
+    coarse = episodes_from_bag(bag, ["arm"], ["scene"], dt=0.1)[0]
+    fine = episodes_from_bag(bag, ["arm"], ["scene"], dt=0.025)[0]  # 40 Hz grid, 20 Hz images
+    assert 2 * len(fine.images["scene"]) <= fine.length + 2
+    assert np.array_equal(fine.step_frames("scene")[::4], coarse.step_frames("scene")[:len(
+        fine.step_frames("scene")[::4])])
+    age = fine.frame_age["scene"]
+    assert age.min() >= 0 and age.max() < 0.05 and len(np.unique(np.round(age, 4))) == 2

@@ -7,7 +7,9 @@ episode (``/episode`` ``start <n>`` .. ``end <n> ...``; the whole bag if it has 
 events) the streams are sampled on a grid of the chunk period ``dt`` from the first instant
 every needed stream has a message:
 
-- observation at grid time t: the latest image of each camera, ``/<arm>/ee_pose`` and
+- observation at grid time t: the latest image of each camera (each received image stored
+  once, with the step's ``frame_index`` and ``frame_age`` since it was received),
+  ``/<arm>/ee_pose`` and
   ``/<arm>/gripper_state`` (the gripper command when no state is recorded);
 - action at t: delta between the commanded poses ``/<arm>/ee_command`` latest at t and at
   t + dt (ChunkSpec conventions, :func:`vla_contracts.deltas.deltas_from_targets`), and the
@@ -51,6 +53,16 @@ def _sample(s: TopicStream, grid: np.ndarray) -> list:
     return [s.at(int(t)) for t in grid]
 
 
+def _latest_frames(s: TopicStream, grid: np.ndarray):
+    """The images received by each grid time, each stored once: ``(frames (M, H, W, 3),
+    frame_index (N,), frame_age (N,) s since the frame was received)``."""
+    got = np.searchsorted(np.asarray(s.log_ns, dtype=np.int64), grid, side="right") - 1
+    used, index = np.unique(got, return_inverse=True)
+    frames = np.stack([s.values[int(i)] for i in used])
+    age = (grid - np.asarray(s.log_ns, dtype=np.int64)[got]) * 1e-9
+    return frames, index.astype(np.int64), age.astype(np.float32)
+
+
 def episodes_from_bag(path: str | Path, arms: Sequence[str], cameras: Sequence[str],
                       dt: float, min_steps: int = 2) -> list[Episode]:
     """Cut a recorded bag into :class:`Episode` objects at chunk period ``dt`` (s).
@@ -90,7 +102,10 @@ def episodes_from_bag(path: str | Path, arms: Sequence[str], cameras: Sequence[s
                          dtype=np.int64)
         if len(grid) < min_steps:
             continue
-        images = {c: np.stack(_sample(streams[T.camera_image(c)], grid)) for c in cameras}
+        images, frame_index, frame_age = {}, {}, {}
+        for c in cameras:
+            images[c], frame_index[c], frame_age[c] = _latest_frames(
+                streams[T.camera_image(c)], grid)
         states, actions = [], []
         for arm in arms:
             pose = np.stack(_sample(streams[T.ee_pose(arm)], grid))
@@ -105,7 +120,7 @@ def episodes_from_bag(path: str | Path, arms: Sequence[str], cameras: Sequence[s
         if notes:
             meta["bag_notes"] = list(notes)
         out.append(Episode(images, np.concatenate(states, 1), np.concatenate(actions, 1),
-                           prompt, dt, meta))
+                           prompt, dt, meta, frame_index=frame_index, frame_age=frame_age))
     if not out:
         raise EpisodeFormatError(f"{path}: no episode with at least {min_steps} steps of "
                                  f"{dt:.4g} s")
