@@ -276,9 +276,9 @@ def test_a_bag_recorded_by_hermite_vla_stack_exports_and_trains(tmp_path, ros, c
         assert np.array_equal(back[0].actions, ref[0].actions)
         assert back[0].prompt == ref[0].prompt == "open the pot, put the block in, close the pot"
         for cam in ("scene", "wrist"):
-            assert back[0].images[cam].shape == ref[0].images[cam].shape == (back[0].length,
-                                                                              96, 96, 3)
-            err = np.abs(back[0].images[cam].astype(int) - ref[0].images[cam].astype(int))
+            mine, theirs = ref[0].step_frames(cam), back[0].step_frames(cam)  # one per step
+            assert theirs.shape == mine.shape == (back[0].length, 96, 96, 3)
+            err = np.abs(theirs.astype(int) - mine.astype(int))
             assert err.mean() < mean and np.percentile(err, 99) <= p99 and err.max() <= top, \
                 (name, cam, err.mean(), np.percentile(err, 99), err.max())
     cfg = tmp_path / "tiny30.yaml"
