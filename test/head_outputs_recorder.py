@@ -21,12 +21,16 @@ import yaml
 
 from policy_server.checkpoint import create_untrained_checkpoint, load_checkpoint
 from policy_server.local_policy import LocalPolicy
+from policy_server.models import config as model_config
 from policy_server.models.config import ModelConfig
 from policy_server.models.losses import TrainingModel
 from vla_contracts.action_prefix import ActionPrefix, PrefixError
 from vla_contracts.chunk_spec import ChunkSpec
 
 HEADS = ("flow", "reg", "ch", "dh")
+# Keys added since the reference code, at the values it was built with, so both versions
+# write the same architecture (empty where this is the reference code itself).
+LEGACY = dict(getattr(model_config, "LEGACY_MODEL_VALUES", {}))
 SPEC = ChunkSpec(T=10, W=5, K=2, rate_hz=10.0)
 
 
@@ -34,7 +38,7 @@ def tiny(variant: str) -> ModelConfig:
     return ModelConfig(variant=variant, cameras=("scene",), image_size=(16, 16), d_model=32,
                        cnn_channels=(8, 16), image_tokens=1, expert_layers=1, heads=2,
                        ff_mult=2, aux_hidden=64, bins=64, text_encoder="hashed",
-                       vocab_size=64, max_prompt_tokens=4, lambda_hermite=2.0)
+                       vocab_size=64, max_prompt_tokens=4, lambda_hermite=2.0, **LEGACY)
 
 
 def tiny_node_model(variant: str) -> tuple[ChunkSpec, ModelConfig]:
@@ -43,7 +47,7 @@ def tiny_node_model(variant: str) -> tuple[ChunkSpec, ModelConfig]:
 
     params = yaml.safe_load(tiny_params_yaml(variant))["/**"]["ros__parameters"]
     chunk = {k: tuple(v) if isinstance(v, list) else v for k, v in params["chunk"].items()}
-    return ChunkSpec(**chunk), ModelConfig.from_dict(params["model"])
+    return ChunkSpec(**chunk), ModelConfig.from_dict({**LEGACY, **params["model"]})
 
 
 def observations(policy: LocalPolicy, n: int, seed: int) -> list[dict]:

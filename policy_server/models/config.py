@@ -16,6 +16,11 @@ from vla_contracts.param_schema import check_params, param
 BasisName = Literal["hermite", "poly", "bernstein", "bspline"]
 TextEncoderName = Literal["minilm", "hashed"]
 ObservationMode = Literal["images", "state"]
+ImagePool = Literal["spatial_softmax", "avg"]
+IMAGE_POOLS: tuple[str, ...] = ("spatial_softmax", "avg")
+LEGACY_MODEL_VALUES: dict[str, Any] = {"image_pool": "avg", "language_film": False}
+"""Values of model keys that checkpoints written before the key existed were trained with
+(:meth:`ModelConfig.from_dict` fills them in when a stored config lacks the key)."""
 OBSERVATION_MODES: tuple[str, ...] = ("images", "state")
 BASES: tuple[str, ...] = ("hermite", "poly", "bernstein", "bspline")
 ChSupervision = Literal["trajectory", "theta_fd", "theta_lsq"]
@@ -41,6 +46,8 @@ class TrainConfig:
         log_every: steps between progress-bar loss updates.
         seed: seeds parameter init, batch order, flow noise and flow times.
         num_threads: torch CPU threads (0 keeps torch's default).
+        random_shift_px: random-shift augmentation of training images (DrQ): each image is
+            shifted by up to this many pixels per axis, border repeated (0 disables).
     """
 
     steps: int = param(3000, ge=1)
@@ -56,6 +63,7 @@ class TrainConfig:
     log_every: int = param(10, ge=1)
     seed: int = 0
     num_threads: int = param(0, ge=0, allowed=">= 0 (0 keeps torch's default)")
+    random_shift_px: int = param(4, ge=0, allowed=">= 0 (0 disables)")
 
     def __post_init__(self) -> None:
         check_params(self, "model.train")
@@ -88,8 +96,16 @@ class ModelConfig:
         image_size: ``(height, width)`` pixels the encoder sees; other sizes are resized.
         d_model: width of context tokens and action-expert features ``h``.
         cnn_channels: channels of the stride-2 conv stages of the image encoder.
-        image_tokens: the last conv map is average-pooled to ``image_tokens x image_tokens``
-            tokens per camera.
+        image_tokens: ``image_tokens x image_tokens`` context tokens per camera.
+        image_pool: how the last conv map becomes tokens: ``spatial_softmax`` (a 1x1 conv to
+            ``keypoints`` maps, each reduced to its expected image position, as in robomimic
+            and diffusion policy; the 2 * keypoints coordinates are projected to the tokens)
+            or ``avg`` (average-pooled to the token grid).
+        keypoints: ``spatial_softmax`` keypoints per camera.
+        language_film: the instruction conditions the image features (FiLM: a per-channel
+            scale and shift of every conv stage, computed from the instruction embedding)
+            and the action expert's queries (added like the flow-time embedding); False: the
+            instruction is only one context token.
         expert_layers: transformer decoder layers of the action expert.
         heads: attention heads (``d_model`` must be divisible by it).
         ff_mult: feed-forward width as a multiple of ``d_model``.
@@ -124,6 +140,9 @@ class ModelConfig:
     d_model: int = param(128, ge=1)
     cnn_channels: tuple[int, ...] = param((16, 32, 64, 128), min_items=1, ge=1)
     image_tokens: int = param(2, ge=1)
+    image_pool: ImagePool = "spatial_softmax"
+    keypoints: int = param(32, ge=1)
+    language_film: bool = True
     expert_layers: int = param(3, ge=1)
     heads: int = param(4, ge=1)
     ff_mult: int = param(2, ge=1)
@@ -146,6 +165,8 @@ class ModelConfig:
                                             or len(set(self.objects)) != len(self.objects)):
             raise ValueError(f"model.objects must be non-empty and unique in the state "
                              f"observation mode, got {self.objects}")
+        if not isinstance(self.language_film, bool):
+            raise ValueError(f"model.language_film must be a bool, got {self.language_film!r}")
         if self.d_model % self.heads:
             raise ValueError(f"model.d_model={self.d_model} must be divisible by heads={self.heads}")
         if not isinstance(self.ch_residual, bool):
@@ -169,7 +190,9 @@ class ModelConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> "ModelConfig":
-        """Inverse of :meth:`to_dict`.
+        """Inverse of :meth:`to_dict`; keys a stored config lacks because it predates them
+        get the value it was trained with (``LEGACY_MODEL_VALUES``), other absent keys the
+        defaults.
 
         Raises:
             ValueError: an unknown key (the known ones are listed) or an invalid value.
@@ -178,7 +201,7 @@ class ModelConfig:
         unknown = sorted(set(data) - known)
         if unknown:
             raise ValueError(f"unknown model key(s) {unknown}; known keys: {sorted(known)}")
-        kw = dict(data)
+        kw = {**{k: v for k, v in LEGACY_MODEL_VALUES.items() if k not in data}, **data}
         for name in ("cameras", "image_size", "cnn_channels", "objects"):
             if name in kw:
                 kw[name] = tuple(kw[name])

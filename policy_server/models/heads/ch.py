@@ -33,7 +33,7 @@ class CHNet(FlowMatchingNet):
         super().__init__(spec, cfg)
         self.supervision = cfg.ch_supervision
         self.expert = ActionExpert(spec.T, spec.D, cfg.d_model, cfg.heads, cfg.expert_layers,
-                                   cfg.ff_mult)
+                                   cfg.ff_mult, language=cfg.language_film)
         self.theta_head = mlp(cfg.d_model, cfg.aux_hidden, self.basis.n_coef * spec.D_c)
         self.residual_head = nn.Linear(cfg.d_model, spec.D_c) if cfg.ch_residual else None
         self.gripper_head = nn.Linear(cfg.d_model, self.n_grip)

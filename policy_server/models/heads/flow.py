@@ -22,7 +22,7 @@ class FlowNet(FlowMatchingNet):
     def __init__(self, spec: ChunkSpec, cfg: ModelConfig) -> None:
         super().__init__(spec, cfg)
         self.expert = ActionExpert(spec.T, spec.D, cfg.d_model, cfg.heads, cfg.expert_layers,
-                                   cfg.ff_mult)
+                                   cfg.ff_mult, language=cfg.language_film)
         self.velocity_head = nn.Linear(cfg.d_model, spec.D)
 
     def velocity(self, a_t: torch.Tensor, t: torch.Tensor, ctx: torch.Tensor):
