@@ -155,6 +155,24 @@ def _compare_params(where: Path, expected: dict[str, list[int]],
                               + "; ".join(parts) + ")")
 
 
+def _check_finite(where: Path, kind: str, tensors: dict[str, torch.Tensor]) -> None:
+    """Refuse NaN or infinite values in a checkpoint's tensors, naming the first tensor (in
+    name order), how many of its values are bad and how many tensors are affected."""
+    bad = {}
+    for name in sorted(tensors):
+        t = tensors[name]
+        if t.is_floating_point() or t.is_complex():
+            n = int((~torch.isfinite(t)).sum())
+            if n:
+                bad[name] = (n, t.numel())
+    if bad:
+        name, (n, total) = next(iter(bad.items()))
+        more = f" (and {len(bad) - 1} more {kind}s)" if len(bad) > 1 else ""
+        raise CheckpointError(f"{where}: {kind} {name!r} holds {n} NaN or infinite value(s) of "
+                              f"{total}{more}; the checkpoint is damaged: re-export or "
+                              "retrain it")
+
+
 def load_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> LoadedCheckpoint:
     """Load a checkpoint into a freshly built inference network (eval mode).
 
@@ -178,6 +196,9 @@ def load_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> Loa
     _compare_params(root / CONFIG_FILE, param_shapes(net), config["params"])
     _compare_params(root / MODEL_FILE, param_shapes(net),
                     {k: list(v.shape) for k, v in weights.items()})
+    _check_finite(root / MODEL_FILE, "weight", weights)
+    _check_finite(root / STATS_FILE, "statistics array",
+                  {k: torch.from_numpy(np.asarray(v)) for k, v in arrays.items()})
     try:
         stats = Stats.from_arrays(arrays)
     except ValueError as exc:

@@ -97,6 +97,107 @@ def _params(tmp: Path, body: str) -> Path:
     return path
 
 
+@pytest.fixture(scope="module")
+def nan_checkpoint(tmp_path_factory) -> Path:
+    """The bundled checkpoint with one NaN in one weight tensor."""
+    import torch
+    from safetensors.torch import load_file, save_file
+
+    dst = tmp_path_factory.mktemp("nan") / "nan_ckpt"
+    shutil.copytree(BUNDLED, dst)
+    weights = load_file(dst / "model.safetensors")
+    weights["encoder.state_mlp.mlp.0.weight"][0, 0] = torch.nan
+    save_file(weights, dst / "model.safetensors", metadata={"format": "hermite-vla-checkpoint"})
+    return dst
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.parametrize("case", ["nan_weights", "chunk_K", "chunk_rate", "franka_state",
+                                  "ros2_control_state", "unpublished_object"])
+def test_stack_refuses_a_policy_that_does_not_fit_the_platform(case, tmp_path, ros_domain,
+                                                               nan_checkpoint):
+    """NaN weights are named as such; a chunk field the config and the checkpoint disagree
+    on is named with both values; a state checkpoint (privileged simulator object poses)
+    on a driver that does not publish them is refused naming the topics."""
+    ckpt, body = BUNDLED, ""
+    if case == "nan_weights":
+        ckpt = nan_checkpoint
+        needles = ("model.safetensors", "'encoder.state_mlp.mlp.0.weight'", "NaN")
+    elif case == "chunk_K":
+        body, needles = "    chunk: {K: 7}\n", ("chunk.K = 2 in the policy but 7 in the config",)
+    elif case == "chunk_rate":
+        body = "    chunk: {rate_hz: 15.0}\n    driver: {mujoco: {control_hz: 15.0}}\n"
+        needles = ("chunk.rate_hz = 30.0 in the policy but 15.0 in the config",)
+    elif case in ("franka_state", "ros2_control_state"):
+        backend = case.removesuffix("_state")
+        body = f"    driver: {{backend: {backend}}}\n"
+        needles = ("/sim/objects/pot/pose", "/sim/objects/block/pose", f"{backend!r}",
+                   "does not publish")
+    else:
+        body = "    policy: {objects: [pot, lid, mug]}\n"
+        needles = ("/sim/objects/mug/pose", "never publishes")
+    cfg = _params(tmp_path, body) if body else "franka_sim"
+    rc, out, err, s = _stack(tmp_path, ros_domain[1], "--config", str(cfg), "--checkpoint",
+                             str(ckpt))
+    _assert_refused(tmp_path, rc, out, err, s, *needles)
+
+
+def _remote_params(tmp: Path, url: str) -> Path:
+    return _params(tmp, f"    policy: {{backend: remote, url: '{url}'}}\n"
+                        "    server: {client: {connect_retries: 1, api_key_env: HVR_TEST_KEY}}\n")
+
+
+def test_stack_refuses_an_unreachable_policy_server(tmp_path, ros_domain):
+    url = f"ws://127.0.0.1:{_free_port()}"
+    rc, out, err, s = _stack(tmp_path, ros_domain[1], "--config", str(_remote_params(tmp_path, url)))
+    _assert_refused(tmp_path, rc, out, err, s, f"policy server {url}", "no policy server")
+
+
+def test_stack_refuses_a_wrong_api_key_before_starting_nodes(tmp_path, ros_domain, monkeypatch):
+    from policy_server.local_policy import LocalPolicy
+    from policy_server.server.config import ServerConfig
+    from policy_server.server.server import ServerThread
+
+    policy = LocalPolicy.from_checkpoint(BUNDLED, warmup=False)
+    with ServerThread(policy, ServerConfig(port=0), api_key="the-right-key") as srv:
+        monkeypatch.setenv("HVR_TEST_KEY", "a-wrong-key")
+        rc, out, err, s = _stack(tmp_path, ros_domain[1], "--config",
+                                 str(_remote_params(tmp_path, srv.url)))
+    _assert_refused(tmp_path, rc, out, err, s, f"policy server {srv.url}", "API key refused",
+                    "$HVR_TEST_KEY")
+
+
+def test_checkpoint_lookup_never_raises_without_a_ros_environment(tmp_path, monkeypatch):
+    """Outside the checkout and without a sourced install (no AMENT_PREFIX_PATH), a bundled
+    relative checkpoint is found in the source tree and a missing one is returned as given
+    (for the loader's one-line error); ament's OSError never escapes."""
+    from hermite_vla_ros.policy.backend import resolve_checkpoint
+
+    monkeypatch.delenv("AMENT_PREFIX_PATH", raising=False)
+    monkeypatch.chdir(tmp_path)
+    assert resolve_checkpoint("models/franka_sim_state_ch") == BUNDLED
+    assert resolve_checkpoint("models/no_such_ckpt") == Path("models/no_such_ckpt")
+
+
+def test_stack_outside_the_checkout_without_ament_fails_in_one_line(tmp_path, ros_domain):
+    env = _env(ros_domain[1], tmp_path)
+    env.pop("AMENT_PREFIX_PATH", None)
+    cmd = [sys.executable, "-m", "hermite_vla_ros.cli.main", "stack", "--no-report",
+           "--bag", str(tmp_path / "bag"), "--log-dir", str(tmp_path / "logs"),
+           "--config", "franka_sim", "--checkpoint", "models/no_such_ckpt"]
+    t0 = time.monotonic()
+    proc = subprocess.run(cmd, env=env, cwd=tmp_path, capture_output=True, text=True, timeout=200)
+    _assert_refused(tmp_path, proc.returncode, proc.stdout, proc.stderr, time.monotonic() - t0,
+                    "models/no_such_ckpt", "is not a directory")
+
+
 @pytest.mark.parametrize("case", ["unknown_key", "bad_value", "missing_file", "not_yaml",
                                   "ros_mixed_list", "box"])
 def test_stack_refuses_a_bad_config_before_starting_nodes(case, tmp_path, ros_domain):
@@ -209,3 +310,35 @@ def test_a_node_that_fails_to_start_stops_the_others_cleanly(tmp_path, ros_domai
     for name in codes:  # a clean stop: no traceback in any other node (e.g. take_message)
         text = (logs / f"{name}.log").read_text(errors="replace")
         assert "Traceback" not in text, f"{name}:\n{text}"
+
+
+NO_CHUNK_LAUNCH = """
+import json, sys
+from hermite_vla_ros.config import load_config
+from hermite_vla_ros.stack.launcher import StackOptions, run_stack
+path, ckpt, bag, logs = sys.argv[1:5]
+opts = StackOptions(config_path=path, checkpoint=ckpt, bag=bag, log_dir=logs, episodes=1,
+                    duration_s=3.0, record=False)
+result = run_stack(load_config(path), opts, log=lambda line: None)
+print("RESULT " + json.dumps(result.as_dict()))
+"""
+
+
+def test_an_object_pose_never_published_is_an_error_not_a_quiet_failure(tmp_path, ros_domain):
+    """The launcher itself (no CLI pre-check, which refuses this config): policy_node waits
+    for /sim/objects/mug/pose, which nobody publishes. The run must end with one line naming
+    the reason, not as an ordinary failed episode with 0 chunks."""
+    params = _params(tmp_path, "    policy: {objects: [pot, lid, mug]}\n"
+                               "    run: {episode_timeout_s: 3.0}\n")
+    cmd = [sys.executable, "-c", NO_CHUNK_LAUNCH, str(params), str(BUNDLED),
+           str(tmp_path / "bag"), str(tmp_path / "logs")]
+    proc = subprocess.run(cmd, env=_env(ros_domain[1], tmp_path), cwd=tmp_path,
+                          capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    line = next(x for x in proc.stdout.splitlines() if x.startswith("RESULT "))
+    result = json.loads(line.removeprefix("RESULT "))
+    error = result["error"]
+    assert "\n" not in error, error
+    assert error.startswith("episode 0: policy_node published no action chunk"), result
+    assert "object mug pose: nothing received yet" in error, error
+    assert [e["chunks"] for e in result["episodes"]] == [0], result

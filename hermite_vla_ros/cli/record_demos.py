@@ -89,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
         if check.kind == "keyboard" and not sys.stdin.isatty():
             return _fail("--device keyboard needs a terminal on stdin; use spacemouse, gamepad "
                          "or fake:FILE")
-        preflight(cfg, StackOptions(config_path=str(path)))
+        preflight(cfg, StackOptions(config_path=str(path)), policy=False)  # no policy_node
     except ValueError as exc:
         return _fail(exc)
     opts = DemoOptions(config_path=str(path), bag=args.out, teleop=teleop,

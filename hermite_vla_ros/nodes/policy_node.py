@@ -34,7 +34,7 @@ from hermite_vla_ros.config import StackConfig, from_ros_parameters
 from hermite_vla_ros.messages import chunk_to_msg, diagnostics_msg, from_stamp, msg_to_pose
 from hermite_vla_ros.policy.observation import ObservationAssembler, StaleObservation
 from hermite_vla_ros.policy.inference import InferenceRequest, InferenceResult, InferenceWorker
-from hermite_vla_ros.policy.backend import create_policy, policy_cameras
+from hermite_vla_ros.policy.backend import create_policy, policy_cameras, policy_objects
 from hermite_vla_ros.policy.prefix import make_planner
 from policy_server.policy import Policy
 from policy_server.models.text_cache import text_encoder_seconds
@@ -193,14 +193,6 @@ class PolicyNode(Node):
     def destroy_node(self) -> None:
         self.worker.close(timeout_s=2.0)
         super().destroy_node()
-
-
-def policy_objects(metadata: dict, cfg: StackConfig) -> tuple[str, ...]:
-    """Scene objects to feed: ``policy.objects`` if set, else the policy's observation_spec
-    (``objects.names``; none for an image policy)."""
-    if cfg.policy.objects:
-        return tuple(cfg.policy.objects)
-    return tuple(metadata.get("observation_spec", {}).get("objects", {}).get("names", ()))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -17,6 +17,7 @@ never receives it.
 from __future__ import annotations
 
 import dataclasses
+import math
 import tempfile
 from pathlib import Path
 
@@ -52,18 +53,33 @@ def resolve_checkpoint(path: str | Path) -> Path:
     """Find a checkpoint directory: as given (absolute or relative to the working directory),
     else relative to the source tree (``models/...`` in a checkout), else under the installed
     package's share directory (``ros2 run`` after ``colcon build``). Unresolvable paths are
-    returned unchanged so the loader reports them."""
+    returned unchanged so the loader reports them.
+
+    Never raises for a missing ROS environment: without ``AMENT_PREFIX_PATH`` (no sourced
+    install, e.g. a pip install run from the home directory) ament's lookup raises
+    ``OSError``, and the share directory is simply not a candidate."""
     p = Path(path)
     if p.is_absolute() or p.exists():
         return p
-    candidates = [Path(__file__).resolve().parents[2] / p]
+    candidate = Path(__file__).resolve().parents[2] / p
+    if candidate.exists():  # a checkout: no ament lookup needed
+        return candidate
+    share = _share_directory()
+    if share is not None and (share / p).exists():
+        return share / p
+    return p
+
+
+def _share_directory() -> Path | None:
+    """The installed package's share directory, or None when there is none to find: ament
+    not importable, ``AMENT_PREFIX_PATH`` unset or empty (ament raises ``OSError``), or the
+    package not in the index (``PackageNotFoundError``, a ``KeyError``/``LookupError``)."""
     try:
         from ament_index_python.packages import get_package_share_directory
 
-        candidates.append(Path(get_package_share_directory("hermite_vla_ros")) / p)
-    except (ImportError, LookupError, ValueError):
-        pass
-    return next((c for c in candidates if c.exists()), p)
+        return Path(get_package_share_directory("hermite_vla_ros"))
+    except (ImportError, LookupError, ValueError, OSError):
+        return None
 
 
 def create_policy(cfg: StackConfig) -> tuple[Policy, str]:
@@ -95,24 +111,37 @@ def create_policy(cfg: StackConfig) -> tuple[Policy, str]:
 
         use_checkpoint(ckpt)  # prompt embeddings cached with the checkpoint (no text encoder)
         policy = LocalPolicy.from_checkpoint(ckpt, device=pc.device, seed=pc.seed)
-        _check_layout(policy.metadata, cfg, f"checkpoint {ckpt}")
+        check_policy_layout(policy.metadata, cfg, f"checkpoint {ckpt}")
         return policy, f"local checkpoint {ckpt}{note}"
     if pc.backend == "remote":
         from policy_server.server.client import WebsocketClientPolicy
 
-        client_cfg = cfg.server.client
-        overrides = {"url": pc.url, "ca_file": pc.server_ca_file}
-        client_cfg = dataclasses.replace(client_cfg, **{k: v for k, v in overrides.items() if v})
+        client_cfg = remote_client_config(cfg)
         policy = WebsocketClientPolicy(client_cfg)
-        _check_layout(policy.metadata, cfg, f"policy server {client_cfg.url}")
+        check_policy_layout(policy.metadata, cfg, f"policy server {client_cfg.url}")
         return policy, f"remote policy server {client_cfg.url}"
     raise ValueError(f"policy.backend = {pc.backend!r}: must be one of {list(BACKENDS)}")
 
 
-def check_checkpoint(cfg: StackConfig, path: str | Path) -> Path:
+def remote_client_config(cfg: StackConfig):
+    """The ``remote`` backend's client settings: ``server.client`` with ``policy.url`` and
+    ``policy.server_ca_file`` in place of its ``url`` / ``ca_file`` where they are set."""
+    overrides = {"url": cfg.policy.url, "ca_file": cfg.policy.server_ca_file}
+    return dataclasses.replace(cfg.server.client, **{k: v for k, v in overrides.items() if v})
+
+
+def policy_objects(metadata: dict, cfg: StackConfig) -> tuple[str, ...]:
+    """Scene objects whose poses policy_node feeds: ``policy.objects`` if set, else the
+    policy's observation_spec (``objects.names``; none for an image policy)."""
+    if cfg.policy.objects:
+        return tuple(cfg.policy.objects)
+    return tuple(metadata.get("observation_spec", {}).get("objects", {}).get("names", ()))
+
+
+def check_checkpoint(cfg: StackConfig, path: str | Path) -> dict:
     """Check only (before any node starts): the device name of ``policy.device`` and the
     checkpoint at ``path``, loaded on the CPU without warm-up, with its chunk layout checked
-    against ``cfg.chunk`` as :func:`create_policy` does. Returns the resolved path.
+    against ``cfg.chunk`` as :func:`create_policy` does. Returns the policy's metadata.
 
     Raises:
         ValueError: a bad device, or a chunk layout that differs from ``cfg.chunk``.
@@ -123,8 +152,8 @@ def check_checkpoint(cfg: StackConfig, path: str | Path) -> Path:
     resolve_device(cfg.policy.device)
     ckpt = resolve_checkpoint(path)
     policy = LocalPolicy.from_checkpoint(ckpt, device="cpu", warmup=False, seed=cfg.policy.seed)
-    _check_layout(policy.metadata, cfg, f"checkpoint {ckpt}")
-    return ckpt
+    check_policy_layout(policy.metadata, cfg, f"checkpoint {ckpt}")
+    return policy.metadata
 
 
 def policy_cameras(metadata: dict, cfg: StackConfig) -> tuple[str, ...]:
@@ -163,7 +192,20 @@ def policy_cameras(metadata: dict, cfg: StackConfig) -> tuple[str, ...]:
     return cameras
 
 
-def _check_layout(metadata: dict, cfg: StackConfig, where: str) -> None:
+CHUNK_FIELDS_TO_MATCH = ("T", "K", "rate_hz", "arms", "frame_id")
+"""Chunk fields the config must share with the policy (its metadata's ``chunk``): the
+network predicts T steps on K Hermite segments at rate_hz for these arms, as deltas in
+frame_id. ``W`` (steps executed per chunk) is the executor's choice and may differ."""
+
+
+def check_policy_layout(metadata: dict, cfg: StackConfig, where: str) -> None:
+    """Refuse a policy whose chunks differ from ``cfg.chunk`` (every differing field is named
+    with both values); a remote policy without ``chunk`` metadata is checked on its
+    ``action_spec`` (T, D, channel names) only.
+
+    Raises:
+        ValueError: naming ``where``, each field, the policy's value and the config's.
+    """
     action = metadata.get("action_spec", {})
     want = {"T": cfg.chunk.T, "D": cfg.chunk.D}
     got = {k: action.get(k) for k in want}
@@ -173,3 +215,20 @@ def _check_layout(metadata: dict, cfg: StackConfig, where: str) -> None:
     if names is not None and tuple(names) != cfg.chunk.joint_names:
         raise ValueError(f"{where} channels {list(names)} differ from the config's "
                          f"{list(cfg.chunk.joint_names)}")
+    chunk = metadata.get("chunk")
+    if isinstance(chunk, dict):
+        ours = {"T": cfg.chunk.T, "K": cfg.chunk.K, "rate_hz": cfg.chunk.rate_hz,
+                "arms": list(cfg.chunk.arms), "frame_id": cfg.chunk.frame_id}
+        theirs = {k: list(v) if isinstance(v, (list, tuple)) else v for k, v in chunk.items()}
+        bad = [f"chunk.{k} = {theirs[k]!r} in the policy but {ours[k]!r} in the config"
+               for k in CHUNK_FIELDS_TO_MATCH if k in theirs and not _same(theirs[k], ours[k])]
+        if bad:
+            raise ValueError(f"{where} does not match the config's chunk section: "
+                             + "; ".join(bad) + " (they must be equal; chunk.W may differ)")
+
+
+def _same(a: object, b: object) -> bool:
+    """Equal, with floats (``rate_hz``) equal to 1e-9 relative."""
+    if isinstance(a, (int, float)) and isinstance(b, (int, float)):
+        return math.isclose(a, b, rel_tol=1e-9)
+    return a == b

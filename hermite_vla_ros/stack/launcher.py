@@ -80,18 +80,23 @@ class StackResult:
                 "interrupted": self.interrupted, "error": self.error, "escalated": self.escalated}
 
 
-def preflight(cfg: StackConfig, opts: StackOptions) -> None:
+def preflight(cfg: StackConfig, opts: StackOptions, policy: bool = True) -> None:
     """Check, before any node starts, what the nodes will load: the params file through rcl's
-    own parser (what each node's ``rclpy.init`` runs) and, with the ``local`` policy backend,
-    the checkpoint (``opts.checkpoint`` or ``policy.checkpoint``; "" = an untrained one
-    created by policy_node, nothing to check). ``cfg`` is the params file already validated
-    by :func:`hermite_vla_ros.config.load_config`.
+    own parser (what each node's ``rclpy.init`` runs) and, when ``policy`` (a policy_node will
+    run), the policy: with the ``local`` backend the checkpoint (``opts.checkpoint`` or
+    ``policy.checkpoint``; "" = an untrained one created by policy_node, nothing to check),
+    with the ``remote`` backend the server and its API key
+    (:func:`~hermite_vla_ros.stack.policy_checks.check_remote_policy`); then the policy's
+    chunk layout, cameras and object poses against ``cfg``. ``cfg`` is the params file
+    already validated by :func:`hermite_vla_ros.config.load_config`.
 
     Raises:
         ConfigError: rcl cannot parse the params file.
         policy_server.checkpoint.CheckpointError: missing, incomplete or corrupt checkpoint.
-        ValueError: a bad ``policy.device`` or a checkpoint whose chunk layout differs from
-            ``cfg.chunk``.
+        ValueError: a bad ``policy.device``, a policy whose chunk layout differs from
+            ``cfg.chunk`` (both values named), a ``state`` policy on a driver without
+            simulator object poses, or an unreachable / refusing policy server
+            (``StartupError``).
     """
     import rclpy
     from rclpy.signals import SignalHandlerOptions
@@ -104,11 +109,21 @@ def preflight(cfg: StackConfig, opts: StackOptions) -> None:
         raise ConfigError(f"{opts.config_path}: not a valid ROS parameter file: {exc}") from None
     finally:
         rclpy.try_shutdown(context=ctx)
+    if not policy:
+        return
+    from hermite_vla_ros.policy.backend import check_policy_layout, check_checkpoint, policy_cameras
+    from hermite_vla_ros.stack.policy_checks import check_object_poses, check_remote_policy
+
     checkpoint = opts.checkpoint or cfg.policy.checkpoint
     if cfg.policy.backend == "local" and checkpoint:
-        from hermite_vla_ros.policy.backend import check_checkpoint
-
-        check_checkpoint(cfg, checkpoint)
+        metadata, where = check_checkpoint(cfg, checkpoint), f"checkpoint {checkpoint}"
+    elif cfg.policy.backend == "remote":
+        metadata, where = check_remote_policy(cfg), f"policy server {cfg.policy.url or cfg.server.client.url}"
+        check_policy_layout(metadata, cfg, where)
+        policy_cameras(metadata, cfg)
+    else:
+        return
+    check_object_poses(cfg, metadata, where)
 
 
 def run_stack(cfg: StackConfig, opts: StackOptions, log=print) -> StackResult:
@@ -168,6 +183,8 @@ def run_stack(cfg: StackConfig, opts: StackOptions, log=print) -> StackResult:
             if died:
                 raise StackError(f"node(s) exited during the episode: {died}; "
                                  + "; ".join(f"{n}: {group.last_line(n)}" for n in died))
+            if rec.chunks == 0 and rec.reason != "interrupted":
+                raise StackError(no_chunk_reason(i, rec.duration_s, runner.policy_problem))
     except StackError as exc:
         result.error = str(exc)
         log(f"[stack] error: {exc}")
@@ -179,6 +196,16 @@ def run_stack(cfg: StackConfig, opts: StackOptions, log=print) -> StackResult:
     if bad:
         log(f"[stack] non-zero exit codes: {bad}; see {log_dir}/<node>.log")
     return result
+
+
+def no_chunk_reason(index: int, duration_s: float, problem: str) -> str:
+    """One line: episode ``index`` ran ``duration_s`` (s, stack clock) without a chunk, with
+    policy_node's last warning or error on ``/diagnostics`` (e.g. an object pose that is
+    never published) as the reason."""
+    why = (f"policy_node reported: {error_line(problem)}" if problem
+           else "policy_node reported no problem (check its log)")
+    return (f"episode {index}: policy_node published no action chunk in {duration_s:.1f} s; "
+            f"{why}")
 
 
 def _raise_if_died(group: ProcessGroup) -> None:

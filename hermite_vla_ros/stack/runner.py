@@ -62,6 +62,7 @@ class StackRunner(Node):
         self.published: Counter[str] = Counter()  # what this node published, per topic
         self.last_status = ""
         self.executor_state: tuple[float, str] | None = None  # newest (stamp s, state) seen
+        self.policy_problem = ""  # policy_node's newest warning / error on /diagnostics
         self._instruction = self.create_publisher(String, T.INSTRUCTION, 10)
         self._episode = self.create_publisher(String, T.EPISODE, 10)
         self.create_subscription(String, T.TASK_STATUS, self._on_status, 10)
@@ -96,6 +97,9 @@ class StackRunner(Node):
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
+            if status.name == "policy_node" and status.level not in (b"\x00", 0):
+                with self._lock:  # why no chunk came, if none comes
+                    self.policy_problem = status.message
             if status.name == "chunk_executor":
                 state = {kv.key: kv.value for kv in status.values}.get("state", status.message)
                 with self._lock:
@@ -224,6 +228,7 @@ class StackRunner(Node):
         self.publish(T.INSTRUCTION, instruction)
         with self._lock:
             self.episode = rec = EpisodeRecord(index, instruction, self.now())
+            self.policy_problem = ""
         self.publish(T.EPISODE, f"start {index}")
         self.call(T.EXECUTOR_START)
         last_t, last_wall = self.now(), time.monotonic()
