@@ -18,8 +18,8 @@ import numpy as np
 
 from vla_contracts import topics as T
 from vla_contracts.bags.cdr_fast import decode_header, decode_pose_stamped
-from vla_contracts.bags.source import (MissingTopicError, ReadNotes, UnknownTypeError, iter_raw,
-                                       list_topics)
+from vla_contracts.bags.source import (UNDECODABLE, MissingTopicError, ReadNotes,
+                                       SkippedMessages, UnknownTypeError, iter_raw, list_topics)
 
 POSE_TYPE = "geometry_msgs/msg/PoseStamped"
 HEADER_TYPE = "std_msgs/msg/Header"
@@ -141,6 +141,28 @@ def decode_stamp(data: bytes, decode: Callable[[bytes], Any]) -> tuple[int, str]
     return h
 
 
+MAX_POSITION_M = 1e3
+"""A recorded EE position farther than this from the base (m) is damage, not a pose."""
+QUAT_NORM_TOLERANCE = 0.05
+"""A recorded orientation whose quaternion norm differs from 1 by more is damage."""
+
+
+def check_pose(vals: tuple[float, ...]) -> None:
+    """Refuse a decoded pose ``(px, py, pz, qx, qy, qz, qw)`` that no arm records: a value
+    that is not finite, a position over ``MAX_POSITION_M`` from the base, or a quaternion
+    that is not unit (``QUAT_NORM_TOLERANCE``). The bags carry no checksums, so this is how
+    flipped payload bytes are told from a pose.
+
+    Raises:
+        ValueError: naming the values.
+    """
+    arr = np.asarray(vals, dtype=np.float64)
+    norm = float(np.linalg.norm(arr[3:])) if np.isfinite(arr).all() else float("nan")
+    if not (np.abs(arr[:3]).max() <= MAX_POSITION_M and abs(norm - 1.0) <= QUAT_NORM_TOLERANCE):
+        raise ValueError(f"implausible pose {[float(v) for v in arr]} (position over "
+                         f"{MAX_POSITION_M:g} m, not finite, or quaternion norm {norm:.3g})")
+
+
 class _PoseAcc:
     def __init__(self) -> None:
         self.stamp: list[int] = []
@@ -151,6 +173,7 @@ class _PoseAcc:
 
     def add(self, log_ns: int, data: bytes, decode: Callable[[bytes], Any]) -> None:
         stamp, frame, vals = decode_pose(data, decode)
+        check_pose(vals)
         if not self.stamp:
             self.frame = frame
         self.stamp.append(stamp)
@@ -205,11 +228,13 @@ def read_bag(path: str | Path, arm: str | None = None, *, chunks: bool = False,
         BagError: the path is not a readable bag.
     """
     path = Path(path)
-    topics = list_topics(path)
+    listing = ReadNotes()
+    topics = list_topics(path, listing)
     arms = find_arms(topics)
     if not arms:
+        damage = f" ({'; '.join(listing.messages)})" if listing.messages else ""
         raise MissingTopicError(f"{path}: no /<arm>/ee_command topic; the bag holds "
-                                f"{sorted(topics) or 'no topics'}")
+                                f"{sorted(topics) or 'no topics'}{damage}")
     if arm is None:
         arm = arms[0]
     elif arm not in arms:
@@ -236,7 +261,9 @@ def read_bag(path: str | Path, arm: str | None = None, *, chunks: bool = False,
     grip_val: list[float] = []
     strategy: list[tuple[int, str]] = []
     cmd_topic, pose_topic = T.ee_command(arm), T.ee_pose(arm)
-    for raw in iter_raw(path, wanted, notes):
+    skipped = SkippedMessages()
+
+    def _add(raw) -> None:
         if raw.topic == cmd_topic:
             cmd.add(raw.log_ns, raw.data, raw.decode)
         elif raw.topic == pose_topic:
@@ -255,6 +282,15 @@ def read_bag(path: str | Path, arm: str | None = None, *, chunks: bool = False,
             label = _strategy(raw.decode(raw.data))
             if label is not None:
                 strategy.append((raw.log_ns, label))
+
+    for raw in iter_raw(path, wanted, notes):
+        try:
+            _add(raw)
+        except UnknownTypeError:
+            raise
+        except UNDECODABLE as exc:  # damaged payload: skip it, say where
+            skipped.add(raw, exc)
+    skipped.note(notes)
     if not cmd.stamp:
         raise MissingTopicError(f"{path}: {cmd_topic!r} is declared but holds no readable "
                                 f"messages ({'; '.join(notes.messages) or 'empty'})")

@@ -3,25 +3,28 @@
 Accepts a rosbag2 directory (``metadata.yaml`` + one or more ``.mcap`` files, as written by the
 stack's recorder or by ``ros2 bag record``) or a bare ``.mcap`` file. Indexed files are read
 through their summary (only the wanted topics' chunks are decompressed); a file without a
-usable summary, or one that breaks while reading (truncated copy, recorder killed), is scanned
-linearly and everything readable up to the damage is recovered, with a note saying so.
+usable summary, or with damage anywhere in the chunks read (flipped bytes, a zeroed hole, a
+truncated copy, a recorder killed), is scanned record by record and everything readable
+around the damage is recovered (:mod:`vla_contracts.bags.mcap_scan`), with one note per
+file naming the byte offsets and what was skipped.
 """
 from __future__ import annotations
 
+import contextlib
 import io
-import struct
-import zlib
+import mmap
+import os
 from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import yaml
-from mcap.exceptions import McapError
-from mcap.reader import SeekingReader
-from mcap.records import Channel, Message, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Schema
 from mcap_ros2.decoder import DecoderFactory
+
+from vla_contracts.bags.mcap_scan import MAGIC_SIZE, Damage, read_file, read_summary
 
 
 class BagError(ValueError):
@@ -45,7 +48,11 @@ class RawMessage:
         msgtype: ROS type name, e.g. ``geometry_msgs/msg/PoseStamped``.
         log_ns: recorder receive time, integer nanoseconds.
         data: CDR payload (with its 4-byte encapsulation header).
-        decode: generic decoder for this channel (payload -> message object with attributes).
+        decode: generic decoder for this channel (payload -> message object with attributes;
+            raises :class:`DamagedMessageError` for a payload that does not decode).
+        file: the ``.mcap`` file it came from.
+        offset: byte offset of its record in ``file`` (inside a compressed chunk: the
+            chunk's offset).
     """
 
     topic: str
@@ -53,6 +60,8 @@ class RawMessage:
     log_ns: int
     data: bytes
     decode: Callable[[bytes], Any]
+    file: str = ""
+    offset: int = -1
 
 
 @dataclass
@@ -65,23 +74,6 @@ class ReadNotes:
 
     def note(self, text: str) -> None:
         self.messages.append(text)
-
-
-# Errors a damaged MCAP file raises part-way through (short reads, bad lengths, bad
-# compression frames); each means "stop here, keep what was read".
-_DAMAGE = (McapError, EOFError, struct.error, ValueError, zlib.error, OSError, MemoryError)
-try:  # optional compressors' own error types
-    import zstandard
-
-    _DAMAGE = _DAMAGE + (zstandard.ZstdError,)
-except ImportError:  # pragma: no cover - zstandard is in requirements
-    pass
-try:
-    import lz4.frame  # noqa: F401
-
-    _DAMAGE = _DAMAGE + (RuntimeError,)
-except ImportError:  # pragma: no cover
-    pass
 
 
 def looks_like_bag(path: str | Path) -> bool:
@@ -149,91 +141,137 @@ def _schema_name(schema: Schema | None) -> str:
     return schema.name if schema is not None else ""
 
 
-class _Decoders:
-    """Generic decoders per (file, schema id); errors name the topic and type."""
+class DamagedMessageError(BagError):
+    """A recorded message's payload does not decode (damaged bytes); consumers skip it and
+    note where it was (:attr:`RawMessage.file`, :attr:`RawMessage.offset`)."""
+
+
+UNDECODABLE = (ValueError, TypeError, IndexError, KeyError, OverflowError, MemoryError,
+               AttributeError)
+"""What decoding a damaged payload (or using its garbage values) raises; readers catch
+these per message, skip the message and say where it was (:class:`SkippedMessages`)."""
+
+
+class SkippedMessages:
+    """Messages a reader skipped because their payload did not decode: how many per topic,
+    and the first one's file, byte offset and error."""
 
     def __init__(self) -> None:
+        self.count: dict[str, int] = {}
+        self.first = ""
+
+    def add(self, raw: RawMessage, exc: BaseException) -> None:
+        self.count[raw.topic] = self.count.get(raw.topic, 0) + 1
+        if not self.first:
+            detail = str(exc).removeprefix(f"{raw.file}: ")
+            self.first = f"{Path(raw.file).name} byte {raw.offset}: {detail}"
+
+    def note(self, notes: ReadNotes) -> None:
+        """Add one line to ``notes`` when anything was skipped."""
+        if self.count:
+            notes.truncated = True
+            total = sum(self.count.values())
+            notes.note(f"skipped {total} damaged message(s) that do not decode "
+                       f"({', '.join(f'{t}: {n}' for t, n in sorted(self.count.items()))}); "
+                       f"first at {self.first}")
+
+
+class _Decoders:
+    """Generic decoders per channel; errors name the topic and type. A payload that does not
+    decode raises :class:`DamagedMessageError` naming the file and topic."""
+
+    def __init__(self, file: str = "", schema_where: dict[int, str] | None = None) -> None:
         self._factory = DecoderFactory()
+        self._file = file
+        self._schema_where = schema_where or {}
+        self._cache: dict[int, Callable[[bytes], Any]] = {}
 
     def get(self, channel: Channel, schema: Schema | None) -> Callable[[bytes], Any]:
+        dec = self._cache.get(channel.id)
+        if dec is None:
+            dec = self._cache[channel.id] = self._guarded(self._make(channel, schema), channel)
+        return dec
+
+    def _guarded(self, dec: Callable[[bytes], Any], channel: Channel) -> Callable[[bytes], Any]:
+        file, topic = self._file, channel.topic
+
+        def decode(data: bytes) -> Any:
+            try:
+                return dec(data)
+            except BagError:
+                raise
+            except Exception as exc:  # noqa: BLE001 - any decoder failure on damaged bytes
+                raise DamagedMessageError(f"{file}: a {topic} message does not decode "
+                                          f"({type(exc).__name__}: {exc})") from None
+        return decode
+
+    def _make(self, channel: Channel, schema: Schema | None) -> Callable[[bytes], Any]:
         def fail(_data: bytes, _c: Channel = channel) -> Any:
             raise UnknownTypeError(
                 f"topic {_c.topic!r}: cannot decode encoding {_c.message_encoding!r} with schema "
                 f"{_schema_name(schema)!r} (supported: cdr with ros2msg schemas)")
 
         try:
-            dec = self._factory.decoder_for(channel.message_encoding, schema)
+            with contextlib.redirect_stderr(io.StringIO()):  # mcap_ros2 prints parse errors
+                dec = self._factory.decoder_for(channel.message_encoding, schema)
         except Exception as exc:  # noqa: BLE001 - any parser failure becomes one clear error
-            raise UnknownTypeError(f"topic {channel.topic!r}: schema {_schema_name(schema)!r} "
-                                   f"cannot be parsed ({type(exc).__name__}: {exc}); "
-                                   "supported: ros2msg schemas") from exc
+            where = self._schema_where.get(channel.schema_id, "")
+            raise UnknownTypeError(f"{self._file}: topic {channel.topic!r}: schema "
+                                   f"{_schema_name(schema)!r}"
+                                   f"{f' (record at {where})' if where else ''} cannot be "
+                                   f"parsed ({type(exc).__name__}: {exc}); supported: ros2msg "
+                                   "schemas (a damaged file gives this too)") from exc
         return dec if dec is not None else fail
 
 
-def _iter_indexed(stream: io.BufferedReader, topics: set[str] | None,
-                  decoders: _Decoders) -> Iterator[RawMessage]:
-    reader = SeekingReader(stream)
-    for schema, channel, msg in reader.iter_messages(topics=topics, log_time_order=False):
-        yield RawMessage(channel.topic, _schema_name(schema), msg.log_time, msg.data,
-                         decoders.get(channel, schema))
-
-
-def _iter_linear(stream: io.BufferedReader, topics: set[str] | None, decoders: _Decoders,
-                 notes: ReadNotes, name: str) -> Iterator[RawMessage]:
-    schemas: dict[int, Schema] = {}
-    channels: dict[int, Channel] = {}
-    count = 0
-    last_ns = None
-    stream.seek(0)
-    try:
-        for record in StreamReader(stream).records:
-            if isinstance(record, Schema):
-                schemas[record.id] = record
-            elif isinstance(record, Channel):
-                channels[record.id] = record
-            elif isinstance(record, Message):
-                channel = channels.get(record.channel_id)
-                if channel is None or (topics is not None and channel.topic not in topics):
-                    continue
-                schema = schemas.get(channel.schema_id)
-                count += 1
-                last_ns = record.log_time
-                yield RawMessage(channel.topic, _schema_name(schema), record.log_time,
-                                 record.data, decoders.get(channel, schema))
-    except BagError:
-        raise
-    except _DAMAGE as exc:
-        notes.truncated = True
-        where = f"up to log time {last_ns / 1e9:.3f} s" if last_ns is not None else "none"
-        notes.note(f"{name}: damaged or truncated after byte {stream.tell()} "
-                   f"({type(exc).__name__}: {exc}); recovered {count} wanted messages ({where}); "
-                   "the rest of the file is unreadable")
-
-
-def _has_index(stream: io.BufferedReader) -> bool:
-    try:
-        summary = SeekingReader(stream).get_summary()
-    except _DAMAGE:
-        return False
-    return summary is not None and len(summary.chunk_indexes) > 0
-
-
-def _check_magic(f: Path, stream: io.BufferedReader) -> None:
-    magic = stream.read(8)
-    stream.seek(0)
+def _check_magic(f: Path, size: int, buf) -> None:
+    magic = bytes(buf[:MAGIC_SIZE])
     if magic[:5] != b"\x89MCAP":
-        raise BagError(f"{f}: not an MCAP file (bad magic {magic!r})")
+        raise BagError(f"{f}: not an MCAP file (bad magic {magic!r} at byte 0)")
+
+
+@contextmanager
+def _mapped(f: Path) -> Iterator[tuple[Any, int]]:
+    """(read-only mmap of ``f``, its size); the magic is checked first."""
+    with open(f, "rb") as stream:
+        size = os.fstat(stream.fileno()).st_size
+        if size < MAGIC_SIZE:
+            _check_magic(f, size, stream.read())
+            raise BagError(f"{f}: not an MCAP file ({size} bytes, shorter than the "
+                           f"{MAGIC_SIZE}-byte magic)")
+        with mmap.mmap(stream.fileno(), 0, access=mmap.ACCESS_READ) as buf:
+            _check_magic(f, size, buf)
+            yield buf, size
+
+
+def _damage_note(f: Path, size: int, damage: Damage, got: int, expected: int | None) -> str | None:
+    """One line about what was skipped in ``f`` (None: nothing was)."""
+    name = f.name
+    how = (f"; read by scanning ({damage.reason})"
+           if damage.scanned and damage.reason not in ("", "no summary section") else "")
+    if damage.regions:
+        lost = (f" of {expected} ({expected - got} skipped)"
+                if expected is not None and expected >= got else "")
+        return (f"{name}: {damage.describe(size)}; recovered {got} wanted messages{lost}{how}")
+    if damage.scanned and not damage.closed:
+        return (f"{name}: not closed cleanly (no summary, no DataEnd record); read all {got} "
+                "wanted messages by scanning")
+    if how:
+        return f"{name}: {how.removeprefix('; ')}; all {got} wanted messages read"
+    return None
 
 
 def iter_raw(path: str | Path, topics: Iterable[str] | None = None,
              notes: ReadNotes | None = None) -> Iterator[RawMessage]:
     """Yield the wanted topics' messages from every file of a bag (file order, then the
-    order within each file; callers sort by stamp where order matters).
+    order within each file; callers sort by stamp where order matters). A damaged file gives
+    what is readable around the damage (:mod:`vla_contracts.bags.mcap_scan`) and one note
+    naming the file, the byte offsets and what was skipped.
 
     Args:
         path: rosbag2 directory or ``.mcap`` file.
         topics: topic names to keep; ``None`` keeps all.
-        notes: collects file names and any truncation/recovery notes.
+        notes: collects file names and any damage/recovery notes.
 
     Raises:
         BagError: unreadable path (see :func:`bag_files`) or a file that is not MCAP at all.
@@ -245,49 +283,34 @@ def iter_raw(path: str | Path, topics: Iterable[str] | None = None,
         if f.parent.name.startswith(".open_"):
             notes.note(f"{f.parent.name}/{f.name}: split left open by the recorder (not closed "
                        "cleanly); reading what it holds")
-        with open(f, "rb") as stream:
-            _check_magic(f, stream)
-            decoders = _Decoders()
-            if _has_index(stream):
-                buffered: list[RawMessage] = []
-                try:
-                    buffered.extend(_iter_indexed(stream, wanted, decoders))
-                except BagError:
-                    raise
-                except _DAMAGE as exc:
-                    notes.note(f"{f.name}: index unusable ({type(exc).__name__}: {exc}); "
-                               "scanning linearly")
-                    yield from _iter_linear(stream, wanted, decoders, notes, f.name)
-                    continue
-                yield from buffered
-            else:
-                yield from _iter_linear(stream, wanted, decoders, notes, f.name)
+        with _mapped(f) as (buf, size):
+            read = read_file(buf, size, wanted)
+        decoders = _Decoders(str(f), read.schema_where)
+        for item in read.messages:
+            yield RawMessage(item.channel.topic, _schema_name(item.schema), item.message.log_time,
+                             item.message.data, decoders.get(item.channel, item.schema),
+                             str(f), item.offset)
+        damage = read.damage
+        text = _damage_note(f, size, damage, len(read.messages), read.expected(wanted))
+        if text:
+            notes.truncated = notes.truncated or bool(damage.regions) or not damage.closed
+            notes.note(text)
 
 
-def list_topics(path: str | Path) -> dict[str, str]:
-    """Topic -> message type of every channel in the bag (reads only summaries/headers where
-    the files are indexed; a linear scan otherwise)."""
+def list_topics(path: str | Path, notes: ReadNotes | None = None) -> dict[str, str]:
+    """Topic -> message type of every channel in the bag (the summaries where they are
+    readable; a scan otherwise, whose damage notes go to ``notes``)."""
     out: dict[str, str] = {}
     for f in bag_files(path):
-        with open(f, "rb") as stream:
-            _check_magic(f, stream)
-            summary = None
-            try:
-                summary = SeekingReader(stream).get_summary()
-            except _DAMAGE:
-                summary = None
+        with _mapped(f) as (buf, size):
+            summary, _ = read_summary(buf, size)
             if summary is not None and summary.channels:
-                for ch in summary.channels.values():
-                    out[ch.topic] = _schema_name(summary.schemas.get(ch.schema_id))
-                continue
-            stream.seek(0)
-            schemas: dict[int, Schema] = {}
-            try:
-                for record in StreamReader(stream).records:
-                    if isinstance(record, Schema):
-                        schemas[record.id] = record
-                    elif isinstance(record, Channel):
-                        out[record.topic] = _schema_name(schemas.get(record.schema_id))
-            except _DAMAGE:
-                pass
+                channels, schemas = summary.channels, summary.schemas
+            else:
+                read = read_file(buf, size, set())
+                channels, schemas = read.channels, read.schemas
+                if notes is not None and read.damage.regions:
+                    notes.note(f"{f.name}: {read.damage.describe(size)}")
+        for ch in channels.values():
+            out[ch.topic] = _schema_name(schemas.get(ch.schema_id))
     return out

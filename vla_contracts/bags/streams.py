@@ -19,7 +19,8 @@ import numpy as np
 
 from vla_contracts.bags.reader import (FLOAT_TYPE, HEADER_TYPE, IMAGE_TYPE, POSE_TYPE,
                                        STRING_TYPE, check_types, decode_pose, decode_stamp)
-from vla_contracts.bags.source import ReadNotes, UnknownTypeError, iter_raw
+from vla_contracts.bags.source import (DamagedMessageError, ReadNotes, SkippedMessages,
+                                       UnknownTypeError, iter_raw)
 from vla_contracts.images import image_to_rgb
 
 
@@ -73,16 +74,22 @@ def read_streams(path: str | Path, expect: Mapping[str, str], purpose: str,
         raise UnknownTypeError(f"no value decoder for {bad}; supported: {sorted(VALUE_DECODERS)}")
     streams = {t: TopicStream() for t in expect}
     checked: set[str] = set()
+    notes = notes if notes is not None else ReadNotes()
+    skipped = SkippedMessages()
     for raw in iter_raw(path, set(expect), notes):  # one pass: types checked on the way
         if raw.topic not in checked:
             check_types({raw.topic: raw.msgtype}, {raw.topic: expect[raw.topic]}, purpose)
             checked.add(raw.topic)
         try:
             value = VALUE_DECODERS[expect[raw.topic]](raw.data, raw.decode)
+        except DamagedMessageError as exc:  # damaged bytes: skip the message, say where
+            skipped.add(raw, exc)
+            continue
         except ValueError as exc:  # an undecodable value (e.g. an image encoding)
             raise UnknownTypeError(f"topic {raw.topic!r}: {exc}") from None
         streams[raw.topic].log_ns.append(raw.log_ns)
         streams[raw.topic].values.append(value)
+    skipped.note(notes)
     for s in streams.values():
         order = np.argsort(np.asarray(s.log_ns, dtype=np.int64), kind="stable")
         s.log_ns = [s.log_ns[i] for i in order]
