@@ -247,8 +247,8 @@ def _mapped(f: Path) -> Iterator[tuple[Any, int]]:
 def _damage_note(f: Path, size: int, damage: Damage, got: int, expected: int | None) -> str | None:
     """One line about what was skipped in ``f`` (None: nothing was)."""
     name = f.name
-    how = (f"; read by scanning ({damage.reason})"
-           if damage.scanned and damage.reason not in ("", "no summary section") else "")
+    how = (f"; read by scanning ({damage.reason})" if damage.scanned and damage.reason
+           not in ("", "no summary section") and "damaged at byte" not in damage.reason else "")
     if damage.regions:
         lost = (f" of {expected} ({expected - got} skipped)"
                 if expected is not None and expected >= got else "")
