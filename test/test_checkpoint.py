@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 
 import numpy as np
@@ -122,3 +123,28 @@ def test_reg_training_checkpoint_keeps_aux_outside_the_inference_weights(tmp_pat
                                                         flow.state_dict().items()}
     out = export_inference(res.last_checkpoint, tmp_path / "exported")
     assert LocalPolicy.from_checkpoint(out).metadata["variant"] == "reg"
+
+
+@pytest.mark.parametrize("where", ["weights", "stats"])
+def test_non_finite_values_are_named_as_such(tmp_path, where):
+    """NaN or inf in a checkpoint are reported as that, naming the file and the tensor (not
+    as a later failure of whatever the NaNs reach first)."""
+    from safetensors.numpy import load_file as load_np, save_file as save_np
+    from safetensors.torch import save_file
+
+    path = create_untrained_checkpoint(tmp_path / "ck", SPEC, tiny_model("reg"), seed=1)
+    if where == "weights":
+        weights = load_file(path / "model.safetensors")
+        name = sorted(weights)[2]
+        weights[name].view(-1)[0] = float("nan")
+        weights[sorted(weights)[4]].view(-1)[1] = float("inf")
+        save_file(weights, path / "model.safetensors")
+        match = rf"model\.safetensors: weight '{re.escape(name)}' holds 1 NaN .* \(and 1 more weights\)"
+    else:
+        arrays = load_np(path / "stats.safetensors")
+        name = sorted(arrays)[0]
+        arrays[name].reshape(-1)[0] = np.inf
+        save_np(arrays, path / "stats.safetensors")
+        match = rf"stats\.safetensors: statistics array '{re.escape(name)}' holds 1 NaN or infinite"
+    with pytest.raises(CheckpointError, match=match):
+        load_checkpoint(path)

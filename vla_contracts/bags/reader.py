@@ -156,11 +156,13 @@ def check_pose(vals: tuple[float, ...]) -> None:
     Raises:
         ValueError: naming the values.
     """
-    arr = np.asarray(vals, dtype=np.float64)
-    norm = float(np.linalg.norm(arr[3:])) if np.isfinite(arr).all() else float("nan")
-    if not (np.abs(arr[:3]).max() <= MAX_POSITION_M and abs(norm - 1.0) <= QUAT_NORM_TOLERANCE):
-        raise ValueError(f"implausible pose {[float(v) for v in arr]} (position over "
-                         f"{MAX_POSITION_M:g} m, not finite, or quaternion norm {norm:.3g})")
+    px, py, pz, qx, qy, qz, qw = vals  # plain floats: numpy per message would dominate
+    n2 = qx * qx + qy * qy + qz * qz + qw * qw
+    lo, hi = (1.0 - QUAT_NORM_TOLERANCE) ** 2, (1.0 + QUAT_NORM_TOLERANCE) ** 2
+    if not (abs(px) <= MAX_POSITION_M and abs(py) <= MAX_POSITION_M
+            and abs(pz) <= MAX_POSITION_M and lo <= n2 <= hi):  # NaN fails every comparison
+        raise ValueError(f"implausible pose {list(vals)} (position over {MAX_POSITION_M:g} m, "
+                         f"not finite, or quaternion norm {n2 ** 0.5 if n2 >= 0 else n2:.3g})")
 
 
 class _PoseAcc:
