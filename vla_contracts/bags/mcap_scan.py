@@ -45,8 +45,7 @@ MAGIC_SIZE = 8
 _HEAD = struct.Struct("<BQ")  # opcode, record length
 _MSG = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
 _MSG_FIXED = _MSG.size  # 22 bytes before the payload
-_FOOTER_SIZE = 1 + 8 + 20  # opcode, length, summary start, summary offset start, crc
-_FOOTER_START = struct.Struct("<Q")
+_FOOTER_START = struct.Struct("<Q")  # a Footer's summary_start (its body is 20 bytes)
 _KNOWN = {int(op) for op in Opcode}
 _TOP_CANDIDATES = re.compile(b"[\x03-\x07\x0f]")  # records that may follow a hole
 _CHUNK_CANDIDATES = re.compile(b"[\x03-\x05]")  # records inside a chunk
@@ -101,20 +100,19 @@ class Found:
     offset: int
 
 
-def _summary_start(summary: Summary | None) -> int | str:
-    """Where the summary section starts (the library keeps no offset: "?")."""
-    return getattr(summary, "_hvr_start", "?")
+_ANY_TIME = (0, (1 << 63) - 1)  # log times (ns) a message outside any chunk may have
 
 
 class _Context:
-    """Channels and schemas known so far, plus the damage log."""
+    """Channels and schemas known so far (with where each schema record is), the log-time
+    range of the chunk being read, and the damage log."""
 
-    def __init__(self, summary: Summary | None) -> None:
+    def __init__(self, summary: Summary | None, summary_start: int = 0) -> None:
         self.channels: dict[int, Channel] = dict(summary.channels) if summary else {}
         self.schemas: dict[int, Schema] = dict(summary.schemas) if summary else {}
         self.damage = Damage()
-        self.times = (0, (1 << 63) - 1)  # log times a message may have here (ns)
-        at = f"the summary section at byte {_summary_start(summary)}" if summary else ""
+        self.times = _ANY_TIME
+        at = f"the summary section at byte {summary_start}"
         self.schema_where: dict[int, str] = {sid: at for sid in self.schemas}
 
 
@@ -227,11 +225,12 @@ def _resync(buf, pos: int, end: int, ctx: _Context, inside_chunk: bool) -> int |
 
 
 def _records(buf, pos: int, end: int, ctx: _Context, wanted: Callable[[int], bool],
-             base: int | None, chunk_offset: int) -> Iterator[Found]:
+             base: int | None, chunk_offset: int, top: bool = False) -> Iterator[Found]:
     """Messages of wanted channel ids (``wanted(id)``) in ``buf[pos:end]``, resyncing after
     damage. ``base`` is the file offset of ``buf[0]`` (None: a decompressed chunk at
-    ``chunk_offset``). A top-level buffer (``base == 0``) also holds chunks, read inside."""
-    inside_chunk = base != 0
+    ``chunk_offset``). ``top``: ``buf`` is the whole file, whose chunks are read inside;
+    else it is one chunk's records."""
+    inside_chunk = not top
     where = (lambda p: base + p) if base is not None else (lambda p: chunk_offset)
     while pos < end:
         head = _header(buf, pos, end)
@@ -285,17 +284,17 @@ def _records(buf, pos: int, end: int, ctx: _Context, wanted: Callable[[int], boo
             return  # the summary section follows: nothing more to read in order
 
 
-def read_summary(buf, size: int) -> tuple[Summary | None, str]:
-    """The summary section through the ``mcap`` library, or (None, why not)."""
+def read_summary(buf, size: int) -> tuple[Summary | None, int, str]:
+    """(the summary section through the ``mcap`` library, its byte offset, "") or
+    (None, 0, why not)."""
     try:
         summary = SeekingReader(_SeekableView(buf, size)).get_summary()
-        if summary is not None and size >= MAGIC_SIZE + _FOOTER_SIZE:  # where it was read
-            summary._hvr_start = _FOOTER_START.unpack_from(buf, size - MAGIC_SIZE - 20)[0]
     except _PARSE_ERRORS as exc:
-        return None, f"summary unreadable ({type(exc).__name__}: {exc})"
+        return None, 0, f"summary unreadable ({type(exc).__name__}: {exc})"
     if summary is None:
-        return None, "no summary section"
-    return summary, ""
+        return None, 0, "no summary section"
+    # the footer's first field (the library read it but keeps no offset)
+    return summary, _FOOTER_START.unpack_from(buf, size - MAGIC_SIZE - 20)[0], ""
 
 
 class _SeekableView:
@@ -352,7 +351,7 @@ def _indexed(buf, size: int, summary: Summary, ctx: _Context,
         want = (lambda cid: True) if wanted is None else wanted.__contains__
         ctx.times = _chunk_times(chunk)
         out.extend(_records(data, 0, len(data), ctx, want, inner_base, at))
-        ctx.times = _Context(None).times
+        ctx.times = _ANY_TIME
         if len(ctx.damage.regions) > before:
             start, _, why = ctx.damage.regions[before]
             del ctx.damage.regions[before:]
@@ -385,8 +384,8 @@ class FileRead:
 def read_file(buf, size: int, wanted_topics: set[str] | None) -> FileRead:
     """All messages of the wanted topics (``None`` = all) of one MCAP file held in ``buf``
     (``size`` bytes, magic already checked), in file order, and what was skipped."""
-    summary, why = read_summary(buf, size)
-    ctx = _Context(summary)
+    summary, summary_start, why = read_summary(buf, size)
+    ctx = _Context(summary, summary_start)
     if summary is not None and summary.chunk_indexes:
         ids = None if wanted_topics is None else {
             cid for cid, ch in ctx.channels.items() if ch.topic in wanted_topics}
@@ -401,5 +400,5 @@ def read_file(buf, size: int, wanted_topics: set[str] | None) -> FileRead:
     def want(cid: int) -> bool:
         return wanted_topics is None or ctx.channels[cid].topic in wanted_topics
 
-    found = list(_records(buf, MAGIC_SIZE, size, ctx, want, 0, 0))
+    found = list(_records(buf, MAGIC_SIZE, size, ctx, want, 0, 0, top=True))
     return FileRead(found, ctx.damage, ctx.channels, ctx.schemas, summary, ctx.schema_where)

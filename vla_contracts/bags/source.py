@@ -303,7 +303,7 @@ def list_topics(path: str | Path, notes: ReadNotes | None = None) -> dict[str, s
     out: dict[str, str] = {}
     for f in bag_files(path):
         with _mapped(f) as (buf, size):
-            summary, _ = read_summary(buf, size)
+            summary, _, _ = read_summary(buf, size)
             if summary is not None and summary.channels:
                 channels, schemas = summary.channels, summary.schemas
             else:
