@@ -96,7 +96,8 @@ def test_a_damaged_header_is_one_line_naming_file_and_offset(tmp_path, clean):
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess:
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    path = os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])
+    env = dict(os.environ, PYTHONPATH=path)
     return subprocess.run([sys.executable, "-m", "hermite_vla_ros.cli.main", *args], env=env,
                           capture_output=True, text=True, timeout=300)
 

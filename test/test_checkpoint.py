@@ -139,7 +139,8 @@ def test_non_finite_values_are_named_as_such(tmp_path, where):
         weights[name].view(-1)[0] = float("nan")
         weights[sorted(weights)[4]].view(-1)[1] = float("inf")
         save_file(weights, path / "model.safetensors")
-        match = rf"model\.safetensors: weight '{re.escape(name)}' holds 1 NaN .* \(and 1 more weights\)"
+        match = (rf"model\.safetensors: weight '{re.escape(name)}' holds 1 NaN .* "
+                 r"\(and 1 more weights\)")
     else:
         arrays = load_np(path / "stats.safetensors")
         name = sorted(arrays)[0]

@@ -156,7 +156,8 @@ def _remote_params(tmp: Path, url: str) -> Path:
 
 def test_stack_refuses_an_unreachable_policy_server(tmp_path, ros_domain):
     url = f"ws://127.0.0.1:{_free_port()}"
-    rc, out, err, s = _stack(tmp_path, ros_domain[1], "--config", str(_remote_params(tmp_path, url)))
+    params = _remote_params(tmp_path, url)
+    rc, out, err, s = _stack(tmp_path, ros_domain[1], "--config", str(params))
     _assert_refused(tmp_path, rc, out, err, s, f"policy server {url}", "no policy server")
 
 

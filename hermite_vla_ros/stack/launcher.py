@@ -111,14 +111,16 @@ def preflight(cfg: StackConfig, opts: StackOptions, policy: bool = True) -> None
         rclpy.try_shutdown(context=ctx)
     if not policy:
         return
-    from hermite_vla_ros.policy.backend import check_policy_layout, check_checkpoint, policy_cameras
+    from hermite_vla_ros.policy.backend import (check_checkpoint, check_policy_layout,
+                                                policy_cameras, remote_client_config)
     from hermite_vla_ros.stack.policy_checks import check_object_poses, check_remote_policy
 
     checkpoint = opts.checkpoint or cfg.policy.checkpoint
     if cfg.policy.backend == "local" and checkpoint:
         metadata, where = check_checkpoint(cfg, checkpoint), f"checkpoint {checkpoint}"
     elif cfg.policy.backend == "remote":
-        metadata, where = check_remote_policy(cfg), f"policy server {cfg.policy.url or cfg.server.client.url}"
+        metadata = check_remote_policy(cfg)
+        where = f"policy server {remote_client_config(cfg).url}"
         check_policy_layout(metadata, cfg, where)
         policy_cameras(metadata, cfg)
     else:
