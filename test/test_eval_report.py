@@ -92,7 +92,9 @@ def test_report_files(tmp_path):
     assert [c["checkpoint"] for c in data["checkpoints"]] == ["ckpt_a", "ckpt_b"]
     ca, cb = data["checkpoints"]
     assert set(ca["summary"]) == {"episodes", "successes", "success_rate", "success_ci95",
-                                  "stage_rates", "length_s", "metrics", "jerk_by_outcome"}
+                                  "stage_rates", "per_task", "length_s", "metrics",
+                                  "jerk_by_outcome"}
+    assert ca["summary"]["per_task"] == {}  # the episodes name no task
     assert set(ca["summary"]["metrics"]) == {"jerk_rms_cmd", "jerk_rms_meas", "sparc", "rho"}
     assert [e["seed"] for e in ca["episodes"]] == [10000, 10001]
     assert cb["summary"]["metrics"]["jerk_rms_cmd"]["median"] is None  # NaN -> null
@@ -101,7 +103,34 @@ def test_report_files(tmp_path):
     rows = [line for line in text.splitlines() if line.startswith("| `")]
     assert len(rows) == 2 and rows[0].startswith("| `ckpt_a` | 2 | 1/2 = 50 % [")
     assert all(r.count("|") == 13 for r in rows)  # 12 columns
-    assert "| 10001 | failure | 1/3 |" in text and "n/a" in text
+    assert "| 10001 | n/a | failure | 1/3 |" in text and "n/a" in text
+
+
+def test_success_rate_and_wilson_interval_per_task(tmp_path):
+    tasks = ["open_pot", "block_on_lid", "block_in_pot"]
+    wins = {"open_pot": 3, "block_on_lid": 1, "block_in_pot": 0}  # of 4 each
+    res = []
+    for i in range(12):
+        t = tasks[i % 3]
+        ok = sum(r.task == t for r in res) < wins[t]
+        res.append(_ep(10000 + i, 2 if ok else 1, ok, task=t))
+    s = summarize(res)
+    assert list(s["per_task"]) == tasks
+    for t, k in wins.items():
+        v = s["per_task"][t]
+        assert (v["successes"], v["episodes"], v["success_rate"]) == (k, 4, k / 4)
+        assert v["success_ci95"] == list(wilson_interval(k, 4))
+        assert v["stage_rates"]["S1"] == 1.0
+    assert (s["successes"], s["episodes"]) == (4, 12)
+    assert s["success_ci95"] == list(wilson_interval(4, 12))
+    meta = {"protocol": "sync", "config": "c.yaml", "seeds": [r.seed for r in res],
+            "duration_s": 30.0, "blend": "none"}
+    text = markdown(json.loads(json.dumps(build_report(meta, [("ck", res)]))))
+    lo, hi = wilson_interval(3, 4)
+    assert (f'| `ck` | open_pot | "open the pot" | 4 | 3/4 = 75 % [{100 * lo:.0f} %, '
+            f'{100 * hi:.0f} %] |') in text
+    assert '| `ck` | block_in_pot | "open the pot, put the block in, close the pot" | 4 | 0/4 = 0 %' in text
+    assert "| 10001 | block_on_lid | success |" in text
 
 
 def _cli(*args, timeout=300):

@@ -4,14 +4,14 @@ from __future__ import annotations
 import numpy as np
 
 from hermite_vla_ros.config import load_config
-from robot_drivers.mujoco_sim import task
+from robot_drivers.mujoco_sim import task, tasks
 from robot_drivers.mujoco_sim.driver import create
 
 FLAT = np.array([1.0, 0, 0, 0])
 
 
 def test_stages_latch_in_order_only():
-    det = task.StageDetector()
+    det = tasks.StageDetector()
     pot = np.array([0.45, -0.1])
     on_pot = np.array([0.45, -0.1, task.LID_REST_Z])
     aside = np.array([0.45, -0.3, task.LID_THICK])

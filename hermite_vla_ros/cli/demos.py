@@ -11,6 +11,9 @@ observation mode). Every episode also records the objects' poses (privileged sim
 sub-movements, hesitations, tremor); ``--dart-noise M`` injects Gaussian translation noise of
 std M (m per axis and step) into the executed actions while the labels are the expert's clean
 actions in the visited states (DART-style noise injection).
+``--tasks open_pot,block_on_lid,block_in_pot`` records a mix of tasks (default: the config's
+``driver.mujoco.tasks``): the episode with scene seed s does the s mod N-th, and stores its
+instruction as the episode's ``prompt`` and the task name in ``meta.task``.
 Prints one line per episode and a summary: median / p99 wall time of a control step (IK +
 physics) and of rendering the cameras, and the real-time factor of the median step.
 """
@@ -31,6 +34,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="output directory (created if missing)")
     parser.add_argument("--seed", type=int, default=None,
                         help="first scene seed (default: driver.mujoco.seed)")
+    parser.add_argument("--tasks", default="",
+                        help="comma-separated task names to cycle through by scene seed, e.g. "
+                             "open_pot,block_on_lid,block_in_pot (default: driver.mujoco.tasks)")
     parser.add_argument("--keep-failed", action="store_true",
                         help="also write episodes whose task did not succeed (meta.success=false)")
     parser.add_argument("--human", action="store_true",
@@ -67,6 +73,16 @@ def run(args: argparse.Namespace) -> int:
               f"{cfg.driver.backend!r} (use a *_sim config with backend: mujoco)")
         return 2
     mj = dataclasses.replace(cfg.driver.mujoco, clock="lockstep")
+    if args.tasks:
+        from robot_drivers.mujoco_sim.tasks import check_task_names
+
+        names = tuple(t.strip() for t in args.tasks.split(","))
+        try:
+            check_task_names(names)
+        except ValueError as exc:
+            print(f"error: --tasks: {exc}")
+            return 2
+        mj = dataclasses.replace(mj, tasks=names)
     cameras = bool(mj.cameras) and not args.no_cameras
     human = HumanLike() if args.human else None
     driver = create_driver(dataclasses.replace(cfg.driver, mujoco=mj), cfg.chunk.arms)
@@ -77,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
                   f"driver.mujoco.control_hz ({mj.control_hz})")
             return 2
         seed0 = mj.seed if args.seed is None else args.seed
-        written, tried, step_ms, render_ms, stages = 0, 0, [], [], []
+        written, tried, step_ms, render_ms, oks = 0, 0, [], [], []
         while written < args.episodes and tried < 2 * args.episodes:
             seed = seed0 + tried
             tried += 1
@@ -85,15 +101,17 @@ def run(args: argparse.Namespace) -> int:
                                      dart_noise_m=args.dart_noise)
             step_ms.append(rec.step_ms)
             render_ms.append(rec.render_ms)
-            stages.append(rec.status.stages_done)
             ok = rec.status.success
-            line = (f"seed {seed}: {'success' if ok else 'FAILED'} stages={rec.status.stages_done}"
-                    f"/{rec.status.n_stages} steps={len(rec.actions)}")
+            oks.append(ok)
+            line = (f"seed {seed} {driver.task.name}: {'success' if ok else 'FAILED'} "
+                    f"stages={rec.status.stages_done}/{rec.status.n_stages} "
+                    f"steps={len(rec.actions)}")
             if ok or args.keep_failed:
                 ep = Episode(images=rec.images, state=rec.state, actions=rec.actions,
                              prompt=rec.prompt, dt=rec.dt, objects=rec.objects,
                              chunks=rec.chunks,
                              meta={"source": "scripted_expert", "seed": seed, "success": ok,
+                                   "task": driver.task.name,
                                    "human": args.human, "dart_noise_m": args.dart_noise,
                                    "camera_hz": mj.camera_hz if cameras else None,
                                    "stages_done": rec.status.stages_done,
@@ -111,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
         driver.close()
     steps = np.concatenate(step_ms)
     renders = np.concatenate(render_ms) if any(len(r) for r in render_ms) else np.zeros(1)
-    summary = {"written": written, "tried": tried, "successes": int(sum(s == 3 for s in stages)),
+    summary = {"written": written, "tried": tried, "successes": int(sum(oks)),
                "steps": int(steps.size),
                "step_ms_median": float(np.median(steps)),
                "step_ms_p99": float(np.percentile(steps, 99)),

@@ -2,7 +2,8 @@
 closed-loop evaluation on held-out scene seeds of the MuJoCo stand-in.
 
 Per checkpoint: success rate with its Wilson 95 % interval, cumulative stage pass rates
-(S1 lid off, S2 block in, SR lid closed = success), episode length, and from the recorded
+(S1, S2, SR = success), the same per task (each episode's own task: the scene seed s does
+driver.mujoco.tasks[s mod N], or --tasks), episode length, and from the recorded
 bags (``hermite-vla analyze``) commanded and measured jerk RMS, SPARC and seam rho, jerk also
 split by outcome. Printed as a table and written to ``<out>/eval.json`` + ``<out>/eval.md``
 with every episode; ``--json`` prints only the JSON report on stdout (progress bars go to
@@ -18,7 +19,9 @@ Protocols:
          consecutive seeds, bags and node logs under <out>/stack/.
 
 Seeds: --seeds (e.g. 10000-10019 or 3,5,8; default from 10000 upward, disjoint from the
-seeds `hermite-vla demos` uses), the first --episodes of them (default 20, or all given).
+seeds `hermite-vla demos` uses), the first --episodes of them (default 20 per task, or all
+given; consecutive seeds cycle through the tasks). --tasks a,b,c replaces driver.mujoco.tasks:
+the same seeds with the list rotated keep every scene and give each another task.
 --checkpoint expert evaluates the scripted expert on privileged simulator state (sync only):
 a reference that should reach SR on every seed.
 
@@ -60,6 +63,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--episodes", type=int, default=None,
                         help=f"episodes per checkpoint: the first N seeds (default "
                              f"{DEFAULT_EPISODES}, or every seed of --seeds)")
+    parser.add_argument("--tasks", default="",
+                        help="comma-separated tasks replacing driver.mujoco.tasks, e.g. "
+                             "open_pot,block_on_lid,block_in_pot (default: the config's)")
     parser.add_argument("--duration", type=float, default=None,
                         help="sim-time budget per episode, s (default run.episode_timeout_s)")
     parser.add_argument("--blend", default="",
@@ -94,13 +100,13 @@ def _commit() -> str | None:
     return out.stdout.strip() or None
 
 
-def _select_seeds(args: argparse.Namespace) -> list[int]:
+def _select_seeds(args: argparse.Namespace, n_tasks: int = 1) -> list[int]:
     from hermite_vla_ros.evaluation.seeds import default_seeds, parse_seeds
 
     if args.episodes is not None and args.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
     if not args.seeds:
-        return default_seeds(args.episodes or DEFAULT_EPISODES)
+        return default_seeds(args.episodes or DEFAULT_EPISODES * n_tasks)
     seeds = parse_seeds(args.seeds)
     n = args.episodes or len(seeds)
     if n > len(seeds):
@@ -113,12 +119,18 @@ def run(args: argparse.Namespace) -> int:
     from hermite_vla_ros.config import load_config, resolve_config_path
     from hermite_vla_ros.executor.seams.registry import names as blend_names
 
+    from robot_drivers.mujoco_sim.tasks import check_task_names
+
     try:
-        seeds = _select_seeds(args)
         path = str(resolve_config_path(args.config))
         cfg = load_config(path)
+        tasks = tuple(t.strip() for t in args.tasks.split(",")) if args.tasks else ()
+        if tasks:
+            check_task_names(tasks)
+        seeds = _select_seeds(args, len(tasks or cfg.driver.mujoco.tasks))
     except ValueError as exc:
         return _fail(exc)
+    args.task_list = tasks
     if args.protocol == "sync" and args.blend not in ("", "none"):
         return _fail(f"--protocol sync executes every chunk as output, without seam blending; "
                      f"--blend {args.blend!r} is refused (use --blend none, or --protocol stack "
@@ -169,7 +181,8 @@ def run(args: argparse.Namespace) -> int:
             ray.shutdown()
     from hermite_vla_ros.evaluation.report import build_report, markdown, write_report
 
-    meta = {"protocol": args.protocol, "config": path, "seeds": seeds, "duration_s": duration,
+    meta = {"protocol": args.protocol, "config": path, "seeds": seeds,
+            "tasks": list(tasks or cfg.driver.mujoco.tasks), "duration_s": duration,
             "blend": blend, "jobs": args.jobs, "commit": _commit(),
             "wall_s": round(time.monotonic() - t0, 1), "out": str(out)}
     if args.ray:
@@ -198,14 +211,14 @@ def _evaluate(args, config: str, checkpoint: str, seeds: list[int], duration: fl
         if args.ray:
             from hermite_vla_ros.evaluation.ray_runner import run_sync_ray
 
-            return run_sync_ray(SyncJob(config, ckpt, steps), seeds, target,
+            return run_sync_ray(SyncJob(config, ckpt, steps, args.task_list), seeds, target,
                                 progress=not args.no_progress, label=checkpoint)
-        return run_sync(SyncJob(config, ckpt, steps), seeds, target, jobs=args.jobs,
-                        progress=not args.no_progress, label=checkpoint)
+        return run_sync(SyncJob(config, ckpt, steps, args.task_list), seeds, target,
+                        jobs=args.jobs, progress=not args.no_progress, label=checkpoint)
     from hermite_vla_ros.evaluation.stack_protocol import StackJob, run_stack_eval
 
-    return run_stack_eval(StackJob(config, ckpt, duration, args.blend), seeds, target,
-                          jobs=args.jobs, progress=not args.no_progress, label=checkpoint)
+    return run_stack_eval(StackJob(config, ckpt, duration, args.blend, args.task_list), seeds,
+                          target, jobs=args.jobs, progress=not args.no_progress, label=checkpoint)
 
 
 def _target(out: Path, protocol: str, checkpoint: str, index: int) -> Path:

@@ -1,4 +1,5 @@
-"""Scripted expert for "open the pot, put the block in, close the pot" (one arm, or two).
+"""Scripted expert for the stand-in's tasks (:mod:`robot_drivers.mujoco_sim.tasks`; one arm,
+or two).
 
 It plans absolute TCP waypoints (arm base frame) from the object positions, interpolates them
 with minimum-jerk profiles at the control rate, and hands out EE-delta chunks in the ChunkSpec
@@ -6,10 +7,13 @@ conventions (per step ``dx dy dz`` m, ``droll dpitch dyaw`` rad left-multiplied,
 gripper 0 open .. 1 closed). The orientation is the one the arm starts with (tool pointing
 down); fingers close along the tool y axis, which suits the square handle and block.
 
-The task has three phases, each planned when it starts from the objects' poses at that moment
-(closed loop between phases): take the lid off and park it beside the pot; carry the block into
-the pot; put the lid back. With two arms (``left``, ``right``) the right arm does the lid
-phases and the left arm the block phase; the idle arm holds its pose.
+Each task is a list of phases (:data:`TASK_PHASES`), one pick-and-place each, planned when it
+starts from the objects' poses at that moment (closed loop between phases): ``remove lid``
+(take the lid off and park it beside the pot), ``block into pot``, ``replace lid``, ``block
+onto lid`` (set the block on the closed lid, beside the handle). "open the pot, put the block
+in, close the pot" is the first three; "open the pot" the first; "put the block on the lid"
+the last. With two arms (``left``, ``right``) the right arm does the lid phases and the left
+arm the block phases; the idle arm holds its pose.
 
 The expert can be queried in any state: a chunk starts from the commanded pose it is given
 and, when that pose is off the plan (noise injected while collecting demonstrations), it
@@ -19,7 +23,7 @@ tremor; :mod:`hermite_vla_ros.demos.human`).
 
 Use::
 
-    expert = ScriptedExpert(spec, human=HumanLike(), seed=3)
+    expert = ScriptedExpert(spec, task="open_pot", human=HumanLike(), seed=3)
     chunk = expert.chunk(commanded_pose, objects)   # (T, 7); the caller executes spec.W steps
     chunk = expert.chunk(pose, objects, advance=1)  # query every step (noise injection)
     expert.done                                      # every phase planned and handed out
@@ -33,13 +37,21 @@ import numpy as np
 
 from hermite_vla_ros.demos.human import HumanLike, HumanMotion
 from robot_drivers.mujoco_sim import task
+from robot_drivers.mujoco_sim.tasks import DEFAULT_TASK, TASKS
 from vla_contracts.chunk_spec import ChunkSpec
 from vla_contracts.deltas import rotation_delta_euler
 from vla_contracts.poses import Pose
 
-__all__ = ["ScriptedExpert", "ExpertSettings", "min_jerk"]
+__all__ = ["ScriptedExpert", "ExpertSettings", "min_jerk", "TASK_PHASES"]
 
 GRASP_DZ = -0.01  # TCP height relative to the grasped part's centre (m)
+BLOCK_PHASES = ("block into pot", "block onto lid")  # the left arm's, with two arms
+TASK_PHASES: dict[str, tuple[str, ...]] = {
+    "open_pot": ("remove lid",),
+    "block_on_lid": ("block onto lid",),
+    "block_in_pot": ("remove lid", "block into pot", "replace lid"),
+}
+assert set(TASK_PHASES) == set(TASKS), "every task needs its expert phases"
 
 
 @dataclass(frozen=True)
@@ -61,17 +73,22 @@ def min_jerk(s: np.ndarray) -> np.ndarray:
 
 
 class ScriptedExpert:
-    """Chunked scripted expert; one instance per episode (or call :meth:`reset`)."""
-
-    PHASES = ("remove lid", "block into pot", "replace lid")
+    """Chunked scripted expert of one task; one instance per episode (or call :meth:`reset`)."""
 
     def __init__(self, spec: ChunkSpec, settings: ExpertSettings | None = None,
-                 human: HumanLike | None = None, seed: int = 0) -> None:
+                 human: HumanLike | None = None, seed: int = 0,
+                 task: str = DEFAULT_TASK) -> None:
         """Args: ``human``: teleoperation-like variability (None = smooth min-jerk);
-        ``seed``: seed of its draws (one episode)."""
+        ``seed``: seed of its draws (one episode); ``task``: a task name
+        (:data:`TASK_PHASES`)."""
         if tuple(spec.arms) not in (tuple(spec.arms[:1]), ("left", "right")):
             raise ValueError(f"the scripted expert drives one arm or the pair ('left', "
                              f"'right'); chunk.arms = {list(spec.arms)}")
+        if task not in TASK_PHASES:
+            raise ValueError(f"the scripted expert has no plan for task {task!r}; tasks: "
+                             f"{list(TASK_PHASES)}")
+        self.task = task
+        self.phases = TASK_PHASES[task]
         self.spec = spec
         self.s = settings or ExpertSettings()
         self.human = human
@@ -89,7 +106,7 @@ class ScriptedExpert:
 
     @property
     def phase(self) -> str:
-        return self.PHASES[min(self._phase, len(self.PHASES)) - 1] if self._phase else "idle"
+        return self.phases[min(self._phase, len(self.phases)) - 1] if self._phase else "idle"
 
     @property
     def active_arm(self) -> str:
@@ -99,7 +116,7 @@ class ScriptedExpert:
     @property
     def done(self) -> bool:
         """All phases planned and their last step handed out."""
-        return (self._phase >= len(self.PHASES) and self._plan_pos is not None
+        return (self._phase >= len(self.phases) and self._plan_pos is not None
                 and self._i >= len(self._plan_pos) - 1)
 
     # ---- planning ------------------------------------------------------------------------
@@ -163,14 +180,21 @@ class ScriptedExpert:
         park = np.array([pot[0] + task.LID_PARK_OFFSET[0], pot[1] + task.LID_PARK_OFFSET[1],
                          pot[2] + task.LID_THICK + 0.003])
         rim = pot[2] + task.POT_HEIGHT
-        if self._phase == 0:
+        phase = self.phases[self._phase]
+        if phase == "remove lid":
             pick, place = handle(lid), handle(park)
             carry = rim + task.LID_THICK + task.HANDLE_CENTER_Z + self.s.lift
-        elif self._phase == 1:
+        elif phase == "block into pot":
             pick = block + np.array([0, 0, GRASP_DZ + 0.005])
             place = np.array([pot[0], pot[1], pot[2] + 0.01 + task.BLOCK_HALF + 0.02 + GRASP_DZ])
             carry = rim + 2 * task.BLOCK_HALF + 0.04
-        else:
+        elif phase == "block onto lid":  # beside the handle, released 5 mm above the plate
+            pick = block + np.array([0, 0, GRASP_DZ + 0.005])
+            top = lid[2] + task.LID_THICK
+            place = np.array([lid[0] + task.LID_BLOCK_OFFSET[0], lid[1] + task.LID_BLOCK_OFFSET[1],
+                              top + task.BLOCK_HALF + 0.005 + GRASP_DZ + 0.005])
+            carry = top + 2 * task.HANDLE_HALF[2] + 2 * task.BLOCK_HALF + 0.04
+        else:  # replace lid
             pick = handle(lid)
             place = handle(np.array([pot[0], pot[1], pot[2] + task.LID_REST_Z + 0.003]))
             carry = rim + task.LID_THICK + task.HANDLE_CENTER_Z + self.s.lift
@@ -184,7 +208,7 @@ class ScriptedExpert:
         the block; the other arm holds still)."""
         if len(self.spec.arms) == 1:
             return self.spec.arms[0]
-        return "left" if self.PHASES[phase] == "block into pot" else "right"
+        return "left" if self.phases[phase] in BLOCK_PHASES else "right"
 
     def chunk(self, commanded: Pose, objects: dict[str, np.ndarray],
               gripper: float = 0.0, advance: int | None = None) -> np.ndarray:
@@ -223,7 +247,7 @@ class ScriptedExpert:
         if self._quat is None:
             self._quat = {a: np.asarray(commanded[a].quat_xyzw, float) for a in self.spec.arms}
         if self._plan_pos is None or (self._i >= len(self._plan_pos) - 1
-                                      and self._phase < len(self.PHASES)):
+                                      and self._phase < len(self.phases)):
             arm = self.phase_arm(self._phase)
             self._active = arm
             self._plan(np.asarray(commanded[arm].position, float), float(grippers[arm]),

@@ -5,7 +5,10 @@ action in ChunkSpec conventions: the EE delta from commanded pose i to commanded
 (base frame) and the absolute gripper target, i.e. the format of
 :mod:`policy_server.data.episodes`. The expert's chunks are executed W steps at a time, like
 the chunk executor's receding horizon. After the expert finishes, the pose is held for
-``settle_steps`` (zero deltas) so the scene comes to rest before the task is scored.
+``settle_steps`` (zero deltas) so the scene comes to rest before the task is scored, and longer
+while the episode's task waits for its goal to hold (:mod:`robot_drivers.mujoco_sim.tasks`).
+The episode's task is the driver's (drawn from the scene seed and ``driver.mujoco.tasks``);
+the record's ``prompt`` is its instruction.
 
 Cameras are read at every step but render at the driver's ``camera_hz`` (10 Hz by default)
 and hold the last frame in between, as the stack's camera topics do at deployment. Every
@@ -122,7 +125,7 @@ def run_expert_episode(driver: MujocoDriver, spec: ChunkSpec, seed: int,
         raise ValueError(f"dart_noise_m must be >= 0 m, got {dart_noise_m}")
     prompt = driver.reset_episode(seed)
     nseed = seed if noise_seed is None else int(noise_seed)
-    expert = ScriptedExpert(spec, human=human, seed=nseed)
+    expert = ScriptedExpert(spec, human=human, seed=nseed, task=driver.task.name)
     rng = np.random.default_rng([nseed, 7])
     dart = dart_noise_m > 0
     arms, n = spec.arms, len(spec.channels)
@@ -139,7 +142,11 @@ def run_expert_episode(driver: MujocoDriver, spec: ChunkSpec, seed: int,
         h[:, list(spec.gripper_index)] = [grip[a] for a in arms]
         return h
 
-    while len(actions) < max_steps and settle < settle_steps:
+    # settle at least settle_steps; a task whose goal must hold (tasks.TaskDef.hold_s) settles
+    # until it succeeds, at most that hold longer
+    hold_steps = int(np.ceil(driver.task.hold_s / spec.dt)) + 1 if driver.task.hold_s else 0
+    while len(actions) < max_steps and (settle < settle_steps or (
+            settle < settle_steps + hold_steps and not driver.task_status().success)):
         if not queue:
             if expert.done:
                 queue = [hold()[0]]

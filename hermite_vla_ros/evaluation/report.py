@@ -61,20 +61,39 @@ def markdown(report: dict) -> str:
             f"{_f(m['jerk_rms_cmd']['median'], '.1f')} | {_f(m['jerk_rms_meas']['median'], '.1f')} | "
             f"{_f(m['sparc']['median'])} | {_f(m['rho']['median'])} | "
             f"{_f(bo['success']['cmd']['median'], '.1f')} / {_f(bo['failure']['cmd']['median'], '.1f')} |")
-    lines += ["", "Stage rates are cumulative (S1 lid off, S2 block in, SR lid closed = success); "
+    rows = [(c["checkpoint"], t, v) for c in report["checkpoints"]
+            for t, v in c["summary"].get("per_task", {}).items()]
+    if rows:
+        lines += ["", "| checkpoint | task | instruction | n | success (95 % Wilson CI) | S1 | S2 |",
+                  "| --- | --- | --- | ---: | --- | ---: | ---: |"]
+        for ck, t, v in rows:
+            lo, hi = v["success_ci95"]
+            lines.append(f"| `{ck}` | {t} | {_instruction(t)} | {v['episodes']} | "
+                         f"{v['successes']}/{v['episodes']} = {_pct(v['success_rate'])} "
+                         f"[{_pct(lo)}, {_pct(hi)}] | {_pct(v['stage_rates']['S1'])} | "
+                         f"{_pct(v['stage_rates']['S2'])} |")
+    lines += ["", "Stage rates are cumulative (stages done >= 1, >= 2; SR = success; the original "
+              "task's stages: S1 lid off, S2 block in); "
               "metric columns are medians over episodes (jerk RMS of the EE translation, SPARC "
               "and seam rho of the commanded stream, from `hermite-vla analyze` on the bags)."]
     for c in report["checkpoints"]:
         lines += ["", f"## `{c['checkpoint']}`", "",
-                  "| seed | result | stages | length s | chunks | jerk cmd | jerk meas | SPARC | rho | end |",
-                  "| ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |"]
+                  "| seed | task | result | stages | length s | chunks | jerk cmd | jerk meas | SPARC | rho | end |",
+                  "| ---: | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |"]
         for e in c["episodes"]:
-            lines.append(f"| {e['seed']} | {'success' if e['success'] else 'failure'} | "
+            lines.append(f"| {e['seed']} | {e.get('task') or 'n/a'} | "
+                         f"{'success' if e['success'] else 'failure'} | "
                          f"{e['stages']}/{e['n_stages']} | {_f(e['length_s'], '.1f')} | "
                          f"{e['chunks']} | {_f(e['jerk_rms_cmd'], '.1f')} | "
                          f"{_f(e['jerk_rms_meas'], '.1f')} | {_f(e['sparc'])} | {_f(e['rho'])} | "
                          f"{e['reason']} |")
     return "\n".join(lines) + "\n"
+
+
+def _instruction(task: str) -> str:
+    from robot_drivers.mujoco_sim.tasks import TASKS
+
+    return f'"{TASKS[task].instruction}"' if task in TASKS else "n/a"
 
 
 def write_report(report: dict, out_dir: str | Path) -> tuple[Path, Path]:

@@ -124,19 +124,27 @@ class PolicySource:
 
 class ExpertSource:
     """The scripted expert as a chunk source (plans from the true object poses; holds still
-    once its plan is handed out)."""
+    once its plan is handed out).
+
+    Args:
+        task: the task the expert does in every episode; "" = each episode's own task (the
+            driver's ``task``).
+    """
 
     needs_cameras = False
 
-    def __init__(self, spec: ChunkSpec) -> None:
+    def __init__(self, spec: ChunkSpec, task: str = "") -> None:
         self.spec = spec
-        self.expert = ScriptedExpert(spec)
+        self.task = task
+        self.expert: ScriptedExpert | None = None
 
     def reset(self) -> None:
-        self.expert.reset()
+        self.expert = None  # planned for the episode's task at its first chunk
 
     def chunk(self, scene: SceneView) -> tuple[np.ndarray, float]:
         spec, drv = self.spec, scene.driver
+        if self.expert is None:
+            self.expert = ScriptedExpert(spec, task=self.task or drv.task.name)
         if self.expert.done:  # hold: zero deltas, grippers kept
             hold = np.zeros((spec.T, spec.D))
             hold[:, list(spec.gripper_index)] = [scene.grippers[a] for a in spec.arms]

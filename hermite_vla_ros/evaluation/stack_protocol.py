@@ -9,7 +9,10 @@ own free ROS domain (:func:`hermite_vla_ros.stack.domain.find_free_domain`).
 Scene seeds: the stand-in driver uses ``driver.mujoco.seed`` for the reset at connect and
 ``seed + n`` for the n-th ``/driver/reset_episode`` after it, so a batch whose first scene
 seed is ``s`` runs a copy of the platform YAML with ``driver.mujoco.seed = s - 1``
-(:func:`stack_base_seed`; the copy also carries ``--blend`` when given).
+(:func:`stack_base_seed`; the copy also carries ``--blend`` and ``--tasks`` when given).
+Each episode's task is the one its scene seed draws (``driver.mujoco.tasks``,
+:func:`robot_drivers.mujoco_sim.tasks.task_for_seed`); the instruction the runner published
+must be that task's.
 """
 from __future__ import annotations
 
@@ -43,12 +46,14 @@ class StackJob:
         checkpoint: checkpoint directory (policy.backend local).
         duration_s: sim-time budget per episode, s.
         blend: seam strategy override ("" = the config's ``executor.blend``).
+        tasks: ``driver.mujoco.tasks`` override (() = the config's).
     """
 
     config: str
     checkpoint: str
     duration_s: float
     blend: str = ""
+    tasks: tuple[str, ...] = ()
 
 
 def stack_base_seed(first_seed: int) -> int:
@@ -63,9 +68,11 @@ def stack_base_seed(first_seed: int) -> int:
     return int(first_seed) - 1
 
 
-def derived_config(base: str | Path, out: str | Path, first_seed: int, blend: str = "") -> Path:
+def derived_config(base: str | Path, out: str | Path, first_seed: int, blend: str = "",
+                   tasks: tuple[str, ...] = ()) -> Path:
     """Write a copy of the platform YAML ``base`` to ``out`` with ``driver.mujoco.seed`` set
-    for ``first_seed`` and, if given, ``executor.blend``; checked with ``load_config``.
+    for ``first_seed`` and, if given, ``executor.blend`` and ``driver.mujoco.tasks``; checked
+    with ``load_config``.
 
     Raises:
         ConfigError: the result is not a valid config (e.g. an unknown ``blend``; the message
@@ -73,7 +80,10 @@ def derived_config(base: str | Path, out: str | Path, first_seed: int, blend: st
     """
     doc = yaml.safe_load(resolve_config_path(base).read_text())
     params = doc["/**"]["ros__parameters"]
-    params.setdefault("driver", {}).setdefault("mujoco", {})["seed"] = stack_base_seed(first_seed)
+    mujoco = params.setdefault("driver", {}).setdefault("mujoco", {})
+    mujoco["seed"] = stack_base_seed(first_seed)
+    if tasks:
+        mujoco["tasks"] = list(tasks)
     if blend:
         params.setdefault("executor", {})["blend"] = blend
     out = Path(out)
@@ -106,7 +116,7 @@ def _run_batch(job: StackJob, seeds: list[int], work: str, domain_id: int | None
 
     work_dir = Path(work)
     name = f"seeds_{seeds[0]}-{seeds[-1]}"
-    path = derived_config(job.config, work_dir / f"{name}.yaml", seeds[0], job.blend)
+    path = derived_config(job.config, work_dir / f"{name}.yaml", seeds[0], job.blend, job.tasks)
     cfg = load_config(path)
     opts = StackOptions(config_path=str(path), episodes=len(seeds), duration_s=job.duration_s,
                         bag=str(work_dir / f"{name}_bag"), log_dir=str(work_dir / f"{name}_logs"),
@@ -124,16 +134,23 @@ def _run_batch(job: StackJob, seeds: list[int], work: str, domain_id: int | None
         raise StackEvalError(f"stack run for seeds {seeds[0]}..{seeds[-1]} failed: "
                              f"{result.error or f'{len(result.episodes)} of {len(seeds)} episodes'}"
                              f" (logs in {opts.log_dir})")
+    from robot_drivers.mujoco_sim.tasks import task_for_seed
+
     metrics = episode_metrics(result.bag, cfg.chunk.arms[0])
     out = []
     for seed, rec in zip(seeds, result.episodes):
+        task = task_for_seed(cfg.driver.mujoco.tasks, seed)
+        if rec.instruction != task.instruction and not cfg.run.instruction:
+            raise StackEvalError(f"episode of seed {seed}: the stack published instruction "
+                                 f"{rec.instruction!r}, its task {task.name!r} reads "
+                                 f"{task.instruction!r} (logs in {opts.log_dir})")
         m = metrics.get(rec.index, {})
         out.append(EpisodeResult(
             seed=seed, success=rec.success, stages=rec.stages, n_stages=rec.n_stages,
             length_s=rec.duration_s, chunks=rec.chunks, reason=rec.reason,
             jerk_rms_cmd=m.get("jerk_rms_cmd"), jerk_rms_meas=m.get("jerk_rms_meas"),
             sparc=m.get("sparc"), rho=m.get("rho"), bag=str(result.bag), bag_episode=rec.index,
-            extra={"live_seam_rho": rec.seam_rho().get(cfg.chunk.arms[0])}))
+            task=task.name, extra={"live_seam_rho": rec.seam_rho().get(cfg.chunk.arms[0])}))
     return out
 
 

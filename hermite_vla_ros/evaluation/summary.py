@@ -1,7 +1,10 @@
 """Per-episode evaluation results and their per-checkpoint summary (pure numpy).
 
-Stage rates are cumulative: ``S1`` = lid off (stages done >= 1), ``S2`` = block in (>= 2),
-``SR`` = the whole task (success), each over all episodes, so S1 >= S2 >= SR. Motion
+Stage rates are cumulative: ``S1`` = stages done >= 1, ``S2`` = >= 2, ``SR`` = the whole task
+(success), each over all episodes, so S1 >= S2 >= SR (the original task: S1 lid off, S2 block
+in; each task's stages: :mod:`robot_drivers.mujoco_sim.tasks`). With several tasks the
+success rate, its Wilson interval and the stage rates are also given per task (each
+episode's own task, :attr:`EpisodeResult.task`). Motion
 metrics are taken per episode from ``hermite-vla analyze`` on the recorded bag and
 summarised over episodes (median, quartiles, mean); jerk is also split by outcome.
 """
@@ -14,9 +17,10 @@ import numpy as np
 from hermite_vla_ros.analysis import metrics as M
 from hermite_vla_ros.evaluation.wilson import wilson_interval
 
-__all__ = ["EpisodeResult", "METRICS", "STAGES", "stage_rates", "summarize"]
+__all__ = ["EpisodeResult", "METRICS", "STAGES", "stage_rates", "success_summary",
+           "per_task", "summarize"]
 
-STAGES = ("S1", "S2", "SR")  # lid off, block in, lid closed (= task success)
+STAGES = ("S1", "S2", "SR")  # stages done >= 1, >= 2, task success
 # per-episode motion metrics: key -> what it is (units)
 METRICS = {
     "jerk_rms_cmd": "RMS jerk of the commanded EE translation, m/s^3",
@@ -42,6 +46,7 @@ class EpisodeResult:
             measurable, e.g. no seams).
         bag: the bag holding the episode; ``bag_episode`` its ``/episode`` index there.
         extra: protocol-specific counters (e.g. sync ``box_clamps``, ``infer_ms``).
+        task: the episode's task (``driver.mujoco.tasks`` name; "" = not recorded).
     """
 
     seed: int
@@ -58,6 +63,7 @@ class EpisodeResult:
     bag: str = ""
     bag_episode: int = 0
     extra: dict = field(default_factory=dict)
+    task: str = ""
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -77,6 +83,27 @@ def stage_rates(results: list[EpisodeResult]) -> dict[str, float]:
             "SR": float(sum(r.success for r in results) / n)}
 
 
+def success_summary(results: list[EpisodeResult]) -> dict:
+    """``{"episodes", "successes", "success_rate", "success_ci95": [lo, hi], "stage_rates"}``
+    of ``results`` (Wilson 95 % interval).
+
+    Raises:
+        ValueError: no results.
+    """
+    rates = stage_rates(results)
+    k, n = sum(r.success for r in results), len(results)
+    lo, hi = wilson_interval(k, n)
+    return {"episodes": n, "successes": int(k), "success_rate": k / n,
+            "success_ci95": [lo, hi], "stage_rates": rates}
+
+
+def per_task(results: list[EpisodeResult]) -> dict[str, dict]:
+    """:func:`success_summary` of each task's episodes, tasks in order of first appearance
+    (empty when no episode names its task)."""
+    names = list(dict.fromkeys(r.task for r in results if r.task))
+    return {t: success_summary([r for r in results if r.task == t]) for t in names}
+
+
 def _stats(values: list[float | None]) -> dict[str, float | int]:
     v = np.array([x for x in values if x is not None and np.isfinite(x)], dtype=np.float64)
     s = M.summary(v)
@@ -88,23 +115,21 @@ def summarize(results: list[EpisodeResult]) -> dict:
 
     Returns:
         ``{"episodes", "successes", "success_rate", "success_ci95": [lo, hi], "stage_rates",
+        "per_task": {task: {episodes, successes, success_rate, success_ci95, stage_rates}},
         "length_s": {...}, "metrics": {name: {median, q25, q75, mean, n}},
         "jerk_by_outcome": {"success"|"failure": {"cmd": {...}, "meas": {...}}}}``.
 
     Raises:
         ValueError: no results.
     """
-    rates = stage_rates(results)
-    k, n = sum(r.success for r in results), len(results)
-    lo, hi = wilson_interval(k, n)
+    overall = success_summary(results)
     by_outcome = {}
     for outcome, want in (("success", True), ("failure", False)):
         sel = [r for r in results if r.success == want]
         by_outcome[outcome] = {"cmd": _stats([r.jerk_rms_cmd for r in sel]),
                                "meas": _stats([r.jerk_rms_meas for r in sel])}
     return {
-        "episodes": n, "successes": int(k), "success_rate": k / n, "success_ci95": [lo, hi],
-        "stage_rates": rates,
+        **overall, "per_task": per_task(results),
         "length_s": _stats([r.length_s for r in results]),
         "metrics": {m: _stats([getattr(r, m) for r in results]) for m in METRICS},
         "jerk_by_outcome": by_outcome,

@@ -46,6 +46,7 @@ class SyncEpisode:
         infer_ms: inference time of every chunk (ms; 0 for the scripted expert).
         box_clamps: steps whose target was clamped onto the workspace box.
         reason: ``task success`` or ``step limit <n>``.
+        task: the episode's task (the driver's, drawn from the seed).
     """
 
     seed: int
@@ -61,6 +62,7 @@ class SyncEpisode:
     box_clamps: int
     reason: str
     dt: float = field(default=1 / 30)
+    task: str = ""
 
     @property
     def steps(self) -> int:
@@ -139,7 +141,8 @@ def run_sync_episode(driver: MujocoDriver, source: ChunkSource, seed: int,
         n_stages=status.n_stages, cmd_pos=np.array(pos), cmd_quat=np.array(quat),
         meas_pos=np.array(meas), seam_ticks=np.array(seams, dtype=np.int64),
         infer_ms=np.array(infer), box_clamps=clamps,
-        reason="task success" if status.success else f"step limit {max_steps}", dt=spec.dt)
+        reason="task success" if status.success else f"step limit {max_steps}", dt=spec.dt,
+        task=driver.task.name)
 
 
 def recording(episodes: list[SyncEpisode], arm: str) -> Recording:

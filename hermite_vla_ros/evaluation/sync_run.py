@@ -35,11 +35,13 @@ class SyncJob:
         config: platform YAML (driver, chunk layout, camera map, policy seed / threads).
         checkpoint: checkpoint directory, or :data:`EXPERT`.
         max_steps: control steps per episode before it counts as a failure.
+        tasks: replaces ``driver.mujoco.tasks`` (() = the config's).
     """
 
     config: str
     checkpoint: str
     max_steps: int
+    tasks: tuple[str, ...] = ()
 
 
 def make_source(cfg: StackConfig, checkpoint: str):
@@ -56,13 +58,15 @@ def make_source(cfg: StackConfig, checkpoint: str):
     return PolicySource(policy, cfg.chunk, cfg.policy.camera_source)
 
 
-def _driver(cfg: StackConfig, cameras: bool):
-    """A connected lock-step stand-in; cameras render on demand (at every chunk query)."""
+def _driver(cfg: StackConfig, cameras: bool, tasks: tuple[str, ...] = ()):
+    """A connected lock-step stand-in; cameras render on demand (at every chunk query);
+    ``tasks`` replaces ``driver.mujoco.tasks`` when given."""
     from robot_drivers.registry import create_driver
 
     mj = cfg.driver.mujoco
     mj = dataclasses.replace(mj, clock="lockstep", cameras=mj.cameras if cameras else (),
-                             camera_hz=max(mj.camera_hz, mj.control_hz))
+                             camera_hz=max(mj.camera_hz, mj.control_hz),
+                             tasks=tuple(tasks) or mj.tasks)
     driver = create_driver(dataclasses.replace(cfg.driver, mujoco=mj), cfg.chunk.arms)
     driver.connect()
     return driver
@@ -81,7 +85,8 @@ def _init(job: SyncJob) -> None:
     # the same thread count in every worker (local, --jobs, Ray): float results then agree
     torch.set_num_threads(cfg.policy.torch_threads or 1)
     source = make_source(cfg, job.checkpoint)
-    _WORKER.update(job=job, source=source, driver=_driver(cfg, source.needs_cameras))
+    _WORKER.update(job=job, source=source,
+                   driver=_driver(cfg, source.needs_cameras, job.tasks))
 
 
 def _episode(seed: int) -> SyncEpisode:
@@ -142,7 +147,7 @@ def score_episodes(job: SyncJob, episodes: list[SyncEpisode],
             seed=ep.seed, success=ep.success, stages=ep.stages, n_stages=ep.n_stages,
             length_s=ep.length_s, chunks=len(ep.seam_ticks), reason=ep.reason,
             jerk_rms_cmd=m.get("jerk_rms_cmd"), jerk_rms_meas=m.get("jerk_rms_meas"),
-            sparc=m.get("sparc"), rho=m.get("rho"), bag=str(bag), bag_episode=i,
+            sparc=m.get("sparc"), rho=m.get("rho"), bag=str(bag), bag_episode=i, task=ep.task,
             extra={"box_clamps": ep.box_clamps,
                    "infer_ms_median": float(np.median(ep.infer_ms)) if len(ep.infer_ms)
                    else None}))

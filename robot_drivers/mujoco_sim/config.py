@@ -5,6 +5,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 CAMERA_NAMES: tuple[str, ...] = ("scene", "wrist")
+TaskName = Literal["open_pot", "block_on_lid", "block_in_pot"]  # robot_drivers.mujoco_sim.tasks
 
 
 @dataclass(frozen=True)
@@ -41,6 +42,9 @@ class MujocoConfig:
             touch it (a labelled assist, off by default: plain friction grasping completed
             15/15 scripted episodes per robot; turn it on for policies that grip sloppily).
         randomize: randomise pot and block placement per episode.
+        tasks: the tasks episodes draw from (:mod:`robot_drivers.mujoco_sim.tasks`): the
+            episode with scene seed s does ``tasks[s mod len(tasks)]``; the placement does not
+            depend on the task.
     """
 
     robot: Literal["panda", "z1", "ur5"] = "panda"
@@ -65,6 +69,7 @@ class MujocoConfig:
     gripper_force: float = 20.0
     grasp_assist: bool = False
     randomize: bool = True
+    tasks: tuple[TaskName, ...] = ("block_in_pot",)
 
     def __post_init__(self) -> None:
         if not self.control_hz > 0:
@@ -88,6 +93,8 @@ class MujocoConfig:
         if self.ee_frame and not self.urdf_path:
             raise ValueError("mujoco.ee_frame needs mujoco.urdf_path (the preset's URDF has "
                              "its own frame)")
+        if not self.tasks or len(set(self.tasks)) != len(self.tasks):
+            raise ValueError(f"mujoco.tasks {list(self.tasks)}: one or more tasks, no repeats")
         if not self.arm_spacing_m > 0:
             raise ValueError(f"mujoco.arm_spacing_m must be > 0 m, got {self.arm_spacing_m}")
 

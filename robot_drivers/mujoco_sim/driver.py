@@ -4,12 +4,13 @@ Public API (everything a node, a test or the demo recorder calls)::
 
     drv = create(driver_config, arms=("arm",))   # or ("left", "right") for the dual-arm scene
     drv.connect()                                # builds the model, resets episode 0
-    instruction = drv.reset_episode(seed=3)      # randomised pot / block placement
+    instruction = drv.reset_episode(seed=3)      # randomised placement; the seed's task
+    drv.task                                     # the episode's TaskDef (mujoco_sim.tasks)
     drv.command({"arm": EETarget(pose, gripper)})  # absolute EE target, arm base frame
     drv.step()                                   # one control period (1 / control_hz s)
     state = drv.read_state()                     # RobotState: joints, EE pose + twist, gripper
     frames = drv.read_cameras()                  # {"scene": CameraFrame, "wrist": ...}
-    status = drv.task_status()                   # TaskStatus of the 3-stage task
+    status = drv.task_status()                   # TaskStatus of the episode's task
     drv.sim_time, drv.control_period, drv.fault, drv.recover(), drv.close()
     drv.object_poses()                           # privileged object poses (expert, tests)
 
@@ -46,6 +47,7 @@ from robot_drivers.config import DriverConfig  # noqa: E402
 from vla_contracts.poses import EETarget, Pose  # noqa: E402
 from robot_drivers.kinematics import ArmKinematics, IKSettings, pose_to_se3  # noqa: E402
 from robot_drivers.mujoco_sim import task  # noqa: E402
+from robot_drivers.mujoco_sim.tasks import StageDetector, TaskDef, task_for_seed  # noqa: E402
 from robot_drivers.mujoco_sim.grasp import update_grasp_assist  # noqa: E402
 from robot_drivers.mujoco_sim.mjcf import FINGER_OPEN, ArmSpec, scene_xml  # noqa: E402
 from robot_drivers.mujoco_sim.presets import get_preset  # noqa: E402
@@ -177,7 +179,8 @@ class MujocoDriver(SimulatedDriver):
     # ---- episodes ------------------------------------------------------------------------
     def reset_episode(self, seed: int | None = None) -> str:
         """Reset physics, place pot (lid on) and block from ``seed`` (default: config seed +
-        episode number), put the arms at home; returns the task instruction."""
+        episode number), put the arms at home, pick the seed's task from ``mujoco.tasks``
+        (:func:`~robot_drivers.mujoco_sim.tasks.task_for_seed`); returns its instruction."""
         self._require()
         m, d = self.model, self.data
         seed = self.mj.seed + self._episode if seed is None else int(seed)
@@ -212,12 +215,13 @@ class MujocoDriver(SimulatedDriver):
         mujoco.mj_forward(m, d)
         self._ticks = 0
         self._fault = None
-        self._detector = task.StageDetector()
+        self.task: TaskDef = task_for_seed(self.mj.tasks, seed)
+        self._detector = StageDetector(self.task)
         self._update_status()
         self._frames: dict[str, CameraFrame] = {}
         self._last_render = -np.inf
         self._wall0 = time.monotonic()
-        return task.INSTRUCTION
+        return self.task.instruction
 
     # ---- clock ---------------------------------------------------------------------------
     @property
@@ -332,10 +336,11 @@ class MujocoDriver(SimulatedDriver):
         d = self.data
         lid, blk = self._obj_body["lid"], self._obj_body["block"]
         self._status = self._detector.update(self.model.body_pos[self._pot_body][:2],
-                                             d.xpos[lid], d.xquat[lid], d.xpos[blk])
+                                             d.xpos[lid], d.xquat[lid], d.xpos[blk],
+                                             t=self.sim_time)
 
     def task_status(self) -> TaskStatus:
-        """Stage-wise progress of the current episode."""
+        """Stage-wise progress of the current episode's task (``self.task``)."""
         self._require()
         return self._status
 

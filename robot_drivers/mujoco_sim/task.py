@@ -1,21 +1,21 @@
-"""Geometry of the tabletop task "open the pot, put the block in, close the pot" and its stage
-detector (pure numpy; world frame, table top at z = 0, metres).
+"""Geometry of the stand-in's tabletop scene (pot, lid, block) and the object predicates the
+tasks are built from (pure numpy; world frame, table top at z = 0, metres). The tasks, their
+stages and their goals are in :mod:`robot_drivers.mujoco_sim.tasks`.
 
-Stages, detected in order and latched (a later stage only counts once the earlier ones have):
+The original task "open the pot, put the block in, close the pot" (``INSTRUCTION``) has the
+stages ``STAGE_NAMES``, detected in order and latched:
 
-1. ``open the pot``: the lid's centre is off the pot opening (horizontal distance from the pot
-   axis > ``POT_INNER + LID_HALF``) and the lid is not above the rim.
-2. ``put the block in``: the block's centre is inside the pot's inner walls and below the rim.
-3. ``close the pot``: the lid rests on the rim (centred within ``CLOSE_TOL``, height within
-   ``CLOSE_Z_TOL`` of the resting height, tilt < ``CLOSE_TILT``) with the block still inside.
+1. ``open the pot``: :func:`lid_open`: the lid's centre is off the pot opening (horizontal
+   distance from the pot axis > ``POT_INNER + LID_HALF``).
+2. ``put the block in``: :func:`block_in_pot`: the block's centre is inside the pot's inner
+   walls and below the rim.
+3. ``close the pot``: :func:`lid_closed`: the lid rests on the rim (centred within
+   ``CLOSE_TOL``, height within ``CLOSE_Z_TOL`` of the resting height, tilt < ``CLOSE_TILT``)
+   with the block still inside.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
-
-from robot_drivers.base import TaskStatus
 
 INSTRUCTION = "open the pot, put the block in, close the pot"
 STAGE_NAMES: tuple[str, ...] = ("open the pot", "put the block in", "close the pot")
@@ -37,9 +37,12 @@ CLOSE_TILT = 0.15  # rad
 POT_REGION = ((0.40, 0.48), (-0.14, -0.06))
 BLOCK_REGION = ((0.34, 0.46), (0.08, 0.16))
 LID_PARK_OFFSET = (-0.04, -0.17)  # where the expert parks the lid, relative to the pot (m)
+# where the expert sets the block on the lid, relative to the lid centre (m): towards the arm,
+# clear of the handle (handle half width + block half width + 13 mm)
+LID_BLOCK_OFFSET = (-0.045, 0.0)
 
 
-def _tilt(quat_wxyz: np.ndarray) -> float:
+def tilt(quat_wxyz: np.ndarray) -> float:
     """Angle (rad) between the body's z axis and the world z axis."""
     w, x, y, z = quat_wxyz
     zz = 1.0 - 2.0 * (x * x + y * y)  # R[2, 2]
@@ -61,31 +64,4 @@ def lid_closed(pot_xy: np.ndarray, lid_pos: np.ndarray, lid_quat_wxyz: np.ndarra
     """The lid rests centred and flat on the rim."""
     return bool(np.linalg.norm(lid_pos[:2] - pot_xy) < CLOSE_TOL
                 and abs(lid_pos[2] - LID_REST_Z) < CLOSE_Z_TOL
-                and _tilt(lid_quat_wxyz) < CLOSE_TILT)
-
-
-@dataclass
-class StageDetector:
-    """Latches the three stages in order from object poses (world frame)."""
-
-    stages_done: int = 0
-
-    def reset(self) -> None:
-        self.stages_done = 0
-
-    def update(self, pot_xy: np.ndarray, lid_pos: np.ndarray, lid_quat_wxyz: np.ndarray,
-               block_pos: np.ndarray) -> TaskStatus:
-        """Advance over every stage whose condition holds now; return the status."""
-        pot_xy = np.asarray(pot_xy, dtype=float)[:2]
-        if self.stages_done == 0 and lid_open(pot_xy, lid_pos):
-            self.stages_done = 1
-        if self.stages_done == 1 and block_in_pot(pot_xy, block_pos):
-            self.stages_done = 2
-        if (self.stages_done == 2 and block_in_pot(pot_xy, block_pos)
-                and lid_closed(pot_xy, lid_pos, lid_quat_wxyz)):
-            self.stages_done = 3
-        return self.status()
-
-    def status(self) -> TaskStatus:
-        return TaskStatus(stages_done=self.stages_done, n_stages=len(STAGE_NAMES),
-                          success=self.stages_done == len(STAGE_NAMES), stage_names=STAGE_NAMES)
+                and tilt(lid_quat_wxyz) < CLOSE_TILT)
