@@ -78,3 +78,23 @@ def test_one_short_episode_through_the_stack(tmp_path, ros_domain):
     # pre-chunk hold kept: ~1e-1)
     assert r.extra["live_seam_rho"] == pytest.approx(r.rho, rel=2e-2)
     assert (tmp_path / "seeds_10000-10000.yaml").exists()
+
+
+@pytest.mark.timeout(300)
+def test_the_stack_publishes_the_drawn_tasks_instruction_and_scores_that_task(tmp_path,
+                                                                             ros_domain):
+    """Seed 10000 of the task list (open_pot, block_on_lid, block_in_pot) draws block_on_lid
+    (10000 mod 3 = 1): the runner publishes its instruction and the driver scores its stages."""
+    from vla_contracts import topics as T
+    from vla_contracts.bags.reader import STRING_TYPE
+    from vla_contracts.bags.streams import read_streams
+
+    _, domain = ros_domain
+    tasks = ("open_pot", "block_on_lid", "block_in_pot")
+    job = StackJob(CONFIG, str(ROOT / "models" / "franka_sim_state_ch"), duration_s=2.0,
+                   tasks=tasks)
+    (r,) = run_stack_eval(job, [10000], tmp_path, progress=False, domain_id=domain)
+    assert r.task == "block_on_lid" and r.n_stages == 2 and not r.success
+    streams = read_streams(r.bag, {T.INSTRUCTION: STRING_TYPE}, "test")
+    assert streams[T.INSTRUCTION].values == ["put the block on the lid"]
+    assert load_config(tmp_path / "seeds_10000-10000.yaml").driver.mujoco.tasks == tasks

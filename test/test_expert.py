@@ -79,6 +79,43 @@ def test_expert_completes_all_three_stages(platform, seed, assist):
         drv.close()
 
 
+@pytest.mark.parametrize("platform,task,seed", [("franka_sim", "open_pot", 12),
+                                                ("bimanual_sim", "open_pot", 13),
+                                                ("cybopal_sim", "block_on_lid", 14),
+                                                ("bimanual_sim", "block_on_lid", 15)])
+def test_expert_does_the_other_tasks_on_other_arm_layouts(platform, task, seed):
+    """The recorder's rollout of the two new tasks: success only after the goal's hold (the
+    rollout settles until then), the block-on-lid phase by the left arm with two arms."""
+    from robot_drivers.mujoco_sim.tasks import TASKS
+
+    cfg = load_config(platform)
+    mj = dataclasses.replace(cfg.driver.mujoco, cameras=(), tasks=(task,))
+    drv = create_driver(dataclasses.replace(cfg.driver, mujoco=mj), cfg.chunk.arms)
+    drv.connect()
+    try:
+        rec = run_expert_episode(drv, cfg.chunk, seed, cameras=False)
+        assert rec.prompt == TASKS[task].instruction
+        assert rec.status.success and rec.status.stages_done == 2, rec.status
+        assert drv.fault is None
+        # after the expert the rollout settled (zero deltas) past settle_steps until the goal
+        # had held hold_s (it began holding before the arm was back up), not to max_steps
+        moving = np.any(rec.actions.reshape(len(rec.actions), -1, 7)[:, :, :6] != 0, axis=(1, 2))
+        trailing = len(moving) - 1 - int(np.flatnonzero(moving).max())
+        n_hold = int(TASKS[task].hold_s / cfg.chunk.dt)
+        assert 15 <= trailing <= 15 + n_hold + 1, (trailing, n_hold)  # settle_steps = 15
+        if TASKS[task].hold_s > 5:  # a long hold outlasts the expert's last moves
+            assert trailing > n_hold / 2, (trailing, n_hold)
+        if len(cfg.chunk.arms) == 2:
+            mover = "left" if task == "block_on_lid" else "right"
+            idle = "right" if mover == "left" else "left"
+            k = cfg.chunk.arms.index(idle)
+            assert np.ptp(rec.state[:, 8 * k + 2]) < 0.01  # the idle arm held still
+            k = cfg.chunk.arms.index(mover)
+            assert np.ptp(rec.state[:, 8 * k + 2]) > 0.05
+    finally:
+        drv.close()
+
+
 def test_demos_command_writes_loadable_episodes(tmp_path, capsys):
     out = tmp_path / "demos"
     rc = cli_main(["demos", "--config", "config/franka_sim.yaml", "--episodes", "1",
@@ -93,6 +130,25 @@ def test_demos_command_writes_loadable_episodes(tmp_path, capsys):
     # the wrist view changes over the episode (frames are rendered each step, not repeated)
     assert not np.array_equal(ep.images["wrist"][0], ep.images["wrist"][60])
     assert "1 episode(s) written" in capsys.readouterr().out
+
+
+def test_demos_command_records_a_task_mix_with_each_instruction(tmp_path, capsys):
+    out = tmp_path / "mix"
+    rc = cli_main(["demos", "--config", "config/franka_sim.yaml", "--episodes", "2",
+                   "--out", str(out), "--seed", "4", "--no-cameras",
+                   "--tasks", "open_pot,block_on_lid"])
+    assert rc == 0, capsys.readouterr().out
+    eps = load_episodes(out)
+    # seed 4 -> tasks[4 mod 2] = open_pot, seed 5 -> block_on_lid
+    assert [(e.meta["seed"], e.meta["task"], e.prompt) for e in eps] == [
+        (4, "open_pot", "open the pot"), (5, "block_on_lid", "put the block on the lid")]
+    assert all(e.meta["success"] and e.meta["stages_done"] == 2 for e in eps)
+    assert "2 episode(s) written" in capsys.readouterr().out
+    rc = cli_main(["demos", "--config", "config/franka_sim.yaml", "--episodes", "1",
+                   "--out", str(tmp_path / "never"), "--tasks", "open_pot,juggle"])
+    text = capsys.readouterr().out
+    assert rc == 2 and "--tasks" in text and "juggle" in text and "block_in_pot" in text
+    assert not (tmp_path / "never").exists()
 
 
 def test_demos_command_rejects_a_hardware_config(tmp_path, capsys):

@@ -81,6 +81,11 @@ def test_task_status_and_summary():
     assert d["ticks"] == {"arm": 200}
     text = format_summary([rec])
     assert "success" in text and "3/3" in text and f"arm={rho:.2f}" in text
+    other = EpisodeRecord(1, "put the block on the lid", 0.0)
+    text = format_summary([rec, other])
+    assert f"{rec.instruction!r}" in text.splitlines()[1]
+    assert text.splitlines()[-1] == (f"success per instruction: {rec.instruction!r} 1/1, "
+                                     "'put the block on the lid' 0/1")
 
 
 def test_launch_file_compiles_and_starts_every_node():

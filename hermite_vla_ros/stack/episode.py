@@ -114,12 +114,20 @@ class EpisodeRecord:
 
 
 def format_summary(records: list[EpisodeRecord]) -> str:
-    """Human-readable per-episode table."""
+    """Human-readable per-episode table (each row ends with the episode's instruction), then
+    the successes per instruction (the stand-in's tasks: one per instruction)."""
     lines = ["episode  result   stages  sim_s   chunks  seams  seam_rho"]
     for r in records:
         rho = ", ".join(f"{a}={v:.2f}" for a, v in r.seam_rho().items()) or "n/a"
         result = "success" if r.success else "failure"
         stages = f"{r.stages}/{r.n_stages}" if r.n_stages else f"{r.stages}/?"
         lines.append(f"{r.index:>7}  {result:<7}  {stages:>6}  {r.duration_s:6.1f}  "
-                     f"{r.chunks:>6}  {len(r.seam_stamps):>5}  {rho}  ({r.reason})")
+                     f"{r.chunks:>6}  {len(r.seam_stamps):>5}  {rho}  ({r.reason})  "
+                     f"{r.instruction!r}")
+    if records:
+        per = {}
+        for r in records:
+            per.setdefault(r.instruction, []).append(r.success)
+        lines.append("success per instruction: " + ", ".join(
+            f"{text!r} {sum(v)}/{len(v)}" for text, v in per.items()))
     return "\n".join(lines)

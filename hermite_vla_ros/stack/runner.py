@@ -7,7 +7,10 @@ An episode starts from the reset pose without a command step. Simulated drivers 
 moves: ``/executor/stop``, ``/executor/home`` (a jerk-limited move within the stop limits to
 the executor's home pose), a wait until ``/diagnostics`` reports the executor ``holding``
 (bounded by the planned duration + a margin), ``/executor/reset``. Then ``/instruction`` +
-``/episode "start <n>"``, ``/executor/start``; then
+``/episode "start <n>"``, ``/executor/start``. The instruction is the scene's (the stand-in
+draws each episode's task from its seed, ``driver.mujoco.tasks``, and scores that task) unless
+``run.instruction`` replaces it (then a warning says so: the scene still scores its own
+task). Then
 until the task reports success on ``/task/status`` (``run.stop_on_success``) or the episode's
 sim-time budget is spent: ``/executor/stop`` and ``/episode "end <n> success|failure
 stages=<k>"``. Commanded ticks, seams and chunks are tallied per episode
@@ -221,6 +224,10 @@ class StackRunner(Node):
         instruction = self.cfg.run.instruction or scene
         if not instruction:
             raise StackError("no instruction: run.instruction is empty and the driver gave none")
+        if scene and instruction != scene:
+            self.get_logger().warning(
+                f"run.instruction {instruction!r} replaces the scene's {scene!r}; the scene "
+                "still scores its own task")
         self.publish(T.INSTRUCTION, instruction)
         with self._lock:
             self.episode = rec = EpisodeRecord(index, instruction, self.now())
