@@ -111,11 +111,11 @@ def test_success_rate_and_wilson_interval_per_task(tmp_path):
     wins = {"open_pot": 3, "block_on_lid": 1, "block_in_pot": 0}  # of 4 each
     res = []
     for i in range(12):
-        t = tasks[i % 3]
+        t = tasks[(i + 1) % 3]  # the first episode's task is not the first task
         ok = sum(r.task == t for r in res) < wins[t]
         res.append(_ep(10000 + i, 2 if ok else 1, ok, task=t))
     s = summarize(res)
-    assert list(s["per_task"]) == tasks
+    assert list(s["per_task"]) == tasks  # in the stand-in's order
     for t, k in wins.items():
         v = s["per_task"][t]
         assert (v["successes"], v["episodes"], v["success_rate"]) == (k, 4, k / 4)
@@ -130,7 +130,7 @@ def test_success_rate_and_wilson_interval_per_task(tmp_path):
     assert (f'| `ck` | open_pot | "open the pot" | 4 | 3/4 = 75 % [{100 * lo:.0f} %, '
             f'{100 * hi:.0f} %] |') in text
     assert '| `ck` | block_in_pot | "open the pot, put the block in, close the pot" | 4 | 0/4 = 0 %' in text
-    assert "| 10001 | block_on_lid | success |" in text
+    assert "| 10000 | block_on_lid | success |" in text
 
 
 def _cli(*args, timeout=300):

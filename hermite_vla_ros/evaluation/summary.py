@@ -98,9 +98,13 @@ def success_summary(results: list[EpisodeResult]) -> dict:
 
 
 def per_task(results: list[EpisodeResult]) -> dict[str, dict]:
-    """:func:`success_summary` of each task's episodes, tasks in order of first appearance
-    (empty when no episode names its task)."""
-    names = list(dict.fromkeys(r.task for r in results if r.task))
+    """:func:`success_summary` of each task's episodes, tasks in the stand-in's order
+    (:data:`robot_drivers.mujoco_sim.tasks.TASKS`; others after them, as they appear); empty
+    when no episode names its task."""
+    from robot_drivers.mujoco_sim.tasks import TASKS
+
+    seen = list(dict.fromkeys(r.task for r in results if r.task))
+    names = [t for t in TASKS if t in seen] + [t for t in seen if t not in TASKS]
     return {t: success_summary([r for r in results if r.task == t]) for t in names}
 
 
