@@ -1,7 +1,7 @@
 """``hermite-vla demos --config config/franka_sim.yaml --episodes N --out DIR``: record
 scripted-expert demonstrations in the MuJoCo stand-in as ``policy_server.data.episodes`` files.
 
-Single-arm configs use one arm for all three phases; dual-arm configs (``arms: [left, right]``)
+Single-arm configs use one arm for every phase; dual-arm configs (``arms: [left, right]``)
 use the right arm for the lid and the left arm for the block. Episodes use seeds ``--seed``,
 ``--seed + 1``, ...; failed rollouts are skipped (or kept with ``--keep-failed``) and more
 seeds are tried, up to ``2 N`` attempts. Cameras render at the configured ``camera_hz`` and
