@@ -5,9 +5,11 @@ Starts driver, chunk executor, recorder and teleop_node (the device drives the a
 executor's limits and workspace box), turns the device's episode keys into ``/episode``
 events (:mod:`hermite_vla_ros.teleop.session`) and stops everything on quit. The bag at
 ``--out`` is ready for ``hermite-vla train --data DIR`` and ``hermite-vla export-lerobot DIR``
-(discarded episodes are left out of both). Progress goes to stderr; stdout carries the summary
-(one JSON object with ``--json``). Exit code 0 only if every node exited 0; bad arguments are
-one ``error:`` line and exit code 2.
+(discarded episodes are left out of both). On the stand-in, ``driver.mujoco.tasks`` in the
+YAML picks each episode's task by its scene seed; its instruction (logged at the episode's
+start) is published on ``/instruction`` and recorded in the bag. Progress goes to stderr;
+stdout carries the summary (one JSON object with ``--json``). Exit code 0 only if every node
+exited 0; bad arguments are one ``error:`` line and exit code 2.
 """
 from __future__ import annotations
 
