@@ -7,6 +7,7 @@ from typing import Literal
 from vla_contracts.param_schema import check_params, param
 
 CAMERA_NAMES: tuple[str, ...] = ("scene", "wrist")
+TaskName = Literal["open_pot", "block_on_lid", "block_in_pot"]  # robot_drivers.mujoco_sim.tasks
 
 
 @dataclass(frozen=True)
@@ -43,6 +44,9 @@ class MujocoConfig:
             touch it (a labelled assist, off by default: plain friction grasping completed
             15/15 scripted episodes per robot; turn it on for policies that grip sloppily).
         randomize: randomise pot and block placement per episode.
+        tasks: the tasks episodes draw from (:mod:`robot_drivers.mujoco_sim.tasks`): the
+            episode with scene seed s does ``tasks[s mod len(tasks)]``; the placement does not
+            depend on the task.
     """
 
     robot: Literal["panda", "z1", "ur5"] = "panda"
@@ -67,6 +71,7 @@ class MujocoConfig:
     gripper_force: float = param(20.0, gt=0)
     grasp_assist: bool = False
     randomize: bool = True
+    tasks: tuple[TaskName, ...] = param(("block_in_pot",), min_items=1, unique=True)
 
     def __post_init__(self) -> None:
         check_params(self, "mujoco")
