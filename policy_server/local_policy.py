@@ -20,6 +20,7 @@ from policy_server.models.config import ModelConfig
 from policy_server.models.inputs import ObservationBatcher, observation_spec
 from policy_server.models.nets import PolicyNet
 from policy_server.models.rtc import sample_rtc
+from policy_server.models.text import prompt_features, prompt_ready
 from policy_server.normalization import Stats
 from vla_contracts.action_prefix import (PREFIX_KEY, RTC_HEADS, RTC_MODES, ActionPrefix,
                                          PrefixError, check_head, soft_weights)
@@ -127,6 +128,16 @@ class LocalPolicy:
         if n and self.model.variant in RTC_HEADS:
             self.infer(self.dummy_observation(), ActionPrefix(out["actions"][1:], 1, "guided"))
         self.reset()
+
+    def prompt_ready(self, prompt: str) -> bool:
+        """True when inference on ``prompt`` will not run the text encoder."""
+        return prompt_ready(prompt, self.model.text_encoder)
+
+    def prepare_prompt(self, prompt: str) -> None:
+        """Compute and cache ``prompt``'s features ahead of inference (the server calls this
+        on its prompt worker, so an unseen prompt never holds the inference thread)."""
+        prompt_features(prompt, self.model.text_encoder, self.model.vocab_size,
+                        self.model.max_prompt_tokens)
 
     def reset(self) -> None:
         """Reseed the sampler's noise generator (no other per-episode state)."""

@@ -93,6 +93,7 @@ def test_embedding_cache_round_trip_with_the_checkpoint(tmp_path, fresh_cache):
     ckpt = tmp_path / "ckpt"
     ckpt.mkdir()
     assert text_cache.use_checkpoint(ckpt) == 0
+    text_cache.persist_prompts(["stack the blocks"])  # only the operator's reach the disk
     text_cache.store("stack the blocks", emb)
     assert (tmp_path / "user" / text_cache.CACHE_FILE).exists()
     assert not (ckpt / text_cache.CACHE_FILE).exists()  # serving never writes a checkpoint

@@ -40,9 +40,16 @@ def checkpoint(tmp_path_factory) -> Path:
     from policy_server.checkpoint import create_untrained_checkpoint
     from policy_server.models.config import ModelConfig
 
+    from policy_server.models import text, text_cache
+
     path = tmp_path_factory.mktemp("ck") / "reg"
-    return create_untrained_checkpoint(path, ChunkSpec(T=10, W=5, K=2),
+    path = create_untrained_checkpoint(path, ChunkSpec(T=10, W=5, K=2),
                                        ModelConfig(variant="reg", image_size=(32, 32)), seed=3)
+    # its own instruction ships with it, as an author's checkpoint does: a restarted server
+    # then starts without loading the text encoder (client prompts are never written to disk)
+    np.savez(path / text_cache.CACHE_FILE,
+             **text_cache.encode_file({"warm up": text.minilm_embedding("warm up")}))
+    return path
 
 
 def test_real_checkpoint_round_trip_equals_in_process(checkpoint):

@@ -3,8 +3,13 @@ over the openpi-compatible websocket protocol (no ROS needed on the GPU box).
 
 Settings come from the ``server`` section of ``--config`` (defaults without it); flags
 override them. Authentication is on when the environment variable named by
-``server.api_key_env`` (default ``HERMITE_VLA_API_KEY``) holds a key; ``--tls-cert`` and
-``--tls-key`` serve ``wss://``. Everything (configuration, TLS files, checkpoint, device,
+``server.api_key_env`` (default ``HERMITE_VLA_API_KEY``) holds a key; the robot's key, in
+the variable named by ``server.reserved_key_env`` (default ``HERMITE_VLA_ROBOT_KEY``), gets a
+slot no other client can take or evict. ``--tls-cert`` and ``--tls-key`` serve ``wss://``.
+Prompts are at most ``--max-prompt-chars`` characters; their embeddings are cached in memory
+(``--prompt-cache-entries``, ``--prompt-cache-bytes``) and written to disk only for the
+checkpoint's own instructions and the ``--persist-prompt`` ones (embedded before the port is
+bound). See ``docs/serving.md``. Everything (configuration, TLS files, checkpoint, device,
 the policy's specs) is checked before the port is bound; a user error prints one line
 ``error: ...`` naming the problem and exits 2 (1 when the port cannot be bound). Off
 loopback, a warning says when the API key or the observations would travel in clear.
@@ -38,6 +43,14 @@ _EPILOG = """time bounds (server section of --config; --idle-timeout overrides t
   handshake_timeout_s  TCP accept to open websocket, TLS included (default {handshake_timeout_s:g} s)
   send_timeout_s       a reply not taken by the client within this long drops the
                        connection (default {send_timeout_s:g} s)
+  evict_idle_after_s   a client with no inference for this long gives its slot to a new
+                       client when all are taken (close 1000 "evicted ..."; control frames
+                       are not activity; default {evict_idle_after_s:g} s)
+slots and prompts: the key in ${reserved_key_env} (server.reserved_key_env) is the robot's:
+it gets a reserved slot that no other key holder can take or evict. A prompt longer than
+max_prompt_chars ({max_prompt_chars}) is refused and the connection stays open; at most
+prompt_cache_entries ({prompt_cache_entries}) client prompts / prompt_cache_bytes
+({prompt_cache_bytes}) are cached, in memory only.
 TLS: --tls-cert/--tls-key (server.tls_cert_file/tls_key_file, PEM) serve wss://; clients
 verify the certificate against client.ca_file (policy.server_ca_file on the robot).
 Off loopback without TLS the API key and observations travel in clear (a warning says so)."""
@@ -90,6 +103,22 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--idle-timeout", type=float, default=None, metavar="S",
                         help="close a client idle for S seconds, freeing its slot "
                              "(server.idle_timeout_s)")
+    parser.add_argument("--evict-idle-after", type=float, default=None, metavar="S",
+                        help="a client idle for more than S seconds gives its slot to a new "
+                             "client when all are taken (server.evict_idle_after_s)")
+    parser.add_argument("--reserved-key-env", default=None, metavar="NAME",
+                        help="environment variable holding the robot's key: a slot nobody "
+                             "else can take or evict (server.reserved_key_env)")
+    parser.add_argument("--max-prompt-chars", type=int, default=None, metavar="N",
+                        help="longest accepted prompt, characters (server.max_prompt_chars)")
+    parser.add_argument("--prompt-cache-entries", type=int, default=None, metavar="N",
+                        help="client prompt embeddings kept in memory "
+                             "(server.prompt_cache_entries)")
+    parser.add_argument("--prompt-cache-bytes", type=int, default=None, metavar="B",
+                        help="bytes those may hold (server.prompt_cache_bytes)")
+    parser.add_argument("--persist-prompt", action="append", default=None, metavar="TEXT",
+                        help="embed TEXT at start-up and keep it on disk; repeatable, added "
+                             "to server.persist_prompts")
     parser.add_argument("--tls-cert", default=None, metavar="FILE",
                         help="PEM certificate chain: serve wss:// (server.tls_cert_file)")
     parser.add_argument("--tls-key", default=None, metavar="FILE",
@@ -119,7 +148,14 @@ def _server_config(args: argparse.Namespace):
     overrides = {"host": args.host, "port": args.port, "max_batch": args.max_batch,
                  "max_wait_ms": args.max_wait_ms, "max_frame_bytes": args.max_frame_bytes,
                  "api_key_env": args.api_key_env, "idle_timeout_s": args.idle_timeout,
-                 "tls_cert_file": args.tls_cert, "tls_key_file": args.tls_key}
+                 "tls_cert_file": args.tls_cert, "tls_key_file": args.tls_key,
+                 "evict_idle_after_s": args.evict_idle_after,
+                 "reserved_key_env": args.reserved_key_env,
+                 "max_prompt_chars": args.max_prompt_chars,
+                 "prompt_cache_entries": args.prompt_cache_entries,
+                 "prompt_cache_bytes": args.prompt_cache_bytes,
+                 "persist_prompts": (tuple(base.persist_prompts) + tuple(args.persist_prompt)
+                                     if args.persist_prompt else None)}
     return dataclasses.replace(base, **{k: v for k, v in overrides.items() if v is not None})
 
 
@@ -158,13 +194,19 @@ def run(args: argparse.Namespace) -> int:
         return _run_fleet(args, cfg)
     if args.replicas is not None or args.autoscale is not None or args.num_gpus_per_replica:
         return _fail("--replicas, --autoscale and --num-gpus-per-replica need --ray")
-    from policy_server.models.text_cache import use_checkpoint
+    from policy_server.models import text_cache
 
-    use_checkpoint(args.checkpoint)  # cached prompt embeddings: no text encoder for those
+    text_cache.configure(cfg.prompt_cache_entries, cfg.prompt_cache_bytes)
+    text_cache.persist_prompts(cfg.persist_prompts)  # before reading the files: kept
+    text_cache.use_checkpoint(args.checkpoint)  # cached prompt embeddings: no text encoder
     try:
         policy = LocalPolicy.from_checkpoint(args.checkpoint, device=args.device, seed=args.seed)
+        for prompt in text_cache.persist_prompts(cfg.persist_prompts):  # not embedded yet
+            policy.prepare_prompt(prompt)
     except (CheckpointError, ValueError, FileNotFoundError) as exc:
         return _fail(f"cannot load checkpoint {args.checkpoint!r}: {exc}")
+    except RuntimeError as exc:  # the text encoder's packages are missing
+        return _fail(f"cannot embed server.persist_prompts: {exc}")
     return _serve_policy(args, cfg, policy)
 
 
@@ -176,9 +218,10 @@ def _serve_policy(args: argparse.Namespace, cfg, policy, fleet: str = "") -> int
     from policy_server.server.tls import TLSFileError
 
     api_key = resolve_api_key(cfg.api_key_env)
+    reserved_key = resolve_api_key(cfg.reserved_key_env)
     try:
-        server = PolicyServer(policy, cfg, api_key)
-    except (SchemaError, TLSFileError) as exc:
+        server = PolicyServer(policy, cfg, api_key, reserved_key)
+    except (SchemaError, TLSFileError, ValueError) as exc:
         return _fail(f"cannot serve checkpoint {args.checkpoint!r}: {exc}")
     for line in plaintext_warnings(cfg.host, cfg.tls, api_key is not None, cfg.api_key_env):
         print(line, file=sys.stderr)
@@ -187,7 +230,8 @@ def _serve_policy(args: argparse.Namespace, cfg, policy, fleet: str = "") -> int
               f"D={meta['action_spec']['D']}) on {server.scheme}://{cfg.host}:{{port}} "
               f"(auth {'on' if api_key else 'off'}, "
               f"{'front batching off' if fleet else f'max_batch {cfg.max_batch}'}, "
-              f"idle timeout {cfg.idle_timeout_s:g} s){fleet}")
+              f"idle timeout {cfg.idle_timeout_s:g} s, "
+              f"{'a reserved robot slot' if reserved_key else 'no reserved slot'}){fleet}")
     try:
         asyncio.run(_serve(server, banner))
     except OSError as exc:

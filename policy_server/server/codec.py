@@ -15,7 +15,10 @@ Decoding is strict, because frames come from the network:
 - the byte count must equal ``prod(shape) * itemsize``;
 - msgpack extension types are refused; nothing is ever unpickled.
 
-Decoded arrays are writable copies, so a policy may work on them in place.
+Decoded arrays are writable copies in native byte order, so a policy may work on them in
+place: an array sent big-endian (``'>f4'``, e.g. packed on a big-endian host or taken from
+network-order sensor bytes) holds well-defined values, and it is converted losslessly rather
+than refused (byte order is a wire detail; the observation spec names only the type).
 """
 from __future__ import annotations
 
@@ -138,7 +141,10 @@ def _decode_ndarray(obj: dict) -> np.ndarray:
     if len(data) != expected:
         raise CodecError(f"array of shape {list(shape)} and dtype {dtype.str!r} needs "
                          f"{expected} bytes, got {len(data)}")
-    return np.frombuffer(data, dtype=dtype).reshape(shape).copy()
+    arr = np.frombuffer(data, dtype=dtype).reshape(shape)
+    if not dtype.isnative:
+        return arr.astype(dtype.newbyteorder("="))  # a native copy with the same values
+    return arr.copy()
 
 
 def _decode_npgeneric(obj: dict) -> np.generic:

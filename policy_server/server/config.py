@@ -8,6 +8,13 @@ Example (ROS params-file layout)::
       max_frame_bytes: 8388608
       max_batch: 1            # 1 = no micro-batching
       idle_timeout_s: 30.0    # a client that sends no frame for this long is closed
+      evict_idle_after_s: 10.0  # a client idle this long gives its slot to a newcomer
+      reserved_key_env: HERMITE_VLA_ROBOT_KEY  # the robot's key: a slot no one can evict
+      max_prompt_chars: 2048  # longer prompts are refused (the connection stays open)
+      prompt_cache_entries: 1000     # in-memory LRU of prompt embeddings ...
+      prompt_cache_bytes: 10000000   # ... and its size bound, bytes
+      persist_prompts: ["pick up the cube"]  # embeddings written to disk (besides the
+                                             # checkpoint's own instructions)
       tls_cert_file: ""       # PEM chain + key: serve wss:// (needed off loopback)
       tls_key_file: ""
       client:
@@ -17,7 +24,8 @@ Example (ROS params-file layout)::
         key_map: ["images/scene=observation/image", "state=observation/state"]
 
 The API key is never stored in a config file: the server and the client read it from the
-environment variable named by ``api_key_env`` (authentication is on when it is set).
+environment variable named by ``api_key_env`` (authentication is on when it is set); the
+robot's reserved-slot key likewise from ``reserved_key_env``. See ``docs/serving.md``.
 """
 from __future__ import annotations
 
@@ -86,9 +94,10 @@ class ServerConfig:
             (unset or empty: no authentication).
         max_frame_bytes: largest accepted websocket message, bytes; larger ones are refused
             (close 1009) before being buffered.
-        max_clients: simultaneous connections; more get HTTP 503 at the handshake. A slot
-            is held only while its client is active or idle for less than
-            ``idle_timeout_s``.
+        max_clients: simultaneous connections besides the reserved ones; a newcomer beyond it
+            takes the slot of the client idle longest, if that one has been idle for more
+            than ``evict_idle_after_s``, else gets HTTP 503 at the handshake. A slot is held
+            only while its client is active or idle for less than ``idle_timeout_s``.
         max_batch: micro-batching: up to this many concurrent requests share one forward
             pass (1 = off).
         max_wait_ms: micro-batching: how long the first request of a batch waits for others,
@@ -103,6 +112,26 @@ class ServerConfig:
             closed with code 1000 and a reason naming this setting, freeing its slot. Also
             bounds a client that trickles a frame byte by byte. Clients reconnect on their
             next request.
+        evict_idle_after_s: a connection with no inference for more than this long,
+            seconds, is closed (code 1000, a reason naming this setting) when a new client
+            needs its slot. Control frames (``__ctrl__`` messages, websocket pings) are not
+            activity. Connections holding the reserved key are never evicted.
+        reserved_key_env: environment variable holding the robot's key (unset or empty:
+            none). A client presenting it (``Authorization: Api-Key <key>``, in place of the
+            API key) gets one of ``reserved_slots`` slots kept apart from ``max_clients`` and
+            is never evicted for a newcomer; it must differ from the API key.
+        reserved_slots: slots only the reserved key may use (>= 1; a robot key holder
+            beyond them competes for the ``max_clients`` slots, still never evicted).
+        max_prompt_chars: longest accepted text value (the prompt), characters; a longer one
+            is refused with a text reply naming the limit and the length, and the connection
+            stays open for the next request.
+        prompt_cache_entries: most prompt embeddings kept in memory for client prompts (a
+            least-recently-used cache; :mod:`policy_server.models.text_cache`).
+        prompt_cache_bytes: most bytes those entries may hold (prompt text + embedding).
+        persist_prompts: prompts the operator names: embedded at start-up, kept in memory
+            for good and written to the user's prompt cache file. Besides these only the
+            checkpoint's own instructions are ever read from disk; client prompts stay in
+            memory.
         handshake_timeout_s: limit from TCP accept to an open websocket (TLS and HTTP
             upgrade included), seconds; silent connections are dropped after it.
         send_timeout_s: limit for writing one frame to a client, seconds; a client that
@@ -124,6 +153,13 @@ class ServerConfig:
     allow_extra_keys: bool = False
     reject_nonfinite: bool = True
     idle_timeout_s: float = 30.0
+    evict_idle_after_s: float = 10.0
+    reserved_key_env: str = "HERMITE_VLA_ROBOT_KEY"
+    reserved_slots: int = 1
+    max_prompt_chars: int = 2048
+    prompt_cache_entries: int = 1000
+    prompt_cache_bytes: int = 10_000_000
+    persist_prompts: tuple[str, ...] = ()
     handshake_timeout_s: float = 10.0
     send_timeout_s: float = 5.0
     tls_cert_file: str = ""
@@ -136,15 +172,26 @@ class ServerConfig:
         if self.max_frame_bytes < 1024:
             raise ValueError(f"server.max_frame_bytes must be >= 1024 bytes, got "
                              f"{self.max_frame_bytes}")
-        for name in ("max_clients", "max_batch", "inference_threads"):
+        for name in ("max_clients", "max_batch", "inference_threads", "reserved_slots",
+                     "max_prompt_chars", "prompt_cache_entries"):
             if getattr(self, name) < 1:
                 raise ValueError(f"server.{name} must be >= 1, got {getattr(self, name)}")
         if not 0 <= self.max_wait_ms <= 1000:
             raise ValueError(f"server.max_wait_ms must be in [0, 1000] ms, got "
                              f"{self.max_wait_ms}")
-        for name in ("idle_timeout_s", "handshake_timeout_s", "send_timeout_s"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"server.{name} must be > 0 s, got {getattr(self, name)}")
+        for name in ("idle_timeout_s", "evict_idle_after_s", "handshake_timeout_s",
+                     "send_timeout_s"):
+            if not 0 < getattr(self, name) < float("inf"):
+                raise ValueError(f"server.{name} must be > 0 s and finite, got "
+                                 f"{getattr(self, name)}")
+        if self.prompt_cache_bytes < 4096:
+            raise ValueError(f"server.prompt_cache_bytes must be >= 4096 bytes (one "
+                             f"embedding is 1536), got {self.prompt_cache_bytes}")
+        for i, prompt in enumerate(self.persist_prompts):
+            if not isinstance(prompt, str) or not prompt or len(prompt) > self.max_prompt_chars:
+                raise ValueError(f"server.persist_prompts[{i}] must be a non-empty string of "
+                                 f"at most max_prompt_chars={self.max_prompt_chars} "
+                                 f"characters, got {str(prompt)[:40]!r}")
         if bool(self.tls_cert_file) != bool(self.tls_key_file):
             given = "tls_cert_file" if self.tls_cert_file else "tls_key_file"
             raise ValueError(f"server.tls_cert_file and server.tls_key_file (serve --tls-cert "

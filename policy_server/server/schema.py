@@ -160,8 +160,15 @@ def _check_leaf(path: str, value: Any, leaf: Mapping[str, Any], reject_nonfinite
         raise SchemaError(f"observation key {path!r}: expected a {want_dtype} array of shape "
                           f"{_fmt_shape(want_shape)}, got {type(value).__name__}")
     if value.dtype != _dtype(want_dtype):
-        raise SchemaError(f"observation key {path!r}: dtype {value.dtype.name}, expected "
-                          f"{_dtype(want_dtype).name}")
+        want = _dtype(want_dtype)
+        got = value.dtype.name
+        if value.dtype.newbyteorder("=") == want:  # same type, other byte order
+            got = (f"{value.dtype.str!r} ({got}, "
+                   f"{'big' if value.dtype.byteorder == '>' else 'little'}-endian)")
+            want_text = f"{want.name} in native byte order ({want.str!r})"
+        else:
+            want_text = want.name
+        raise SchemaError(f"observation key {path!r}: dtype {got}, expected {want_text}")
     ok = len(value.shape) == len(want_shape) and all(
         w is None or w == -1 or w == g for w, g in zip(want_shape, value.shape))
     if not ok:
