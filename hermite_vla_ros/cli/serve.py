@@ -9,7 +9,8 @@ slot no other client can take or evict. ``--tls-cert`` and ``--tls-key`` serve `
 Prompts are at most ``--max-prompt-chars`` characters; their embeddings are cached in memory
 (``--prompt-cache-entries``, ``--prompt-cache-bytes``) and written to disk only for the
 checkpoint's own instructions and the ``--persist-prompt`` ones (embedded before the port is
-bound). See ``docs/serving.md``. Everything (configuration, TLS files, checkpoint, device,
+bound). Unseen prompts are embedded in a child process at a lower CPU priority, so inference
+for known prompts never waits for the text encoder. See ``docs/serving.md``. Everything (configuration, TLS files, checkpoint, device,
 the policy's specs) is checked before the port is bound; a user error prints one line
 ``error: ...`` naming the problem and exits 2 (1 when the port cannot be bound). Off
 loopback, a warning says when the API key or the observations would travel in clear.
@@ -194,8 +195,9 @@ def run(args: argparse.Namespace) -> int:
         return _run_fleet(args, cfg)
     if args.replicas is not None or args.autoscale is not None or args.num_gpus_per_replica:
         return _fail("--replicas, --autoscale and --num-gpus-per-replica need --ray")
-    from policy_server.models import text_cache
+    from policy_server.models import text, text_cache
 
+    text.encode_in_subprocess()  # unseen prompts: a child at lower priority, its own GIL
     text_cache.configure(cfg.prompt_cache_entries, cfg.prompt_cache_bytes)
     text_cache.persist_prompts(cfg.persist_prompts)  # before reading the files: kept
     text_cache.use_checkpoint(args.checkpoint)  # cached prompt embeddings: no text encoder

@@ -13,14 +13,19 @@
 :func:`prompt_features` gives the per-prompt network input (int64 ids or float32 embedding);
 :func:`prompt_ready` says whether it is at hand without running the encoder (a server
 embeds the others on a worker of their own, so they never hold inference for known prompts).
+:func:`encode_in_subprocess` moves the encoder into a child process at a lower CPU priority
+(the server's choice): its Python work then never competes with inference for the GIL.
 """
 from __future__ import annotations
 
+import multiprocessing
 import os
 import re
 import threading
 import time
 import zlib
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 
 import numpy as np
 import torch
@@ -33,6 +38,7 @@ MINILM_DIM = 384
 TEXT_ENCODERS = ("minilm", "hashed")
 _LOCK = threading.Lock()
 _MINILM = None
+_CHILD: list = [None, (10, 1)]  # [ProcessPoolExecutor or None, (nice, torch threads)]
 
 
 def tokenize(prompt: str, vocab_size: int, max_tokens: int) -> list[int]:
@@ -70,12 +76,68 @@ def _minilm():
         return _MINILM
 
 
+def _encode_here(prompt: str) -> np.ndarray:
+    model = _minilm()
+    with _LOCK, torch.inference_mode():
+        emb = model.encode([prompt], convert_to_numpy=True, normalize_embeddings=True,
+                           show_progress_bar=False)[0]
+    return np.asarray(emb, dtype=np.float32)
+
+
+def _child_init(nice: int, threads: int) -> None:
+    """In the encoder's child process: lower its CPU priority, bound its torch threads."""
+    try:
+        os.nice(nice)
+    except OSError:
+        pass
+    torch.set_num_threads(threads)
+
+
+def encode_in_subprocess(enabled: bool = True, nice: int = 10, threads: int = 1) -> None:
+    """Embed unseen minilm prompts in one child process (started on first use) instead of
+    in this one.
+
+    Args:
+        enabled: False stops the child and encodes in-process again.
+        nice: how much lower the child's CPU priority is (``os.nice`` increment, >= 0).
+        threads: torch intra-op threads of the child (>= 1).
+    """
+    with _LOCK:
+        child, _CHILD[0] = _CHILD[0], None
+        _CHILD[1] = (int(nice), int(threads))
+    if child is not None:
+        child.shutdown(wait=True, cancel_futures=True)
+    if enabled:
+        with _LOCK:
+            _CHILD[0] = "pending"
+
+
+def _encode_in_child(prompt: str) -> np.ndarray:
+    for attempt in (0, 1):
+        with _LOCK:
+            if _CHILD[0] == "pending" or _CHILD[0] is None:
+                _CHILD[0] = ProcessPoolExecutor(
+                    max_workers=1, mp_context=multiprocessing.get_context("spawn"),
+                    initializer=_child_init, initargs=_CHILD[1])
+            pool = _CHILD[0]
+        try:
+            return pool.submit(_encode_here, prompt).result()
+        except BrokenProcessPool:  # the child died (killed, out of memory): one new child
+            with _LOCK:
+                if _CHILD[0] is pool:
+                    _CHILD[0] = None
+            if attempt:
+                raise RuntimeError("the text encoder's child process died twice") from None
+    raise AssertionError("unreachable")
+
+
 def minilm_embedding(prompt: str) -> np.ndarray:
     """all-MiniLM-L6-v2 embedding of one prompt, float32 (384,), unit norm (cached).
 
     A prompt in the embedding cache (:mod:`policy_server.models.text_cache`) is read from it
     and the encoder is not loaded; a new one is embedded (the encoder loaded on first use,
-    one prompt at a time) and added to the cache. Thread-safe.
+    one prompt at a time, in a child process after :func:`encode_in_subprocess`) and added
+    to the cache. Thread-safe.
     """
     if not isinstance(prompt, str):
         raise TypeError(f"prompt must be a str, got {type(prompt).__name__}")
@@ -83,11 +145,7 @@ def minilm_embedding(prompt: str) -> np.ndarray:
     if cached is not None:
         return cached
     t0 = time.perf_counter()
-    model = _minilm()
-    with _LOCK, torch.inference_mode():
-        emb = model.encode([prompt], convert_to_numpy=True, normalize_embeddings=True,
-                           show_progress_bar=False)[0]
-    out = np.asarray(emb, dtype=np.float32)
+    out = _encode_in_child(prompt) if _CHILD[0] is not None else _encode_here(prompt)
     out.setflags(write=False)
     text_cache.add_seconds(time.perf_counter() - t0)
     text_cache.store(prompt, out)
