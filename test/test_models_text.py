@@ -60,3 +60,30 @@ def test_inference_first_then_training_in_one_process(tmp_path):
     loss, _ = model.loss(ChunkDataset(eps, SPEC, cfg, compute_stats(eps, SPEC, cfg)).batch([0]))
     loss.backward()
     assert torch.isfinite(loss)
+
+
+def test_the_encoder_child_process_gives_the_same_embedding_and_spares_the_parent(tmp_path):
+    """After ``encode_in_subprocess`` the parent never imports the encoder's packages."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    code = (
+        "import sys, os, numpy as np\n"
+        "from policy_server.models import text\n"
+        "text.encode_in_subprocess()\n"
+        "e = text.minilm_embedding('grab the red cube')\n"
+        "child = text._CHILD[0]\n"
+        "pids = [p.pid for p in child._processes.values()]\n"
+        "np.save(sys.argv[1], e)\n"
+        "print(text._MINILM is None, 'sentence_transformers' in sys.modules, "
+        "bool(pids) and os.getpid() not in pids, e.flags.writeable)\n")
+    out = subprocess.run([sys.executable, "-c", code, str(tmp_path / "e.npy")], cwd=root,
+                         capture_output=True, text=True, timeout=300,
+                         env=dict(os.environ, PYTHONPATH=str(root)))
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["True", "False", "True", "False"], out.stdout
+    np.testing.assert_allclose(np.load(tmp_path / "e.npy"), minilm_embedding("grab the red cube"),
+                               rtol=1e-5, atol=1e-6)

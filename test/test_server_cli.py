@@ -72,3 +72,49 @@ def test_serve_refuses_bad_idle_timeout(tmp_path, capsys):
     assert main(["serve", "--checkpoint", str(tmp_path), "--idle-timeout", "0"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "idle_timeout_s must be > 0" in err[0], err
+
+
+@pytest.mark.parametrize("flags, expected", [
+    (["--max-prompt-chars", "0"], "max_prompt_chars must be >= 1"),
+    (["--evict-idle-after", "0"], "evict_idle_after_s must be > 0"),
+    (["--evict-idle-after", "inf"], "evict_idle_after_s must be > 0 s and finite"),
+    (["--prompt-cache-entries", "0"], "prompt_cache_entries must be >= 1"),
+    (["--prompt-cache-bytes", "100"], "prompt_cache_bytes must be >= 4096"),
+    (["--persist-prompt", ""], "persist_prompts[0] must be a non-empty string"),
+    (["--max-prompt-chars", "4", "--persist-prompt", "pick up"],
+     "persist_prompts[0] must be a non-empty string of at most max_prompt_chars=4"),
+])
+def test_serve_refuses_bad_prompt_and_slot_settings_in_one_line(tmp_path, capsys, flags,
+                                                                  expected):
+    assert main(["serve", "--checkpoint", str(tmp_path), *flags]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and expected in err[0], err
+
+
+def test_serve_refuses_a_robot_key_equal_to_the_api_key(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("HERMITE_VLA_API_KEY", "same-key")
+    monkeypatch.setenv("HERMITE_VLA_ROBOT_KEY", "same-key")
+    assert main(["serve", "--checkpoint", str(tmp_path / "not-loaded-yet")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "HERMITE_VLA_ROBOT_KEY equals the API key" in err[0], err
+
+
+def test_serve_flags_set_the_prompt_and_slot_settings():
+    import argparse
+
+    from hermite_vla_ros.cli.serve import _server_config, configure
+
+    parser = argparse.ArgumentParser()
+    configure(parser)
+    args = parser.parse_args(["--checkpoint", "x", "--max-prompt-chars", "512",
+                              "--evict-idle-after", "4", "--reserved-key-env", "ARM_KEY",
+                              "--prompt-cache-entries", "50", "--prompt-cache-bytes", "65536",
+                              "--persist-prompt", "open the pot", "--persist-prompt", "pour"])
+    cfg = _server_config(args)
+    assert (cfg.max_prompt_chars, cfg.evict_idle_after_s, cfg.reserved_key_env) == \
+        (512, 4.0, "ARM_KEY")
+    assert (cfg.prompt_cache_entries, cfg.prompt_cache_bytes) == (50, 65536)
+    assert cfg.persist_prompts == ("open the pot", "pour")
+    default = _server_config(parser.parse_args(["--checkpoint", "x"]))
+    assert (default.max_prompt_chars, default.evict_idle_after_s) == (2048, 10.0)
+    assert (default.prompt_cache_entries, default.prompt_cache_bytes) == (1000, 10_000_000)

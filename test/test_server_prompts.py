@@ -110,3 +110,18 @@ def test_a_failing_prompt_encoder_refuses_that_request_with_a_reason():
         good = OpenpiStyleClient(srv.url)
         assert good.infer(make_obs(policy, 1))["actions"].shape == (10, 7)
         good.close()
+
+
+def test_the_remote_backend_refuses_a_long_prompt_before_sending_it():
+    from policy_server.server.client import WebsocketClientPolicy
+    from policy_server.server.config import ClientConfig
+
+    policy = TinyTorchPolicy()
+    with ServerThread(policy, ServerConfig(port=0, max_prompt_chars=100)) as srv:
+        client = WebsocketClientPolicy(ClientConfig(url=srv.url, api_key_env=""))
+        with pytest.raises(ValueError, match="prompt of 101 characters is over the limit of 100"):
+            client.infer(make_obs(policy, 0, prompt="p" * 101))
+        assert srv.server.refusals == 0  # nothing was sent
+        assert client.infer(make_obs(policy, 0))["actions"].shape == (10, 7)
+        assert client.reconnects == 0
+        client.close()

@@ -182,12 +182,19 @@ def run(args: argparse.Namespace) -> int:
     from hermite_vla_ros.config import ConfigError
     from policy_server.server.tls import server_context
 
+    from policy_server.server.auth import resolve_api_key
+
     try:
         cfg = _server_config(args)
         if cfg.tls:  # cheap, so checked before the checkpoint (seconds to load)
             server_context(cfg.tls_cert_file, cfg.tls_key_file)
     except (ConfigError, ValueError) as exc:  # TLSFileError is a ValueError
         return _fail(str(exc))
+    reserved = resolve_api_key(cfg.reserved_key_env)
+    if reserved is not None and reserved == resolve_api_key(cfg.api_key_env):
+        return _fail(f"the robot's key ${cfg.reserved_key_env} equals the API key "
+                     f"${cfg.api_key_env}; give the robot a key of its own (or unset "
+                     f"{cfg.reserved_key_env} for no reserved slot)")
     from policy_server.checkpoint import CheckpointError
     from policy_server.local_policy import LocalPolicy
 

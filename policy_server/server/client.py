@@ -35,6 +35,7 @@ from policy_server.server.config import ClientConfig
 from policy_server.server.errors import (AuthError, RemotePolicyError, RequestTimeoutError,
                                          ServerUnavailableError)
 from policy_server.server.keymap import KeyMap
+from policy_server.server.prompts import text_paths, too_long
 from policy_server.server.tls import CertificateError, client_context
 
 __all__ = ["WebsocketClientPolicy", "normalize_url"]
@@ -116,8 +117,9 @@ class WebsocketClientPolicy:
         """Send one observation, return the server's reply plus ``client_timing``.
 
         Raises:
-            ValueError: the observation cannot be encoded, lacks a key-mapped key, or is
-                larger than the server's ``max_frame_bytes`` (nothing is sent).
+            ValueError: the observation cannot be encoded, lacks a key-mapped key, is
+                larger than the server's ``max_frame_bytes`` or has a prompt longer than its
+                ``max_prompt_chars`` (nothing is sent; the connection stays open).
             RemotePolicyError: the server refused the request (its reason is included).
             RequestTimeoutError: no reply within ``request_timeout_s``.
             ServerUnavailableError: the server is gone and did not come back within the
@@ -126,9 +128,11 @@ class WebsocketClientPolicy:
         with self._lock:
             t0 = time.perf_counter()
             try:
-                payload = packb(self._keymap.apply(observation))
+                mapped = self._keymap.apply(observation)
             except KeyError as exc:
                 raise ValueError(str(exc.args[0])) from None
+            self._check_prompts(mapped)
+            payload = packb(mapped)
             encode_ms = (time.perf_counter() - t0) * 1e3
             reply, rtt_ms = self._round_trip(payload)
             t1 = time.perf_counter()
@@ -238,6 +242,26 @@ class WebsocketClientPolicy:
         self._check_same_policy(meta)
         self._ws, self._metadata = ws, meta
         return ws
+
+    def _check_prompts(self, obs: dict[str, Any]) -> None:
+        """Refuse, before sending, a prompt over the server's ``max_prompt_chars`` (the
+        server would refuse it with the same line)."""
+        self._ensure_connected()
+        meta = self._metadata or {}
+        limit = meta.get("server", {}).get("max_prompt_chars")
+        spec = meta.get("observation_spec")
+        if limit is None or not isinstance(spec, dict):
+            return
+        texts = []
+        for path in text_paths(spec):
+            node: Any = obs
+            for key in path:
+                node = node.get(key) if isinstance(node, dict) else None
+            if isinstance(node, str):
+                texts.append(("/".join(path), node))
+        refusal = too_long(texts, limit)
+        if refusal is not None:
+            raise ValueError(refusal)
 
     def _check_same_policy(self, meta: dict[str, Any]) -> None:
         if self._metadata is None:
