@@ -204,19 +204,23 @@ def run(args: argparse.Namespace) -> int:
         return _fail("--replicas, --autoscale and --num-gpus-per-replica need --ray")
     from policy_server.models import text, text_cache
 
-    text.encode_in_subprocess()  # unseen prompts: a child at lower priority, its own GIL
     text_cache.configure(cfg.prompt_cache_entries, cfg.prompt_cache_bytes)
     text_cache.persist_prompts(cfg.persist_prompts)  # before reading the files: kept
     text_cache.use_checkpoint(args.checkpoint)  # cached prompt embeddings: no text encoder
+    text.encode_in_subprocess()  # unseen prompts: a child at lower priority, its own GIL
     try:
-        policy = LocalPolicy.from_checkpoint(args.checkpoint, device=args.device, seed=args.seed)
-        for prompt in text_cache.persist_prompts(cfg.persist_prompts):  # not embedded yet
-            policy.prepare_prompt(prompt)
-    except (CheckpointError, ValueError, FileNotFoundError) as exc:
-        return _fail(f"cannot load checkpoint {args.checkpoint!r}: {exc}")
-    except RuntimeError as exc:  # the text encoder's packages are missing
-        return _fail(f"cannot embed server.persist_prompts: {exc}")
-    return _serve_policy(args, cfg, policy)
+        try:
+            policy = LocalPolicy.from_checkpoint(args.checkpoint, device=args.device,
+                                                 seed=args.seed)
+            for prompt in text_cache.persist_prompts(cfg.persist_prompts):  # not embedded yet
+                policy.prepare_prompt(prompt)
+        except (CheckpointError, ValueError, FileNotFoundError) as exc:
+            return _fail(f"cannot load checkpoint {args.checkpoint!r}: {exc}")
+        except RuntimeError as exc:  # the text encoder's packages are missing
+            return _fail(f"cannot embed server.persist_prompts: {exc}")
+        return _serve_policy(args, cfg, policy)
+    finally:
+        text.encode_in_subprocess(False)  # stops the child, if one was started
 
 
 def _serve_policy(args: argparse.Namespace, cfg, policy, fleet: str = "") -> int:
