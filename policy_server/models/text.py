@@ -105,7 +105,7 @@ def encode_in_subprocess(enabled: bool = True, nice: int = 10, threads: int = 1)
     with _LOCK:
         child, _CHILD[0] = _CHILD[0], None
         _CHILD[1] = (int(nice), int(threads))
-    if child is not None:
+    if isinstance(child, ProcessPoolExecutor):  # not "pending" (never started)
         child.shutdown(wait=True, cancel_futures=True)
     if enabled:
         with _LOCK:
