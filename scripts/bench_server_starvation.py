@@ -1,18 +1,21 @@
 """Can a hostile client starve the robot? Three measurements against a real policy server.
 
-1. Prompt flood: a robot client at 10 Hz (the checkpoint's own instruction) alone, then beside
-   a client sending ever-new long prompts (``--flood-chars`` characters, each one unseen, so
-   each is embedded by the text encoder) interleaved with huge ones (``--huge-chars``, refused
-   by ``max_prompt_chars``) until ``--flood-prompts`` distinct prompts were embedded. Reports
-   the robot's round-trip p50 / p99 (ms) solo and beside the flood, its errors, and the
-   prompt cache's size afterwards against its bounds.
+1. Prompt flood: a robot client at 10 Hz (the checkpoint's own instruction) runs throughout
+   while a client sends ever-new long prompts (``--flood-chars`` characters, each one unseen,
+   so each is embedded by the text encoder) interleaved with huge ones (``--huge-chars``,
+   refused by ``max_prompt_chars``). The flood is switched off and on in alternating windows
+   of ``--window-s`` seconds (``--windows`` pairs, after the encoder has loaded), so the
+   robot's solo and beside-flood round trips are sampled under the same machine load.
+   Reports the robot's p50 / p99 (ms) in both, its errors, and the prompt cache's size
+   afterwards against its bounds.
 2. Idle clients: ``max_clients`` clients connect and stay idle past ``evict_idle_after_s``;
    reports how long a newcomer then waits for its first reply (s), over ``--idle-trials``.
 
 Usage (from the repository root)::
 
     python scripts/bench_server_starvation.py [--checkpoint models/franka_sim_state_ch]
-        [--seconds 20] [--flood-prompts 1000] [--device cpu] [--json out.json]
+        [--windows 6] [--window-s 10] [--flood-prompts 1000] [--device cpu]
+        [--encode-in-process] [--json out.json]
 
 Prints one JSON object. Timings depend on the machine and its load; compare the solo and
 flood numbers of one run, on one machine.
@@ -40,6 +43,16 @@ from policy_server.server.config import ClientConfig, ServerConfig  # noqa: E402
 from policy_server.server.server import ServerThread  # noqa: E402
 
 
+def _merge(runs: list[dict]) -> dict:
+    """One summary of several :func:`_robot` runs."""
+    rtts = np.concatenate([r.pop("rtts") for r in runs])
+    return {"n": int(len(rtts)), "errors": sum(r["errors"] for r in runs),
+            "first_errors": sum((r["first_errors"] for r in runs), [])[:3],
+            "p50_ms": float(np.percentile(rtts, 50)), "p99_ms": float(np.percentile(rtts, 99)),
+            "max_ms": float(rtts.max()),
+            "window_p99_ms": [round(r["p99_ms"], 1) for r in runs]}
+
+
 def _robot(url: str, obs: dict, seconds: float, stop=None) -> dict:
     """10 Hz requests for ``seconds`` (or until ``stop``); round trips in ms and errors."""
     client = WebsocketClientPolicy(ClientConfig(url=url, api_key_env="", request_timeout_s=10))
@@ -60,11 +73,11 @@ def _robot(url: str, obs: dict, seconds: float, stop=None) -> dict:
     return {"n": len(rtts), "errors": len(errors), "first_errors": errors[:3],
             "p50_ms": float(np.percentile(arr, 50)) if len(arr) else None,
             "p99_ms": float(np.percentile(arr, 99)) if len(arr) else None,
-            "max_ms": float(arr.max()) if len(arr) else None}
+            "max_ms": float(arr.max()) if len(arr) else None, "rtts": arr}
 
 
 def _flood(url: str, obs: dict, n_prompts: int, chars: int, huge: int, stop, started,
-           out) -> None:
+           on, out) -> None:
     """Ever-new prompts of ``chars`` characters (each embedded), and every fifth request a
     ``huge``-character one (refused, the connection stays open), on one connection. Runs in
     a process of its own (its packing of huge frames must not share the server's GIL);
@@ -77,6 +90,8 @@ def _flood(url: str, obs: dict, n_prompts: int, chars: int, huge: int, stop, sta
     i = 0
     rng = np.random.default_rng(0)
     while accepted < n_prompts and not stop.is_set():
+        if started.is_set() and not on.wait(0.2):
+            continue
         i += 1
         if i % 5 == 0:
             prompt = f"{i} " + "h" * huge
@@ -99,21 +114,29 @@ def _flood(url: str, obs: dict, n_prompts: int, chars: int, huge: int, stop, sta
 def prompt_flood(policy: LocalPolicy, args: argparse.Namespace) -> dict:
     obs = policy.dummy_observation()  # "warm up": the checkpoint's own instruction
     with ServerThread(policy, ServerConfig(port=0)) as srv:
-        solo = _robot(srv.url, obs, args.seconds)
         ctx = multiprocessing.get_context("spawn")
-        stop, started, flood_out = ctx.Event(), ctx.Event(), ctx.Manager().dict()
+        stop, started, on = ctx.Event(), ctx.Event(), ctx.Event()
+        flood_out = ctx.Manager().dict()
         t0 = time.monotonic()
         flood = ctx.Process(target=_flood, args=(srv.url, obs, args.flood_prompts,
                                                  args.flood_chars, args.huge_chars, stop,
-                                                 started, flood_out))
+                                                 started, on, flood_out))
         flood.start()
         started.wait(300)  # the first unseen prompt loaded the text encoder
         load_s = time.monotonic() - t0
-        beside = _robot(srv.url, obs, args.max_flood_s, stop=_Until(flood))
+        solo, beside = [], []
+        for _ in range(args.windows):
+            on.clear()
+            time.sleep(0.5)  # the flood's request in flight finishes
+            solo.append(_robot(srv.url, obs, args.window_s))
+            on.set()
+            beside.append(_robot(srv.url, obs, args.window_s))
         stop.set()
+        on.set()
         flood.join(60)
         flood_s = time.monotonic() - t0
         flood_out = dict(flood_out, encoder_load_s=load_s)
+        solo, beside = _merge(solo), _merge(beside)
         stats = text_cache.cache_stats()
         return {"robot_solo": solo, "robot_beside_flood": beside,
                 "p99_increase_ms": (beside["p99_ms"] - solo["p99_ms"])
@@ -124,16 +147,6 @@ def prompt_flood(policy: LocalPolicy, args: argparse.Namespace) -> dict:
                           "evicted": stats.evicted,
                           "max_entries": text_cache.DEFAULT_MAX_ENTRIES,
                           "max_bytes": text_cache.DEFAULT_MAX_BYTES}}
-
-
-class _Until:
-    """A stop flag that is set once ``thread`` (a thread or process) has finished."""
-
-    def __init__(self, thread) -> None:
-        self._thread = thread
-
-    def is_set(self) -> bool:
-        return not self._thread.is_alive()
 
 
 def _idle_trials(policy: LocalPolicy, trials: int, evict_s: float) -> dict:
@@ -168,12 +181,12 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--checkpoint", default=str(ROOT / "models" / "franka_sim_state_ch"))
     parser.add_argument("--device", default="cpu")
-    parser.add_argument("--seconds", type=float, default=20.0, help="robot solo phase, s")
+    parser.add_argument("--windows", type=int, default=6, help="pairs of flood off / on windows")
+    parser.add_argument("--window-s", type=float, default=10.0, help="length of one window, s")
     parser.add_argument("--flood-prompts", type=int, default=1000,
-                        help="distinct long prompts the flood gets embedded")
+                        help="most distinct long prompts the flood sends")
     parser.add_argument("--flood-chars", type=int, default=2048)
     parser.add_argument("--huge-chars", type=int, default=5_000_000)
-    parser.add_argument("--max-flood-s", type=float, default=600.0)
     parser.add_argument("--idle-trials", type=int, default=3)
     parser.add_argument("--idle-evict-s", type=float, default=10.0,
                         help="evict_idle_after_s of the idle-clients part (default: the "

@@ -38,8 +38,8 @@ import signal
 import sys
 
 _EPILOG = """time bounds (server section of --config; --idle-timeout overrides the first):
-  idle_timeout_s       a client that completes no frame for this long (after connecting or
-                       after its last reply; not while its inference runs) is closed with
+  idle_timeout_s       a client that completes no inference for this long (after connecting
+                       or after its last reply; not while its inference runs) is closed with
                        code 1000 "idle ..." and its max_clients slot freed (default {idle_timeout_s:g} s)
   handshake_timeout_s  TCP accept to open websocket, TLS included (default {handshake_timeout_s:g} s)
   send_timeout_s       a reply not taken by the client within this long drops the

@@ -7,7 +7,7 @@ Example (ROS params-file layout)::
       port: 8000
       max_frame_bytes: 8388608
       max_batch: 1            # 1 = no micro-batching
-      idle_timeout_s: 30.0    # a client that sends no frame for this long is closed
+      idle_timeout_s: 30.0    # a client with no inference for this long is closed
       evict_idle_after_s: 10.0  # a client idle this long gives its slot to a newcomer
       reserved_key_env: HERMITE_VLA_ROBOT_KEY  # the robot's key: a slot no one can evict
       max_prompt_chars: 2048  # longer prompts are refused (the connection stays open)
@@ -107,8 +107,9 @@ class ServerConfig:
             one noise generator, so keep 1 and use micro-batching for concurrency).
         allow_extra_keys: accept observation keys the policy's observation_spec lacks.
         reject_nonfinite: refuse float observation arrays holding NaN/inf.
-        idle_timeout_s: a connection that completes no frame for this long, seconds (counted
-            from the handshake and from each reply sent; not while its inference runs), is
+        idle_timeout_s: a connection that completes no inference for this long, seconds
+            (counted from the handshake and from each inference reply; not while its
+            inference runs; control frames and pings do not count as activity), is
             closed with code 1000 and a reason naming this setting, freeing its slot. Also
             bounds a client that trickles a frame byte by byte. Clients reconnect on their
             next request.

@@ -324,7 +324,7 @@ class PolicyServer:
                 if t_start is not None:  # an inference (not a control ack)
                     session.prev_total_ms = (time.perf_counter() - t_start) * 1e3
                     session.slot.last_active = time.monotonic()
-            reason = (f"idle: no frame for {self._cfg.idle_timeout_s:g} s "
+            reason = (f"idle: no inference for {self._cfg.idle_timeout_s:g} s "
                       f"(server idle_timeout_s); reconnect to continue")
             logger.info("client %d (%s) closed: %s", session.client_id, session.remote, reason)
             await self._close(ws, IDLE_CLOSE_CODE, reason)
