@@ -29,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 def _round(url: str, obs: dict, clients: int, per_client: int) -> tuple[float, float]:
     """(requests/s, p50 latency ms) of ``clients`` concurrent clients, ``per_client`` each."""
-    from hermite_vla_ros.cli.bench_server import drive_clients
+    from hermite_vla_ros.bench.server_timing import drive_clients
 
     lat, _sizes, wall = drive_clients(url, obs, clients, per_client)
     return clients * per_client / wall, float(np.percentile(lat, 50))

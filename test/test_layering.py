@@ -77,3 +77,50 @@ def test_the_scan_sees_a_violation(tmp_path):
     f = tmp_path / "m.py"
     f.write_text("def f():\n    from robot_drivers.base import Driver\n    import rclpy.node\n")
     assert _imports(f) >= {"robot_drivers", "rclpy"}
+
+
+CLI = "hermite_vla_ros.cli"
+"""Argument parsing only: library modules (everything in hermite_vla_ros outside ``cli/``)
+never import it; measurement and other helpers the CLI uses live in library modules."""
+
+
+def _dotted_imports(path: Path, package: str) -> set[str]:
+    """Dotted names of every import in ``path`` (``package``: the module's own package, for
+    relative imports), including ``from a import b`` as ``a.b``."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            base = package.split(".")[:len(package.split(".")) - node.level + 1] \
+                if node.level else []
+            mod = ".".join(base + ([node.module] if node.module else []))
+            out |= {mod} | {f"{mod}.{a.name}" for a in node.names}
+    return out
+
+
+def _imports_cli(path: Path) -> bool:
+    package = ".".join(path.relative_to(ROOT).parent.parts)
+    return any(n == CLI or n.startswith(CLI + ".") for n in _dotted_imports(path, package))
+
+
+def test_library_modules_do_not_import_the_cli():
+    pkg = ROOT / "hermite_vla_ros"
+    library = [f for f in _modules("hermite_vla_ros") if f.relative_to(pkg).parts[0] != "cli"]
+    assert len(library) > 40
+    assert [str(f.relative_to(ROOT)) for f in library if _imports_cli(f)] == []
+
+
+def test_the_cli_scan_sees_absolute_and_relative_imports(tmp_path):
+    pkg = tmp_path / "hermite_vla_ros" / "bench"
+    pkg.mkdir(parents=True)
+    for i, text in enumerate(["from hermite_vla_ros.cli.bench_server import _stats\n",
+                              "def f():\n    from ..cli import json_output\n",
+                              "import hermite_vla_ros.cli.main\n"]):
+        (pkg / f"m{i}.py").write_text(text)
+    package = "hermite_vla_ros.bench"
+    assert all(any(n.startswith(CLI) for n in _dotted_imports(pkg / f"m{i}.py", package))
+               for i in range(3))
+    (pkg / "ok.py").write_text("from ..executor import config\nfrom . import common\n")
+    assert not any(n.startswith(CLI) for n in _dotted_imports(pkg / "ok.py", package))

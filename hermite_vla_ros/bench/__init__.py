@@ -8,4 +8,7 @@
 - :mod:`.recorder`: recorder throughput and drops (two 224x224 cameras + every topic).
 - :mod:`.analysis`: analysis speed (x real time).
 - :mod:`.report`: terminal table, JSON, Markdown with plots.
+
+Measurements shared with the single benchmarks (``bench policy``, ``bench server``,
+``bench analysis``): :mod:`.policy_timing`, :mod:`.server_timing`, :mod:`.analysis_timing`.
 """

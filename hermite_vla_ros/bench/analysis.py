@@ -1,5 +1,5 @@
-"""Analysis speed (x real time) on a synthetic bag, via ``bench-analysis``'s measurement
-(:func:`hermite_vla_ros.cli.bench_analysis.measure`). Target (``bench-analysis``'s): >= 200x.
+"""Analysis speed (x real time) on a synthetic bag, via ``bench analysis``'s measurement
+(:func:`hermite_vla_ros.bench.analysis_timing.measure`). Target (``bench analysis``'s): >= 200x.
 """
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from hermite_vla_ros.bench.common import Figure, at_least
 
 def measure(minutes: float = 10.0, repeats: int = 3) -> tuple[dict[str, Any], list[Figure]]:
     """Analyse a ``minutes`` long synthetic bag ``repeats`` times; (raw, figures)."""
-    from hermite_vla_ros.cli.bench_analysis import measure as bench
+    from hermite_vla_ros.bench.analysis_timing import measure as bench
 
     raw = bench(minutes=minutes, repeats=repeats)
     rt = raw["realtime_factor_median"]

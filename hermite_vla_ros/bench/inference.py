@@ -1,7 +1,7 @@
 """Inference per variant (p50 / p99 ms, CPU and CUDA when present), via ``bench-policy``.
 
 The variants are timed round-robin in one process by
-:func:`hermite_vla_ros.cli.bench_policy.bench_device` (so background load hits them alike);
+:func:`hermite_vla_ros.bench.policy_timing.time_policies` (so background load hits them alike);
 ratios are against ``flow`` from the same run: the median of the per-round ratios (each round
 times the variants back to back, so load drifting over the run cancels). Anchors: the paper's inference cost table
 (Reg within 0.5 % of the flow baseline, Hermite tokens (DH) about 0.6x of flow on an H100);
@@ -9,7 +9,6 @@ targets: Reg within 2 % of flow, DH faster than flow.
 """
 from __future__ import annotations
 
-import argparse
 from typing import Any
 
 from hermite_vla_ros.bench.common import Figure, at_most
@@ -24,7 +23,7 @@ def measure(config: str = "franka_sim", iters: int = 30, warmup: int = 3,
     """Time every variant on every device; returns (raw rows, figures)."""
     import torch
 
-    from hermite_vla_ros.cli.bench_policy import bench_device
+    from hermite_vla_ros.bench.policy_timing import time_policies
     from hermite_vla_ros.config import load_config
 
     cfg = load_config(config)
@@ -35,14 +34,13 @@ def measure(config: str = "franka_sim", iters: int = 30, warmup: int = 3,
         torch.set_num_threads(cfg.policy.torch_threads)
     if devices is None:
         devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
-    args = argparse.Namespace(checkpoint=[], variants=variants, iters=iters, warmup=warmup,
-                              batch=1, compile=False)
     raw: dict[str, Any] = {"config": config, "image_size": list(cfg.model.image_size),
                            "cameras": list(cfg.model.cameras), "iters": iters,
                            "threads": torch.get_num_threads(), "devices": {}}
     figs: list[Figure] = []
     try:
-        rows_by_dev = {dev: bench_device(args, cfg, dev) for dev in devices}
+        rows_by_dev = {dev: time_policies(cfg, dev, variants=variants, iters=iters,
+                                          warmup=warmup) for dev in devices}
     finally:
         torch.set_num_threads(threads)
     for dev, rows in rows_by_dev.items():

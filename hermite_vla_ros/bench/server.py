@@ -6,7 +6,7 @@ in one process share the GIL, and a thread waiting for it can wait a whole switc
 alternating with the round trips. The overhead figures are per request (the client's time
 minus the server's inference time of the same request), so they do not depend on how fast
 the model is. The in-process figure (``ServerThread``, what
-:func:`hermite_vla_ros.cli.bench_server.measure_latency` measures) is reported beside it. Anchors: openpi's server and client (about 1.2 ms p50 on
+:func:`hermite_vla_ros.bench.server_timing.measure_latency` measures) is reported beside it. Anchors: openpi's server and client (about 1.2 ms p50 on
 this machine) and the floor, one copy of the observation's bytes (measured here).
 Target: <= 1.0 ms p50 / 2 ms p99.
 """
@@ -120,7 +120,7 @@ def remote_latency(policy, obs: dict, url: str, n: int, warmup: int = 5,
     """Against a server at ``url``: per request, the client call minus the server's
     inference (``client_overhead``) and the round trip alone minus it (``paired_overhead``),
     and bare in-process inference of ``policy`` alternating with them (ms)."""
-    from hermite_vla_ros.cli.bench_server import _stats
+    from hermite_vla_ros.bench.server_timing import stats as _stats
     from policy_server.server.client import WebsocketClientPolicy
     from policy_server.server.config import ClientConfig
 
@@ -153,8 +153,8 @@ def remote_latency(policy, obs: dict, url: str, n: int, warmup: int = 5,
 def measure(config: str = "franka_sim", requests: int = 60, image_size: int = 224,
             variant: str = "reg") -> tuple[dict[str, Any], list[Figure]]:
     """Round-trip overhead on loopback; returns (raw numbers, figures)."""
-    from hermite_vla_ros.cli.bench_server import (bench_observation, make_checkpoint,
-                                                  measure_latency)
+    from hermite_vla_ros.bench.server_timing import (bench_observation, make_checkpoint,
+                                                     measure_latency)
     from policy_server.local_policy import LocalPolicy
 
     import torch

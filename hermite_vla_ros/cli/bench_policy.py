@@ -1,22 +1,14 @@
-"""``hermite-vla bench-policy``: per-variant inference latency of the ``Policy`` (p50 / p99).
+"""``hermite-vla bench policy``: per-variant inference latency of the ``Policy`` (p50 / p99).
 
-Each variant is built at the config's default sizes (randomly initialised: latency does not
-depend on the weights) or loaded from ``--checkpoint`` paths, then timed end to end through
-``LocalPolicy.infer`` (validation, preprocessing, encoder, sampler, denormalisation). Variants
-are timed round-robin, one call each per round (the order reversed every other round), so
-background load hits them alike; ratios are against ``flow`` from the same run.
+The arguments and the printed table; the timing is
+:func:`hermite_vla_ros.bench.policy_timing.time_policies` (fresh default-size variants, or the
+``--checkpoint`` paths, timed round-robin; ratios against ``flow`` from the same run).
 """
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import json
-import tempfile
-import time
-from pathlib import Path
 
-import numpy as np
-
+from hermite_vla_ros.bench.policy_timing import time_policies
 from hermite_vla_ros.config import ConfigError, load_config
 from hermite_vla_ros.cli.json_output import print_json
 
@@ -35,53 +27,6 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--batch", type=int, default=1, help="observations per call")
     parser.add_argument("--compile", action="store_true", help="torch.compile the sampler")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-
-
-def _policies(args, cfg, device: str, tmp: Path):
-    from policy_server.checkpoint import create_untrained_checkpoint
-    from policy_server.local_policy import LocalPolicy
-
-    out = {}
-    if args.checkpoint:
-        for path in args.checkpoint:
-            p = LocalPolicy.from_checkpoint(path, device, args.compile, warmup=False)
-            out[f"{p.metadata['variant']}:{Path(path).name}"] = p
-        return out
-    for v in [s.strip() for s in args.variants.split(",") if s.strip()]:
-        model = dataclasses.replace(cfg.model, variant=v)
-        ck = create_untrained_checkpoint(tmp / v, cfg.chunk, model, seed=0)
-        out[v] = LocalPolicy.from_checkpoint(ck, device, args.compile, warmup=False)
-    return out
-
-
-def bench_device(args, cfg, device: str) -> dict:
-    """Time every policy on ``device``; returns per-variant stats (ms)."""
-    with tempfile.TemporaryDirectory(prefix="bench_policy_") as tmp:
-        policies = _policies(args, cfg, device, Path(tmp))
-        obs = {k: [p.dummy_observation()] * args.batch for k, p in policies.items()}
-        for _ in range(args.warmup):
-            for k, p in policies.items():
-                p.infer_batch(obs[k])
-        times: dict[str, list[float]] = {k: [] for k in policies}
-        order = list(policies.items())
-        for i in range(args.iters):
-            for k, p in (order if i % 2 == 0 else order[::-1]):
-                t0 = time.perf_counter()
-                p.infer_batch(obs[k])
-                times[k].append((time.perf_counter() - t0) * 1e3)
-        rows = {}
-        for k, p in policies.items():
-            t = np.asarray(times[k])
-            rows[k] = {"p50_ms": float(np.median(t)), "p99_ms": float(np.percentile(t, 99)),
-                       "mean_ms": float(t.mean()), "params": p.metadata["num_parameters"]}
-    base = next((k for k in rows if k.split(":")[0] == "flow"), None)
-    for k, r in rows.items():
-        # the median of per-round ratios: each round times every variant back to back, so
-        # load that drifts over the run cancels (the ratio of the two medians does not)
-        r["p50_vs_flow"] = (float(np.median(np.asarray(times[k]) / np.asarray(times[base])))
-                            if base else None)
-        r["p50_ratio_of_medians"] = r["p50_ms"] / rows[base]["p50_ms"] if base else None
-    return rows
 
 
 def run(args: argparse.Namespace) -> int:
@@ -103,7 +48,9 @@ def run(args: argparse.Namespace) -> int:
               "threads": torch.get_num_threads(), "devices": {}}
     try:
         for dev in devices:
-            report["devices"][dev] = bench_device(args, cfg, dev)
+            report["devices"][dev] = time_policies(
+                cfg, dev, variants=args.variants, checkpoints=args.checkpoint, iters=args.iters,
+                warmup=args.warmup, batch=args.batch, compile_sampler=args.compile)
     except ValueError as exc:
         print(f"error: {exc}")
         return 2
