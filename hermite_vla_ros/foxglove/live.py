@@ -7,6 +7,11 @@ planned path of each chunk is added as ``/foxglove/planned_path`` (SceneUpdate, 
 ``/foxglove/planned_poses/<arm>`` (PosesInFrame), warnings and errors from ``/diagnostics``
 and the ``/episode`` / ``/instruction`` events as ``/foxglove/log`` (Log panel).
 A message is converted only while some client subscribes to its channel.
+
+Clients of either protocol name connect on :attr:`LiveView.port`: ``foxglove.sdk.v1`` (Foxglove
+and foxglove_bridge since the SDK) and ``foxglove.websocket.v1`` (``@foxglove/ws-protocol``,
+Lichtblick, older Foxglove), through :class:`~hermite_vla_ros.foxglove.subprotocols.SubprotocolFront`
+in front of the SDK server.
 """
 from __future__ import annotations
 
@@ -20,6 +25,7 @@ from foxglove.channels import (LogChannel, PoseInFrameChannel, PosesInFrameChann
                                RawImageChannel, SceneUpdateChannel)
 
 from hermite_vla_ros.foxglove import convert as C
+from hermite_vla_ros.foxglove.subprotocols import SubprotocolFront
 from vla_contracts import topics as T
 from vla_contracts.chunk_spec import ChunkSpec
 
@@ -86,14 +92,21 @@ class LiveView:
         self.log = LogChannel(LOG, context=self.ctx)
         self.images: dict[str, RawImageChannel] = {
             t: RawImageChannel(t, context=self.ctx) for t in dict.fromkeys(image_topics)}
-        self.server = foxglove.start_server(name="hermite_vla_ros", host=host, port=port,
+        # the SDK server on a private loopback port; clients of both names reach it through
+        # the front on host:port
+        self.server = foxglove.start_server(name="hermite_vla_ros", host="127.0.0.1", port=0,
                                             context=self.ctx)
+        try:
+            self.front = SubprotocolFront(int(self.server.port), host=host, port=port)
+        except OSError:
+            self.server.stop()
+            raise
         self.counts: dict[str, int] = {}
 
     @property
     def port(self) -> int:
-        """The TCP port the server listens on."""
-        return int(self.server.port)
+        """The TCP port clients connect to (either protocol name)."""
+        return self.front.port
 
     def _count(self, topic: str) -> None:
         self.counts[topic] = self.counts.get(topic, 0) + 1
@@ -163,5 +176,6 @@ class LiveView:
         self._count(PLANNED_PATH)
 
     def close(self) -> None:
-        """Stop the server (clients are disconnected)."""
+        """Stop the server and its front (clients are disconnected)."""
+        self.front.close()
         self.server.stop()
