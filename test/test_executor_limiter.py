@@ -14,6 +14,7 @@ from hermite_vla_ros.executor.limiter import Limits, guard
 from vla_contracts.rotations import from_rel_rotvec
 
 import motion_checks as mc
+from property_examples import examples
 
 VMAX = np.array([1.0] * 3 + [2.0] * 3)
 AMAX = np.array([8.0] * 3 + [16.0] * 3)
@@ -58,7 +59,7 @@ WISH = st.tuples(*[st.floats(-0.05, 0.05)] * 3, *[st.floats(-0.2, 0.2)] * 3)
 """A wish's offset from the last command (m, rad): far beyond what one tick may move."""
 
 
-@settings(max_examples=300, deadline=None, derandomize=True, database=None,
+@settings(max_examples=examples(300), deadline=None, derandomize=True, database=None,
           suppress_health_check=list(HealthCheck))
 @given(PERIODS, st.lists(st.tuples(STEP_SHARE, WISH, st.integers(0, 5)), min_size=5,
                          max_size=80), st.sampled_from([(0.5, 0.0, 0.4), (0.79, 0.49, 0.06)]))

@@ -28,6 +28,7 @@ from scipy.spatial.transform import Rotation
 from hermite_vla_ros.executor.config import ExecutorConfig
 from hermite_vla_ros.executor.seams import registry
 from motion_checks import Limits, check_commands
+from property_examples import examples as quick_or_full
 from property_streams import (Stream, _report, _tail, clock_problems, limit_violations,
                               run_stream, stop_problems, streams)
 
@@ -39,7 +40,7 @@ EXAMPLES_LIMITS, EXAMPLES_STOP, EXAMPLES_CLOCK, EXAMPLES_KHZ = (
 
 
 def _settings(examples: int) -> settings:
-    return settings(max_examples=examples, deadline=None, derandomize=True,
+    return settings(max_examples=quick_or_full(examples), deadline=None, derandomize=True,
                     database=None, suppress_health_check=list(HealthCheck))
 
 

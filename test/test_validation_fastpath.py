@@ -8,6 +8,7 @@ from hypothesis import strategies as st
 
 from hermite_vla_ros.executor.config import ExecutorConfig
 from hermite_vla_ros.executor.validate import check_chunk, exact_value_checks, surely_valid
+from property_examples import examples
 from vla_contracts.chunk_spec import ChunkSpec
 
 SPEC = ChunkSpec(T=10, W=5, K=2, rate_hz=30.0)
@@ -25,7 +26,7 @@ def _near_bounds(rng: np.random.Generator, scale: float) -> np.ndarray:
     return c
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300), deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), scale=st.floats(0.5, 1.3))
 def test_fast_path_accepts_only_what_the_exact_checks_accept(seed, scale):
     c = _near_bounds(np.random.default_rng(seed), scale)
