@@ -44,8 +44,13 @@ SLOW: dict[str, frozenset[str]] = {m: frozenset(names.split()) for m, names in {
     "test_executor_real_clock": "test_jittered_ticks_keep_the_limits",
     "test_experiment": "test_reg_with_lambda_zero_trains_bit_identical_to_flow",
     "test_expert": "test_expert_completes_all_three_stages test_demos_command_writes_loadable_episodes",
+    # every test on the franky_sim server: run back to back without the others between
+    # (as the quick tier would), the workspace and planner tests crash in franky_sim's close
+    # about every other run (SIGSEGV, FrankaDriver.close)
     "test_franka_driver": "test_streams_a_circle test_cartesian_path_reaches_pose "
-                          "test_gripper_closes_and_opens",
+                          "test_gripper_closes_and_opens "
+                          "test_workspace_violation_faults_then_recovery_resumes "
+                          "test_planner_rejection_becomes_fault_and_recovery_resumes",
     "test_franka_streaming": "test_default_stream_tracks_the_fast_circle_better_without_more_jerk",
     "test_package_layout": "test_ament_index_resolves_executables_like_ros2_run",
     "test_ray_serve": "test_autoscale_and_cli_argument_errors",
