@@ -1,4 +1,4 @@
-"""``hermite-vla analyze BAG [--arm NAME] [--json] [--out DIR]``: seam and smoothness metrics.
+"""``hermite-vla bag analyze BAG [--arm NAME] [--json] [--out DIR]``: seam and smoothness metrics.
 
 Prints per-episode and overall metrics of commanded (``/<arm>/ee_command``) and measured
 (``/<arm>/ee_pose``) EE translation; ``--json`` prints one JSON object instead; ``--out``

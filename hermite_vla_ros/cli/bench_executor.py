@@ -1,4 +1,4 @@
-"""``hermite-vla bench-executor``: per-tick compute time of each seam strategy, and seam ratios.
+"""``hermite-vla bench executor``: per-tick compute time of each seam strategy, and seam ratios.
 
 Runs the real executor core on a fake clock against the synthetic flat-policy stream
 (:mod:`hermite_vla_ros.executor.synthetic`: chunks whose seams jump) for every strategy at
@@ -11,11 +11,11 @@ translation deltas) and the mean distance from the un-blended path.
 
 Examples::
 
-    hermite-vla bench-executor                       # T=50 W=20 30 Hz, control 30 and 1000 Hz
-    hermite-vla bench-executor --config franka_sim --seconds 60 --json
-    hermite-vla bench-executor --seams               # seam report only (chunk rate)
-    hermite-vla bench-executor --seams --sweep --plot sweep.png   # blend_steps trade-off
-    hermite-vla bench-executor --rates 1000 --wall-mm 30           # braking before a wall
+    hermite-vla bench executor                       # T=50 W=20 30 Hz, control 30 and 1000 Hz
+    hermite-vla bench executor --config franka_sim --seconds 60 --json
+    hermite-vla bench executor --seams               # seam report only (chunk rate)
+    hermite-vla bench executor --seams --sweep --plot sweep.png   # blend_steps trade-off
+    hermite-vla bench executor --rates 1000 --wall-mm 30           # braking before a wall
 
 The seam report also gives the windowed seam metrics
 (:mod:`hermite_vla_ros.analysis.seam_window`: the largest step change within the blend

@@ -1,4 +1,4 @@
-"""``hermite-vla compare BAG_A BAG_B ... [--arm NAME] [--json] [--out DIR]``.
+"""``hermite-vla bag compare BAG_A BAG_B ... [--arm NAME] [--json] [--out DIR]``.
 
 The same metrics as ``analyze`` side by side, ratios to the first bag, and two-sided
 Mann-Whitney U tests on per-episode jerk RMS and on seam steps (each bag against the first).

@@ -1,4 +1,4 @@
-"""``hermite-vla export-lerobot BAG_OR_EPISODES... --out DIR``: a LeRobot v3.0 (or v2.1) dataset.
+"""``hermite-vla data export BAG_OR_EPISODES... --out DIR``: a LeRobot v3.0 (or v2.1) dataset.
 
 Sources, in order: rosbag2 directories or bare ``.mcap`` files recorded by ``hermite-vla
 stack`` / ``record-demos`` (cut into episodes at ``/episode`` events at the chunk period, as

@@ -1,4 +1,4 @@
-"""``hermite-vla replay BAG --blend STRATEGY [--config YAML] [--set KEY=VALUE ...] [--W N]
+"""``hermite-vla bag replay BAG --blend STRATEGY [--config YAML] [--set KEY=VALUE ...] [--W N]
 [--arm NAME] [--json] [--bag-out DIR]`` (or ``--sweep``, or ``--bound``).
 
 Re-runs the bag's recorded ``/action_chunk`` stream (recorded stamps, arrival times and arm

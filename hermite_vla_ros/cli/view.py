@@ -1,4 +1,4 @@
-"""``hermite-vla view BAG [--out FILE.rrd] [--arm NAME] [--spawn]``: log a bag to Rerun.
+"""``hermite-vla bag view BAG [--out FILE.rrd] [--arm NAME] [--spawn]``: log a bag to Rerun.
 
 Writes a ``.rrd`` recording (open it with ``rerun FILE.rrd``) holding EE paths, every chunk's
 planned path at its arrival time, seams and jerk. ``--spawn`` starts a live viewer instead
