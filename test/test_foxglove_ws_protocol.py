@@ -4,7 +4,8 @@ Foxglove use it), offering only that name, connects to a :class:`LiveView`, subs
 poses, the planned path, a camera and the diagnostics, and the messages it prints are decoded
 here with the schemas the server advertised (protobuf descriptors, JSON Schema) and compared
 with what the view was fed. Skipped, with the reason, without node or npm or when npm cannot
-install the client (offline)."""
+install the client (offline). Also: a plain client offering either name alone is answered
+under that name, and the handshake rewriting leaves every other offer as it is."""
 from __future__ import annotations
 
 import base64
@@ -31,7 +32,7 @@ from hermite_vla_ros.config import load_config  # noqa: E402
 from hermite_vla_ros.foxglove.live import PLANNED_PATH, LiveView  # noqa: E402
 from vla_contracts import topics as T  # noqa: E402
 
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
+pytestmark = pytest.mark.timeout(300)
 PACKAGES = ["@foxglove/ws-protocol@0.8", "ws@8"]
 CAMERA = "/camera/scene/image_raw"
 POSITION = (0.41, -0.07, 0.33)
@@ -131,6 +132,7 @@ def _protobuf_class(channel: dict):
     return message_factory.GetMessageClass(pool.FindMessageTypeByName(channel["schemaName"]))
 
 
+@pytest.mark.slow  # npm install
 def test_a_ws_protocol_client_offering_the_old_name_decodes_the_live_topics(ws_protocol_client):
     view = LiveView(load_config("franka_sim").chunk, port=0, image_topics=(CAMERA,))
     stop = threading.Event()
@@ -175,6 +177,27 @@ def test_a_ws_protocol_client_offering_the_old_name_decodes_the_live_topics(ws_p
     assert [(s["name"], s["level"], s["message"], s["values"]) for s in diag["status"]] == [
         ("chunk_executor", 1, "late ticks", [{"key": "late", "value": "3"}])]
     assert view.front.renamed >= 1  # served through the renamed handshake
+
+
+@pytest.mark.parametrize("name", ["foxglove.websocket.v1", "foxglove.sdk.v1"])
+def test_either_name_alone_gets_the_server_info_under_that_name(name):
+    """A plain ``websockets`` client offering one name: the handshake answers that name and
+    the first frame is the protocol's serverInfo."""
+    import asyncio
+
+    import websockets
+
+    async def first_frame(port: int) -> tuple[str, dict]:
+        async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=[name]) as ws:
+            return ws.subprotocol, json.loads(await asyncio.wait_for(ws.recv(), 10.0))
+
+    view = LiveView(load_config("franka_sim").chunk, port=0)
+    try:
+        chosen, info = asyncio.run(first_frame(view.port))
+    finally:
+        view.close()
+    assert chosen == name
+    assert info["op"] == "serverInfo" and info["name"] == "hermite_vla_ros"
 
 
 def test_the_sdk_name_and_mixed_offers_pass_unchanged():

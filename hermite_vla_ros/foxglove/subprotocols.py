@@ -111,13 +111,21 @@ class SubprotocolFront:
         await writer.drain()
         await asyncio.gather(_pump(reader, up_writer), _pump(up_reader, writer))
 
-    def close(self) -> None:
-        """Stop listening, end the loop (open connections are dropped)."""
-        def stop() -> None:
-            self._server.close()
-            for task in asyncio.all_tasks(self._loop):
-                task.cancel()
-            self._loop.stop()
+    async def _stop(self) -> None:
+        self._server.close()
+        tasks = [t for t in asyncio.all_tasks() if t is not asyncio.current_task()]
+        for task in tasks:
+            task.cancel()
+        await asyncio.gather(*tasks, return_exceptions=True)
 
-        self._loop.call_soon_threadsafe(stop)
-        self._thread.join(5.0)
+    def close(self) -> None:
+        """Stop listening and drop open connections; ends the loop and its thread."""
+        if self._loop.is_closed():
+            return
+        try:
+            asyncio.run_coroutine_threadsafe(self._stop(), self._loop).result(5.0)
+        finally:
+            self._loop.call_soon_threadsafe(self._loop.stop)
+            self._thread.join(5.0)
+            if not self._thread.is_alive():
+                self._loop.close()
