@@ -18,8 +18,8 @@ from hermite_vla_ros.executor.config import ExecutorConfig
 from hermite_vla_ros.executor.core import ChunkExecutor
 from hermite_vla_ros.executor.seams import registry
 from hermite_vla_ros.executor.seams import hermite as hermite_seam
-from hermite_vla_ros.executor.seams import ruckig as ruckig_seam
-from hermite_vla_ros.executor.synthetic import HOME, FlatPolicy, run_stream
+from hermite_vla_ros.executor.seams import landing as landing_seam
+from hermite_vla_ros.bench.synthetic import HOME, FlatPolicy, run_stream
 from vla_contracts.chunk_spec import ChunkSpec
 from vla_contracts.poses import Pose
 
@@ -116,8 +116,8 @@ class _PlanSpy:
         monkeypatch.setattr(cls, "__init__", init)
 
 
-@pytest.mark.parametrize("blend,plan", [("ruckig", ruckig_seam.LandingBlend),
-                                        ("centred", ruckig_seam.LandingBlend),
+@pytest.mark.parametrize("blend,plan", [("ruckig", landing_seam.LandingBlend),
+                                        ("centred", landing_seam.LandingBlend),
                                         ("hermite", hermite_seam.HermiteBlend)])
 def test_seam_plans_leave_the_seam_tick(monkeypatch, blend, plan):
     """With after_tick (what run_stream and the node do), only the start from rest plans on a

@@ -11,7 +11,7 @@ import pytest
 from hermite_vla_ros.analysis.sweep import _stream_window
 from hermite_vla_ros.executor.blend import RAMP_SHARE, SYNC_MARGIN, min_acceleration_limits
 from hermite_vla_ros.executor.config import ExecutorConfig
-from hermite_vla_ros.executor.synthetic import FlatPolicy, run_stream, seam_ratio
+from hermite_vla_ros.bench.synthetic import FlatPolicy, run_stream, seam_ratio
 from vla_contracts.chunk_spec import ChunkSpec
 
 

@@ -7,7 +7,7 @@ import pytest
 
 from hermite_vla_ros.executor.config import ExecutorConfig
 from hermite_vla_ros.executor.core import ChunkExecutor
-from hermite_vla_ros.executor.synthetic import HOME
+from hermite_vla_ros.bench.synthetic import HOME
 from vla_contracts.chunk_spec import ChunkSpec
 
 SPEC = ChunkSpec(T=20, W=8, rate_hz=30.0)

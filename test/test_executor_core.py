@@ -9,7 +9,7 @@ from hermite_vla_ros.executor.config import ExecutorConfig
 from hermite_vla_ros.executor.seams import registry
 from hermite_vla_ros.executor.core import ChunkExecutor
 from hermite_vla_ros.executor.path import ChunkPath
-from hermite_vla_ros.executor.synthetic import HOME, FlatPolicy, mean_deviation, run_stream, seam_ratio
+from hermite_vla_ros.bench.synthetic import HOME, FlatPolicy, mean_deviation, run_stream, seam_ratio
 from vla_contracts.chunk_spec import ChunkSpec
 from vla_contracts.poses import Pose
 

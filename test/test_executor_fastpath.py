@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from hermite_vla_ros.executor import blend as B
-from hermite_vla_ros.executor.blend import MotionState
-from hermite_vla_ros.executor.path import ChunkPath, FunctionPath, HoldPath, LandingPath, PoseSample
+from hermite_vla_ros.executor.motion import MotionState
+from hermite_vla_ros.executor.path import ChunkPath, FunctionPath, HoldPath, PoseSample
+from hermite_vla_ros.executor.seams.landing import LandingPath
 from hermite_vla_ros.executor.seam_floats import min_acceleration_limits_f
 from vla_contracts import rotations as R
 

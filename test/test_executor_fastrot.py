@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from hermite_vla_ros.executor import fastrot as F
-from hermite_vla_ros.executor.path import euler_xyz_to_quat_fast, integrate_chunk_fast
+from hermite_vla_ros.executor.integrate import euler_xyz_to_quat_fast, integrate_chunk_fast
 from vla_contracts import rotations as R
 from vla_contracts.deltas import integrate_chunk
 

@@ -9,8 +9,9 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from hermite_vla_ros.executor.blend import MotionState
-from hermite_vla_ros.executor.limiter import Limits, guard
+from hermite_vla_ros.executor.motion import MotionState
+from hermite_vla_ros.executor.limiter import guard
+from hermite_vla_ros.executor.limiter_types import Limits
 from vla_contracts.rotations import from_rel_rotvec
 
 import motion_checks as mc

@@ -8,7 +8,7 @@ from hermite_vla_ros.executor.config import ExecutorConfig
 from hermite_vla_ros.executor.core import ChunkExecutor
 from hermite_vla_ros.executor.history import PoseHistory
 from hermite_vla_ros.executor.latency import LatencyEstimator
-from hermite_vla_ros.executor.synthetic import HOME, FlatPolicy
+from hermite_vla_ros.bench.synthetic import HOME, FlatPolicy
 from vla_contracts.chunk_spec import ChunkSpec
 
 SPEC = ChunkSpec(T=50, W=20, rate_hz=30.0)

@@ -7,7 +7,7 @@ import pytest
 from hermite_vla_ros.config import ConfigError, flat_parameters, from_ros_parameters, load_config
 from hermite_vla_ros.executor.config import ExecutorConfig
 from hermite_vla_ros.executor.core import ChunkExecutor
-from hermite_vla_ros.executor.synthetic import HOME, FlatPolicy, run_stream
+from hermite_vla_ros.bench.synthetic import HOME, FlatPolicy, run_stream
 from vla_contracts.chunk_spec import ChunkSpec
 
 SPEC = ChunkSpec(T=10, W=5, K=2, rate_hz=30.0)

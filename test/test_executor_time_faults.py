@@ -11,7 +11,7 @@ import pytest
 
 from hermite_vla_ros.executor.config import ExecutorConfig
 from hermite_vla_ros.executor.core import ChunkExecutor
-from hermite_vla_ros.executor.synthetic import HOME
+from hermite_vla_ros.bench.synthetic import HOME
 from vla_contracts.chunk_spec import ChunkSpec
 from vla_contracts.poses import Pose
 from motion_checks import Limits, check_tick_commands

@@ -4,7 +4,11 @@
   ``robot_drivers``, ``hermite_vla_ros``, no torch and no ROS;
 - ``policy_server`` and ``robot_drivers`` never import ROS, each other, nor ``hermite_vla_ros``;
 - in ``hermite_vla_ros`` only the ROS shells import rclpy: the node shells (``nodes/``) and the
-  modules listed in ``ROS_SHELLS``; every other module is a pure core.
+  modules listed in ``ROS_SHELLS``; every other module is a pure core;
+- no module of ``hermite_vla_ros/executor`` is on an import cycle, counting every import:
+  ``TYPE_CHECKING`` blocks and imports inside functions (a lazy module ``__getattr__``) too;
+- a seam strategy (a module in ``executor/seams`` named in its names table) imports no other
+  strategy: what two strategies share lives in a module no strategy owns.
 """
 from __future__ import annotations
 
@@ -77,3 +81,120 @@ def test_the_scan_sees_a_violation(tmp_path):
     f = tmp_path / "m.py"
     f.write_text("def f():\n    from robot_drivers.base import Driver\n    import rclpy.node\n")
     assert _imports(f) >= {"robot_drivers", "rclpy"}
+
+
+EXECUTOR = "hermite_vla_ros.executor"
+
+
+def _module_name(path: Path, root: Path) -> str:
+    parts = list(path.relative_to(root).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+    return ".".join(parts)
+
+
+def _known(name: str, modules: set[str]) -> str | None:
+    """``name`` or its nearest parent that is a module of ``modules``."""
+    while name and name not in modules:
+        name = name.rpartition(".")[0]
+    return name or None
+
+
+def import_graph(root: Path, packages: set[str]) -> dict[str, set[str]]:
+    """Module -> the modules it imports (any import anywhere in the file, relative ones
+    resolved; ``from a import b`` is ``a.b`` where that is a module; importing ``a.b.c`` also
+    runs the packages ``a`` and ``a.b``)."""
+    files = {_module_name(f, root): f for pkg in packages for f in sorted((root / pkg).rglob("*.py"))}
+    modules = set(files)
+    graph: dict[str, set[str]] = {}
+    for name, f in files.items():
+        is_pkg = f.name == "__init__.py"
+        here = name if is_pkg else name.rpartition(".")[0]
+        out: set[str] = set()
+        for node in ast.walk(ast.parse(f.read_text(), filename=str(f))):
+            targets: list[str] = []
+            if isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    up = here.split(".")[:len(here.split(".")) - (node.level - 1)]
+                    base = ".".join(up + ([base] if base else []))
+                targets = [f"{base}.{a.name}" if f"{base}.{a.name}" in modules else base
+                           for a in node.names]
+            for t in targets:
+                m = _known(t, modules)
+                while m:
+                    if m != name:
+                        out.add(m)
+                    m = _known(m.rpartition(".")[0], modules)
+        graph[name] = out
+    return graph
+
+
+def cycles_through(graph: dict[str, set[str]], prefix: str) -> list[list[str]]:
+    """The strongly connected components (Tarjan) with more than one module that contain a
+    module named ``prefix`` or below it, each sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    out: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1 and any(c == prefix or c.startswith(prefix + ".") for c in comp):
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_no_import_cycle_through_the_executor():
+    graph = import_graph(ROOT, PACKAGES)
+    assert any(m.startswith(EXECUTOR + ".seams.") for m in graph), "executor modules not scanned"
+    assert cycles_through(graph, EXECUTOR) == []
+
+
+def test_the_cycle_scan_sees_lazy_and_type_checking_imports(tmp_path):
+    """The cycle scan is not blind: a ``TYPE_CHECKING`` import and a function-level import
+    (a module ``__getattr__``) each close a cycle it reports."""
+    pkg = tmp_path / "p"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("from p.b import x\n")
+    (pkg / "b.py").write_text("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n"
+                              "    from p import a\nx = 1\n")
+    (pkg / "c.py").write_text("import p.d\n")
+    (pkg / "d.py").write_text("def __getattr__(name):\n    from . import c\n    return c\n")
+    (pkg / "e.py").write_text("import p.a\n")
+    got = cycles_through(import_graph(tmp_path, {"p"}), "p")
+    assert sorted(got) == [["p.a", "p.b"], ["p.c", "p.d"]]
+
+
+def test_strategies_import_no_other_strategy():
+    from hermite_vla_ros.executor.seams.names import STRATEGY_MODULES
+
+    graph = import_graph(ROOT, PACKAGES)
+    mods = {f"{EXECUTOR}.seams.{m}" for m in STRATEGY_MODULES.values()}
+    assert all(m in graph for m in mods), f"a strategy module is missing: {sorted(mods - set(graph))}"
+    shared = {m: sorted(graph[m] & (mods - {m})) for m in mods}
+    assert {m: v for m, v in shared.items() if v} == {}

@@ -38,7 +38,7 @@ def test_rotation_conversion_imports_scipy_when_called() -> None:
     agrees bit for bit)."""
     code = ("import sys, numpy as np\n"
             "from vla_contracts.rotations import euler_xyz_to_quat\n"
-            "from hermite_vla_ros.executor.path import euler_xyz_to_quat_fast\n"
+            "from hermite_vla_ros.executor.integrate import euler_xyz_to_quat_fast\n"
             "before = 'scipy' in sys.modules\n"
             "e = np.random.default_rng(0).uniform(-3, 3, (5, 2, 3))\n"
             "q = euler_xyz_to_quat(e)\n"

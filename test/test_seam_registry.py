@@ -13,11 +13,12 @@ import pytest
 from hermite_vla_ros.config_schema import ConfigError, build
 from hermite_vla_ros.executor import core
 from hermite_vla_ros.executor.config import ExecutorConfig
+from hermite_vla_ros.executor.seams import names as strategy_names
 from hermite_vla_ros.executor.seams import registry
 from hermite_vla_ros.executor.seams.base import SeamStrategy, Takeover, Transition
 from hermite_vla_ros.executor.core import ChunkExecutor
-from hermite_vla_ros.executor.fake_clock import fake_clock
-from hermite_vla_ros.executor.synthetic import HOME, FlatPolicy, FlatSource, run_stream
+from hermite_vla_ros.bench.fake_clock import fake_clock
+from hermite_vla_ros.bench.synthetic import HOME, FlatPolicy, FlatSource, run_stream
 from vla_contracts.chunk_spec import ChunkSpec
 
 SPEC = ChunkSpec(T=30, W=10, rate_hz=30.0)
@@ -56,6 +57,15 @@ def test_registry_lists_the_six_builtin_strategies():
     assert registry.names() == BUILTIN
     for name in BUILTIN:
         assert isinstance(registry.create(name), SeamStrategy)
+
+
+def test_the_names_table_matches_the_registry(sixth):
+    """The configuration checks names against ``seams.names`` (which imports no strategy):
+    it lists exactly the registry's strategies, each built-in one in its own module."""
+    assert strategy_names.names() == tuple(registry.STRATEGIES) == BUILTIN + ("plain", "counting")
+    assert {n: registry.STRATEGIES[n].__module__ for n in BUILTIN} == {
+        n: f"hermite_vla_ros.executor.seams.{m}" for n, m in strategy_names.STRATEGY_MODULES.items()}
+    assert ExecutorConfig(blend="plain").blend == "plain"
 
 
 def test_each_executor_has_its_own_strategy_state():

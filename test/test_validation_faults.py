@@ -15,7 +15,7 @@ import websockets
 
 from hermite_vla_ros.executor.config import ExecutorConfig
 from hermite_vla_ros.executor.core import ChunkExecutor
-from hermite_vla_ros.executor.synthetic import HOME
+from hermite_vla_ros.bench.synthetic import HOME
 from hermite_vla_ros.executor.validate import check_chunk, check_timing
 from hermite_vla_ros.policy.inference import InferenceRequest, InferenceWorker
 from openpi_style_client import OpenpiStyleClient, OpenpiStyleServer, packb

@@ -18,7 +18,7 @@ import numpy as np
 from hermite_vla_ros.analysis.bag_synth import Recording, write_bag
 from hermite_vla_ros.executor.config import ExecutorConfig
 from hermite_vla_ros.executor.core import ChunkExecutor
-from hermite_vla_ros.executor.fake_clock import fake_clock
+from hermite_vla_ros.bench.fake_clock import fake_clock
 from vla_contracts.chunk_spec import ChunkSpec
 from vla_contracts.poses import Pose
 
@@ -61,7 +61,7 @@ def simulate(spec: ChunkSpec, cfg: ExecutorConfig, duration_s: float, *, n_episo
              latency_s: float = 0.08, latency_jitter_s: float = 0.02, bias_mps: float = 0.02,
              noise_m: float = 2e-4, seed: int = 0, start_s: float = 1000.0) -> Recording:
     """Run ``ChunkExecutor(spec, cfg)`` for ``n_episodes`` episodes of ``duration_s`` each
-    (:func:`hermite_vla_ros.executor.fake_clock.fake_clock`, chunks submitted at their
+    (:func:`hermite_vla_ros.bench.fake_clock.fake_clock`, chunks submitted at their
     arrival times).
 
     Args:

@@ -99,8 +99,8 @@ def synthetic_sweep(spec: ChunkSpec, base: ExecutorConfig, strategies: Sequence[
                     steps: Sequence[int] = DEFAULT_STEPS, *, seconds: float = 30.0,
                     latency_s: float = 0.1, seed: int = 0) -> list[dict]:
     """The same sweep on the synthetic jumping-seam stream at the chunk rate
-    (:func:`hermite_vla_ros.executor.synthetic.run_stream`)."""
-    from hermite_vla_ros.executor.synthetic import FlatPolicy, run_stream, seam_ratio
+    (:func:`hermite_vla_ros.bench.synthetic.run_stream`)."""
+    from hermite_vla_ros.bench.synthetic import FlatPolicy, run_stream, seam_ratio
 
     policy = FlatPolicy(seed=seed)
 

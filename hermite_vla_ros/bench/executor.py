@@ -9,7 +9,7 @@ of nothing), and the report says so. The real node's own timer at 1 kHz:
 :mod:`hermite_vla_ros.bench.executor_node_timer`.
 
 *Seam-blend cost*: per-tick compute of each strategy on a seam tick vs. ``none``, on the fake
-clock (the loop of ``bench-executor``, :func:`hermite_vla_ros.executor.synthetic.run_stream`).
+clock (the loop of ``bench-executor``, :func:`hermite_vla_ros.bench.synthetic.run_stream`).
 Anchor: Ruckig's update, about 10-20 us.
 """
 from __future__ import annotations
@@ -68,8 +68,8 @@ def tick_lateness(spec, base_cfg, rate_hz: float, seconds: float) -> dict[str, A
     against the synthetic chunk stream, or of empty ticks above the executor's maximum."""
     from hermite_vla_ros.executor.config import MAX_CONTROL_RATE_HZ
     from hermite_vla_ros.executor.core import ChunkExecutor
-    from hermite_vla_ros.executor.fake_clock import fake_clock
-    from hermite_vla_ros.executor.synthetic import HOME, FlatPolicy, FlatSource
+    from hermite_vla_ros.bench.fake_clock import fake_clock
+    from hermite_vla_ros.bench.synthetic import HOME, FlatPolicy, FlatSource
 
     wall: list[float] = []
     late: list[float] = []
@@ -90,7 +90,7 @@ def tick_lateness(spec, base_cfg, rate_hz: float, seconds: float) -> dict[str, A
 def seam_costs(spec, base_cfg, seconds: float) -> list[dict[str, Any]]:
     """Per strategy at the chunk rate: tick and seam-tick compute (us), fake clock."""
     from hermite_vla_ros.executor.seams import registry
-    from hermite_vla_ros.executor.synthetic import FlatPolicy, run_stream
+    from hermite_vla_ros.bench.synthetic import FlatPolicy, run_stream
 
     flat = FlatPolicy()
     run_stream(spec, base_cfg, 1.0, policy=flat)  # warm-up (imports, caches)

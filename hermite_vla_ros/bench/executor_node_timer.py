@@ -6,7 +6,7 @@ process of its own (``--harness process``, the default: as on the robot) or on a
 of the node's process (``--harness thread``: sharing the node's GIL) plays driver and policy:
 it publishes the measured pose and gripper state (``--pose-rate``, default the control
 rate: a driver publishes them every driver tick) and answers every
-chunk request at once with a :class:`~hermite_vla_ros.executor.synthetic.FlatPolicy` chunk
+chunk request at once with a :class:`~hermite_vla_ros.bench.synthetic.FlatPolicy` chunk
 stamped with the request's stamp (so the chunks' seams jump, as in ``bench-executor``). The
 node's tick callback is wrapped (a subclass, the node itself is not changed) to record, at
 its start, ``Timer.time_until_next_call``: rcl has already moved the timer's next call one
@@ -51,7 +51,7 @@ def _make_harness(ctx, spec, pose_rate_hz: float):
     from std_msgs.msg import Float64, Header
     from trajectory_msgs.msg import JointTrajectory
 
-    from hermite_vla_ros.executor.synthetic import HOME, FlatPolicy
+    from hermite_vla_ros.bench.synthetic import HOME, FlatPolicy
     from hermite_vla_ros.messages import chunk_to_msg, from_stamp, pose_to_msg
     from vla_contracts import topics as T
 

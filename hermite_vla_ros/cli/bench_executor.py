@@ -1,7 +1,7 @@
 """``hermite-vla bench-executor``: per-tick compute time of each seam strategy, and seam ratios.
 
 Runs the real executor core on a fake clock against the synthetic flat-policy stream
-(:mod:`hermite_vla_ros.executor.synthetic`: chunks whose seams jump) for every strategy at
+(:mod:`hermite_vla_ros.bench.synthetic`: chunks whose seams jump) for every strategy at
 every control rate, timing each ``tick`` (all ticks, and the seam ticks alone, where a
 transition is planned) and ``submit`` call with ``time.perf_counter`` (wall clock) and
 ``time.thread_time`` (the thread's CPU time: compute without the waits for a core)
@@ -33,7 +33,7 @@ import numpy as np
 
 from hermite_vla_ros.executor.config import ExecutorConfig
 from hermite_vla_ros.executor.seams import registry
-from hermite_vla_ros.executor.synthetic import (HOME, FlatPolicy, mean_deviation, run_stream,
+from hermite_vla_ros.bench.synthetic import (HOME, FlatPolicy, mean_deviation, run_stream,
                                                 seam_ratio)
 from vla_contracts.chunk_spec import ChunkSpec
 from hermite_vla_ros.cli.json_output import print_json

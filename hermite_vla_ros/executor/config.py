@@ -10,7 +10,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from hermite_vla_ros.config_schema import ConfigError
-from hermite_vla_ros.executor.seams import registry
+from hermite_vla_ros.executor.seams import names as strategy_names
 
 Vec6 = tuple[float, float, float, float, float, float]
 Vec3 = tuple[float, float, float]
@@ -104,7 +104,7 @@ class ExecutorConfig:
             ``rtprio`` limit: the node logs a warning and runs on the normal scheduler.
     """
 
-    blend: str = "centred"  # a name in seams.registry (checked in __post_init__)
+    blend: str = "centred"  # a name in seams.names (checked in __post_init__)
     blend_steps: int = 6
     blend_profile: Literal["landing", "min_acceleration", "min_jerk"] = "landing"
     ensemble_decay: float = 0.1
@@ -137,8 +137,8 @@ class ExecutorConfig:
     thread_priority: int = 0
 
     def __post_init__(self) -> None:
-        allowed = list(registry.names())
-        if self.blend not in allowed:  # the registry is the list, in Literal-field style
+        allowed = list(strategy_names.names())
+        if self.blend not in allowed:  # the registry's names, in Literal-field style
             raise ConfigError(f"executor.blend = {self.blend!r}: must be one of {allowed}")
         if self.blend_steps < 1:
             raise ValueError(f"executor.blend_steps must be >= 1 chunk step, got {self.blend_steps}")

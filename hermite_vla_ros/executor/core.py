@@ -66,7 +66,6 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from hermite_vla_ros.executor.blend import MotionState
 from hermite_vla_ros.executor.clock import MotionClock
 from hermite_vla_ros.executor.config import ExecutorConfig
 from hermite_vla_ros.executor.deferred import DeferredChunk
@@ -74,7 +73,8 @@ from hermite_vla_ros.executor.handover import HandoverMixin
 from hermite_vla_ros.executor.history import PoseHistory
 from hermite_vla_ros.executor.latency import LatencyEstimator, RequestScheduler
 from hermite_vla_ros.executor.limit_stage import LimitStageMixin
-from hermite_vla_ros.executor.limiter import Limits
+from hermite_vla_ros.executor.limiter_types import Limits
+from hermite_vla_ros.executor.motion import MotionState
 from hermite_vla_ros.executor.path import ChunkPath, PoseSample
 from hermite_vla_ros.executor.seams import registry
 from hermite_vla_ros.executor.seams.base import SeamStrategy, Transition

@@ -16,8 +16,9 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from hermite_vla_ros.executor.blend import BlendError, MotionState, RuckigBlend
+from hermite_vla_ros.executor.blend import BlendError, RuckigBlend
 from hermite_vla_ros.executor.limiter import guard
+from hermite_vla_ros.executor.motion import MotionState
 from hermite_vla_ros.executor.limits import divided_differences_f, violations
 from hermite_vla_ros.executor.path import FunctionPath, HoldPath, PoseSample
 from hermite_vla_ros.executor.seam_floats import const_floats

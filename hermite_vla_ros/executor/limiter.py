@@ -48,7 +48,7 @@ from hermite_vla_ros.executor.fastrot import from_rotvecs_f, qmul_f, rel_rotvecs
 from hermite_vla_ros.executor.limiter_types import (BOX_MARGIN_M, SHRINK, GuardReport, Limits,
                                                     _per_limits)
 
-__all__ = ["Guarded", "Limits", "GuardReport", "guard", "BOX_SEARCH_ITERATIONS"]
+__all__ = ["Guarded", "guard", "BOX_SEARCH_ITERATIONS"]
 
 BOX_SEARCH_ITERATIONS = 30
 """At most this many regula-falsi steps for the ``a'`` whose braking just stays inside the

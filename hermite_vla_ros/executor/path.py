@@ -14,8 +14,7 @@ Every path also answers in plain floats (:meth:`ChunkPath.samples_f`, :func:`sam
 :mod:`hermite_vla_ros.executor.fastrot`): the seam planner's path samples make no numpy calls.
 The numpy methods (``sample``, ``velocity``) are built on them, with the arithmetic of the
 former numpy implementations element for element (bit for bit:
-test/test_executor_fastpath.py). The landing reference is in
-:mod:`hermite_vla_ros.executor.landing` (importable from here).
+test/test_executor_fastpath.py).
 """
 from __future__ import annotations
 
@@ -27,12 +26,8 @@ import numpy as np
 
 from hermite_vla_ros.executor.fastrot import (Row, from_rotvecs_f, qmul_f, quat_from_rotvec,
                                               quat_mul, rel_rotvecs_f)
-from hermite_vla_ros.executor.integrate import euler_xyz_to_quat_fast, integrate_chunk_fast
+from hermite_vla_ros.executor.integrate import integrate_chunk_fast
 from vla_contracts.rotations import quat_to_rotvec
-
-__all__ = ["ChunkPath", "FunctionPath", "HoldPath", "LandingPath", "PoseSample",
-           "euler_xyz_to_quat_fast", "integrate_chunk_fast", "samples_f", "velocity_f",
-           "gripper_of"]
 
 
 @dataclass
@@ -355,11 +350,3 @@ class FunctionPath:
     def velocity(self, t: float) -> np.ndarray:
         return np.array(self.velocity_f(t)).reshape(-1, 6)
 
-
-def __getattr__(name: str) -> object:
-    """``LandingPath`` lives in :mod:`hermite_vla_ros.executor.landing` (it builds on this
-    module); importing it from here still works."""
-    if name == "LandingPath":
-        from hermite_vla_ros.executor.landing import LandingPath
-        return LandingPath
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

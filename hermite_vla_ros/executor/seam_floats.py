@@ -11,22 +11,13 @@ from __future__ import annotations
 
 import math
 import threading
-from typing import TYPE_CHECKING
 
 import numpy as np
 import ruckig
 
 from hermite_vla_ros.executor.fastrot import from_rotvecs_f, qmul_f, rel_rotvecs_f
+from hermite_vla_ros.executor.motion import MotionState, Path, floats
 from hermite_vla_ros.executor.path import PoseSample, gripper_of, samples_f
-
-if TYPE_CHECKING:  # blend imports this module
-    from hermite_vla_ros.executor.blend import MotionState, Path
-
-
-def floats(x: object) -> list[float]:
-    """``x`` (any shape) as a flat list of Python floats."""
-    return np.asarray(x, dtype=np.float64).reshape(-1).tolist()
-
 
 _CONST: dict[int, tuple[np.ndarray, list[float]]] = {}
 

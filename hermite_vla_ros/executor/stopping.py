@@ -13,7 +13,8 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from hermite_vla_ros.executor.blend import BlendError, MotionState
+from hermite_vla_ros.executor.blend import BlendError
+from hermite_vla_ros.executor.motion import MotionState
 from hermite_vla_ros.executor.path import PoseSample
 from hermite_vla_ros.executor.stops import MoveTrajectory, StopTrajectory
 from vla_contracts.poses import Pose

@@ -17,8 +17,9 @@ from __future__ import annotations
 import numpy as np
 import ruckig
 
-from hermite_vla_ros.executor.blend import (BlendError, MotionState, from_chart, plan_ruckig,
-                                            ruckig_input, to_chart)
+from hermite_vla_ros.executor.blend import (BlendError, from_chart, plan_ruckig, ruckig_input,
+                                            to_chart)
+from hermite_vla_ros.executor.motion import MotionState
 from hermite_vla_ros.executor.path import PoseSample
 
 

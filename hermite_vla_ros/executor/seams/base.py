@@ -23,10 +23,11 @@ from typing import TYPE_CHECKING, ClassVar, Protocol
 
 import numpy as np
 
-from hermite_vla_ros.executor.blend import MotionState, continues
+from hermite_vla_ros.executor.blend import continues
+from hermite_vla_ros.executor.motion import MotionState
 from hermite_vla_ros.executor.path import ChunkPath, PoseSample, samples_f
 
-if TYPE_CHECKING:  # executor.config reads the registry, which imports this module
+if TYPE_CHECKING:
     from hermite_vla_ros.executor.config import ExecutorConfig
 
 END_TOL_S = 1e-9

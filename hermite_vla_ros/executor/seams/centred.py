@@ -37,7 +37,7 @@ from hermite_vla_ros.executor.fastrot import from_rotvecs_f, qmul_f, rel_rotvecs
 from hermite_vla_ros.executor.path import PoseSample
 from hermite_vla_ros.executor.seams.base import SeamStrategy, Takeover, Transition
 from hermite_vla_ros.executor.seams.ahead import plan_key, same_key
-from hermite_vla_ros.executor.seams.ruckig import LandingBlend
+from hermite_vla_ros.executor.seams.landing import LandingBlend
 
 ON_PATH_TOL = 1e-7
 """Position (m) and per-tick velocity error (m) under which the command is on the old chunk."""

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from hermite_vla_ros.executor.blend import Path
+from hermite_vla_ros.executor.motion import Path
 from hermite_vla_ros.executor.path import ChunkPath, HoldPath, PoseSample
 from hermite_vla_ros.executor.seams.base import SeamStrategy, Takeover, Transition
 from hermite_vla_ros.executor.fastrot import from_rel_rotvec, rel_rotvec

@@ -7,7 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from hermite_vla_ros.executor.blend import MotionState, Path, add_error, start_error
+from hermite_vla_ros.executor.blend import add_error, start_error
+from hermite_vla_ros.executor.motion import MotionState, Path
 from hermite_vla_ros.executor.path import PoseSample
 from hermite_vla_ros.executor.seams.ahead import AheadPlanned
 from hermite_vla_ros.executor.seams.base import Takeover, Transition

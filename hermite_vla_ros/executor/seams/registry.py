@@ -1,11 +1,13 @@
 """Seam strategies by name (the values of ``executor.blend``).
 
 Adding a strategy: one module with a :class:`~hermite_vla_ros.executor.seams.base.SeamStrategy`
-subclass, one line in :data:`STRATEGIES` (or :func:`register` from outside the package), and
-its tests. The executor core never looks at the name.
+subclass, one line in :data:`STRATEGIES` and in
+:data:`~hermite_vla_ros.executor.seams.names.STRATEGY_MODULES` (or :func:`register` from outside
+the package), and its tests. The executor core never looks at the name.
 """
 from __future__ import annotations
 
+from hermite_vla_ros.executor.seams import names as strategy_names
 from hermite_vla_ros.executor.seams.base import SeamStrategy
 from hermite_vla_ros.executor.seams.centred import CentredSeam
 from hermite_vla_ros.executor.seams.crossfade import CrossfadeSeam
@@ -27,7 +29,7 @@ STRATEGIES: dict[str, type[SeamStrategy]] = {
 
 def names() -> tuple[str, ...]:
     """Names of the registered strategies, in registration order."""
-    return tuple(STRATEGIES)
+    return strategy_names.names()
 
 
 def register(name: str, strategy: type[SeamStrategy]) -> None:
@@ -43,6 +45,7 @@ def register(name: str, strategy: type[SeamStrategy]) -> None:
         raise ValueError(f"seam strategy {name!r} must be a SeamStrategy subclass, got "
                          f"{strategy!r}")
     STRATEGIES[name] = strategy
+    strategy_names.add(name)
 
 
 def unregister(name: str) -> None:
@@ -54,6 +57,7 @@ def unregister(name: str) -> None:
     if name not in STRATEGIES:
         raise ValueError(f"no seam strategy {name!r}; registered: {list(STRATEGIES)}")
     del STRATEGIES[name]
+    strategy_names.remove(name)
 
 
 def create(name: str) -> SeamStrategy:

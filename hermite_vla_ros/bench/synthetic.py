@@ -1,7 +1,7 @@
 """Synthetic chunk streams with jumping seams, the seam ratio rho, and a fake-clock run.
 
 Used by ``hermite-vla bench-executor`` and the executor tests (no ROS, no policy); the loop
-itself is :mod:`hermite_vla_ros.executor.fake_clock`.
+itself is :mod:`hermite_vla_ros.bench.fake_clock`.
 
 A *flat policy* stand-in: each chunk predicts per-step deltas of a smooth base motion (a
 circle in x/y plus a slow yaw) with a per-chunk velocity bias (independent per chunk, so
@@ -20,7 +20,7 @@ import numpy as np
 from hermite_vla_ros.analysis import metrics as M
 from hermite_vla_ros.executor.config import ExecutorConfig
 from hermite_vla_ros.executor.core import ChunkExecutor
-from hermite_vla_ros.executor.fake_clock import fake_clock
+from hermite_vla_ros.bench.fake_clock import fake_clock
 from vla_contracts.chunk_spec import ChunkSpec
 from vla_contracts.poses import Pose
 
@@ -107,7 +107,7 @@ class StreamResult:
 @dataclass(frozen=True)
 class FlatSource:
     """:class:`FlatPolicy` answering requests after a fixed latency (a
-    :class:`~hermite_vla_ros.executor.fake_clock.ChunkSource`).
+    :class:`~hermite_vla_ros.bench.fake_clock.ChunkSource`).
 
     Attributes:
         policy: the chunk generator.
@@ -131,7 +131,7 @@ def run_stream(spec: ChunkSpec, cfg: ExecutorConfig, duration_s: float,
                policy: FlatPolicy | None = None, latency_s: float = 0.1,
                warmup_latency_s: float | None = None, max_chunks: int | None = None,
                home: Pose = HOME) -> StreamResult:
-    """Run the executor on a fake clock (:func:`~hermite_vla_ros.executor.fake_clock.
+    """Run the executor on a fake clock (:func:`~hermite_vla_ros.bench.fake_clock.
     fake_clock`, ticks at ``i / control rate``, i = 1, 2, ...) against :class:`FlatPolicy`
     answering its requests.
 

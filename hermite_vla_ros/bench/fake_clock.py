@@ -1,7 +1,7 @@
 """Drive the executor core on a fake clock against a scripted chunk source (no ROS, no policy).
 
 The one request -> latency -> submit -> tick loop behind the synthetic runs: the benchmark
-and executor tests (:func:`hermite_vla_ros.executor.synthetic.run_stream`) and the bag
+and executor tests (:func:`hermite_vla_ros.bench.synthetic.run_stream`) and the bag
 simulator (:mod:`hermite_vla_ros.analysis.sim_record`). All times are seconds in the
 executor's clock.
 

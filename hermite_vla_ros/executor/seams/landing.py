@@ -1,7 +1,8 @@
-"""The landing reference of the ``landing`` seam profile: a path's constant-acceleration
+"""The ``landing`` seam profile, shared by the ``ruckig`` and ``centred`` strategies (no
+strategy owns it): its reference :class:`LandingPath`, a path's constant-acceleration
 extension through its state at the landing time (plain floats, like the paths of
-:mod:`hermite_vla_ros.executor.path`, which re-exports it). Positions m, quaternions xyzw,
-times s; ``n`` = number of arms."""
+:mod:`hermite_vla_ros.executor.path`), and :class:`LandingBlend`, the Ruckig seam onto it.
+Positions m, quaternions xyzw, times s; ``n`` = number of arms."""
 from __future__ import annotations
 
 from typing import TYPE_CHECKING
@@ -9,7 +10,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from hermite_vla_ros.executor.fastrot import from_rotvecs_f, qmul_f, rel_rotvecs_f
+from hermite_vla_ros.executor.blend import RuckigBlend
 from hermite_vla_ros.executor.path import FloatSample, PoseSample, gripper_of, samples_f
+from hermite_vla_ros.executor.seams.base import Takeover
 
 if TYPE_CHECKING:
     from hermite_vla_ros.executor.path import ChunkPath, FunctionPath, HoldPath
@@ -86,3 +89,21 @@ class LandingPath:
 
     def velocity(self, t: float) -> np.ndarray:
         return np.array(self.velocity_f(t)).reshape(-1, 6)
+
+
+class LandingBlend(RuckigBlend):
+    """``landing`` profile: the least-peak-acceleration Ruckig seam onto the new chunk's
+    :class:`LandingPath` at ``t0 + duration`` (its landing
+    pose and velocity, without the chunk's own wiggles inside the window); then the chunk.
+    Falls back to the ``min_acceleration`` seam onto the chunk (where a late arrival is
+    harmless) when the plan is longer than asked: the extension would be landed on late, after
+    the chunk has left it."""
+
+    def __init__(self, seam: Takeover) -> None:
+        t_land = seam.start.t + seam.duration_s
+        ref = LandingPath(seam.new, t_land, seam.control_period)
+        args = (seam.duration_s, seam.control_period, seam.vmax, seam.amax, seam.jmax,
+                seam.start_pose)
+        super().__init__(seam.start, ref, *args, soft="min_acceleration")
+        if self.duration > seam.duration_s + 1e-9:  # landed late: the chunk moved on
+            super().__init__(seam.start, seam.new, *args, soft="min_acceleration")
