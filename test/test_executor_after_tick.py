@@ -54,7 +54,7 @@ def _run(cfg: ExecutorConfig, seed: int, seconds: float, after: bool, stop_at: f
         for item in sorted(x for x in inflight if x[0] <= now):
             inflight.remove(item)
             ex.submit(policy.chunk(item[2], item[1], SPEC), item[1], now)
-        if extra is None and after and ex._ahead_of is ex._last and ex._pending is not None:
+        if extra is None and after and ex._handover.ahead_of is ex._last and ex._handover.pending is not None:
             ahead_seen += 1  # a plan was made from the last command for the waiting chunk
             if ahead_seen % 2:
                 chosen.add(i)

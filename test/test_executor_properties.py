@@ -168,7 +168,7 @@ def test_a_pass_through_final_limiter_is_caught(monkeypatch):
     replaced by a pass-through: the limit property must find a violating stream."""
     import sys
 
-    from hermite_vla_ros.executor import limiter
+    from hermite_vla_ros.executor import limiter, limiter_types
     from hermite_vla_ros.executor.limits import divided_differences_f
 
     def pass_through(last, want_position, want_quat, t, lim, want_rows=None):
@@ -177,7 +177,7 @@ def test_a_pass_through_final_limiter_is_caught(monkeypatch):
         n = len(want_position)
         p = last.steps[0] if last.steps[0] is not None else t - last.t
         return limiter.Guarded(want_position, want_quat, np.array(v).reshape(n, 6),
-                               np.array(a).reshape(n, 6), limiter.GuardReport(),
+                               np.array(a).reshape(n, 6), limiter_types.GuardReport(),
                                (rows[0], rows[1], v, a), (t - last.t, p), None)
 
     users = [m for name, m in list(sys.modules.items()) if name.startswith(

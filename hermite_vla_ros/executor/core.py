@@ -38,9 +38,14 @@ Semantics:
   time takes the next chunk over; until then the reference of the previous one is followed
   (a strategy that keeps past chunks takes over the running chunk at once).
 - **Limits**: every command passes the limiter stages of
-  :mod:`~hermite_vla_ros.executor.limit_stage`, the last of which is the final limiter
+  :class:`~hermite_vla_ros.executor.limit_stage.Limiter` (which owns the limits), the last of which is the final limiter
   (:mod:`hermite_vla_ros.executor.limiter`): velocity/acceleration/jerk per axis on the
   command's own divided differences, braking before the workspace box.
+- **Collaborators**: the core owns what is followed (the newest chunk, the transition, the
+  state) and asks :class:`~hermite_vla_ros.executor.handover.Handover` (the waiting chunk,
+  takeovers, requests), :class:`~hermite_vla_ros.executor.limit_stage.Limiter` and
+  :class:`~hermite_vla_ros.executor.stopping.StopPlanner` (stops, moves), each with its own
+  state, passed what it needs; :mod:`~hermite_vla_ros.executor.status` reports.
 - **Critical path**: ``submit`` validates and stores a chunk; its integration and the next
   seam's plan are done by ``after_tick`` once a command is out (``executor/handover.py``,
   ``executor/deferred.py``, ``SeamStrategy.prepare`` / ``ahead``), or else on the tick that
@@ -66,21 +71,20 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from hermite_vla_ros.executor.blend import BlendError
 from hermite_vla_ros.executor.clock import MotionClock
 from hermite_vla_ros.executor.config import ExecutorConfig
-from hermite_vla_ros.executor.deferred import DeferredChunk
-from hermite_vla_ros.executor.handover import HandoverMixin
+from hermite_vla_ros.executor.handover import Handover
 from hermite_vla_ros.executor.history import PoseHistory
-from hermite_vla_ros.executor.latency import LatencyEstimator, RequestScheduler
-from hermite_vla_ros.executor.limit_stage import LimitStageMixin
-from hermite_vla_ros.executor.limiter_types import Limits
+from hermite_vla_ros.executor.latency import LatencyEstimator
+from hermite_vla_ros.executor.limit_stage import Limiter
 from hermite_vla_ros.executor.motion import MotionState
-from hermite_vla_ros.executor.path import ChunkPath, PoseSample
+from hermite_vla_ros.executor.path import ChunkPath, FunctionPath, HoldPath, PoseSample
 from hermite_vla_ros.executor.seams import registry
 from hermite_vla_ros.executor.seams.base import SeamStrategy, Transition
-from hermite_vla_ros.executor.status import StatusMixin
-from hermite_vla_ros.executor.stopping import StopMoveMixin
-from hermite_vla_ros.executor.stops import MoveTrajectory, StopTrajectory, stop_time_bound
+from hermite_vla_ros.executor import status
+from hermite_vla_ros.executor.stopping import StopPlanner, plan_failed
+from hermite_vla_ros.executor.stops import MoveTrajectory, StopTrajectory
 from hermite_vla_ros.executor.types import (ExecutorState, ExecutorStats, SubmitResult,
                                             TickCommand)
 from hermite_vla_ros.executor.validate import check_chunk, check_timing
@@ -93,7 +97,7 @@ LATE_TOL = 1e-6
 one lock-step tick missed twice, round either way)."""
 
 
-class ChunkExecutor(HandoverMixin, StopMoveMixin, LimitStageMixin, StatusMixin):
+class ChunkExecutor:
     """Chunk scheduler + seam blender + limiter for ``spec.arms`` (see module docstring).
 
     Args:
@@ -111,17 +115,8 @@ class ChunkExecutor(HandoverMixin, StopMoveMixin, LimitStageMixin, StatusMixin):
         self.control_rate_hz = config.control_rate(spec.rate_hz)
         self.control_period = 1.0 / self.control_rate_hz
         self.arms = tuple(spec.arms)
-        n = len(self.arms)
-        self._vmax = np.tile(config.max_velocity, n).astype(float)
-        self._amax = np.tile(config.max_acceleration, n).astype(float)
-        self._jmax = np.tile(config.max_jerk, n).astype(float)
-        self._stop_amax = np.minimum(np.tile(config.stop_max_acceleration, n), self._amax)
-        self._stop_jmax = np.minimum(np.tile(config.stop_max_jerk, n), self._jmax)
-        self._box_lo = np.asarray(config.workspace_min, float)
-        self._box_hi = np.asarray(config.workspace_max, float)
-        self._lim = Limits(self._vmax, self._amax, self._jmax, self._box_lo, self._box_hi)
-        self.stop_time_bound_s = stop_time_bound(self._vmax, self._amax, self._jmax,
-                                                 self._stop_amax, self._stop_jmax)
+        self.limiter = Limiter(config, len(self.arms))
+        self.stop_time_bound_s = self.limiter.stop_time_bound_s
         """Upper bound (s) on any stop's duration, from the limits alone."""
         if config.max_tick_gap_s < 1.5 * self.control_period:
             raise ValueError(f"executor.max_tick_gap_s = {config.max_tick_gap_s} s must be >= 1.5 "
@@ -131,33 +126,25 @@ class ChunkExecutor(HandoverMixin, StopMoveMixin, LimitStageMixin, StatusMixin):
         self._late_gap_s = config.late_tick_factor * self.control_period * (1.0 + LATE_TOL)
         self.latency = LatencyEstimator(config.latency_initial_s, config.latency_window,
                                         config.latency_quantile, config.latency_warmup_samples)
-        self._requests = RequestScheduler(self.latency, spec.W * spec.dt, config.request_margin_s,
-                                          config.request_timeout_s)
+        self._handover = Handover(spec, config, self.control_period, self.latency, self.limiter)
+        self._stops = StopPlanner(self.limiter)
         self._history = PoseHistory(max(config.history_s, config.max_chunk_age_s + spec.T * spec.dt))
         self.stats = ExecutorStats()
         self._last: MotionState | None = None
         self._started = False
         self._state: ExecutorState = "idle"
-        self._seq = 0
         self._seam: SeamStrategy = registry.create(config.blend)
         self._clear_chunks()
 
     # ------------------------------------------------------------------ lifecycle
     def _clear_chunks(self) -> None:
         self._active: ChunkPath | None = None  # newest chunk in use
-        self._horizon_end = -np.inf  # when the running chunk has run W steps (s, motion time)
-        self._lead_old: tuple[ChunkPath | None, float] = (None, 0.0)  # a leading seam's old chunk
-        self._pending: DeferredChunk | None = None  # accepted, waiting to take over
-        self._prepared: DeferredChunk | None = None  # the last one the strategy prepared
-        self._retired: list = []  # dropped at a handover, freed by after_tick
-        self._ahead_of: MotionState | None = None  # the command the strategy looked ahead from
+        self._handover.clear()
         self._drop_seam_chunks()
         self._transition: Transition | None = None
-        self._requests.clear()
         self._finished: Transition | None = None
-        self._move_to: PoseSample | None = None  # target of a requested move (move_to)
-        self._settling = False  # a stop/move has ended: braking the command itself to rest
-        self._last_replan_t = -np.inf  # motion time of the last re-plan after the final limiter
+        self._stops.clear()
+        self.limiter.clear()
 
     def reset(self, poses: Mapping[str, Pose], grippers: Mapping[str, float], now: float) -> None:
         """Forget all chunks and counters; hold ``poses`` (and ``grippers``), not started. A
@@ -173,7 +160,7 @@ class ChunkExecutor(HandoverMixin, StopMoveMixin, LimitStageMixin, StatusMixin):
                              f"{list(self.arms)}; got poses for {sorted(poses)}, grippers for "
                              f"{sorted(grippers)}")
         p = np.clip(np.array([np.asarray(poses[a].position, float) for a in self.arms]),
-                    self._box_lo, self._box_hi)
+                    self.limiter.box_lo, self.limiter.box_hi)
         q = quat_normalize(np.array([np.asarray(poses[a].quat_xyzw, float) for a in self.arms]))
         g = np.clip(np.array([float(grippers[a]) for a in self.arms]), 0.0, 1.0)
         n = len(self.arms)
@@ -204,6 +191,35 @@ class ChunkExecutor(HandoverMixin, StopMoveMixin, LimitStageMixin, StatusMixin):
         if self._last is not None:
             self._begin_stop(watchdog=False)
 
+    def move_to(self, poses: Mapping[str, Pose], grippers: Mapping[str, float],
+                now: float) -> float:
+        """Drop all chunks and stop requesting; stop (if moving), then move to ``poses`` /
+        ``grippers`` on a jerk-limited trajectory (velocity limit, stop acceleration and jerk
+        limits; through the final limiter) and hold there. State ``moving`` while it runs.
+
+        Returns:
+            The planned duration (s) from now: the remaining stop plus the move.
+
+        Raises:
+            ValueError: not reset yet, an arm missing or unknown, a zero quaternion, a gripper
+                outside [0, 1], or a position outside the executor's workspace box.
+        """
+        if self._last is None:
+            raise ValueError("move_to before reset: no pose has been seen yet")
+        self._stops.request_move(self.arms, poses, grippers)
+        self._started = False
+        self._active = self._handover.pending = None
+        self._drop_seam_chunks()
+        last = self._last
+        if last.at_rest() and self._state in ("holding", "moving"):
+            self._start_move()
+            return self._transition.duration if self._transition is not None else 0.0
+        self._plan_stop()
+        stop = self._transition
+        if stop is None:
+            return self.stop_time_bound_s
+        return self._stops.move_time_after(stop, last.t)
+
     def reconfigure(self, **changes: object) -> None:
         """Change seam parameters (``config.RUNTIME_KEYS``) while running; they apply from the
         next handover. Raises ConfigError naming a fixed/unknown key or a bad value."""
@@ -229,6 +245,15 @@ class ChunkExecutor(HandoverMixin, StopMoveMixin, LimitStageMixin, StatusMixin):
         """Sequence number of the chunk in use (0 = none)."""
         return self._active.seq if self._active is not None else 0
 
+    def diagnostics(self) -> dict[str, str]:
+        """Flat key/value status for ``/diagnostics`` (:func:`~.status.diagnostics`)."""
+        return status.diagnostics(self._state, self.cfg, self.chunk_seq, self.latency,
+                                  self.stop_time_bound_s, self.stats)
+
+    def health(self) -> tuple[str, str]:
+        """``(level, message)`` for ``/diagnostics`` (:func:`~.status.health`)."""
+        return status.health(self._state, self.stats)
+
     # ------------------------------------------------------------------ chunks in
     def note_rejection(self, reason: str, detail: str) -> SubmitResult:
         """Count a chunk rejected before :meth:`submit` (e.g. ``malformed_msg`` in the node)."""
@@ -246,23 +271,21 @@ class ChunkExecutor(HandoverMixin, StopMoveMixin, LimitStageMixin, StatusMixin):
             return self.note_rejection("not_running", "executor is not started (call start / the "
                                        "start service after a pose has been seen)")
         newest = self._active
-        jump = self._clock.jump_at(now, lambda: self._state != "holding" or not self._at_rest())
+        jump = self._clock.jump_at(now, lambda: self._state != "holding" or not self._last.at_rest())
         if jump is not None:  # the clock jumped since the last tick: map on the new clock
             self.note_clock_jump(jump)
         stamp, now = self._clock.to_motion(stamp), self._clock.to_motion(now)
+        pending = self._handover.pending
         reason, detail, skipped = check_timing(
             stamp, now, self.spec, self.cfg, newest.stamp if newest is not None else None,
-            self._pending.stamp if self._pending is not None else None)
+            pending.stamp if pending is not None else None)
         if reason:
             return self.note_rejection(reason, detail)
-        anchor_p, anchor_q = self._history.at(stamp)
-        self._seq += 1
         # integrated on the next plain ticks (executor/deferred.py), not here
-        self._pending = DeferredChunk(self._seq, np.array(chunk, dtype=float), stamp, self.dt,
-                                      anchor_p, anchor_q, self.cfg.interpolation == "cubic")
-        self._requests.answered(now)
+        seq = self._handover.accept(chunk, stamp, now, self._history.at(stamp),
+                                    self.cfg.interpolation == "cubic")
         self.stats.chunks_accepted += 1
-        return SubmitResult(True, skipped_steps=skipped, seq=self._seq)
+        return SubmitResult(True, skipped_steps=skipped, seq=seq)
 
     def note_clock_jump(self, delta_s: float) -> None:
         """The node clock jumped by ``delta_s`` (s) between two ticks (the node's clock jump
@@ -284,7 +307,7 @@ class ChunkExecutor(HandoverMixin, StopMoveMixin, LimitStageMixin, StatusMixin):
         if self._last is None:
             return TickCommand(now, "idle", None)
         jumps = self._clock.jumps
-        t = self._clock.advance(now, moving=self._state != "holding" or not self._at_rest())
+        t = self._clock.advance(now, moving=self._state != "holding" or not self._last.at_rest())
         if t is None:  # repeated (or non-finite) tick: the same command again
             return TickCommand(now, self._state, self._targets(self._last),
                                chunk_seq=self.chunk_seq, motion_time=self._last.t)
@@ -297,7 +320,7 @@ class ChunkExecutor(HandoverMixin, StopMoveMixin, LimitStageMixin, StatusMixin):
         if self._started and self._state == "running" and self._exhausted(t):
             self._begin_stop(watchdog=True)
         desired = self._desired(t)
-        cmd, limited = self._limit(desired, t, measured)
+        cmd, limited = self._limit(desired, t)
         self._last = cmd
         self._history.add(t, cmd.position, cmd.quat)
         if seam:
@@ -308,6 +331,25 @@ class ChunkExecutor(HandoverMixin, StopMoveMixin, LimitStageMixin, StatusMixin):
         return TickCommand(now, self._state, self._targets(cmd), seam, now if seam else None,
                            request, self.chunk_seq, skipped if seam else 0, limited, t)
 
+    def after_tick(self) -> None:
+        """Work for later ticks, done once the command is out (the node calls it after
+        publishing; optional: without it the same work is done on the tick that needs it,
+        with the same commands bit for bit). One of, per call: free the chunks the last
+        handover dropped (~50 us); the waiting chunk's next preparation stage (integration,
+        float rows: :class:`~hermite_vla_ros.executor.deferred.DeferredChunk`); the
+        strategy's :meth:`~hermite_vla_ros.executor.seams.base.SeamStrategy.prepare` (once per
+        chunk); when the next tick will hand over to it, the strategy's
+        :meth:`~hermite_vla_ros.executor.seams.base.SeamStrategy.ahead` from this tick's
+        command (the seam's plan, so the seam tick only checks and samples it)."""
+        self._handover.after_tick(self._last, self._active, self._state, self._started,
+                                  self._seam, self.cfg)
+
+    def unblended(self, t: float) -> PoseSample | None:
+        """Plain concatenation at ``t``: the chunk ``none`` would follow from the same history
+        (the newest in use, or the one before it until its horizon end while a leading seam
+        runs), without seam treatment or limits; None when no chunk is in use."""
+        return self._handover.unblended(t, self._active)
+
     def _late_tick(self, now: float, t: float) -> TickCommand:
         """A tick more than ``late_tick_factor`` periods after the last one (``t`` motion
         time): the driver has held the last command over the gap, so send it again and resume
@@ -316,7 +358,7 @@ class ChunkExecutor(HandoverMixin, StopMoveMixin, LimitStageMixin, StatusMixin):
         time: the gap's steps are skipped, as latency alignment skips steps), a stop is over,
         a move is planned again from here."""
         last = self._last
-        moving = self._state != "holding" or not self._at_rest()
+        moving = self._state != "holding" or not last.at_rest()
         if moving:
             self.stats.late_ticks += 1
             self.stats.last_late_tick_s = float(t - last.t)
@@ -329,12 +371,12 @@ class ChunkExecutor(HandoverMixin, StopMoveMixin, LimitStageMixin, StatusMixin):
                            floats=(rows[0], rows[1], zeros, zeros))
         self._last = held
         self._history.add(t, held.position, held.quat)
-        self._settling = False
+        self._stops.settling = False
         tr, self._transition, self._finished = self._transition, None, None
         if self._state == "running" and self._active is not None:
             self._replan_onto_reference(held)
         elif self._state == "moving" and isinstance(tr, MoveTrajectory):
-            self._move_to, self._state = tr.target, "holding"  # planned again from rest
+            self._stops.move_target, self._state = tr.target, "holding"  # planned again from rest
         elif self._state != "running":
             self._state = "holding"
         return TickCommand(now, self._state, self._targets(held), False, None,
@@ -343,6 +385,51 @@ class ChunkExecutor(HandoverMixin, StopMoveMixin, LimitStageMixin, StatusMixin):
     def _targets(self, m: MotionState) -> dict[str, EETarget]:
         return {a: EETarget(Pose(m.position[i].copy(), m.quat[i].copy()), float(m.gripper[i]))
                 for i, a in enumerate(self.arms)}
+
+    # ------------------------------------------------------------------ handovers
+    def _schedule(self, now: float, measured: Mapping[str, Pose] | None) -> tuple[bool, int]:
+        """Hand over to the waiting chunk when it is due. Returns (is_seam, skipped steps)."""
+        if not self._started:
+            return False, 0
+        pending = self._handover.take_due(now, self._active, self._state == "running",
+                                          self._seam, self.cfg)
+        if pending is None:
+            return False, 0
+        skipped = pending.steps_before(now)
+        if pending.T - skipped < self.cfg.min_remaining_steps:
+            self.note_rejection("too_late", f"chunk {pending.seq}: {skipped} of {pending.T} steps "
+                                f"elapsed at takeover; need >= executor.min_remaining_steps = "
+                                f"{self.cfg.min_remaining_steps} left")
+            self._handover.requests.clear()  # ask again at once
+            return False, 0
+        self._hand_over(pending.path, now, measured)
+        return True, skipped
+
+    def _hand_over(self, new: ChunkPath, now: float, measured: Mapping[str, Pose] | None) -> None:
+        start_pose = None
+        if self.cfg.blend_from == "measured" and measured is not None and set(measured) >= set(self.arms):
+            start_pose = (np.array([measured[a].position for a in self.arms], float),
+                          quat_normalize(np.array([measured[a].quat_xyzw for a in self.arms], float)))
+        new.t_start = now
+        seam = self._handover.takeover(self._last, self._active, self._state == "running", new,
+                                       now, start_pose, self._seam, self.cfg)
+        self._handover.handed_over(seam, now, self._transition)
+        self._active = new
+        self.stats.chunks_executed += 1
+        self._state = "running"
+        self._transition, self._stops.settling = None, False
+        self._reference = self._seam
+        try:
+            self._transition = self._seam.take_over(seam)
+        except BlendError as exc:
+            self._ruckig_failed(exc)
+
+    def _want_request(self, now: float) -> bool:
+        if not self._started or not self._handover.want_request(
+                now, self._active, self._state == "running", self._seam, self.cfg):
+            return False
+        self.stats.requests += 1
+        return True
 
     def _drop_seam_chunks(self) -> None:
         """The strategy forgets its chunks and is the reference again (see reconfigure)."""
@@ -353,35 +440,98 @@ class ChunkExecutor(HandoverMixin, StopMoveMixin, LimitStageMixin, StatusMixin):
         """Nothing left to run: the strategy says so, or the newest chunk ended more than one
         seam (plus two ticks) ago, whatever transition is still going on."""
         active = self._active
-        if active is None or now > active.end_time + self._seam_duration + 2 * self.control_period:
+        if active is None or now > active.end_time + self._handover.seam_duration(self.cfg) \
+                + 2 * self.control_period:
             return True
         return self._seam.exhausted(now, active, self._transition is not None)
 
+    # ------------------------------------------------------------------ the command
     def _follow(self, t: float) -> PoseSample:
         """The reference pose at ``t`` without transitions (the strategy's sample)."""
         return self._reference.sample(t, self._active, self.cfg)
 
+    def _follow_rows(self, times: list[float]) -> list | None:
+        """``_follow`` at ``times`` in plain floats where the reference is the plain running
+        chunk (a strategy that does not override ``SeamStrategy.sample``: ``_follow(t)`` is
+        ``active.sample(t)`` then), else None."""
+        active = self._active
+        if active is None or type(self._reference).sample is not SeamStrategy.sample:
+            return None
+        return [(p, q, (active, g)) for p, q, g in active.samples_f(times)]
+
     def _desired(self, now: float) -> PoseSample:
         self._finished = None
         tr = self._transition
+        stops = self._stops
         if tr is not None:
             if isinstance(tr, (StopTrajectory, MoveTrajectory)):
                 s = tr.sample(now)
                 if tr.done(now):  # ``holding`` once the command itself is at rest there
-                    self._transition, self._finished, self._settling = None, tr, True
+                    self._transition, self._finished, stops.settling = None, tr, True
                 return s
             if not tr.done(now):
                 return tr.sample(now)
             self._transition = None
         if self._state == "running" and self._active is not None:
             return self._follow(now)
-        if self._settling:  # brake the command itself to rest (bounded, a few ticks)
-            if not self._at_rest():
+        if stops.settling:  # brake the command itself to rest (bounded, a few ticks)
+            if not self._last.at_rest():
                 return self._last.pose()
-            self._settling = False
+            stops.settling = False
             self._state = "holding"
-        if self._state == "holding" and self._move_to is not None and self._at_rest():
+        if self._state == "holding" and stops.move_target is not None and self._last.at_rest():
             self._start_move()
             if self._transition is not None:
                 return self._transition.sample(now)
         return self._last.pose()
+
+    def _limit(self, desired: PoseSample, now: float) -> tuple[MotionState, bool]:
+        """The limiter's stages (:meth:`~.limit_stage.Limiter.limit`): the command at ``now``."""
+        tr = self._transition if self._transition is not None else self._finished
+        return self.limiter.limit(
+            self._last, desired, now, running=self._state == "running", planned=tr,
+            can_replan=lambda: self._state == "running" and self._active is not None,
+            replan_spacing_s=self._handover.seam_duration(self.cfg),
+            replan=self._replan_onto_reference, stats=self.stats)
+
+    def _replan_onto_reference(self, start: MotionState) -> Transition | None:
+        """A Ruckig transition from ``start`` onto the reference (or the hold pose)."""
+        ref = FunctionPath(self._follow, rows=self._follow_rows) if self._active is not None \
+            else HoldPath(start.pose())
+        try:
+            self._transition = self.limiter.transition_onto(
+                start, ref, self._handover.seam_duration(self.cfg), self.control_period)
+        except BlendError as exc:
+            self._ruckig_failed(exc, start)
+        return self._transition
+
+    # ------------------------------------------------------------------ stops and moves
+    def _ruckig_failed(self, exc: BlendError, start: MotionState | None = None) -> None:
+        plan_failed(self.stats, exc)
+        self._begin_stop(watchdog=False, start=start)
+
+    def _begin_stop(self, watchdog: bool, start: MotionState | None = None) -> None:
+        self._active = None
+        if not self._started:
+            self._handover.pending = None
+        self._drop_seam_chunks()
+        self.stats.watchdog_stops += int(watchdog)
+        self._plan_stop(start)
+
+    def _plan_stop(self, start: MotionState | None = None) -> None:
+        """Decelerate to rest from ``start`` (default: the last command); state ``stopping``.
+        Already ``holding`` with nothing planned: stay holding. The hold's command is
+        constant (the final limiter brings any residue to rest), and a stop planned from the
+        finite differences of its first tick (e.g. a reset pose pulled inside the box) would
+        move the held command again."""
+        self._stops.settling = False
+        if start is None and self._state == "holding" and self._transition is None:
+            return
+        self._transition = self._stops.stop(start if start is not None else self._last,
+                                            self.stats)
+        self._state = "stopping" if self._transition is not None else "holding"
+
+    def _start_move(self) -> None:
+        """Plan the requested move from the (resting) last command."""
+        self._transition = self._stops.move(self._last, self.stats)
+        self._state = "moving" if self._transition is not None else "holding"

@@ -91,6 +91,11 @@ class MotionState:
         hp = 0.5 * p
         return [v + hp * a for v, a in zip(self.velocity_f(), self.acceleration_f())]
 
+    def at_rest(self) -> bool:
+        """Velocity and acceleration at round-off level (1e-9, 1e-6)."""
+        return bool(np.abs(self.velocity).max() <= 1e-9
+                    and np.abs(self.acceleration).max() <= 1e-6)
+
     def pose(self) -> PoseSample:
         """The commanded poses and grippers as a (copied) :class:`PoseSample`."""
         return PoseSample(self.position.copy(), self.quat.copy(), self.gripper.copy())
