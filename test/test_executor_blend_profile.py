@@ -1,4 +1,4 @@
-"""Ruckig seam profiles (executor/blend.py, seams/ruckig.py): the closed-form least peak
+"""Ruckig seam profiles (executor/blend.py, seam_error.py, seams/ruckig.py): the closed-form least peak
 acceleration, one plan per seam that lands in time, and the profiles' measured trade-off on
 the synthetic jumping-seam stream (real executor core, real Ruckig)."""
 from __future__ import annotations
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from hermite_vla_ros.analysis.sweep import _stream_window
-from hermite_vla_ros.executor.blend import RAMP_SHARE, SYNC_MARGIN, min_acceleration_limits
+from hermite_vla_ros.executor.seam_error import RAMP_SHARE, SYNC_MARGIN, min_acceleration_limits
 from hermite_vla_ros.executor.config import ExecutorConfig
 from hermite_vla_ros.bench.synthetic import FlatPolicy, run_stream, seam_ratio
 from vla_contracts.chunk_spec import ChunkSpec
@@ -25,15 +25,15 @@ def test_min_acceleration_is_the_bang_bang_minimum():
     rng = np.random.default_rng(0)
     x, v = rng.normal(size=500), rng.normal(size=500)
     T = 0.4
-    acc, jerk = min_acceleration_limits(x, v, np.zeros(500), T, np.full(500, 1e4),
-                                        np.full(500, 1e6))
+    acc, jerk = map(np.array, min_acceleration_limits(
+        x.tolist(), v.tolist(), [0.0] * 500, T, [1e4] * 500, [1e6] * 500))
     A = acc * (1 - 2 * RAMP_SHARE) / SYNC_MARGIN
     times = np.array([_min_time(xi, vi, Ai) for xi, vi, Ai in zip(x, v, A)])
     assert np.allclose(times, T, rtol=1e-6)  # exactly in time: no smaller A would do
     assert np.allclose(jerk, acc / (RAMP_SHARE * T))
     # limits: never above amax, never below the start's acceleration error
-    acc2, _ = min_acceleration_limits(x, v, np.full(500, 3.0), T, np.full(500, 2.0),
-                                      np.full(500, 1e9))
+    acc2 = np.array(min_acceleration_limits(x.tolist(), v.tolist(), [3.0] * 500, T, [2.0] * 500,
+                                            [1e9] * 500)[0])
     assert np.all(acc2 >= 3.0) and np.all(acc2 <= 3.0 * (1 + 1e-6))
 
 

@@ -1,6 +1,7 @@
 """The executor's plain-float seam and tick arithmetic (executor/path.py float methods,
-executor/seam_floats.py) gives the numpy formulations' results bit for bit: the reference implementations below are the numpy
-code these replaced (so recorded bags keep replaying exactly)."""
+executor/seam_error.py) gives the numpy formulations' results bit for bit: the reference
+implementations below are the numpy code these replaced (so recorded bags keep replaying
+exactly)."""
 from __future__ import annotations
 
 import math
@@ -12,7 +13,7 @@ from hermite_vla_ros.executor import blend as B
 from hermite_vla_ros.executor.motion import MotionState
 from hermite_vla_ros.executor.path import ChunkPath, FunctionPath, HoldPath, PoseSample
 from hermite_vla_ros.executor.seams.landing import LandingPath
-from hermite_vla_ros.executor.seam_floats import min_acceleration_limits_f
+from hermite_vla_ros.executor import seam_error as SE
 from vla_contracts import rotations as R
 
 
@@ -156,35 +157,18 @@ def test_start_error_and_add_error_bit_exact():
         for path, ref in ((c, lambda s: ref_chunk_sample(c, s)), (lp, ref_lp.sample),
                           (fn, lambda s: ref_chunk_sample(c, s)),
                           (fn_rows, lambda s: ref_chunk_sample(c, s))):
-            got = B.start_error(st, path, h, pose)
+            got = SE.start_error(st, path, h, pose)
             want = ref_start_error(st, ref, h, pose)
-            assert all(np.array_equal(a, b) for a, b in zip(got, want))
+            assert all(np.array_equal(np.array(a), b) for a, b in zip(got, want))
             e = rng.normal(0, 1e-2, 6 * n)
             p = ref(t)
             want_s = PoseSample(p.position + e.reshape(-1, 6)[:, :3],
                                 R.from_rel_rotvec(e.reshape(-1, 6)[:, 3:], p.quat), p.gripper)
-            assert _same(B.add_error(path, t, e), want_s)
+            assert _same(SE.add_error(path, t, e.tolist()), want_s)
         hold = HoldPath(PoseSample(st.position, st.quat, st.gripper))
-        got = B.start_error(st, hold, h)
+        got = SE.start_error(st, hold, h)
         want = ref_start_error(st, hold.sample, h)
-        assert all(np.array_equal(a, b) for a, b in zip(got, want))
-
-
-def test_min_acceleration_limits_floats_bit_exact():
-    rng = np.random.default_rng(3)
-    for i in range(1500):
-        n = 12
-        sc = 10.0 ** rng.integers(-7, 1)
-        x, v = rng.normal(0, sc, n), rng.normal(0, sc, n)
-        a0 = rng.normal(0, sc, n) * rng.integers(0, 2)
-        if i % 4 == 0:
-            x[::3], v[1::4] = 0.0, 0.0
-        T = float(rng.uniform(0.005, 0.5))
-        am, jm = rng.uniform(0.01, 10, n), rng.uniform(1, 1e4, n)
-        want = B.min_acceleration_limits(x, v, a0, T, am, jm)
-        got = min_acceleration_limits_f(x.tolist(), v.tolist(), a0.tolist(), T, am.tolist(),
-                                        jm.tolist(), B.RAMP_SHARE, B.SYNC_MARGIN)
-        assert np.array_equal(want[0], got[0]) and np.array_equal(want[1], got[1])
+        assert all(np.array_equal(np.array(a), b) for a, b in zip(got, want))
 
 
 def test_reused_planner_plans_what_a_fresh_ruckig_plans():
@@ -208,7 +192,7 @@ def test_reused_planner_plans_what_a_fresh_ruckig_plans():
                 assert first[key] == (b.duration, traj)
             first[key] = (b.duration, traj)
     # and a fresh Ruckig with the same input plans the same trajectory
-    otg, inp = B.planner(6)
+    otg, inp = SE.planner(6)
     fresh = ruckig.Trajectory(6)
     ruckig.Ruckig(6).calculate(inp, fresh)
     mine = ruckig.Trajectory(6)

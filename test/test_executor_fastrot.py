@@ -1,10 +1,11 @@
-"""The executor's fast per-tick rotation helpers and chunk integration give the shared
-implementations' results bit for bit (recorded bags replay exactly only then)."""
+"""The executor's per-tick rotation rows (executor/rotation_rows.py) and chunk integration
+give the shared implementations' results bit for bit (recorded bags replay exactly only
+then)."""
 from __future__ import annotations
 
 import numpy as np
 
-from hermite_vla_ros.executor import fastrot as F
+from hermite_vla_ros.executor import rotation_rows as F
 from hermite_vla_ros.executor.integrate import euler_xyz_to_quat_fast, integrate_chunk_fast
 from vla_contracts import rotations as R
 from vla_contracts.deltas import integrate_chunk
@@ -15,7 +16,11 @@ def _eq(a, b) -> bool:
         else np.array_equal(a, b)
 
 
-def test_rotation_helpers_bit_exact():
+def _rows(x: np.ndarray) -> list:
+    return [tuple(r) for r in np.asarray(x, dtype=np.float64).tolist()]
+
+
+def test_rotation_rows_bit_exact():
     rng = np.random.default_rng(7)
     for n in (1, 2, 3):
         for _ in range(600):
@@ -23,20 +28,18 @@ def test_rotation_helpers_bit_exact():
             b = R.quat_normalize(rng.normal(size=(n, 4)))
             r = rng.normal(0, 1.0, (n, 3)) * 10.0 ** rng.integers(-14, 1)
             tiny = R.quat_normalize(np.concatenate([r * 1e-9, np.ones((n, 1))], axis=1))
-            assert _eq(R.quat_mul(a, b), F.quat_mul(a, b))
-            assert _eq(R.quat_to_rotvec(a), F.quat_to_rotvec(a))
-            assert _eq(R.quat_to_rotvec(tiny), F.quat_to_rotvec(tiny))
-            assert _eq(R.quat_from_rotvec(r), F.quat_from_rotvec(r))
-            assert _eq(R.rel_rotvec(a, b), F.rel_rotvec(a, b))
-            assert _eq(R.from_rel_rotvec(r, b), F.from_rel_rotvec(r, b))
+            assert _eq(R.quat_mul(a, b), np.array([F.qmul_f(x, y) for x, y in
+                                                   zip(_rows(a), _rows(b))]))
+            assert _eq(R.quat_to_rotvec(a), np.array(F.to_rotvecs_f(_rows(a))))
+            assert _eq(R.quat_to_rotvec(tiny), np.array(F.to_rotvecs_f(_rows(tiny))))
+            assert _eq(R.quat_from_rotvec(r), np.array(F.from_rotvecs_f(_rows(r))))
+            assert _eq(R.rel_rotvec(a, b), np.array(F.rel_rotvecs_f(list(zip(_rows(a),
+                                                                             _rows(b))))))
         for q in ([0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0, -1.0], [0.0, 1.0, 0.0, 0.0]):
             qq = np.tile(q, (n, 1))
-            assert _eq(R.quat_to_rotvec(qq), F.quat_to_rotvec(qq))
+            assert _eq(R.quat_to_rotvec(qq), np.array(F.to_rotvecs_f(_rows(qq))))
         z = np.zeros((n, 3))
-        assert _eq(R.quat_from_rotvec(z), F.quat_from_rotvec(z))
-    # other shapes fall back to the shared functions
-    a = R.quat_normalize(rng.normal(size=(5, 2, 4)))
-    assert _eq(R.quat_mul(a, a), F.quat_mul(a, a))
+        assert _eq(R.quat_from_rotvec(z), np.array(F.from_rotvecs_f(_rows(z))))
 
 
 def test_chunk_integration_bit_exact():

@@ -14,7 +14,7 @@ start's error (position, velocity, acceleration w.r.t. the new path) to zero.
   ``independent_min_durations``), so the seam is a smooth S-curve, not a full-jerk
   bang-bang; the configured limits can only make it longer.
 - ``HermiteBlend`` (:mod:`hermite_vla_ros.executor.seams.hermite`) builds on the same error
-  (:func:`start_error`, :func:`add_error`).
+  (:mod:`hermite_vla_ros.executor.seam_error`).
 Stops and moves to a pose live in :mod:`hermite_vla_ros.executor.stops`.
 Constructors raise :class:`BlendError` when Ruckig fails; callers then stop or hold.
 """
@@ -23,12 +23,12 @@ from __future__ import annotations
 import numpy as np
 import ruckig
 
-from hermite_vla_ros.executor.fastrot import from_rel_rotvec, rel_rotvec
+from hermite_vla_ros.executor.rotation_rows import from_rotvecs_f, qmul_f, rel_rotvecs_f
 from hermite_vla_ros.executor.motion import MotionState, Path, floats
 from hermite_vla_ros.executor.path import PoseSample, velocity_f
-from hermite_vla_ros.executor.seam_floats import (WIDEN, add_error_f, const_floats, fill_input,
-                                                  min_acceleration_limits_f, planner,
-                                                  on_path_errors_f, start_error_f)
+from hermite_vla_ros.executor.seam_error import (WIDEN, add_error, const_floats, fill_input,
+                                                 min_acceleration_limits, on_path_errors,
+                                                 planner, start_error)
 
 
 PATH_SHARE = 0.9
@@ -45,13 +45,17 @@ class BlendError(RuntimeError):
 
 def to_chart(position: np.ndarray, quat: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
     """Pose (n, 3) / (n, 4) -> flat chart vector (6n,) around ``q_ref``."""
-    return np.concatenate([position, rel_rotvec(quat, q_ref)], axis=-1).reshape(-1)
+    rv = rel_rotvecs_f(list(zip(np.asarray(quat, dtype=np.float64).tolist(),
+                                np.asarray(q_ref, dtype=np.float64).tolist())))
+    return np.concatenate([position, np.array(rv).reshape(-1, 3)], axis=-1).reshape(-1)
 
 
 def from_chart(x: np.ndarray, q_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Flat chart vector (6n,) -> position (n, 3), quat (n, 4)."""
     x = np.asarray(x, dtype=np.float64).reshape(-1, 6)
-    return x[:, :3].copy(), from_rel_rotvec(x[:, 3:], q_ref)
+    qs = from_rotvecs_f(x[:, 3:].tolist())
+    return x[:, :3].copy(), np.array([qmul_f(a, b) for a, b in
+                                      zip(qs, np.asarray(q_ref, dtype=np.float64).tolist())])
 
 
 def ruckig_input(n_dof: int, x0, v0, a0, vmax, amax, jmax) -> ruckig.InputParameter:
@@ -74,85 +78,16 @@ def plan_ruckig(otg: ruckig.Ruckig, inp: ruckig.InputParameter, what: str) -> ru
     return traj
 
 
-def start_error(start: MotionState, path: Path, h: float,
-                start_pose: tuple[np.ndarray, np.ndarray] | None = None
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Error of the start state w.r.t. ``path`` at ``start.t``, flat (6n,) each: position
-    (chart around the path's orientation), velocity, acceleration, and the velocity error
-    against the path's backward difference (zero iff the path continues the commanded motion
-    exactly).
-
-    Velocities are estimated *at* ``start.t`` to second order from finite differences with
-    step ``h``: the command's backward difference plus ``h/2`` times its acceleration, the
-    path's forward difference minus ``h/2`` times its forward acceleration (or the command's
-    exact continuous state when it came from a planned trajectory). So a path through the
-    commanded motion has (to O(h^2)) zero error and the command's velocity and acceleration
-    stay continuous through the seam."""
-    return tuple(np.array(x) for x in start_error_f(start, path, h, start_pose))
-
-
 def continues(start: MotionState, path: Path, h: float, tol: float = 1e-9) -> bool:
     """True when ``path`` passes through the last commanded pose with the same (finite-
     difference) velocity: the new chunk continues the motion exactly and needs no seam."""
-    e0, dv = on_path_errors_f(start, path, h)
+    e0, dv = on_path_errors(start, path, h)
     return all(abs(x) < tol for x in e0) and all(abs(x) * h < tol for x in dv)
 
-
-def add_error(path: Path, t: float, e: np.ndarray) -> PoseSample:
-    """``path(t)`` displaced by the flat chart error ``e`` (6n,) (position m, rotation vector rad)."""
-    return add_error_f(path, t, floats(e))
-
-
-RAMP_SHARE = 0.15
-"""``min_acceleration`` profile: each jerk ramp takes this share of the seam duration."""
-
-SYNC_MARGIN = 1.0
-"""``min_acceleration`` profile: factor on the closed-form limits (whose estimate of the jerk
-ramps' cost ignores the start acceleration, so ~65 % of landing plans come out a little late
-and take a second Ruckig call, the fallback). Measured on the sim_record bag (T=50 W=20,
-none rho 9.4) at the defaults: 1.2 cuts the late plans to 7 % but raises the windowed seam
-from 0.33x to 0.34x of plain concatenation's (rho 0.98 either way), so 1.0 is kept."""
-
-_SIGMA_ROOT = (np.array([[1.0], [1.0], [-1.0], [-1.0]]), np.array([[1.0], [-1.0], [1.0], [-1.0]]))
 
 LATE_SHARE = 0.1
 """``min_acceleration`` profile: a plan up to this share longer than ``blend_steps`` is kept
 (re-planning it would cost a second Ruckig call on the seam tick)."""
-
-
-def min_acceleration_limits(e0: np.ndarray, v0: np.ndarray, a0: np.ndarray, duration_s: float,
-                            amax: np.ndarray, jmax: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per-DOF acceleration and jerk limits for a seam that brings the error ``(e0, v0)``
-    (flat, m / m/s; rad / rad/s) to rest at zero in ``duration_s`` with the least peak
-    acceleration (closed form, no search: one Ruckig call plans the seam).
-
-    The bang-bang minimum of a double integrator: for ``sigma`` in {+1, -1} (which way the
-    first phase accelerates), ``A = (y + sigma v0) / T`` with ``y = 2 sigma e0 / T +-
-    sqrt(4 e0^2 / T^2 + 4 e0 v0 / T + 2 v0^2) >= 0`` (the minimum time ``(sigma v0 + y) / A``
-    equal to ``T``), the smallest ``A > 0`` whose switching side ``sign(e0 + v0 |v0| / (2 A))``
-    is ``sigma``. Jerk ramps of :data:`RAMP_SHARE` of ``T`` (``J = A / (RAMP_SHARE T)``)
-    cost acceleration: ``A`` is raised by ``1 / (1 - 2 RAMP_SHARE)`` (times
-    :data:`SYNC_MARGIN`); never below ``|a0|`` (the start's acceleration error) nor above
-    ``amax``, jerk within ``jmax``. On the deviation / peak-acceleration trade-off this profile is
-    near the bang-bang frontier (``max|e| * max|e''| >= v0^2 / 2`` for a pure velocity
-    error), where lowering the jerk alone (``_soft_jerk``) gives triangular acceleration
-    pulses with about twice the peak for the same duration.
-    """
-    T = max(float(duration_s), 1e-6)
-    x, v = np.asarray(e0, float), np.asarray(v0, float)
-    disc = np.sqrt(np.maximum(4 * x * x / T ** 2 + 4 * x * v / T + 2 * v * v, 0.0))
-    sigma, root = _SIGMA_ROOT  # the four (sigma, root sign) cases at once, (4, 1)
-    y = 2 * sigma * x / T + root * disc  # y = T A - sigma v = 2 sqrt(sigma x A + v^2/2)
-    A = (y + sigma * v) / T
-    pos = (A > 0) & (y >= 0)
-    side = np.sign(x + v * np.abs(v) / (2 * np.where(pos, A, 1.0)))
-    ok = pos & ((side == sigma) | (side == 0))
-    best = np.where(ok, A, np.inf).min(axis=0)
-    best = np.where(np.isfinite(best), best, 0.0) * (SYNC_MARGIN / (1.0 - 2.0 * RAMP_SHARE))
-    floor = np.abs(np.asarray(a0, float)) * (1 + 1e-9)
-    acc = np.maximum(np.clip(best, 1e-6 * amax, amax), floor)
-    jerk = np.clip(acc / (RAMP_SHARE * T), 1e-6 * jmax, jmax)
-    return acc, jerk
 
 
 class RuckigBlend:
@@ -163,7 +98,7 @@ class RuckigBlend:
     acceleration (a target at rest: every duration above the minimum is reachable), with
     ``minimum_duration = duration_s``; jerk lowered per axis to the least that finishes in
     time. Longer than ``duration_s`` only when the limits force it. Planned in plain floats
-    with one reused Ruckig instance per thread (:mod:`~hermite_vla_ros.executor.seam_floats`);
+    with one reused Ruckig instance per thread (:mod:`~hermite_vla_ros.executor.seam_error`);
     sampled with one Ruckig ``at_time`` per tick (``sample`` and ``state`` at one time share
     it).
 
@@ -195,7 +130,7 @@ class RuckigBlend:
         self.t0 = start.t
         self.path = path
         self._at_cache: tuple[float, tuple] | None = None
-        e0, de0, dde0, _ = start_error_f(start, path, h, start_pose)
+        e0, de0, dde0, _ = start_error(start, path, h, start_pose)
         n_dof = len(e0)
         otg, inp = planner(n_dof)
         vmax, amax, jmax = const_floats(vmax), const_floats(amax), const_floats(jmax)
@@ -233,8 +168,7 @@ class RuckigBlend:
         a plan more than :data:`LATE_SHARE` longer than asked (the jerk ramps' estimate was
         short, e.g. for a large start acceleration) is re-planned with 1.5x the
         acceleration (and 2.25x the jerk), at most twice."""
-        acc, jerk = min_acceleration_limits_f(e0, de0, dde0, want, amax, jmax, RAMP_SHARE,
-                                              SYNC_MARGIN)
+        acc, jerk = min_acceleration_limits(e0, de0, dde0, want, amax, jmax)
         floor = [abs(a) * WIDEN for a in dde0]
         for _ in range(3):
             inp.max_acceleration = acc
@@ -288,7 +222,7 @@ class RuckigBlend:
         return hit[1]
 
     def sample(self, t: float) -> PoseSample:
-        return add_error_f(self.path, t, self._at(t)[0])
+        return add_error(self.path, t, self._at(t)[0])
 
     def state_f(self, t: float) -> tuple[list[float], list[float]]:
         """Continuous velocity and acceleration (flat 6n floats) of the command at ``t``."""

@@ -26,7 +26,7 @@ from hermite_vla_ros.executor.limiter_types import Limits
 from hermite_vla_ros.executor.limits import divided_differences_f, violations
 from hermite_vla_ros.executor.motion import MotionState
 from hermite_vla_ros.executor.path import PoseSample
-from hermite_vla_ros.executor.seam_floats import const_floats
+from hermite_vla_ros.executor.seam_error import const_floats
 from hermite_vla_ros.executor.seams.base import Transition
 from hermite_vla_ros.executor.stops import stop_time_bound
 from hermite_vla_ros.executor.types import ExecutorStats

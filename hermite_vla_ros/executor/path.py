@@ -11,7 +11,7 @@ is the anchor, after the last step the last pose. Shapes use ``n`` = number of a
 
 Every path also answers in plain floats (:meth:`ChunkPath.samples_f`, :func:`samples_f`,
 :func:`velocity_f`: per instant one row per arm, several instants per call, sin/cos from
-:mod:`hermite_vla_ros.executor.fastrot`): the seam planner's path samples make no numpy calls.
+:mod:`hermite_vla_ros.executor.rotation_rows`): the seam planner's path samples make no numpy calls.
 The numpy methods (``sample``, ``velocity``) are built on them, with the arithmetic of the
 former numpy implementations element for element (bit for bit:
 test/test_executor_fastpath.py).
@@ -24,8 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hermite_vla_ros.executor.fastrot import (Row, from_rotvecs_f, qmul_f, quat_from_rotvec,
-                                              quat_mul, rel_rotvecs_f)
+from hermite_vla_ros.executor.rotation_rows import Row, from_rotvecs_f, qmul_f, rel_rotvecs_f
 from hermite_vla_ros.executor.integrate import integrate_chunk_fast
 from vla_contracts.rotations import quat_to_rotvec
 
@@ -45,10 +44,6 @@ class PoseSample:
 FloatSample = tuple[list[Row], list[Row], object]
 """One instant in plain floats: position rows (n x 3, m), xyzw rows (n x 4) and a gripper
 token (:meth:`ChunkPath.gripper_at` turns it into the (n,) array)."""
-
-
-def _is_f64(*arrays: np.ndarray | None) -> bool:
-    return all(a is None or (isinstance(a, np.ndarray) and a.dtype == np.float64) for a in arrays)
 
 
 class StepTimes:
@@ -135,7 +130,7 @@ class ChunkPath(StepTimes):
             rows = self._flat()
         hit = rows[0].get(j)
         if hit is None:
-            flat, n = rows[3], self.positions.shape[1]
+            flat, n = rows[2], self.positions.shape[1]
             arms = [flat[(j * n + a) * 13:(j * n + a + 1) * 13] for a in range(n)]
             hit = rows[0][j] = ([r[0:3] for r in arms],
                                 None if self.tangents is None else [r[3:6] for r in arms],
@@ -159,17 +154,14 @@ class ChunkPath(StepTimes):
         allf[:, :, 6:10] = self.quats
         allf[:T, :, 10:13] = self.step_rotvecs
         allf[T, :, 10:13] = 0.0
-        ok = _is_f64(self.positions, self.quats, self.step_rotvecs, self.tangents)
-        self._rows = ({}, {}, ok, allf.reshape(-1).tolist())
+        self._rows = ({}, {}, allf.reshape(-1).tolist())
         return self._rows
 
     def samples_f(self, times: list[float]) -> list[FloatSample]:
         """:meth:`sample` at each of ``times`` (s) in plain floats (one sin/cos call for all;
         the last few instants are remembered: the path does not change)."""
         rows = self._rows if self._rows is not None else self._flat()
-        memo, ok = rows[1], rows[2]
-        if not ok:
-            return [_to_float(self._sample_np(t)) for t in times]
+        memo = rows[1]
         stamp, dt, T = self.stamp, self.dt, self.T
         out, rots, slots = [], [], []
         for t in times:
@@ -214,22 +206,6 @@ class ChunkPath(StepTimes):
         pos, quat, g = self.samples_f([t])[0]
         return PoseSample(np.array(pos), np.array(quat), self.gripper_at(g), rows=(pos, quat))
 
-    def _sample_np(self, t: float) -> PoseSample:
-        """:meth:`sample` in numpy (arrays that are not float64)."""
-        u = (t - self.stamp) / self.dt
-        j = int(min(max(math.floor(u), 0), self.T - 1))
-        f = min(max(u - j, 0.0), 1.0)
-        if self.tangents is not None and 0.0 < f < 1.0:
-            f2, f3 = f * f, f * f * f
-            pos = ((2 * f3 - 3 * f2 + 1) * self.positions[j] + (f3 - 2 * f2 + f) * self.tangents[j]
-                   + (-2 * f3 + 3 * f2) * self.positions[j + 1] + (f3 - f2) * self.tangents[j + 1])
-        else:
-            pos = self.positions[j] + f * (self.positions[j + 1] - self.positions[j])
-        quat = quat_mul(quat_from_rotvec(f * self.step_rotvecs[j]), self.quats[j]) if f > 0 \
-            else self.quats[j].copy()
-        g = int(min(max(math.ceil(u - 1e-6) - 1, 0), self.T - 1))
-        return PoseSample(pos, quat, g)
-
     def velocity_f(self, t: float) -> list[float]:
         """:meth:`velocity` flat (6n,) in plain floats."""
         u = (t - self.stamp) / self.dt
@@ -238,8 +214,6 @@ class ChunkPath(StepTimes):
             return [0.0] * (6 * n)
         j = int(min(max(math.floor(u + 1e-9), 0), self.T - 1))
         Pj, _, _, Rj = self._step(j)
-        if not self._rows[2]:
-            return self._velocity_np(t).reshape(-1).tolist()
         dt, out = self.dt, []
         for pa, pb, r in zip(Pj, self._step(j + 1)[0], Rj):
             out += [(b - a) / dt for a, b in zip(pa, pb)]
@@ -252,13 +226,6 @@ class ChunkPath(StepTimes):
         At a step time the outgoing step's velocity is returned; outside the chunk, zero.
         """
         return np.array(self.velocity_f(t)).reshape(-1, 6)
-
-    def _velocity_np(self, t: float) -> np.ndarray:
-        u = (t - self.stamp) / self.dt
-        j = int(min(max(math.floor(u + 1e-9), 0), self.T - 1))
-        lin = (self.positions[j + 1] - self.positions[j]) / self.dt
-        return np.concatenate([lin, self.step_rotvecs[j] / self.dt], axis=-1)
-
 
 def _to_float(s: PoseSample) -> FloatSample:
     if s.rows is not None:

@@ -33,7 +33,7 @@ import math
 import numpy as np
 
 from hermite_vla_ros.executor.blend import BlendError, continues
-from hermite_vla_ros.executor.fastrot import from_rotvecs_f, qmul_f, rel_rotvecs_f
+from hermite_vla_ros.executor.rotation_rows import from_rotvecs_f, qmul_f, rel_rotvecs_f
 from hermite_vla_ros.executor.path import PoseSample
 from hermite_vla_ros.executor.seams.base import SeamStrategy, Takeover, Transition
 from hermite_vla_ros.executor.seams.ahead import plan_key, same_key

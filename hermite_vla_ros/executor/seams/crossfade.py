@@ -5,10 +5,12 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from hermite_vla_ros.executor.motion import Path
 from hermite_vla_ros.executor.path import ChunkPath, HoldPath, PoseSample
 from hermite_vla_ros.executor.seams.base import SeamStrategy, Takeover, Transition
-from hermite_vla_ros.executor.fastrot import from_rel_rotvec, rel_rotvec
+from hermite_vla_ros.executor.rotation_rows import from_rotvecs_f, qmul_f, rel_rotvecs_f
 
 if TYPE_CHECKING:
     from hermite_vla_ros.executor.config import ExecutorConfig
@@ -18,7 +20,10 @@ def crossfade(old: PoseSample, new: PoseSample, w: float) -> PoseSample:
     """``(1 - w) * old + w * new``: linear in translation, geodesic in rotation; the gripper
     is the new chunk's (it is absolute and not blended)."""
     p = (1.0 - w) * old.position + w * new.position
-    q = from_rel_rotvec(w * rel_rotvec(new.quat, old.quat), old.quat)
+    q_old = old.quat.tolist()
+    rel = rel_rotvecs_f(list(zip(new.quat.tolist(), q_old)))
+    qs = from_rotvecs_f([tuple(w * x for x in r) for r in rel])
+    q = np.array([qmul_f(a, b) for a, b in zip(qs, q_old)])
     return PoseSample(p, q, new.gripper.copy())
 
 

@@ -7,10 +7,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from hermite_vla_ros.executor.blend import add_error, start_error
 from hermite_vla_ros.executor.motion import MotionState, Path
 from hermite_vla_ros.executor.path import PoseSample
 from hermite_vla_ros.executor.seams.ahead import AheadPlanned
+from hermite_vla_ros.executor.seam_error import add_error, start_error
 from hermite_vla_ros.executor.seams.base import Takeover, Transition
 from policy_server.hermite.basis import hermite_basis
 
@@ -30,15 +30,15 @@ class HermiteBlend:
         self.duration = float(duration_s)
         e0, de0, _, _ = start_error(start, path, h, start_pose)
         self.e0 = e0
-        self.m0 = de0 * self.duration
+        self.m0 = [d * self.duration for d in de0]
 
     def done(self, t: float) -> bool:
         return t - self.t0 >= self.duration - 1e-9
 
     def sample(self, t: float) -> PoseSample:
         u = min(max((t - self.t0) / self.duration, 0.0), 1.0)
-        h00, h10, _, _ = hermite_basis(np.asarray(u))
-        return add_error(self.path, t, h00 * self.e0 + h10 * self.m0)
+        h00, h10, _, _ = (float(b) for b in hermite_basis(np.asarray(u)))
+        return add_error(self.path, t, [h00 * e + h10 * m for e, m in zip(self.e0, self.m0)])
 
 
 class HermiteSeam(AheadPlanned):

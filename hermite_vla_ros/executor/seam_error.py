@@ -1,11 +1,11 @@
-"""The seam planner's state and path arithmetic in plain floats (no per-sample numpy calls).
+"""The seam's error arithmetic (the one implementation; plain floats, no per-sample numpy
+calls): the start's error against a path, a path displaced by an error, the closed-form
+``min_acceleration`` limits, and one Ruckig instance per thread (:func:`planner`).
 
 A numpy call on a (6,) array costs ~1 us warm and ~10 us in a tick whose caches are cold
-(a seam tick, which runs code the other ticks do not); these functions do the operations of
-the numpy formulations in :mod:`hermite_vla_ros.executor.blend` per element in the same
-order (IEEE-754 gives the same bits; test/test_executor_fastpath.py), on flat ``6n`` float
-lists (per arm ``x y z`` m then rotation vector rad, and their derivatives), and keep one
-Ruckig instance per thread (:func:`planner`).
+(a seam tick, which runs code the other ticks do not), so these work on flat ``6n`` float
+lists (per arm ``x y z`` m then rotation vector rad, and their derivatives); their results
+equal the numpy formulations they replaced bit for bit (test/test_executor_fastpath.py).
 """
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ import threading
 import numpy as np
 import ruckig
 
-from hermite_vla_ros.executor.fastrot import from_rotvecs_f, qmul_f, rel_rotvecs_f
+from hermite_vla_ros.executor.rotation_rows import from_rotvecs_f, qmul_f, rel_rotvecs_f
 from hermite_vla_ros.executor.motion import MotionState, Path, floats
 from hermite_vla_ros.executor.path import PoseSample, gripper_of, samples_f
 
@@ -73,11 +73,21 @@ def planner(n_dof: int) -> tuple[ruckig.Ruckig, ruckig.InputParameter]:
     return hit
 
 
-def start_error_f(start: MotionState, path: Path, h: float,
+def start_error(start: MotionState, path: Path, h: float,
                   start_pose: tuple[np.ndarray, np.ndarray] | None = None
                   ) -> tuple[list[float], list[float], list[float], list[float]]:
-    """:func:`start_error` as flat float lists (6n each): four path samples with one sin/cos
-    call, the five rotation vectors with one arctan2 call, no other numpy calls."""
+    """Error of the start state w.r.t. ``path`` at ``start.t``, flat (6n,) float lists each:
+    position (chart around the path's orientation), velocity, acceleration, and the velocity
+    error against the path's backward difference (zero iff the path continues the commanded
+    motion exactly).
+
+    Velocities are estimated *at* ``start.t`` to second order from finite differences with
+    step ``h``: the command's backward difference plus ``h/2`` times its acceleration, the
+    path's forward difference minus ``h/2`` times its forward acceleration (or the command's
+    exact continuous state when it came from a planned trajectory). So a path through the
+    commanded motion has (to O(h^2)) zero error and the command's velocity and acceleration
+    stay continuous through the seam. Four path samples with one sin/cos call, the five
+    rotation vectors with one arctan2 call, no other numpy calls."""
     s = samples_f(path, [start.t + k * h for k in (-1, 0, 1, 2)])  # each path sample once
     (ref_p, ref_q, _) = s[1]
     n = len(ref_p)
@@ -117,9 +127,9 @@ def start_error_f(start: MotionState, path: Path, h: float,
     return e0, de0, dde0, [x - y for x, y in zip(vel, v_back)]
 
 
-def on_path_errors_f(start: MotionState, path: Path, h: float) -> tuple[list[float], list[float]]:
+def on_path_errors(start: MotionState, path: Path, h: float) -> tuple[list[float], list[float]]:
     """The pose error ``e0`` and the backward-velocity error (the first and last outputs of
-    :func:`start_error_f`, with its arithmetic: the same values) from two path samples
+    :func:`start_error`, with its arithmetic: the same values) from two path samples
     instead of four: what :func:`~hermite_vla_ros.executor.blend.continues` needs."""
     s = samples_f(path, [start.t - h, start.t])
     (ref_p, ref_q, _) = s[1]
@@ -139,8 +149,9 @@ def on_path_errors_f(start: MotionState, path: Path, h: float) -> tuple[list[flo
     return e0, [x - y for x, y in zip(start.velocity_f(), v_back)]
 
 
-def add_error_f(path: Path, t: float, e: list[float]) -> PoseSample:
-    """:func:`add_error` with ``e`` a flat float list (6n)."""
+def add_error(path: Path, t: float, e: list[float]) -> PoseSample:
+    """``path(t)`` displaced by the flat chart error ``e`` (6n floats: position m, rotation
+    vector rad)."""
     pos, quat, g = samples_f(path, [t])[0]
     rows = [e[i:i + 6] for i in range(0, len(e), 6)]
     qe = from_rotvecs_f([r[3:] for r in rows])
@@ -149,15 +160,41 @@ def add_error_f(path: Path, t: float, e: list[float]) -> PoseSample:
     return PoseSample(np.array(p), np.array(q), gripper_of(path, g), rows=(p, q))
 
 
-def min_acceleration_limits_f(e0: list[float], v0: list[float], a0: list[float],
-                              duration_s: float, amax: list[float], jmax: list[float],
-                              ramp_share: float, margin: float
-                              ) -> tuple[list[float], list[float]]:
-    """``blend.min_acceleration_limits`` in plain floats (flat lists; ``ramp_share`` and
-    ``margin``: its ``RAMP_SHARE`` and ``SYNC_MARGIN``): per DOF the same
-    operations in the same order, the four ``(sigma, root)`` cases unrolled (``sigma = -1``
-    negates exactly: ``(-2 x) / T = -(2 x / T)``, ``y - v = y + (-1) v``; ``sign(side) in
-    {sigma, 0}`` is ``side >= 0`` resp. ``<= 0``, false for nan as there)."""
+RAMP_SHARE = 0.15
+"""``min_acceleration`` profile: each jerk ramp takes this share of the seam duration."""
+
+SYNC_MARGIN = 1.0
+"""``min_acceleration`` profile: factor on the closed-form limits (whose estimate of the jerk
+ramps' cost ignores the start acceleration, so ~65 % of landing plans come out a little late
+and take a second Ruckig call, the fallback). Measured on the sim_record bag (T=50 W=20,
+none rho 9.4) at the defaults: 1.2 cuts the late plans to 7 % but raises the windowed seam
+from 0.33x to 0.34x of plain concatenation's (rho 0.98 either way), so 1.0 is kept."""
+
+
+def min_acceleration_limits(e0: list[float], v0: list[float], a0: list[float],
+                            duration_s: float, amax: list[float], jmax: list[float]
+                            ) -> tuple[list[float], list[float]]:
+    """Per-DOF acceleration and jerk limits for a seam that brings the error ``(e0, v0)``
+    (flat, m / m/s; rad / rad/s) to rest at zero in ``duration_s`` with the least peak
+    acceleration (closed form, no search: one Ruckig call plans the seam).
+
+    The bang-bang minimum of a double integrator: for ``sigma`` in {+1, -1} (which way the
+    first phase accelerates), ``A = (y + sigma v0) / T`` with ``y = 2 sigma e0 / T +-
+    sqrt(4 e0^2 / T^2 + 4 e0 v0 / T + 2 v0^2) >= 0`` (the minimum time ``(sigma v0 + y) / A``
+    equal to ``T``), the smallest ``A > 0`` whose switching side ``sign(e0 + v0 |v0| / (2 A))``
+    is ``sigma``. Jerk ramps of :data:`RAMP_SHARE` of ``T`` (``J = A / (RAMP_SHARE T)``)
+    cost acceleration: ``A`` is raised by ``1 / (1 - 2 RAMP_SHARE)`` (times
+    :data:`SYNC_MARGIN`); never below ``|a0|`` (the start's acceleration error) nor above
+    ``amax``, jerk within ``jmax``. On the deviation / peak-acceleration trade-off this profile is
+    near the bang-bang frontier (``max|e| * max|e''| >= v0^2 / 2`` for a pure velocity
+    error), where lowering the jerk alone (``_soft_jerk``) gives triangular acceleration
+    pulses with about twice the peak for the same duration.
+
+    Flat float lists; per DOF the four ``(sigma, root)`` cases unrolled (``sigma = -1``
+    negates exactly; ``sign(side) in {sigma, 0}`` is ``side >= 0`` resp. ``<= 0``, false for
+    nan).
+    """
+    ramp_share, margin = RAMP_SHARE, SYNC_MARGIN
     T = max(float(duration_s), 1e-6)
     T2 = T ** 2
     factor = margin / (1.0 - 2.0 * ramp_share)
