@@ -6,7 +6,6 @@ from __future__ import annotations
 import numpy as np
 
 from hermite_vla_ros.executor import rotation_rows as F
-from hermite_vla_ros.executor.integrate import euler_xyz_to_quat_fast, integrate_chunk_fast
 from vla_contracts import rotations as R
 from vla_contracts.deltas import integrate_chunk
 
@@ -43,16 +42,28 @@ def test_rotation_rows_bit_exact():
 
 
 def test_chunk_integration_bit_exact():
+    """The one delta integrator (vla_contracts.deltas, on the executor's path) gives scipy's
+    ``from_euler("xyz")`` and the step-by-step numpy composition bit for bit."""
+    from scipy.spatial.transform import Rotation
+
     rng = np.random.default_rng(8)
     for scale in (0.05, 3.5):
         e = rng.uniform(-scale, scale, (20000, 3))
-        assert _eq(R.euler_xyz_to_quat(e), euler_xyz_to_quat_fast(e))
+        assert _eq(Rotation.from_euler("xyz", e).as_quat(), R.euler_xyz_to_quat(e))
     for n in (1, 2):
         for _ in range(100):
             p = rng.normal(size=(n, 3))
             q = R.quat_normalize(rng.normal(size=(n, 4)))
             d, rot = rng.normal(0, 0.01, (50, n, 3)), rng.normal(0, 0.05, (50, n, 3))
-            assert _eq(integrate_chunk(p, q, d, rot), integrate_chunk_fast(p, q, d, rot))
+            step_q = Rotation.from_euler("xyz", rot.reshape(-1, 3)).as_quat().reshape(50, n, 4)
+            quats = [q]
+            for i in range(50):
+                quats.append(R.quat_mul(step_q[i], quats[-1]))
+            want = (p[None] + np.concatenate([np.zeros((1, n, 3)), np.cumsum(d, axis=0)]),
+                    np.array(quats), step_q)
+            got = integrate_chunk(p, q, d, rot)
+            assert _eq(got[1:], want[1:])
+            assert _eq(got[0][1:], p[None] + np.cumsum(d, axis=0)) and _eq(got[0][0], p)
 
 
 def test_latency_quantile_is_numpys():

@@ -33,19 +33,16 @@ def test_node_modules_do_not_import_scipy() -> None:
     assert [m for m, flag in loaded.items() if flag != "False"] == []
 
 
-def test_rotation_conversion_imports_scipy_when_called() -> None:
-    """The lazy import still gives scipy's ``from_euler("xyz")`` (and the executor's fast copy
-    agrees bit for bit)."""
+def test_rotation_conversion_needs_no_scipy() -> None:
+    """The Euler conversion gives scipy's ``from_euler("xyz")`` without importing scipy."""
     code = ("import sys, numpy as np\n"
             "from vla_contracts.rotations import euler_xyz_to_quat\n"
-            "from hermite_vla_ros.executor.integrate import euler_xyz_to_quat_fast\n"
-            "before = 'scipy' in sys.modules\n"
             "e = np.random.default_rng(0).uniform(-3, 3, (5, 2, 3))\n"
             "q = euler_xyz_to_quat(e)\n"
+            "before = 'scipy' in sys.modules\n"
             "from scipy.spatial.transform import Rotation\n"
             "ref = Rotation.from_euler('xyz', e.reshape(-1, 3)).as_quat().reshape(5, 2, 4)\n"
-            "print(before, 'scipy' in sys.modules, np.array_equal(q, ref), "
-            "np.array_equal(q, euler_xyz_to_quat_fast(e)), q.shape)\n")
-    before, after, same, fast_same, *shape = _run(code)
-    assert (before, after, same, fast_same) == ("False", "True", "True", "True")
+            "print(before, np.array_equal(q, ref), q.shape)\n")
+    before, same, *shape = _run(code)
+    assert (before, same) == ("False", "True")
     assert "".join(shape) == "(5,2,4)"

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from vla_contracts.poses import Pose
-from vla_contracts.rotations import euler_xyz_to_quat, quat_mul, quat_normalize
+from vla_contracts.rotations import euler_xyz_to_quat, quat_normalize
 
 __all__ = ["apply_delta", "deltas_from_targets", "integrate_chunk", "integrate_deltas",
            "rotation_delta_euler"]
@@ -43,8 +43,21 @@ def integrate_chunk(anchor_pos: np.ndarray, anchor_quat: np.ndarray, d_pos: np.n
     positions[1:] = anchor_pos[None] + np.cumsum(d_pos, axis=0)
     quats = np.empty((T + 1,) + anchor_quat.shape)
     quats[0] = anchor_quat
-    for i in range(T):
-        quats[i + 1] = quat_mul(step_q[i], quats[i])
+    # the sequential composition quats[i + 1] = quat_mul(step_q[i], quats[i]) in plain floats
+    # (the same products in the same order: the same bits; one small numpy call per step costs
+    # ~15x more, and the executor integrates every chunk it accepts)
+    steps = step_q.tolist()
+    for arm, q in enumerate(np.asarray(anchor_quat, dtype=np.float64).tolist()):
+        bx, by, bz, bw = q
+        rows = [q]
+        for i in range(T):
+            ax, ay, az, aw = steps[i][arm]
+            bx, by, bz, bw = (aw * bx + ax * bw + ay * bz - az * by,
+                              aw * by - ax * bz + ay * bw + az * bx,
+                              aw * bz + ax * by - ay * bx + az * bw,
+                              aw * bw - ax * bx - ay * by - az * bz)
+            rows.append((bx, by, bz, bw))
+        quats[:, arm] = rows
     return positions, quats, step_q
 
 

@@ -1,9 +1,9 @@
 """Vectorised unit-quaternion helpers (``x, y, z, w``, scipy's convention), numpy only.
 
 ``quat_mul(a, b)`` is the quaternion of ``Rotation(a) * Rotation(b)`` (apply ``b`` first).
-All functions broadcast over leading axes. scipy is imported only inside
-:func:`euler_xyz_to_quat` (importing ``scipy.spatial`` costs 0.25-2.6 s, and this module is on
-every node's import path through the executor config).
+All functions broadcast over leading axes. No scipy: :func:`euler_xyz_to_quat` gives scipy's
+``from_euler("xyz")`` bit for bit without it (importing ``scipy.spatial`` costs 0.25-2.6 s,
+this module is on every node's import path, and the executor validates every chunk with it).
 """
 from __future__ import annotations
 
@@ -67,12 +67,22 @@ def quat_normalize(q: np.ndarray) -> np.ndarray:
 
 def euler_xyz_to_quat(euler: np.ndarray) -> np.ndarray:
     """Per-step ``(droll, dpitch, dyaw)`` (..., 3) rad -> quaternion of
-    ``Rotation.from_euler("xyz", ...)`` (the chunk convention, vla_contracts/chunk_spec.py)."""
-    from scipy.spatial.transform import Rotation  # lazy: see the module docstring
-
+    ``Rotation.from_euler("xyz", ...)`` (the chunk convention, vla_contracts/chunk_spec.py),
+    bit for bit: scipy composes the elementary quaternions ``z * (y * x)`` with its product
+    formula; these are that product's non-zero terms in the same order (the dropped terms are
+    exact zeros; test/test_executor_fastrot.py checks it against scipy)."""
     e = np.asarray(euler, dtype=np.float64)
-    flat = Rotation.from_euler("xyz", e.reshape(-1, 3)).as_quat()
-    return flat.reshape(e.shape[:-1] + (4,))
+    half = e / 2
+    c, s = np.cos(half), np.sin(half)
+    cx, cy, cz = c[..., 0], c[..., 1], c[..., 2]
+    sx, sy, sz = s[..., 0], s[..., 1], s[..., 2]
+    a0, a1, a2, a3 = cy * sx, cx * sy, -(sy * sx), cy * cx  # y * x
+    out = np.empty(e.shape[:-1] + (4,))
+    out[..., 0] = cz * a0 - sz * a1
+    out[..., 1] = cz * a1 + sz * a0
+    out[..., 2] = cz * a2 + a3 * sz
+    out[..., 3] = cz * a3 - sz * a2
+    return out
 
 
 def rel_rotvec(q: np.ndarray, q_ref: np.ndarray) -> np.ndarray:

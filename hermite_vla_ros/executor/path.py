@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hermite_vla_ros.executor.rotation_rows import Row, from_rotvecs_f, qmul_f, rel_rotvecs_f
-from hermite_vla_ros.executor.integrate import integrate_chunk_fast
+from vla_contracts.deltas import integrate_chunk
 from vla_contracts.rotations import quat_to_rotvec
 
 
@@ -105,7 +105,7 @@ class ChunkPath(StepTimes):
         T = chunk.shape[0]
         n = anchor_pos.shape[0]
         per_arm = chunk.reshape(T, n, 7)
-        positions, quats, step_q = integrate_chunk_fast(anchor_pos, anchor_quat, per_arm[:, :, 0:3],
+        positions, quats, step_q = integrate_chunk(anchor_pos, anchor_quat, per_arm[:, :, 0:3],
                                                    per_arm[:, :, 3:6])
         tangents = None
         if cubic:

@@ -7,8 +7,7 @@ import math
 import numpy as np
 
 from hermite_vla_ros.executor.config import ExecutorConfig
-from hermite_vla_ros.executor.integrate import euler_xyz_to_quat_fast as euler_xyz_to_quat
-from vla_contracts.rotations import quat_to_rotvec
+from vla_contracts.rotations import euler_xyz_to_quat, quat_to_rotvec
 from vla_contracts.chunk_spec import ChunkSpec
 
 REAL_KINDS = "fiu"
