@@ -73,8 +73,8 @@ def ref_start_error(start: MotionState, sample, h: float, start_pose=None):
     v = [np.concatenate([(b.position - a.position) / h, R.rel_rotvec(b.quat, a.quat) / h], -1)
          for a, b in zip(s[:-1], s[1:])]
     v_back, v_fwd, a_fwd = v[0], v[1], (v[2] - v[1]) / h
-    if start.continuous is not None:
-        v_cmd, a_cmd = start.continuous
+    if start.continuous_f() is not None:
+        v_cmd, a_cmd = (np.array(x).reshape(-1, 6) for x in start.continuous_f())
     else:
         p = start.steps[0]  # the command's velocity at start.t over its own last step
         v_cmd, a_cmd = start.velocity + 0.5 * p * start.acceleration, start.acceleration
@@ -110,7 +110,7 @@ def _start(rng, n: int, t: float, cont: bool) -> MotionState:
                      rng.normal(0, 0.05, (n, 6)), rng.normal(0, 0.5, (n, 6)),
                      np.zeros(n), steps=(p, p))
     if cont:
-        st._cont = (rng.normal(0, 0.05, (n, 6)), rng.normal(0, 0.5, (n, 6)))
+        st._cont_f = (rng.normal(0, 0.05, 6 * n).tolist(), rng.normal(0, 0.5, 6 * n).tolist())
         st.cont_source = object()
     return st
 

@@ -28,7 +28,7 @@ class MotionState:
     (linear then angular, base frame) over the last two steps ``steps = (p, q)`` (s; None:
     at rest before, held as long as the next step), gripper (n,), and, when the command came
     from a planned trajectory (``cont_source``), that trajectory's exact continuous velocity
-    and acceleration (:attr:`continuous`), which a following transition starts from (so that
+    and acceleration (:meth:`continuous_f`), which a following transition starts from (so that
     the two join with continuous acceleration). ``brake``: the final limiter's braking
     certificates still followed (:mod:`hermite_vla_ros.executor.limiter`)."""
 
@@ -38,8 +38,7 @@ class MotionState:
     velocity: np.ndarray
     acceleration: np.ndarray
     gripper: np.ndarray
-    cont_source: object | None = None  # planned trajectory with .state(t), evaluated lazily
-    _cont: tuple[np.ndarray, np.ndarray] | None = None
+    cont_source: object | None = None  # planned trajectory with .state_f(t), evaluated lazily
     floats: tuple | None = field(default=None, repr=False, compare=False)
     """Optional plain-float copy (position rows, quat rows, velocity (6n), acceleration (6n))
     of the arrays above, equal to them (set by the limiter stage, read by the seam planner)."""
@@ -48,30 +47,20 @@ class MotionState:
     _cont_f: tuple[list[float], list[float]] | None = field(default=None, repr=False,
                                                             compare=False)
 
-    @property
-    def continuous(self) -> tuple[np.ndarray, np.ndarray] | None:
-        """(velocity, acceleration) (n, 6) of the planned trajectory at ``t``, if any."""
-        if self.cont_source is not None and self._cont is None:
-            f = self._cont_f if self._cont_f is not None else self.continuous_f()
-            self._cont = (np.array(f[0]).reshape(-1, 6), np.array(f[1]).reshape(-1, 6))
-        return self._cont
-
     def continuous_f(self) -> tuple[list[float], list[float]] | None:
-        """:attr:`continuous` as flat float lists (6n each), evaluated once."""
+        """(velocity, acceleration) of the planned trajectory at ``t`` as flat float lists (6n
+        each), evaluated once; None without one."""
         if self.cont_source is None:
             return None
         if self._cont_f is None:
-            if self._cont is not None:
-                c = self._cont
-            else:
-                state_f = getattr(self.cont_source, "state_f", None)
-                c = state_f(self.t) if state_f is not None else self.cont_source.state(self.t)
+            state_f = getattr(self.cont_source, "state_f", None)
+            c = state_f(self.t) if state_f is not None else self.cont_source.state(self.t)
             self._cont_f = (floats(c[0]), floats(c[1]))
         return self._cont_f
 
     def drop_continuous(self) -> None:
         """Forget the planned trajectory (the command left it)."""
-        self.cont_source, self._cont, self._cont_f = None, None, None
+        self.cont_source, self._cont_f = None, None
 
     def velocity_f(self) -> list[float]:
         """:attr:`velocity` flat (6n) as floats."""
@@ -99,11 +88,3 @@ class MotionState:
     def pose(self) -> PoseSample:
         """The commanded poses and grippers as a (copied) :class:`PoseSample`."""
         return PoseSample(self.position.copy(), self.quat.copy(), self.gripper.copy())
-
-    def start_velocity(self) -> np.ndarray:
-        c = self.continuous
-        return self.velocity if c is None else c[0]
-
-    def start_acceleration(self) -> np.ndarray:
-        c = self.continuous
-        return self.acceleration if c is None else c[1]

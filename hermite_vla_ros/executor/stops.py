@@ -54,8 +54,9 @@ class StopTrajectory:
         self.gripper = start.gripper.copy()
         n_dof = start.position.size * 2
         x0 = to_chart(start.position, start.quat, self.q_ref)
-        if start.continuous is not None:
-            v0, a0 = (x.reshape(-1).astype(float) for x in start.continuous)
+        cont = start.continuous_f()
+        if cont is not None:
+            v0, a0 = (np.array(x) for x in cont)
         else:  # divided differences -> state at start.t (second order, its own last step)
             v0 = np.array(start.slope_f(), dtype=float)
             a0 = start.acceleration.reshape(-1).astype(float)
