@@ -5,7 +5,7 @@ At 1 kHz a control tick has about 250 us of compute; integrating a 50-step chunk
 100-250 us and building its plain-float rows another 20-40 us, so neither runs inside
 :meth:`~hermite_vla_ros.executor.core.ChunkExecutor.submit` (which only validates and stores)
 nor on the seam tick that first samples the chunk: the core calls :meth:`DeferredChunk.advance`
-once per plain tick (``HandoverMixin._prepare_pending``), one stage each, and
+once per plain tick (``Handover.after_tick``), one stage each, and
 :attr:`DeferredChunk.path` finishes whatever is left when the chunk is needed sooner. The
 anchor pose is read from the history at submission, so the path is the one an immediate
 integration gives, bit for bit. Times in seconds.
