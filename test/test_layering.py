@@ -198,3 +198,52 @@ def test_strategies_import_no_other_strategy():
     assert all(m in graph for m in mods), f"a strategy module is missing: {sorted(mods - set(graph))}"
     shared = {m: sorted(graph[m] & (mods - {m})) for m in mods}
     assert {m: v for m, v in shared.items() if v} == {}
+
+
+def _defined(path: Path) -> set[str]:
+    """Top-level names a module defines itself (functions, classes, assignments)."""
+    out: set[str] = set()
+    for node in ast.parse(path.read_text(), filename=str(path)).body:
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            out.add(node.name)
+        elif isinstance(node, ast.Assign):
+            out |= {t.id for t in node.targets if isinstance(t, ast.Name)}
+        elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+            out.add(node.target.id)
+    return out
+
+
+def reexports(root: Path, packages: set[str], prefix: str) -> list[str]:
+    """``module: name`` for every ``from <module under prefix> import name`` (anywhere in the
+    packages) where the module does not define ``name`` itself (nor is it a submodule), and
+    every module under ``prefix`` with a module-level ``__getattr__``: re-export shims."""
+    files = {_module_name(f, root): f for pkg in packages for f in sorted((root / pkg).rglob("*.py"))}
+    bad = [f"{m}: __getattr__" for m, f in files.items()
+           if (m == prefix or m.startswith(prefix + ".")) and "__getattr__" in _defined(f)]
+    for f in files.values():
+        for node in ast.walk(ast.parse(f.read_text(), filename=str(f))):
+            if not (isinstance(node, ast.ImportFrom) and node.level == 0 and node.module
+                    and (node.module == prefix or node.module.startswith(prefix + "."))
+                    and node.module in files):
+                continue
+            own = _defined(files[node.module])
+            bad += [f"{node.module}: {a.name} (imported in {f.relative_to(root)})"
+                    for a in node.names if a.name not in own
+                    and f"{node.module}.{a.name}" not in files]
+    return sorted(set(bad))
+
+
+def test_no_reexport_shims_in_the_executor():
+    """Every name is imported from the executor module that defines it: no module
+    ``__getattr__`` and no names passed on from another module."""
+    assert reexports(ROOT, PACKAGES, EXECUTOR) == []
+
+
+def test_the_shim_scan_sees_a_reexport(tmp_path):
+    pkg = tmp_path / "p"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("X = 1\n")
+    (pkg / "b.py").write_text("from p.a import X\ndef __getattr__(name):\n    return X\n")
+    (pkg / "c.py").write_text("from p.b import X\nfrom p.a import X as Y\n")
+    assert reexports(tmp_path, {"p"}, "p") == ["p.b: X (imported in p/c.py)", "p.b: __getattr__"]
