@@ -38,7 +38,7 @@ SLOW: dict[str, frozenset[str]] = {m: frozenset(names.split()) for m, names in {
     "test_executor_after_tick": "test_after_tick_changes_no_command "
                                 "test_seam_plans_leave_the_seam_tick",
     "test_executor_core": "test_seam_ratio_and_deviation_on_jumping_stream",
-    "test_executor_fastrot": "test_rotation_helpers_bit_exact",
+    "test_executor_fastrot": "test_rotation_rows_bit_exact",
     "test_executor_properties": "test_limits_hold_at_1_khz_on_a_real_clock "
                                 "test_a_limiter_at_1_1x_the_limits_is_caught",
     "test_executor_real_clock": "test_jittered_ticks_keep_the_limits",

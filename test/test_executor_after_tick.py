@@ -18,8 +18,8 @@ from hermite_vla_ros.executor.config import ExecutorConfig
 from hermite_vla_ros.executor.core import ChunkExecutor
 from hermite_vla_ros.executor.seams import registry
 from hermite_vla_ros.executor.seams import hermite as hermite_seam
-from hermite_vla_ros.executor.seams import ruckig as ruckig_seam
-from hermite_vla_ros.executor.synthetic import HOME, FlatPolicy, run_stream
+from hermite_vla_ros.executor.seams import landing as landing_seam
+from hermite_vla_ros.bench.synthetic import HOME, FlatPolicy, run_stream
 from vla_contracts.chunk_spec import ChunkSpec
 from vla_contracts.poses import Pose
 
@@ -54,7 +54,7 @@ def _run(cfg: ExecutorConfig, seed: int, seconds: float, after: bool, stop_at: f
         for item in sorted(x for x in inflight if x[0] <= now):
             inflight.remove(item)
             ex.submit(policy.chunk(item[2], item[1], SPEC), item[1], now)
-        if extra is None and after and ex._ahead_of is ex._last and ex._pending is not None:
+        if extra is None and after and ex._handover.ahead_of is ex._last and ex._handover.pending is not None:
             ahead_seen += 1  # a plan was made from the last command for the waiting chunk
             if ahead_seen % 2:
                 chosen.add(i)
@@ -116,8 +116,8 @@ class _PlanSpy:
         monkeypatch.setattr(cls, "__init__", init)
 
 
-@pytest.mark.parametrize("blend,plan", [("ruckig", ruckig_seam.LandingBlend),
-                                        ("centred", ruckig_seam.LandingBlend),
+@pytest.mark.parametrize("blend,plan", [("ruckig", landing_seam.LandingBlend),
+                                        ("centred", landing_seam.LandingBlend),
                                         ("hermite", hermite_seam.HermiteBlend)])
 def test_seam_plans_leave_the_seam_tick(monkeypatch, blend, plan):
     """With after_tick (what run_stream and the node do), only the start from rest plans on a

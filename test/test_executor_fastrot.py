@@ -1,11 +1,11 @@
-"""The executor's fast per-tick rotation helpers and chunk integration give the shared
-implementations' results bit for bit (recorded bags replay exactly only then)."""
+"""The executor's per-tick rotation rows (executor/rotation_rows.py) and chunk integration
+give the shared implementations' results bit for bit (recorded bags replay exactly only
+then)."""
 from __future__ import annotations
 
 import numpy as np
 
-from hermite_vla_ros.executor import fastrot as F
-from hermite_vla_ros.executor.path import euler_xyz_to_quat_fast, integrate_chunk_fast
+from hermite_vla_ros.executor import rotation_rows as F
 from vla_contracts import rotations as R
 from vla_contracts.deltas import integrate_chunk
 
@@ -15,7 +15,11 @@ def _eq(a, b) -> bool:
         else np.array_equal(a, b)
 
 
-def test_rotation_helpers_bit_exact():
+def _rows(x: np.ndarray) -> list:
+    return [tuple(r) for r in np.asarray(x, dtype=np.float64).tolist()]
+
+
+def test_rotation_rows_bit_exact():
     rng = np.random.default_rng(7)
     for n in (1, 2, 3):
         for _ in range(600):
@@ -23,33 +27,43 @@ def test_rotation_helpers_bit_exact():
             b = R.quat_normalize(rng.normal(size=(n, 4)))
             r = rng.normal(0, 1.0, (n, 3)) * 10.0 ** rng.integers(-14, 1)
             tiny = R.quat_normalize(np.concatenate([r * 1e-9, np.ones((n, 1))], axis=1))
-            assert _eq(R.quat_mul(a, b), F.quat_mul(a, b))
-            assert _eq(R.quat_to_rotvec(a), F.quat_to_rotvec(a))
-            assert _eq(R.quat_to_rotvec(tiny), F.quat_to_rotvec(tiny))
-            assert _eq(R.quat_from_rotvec(r), F.quat_from_rotvec(r))
-            assert _eq(R.rel_rotvec(a, b), F.rel_rotvec(a, b))
-            assert _eq(R.from_rel_rotvec(r, b), F.from_rel_rotvec(r, b))
+            assert _eq(R.quat_mul(a, b), np.array([F.qmul_f(x, y) for x, y in
+                                                   zip(_rows(a), _rows(b))]))
+            assert _eq(R.quat_to_rotvec(a), np.array(F.to_rotvecs_f(_rows(a))))
+            assert _eq(R.quat_to_rotvec(tiny), np.array(F.to_rotvecs_f(_rows(tiny))))
+            assert _eq(R.quat_from_rotvec(r), np.array(F.from_rotvecs_f(_rows(r))))
+            assert _eq(R.rel_rotvec(a, b), np.array(F.rel_rotvecs_f(list(zip(_rows(a),
+                                                                             _rows(b))))))
         for q in ([0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0, -1.0], [0.0, 1.0, 0.0, 0.0]):
             qq = np.tile(q, (n, 1))
-            assert _eq(R.quat_to_rotvec(qq), F.quat_to_rotvec(qq))
+            assert _eq(R.quat_to_rotvec(qq), np.array(F.to_rotvecs_f(_rows(qq))))
         z = np.zeros((n, 3))
-        assert _eq(R.quat_from_rotvec(z), F.quat_from_rotvec(z))
-    # other shapes fall back to the shared functions
-    a = R.quat_normalize(rng.normal(size=(5, 2, 4)))
-    assert _eq(R.quat_mul(a, a), F.quat_mul(a, a))
+        assert _eq(R.quat_from_rotvec(z), np.array(F.from_rotvecs_f(_rows(z))))
 
 
 def test_chunk_integration_bit_exact():
+    """The one delta integrator (vla_contracts.deltas, on the executor's path) gives scipy's
+    ``from_euler("xyz")`` and the step-by-step numpy composition bit for bit."""
+    from scipy.spatial.transform import Rotation
+
     rng = np.random.default_rng(8)
     for scale in (0.05, 3.5):
         e = rng.uniform(-scale, scale, (20000, 3))
-        assert _eq(R.euler_xyz_to_quat(e), euler_xyz_to_quat_fast(e))
+        assert _eq(Rotation.from_euler("xyz", e).as_quat(), R.euler_xyz_to_quat(e))
     for n in (1, 2):
         for _ in range(100):
             p = rng.normal(size=(n, 3))
             q = R.quat_normalize(rng.normal(size=(n, 4)))
             d, rot = rng.normal(0, 0.01, (50, n, 3)), rng.normal(0, 0.05, (50, n, 3))
-            assert _eq(integrate_chunk(p, q, d, rot), integrate_chunk_fast(p, q, d, rot))
+            step_q = Rotation.from_euler("xyz", rot.reshape(-1, 3)).as_quat().reshape(50, n, 4)
+            quats = [q]
+            for i in range(50):
+                quats.append(R.quat_mul(step_q[i], quats[-1]))
+            want = (p[None] + np.concatenate([np.zeros((1, n, 3)), np.cumsum(d, axis=0)]),
+                    np.array(quats), step_q)
+            got = integrate_chunk(p, q, d, rot)
+            assert _eq(got[1:], want[1:])
+            assert _eq(got[0][1:], p[None] + np.cumsum(d, axis=0)) and _eq(got[0][0], p)
 
 
 def test_latency_quantile_is_numpys():

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from hermite_vla_ros.config_schema import ConfigError
-from hermite_vla_ros.executor.seams import registry
+from hermite_vla_ros.executor.seams import names as strategy_names
 from vla_contracts.param_schema import check_params, param, runtime_keys
 
 Vec6 = tuple[float, float, float, float, float, float]
@@ -101,9 +101,9 @@ class ExecutorConfig:
             ``rtprio`` limit: the node logs a warning and runs on the normal scheduler.
     """
 
-    # a name in seams.registry (checked in __post_init__: the registry is the list)
-    blend: str = param("centred", runtime=True,
-                       allowed=f"a registered seam strategy (built in: {list(registry.names())})")
+    # a name in seams.names (checked in __post_init__: the registry keeps that table)
+    blend: str = param("centred", runtime=True, allowed=(
+        f"a registered seam strategy (built in: {list(strategy_names.names())})"))
     blend_steps: int = param(6, ge=1, runtime=True)
     blend_profile: Literal["landing", "min_acceleration", "min_jerk"] = param("landing",
                                                                              runtime=True)
@@ -141,8 +141,8 @@ class ExecutorConfig:
         "0 (normal scheduler) or a SCHED_FIFO priority 1..99"))
 
     def __post_init__(self) -> None:
-        allowed = list(registry.names())
-        if self.blend not in allowed:  # the registry is the list, in Literal-field style
+        allowed = list(strategy_names.names())
+        if self.blend not in allowed:  # the registry's names, in Literal-field style
             raise ConfigError(f"executor.blend = {self.blend!r}: must be one of {allowed}")
         check_params(self, "executor")
         if any(lo >= hi for lo, hi in zip(self.workspace_min, self.workspace_max)):
