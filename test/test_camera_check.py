@@ -65,3 +65,15 @@ def test_published_cameras_and_camera_map_are_accepted(tmp_path, image_checkpoin
     check_checkpoint(mapped, image_checkpoint)  # the scene camera feeds both
     state = "models/franka_sim_state_ch"  # no images: nothing to publish
     check_checkpoint(cfg, state)
+
+
+def test_a_camera_mapped_to_an_external_stream_is_not_the_drivers(tmp_path, image_checkpoint):
+    cfg = load_config(_scene_only_yaml(tmp_path, width=96))
+    external = dataclasses.replace(cfg, policy=dataclasses.replace(
+        cfg.policy, camera_map=("wrist=usb_wrist",)))
+    check_checkpoint(external, image_checkpoint)  # another node publishes usb_wrist
+    unmapped_small = load_config(_scene_only_yaml(tmp_path, width=64))
+    mapped_small = dataclasses.replace(unmapped_small, policy=dataclasses.replace(
+        unmapped_small.policy, camera_map=("wrist=usb_wrist",)))
+    with pytest.raises(ValueError, match=r"scene is 96x64"):
+        check_checkpoint(mapped_small, image_checkpoint)  # the driver's own camera still is

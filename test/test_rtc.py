@@ -4,6 +4,7 @@ pulls the overlap towards the prefix, a batch mixing prefixed and plain requests
 plain ones as they were, dh refuses; the prefix contract and the node's prefix planner."""
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -14,6 +15,7 @@ from hermite_vla_ros.executor.latency import LatencyEstimator
 from hermite_vla_ros.policy.config import PolicyNodeConfig
 from hermite_vla_ros.policy.prefix import PrefixPlanner
 from policy_server.local_policy import LocalPolicy
+from policy_server.models.config import LEGACY_MODEL_VALUES
 from policy_server.training.trainer import Trainer
 from test_models_fixtures import SPEC, one_torch_thread, synthetic_episodes, tiny_model  # noqa: F401
 from vla_contracts.action_prefix import (PREFIX_KEY, ActionPrefix, PrefixError, soft_weights)
@@ -21,12 +23,15 @@ from vla_contracts.action_prefix import (PREFIX_KEY, ActionPrefix, PrefixError, 
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
-    """Tiny flow and ch checkpoints trained 60 steps on two synthetic episodes."""
+    """Tiny flow and ch checkpoints trained 60 steps on two synthetic episodes, with the plain
+    encoder (average pooling, no instruction FiLM, no image shift): what is tested is the
+    sampler's guidance, and 60 steps do not fit the fuller encoder as closely."""
     eps = synthetic_episodes(2, steps=12)
     out = {}
     for variant in ("flow", "ch"):
-        res = Trainer(SPEC, tiny_model(variant), eps, tmp_path_factory.mktemp(variant),
-                      progress=False).run()
+        cfg = tiny_model(variant, **LEGACY_MODEL_VALUES)
+        cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, random_shift_px=0))
+        res = Trainer(SPEC, cfg, eps, tmp_path_factory.mktemp(variant), progress=False).run()
         out[variant] = LocalPolicy.from_checkpoint(res.final, warmup=False, seed=0)
     return out, eps
 

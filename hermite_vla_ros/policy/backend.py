@@ -114,6 +114,9 @@ def create_policy(cfg: StackConfig) -> tuple[Policy, str]:
         policy = LocalPolicy.from_checkpoint(ckpt, device=pc.device, seed=pc.seed)
         check_policy_layout(policy.metadata, cfg, f"checkpoint {ckpt}")
         check_cameras(policy.metadata, cfg, f"checkpoint {ckpt}")
+        for prompt in expected_instructions(cfg):  # embed now, not at the first chunk
+            if not policy.prompt_ready(prompt):
+                policy.prepare_prompt(prompt)
         return policy, f"local checkpoint {ckpt}{note}"
     if pc.backend == "remote":
         from policy_server.server.client import WebsocketClientPolicy
@@ -124,6 +127,18 @@ def create_policy(cfg: StackConfig) -> tuple[Policy, str]:
         check_cameras(policy.metadata, cfg, f"policy server {client_cfg.url}")
         return policy, f"remote policy server {client_cfg.url}"
     raise ValueError(f"policy.backend = {pc.backend!r}: must be one of {list(BACKENDS)}")
+
+
+def expected_instructions(cfg: StackConfig) -> tuple[str, ...]:
+    """The instructions the configured run will send: ``policy.default_instruction``,
+    ``run.instruction`` and, on the stand-in, those of ``driver.mujoco.tasks``. A local policy
+    embeds them at start-up, so the first chunk of a task never waits for the text encoder."""
+    prompts = [cfg.policy.default_instruction, cfg.run.instruction]
+    if cfg.driver.backend == "mujoco":
+        from robot_drivers.mujoco_sim.tasks import get_task
+
+        prompts += [get_task(name).instruction for name in cfg.driver.mujoco.tasks]
+    return tuple(dict.fromkeys(p for p in prompts if p))
 
 
 def remote_client_config(cfg: StackConfig):

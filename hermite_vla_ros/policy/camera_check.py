@@ -8,7 +8,9 @@ read from the config without connecting) at the size of its config (the stand-in
 ``policy.camera_map`` maps it to (:meth:`PolicyNodeConfig.camera_source`).
 
 A driver that names no cameras (a real arm's cameras are published by their own nodes) is not
-checked: the stack cannot know them before they publish.
+checked: the stack cannot know them before they publish. Likewise a policy camera that
+``policy.camera_map`` maps to a name the driver does not have is taken as an external camera
+node's stream (``/camera/<name>/image_raw`` from another process) and is not checked.
 """
 from __future__ import annotations
 
@@ -60,6 +62,8 @@ def check_cameras(metadata: dict, cfg: StackConfig, where: str) -> None:
         src = cfg.policy.camera_source(cam)
         label = cam if src == cam else f"{cam} (from driver camera {src})"
         if src not in published:
+            if src != cam:
+                continue  # mapped to an external camera node's stream: not the driver's
             missing.append(label)
         elif published[src] is not None and published[src] != size:
             wrong.append(f"{label} is {_fmt(published[src])}")
