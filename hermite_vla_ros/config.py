@@ -36,7 +36,8 @@ from policy_server.models.config import ModelConfig
 from policy_server.server.config import ServerConfig
 from robot_drivers.config import DriverConfig
 
-__all__ = ["StackConfig", "ConfigError", "load_config", "from_ros_parameters", "flat_parameters"]
+__all__ = ["StackConfig", "ConfigError", "load_config", "from_ros_parameters", "flat_parameters",
+           "PLACEHOLDER", "placeholder_keys"]
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
 
@@ -93,6 +94,31 @@ def _check_box_inside(executor: ExecutorConfig, driver: DriverConfig) -> None:
             f"the driver faults on targets outside its box): " + "; ".join(bad))
 
 
+PLACEHOLDER = "FILL_ME"
+"""What the ready-to-edit real-arm configs (``config/*_real.yaml``) hold where a value must be
+filled in; a config still holding it is refused at start-up."""
+
+
+def placeholder_keys(params: Any, prefix: str = "") -> list[str]:
+    """Dotted keys (``driver.franka.host``, ``driver.arx.interfaces[0]``) whose string value
+    still contains :data:`PLACEHOLDER`, in file order."""
+    if isinstance(params, dict):
+        return [k for key, value in params.items()
+                for k in placeholder_keys(value, f"{prefix}.{key}" if prefix else str(key))]
+    if isinstance(params, (list, tuple)):
+        return [k for i, value in enumerate(params) for k in placeholder_keys(value, f"{prefix}[{i}]")]
+    return [prefix] if isinstance(params, str) and PLACEHOLDER in params else []
+
+
+def refuse_placeholders(params: Any, source: str) -> None:
+    """Raise :class:`ConfigError` naming every key that still reads :data:`PLACEHOLDER`."""
+    keys = placeholder_keys(params)
+    if keys:
+        raise ConfigError(
+            f"{source}: fill in {', '.join(keys)} (still {PLACEHOLDER!r}; the comment beside each "
+            f"key says what goes there, docs/robots.md explains the settings)")
+
+
 def resolve_config_path(path: str | Path) -> Path:
     """Accept a path, or a bare platform name (``franka_sim``) found in ``config/``."""
     p = Path(path)
@@ -114,8 +140,12 @@ def from_mapping(params: dict[str, Any] | None, source: str = "<config>") -> Sta
         raise ConfigError(f"{source}: {msg}") from None
 
 
-def load_config(path: str | Path) -> StackConfig:
-    """Read ``config/<platform>.yaml`` (or any path) into a validated StackConfig."""
+def load_config(path: str | Path, allow_placeholders: bool = False) -> StackConfig:
+    """Read ``config/<platform>.yaml`` (or any path) into a validated StackConfig.
+
+    A value still reading :data:`PLACEHOLDER` is refused with the keys named, unless
+    ``allow_placeholders`` (checking a ready-to-edit template without starting anything).
+    """
     p = resolve_config_path(path)
     try:
         doc = yaml.safe_load(p.read_text()) or {}
@@ -126,6 +156,8 @@ def load_config(path: str | Path) -> StackConfig:
     section = doc["/**"]
     if not isinstance(section, dict) or "ros__parameters" not in section:
         raise ConfigError(f"{p}: expected '/**: ros__parameters:'")
+    if not allow_placeholders:
+        refuse_placeholders(section["ros__parameters"], str(p))
     return from_mapping(section["ros__parameters"], str(p))
 
 
@@ -147,6 +179,7 @@ def from_ros_parameters(flat: dict[str, Any], source: str = "<ros parameters>") 
     """
     sections = {f for f in StackConfig.__dataclass_fields__}
     mine = {k: v for k, v in flat.items() if k.split(".", 1)[0] in sections}
+    refuse_placeholders(_unflatten(mine), source)
     return from_mapping(_unflatten(mine), source)
 
 

@@ -39,7 +39,7 @@ def test_every_bundled_config_loads():
     paths = sorted(CONFIG_DIR.glob("*.yaml"))
     assert len(paths) >= 2
     for p in paths:
-        load_config(p)
+        load_config(p, allow_placeholders=True)  # the *_real templates hold FILL_ME
 
 
 def test_unknown_key_names_known_keys(tmp_path):

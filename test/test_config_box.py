@@ -52,7 +52,7 @@ def test_executor_box_inside_or_equal_is_accepted():
 
 @pytest.mark.parametrize("path", sorted(CONFIG_DIR.glob("*.yaml")), ids=lambda p: p.stem)
 def test_shipped_configs_load_and_nest_the_boxes(path):
-    cfg = load_config(path)
+    cfg = load_config(path, allow_placeholders=True)  # *_real templates: FILL_ME
     ex, drv = cfg.executor, cfg.driver
     assert all(d <= e for d, e in zip(drv.workspace_min, ex.workspace_min)), (ex, drv)
     assert all(e <= d for d, e in zip(drv.workspace_max, ex.workspace_max)), (ex, drv)
