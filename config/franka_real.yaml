@@ -11,8 +11,8 @@
       arms: [arm]
       frame_id: base
     executor:                # chunk_executor_node (hermite_vla_ros/executor/config.py)
-      blend: centred         # centred | ruckig | none | hermite | crossfade | ensemble (README "Seams")
-      blend_steps: 6         # seam transition length, chunk steps (capped at chunk.W; README "Seams": sweep)
+      blend: centred         # centred | ruckig | none | hermite | crossfade | ensemble (docs/executor.md, "Seams")
+      blend_steps: 6         # seam transition length, chunk steps (capped at chunk.W; docs/executor.md, "Seams": sweep)
       blend_profile: landing # ruckig seam shape (and centred's fallback): landing | min_acceleration | min_jerk
       ensemble_decay: 0.1    # ACT weight exp(-m * i) per chunk of age (ensemble only)
       blend_from: commanded  # commanded | measured: where a ruckig/hermite seam starts

@@ -1,19 +1,19 @@
 """The executor node's messages read and written straight as serialized bytes (no rclpy).
 
-Why: at a 1 kHz control rate the executor node's single thread has ~1 ms per tick for
+Why: at a 1 kHz control rate the executor node's single thread has one 1 ms period per tick for
 everything. rclpy's deserialization of a ``JointTrajectory`` chunk (T = 50 points) builds 50
-point objects and costs ~420 us warm on the 2-core CI machine; ``rosbags``' CDR reader was
-measured at ~400 us too. The node needs only the positions, the joint names and the stamp, so
-it subscribes raw (``raw=True``) and reads those fields here with ``struct`` and one numpy
-gather (~30-60 us). Anything this reader does not expect (another encoding than plain
-little-endian CDR, other joint names or counts, velocities in the points, non-finite values,
-a short buffer) returns ``None`` and the caller takes rclpy's deserializer and the checks of
-:func:`hermite_vla_ros.messages.msg_to_chunk` / :func:`~hermite_vla_ros.messages.msg_to_pose`,
-so every error message still comes from one place. ``test/test_messages_cdr.py`` checks the
-reader against rclpy's serializer. The node's gripper state (``Float64``) is read the same way,
-and its per-tick commands are written here (:class:`PoseStampedWriter`, :func:`float64_bytes`)
-and published as bytes: rclpy's conversion of a ``PoseStamped`` costs ~3x the publish of its
-bytes; ``test/test_messages_cdr_write.py`` checks the bytes against rclpy's serializer.
+point objects and takes most of such a period (figures: docs/bench/executor_node.md). The node
+needs only the positions, the joint names and the stamp, so it subscribes raw (``raw=True``) and
+reads those fields here with ``struct`` and one numpy gather. Anything this reader does not
+expect (another encoding than plain little-endian CDR, other joint names or counts, velocities
+in the points, non-finite values, a short buffer) returns ``None`` and the caller takes rclpy's
+deserializer and the checks of :func:`hermite_vla_ros.messages.msg_to_chunk` /
+:func:`~hermite_vla_ros.messages.msg_to_pose`, so every error message still comes from one
+place. ``test/test_messages_cdr.py`` checks the reader against rclpy's serializer. The node's
+gripper state (``Float64``) is read the same way, and its per-tick commands are written here
+(:class:`PoseStampedWriter`, :func:`float64_bytes`) and published as bytes: rclpy's conversion
+of a ``PoseStamped`` costs more than publishing its bytes (docs/bench/executor_node.md);
+``test/test_messages_cdr_write.py`` checks the bytes against rclpy's serializer.
 
 Layout read (XCDR1 / plain CDR, little-endian, encapsulation ``00 01``; offsets are counted
 from the end of the 4-byte encapsulation header, every primitive aligned to its size):

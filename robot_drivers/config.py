@@ -24,15 +24,15 @@ class DriverConfig:
         real_time_factor: driver_node, simulated backends in lock-step: at most this many
             seconds of sim time per wall second (0 = as fast as commands arrive).
         lockstep_wait_s: driver_node, lock-step: how long a tick waits for the executor's
-            command before stepping anyway (wall s). 0.25: the executor's answer took up to
-            ~110 ms on 2 cores at load 9-11 (main job, README "Performance"; 0.1 timed out).
+            command before stepping anyway (wall s). 0.25 leaves room for the executor's
+            answer on a loaded 2-core machine (docs/performance.md, "Lock-step gate").
     """
 
     backend: str = "mujoco"
     command_timeout_s: float = param(0.25, gt=0)
     workspace_min: tuple[float, float, float] = (-0.9, -0.9, -0.05)
     workspace_max: tuple[float, float, float] = (0.9, 0.9, 1.0)
-    # driver_node settings (added by the driver_node engineer, issue 7 part 2)
+    # driver_node settings
     real_time_factor: float = param(1.0, ge=0, allowed="a finite number >= 0 (0 = as fast as "
                                                      "commands arrive)")
     lockstep_wait_s: float = param(0.25, ge=0)

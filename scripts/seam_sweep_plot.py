@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""The README's seam trade-off figure (docs/seam_sweep.png) and its rows (docs/seam_sweep.json).
+"""The seam trade-off figure of docs/executor.md (docs/seam_sweep.png) and its rows
+(docs/seam_sweep.json).
 
 Two panels, every seam strategy over ``--steps`` blend_steps (``replay --sweep``):
 - the shipped stack bag ``bags/sample_none`` (recorded with ``none``: its chunks arrive just

@@ -10,9 +10,9 @@ import math
 
 import numpy as np
 
-# scipy.signal / scipy.stats are imported inside welch_psd / mann_whitney: importing them costs
-# ~1.6 s on a loaded machine, and this module is on the executor node's import path
-# (hermite_vla_ros.stack.episode), which needs only seam_steps / rho.
+# scipy.signal / scipy.stats are imported inside welch_psd / mann_whitney: importing them takes
+# seconds on a loaded machine (docs/bench/executor_core.md), and this module is on the executor
+# node's import path (hermite_vla_ros.stack.episode), which needs only seam_steps / rho.
 
 __all__ = ["deltas", "jerk_per_step", "accel_per_step", "speed", "sparc", "seam_steps",
            "summary", "rho", "welch_psd", "mann_whitney"]

@@ -6,9 +6,9 @@ Two deviations per row, per tick (m, reported in mm):
 
 - ``concat_deviation_*``: from **plain concatenation** of the run's own chunks (each chunk's
   integrated path, switched where ``none`` would switch; :meth:`ChunkExecutor.unblended`): what
-  the policy commanded under receding horizon, with no seam treatment and no limits. This is
-  the README's "deviation" and the plot's x axis. ``none`` itself deviates from it where the
-  final limiter smooths a jump larger than the limits allow.
+  the policy commanded under receding horizon, with no seam treatment and no limits. This is the
+  "concat" deviation of docs/executor.md and the plot's x axis. ``none`` itself deviates from it
+  where the final limiter smooths a jump larger than the limits allow.
 - ``deviation_*``: from the commands the ``none`` replay of a bag produces (plain concatenation
   after the final limiter); for the synthetic stream the same as the first.
 

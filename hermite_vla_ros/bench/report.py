@@ -43,7 +43,7 @@ def table(figures: Sequence[Figure]) -> str:
 
 
 def markdown_table(figures: Sequence[Figure]) -> str:
-    """The same table in Markdown (the README's Performance section copies it)."""
+    """The same table in Markdown (docs/performance.md copies it)."""
     lines = ["| section | figure | value | unit | target | | anchor / note |",
              "|---|---|---:|---|---|---|---|"]
     for f in figures:

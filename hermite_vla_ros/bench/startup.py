@@ -7,7 +7,7 @@ processes, and names the heavy libraries that import pulled in (scipy, torch, mu
 costs 0.3-3 s here and belongs on a node's path only when the node needs it at start).
 Ready: :func:`hermite_vla_ros.bench.stack.run_backend` with no timed requests (process start
 -> the node's chunk-request subscription seen, minus the weight loading the node logs).
-Target: ready <= 3 s apart from the weights (issue 15).
+Target: ready <= 3 s apart from the weights.
 """
 from __future__ import annotations
 

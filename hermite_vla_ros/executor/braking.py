@@ -9,8 +9,8 @@ each other). A state is *viable* when this trajectory keeps ``|v| <= V`` and sta
 workspace walls; sampled at any instants, its divided differences then keep every limit.
 
 Written here rather than taken from Ruckig because the limiter evaluates it per degree of
-freedom several times a tick at up to 1 kHz (a Ruckig call costs ~10 us before its Python
-wrapping; these closed forms cost ~1 us) and needs the extremes within each phase.
+freedom several times a tick at up to 1 kHz (a Ruckig call costs about ten times these
+closed forms: docs/bench/executor_core.md) and needs the extremes within each phase.
 """
 from __future__ import annotations
 

@@ -39,9 +39,9 @@ class ExecutorConfig:
             force it; a centred seam is half a control period shorter (it is centred between
             the two ticks where plain concatenation jumps) and even values suit it.
         blend_profile: shape of a ``ruckig`` seam's error trajectory of ``blend_steps``:
-            ``min_acceleration`` (the least peak acceleration arriving in time, closed form,
-            one Ruckig call: the lowest windowed seam per deviation, see README "Seams") or
-            ``min_jerk`` (the least jerk per axis, a ~10-call bisection: smoother but about
+            ``min_acceleration`` (the least peak acceleration arriving in time, closed form, one
+            Ruckig call: the lowest windowed seam per deviation, see docs/executor.md, "Seams")
+            or ``min_jerk`` (the least jerk per axis, a ~10-call bisection: smoother but about
             twice the peak acceleration).
         ensemble_decay: ACT weight exponent m per chunk of age: chunk i (0 = oldest
             covering the step) weighs ``exp(-m * i)``; 0 = plain mean.
@@ -95,9 +95,9 @@ class ExecutorConfig:
             ``/diagnostics``); the limits hold from rest in the new segment. Must be > 1.
         diagnostics_period_s: the node publishes ``/diagnostics`` this often (s).
         thread_priority: 0 = the normal scheduler; 1..99 = the node's control thread (the one
-            that spins its timer) asks for ``SCHED_FIFO`` at this priority, like
-            ros2_control's ``controller_manager`` ``thread_priority``, for control rates of
-            several hundred Hz (README "1 kHz"); refused without ``CAP_SYS_NICE`` or an
+            that spins its timer) asks for ``SCHED_FIFO`` at this priority, like ros2_control's
+            ``controller_manager`` ``thread_priority``, for control rates of several hundred Hz
+            (docs/executor.md, "The node at 1 kHz"); refused without ``CAP_SYS_NICE`` or an
             ``rtprio`` limit: the node logs a warning and runs on the normal scheduler.
     """
 

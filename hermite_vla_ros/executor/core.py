@@ -335,7 +335,7 @@ class ChunkExecutor:
         """Work for later ticks, done once the command is out (the node calls it after
         publishing; optional: without it the same work is done on the tick that needs it,
         with the same commands bit for bit). One of, per call: free the chunks the last
-        handover dropped (~50 us); the waiting chunk's next preparation stage (integration,
+        handover dropped; the waiting chunk's next preparation stage (integration,
         float rows: :class:`~hermite_vla_ros.executor.deferred.DeferredChunk`); the
         strategy's :meth:`~hermite_vla_ros.executor.seams.base.SeamStrategy.prepare` (once per
         chunk); when the next tick will hand over to it, the strategy's

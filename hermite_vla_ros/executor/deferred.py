@@ -1,8 +1,9 @@
 """A chunk accepted but not yet integrated: the work of turning it into a path, split into
 stages that the executor runs on plain control ticks while the chunk waits (no rclpy).
 
-At 1 kHz a control tick has about 250 us of compute; integrating a 50-step chunk costs
-100-250 us and building its plain-float rows another 20-40 us, so neither runs inside
+At 1 kHz a control tick has a small compute budget, and integrating a 50-step chunk and
+building its plain-float rows each take a large share of it (figures:
+docs/bench/executor_core.md), so neither runs inside
 :meth:`~hermite_vla_ros.executor.core.ChunkExecutor.submit` (which only validates and stores)
 nor on the seam tick that first samples the chunk: the core calls :meth:`DeferredChunk.advance`
 once per plain tick (``Handover.after_tick``), one stage each, and

@@ -118,7 +118,7 @@ class Handover:
         horizon_end = seam.horizon_end
         self.horizon_end = (now if horizon_end is None else horizon_end) \
             + self.spec.W * self.spec.dt
-        # what is dropped here is freed by after_tick (freeing a chunk costs ~50 us), or here
+        # what is dropped here is freed by after_tick (freeing a chunk is not free), or here
         # at the next handover when nobody calls after_tick (replay, tests)
         if self._retired:
             self._retired.clear()

@@ -12,8 +12,8 @@ from collections import deque
 
 def quantile(values, q: float) -> float:
     """``numpy.quantile(values, q)`` (its default linear method, bit for bit: numpy's
-    ``_lerp`` from the nearer end) in plain floats: ~1 us instead of ~40 us on a chunk's
-    arrival for a window of ten."""
+    ``_lerp`` from the nearer end) in plain floats, far cheaper than numpy on a chunk's
+    arrival for a window of ten (docs/bench/executor_core.md)."""
     s = sorted(values)
     idx = q * (len(s) - 1)
     lo = math.floor(idx)

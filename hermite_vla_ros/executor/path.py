@@ -138,7 +138,7 @@ class ChunkPath(StepTimes):
         return hit
 
     def prepare(self) -> None:
-        """Build the float rows now (~20-40 us) unless built: the executor does it on a
+        """Build the float rows now unless built: the executor does it on a
         plain tick while the chunk waits, so that neither its submission nor the seam tick
         that first samples it pays for it."""
         if self._rows is None:

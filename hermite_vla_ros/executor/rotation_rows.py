@@ -3,8 +3,9 @@ per arm and instant): :mod:`vla_contracts.rotations` (the numpy implementation e
 else uses) written out for one or two arms, bit for bit its results (numpy only at import).
 
 At 1 kHz every microsecond of a tick counts, and a tick composes a handful of quaternions for
-one or two arms: as numpy calls on (n, 4) arrays each product costs ~20 small ufunc calls
-(~10 us in a tick whose caches are cold, a seam tick), a float row ~0.1 us. The products and
+one or two arms: as numpy calls on (n, 4) arrays each product is ~20 small ufunc calls, two
+orders of magnitude slower than a float row in a cold seam tick (docs/bench/executor_core.md).
+The products and
 sums are those of the shared functions in the same order, so IEEE-754 gives the same bits;
 sin, cos and arctan2 are the math module's where numpy's float64 loops give the same results
 (libm's: :data:`LIBM`, checked on probe values at import), else numpy's, one call per row set

@@ -2,8 +2,9 @@
 calls): the start's error against a path, a path displaced by an error, the closed-form
 ``min_acceleration`` limits, and one Ruckig instance per thread (:func:`planner`).
 
-A numpy call on a (6,) array costs ~1 us warm and ~10 us in a tick whose caches are cold
-(a seam tick, which runs code the other ticks do not), so these work on flat ``6n`` float
+A numpy call on a (6,) array costs far more than float arithmetic, most of all in a tick
+whose caches are cold (a seam tick, which runs code the other ticks do not; figures:
+docs/bench/executor_core.md), so these work on flat ``6n`` float
 lists (per arm ``x y z`` m then rotation vector rad, and their derivatives); their results
 equal the numpy formulations they replaced bit for bit (test/test_executor_fastpath.py).
 """
@@ -57,9 +58,10 @@ _LOCAL = threading.local()
 
 def planner(n_dof: int) -> tuple[ruckig.Ruckig, ruckig.InputParameter]:
     """One Ruckig instance and input per thread and DOF count, reused by every seam (building
-    them costs ~10 us per seam): the target (zero, at rest) is set here once, every other
-    field the seams use before each use (:class:`~hermite_vla_ros.executor.blend.RuckigBlend`;
-    nothing else may change the target)."""
+    them per seam is not free: docs/bench/executor_core.md): the target (zero, at rest) is set
+    here once, every other field the seams use before each use
+    (:class:`~hermite_vla_ros.executor.blend.RuckigBlend`; nothing else may change the
+    target)."""
     cache = getattr(_LOCAL, "planners", None)
     if cache is None:
         cache = _LOCAL.planners = {}

@@ -124,7 +124,7 @@ class ChunkExecutorNode(Node):
         self._resume_after_fault = False
         # chunks, measured poses and grippers (every driver tick, up to 1 kHz) are read by
         # the control tick itself from their bytes (polled_inputs, chunk_intake; rclpy's
-        # deserialization of a chunk alone is ~0.4 ms, most of a 1 kHz tick), not by callbacks
+        # deserialization of a chunk alone takes most of a 1 kHz tick), not by callbacks
         polled = PolledGroup()
         self._chunks = ChunkIntake(
             self.create_subscription(JointTrajectory, T.ACTION_CHUNK, lambda raw: None,

@@ -1,8 +1,8 @@
 """How the executor node takes chunks: read by its control tick, not by an executor callback.
 
 A chunk read as a callback is a wake of the node's executor of its own, at any time between
-two ticks: read from its bytes and submitted (validation, timing, anchoring) it costs
-~0.45-0.65 ms in the node, which at 1 kHz delays the next tick by most of a period. So the
+two ticks: read from its bytes and submitted (validation, timing, anchoring) it delays the
+next tick by most of a 1 kHz period (figures: docs/bench/executor_node.md). So the
 ``/action_chunk`` subscription is polled (:class:`~hermite_vla_ros.nodes.polled_inputs.
 PolledGroup`) and the tick takes each chunk at its start:
 

@@ -44,8 +44,8 @@ EXECUTOR_SHUTDOWN_S = 5.0
 def freeze_startup_objects() -> None:
     """Move every object alive now (modules, the built node) out of the cyclic garbage
     collector's reach (``gc.freeze``): a full collection then scans only what was made
-    since. Measured in the executor node at 1 kHz: a full collection stalled one tick for
-    22 ms before, which a real-time loop cannot absorb."""
+    since. Without it a full collection stalls a tick of the executor node for many periods,
+    which a real-time loop cannot absorb (docs/bench/executor_node.md)."""
     gc.collect()
     gc.freeze()
 

@@ -1,11 +1,10 @@
 """Python's cyclic garbage collection at moments the executor node chooses.
 
 CPython collects its youngest generation whenever 700 more container objects were made than
-freed, wherever that happens: inside a control tick too, even inside the seam tick. Measured
-in the executor node at 1 kHz on the 2-core CI machine (``python -m
-hermite_vla_ros.bench.executor_node_timer``): ~3 young collections a second of 135 us (p50) to
-~0.4 ms, the next generation up to ~0.8 ms, and none of them found any garbage (0 objects
-collected in 5 s). A collection that lands in a tick already near its period overruns it.
+freed, wherever that happens: inside a control tick too, even inside the seam tick. In the
+executor node at 1 kHz those collections take a large share of a period and find no garbage
+(``python -m hermite_vla_ros.bench.executor_node_timer``; figures:
+docs/bench/executor_node.md). A collection that lands in a tick already near its period overruns it.
 
 :class:`PacedCollector` turns the automatic collection off and runs the same collections
 (same thresholds, same generations) at the node's chosen moment: once a tick's command is

@@ -1,21 +1,21 @@
 """How the executor node takes its inputs at a 1 kHz tick: polled, and from raw bytes.
 
 A driver publishes its measured pose and gripper state every driver tick (up to 1 kHz). As
-callbacks, each message would wake the node's single-threaded executor, whose wake costs
-~100-150 us of Python on the 2-core CI machine (it rebuilds the wait set from every entity),
-on top of the message: at 1 kHz that alone fills the tick's period. The executor node only
+callbacks, each message would wake the node's single-threaded executor, whose wake is a costly
+run of Python (it rebuilds the wait set from every entity) on top of the message: at 1 kHz that
+alone fills the tick's period (figures: docs/bench/executor_node.md). The executor node only
 needs the newest pose at each tick, so these subscriptions belong to a callback group the
-executor never waits on (:class:`PolledGroup`), and the tick takes what arrived since the
-last one (:func:`take_latest`), the way rclpy's executor takes a message before a callback
+executor never waits on (:class:`PolledGroup`), and the tick takes what arrived since the last
+one (:func:`take_latest`), the way rclpy's executor takes a message before a callback
 (:class:`MeasuredInputs`; once anchored, every :data:`INPUTS_EVERY_S` unless the seams start
 from the measured pose). DDS keeps the newest ``depth`` samples of the subscription's QoS
 meanwhile.
 
 Chunks, poses and gripper states arrive as serialized bytes (``raw=True``) and are read by
-:mod:`hermite_vla_ros.messages_cdr` (rclpy's deserialization of one chunk is ~0.4 ms);
-:func:`chunk_from_bytes`, :func:`pose_from_bytes` and :func:`gripper_from_bytes` fall back
-to rclpy's deserializer and the checks of :mod:`hermite_vla_ros.messages` for anything else,
-so errors name the problem.
+:mod:`hermite_vla_ros.messages_cdr` (rclpy's deserialization of one chunk is too slow for
+a 1 kHz tick); :func:`chunk_from_bytes`, :func:`pose_from_bytes` and :func:`gripper_from_bytes` fall
+back to rclpy's deserializer and the checks of :mod:`hermite_vla_ros.messages` for anything
+else, so errors name the problem.
 """
 from __future__ import annotations
 
@@ -54,8 +54,8 @@ class PolledGroup(CallbackGroup):
 
 INPUTS_EVERY_S = 0.01
 """Read period (s) of the measured poses and grippers when only the newest matters now and
-then (every tick at 100 Hz and below; a read is ~50-90 us of a 1 kHz tick in the executor
-node, and a DDS lock held by a receive thread sometimes stalls it for a few ms)."""
+then (every tick at 100 Hz and below; a read is a sizeable share of a 1 kHz tick, and a DDS
+lock held by a receive thread sometimes stalls it: docs/bench/executor_node.md)."""
 
 
 class MeasuredInputs:

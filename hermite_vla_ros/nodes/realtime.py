@@ -3,9 +3,9 @@
 At several hundred Hz the executor node's tick competes for two cores with the driver, the
 policy and the DDS threads; on the normal scheduler it is sometimes started late or
 preempted. A ``SCHED_FIFO`` thread runs before every normal one (as ros2_control runs its
-``controller_manager`` loop). Measured on the 2-core CI machine at 1 kHz (the README's table,
-``python -m hermite_vla_ros.bench.executor_node_timer --thread-priority 0 50``): 14-33 of
-5000 periods skipped on the normal scheduler, 0-13 (median 2) at priority 50.
+``controller_manager`` loop). ``python -m hermite_vla_ros.bench.executor_node_timer
+--thread-priority 0 50`` measures the skipped periods on both schedulers (figures:
+docs/bench/executor_node.md, docs/executor.md).
 """
 from __future__ import annotations
 

@@ -106,7 +106,7 @@ def bag_files(path: str | Path) -> list[Path]:
     if meta.exists():
         try:
             # libyaml's C loader where present: a big bag's metadata (per-topic counts, QoS
-            # strings) takes the pure-Python loader ~0.2 s, a tenth of the whole analysis
+            # strings) takes the pure-Python loader a tenth of the whole analysis
             loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
             info = (yaml.load(meta.read_text(), Loader=loader) or {}).get(
                 "rosbag2_bagfile_information", {})
