@@ -241,7 +241,7 @@ def test_real_arm_reset_moves_home_within_the_stop_limits(ros):
     # 7e-6 of a 33 ms tick; its velocities carry that relative error, accelerations ~1e-4
     ex = cfg.executor
     # the guaranteed limits (the final limiter); the stop limits are what the move is planned
-    # with, and its settling at home brakes within the guaranteed ones (README "Safety")
+    # with, and its settling at home brakes within the guaranteed ones (docs/safety.md)
     for name, x, lim, tol in (("velocity", v, ex.max_velocity, 2e-5),
                               ("acceleration", a, ex.max_acceleration, 2e-3)):
         over = np.abs(x) / (np.asarray(lim) * (1 + tol) + 1e-9)

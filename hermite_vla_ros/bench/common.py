@@ -25,7 +25,7 @@ class Figure:
         value: the number (nan when it could not be measured; ``note`` says why).
         unit: ``ms``, ``us``, ``s``, ``x real time``, ``msg/s``, ``ratio``, ...
         anchor: the reference value beside it ("" when none exists).
-        target: the bound the issue sets, as text (``<= 1.0 ms``; "" when none).
+        target: the bound the figure is held to, as text (``<= 1.0 ms``; "" when none).
         met: whether ``value`` holds ``target`` (None when there is no target).
         note: how it was measured or why it is missing.
     """

@@ -38,8 +38,7 @@ class PolicyNodeConfig:
         seed: seed of the untrained checkpoint and of the sampler noise.
         torch_threads: torch intra-op CPU threads for ``local`` (0 = torch's default, one per
             core). 1 is the default: next to the driver, executor and recorder on the same
-            CPU, more threads oversubscribe the cores (measured: 2 threads 589 ms vs 1 thread
-            120 ms per bimanual chunk on a loaded 2-core machine).
+            CPU, more threads oversubscribe the cores (docs/performance.md: "torch threads").
         rtc: real-time chunking (Black et al. 2025): ``off`` (default), ``hard`` (the steps
             the executor runs while the chunk is computed are hard-inpainted) or ``guided``
             (the paper's guided inpainting over the whole overlap with the last chunk). The
