@@ -17,7 +17,7 @@ It must keep, with ``dd_u = ||p_u - 2 p_(u-1) + p_(u-2)||`` (m/step, the quantit
 Minimising the sum of squared deviations is a small convex problem per handover (3k
 variables, second-order-cone constraints), solved with scipy's SLSQP. Each seam is bounded on
 its own, so the result is a lower bound for blends that meet the smoothness at *every* seam;
-the issue's targets are medians over seams, which a blend could meet while breaking them at
+the targets are medians over seams, which a blend could meet while breaking them at
 some seams. ``replay --bound`` prints it for a bag. Units: positions m in, mm out.
 """
 from __future__ import annotations

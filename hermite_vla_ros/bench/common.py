@@ -2,7 +2,7 @@
 
 A :class:`Figure` is one number of the report with its unit, and where one exists its anchor
 (what the number is compared against: a paper figure, openpi's round trip, the copy floor)
-and its target (a bound the issue sets; ``met`` says whether the measurement holds it).
+and its target (the bound it is held to; ``met`` says whether the measurement holds it).
 """
 from __future__ import annotations
 

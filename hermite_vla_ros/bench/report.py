@@ -1,7 +1,7 @@
 """The one report of ``hermite-vla bench``: terminal table, JSON object, Markdown with plots.
 
 Every figure is printed with its unit, its anchor where one exists and its target with
-``ok`` / ``MISSED`` where the issue sets one; figures that could not be measured say why.
+``ok`` / ``MISSED`` where the figure has one; figures that could not be measured say why.
 """
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 
 Runs every section of :mod:`hermite_vla_ros.bench` in this process, one after the other
 (never two at once, so they do not load each other), and prints one table: every figure with
-its unit, its anchor where one exists, and ``ok`` / ``MISSED`` against the issue's target.
+its unit, its anchor where one exists, and ``ok`` / ``MISSED`` against its target.
 ``--out DIR`` writes ``report.json``, ``report.md`` and the plots there; ``--json`` prints
 the report as one JSON object instead of the table. ``--quick`` (under 5 minutes on a
 2-core machine) takes fewer samples per section; the figures are the same.
