@@ -58,9 +58,10 @@ def test_node_parameters_with_a_placeholder_are_refused():
     cfg = load_config("ros2_control_real", allow_placeholders=True)
     flat = flat_parameters(cfg)
     assert flat["driver.ros2_control.ee_frame"] == PLACEHOLDER
-    with pytest.raises(ConfigError, match=r"fill in driver\.ros2_control\.urdf_path, "
-                                          r"driver\.ros2_control\.ee_frame, policy\.checkpoint"):
+    with pytest.raises(ConfigError) as err:
         from_ros_parameters(flat)
+    listed = str(err.value).split("fill in ", 1)[1].split(" (", 1)[0].split(", ")
+    assert sorted(listed) == sorted(REAL["ros2_control_real"][1])
     flat = {k: ("x" if v == PLACEHOLDER else v) for k, v in flat.items()}
     assert from_ros_parameters(flat).driver.ros2_control.ee_frame == "x"
 
