@@ -1,7 +1,7 @@
 """The one report of ``hermite-vla bench``: terminal table, JSON object, Markdown with plots.
 
 Every figure is printed with its unit, its anchor where one exists and its target with
-``ok`` / ``MISSED`` where the issue sets one; figures that could not be measured say why.
+``ok`` / ``MISSED`` where the figure has one; figures that could not be measured say why.
 """
 from __future__ import annotations
 
@@ -43,7 +43,7 @@ def table(figures: Sequence[Figure]) -> str:
 
 
 def markdown_table(figures: Sequence[Figure]) -> str:
-    """The same table in Markdown (the README's Performance section copies it)."""
+    """The same table in Markdown (docs/performance.md copies it)."""
     lines = ["| section | figure | value | unit | target | | anchor / note |",
              "|---|---|---:|---|---|---|---|"]
     for f in figures:
