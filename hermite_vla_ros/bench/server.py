@@ -1,14 +1,24 @@
-"""Policy-server round-trip overhead for the 2-camera 224x224 observation (~300 KB), loopback.
+"""Policy-server round-trip overhead for the 2-camera 224x224 observation (~300 KB), loopback,
+and ours against openpi's server shape, measured side by side in the same run.
 
-The server runs as its own process (``hermite-vla serve``, as deployed: a client and a server
-in one process share the GIL, and a thread waiting for it can wait a whole switch interval,
-5 ms); this process is the client, and also times bare inference of the same checkpoint,
-alternating with the round trips. The overhead figures are per request (the client's time
-minus the server's inference time of the same request), so they do not depend on how fast
-the model is. The in-process figure (``ServerThread``, what
-:func:`hermite_vla_ros.bench.server_timing.measure_latency` measures) is reported beside it. Anchors: openpi's server and client (about 1.2 ms p50 on
-this machine) and the floor, one copy of the observation's bytes (measured here).
-Target: <= 1.0 ms p50 / 2 ms p99.
+The anchor (:func:`vs_openpi`): a reference server written to the shape of openpi's
+``WebsocketPolicyServer`` (:mod:`.openpi_ref_server`, in a virtual environment of its own,
+:mod:`.openpi_reference`) and ``hermite-vla serve``'s server, both with a policy that answers
+at once, driven by the official ``openpi-client`` in interleaved requests; per request the
+client's wall time minus the server's reported ``infer_ms``; the figure is the median over
+rounds of ours / reference at p50 and at p99, for the 301 KB observation and the bundled
+checkpoint's. Targets: <= 0.8x at p50, <= 1.0x at p99. Skipped, with the reason, when the
+reference environment cannot be made.
+
+The server also runs as its own process with a real checkpoint (``hermite-vla serve``, as
+deployed: a client and a server in one process share the GIL, and a thread waiting for it
+can wait a whole switch interval, 5 ms); this process is the client, and also times bare
+inference of the same checkpoint, alternating with the round trips. The overhead figures are
+per request (the client's time minus the server's inference time of the same request), so
+they do not depend on how fast the model is. The in-process figure (``ServerThread``, what
+:func:`hermite_vla_ros.bench.server_timing.measure_latency` measures) is reported beside it.
+The floor: one copy of the observation's bytes (measured here). Target: <= 1.0 ms p50 /
+2 ms p99.
 """
 from __future__ import annotations
 
@@ -26,7 +36,7 @@ import numpy as np
 
 from hermite_vla_ros.bench.common import Figure, at_most
 
-OPENPI_ANCHOR = "openpi: ~1.2 ms p50 (this machine)"
+OLD_OPENPI_NOTE = "openpi ~1.2 ms p50 (a constant the report once used as its anchor)"
 
 
 def copy_floor_us(nbytes: int, repeats: int = 200) -> float:
@@ -75,9 +85,9 @@ def served(checkpoint, config: str, timeout_s: float = 120.0):
 
 
 _INSTANT_SERVER = """
-import json, sys, threading, numpy as np
+import asyncio, json, sys, numpy as np
 from policy_server.server.config import ServerConfig
-from policy_server.server.server import ServerThread
+from policy_server.server.server import PolicyServer
 meta = json.loads(sys.argv[1])
 T, D = meta["action_spec"]["T"], meta["action_spec"]["D"]
 class Instant:  # the serving path alone: no model work, the same checks and codec
@@ -86,20 +96,30 @@ class Instant:  # the serving path alone: no model work, the same checks and cod
         return {"actions": np.zeros((T, D), np.float32), "policy_timing": {"infer_ms": 0.0}}
     def reset(self):
         pass
-with ServerThread(Instant(), ServerConfig(port=0)) as srv:
-    print("serving instant on", srv.url, flush=True)
-    threading.Event().wait()
+try:  # the serving event loop of hermite-vla serve
+    from policy_server.server.server import run
+except ImportError:  # a source tree from before it could choose one
+    run = asyncio.run
+async def main():  # as hermite-vla serve: the event loop in the main thread
+    server = PolicyServer(Instant(), ServerConfig(port=0))
+    await server.start()
+    print("serving instant on", f"ws://127.0.0.1:{server.port}", flush=True)
+    await asyncio.Future()
+run(main())
 """
 
 
 @contextmanager
-def served_instant(metadata: dict, timeout_s: float = 60.0):
+def served_instant(metadata: dict, timeout_s: float = 60.0, pythonpath: str | None = None):
     """A server process whose policy answers at once (zeros of the checkpoint's layout,
-    its ``observation_spec`` checked as usual): the serving path without the model's CPU
-    load; yields its URL."""
+    its ``observation_spec`` checked as usual), run as ``hermite-vla serve`` runs it: the
+    serving path without the model's CPU load; yields its URL. ``pythonpath``: serve that
+    source tree instead of this one (a before/after comparison)."""
     meta = {k: metadata[k] for k in ("variant", "action_spec", "observation_spec")}
+    env = dict(os.environ, **({"PYTHONPATH": pythonpath} if pythonpath else {}))
     proc = subprocess.Popen([sys.executable, "-c", _INSTANT_SERVER, json.dumps(meta)],
-                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+                            env=env)
     try:
         end = time.monotonic() + timeout_s
         while True:
@@ -150,9 +170,84 @@ def remote_latency(policy, obs: dict, url: str, n: int, warmup: int = 5,
             _stats(decode), "paired_overhead": _stats(wire), "client_overhead": _stats(call)}
 
 
+def vs_openpi(cases: dict[str, tuple[dict, dict]], requests: int = 1000, rounds: int = 3,
+              baselines: dict[str, str] | None = None) -> dict[str, Any]:
+    """Ours against the openpi-shaped reference, side by side (:mod:`.openpi_reference`):
+    for each case ``name -> (metadata, observation)`` a reference server and our instant
+    server of that layout, the official client sending ``requests`` interleaved requests to
+    each, per round. ``baselines``: extra servers of ours from other source trees (name ->
+    tree), measured in the same interleaving (before / after a change).
+
+    Returns ``{case: {server: ratios}}`` (:func:`.openpi_reference.ratios`).
+
+    Raises:
+        ReferenceUnavailable: the reference environment cannot be made.
+    """
+    from contextlib import ExitStack
+
+    from hermite_vla_ros.bench.openpi_reference import (REFERENCE, ratios, reference_python,
+                                                        served_reference, side_by_side)
+
+    py = reference_python()
+    out: dict[str, Any] = {}
+    for name, (meta, obs) in cases.items():
+        with ExitStack() as stack:
+            urls = {REFERENCE: stack.enter_context(served_reference(py, meta["action_spec"])),
+                    "ours": stack.enter_context(served_instant(meta))}
+            for label, tree in (baselines or {}).items():
+                urls[label] = stack.enter_context(served_instant(meta, pythonpath=tree))
+            got = side_by_side(py, urls, {name: obs}, requests, rounds)[name]
+        out[name] = {label: ratios(got, label) for label in urls if label != REFERENCE}
+    return out
+
+
+def _bundled_case(config: str) -> tuple[dict, dict] | str:
+    """(metadata, observation) of ``config``'s checkpoint, or why there is none."""
+    from hermite_vla_ros.config import load_config
+    from hermite_vla_ros.policy.backend import resolve_checkpoint
+    from policy_server.local_policy import LocalPolicy
+
+    ckpt = load_config(config).policy.checkpoint
+    if not ckpt:
+        return f"config {config!r} names no policy.checkpoint"
+    path = resolve_checkpoint(ckpt)
+    if not path.is_dir():
+        return f"checkpoint {ckpt!r} not found"
+    policy = LocalPolicy.from_checkpoint(path, device="cpu", warmup=False)
+    return policy.metadata, policy.dummy_observation()
+
+
+def _vs_openpi_figures(side: dict[str, Any] | str, labels: dict[str, str]) -> list[Figure]:
+    """The side-by-side figures (or, with ``side`` a reason, the same figures skipped)."""
+    figs = []
+    for case, what in labels.items():
+        r = side.get(case, {}).get("ours") if isinstance(side, dict) else None
+        why = side if isinstance(side, str) else side.get(f"{case}_skipped", "not measured")
+        for q, bound in (("p50", 0.8), ("p99", 1.0)):
+            name = f"ours / openpi reference, {what}, {q}"
+            if r is None:
+                figs.append(Figure("server", name, float("nan"), "x", "openpi reference: "
+                                   "not measured", f"<= {bound:g}x", None, f"skipped: {why}"))
+                continue
+            n = sum(row["answered"] for row in r["rounds"]) // len(r["rounds"])
+            per_round = ", ".join(f"{row[q + '_ratio']:.2f}" for row in r["rounds"])
+            figs.append(Figure(
+                "server", name, r[f"{q}_ratio"], "x",
+                f"openpi reference, same run: {r[f'ref_{q}_ms']:.2f} ms (ours "
+                f"{r[f'ours_{q}_ms']:.2f} ms)", f"<= {bound:g}x", at_most(r[f"{q}_ratio"], bound),
+                f"client wall - server infer_ms, official openpi-client; median of "
+                f"{len(r['rounds'])} rounds x {n} interleaved requests each; "
+                f"rounds {per_round}"))
+    return figs
+
+
 def measure(config: str = "franka_sim", requests: int = 60, image_size: int = 224,
-            variant: str = "reg") -> tuple[dict[str, Any], list[Figure]]:
-    """Round-trip overhead on loopback; returns (raw numbers, figures)."""
+            variant: str = "reg", side_requests: int = 1000,
+            side_rounds: int = 3) -> tuple[dict[str, Any], list[Figure]]:
+    """Round-trip overhead on loopback, and ours against the openpi-shaped reference
+    (:func:`vs_openpi`, ``side_requests`` per server and round); returns (raw numbers,
+    figures)."""
+    from hermite_vla_ros.bench.openpi_reference import ReferenceUnavailable
     from hermite_vla_ros.bench.server_timing import (bench_observation, make_checkpoint,
                                                      measure_latency)
     from policy_server.local_policy import LocalPolicy
@@ -166,6 +261,17 @@ def measure(config: str = "franka_sim", requests: int = 60, image_size: int = 22
         policy = LocalPolicy.from_checkpoint(ckpt, device="cpu")
         obs = bench_observation(policy)
         nbytes = int(sum(v.nbytes for v in obs["images"].values()) + obs["state"].nbytes)
+        cases: dict[str, tuple[dict, dict]] = {"cameras": (policy.metadata, obs)}
+        bundled = _bundled_case(config)
+        if isinstance(bundled, tuple):
+            cases["bundled"] = bundled
+        side: dict[str, Any] | str
+        try:
+            side = vs_openpi(cases, side_requests, side_rounds)
+            if isinstance(bundled, str):
+                side["bundled_skipped"] = bundled
+        except ReferenceUnavailable as exc:
+            side = str(exc)
         with served(ckpt, config) as url:
             lat = remote_latency(policy, obs, url, requests)
         inproc = measure_latency(policy, obs, max(10, requests // 3))
@@ -174,26 +280,32 @@ def measure(config: str = "franka_sim", requests: int = 60, image_size: int = 22
     torch.set_num_threads(threads)
     floor = copy_floor_us(nbytes)
     raw = {"observation_bytes": nbytes, "copy_floor_us": floor, **lat, "in_process": inproc,
-           "instant_policy": instant}
+           "instant_policy": instant, "vs_openpi": side}
+    ref = side.get("cameras", {}).get("ours") if isinstance(side, dict) else None
+    anchor = (f"openpi reference, same run: {ref['ref_p50_ms']:.2f} ms p50 (its client)"
+              if ref else "openpi reference: not measured")
+    old_note = "earlier constant, never measured here: " + OLD_OPENPI_NOTE
     ins = instant["client_overhead"]
     p, c = lat["paired_overhead"], lat["client_overhead"]
     ip = inproc["paired_overhead"]
     floor_text = f"floor: one copy of {nbytes / 1e3:.0f} KB = {floor:.0f} us"
-    figs = [
-        Figure("server", "round trip - server infer, p50", p["p50_ms"], "ms", OPENPI_ANCHOR,
+    figs = _vs_openpi_figures(side, {"cameras": f"{nbytes / 1e3:.0f} KB cameras + state",
+                                     "bundled": "bundled observation"})
+    figs += [
+        Figure("server", "round trip - server infer, p50", p["p50_ms"], "ms", anchor,
                "<= 1.0 ms", at_most(p["p50_ms"], 1.0), f"{nbytes / 1e3:.0f} KB observation, "
-               f"n={p['n']}"),
+               f"n={p['n']}; our client"),
         Figure("server", "round trip - server infer, p99", p["p99_ms"], "ms", floor_text,
                "<= 2.0 ms", at_most(p["p99_ms"], 2.0)),
-        Figure("server", "client call - server infer, p50", c["p50_ms"], "ms", OPENPI_ANCHOR,
-               note="includes client encode + decode"),
+        Figure("server", "client call - server infer, p50", c["p50_ms"], "ms", anchor,
+               note=f"includes client encode + decode; {old_note}"),
         Figure("server", "client call - server infer, p99", c["p99_ms"], "ms"),
         Figure("server", "server decode + checks, p50", lat["server_decode_check"]["p50_ms"],
                "ms", floor_text),
         Figure("server", "serving path alone (instant policy): client call, p50", ins["p50_ms"],
-               "ms", OPENPI_ANCHOR, "<= 1.0 ms", at_most(ins["p50_ms"], 1.0),
+               "ms", anchor, "<= 1.0 ms", at_most(ins["p50_ms"], 1.0),
                "server process with a policy that answers at once: codec, checks, websocket, "
-               f"hand-off; n={ins['n']}"),
+               f"hand-off; our client; n={ins['n']}"),
         Figure("server", "serving path alone (instant policy): client call, p99", ins["p99_ms"],
                "ms", "", "<= 2.0 ms", at_most(ins["p99_ms"], 2.0)),
         Figure("server", "in-process ServerThread: round trip - infer, p50", ip["p50_ms"], "ms",
