@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from hermite_vla_ros.bench import openpi_reference as ref
+from hermite_vla_ros.bench import report
 from hermite_vla_ros.bench import server as bench_server
 
 REQUESTS = 50
@@ -28,7 +29,7 @@ def ref_python():
 
 
 @pytest.mark.slow
-def test_side_by_side_answers_every_request_and_reports_the_ratios(ref_python):
+def test_side_by_side_answers_every_request_and_reports_the_ratios(ref_python, tmp_path):
     case = bench_server._bundled_case("franka_sim")
     if isinstance(case, str):
         pytest.skip(case)
@@ -47,6 +48,10 @@ def test_side_by_side_answers_every_request_and_reports_the_ratios(ref_python):
     assert p50.met == (r["p50_ratio"] <= 0.8)
     assert f"{r['ref_p50_ms']:.2f} ms" in p50.anchor  # the reference measured, not a constant
     assert figs["ours / openpi reference, bundled, p99"].met == (r["p99_ratio"] <= 1.0)
+    written = report.write(tmp_path, list(figs.values()), {"server": {"vs_openpi": side}},
+                           {"machine": {"cpu": "x", "cores": 2}, "load_at_end": (0, 0, 0)})
+    assert written["server_vs_openpi.png"].stat().st_size > 1000
+    assert "| server | ours / openpi reference, bundled, p50 |" in written["markdown"].read_text()
 
 
 def test_ratios_are_ours_over_the_reference_per_round_then_the_median():

@@ -95,8 +95,8 @@ def reference_python(create: bool = True, timeout_s: float = 600.0) -> Path:
 def _listening(argv: list[str], pattern: str, what: str, timeout_s: float,
                env: dict[str, str] | None = None) -> Iterator[str]:
     """Start ``argv``; yield the URL its first line matching ``pattern`` names; stop it."""
-    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=env)
+    err = tempfile.TemporaryFile("w+")  # a file, not a pipe: a chatty child never blocks
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=err, text=True, env=env)
     try:
         end = time.monotonic() + timeout_s
         while True:
@@ -105,8 +105,9 @@ def _listening(argv: list[str], pattern: str, what: str, timeout_s: float,
             if m:
                 break
             if not line and proc.poll() is not None:
+                err.seek(0)
                 raise RuntimeError(f"{what} exited with code {proc.returncode}: "
-                                   f"{_tail(proc.stderr.read())}")
+                                   f"{_tail(err.read())}")
             if time.monotonic() > end:
                 raise TimeoutError(f"{what} not listening within {timeout_s:g} s")
         yield m.group(1)
@@ -117,6 +118,7 @@ def _listening(argv: list[str], pattern: str, what: str, timeout_s: float,
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
+        err.close()
 
 
 def served_reference(python: Path, action_spec: dict, timeout_s: float = 60.0):

@@ -10,6 +10,8 @@ import math
 from pathlib import Path
 from typing import Any, Sequence
 
+import numpy as np
+
 from hermite_vla_ros.bench.common import Figure
 
 
@@ -91,6 +93,25 @@ def _plots(raw: dict[str, Any], out: Path) -> list[str]:
         fig.savefig(out / "stack_overhead.png", dpi=100)
         plt.close(fig)
         made.append("stack_overhead.png")
+    side = raw.get("server", {}).get("vs_openpi")
+    cases = [(c, r["ours"]) for c, r in side.items()
+             if isinstance(r, dict) and "ours" in r] if isinstance(side, dict) else []
+    if cases:
+        fig, ax = plt.subplots(figsize=(6, 3))
+        labels = [f"{c}\n{q}" for c, _ in cases for q in ("p50", "p99")]
+        x = np.arange(len(labels))
+        ax.bar(x - 0.2, [r[f"ref_{q}_ms"] for _, r in cases for q in ("p50", "p99")], 0.4,
+               label="openpi reference")
+        ax.bar(x + 0.2, [r[f"ours_{q}_ms"] for _, r in cases for q in ("p50", "p99")], 0.4,
+               label="ours")
+        ax.set_xticks(x, labels)
+        ax.set_ylabel("client wall - server infer_ms (ms)")
+        ax.legend()
+        ax.set_title("serving path, side by side (official openpi-client)")
+        fig.tight_layout()
+        fig.savefig(out / "server_vs_openpi.png", dpi=100)
+        plt.close(fig)
+        made.append("server_vs_openpi.png")
     late = raw.get("executor", {}).get("lateness", {})
     if late:
         fig, ax = plt.subplots(figsize=(6, 3))

@@ -96,16 +96,12 @@ class Instant:  # the serving path alone: no model work, the same checks and cod
         return {"actions": np.zeros((T, D), np.float32), "policy_timing": {"infer_ms": 0.0}}
     def reset(self):
         pass
-try:  # the serving event loop of hermite-vla serve
-    from policy_server.server.server import run
-except ImportError:  # a source tree from before it could choose one
-    run = asyncio.run
 async def main():  # as hermite-vla serve: the event loop in the main thread
     server = PolicyServer(Instant(), ServerConfig(port=0))
     await server.start()
     print("serving instant on", f"ws://127.0.0.1:{server.port}", flush=True)
     await asyncio.Future()
-run(main())
+asyncio.run(main())
 """
 
 
@@ -227,14 +223,14 @@ def _vs_openpi_figures(side: dict[str, Any] | str, labels: dict[str, str]) -> li
             name = f"ours / openpi reference, {what}, {q}"
             if r is None:
                 figs.append(Figure("server", name, float("nan"), "x", "openpi reference: "
-                                   "not measured", f"<= {bound:g}x", None, f"skipped: {why}"))
+                                   "not measured", f"<= {bound:.1f}x", None, f"skipped: {why}"))
                 continue
             n = sum(row["answered"] for row in r["rounds"]) // len(r["rounds"])
             per_round = ", ".join(f"{row[q + '_ratio']:.2f}" for row in r["rounds"])
             figs.append(Figure(
                 "server", name, r[f"{q}_ratio"], "x",
                 f"openpi reference, same run: {r[f'ref_{q}_ms']:.2f} ms (ours "
-                f"{r[f'ours_{q}_ms']:.2f} ms)", f"<= {bound:g}x", at_most(r[f"{q}_ratio"], bound),
+                f"{r[f'ours_{q}_ms']:.2f} ms)", f"<= {bound:.1f}x", at_most(r[f"{q}_ratio"], bound),
                 f"client wall - server infer_ms, official openpi-client; median of "
                 f"{len(r['rounds'])} rounds x {n} interleaved requests each; "
                 f"rounds {per_round}"))
@@ -272,6 +268,8 @@ def measure(config: str = "franka_sim", requests: int = 60, image_size: int = 22
                 side["bundled_skipped"] = bundled
         except ReferenceUnavailable as exc:
             side = str(exc)
+        except (RuntimeError, TimeoutError, subprocess.TimeoutExpired) as exc:
+            side = f"the side-by-side run failed: {type(exc).__name__}: {exc}"[:300]
         with served(ckpt, config) as url:
             lat = remote_latency(policy, obs, url, requests)
         inproc = measure_latency(policy, obs, max(10, requests // 3))
