@@ -38,6 +38,7 @@ from hermite_vla_ros.policy.observation import ObservationAssembler, StaleObserv
 from hermite_vla_ros.policy.inference import InferenceRequest, InferenceResult, InferenceWorker
 from hermite_vla_ros.policy.backend import create_policy, policy_cameras, policy_objects
 from hermite_vla_ros.policy.prefix import make_planner
+from hermite_vla_ros.policy.delay import DelayInjector
 from policy_server.policy import Policy
 from policy_server.models.text_cache import text_encoder_seconds
 from vla_contracts.images import image_to_rgb
@@ -65,8 +66,14 @@ class PolicyNode(Node):
         self.rtc, rtc_note = make_planner(self.cfg, policy.metadata)  # real-time chunking
         if rtc_note:
             self.get_logger().info(rtc_note)
+        pc = self.cfg.policy
+        self.delay = DelayInjector(pc.delay_spec(), pc.inject_delay_mode, pc.seed)
+        if self.delay.active:
+            self.get_logger().info(f"injected inference delay {pc.delay_spec().label} ms "
+                                   f"({pc.inject_delay_mode}, node clock)")
         self.worker = InferenceWorker(policy, (self.spec.T, self.spec.D), self._on_chunk, self._on_error,
-                                      self._prefix_for if self.rtc is not None else None)
+                                      self._prefix_for if self.rtc is not None else None,
+                                      self.delay, self._now)
         self.requests = 0
         self.published = 0
         self.stale = 0
@@ -142,6 +149,7 @@ class PolicyNode(Node):
     def _episode_cb(self, msg: String) -> None:
         if msg.data.startswith("start"):
             self.policy.reset()
+            self.delay.new_episode()
             if self.rtc is not None:
                 self.rtc.clear()
 
@@ -155,7 +163,8 @@ class PolicyNode(Node):
             self.stale += 1
             self._report("warn", str(exc), [("stale_observations", self.stale)])
             return
-        self.worker.submit(InferenceRequest(obs.observation, obs.stamp, received, from_stamp(msg.stamp)))
+        self.worker.submit(InferenceRequest(obs.observation, obs.stamp, received, from_stamp(msg.stamp),
+                                            self._now()))
 
     def _prefix_for(self, req: InferenceRequest):
         """Real-time chunking: the committed prefix of ``req`` (worker thread)."""
@@ -177,6 +186,7 @@ class PolicyNode(Node):
             ("backend", self.backend),
             ("rtc_frozen_steps", res.prefix.frozen_steps if res.prefix is not None else -1),
             ("rtc_prefix_steps", res.prefix.length if res.prefix is not None else 0),
+            ("inject_delay_ms", f"{res.delay_ms:.1f}"), ("inject_overruns", self.delay.overruns),
         ])
 
     def _on_error(self, req: InferenceRequest, exc: Exception) -> None:

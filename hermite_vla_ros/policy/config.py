@@ -4,6 +4,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Literal
 
+from hermite_vla_ros.policy.delay import DelaySpec
 from vla_contracts.action_prefix import DEFAULT_MAX_GUIDANCE, RTC_SETTINGS
 from vla_contracts.param_schema import check_params, param
 
@@ -48,6 +49,17 @@ class PolicyNodeConfig:
             (``flow``, ``reg``, ``ch``) accept it, ``dh`` is refused at start. A bare YAML
             ``off`` (a boolean false) means ``off``.
         rtc_max_guidance: the guidance weight clip beta of ``guided`` (> 0; the paper's 5).
+        inject_delay_ms: injected inference delay, ms on the node clock (sim time in
+            lock-step): the fixed value, uniform centre or normal mean; 0 = none
+            (:mod:`hermite_vla_ros.policy.delay`; ``hermite-vla eval --delay-ms``).
+        inject_delay_dist: ``fixed``, ``uniform`` (``inject_delay_ms`` +- spread) or
+            ``normal`` (std = spread, clipped at 0); drawn per inference, seeded by ``seed``
+            and the episode number.
+        inject_delay_spread_ms: uniform half-width or normal standard deviation, ms (0 for
+            ``fixed``).
+        inject_delay_mode: ``floor`` (a chunk is published no earlier than the delay after
+            its request arrived: the latency is the delay whatever the load, unless inference
+            is slower) or ``add`` (the delay is added after inference).
     """
 
     backend: Literal["local", "remote"] = "local"
@@ -66,6 +78,10 @@ class PolicyNodeConfig:
     # wrong type gets the list of valid values)
     rtc: Any = param("off", allowed=f"one of {list(RTC_SETTINGS)}")
     rtc_max_guidance: float = param(DEFAULT_MAX_GUIDANCE, gt=0)
+    inject_delay_ms: float = param(0.0, ge=0, le=60000)
+    inject_delay_dist: Literal["fixed", "uniform", "normal"] = "fixed"
+    inject_delay_spread_ms: float = param(0.0, ge=0, le=60000)
+    inject_delay_mode: Literal["floor", "add"] = "floor"
 
     def __post_init__(self) -> None:
         if self.rtc is False:  # YAML 1.1 reads a bare `off` as false
@@ -74,12 +90,21 @@ class PolicyNodeConfig:
                 or self.rtc not in RTC_SETTINGS:
             raise ValueError(f"policy.rtc = {self.rtc!r}: must be one of {list(RTC_SETTINGS)}")
         check_params(self, "policy")
+        try:
+            self.delay_spec()
+        except ValueError as exc:
+            raise ValueError(f"policy.inject_delay_*: {exc}") from None
         for entry in self.camera_map:
             if entry.count("=") != 1 or not all(entry.split("=")):
                 raise ValueError(f"policy.camera_map entry {entry!r} must look like "
                                  "'policy_name=driver_name'")
         if self.url and not self.url.startswith(("ws://", "wss://")):
             raise ValueError(f"policy.url must start with ws:// or wss://, got {self.url!r}")
+
+    def delay_spec(self) -> DelaySpec:
+        """The injected-delay setting (:class:`~hermite_vla_ros.policy.delay.DelaySpec`)."""
+        return DelaySpec(self.inject_delay_ms, self.inject_delay_dist,
+                         self.inject_delay_spread_ms)
 
     def camera_source(self, name: str) -> str:
         """Driver camera feeding the policy camera ``name``."""

@@ -9,6 +9,11 @@ Real-time chunking: with ``prefix_for`` set, the committed prefix of each reques
 when its inference starts (so it sees the chunk published just before) and travels as the
 observation key :data:`~vla_contracts.action_prefix.PREFIX_KEY` (wire form), which local and
 remote backends both read.
+
+Injected delay (``policy.inject_delay_*``, :mod:`~hermite_vla_ros.policy.delay`): with a
+``delay`` injector and the node ``clock``, a computed chunk is held on the worker thread until
+the node clock (sim time under ``use_sim_time``) reaches its release time, then handed on; a
+request arriving meanwhile waits in the mailbox as it would behind a slow inference.
 """
 from __future__ import annotations
 
@@ -23,6 +28,9 @@ from policy_server.policy import Policy
 from policy_server.server.engine import check_actions
 from policy_server.server.errors import PolicyOutputError
 from vla_contracts.action_prefix import PREFIX_KEY, ActionPrefix
+from hermite_vla_ros.policy.delay import DelayInjector
+
+HOLD_POLL_S = 0.001  # wall s between node-clock checks while an injected delay holds a chunk
 
 
 @dataclass(frozen=True)
@@ -34,12 +42,14 @@ class InferenceRequest:
     obs_stamp: float
     received_wall: float
     request_stamp: float = 0.0
+    received_clock: float = 0.0  # node clock (s) at arrival: an injected delay counts from it
 
 
 @dataclass(frozen=True)
 class InferenceResult:
     """A computed chunk and its timing: ``infer_ms`` (policy call, wall), ``queue_ms``
-    (request arrival to inference start, wall), ``policy_timing`` (the backend's own)."""
+    (request arrival to inference start, wall), ``policy_timing`` (the backend's own),
+    ``delay_ms`` (the injected delay drawn for it, node clock; 0 = none)."""
 
     request: InferenceRequest
     actions: np.ndarray
@@ -48,6 +58,7 @@ class InferenceResult:
     seq: int
     policy_timing: dict[str, Any] = field(default_factory=dict)
     prefix: ActionPrefix | None = None
+    delay_ms: float = 0.0
 
 
 class InferenceWorker:
@@ -62,6 +73,8 @@ class InferenceWorker:
             (each failure is reported, none is silently retried).
         prefix_for: real-time chunking: the committed prefix of a request (or None), called
             on the worker thread when its inference starts.
+        delay: injected delay (None or inactive: none); needs ``clock``.
+        clock: the node clock (s), which an injected delay is counted on.
 
     Every backend's actions (local or remote) must be a real, finite ``expected_shape``
     array; any other is never handed to ``on_result``: it is counted in ``bad_actions``
@@ -73,8 +86,13 @@ class InferenceWorker:
     def __init__(self, policy: Policy, expected_shape: tuple[int, int],
                  on_result: Callable[[InferenceResult], None],
                  on_error: Callable[[InferenceRequest, Exception], None],
-                 prefix_for: Callable[[InferenceRequest], ActionPrefix | None] | None = None
+                 prefix_for: Callable[[InferenceRequest], ActionPrefix | None] | None = None,
+                 delay: DelayInjector | None = None, clock: Callable[[], float] | None = None
                  ) -> None:
+        if delay is not None and delay.active and clock is None:
+            raise ValueError("InferenceWorker: an injected delay needs the node clock")
+        self.delay = delay if delay is not None and delay.active else None
+        self.clock = clock
         self.policy = policy
         self.prefix_for = prefix_for
         self.expected_shape = tuple(expected_shape)
@@ -143,10 +161,23 @@ class InferenceWorker:
             self.on_error(req, exc)
             return
         t1 = time.perf_counter()
+        delay_s = 0.0
+        if self.delay is not None:
+            delay_s = self.delay.draw_s()
+            if not self._hold(self.delay.release_at(delay_s, req.received_clock, self.clock())):
+                return  # closed while holding
         self.completed += 1
         self.on_result(InferenceResult(req, actions, (t1 - t0) * 1e3, (t0 - req.received_wall) * 1e3,
                                        self.completed, dict(out.get("policy_timing", {})),
-                                       prefix))
+                                       prefix, delay_s * 1e3))
+
+    def _hold(self, release_s: float) -> bool:
+        """Wait until the node clock reaches ``release_s`` (polled every ``HOLD_POLL_S`` wall
+        s: a sim clock advances in ticks); False when the worker is closed meanwhile."""
+        with self._cv:
+            while not self._stop and self.clock() < release_s:
+                self._cv.wait(HOLD_POLL_S)
+            return not self._stop
 
     def _checked(self, raw: object) -> np.ndarray:
         """The backend's actions as float64, or :class:`PolicyOutputError` (dtype and
