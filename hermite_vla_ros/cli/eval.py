@@ -25,6 +25,17 @@ the same seeds with the list rotated keep every scene and give each another task
 --checkpoint expert evaluates the scripted expert on privileged simulator state (sync only):
 a reference that should reach SR on every seed.
 
+Latency (stack): every episode's inference latency (observation -> chunk, sim time; request
+-> chunk, wall time; p50/p99) and chunk age at execution are read from its bag and printed
+beside SR (docs/evaluation.md). --delay-ms injects a delay into every inference at the policy
+node, counted in sim time, so a run's latency does not depend on the machine's load: '60'
+(fixed), 'uniform:40:80' (low:high), 'normal:60:10' (mean:std, clipped at 0), seeded by
+policy.seed; by default each chunk is published no earlier than the delay after its request
+(policy.inject_delay_mode floor; 'add' adds it after inference). A comma-separated list
+('0,50,100') runs one evaluation per delay under <out>/delay_<value>/ and prints SR, latency,
+jerk and seam rho against delay (<out>/delay_sweep.json, .md, .png); --delay-sweep without
+--delay-ms runs 0, then 1x, 2x and 4x the latency measured at 0.
+
 --ray (sync only) runs every episode as a Ray task, one simulator per Ray worker, on the
 cluster at --ray-address (default $RAY_ADDRESS; else a local instance, stopped afterwards);
 the episodes are merged into the same report as a local run (same numbers for the same
@@ -71,6 +82,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--blend", default="",
                         help="seam strategy: sync accepts only 'none' (its default); stack "
                              "defaults to the config's executor.blend")
+    parser.add_argument("--delay-ms", default="",
+                        help="stack protocol: injected inference delay, ms of sim time: '60', "
+                             "'uniform:40:80', 'normal:60:10', or a comma-separated list of "
+                             "them (one evaluation each, printed as a sweep)")
+    parser.add_argument("--delay-sweep", action="store_true",
+                        help="stack protocol: SR, jerk and seam rho against delay (table and "
+                             "plot); without --delay-ms: 0, 1x, 2x, 4x the latency measured at 0")
     parser.add_argument("--jobs", type=int, default=1,
                         help="episodes (sync) or stack runs (stack, each on its own ROS domain) "
                              "in parallel processes (default 1)")
@@ -145,6 +163,14 @@ def run(args: argparse.Namespace) -> int:
         return _fail(f"--duration must be a positive number of seconds, got {duration}")
     if args.jobs < 1:
         return _fail(f"--jobs must be >= 1, got {args.jobs}")
+    try:
+        delays = _parse_delays(args.delay_ms)
+    except ValueError as exc:
+        return _fail(exc)
+    if (delays or args.delay_sweep) and args.protocol != "stack":
+        return _fail("--delay-ms / --delay-sweep inject a delay at the stack's policy node; "
+                     "the sync protocol pauses the simulation while the policy runs (use "
+                     "--protocol stack)")
     if args.ray and args.protocol != "sync":
         return _fail("--ray runs the sync protocol only (the stack protocol launches ROS "
                      "stacks on this machine; use --jobs)")
@@ -159,18 +185,40 @@ def run(args: argparse.Namespace) -> int:
     blend = "none" if args.protocol == "sync" else (args.blend or cfg.executor.blend)
     out = Path(args.out or Path("runs") / "eval" /
                f"{args.protocol}_{time.strftime('%Y%m%d_%H%M%S', time.gmtime())}")
-    taken = [t for t in (_target(out, args.protocol, c, i) for i, c in enumerate(checkpoints))
-             if t.exists()]
+    sweep = args.delay_sweep or len(delays) > 1
+    runs_out = [out / _delay_dir(d) for d in delays] if sweep else [out]
+    taken = [t for o in runs_out for t in
+             (_target(o, args.protocol, c, i) for i, c in enumerate(checkpoints)) if t.exists()]
+    if sweep and (out / "delay_sweep.json").exists():
+        taken.append(out / "delay_sweep.json")
     if taken:  # refused before any episode runs: the bag writer would refuse at the end
         return _fail(f"--out {out} already holds this evaluation's output ({taken[0]}); give "
                      "a new --out directory or remove that one")
+    if sweep:
+        return _sweep(args, path, cfg, seeds, duration, checkpoints, out, delays, blend)
+    report = _run_one(args, path, cfg, seeds, duration, checkpoints, out, blend,
+                      delays[0] if delays else None)
+    if isinstance(report, int):
+        return report
+    if args.json:
+        print_json(report, allow_nan=False)
+    else:
+        _print_report(report, out)
+    return 0
+
+
+def _run_one(args, path: str, cfg, seeds: list[int], duration: float, checkpoints: list[str],
+             out: Path, blend: str, delay) -> dict | int:
+    """Evaluate every checkpoint into ``out`` (one delay); the written report, or the exit
+    code of a failure (already printed)."""
+    tasks = args.task_list
     t0 = time.monotonic()
     try:
         ray_started = _start_ray(args) if args.ray else False
     except ImportError:
         return _fail("--ray needs Ray: pip install 'ray[serve]'")
     try:
-        per = [(c, _evaluate(args, path, c, seeds, duration, out, i))
+        per = [(c, _evaluate(args, path, c, seeds, duration, out, i, delay))
                for i, c in enumerate(checkpoints)]
     except (ValueError, RuntimeError) as exc:  # ConfigError, CheckpointError, StackEvalError
         return _fail(exc, 1)
@@ -179,7 +227,7 @@ def run(args: argparse.Namespace) -> int:
             import ray
 
             ray.shutdown()
-    from hermite_vla_ros.evaluation.report import build_report, markdown, write_report
+    from hermite_vla_ros.evaluation.report import build_report, write_report
 
     meta = {"protocol": args.protocol, "config": path, "seeds": seeds,
             "tasks": list(tasks or cfg.driver.mujoco.tasks), "duration_s": duration,
@@ -187,18 +235,87 @@ def run(args: argparse.Namespace) -> int:
             "wall_s": round(time.monotonic() - t0, 1), "out": str(out)}
     if args.ray:
         meta["ray"] = True
+    if args.protocol == "stack":
+        spec = delay if delay is not None else cfg.policy.delay_spec()
+        meta.update(delay=spec.label, delay_ms=spec.mean_ms,
+                    delay_mode=cfg.policy.inject_delay_mode)
     report = build_report(meta, per)
-    js, md = write_report(report, out)
+    write_report(report, out)
+    return report
+
+
+def _print_report(report: dict, out: Path) -> None:
+    from hermite_vla_ros.evaluation.report import markdown
+
+    print(markdown(report).split("\n## ")[0].rstrip())
+    print(f"\nreport: {out / 'eval.json'} and {out / 'eval.md'}")
+
+
+def _parse_delays(text: str) -> list:
+    """``--delay-ms`` -> DelaySpec list ([] = not given).
+
+    Raises:
+        ValueError: an item of another form (names it and the valid forms) or a repeated one.
+    """
+    from hermite_vla_ros.policy.delay import parse_delay
+
+    if not text.strip():
+        return []
+    out = [parse_delay(item) for item in text.split(",")]
+    labels = [d.label for d in out]
+    dup = sorted({x for x in labels if labels.count(x) > 1})
+    if dup:
+        raise ValueError(f"--delay-ms lists delays more than once: {dup}")
+    return out
+
+
+def _delay_dir(delay) -> str:
+    """``delay_<label>`` with ':' and '.' replaced (a directory name)."""
+    return "delay_" + delay.label.replace(":", "_").replace(".", "p")
+
+
+def _sweep(args, path: str, cfg, seeds: list[int], duration: float, checkpoints: list[str],
+           out: Path, delays: list, blend: str) -> int:
+    """One evaluation per delay under ``out/delay_<label>/``, then the sweep table and plot
+    (``--delay-sweep`` without ``--delay-ms``: 0, then multiples of the latency at 0)."""
+    from hermite_vla_ros.evaluation.delay_sweep import (SWEEP_MULTIPLES, sweep_markdown,
+                                                        sweep_rows, write_sweep)
+    from hermite_vla_ros.policy.delay import DelaySpec
+
+    todo = list(delays) or [DelaySpec(0.0)]
+    runs: list[tuple[str, float, dict]] = []
+    nominal = None
+    while todo:
+        d = todo.pop(0)
+        sub = out / _delay_dir(d)
+        if not args.json:
+            print(f"[eval] injected delay {d.label} ms -> {sub}", file=sys.stderr, flush=True)
+        report = _run_one(args, path, cfg, seeds, duration, checkpoints, sub, blend, d)
+        if isinstance(report, int):
+            return report
+        runs.append((d.label, d.mean_ms, report))
+        if not delays and nominal is None:  # --delay-sweep alone: multiples of the latency at 0
+            lat = report["checkpoints"][0]["summary"].get("latency", {})
+            nominal = (lat.get("latency_sim_ms") or {}).get("p50")
+            if not nominal:
+                return _fail("--delay-sweep: no latency measured at delay 0 (no chunk in the "
+                             "bag); give --delay-ms explicitly", 1)
+            todo = [DelaySpec(float(round(m * nominal))) for m in SWEEP_MULTIPLES]
+    rows = sweep_rows(runs)
+    meta = {"protocol": "stack", "config": path, "seeds": seeds, "duration_s": duration,
+            "blend": blend, "delay_mode": cfg.policy.inject_delay_mode,
+            "nominal_latency_ms": nominal, "commit": _commit()}
+    js, md, png = write_sweep(rows, meta, out)
     if args.json:
-        print_json(report, allow_nan=False)
+        print_json({**meta, "rows": rows}, allow_nan=False)
     else:
-        print(markdown(report).split("\n## ")[0].rstrip())
-        print(f"\nreport: {js} and {md}")
+        print(sweep_markdown(rows).rstrip())
+        print(f"\nsweep: {js}, {md} and {png}")
     return 0
 
 
 def _evaluate(args, config: str, checkpoint: str, seeds: list[int], duration: float, out: Path,
-              index: int):
+              index: int, delay=None):
     from hermite_vla_ros.evaluation.sync_run import EXPERT, SyncJob, run_sync
     from hermite_vla_ros.policy.backend import resolve_checkpoint
 
@@ -217,7 +334,7 @@ def _evaluate(args, config: str, checkpoint: str, seeds: list[int], duration: fl
                         jobs=args.jobs, progress=not args.no_progress, label=checkpoint)
     from hermite_vla_ros.evaluation.stack_protocol import StackJob, run_stack_eval
 
-    return run_stack_eval(StackJob(config, ckpt, duration, args.blend, args.task_list), seeds,
+    return run_stack_eval(StackJob(config, ckpt, duration, args.blend, args.task_list, delay), seeds,
                           target, jobs=args.jobs, progress=not args.no_progress, label=checkpoint)
 
 

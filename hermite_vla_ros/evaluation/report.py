@@ -39,16 +39,35 @@ def _pct(x) -> str:
     return "n/a" if x is None else f"{100 * x:.0f} %"
 
 
+LATENCY_COLUMNS = (("latency_sim_ms", "latency sim ms p50/p99"),
+                   ("latency_wall_ms", "latency wall ms p50/p99"),
+                   ("chunk_age_ms", "chunk age ms p50/p99"))
+
+
+def _p(d: dict | None) -> str:
+    """``p50/p99`` of a latency entry (ms, no decimals) or n/a."""
+    if not d or d.get("p50") is None:
+        return "n/a"
+    return f"{d['p50']:.0f}/{d['p99']:.0f}"
+
+
 def markdown(report: dict) -> str:
-    """The report as Markdown: one summary row per checkpoint, then each one's episodes."""
+    """The report as Markdown: one summary row per checkpoint, then each one's episodes; with
+    latency (stack protocol) its p50/p99 columns beside SR."""
+    lat = any(c["summary"].get("latency") for c in report["checkpoints"])
+    delay = report.get("delay")
     lines = [f"# hermite-vla eval: {report['protocol']} protocol", "",
              f"config `{report['config']}`, {len(report['seeds'])} scene seeds "
              f"({report['seeds'][0]}..{report['seeds'][-1]}), up to {report['duration_s']:g} s "
              f"per episode, seam strategy `{report['blend']}`"
+             + (f", injected delay {delay} ms ({report.get('delay_mode', 'floor')}, sim time)"
+                if delay not in (None, "0") else "")
              + (f", commit `{report['commit']}`" if report.get("commit") else ""), "",
-             "| checkpoint | n | success (95 % Wilson CI) | S1 | S2 | SR | length s | "
+             "| checkpoint | n | success (95 % Wilson CI) | S1 | S2 | SR | "
+             + "".join(f"{t} | " for _, t in LATENCY_COLUMNS if lat) + "length s | "
              "jerk cmd m/s^3 | jerk meas m/s^3 | SPARC | rho | jerk cmd success / failure |",
-             "| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |"]
+             "| --- | ---: | --- | ---: | ---: | ---: | " + "---: | " * (3 * lat)
+             + "---: | ---: | ---: | ---: | ---: | --- |"]
     for c in report["checkpoints"]:
         s, m = c["summary"], c["summary"]["metrics"]
         lo, hi = s["success_ci95"]
@@ -57,7 +76,9 @@ def markdown(report: dict) -> str:
             f"| `{c['checkpoint']}` | {s['episodes']} | {s['successes']}/{s['episodes']} = "
             f"{_pct(s['success_rate'])} [{_pct(lo)}, {_pct(hi)}] | "
             f"{_pct(s['stage_rates']['S1'])} | {_pct(s['stage_rates']['S2'])} | "
-            f"{_pct(s['stage_rates']['SR'])} | {_f(s['length_s']['median'], '.1f')} | "
+            f"{_pct(s['stage_rates']['SR'])} | "
+            + "".join(f"{_p(s.get('latency', {}).get(k))} | " for k, _ in LATENCY_COLUMNS if lat)
+            + f"{_f(s['length_s']['median'], '.1f')} | "
             f"{_f(m['jerk_rms_cmd']['median'], '.1f')} | {_f(m['jerk_rms_meas']['median'], '.1f')} | "
             f"{_f(m['sparc']['median'])} | {_f(m['rho']['median'])} | "
             f"{_f(bo['success']['cmd']['median'], '.1f')} / {_f(bo['failure']['cmd']['median'], '.1f')} |")
@@ -75,15 +96,25 @@ def markdown(report: dict) -> str:
     lines += ["", "Stage rates are cumulative (stages done >= 1, >= 2; SR = success; the original "
               "task's stages: S1 lid off, S2 block in); "
               "metric columns are medians over episodes (jerk RMS of the EE translation, SPARC "
-              "and seam rho of the commanded stream, from `hermite-vla analyze` on the bags)."]
+              "and seam rho of the commanded stream, from `hermite-vla analyze` on the bags)."
+              + (" Latency columns (from the bags): observation -> chunk received (sim "
+                 "time) and request -> chunk published (wall), chunk age = observation -> "
+                 "first tick executed from it (sim time); medians over episodes of each "
+                 "episode's p50 / p99." if lat else "")]
     for c in report["checkpoints"]:
         lines += ["", f"## `{c['checkpoint']}`", "",
-                  "| seed | task | result | stages | length s | chunks | jerk cmd | jerk meas | SPARC | rho | end |",
-                  "| ---: | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |"]
+                  "| seed | task | result | stages | "
+                  + "".join(f"{t} | " for _, t in LATENCY_COLUMNS if lat)
+                  + "length s | chunks | jerk cmd | jerk meas | SPARC | rho | end |",
+                  "| ---: | --- | --- | ---: | " + "---: | " * (3 * lat)
+                  + "---: | ---: | ---: | ---: | ---: | ---: | --- |"]
         for e in c["episodes"]:
             lines.append(f"| {e['seed']} | {e.get('task') or 'n/a'} | "
                          f"{'success' if e['success'] else 'failure'} | "
-                         f"{e['stages']}/{e['n_stages']} | {_f(e['length_s'], '.1f')} | "
+                         f"{e['stages']}/{e['n_stages']} | "
+                         + "".join(f"{_p((e.get('latency') or {}).get(k))} | "
+                                   for k, _ in LATENCY_COLUMNS if lat)
+                         + f"{_f(e['length_s'], '.1f')} | "
                          f"{e['chunks']} | {_f(e['jerk_rms_cmd'], '.1f')} | "
                          f"{_f(e['jerk_rms_meas'], '.1f')} | {_f(e['sparc'])} | {_f(e['rho'])} | "
                          f"{e['reason']} |")

@@ -9,10 +9,12 @@ own free ROS domain (:func:`hermite_vla_ros.stack.domain.find_free_domain`).
 Scene seeds: the stand-in driver uses ``driver.mujoco.seed`` for the reset at connect and
 ``seed + n`` for the n-th ``/driver/reset_episode`` after it, so a batch whose first scene
 seed is ``s`` runs a copy of the platform YAML with ``driver.mujoco.seed = s - 1``
-(:func:`stack_base_seed`; the copy also carries ``--blend`` and ``--tasks`` when given).
+(:func:`stack_base_seed`; the copy also carries ``--blend``, ``--tasks`` and ``--delay-ms``
+(``policy.inject_delay_*``) when given).
 Each episode's task is the one its scene seed draws (``driver.mujoco.tasks``,
 :func:`robot_drivers.mujoco_sim.tasks.task_for_seed`); the instruction the runner published
-must be that task's.
+must be that task's. Every episode also gets its inference latency and chunk age from the
+bag (:func:`~.latency.episode_latency`).
 """
 from __future__ import annotations
 
@@ -27,7 +29,9 @@ from tqdm import tqdm
 
 from hermite_vla_ros.config import load_config, resolve_config_path
 from hermite_vla_ros.evaluation.bag_metrics import episode_metrics
+from hermite_vla_ros.evaluation.latency import episode_latency
 from hermite_vla_ros.evaluation.summary import EpisodeResult
+from hermite_vla_ros.policy.delay import DelaySpec
 
 __all__ = ["StackEvalError", "StackJob", "stack_base_seed", "derived_config", "batches",
            "run_stack_eval"]
@@ -47,6 +51,7 @@ class StackJob:
         duration_s: sim-time budget per episode, s.
         blend: seam strategy override ("" = the config's ``executor.blend``).
         tasks: ``driver.mujoco.tasks`` override (() = the config's).
+        delay: injected inference delay (None = the config's ``policy.inject_delay_*``).
     """
 
     config: str
@@ -54,6 +59,7 @@ class StackJob:
     duration_s: float
     blend: str = ""
     tasks: tuple[str, ...] = ()
+    delay: DelaySpec | None = None
 
 
 def stack_base_seed(first_seed: int) -> int:
@@ -69,10 +75,11 @@ def stack_base_seed(first_seed: int) -> int:
 
 
 def derived_config(base: str | Path, out: str | Path, first_seed: int, blend: str = "",
-                   tasks: tuple[str, ...] = ()) -> Path:
+                   tasks: tuple[str, ...] = (), delay: DelaySpec | None = None) -> Path:
     """Write a copy of the platform YAML ``base`` to ``out`` with ``driver.mujoco.seed`` set
-    for ``first_seed`` and, if given, ``executor.blend`` and ``driver.mujoco.tasks``; checked
-    with ``load_config``.
+    for ``first_seed`` and, if given, ``executor.blend``, ``driver.mujoco.tasks`` and the
+    injected delay (``policy.inject_delay_ms`` / ``_dist`` / ``_spread_ms``); checked with
+    ``load_config``.
 
     Raises:
         ConfigError: the result is not a valid config (e.g. an unknown ``blend``; the message
@@ -86,6 +93,8 @@ def derived_config(base: str | Path, out: str | Path, first_seed: int, blend: st
         mujoco["tasks"] = list(tasks)
     if blend:
         params.setdefault("executor", {})["blend"] = blend
+    if delay is not None:
+        params.setdefault("policy", {}).update(delay.params())
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(yaml.safe_dump(doc, sort_keys=False))
@@ -116,7 +125,8 @@ def _run_batch(job: StackJob, seeds: list[int], work: str, domain_id: int | None
 
     work_dir = Path(work)
     name = f"seeds_{seeds[0]}-{seeds[-1]}"
-    path = derived_config(job.config, work_dir / f"{name}.yaml", seeds[0], job.blend, job.tasks)
+    path = derived_config(job.config, work_dir / f"{name}.yaml", seeds[0], job.blend, job.tasks,
+                          job.delay)
     cfg = load_config(path)
     opts = StackOptions(config_path=str(path), episodes=len(seeds), duration_s=job.duration_s,
                         bag=str(work_dir / f"{name}_bag"), log_dir=str(work_dir / f"{name}_logs"),
@@ -137,6 +147,7 @@ def _run_batch(job: StackJob, seeds: list[int], work: str, domain_id: int | None
     from robot_drivers.mujoco_sim.tasks import task_for_seed
 
     metrics = episode_metrics(result.bag, cfg.chunk.arms[0])
+    latency = episode_latency(result.bag)
     out = []
     for seed, rec in zip(seeds, result.episodes):
         task = task_for_seed(cfg.driver.mujoco.tasks, seed)
@@ -150,7 +161,8 @@ def _run_batch(job: StackJob, seeds: list[int], work: str, domain_id: int | None
             length_s=rec.duration_s, chunks=rec.chunks, reason=rec.reason,
             jerk_rms_cmd=m.get("jerk_rms_cmd"), jerk_rms_meas=m.get("jerk_rms_meas"),
             sparc=m.get("sparc"), rho=m.get("rho"), bag=str(result.bag), bag_episode=rec.index,
-            task=task.name, extra={"live_seam_rho": rec.seam_rho().get(cfg.chunk.arms[0])}))
+            task=task.name, extra={"live_seam_rho": rec.seam_rho().get(cfg.chunk.arms[0])},
+            latency=latency.get(rec.index, {})))
     return out
 
 

@@ -18,7 +18,7 @@ from hermite_vla_ros.analysis import metrics as M
 from hermite_vla_ros.evaluation.wilson import wilson_interval
 
 __all__ = ["EpisodeResult", "METRICS", "STAGES", "stage_rates", "success_summary",
-           "per_task", "summarize"]
+           "per_task", "latency_summary", "summarize"]
 
 STAGES = ("S1", "S2", "SR")  # stages done >= 1, >= 2, task success
 # per-episode motion metrics: key -> what it is (units)
@@ -47,6 +47,8 @@ class EpisodeResult:
         bag: the bag holding the episode; ``bag_episode`` its ``/episode`` index there.
         extra: protocol-specific counters (e.g. sync ``box_clamps``, ``infer_ms``).
         task: the episode's task (``driver.mujoco.tasks`` name; "" = not recorded).
+        latency: stack protocol: inference latency and chunk age of the episode, key ->
+            ``{"p50", "p99", "max", "n"}`` ms (:mod:`~.latency`; empty for sync).
     """
 
     seed: int
@@ -64,6 +66,7 @@ class EpisodeResult:
     bag_episode: int = 0
     extra: dict = field(default_factory=dict)
     task: str = ""
+    latency: dict = field(default_factory=dict)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -108,6 +111,21 @@ def per_task(results: list[EpisodeResult]) -> dict[str, dict]:
     return {t: success_summary([r for r in results if r.task == t]) for t in names}
 
 
+def latency_summary(results: list[EpisodeResult]) -> dict[str, dict]:
+    """Per latency key (:data:`~.latency.LATENCY_KEYS`) over the episodes that have it:
+    ``{"p50": median of the episodes' p50, "p99": median of their p99, "max": the largest
+    value of any episode, "episodes": n}`` (ms); empty when no episode has latency."""
+    keys = list(dict.fromkeys(k for r in results for k in r.latency))
+    out = {}
+    for k in keys:
+        per = [r.latency[k] for r in results if r.latency.get(k, {}).get("n")]
+        out[k] = {"p50": float(np.median([p["p50"] for p in per])) if per else None,
+                  "p99": float(np.median([p["p99"] for p in per])) if per else None,
+                  "max": float(max(p["max"] for p in per)) if per else None,
+                  "episodes": len(per)}
+    return out
+
+
 def _stats(values: list[float | None]) -> dict[str, float | int]:
     v = np.array([x for x in values if x is not None and np.isfinite(x)], dtype=np.float64)
     s = M.summary(v)
@@ -121,7 +139,8 @@ def summarize(results: list[EpisodeResult]) -> dict:
         ``{"episodes", "successes", "success_rate", "success_ci95": [lo, hi], "stage_rates",
         "per_task": {task: {episodes, successes, success_rate, success_ci95, stage_rates}},
         "length_s": {...}, "metrics": {name: {median, q25, q75, mean, n}},
-        "jerk_by_outcome": {"success"|"failure": {"cmd": {...}, "meas": {...}}}}``.
+        "jerk_by_outcome": {"success"|"failure": {"cmd": {...}, "meas": {...}}},
+        "latency": latency_summary(...)}``.
 
     Raises:
         ValueError: no results.
@@ -136,5 +155,5 @@ def summarize(results: list[EpisodeResult]) -> dict:
         **overall, "per_task": per_task(results),
         "length_s": _stats([r.length_s for r in results]),
         "metrics": {m: _stats([getattr(r, m) for r in results]) for m in METRICS},
-        "jerk_by_outcome": by_outcome,
+        "jerk_by_outcome": by_outcome, "latency": latency_summary(results),
     }
