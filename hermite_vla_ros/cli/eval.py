@@ -34,7 +34,8 @@ policy.seed; by default each chunk is published no earlier than the delay after 
 (policy.inject_delay_mode floor; 'add' adds it after inference). A comma-separated list
 ('0,50,100') runs one evaluation per delay under <out>/delay_<value>/ and prints SR, latency,
 jerk and seam rho against delay (<out>/delay_sweep.json, .md, .png); --delay-sweep without
---delay-ms runs 0, then 1x, 2x and 4x the latency measured at 0.
+--delay-ms runs 0, then 1x, 2x and 4x the latency measured at 0. --rtc off|hard|guided sets
+the policy node's real-time chunking for the run (policy.rtc).
 
 --ray (sync only) runs every episode as a Ray task, one simulator per Ray worker, on the
 cluster at --ray-address (default $RAY_ADDRESS; else a local instance, stopped afterwards);
@@ -86,6 +87,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="stack protocol: injected inference delay, ms of sim time: '60', "
                              "'uniform:40:80', 'normal:60:10', or a comma-separated list of "
                              "them (one evaluation each, printed as a sweep)")
+    parser.add_argument("--rtc", default="",
+                        help="stack protocol: real-time chunking, policy.rtc = off, hard or "
+                             "guided (default: the config's)")
     parser.add_argument("--delay-sweep", action="store_true",
                         help="stack protocol: SR, jerk and seam rho against delay (table and "
                              "plot); without --delay-ms: 0, 1x, 2x, 4x the latency measured at 0")
@@ -167,6 +171,12 @@ def run(args: argparse.Namespace) -> int:
         delays = _parse_delays(args.delay_ms)
     except ValueError as exc:
         return _fail(exc)
+    from vla_contracts.action_prefix import RTC_SETTINGS
+
+    if args.rtc and args.rtc not in RTC_SETTINGS:
+        return _fail(f"--rtc {args.rtc!r}: must be one of {list(RTC_SETTINGS)}")
+    if args.rtc and args.protocol != "stack":
+        return _fail("--rtc sets the stack's policy node (use --protocol stack)")
     if (delays or args.delay_sweep) and args.protocol != "stack":
         return _fail("--delay-ms / --delay-sweep inject a delay at the stack's policy node; "
                      "the sync protocol pauses the simulation while the policy runs (use "
@@ -238,7 +248,7 @@ def _run_one(args, path: str, cfg, seeds: list[int], duration: float, checkpoint
     if args.protocol == "stack":
         spec = delay if delay is not None else cfg.policy.delay_spec()
         meta.update(delay=spec.label, delay_ms=spec.mean_ms,
-                    delay_mode=cfg.policy.inject_delay_mode)
+                    delay_mode=cfg.policy.inject_delay_mode, rtc=args.rtc or cfg.policy.rtc)
     report = build_report(meta, per)
     write_report(report, out)
     return report
@@ -303,7 +313,8 @@ def _sweep(args, path: str, cfg, seeds: list[int], duration: float, checkpoints:
             todo = [DelaySpec(float(round(m * nominal))) for m in SWEEP_MULTIPLES]
     rows = sweep_rows(runs)
     meta = {"protocol": "stack", "config": path, "seeds": seeds, "duration_s": duration,
-            "blend": blend, "delay_mode": cfg.policy.inject_delay_mode,
+            "blend": blend, "rtc": args.rtc or cfg.policy.rtc,
+            "delay_mode": cfg.policy.inject_delay_mode,
             "nominal_latency_ms": nominal, "commit": _commit()}
     js, md, png = write_sweep(rows, meta, out)
     if args.json:
@@ -334,7 +345,8 @@ def _evaluate(args, config: str, checkpoint: str, seeds: list[int], duration: fl
                         jobs=args.jobs, progress=not args.no_progress, label=checkpoint)
     from hermite_vla_ros.evaluation.stack_protocol import StackJob, run_stack_eval
 
-    return run_stack_eval(StackJob(config, ckpt, duration, args.blend, args.task_list, delay), seeds,
+    return run_stack_eval(StackJob(config, ckpt, duration, args.blend, args.task_list, delay,
+                                   args.rtc), seeds,
                           target, jobs=args.jobs, progress=not args.no_progress, label=checkpoint)
 
 

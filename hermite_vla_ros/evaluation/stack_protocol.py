@@ -9,8 +9,8 @@ own free ROS domain (:func:`hermite_vla_ros.stack.domain.find_free_domain`).
 Scene seeds: the stand-in driver uses ``driver.mujoco.seed`` for the reset at connect and
 ``seed + n`` for the n-th ``/driver/reset_episode`` after it, so a batch whose first scene
 seed is ``s`` runs a copy of the platform YAML with ``driver.mujoco.seed = s - 1``
-(:func:`stack_base_seed`; the copy also carries ``--blend``, ``--tasks`` and ``--delay-ms``
-(``policy.inject_delay_*``) when given).
+(:func:`stack_base_seed`; the copy also carries ``--blend``, ``--tasks``, ``--delay-ms``
+(``policy.inject_delay_*``) and ``--rtc`` when given).
 Each episode's task is the one its scene seed draws (``driver.mujoco.tasks``,
 :func:`robot_drivers.mujoco_sim.tasks.task_for_seed`); the instruction the runner published
 must be that task's. Every episode also gets its inference latency and chunk age from the
@@ -52,6 +52,7 @@ class StackJob:
         blend: seam strategy override ("" = the config's ``executor.blend``).
         tasks: ``driver.mujoco.tasks`` override (() = the config's).
         delay: injected inference delay (None = the config's ``policy.inject_delay_*``).
+        rtc: real-time chunking override, ``policy.rtc`` ("" = the config's).
     """
 
     config: str
@@ -60,6 +61,7 @@ class StackJob:
     blend: str = ""
     tasks: tuple[str, ...] = ()
     delay: DelaySpec | None = None
+    rtc: str = ""
 
 
 def stack_base_seed(first_seed: int) -> int:
@@ -75,11 +77,12 @@ def stack_base_seed(first_seed: int) -> int:
 
 
 def derived_config(base: str | Path, out: str | Path, first_seed: int, blend: str = "",
-                   tasks: tuple[str, ...] = (), delay: DelaySpec | None = None) -> Path:
+                   tasks: tuple[str, ...] = (), delay: DelaySpec | None = None,
+                   rtc: str = "") -> Path:
     """Write a copy of the platform YAML ``base`` to ``out`` with ``driver.mujoco.seed`` set
-    for ``first_seed`` and, if given, ``executor.blend``, ``driver.mujoco.tasks`` and the
-    injected delay (``policy.inject_delay_ms`` / ``_dist`` / ``_spread_ms``); checked with
-    ``load_config``.
+    for ``first_seed`` and, if given, ``executor.blend``, ``driver.mujoco.tasks``, the
+    injected delay (``policy.inject_delay_ms`` / ``_dist`` / ``_spread_ms``) and
+    ``policy.rtc``; checked with ``load_config``.
 
     Raises:
         ConfigError: the result is not a valid config (e.g. an unknown ``blend``; the message
@@ -95,6 +98,8 @@ def derived_config(base: str | Path, out: str | Path, first_seed: int, blend: st
         params.setdefault("executor", {})["blend"] = blend
     if delay is not None:
         params.setdefault("policy", {}).update(delay.params())
+    if rtc:
+        params.setdefault("policy", {})["rtc"] = rtc
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(yaml.safe_dump(doc, sort_keys=False))
@@ -126,7 +131,7 @@ def _run_batch(job: StackJob, seeds: list[int], work: str, domain_id: int | None
     work_dir = Path(work)
     name = f"seeds_{seeds[0]}-{seeds[-1]}"
     path = derived_config(job.config, work_dir / f"{name}.yaml", seeds[0], job.blend, job.tasks,
-                          job.delay)
+                          job.delay, job.rtc)
     cfg = load_config(path)
     opts = StackOptions(config_path=str(path), episodes=len(seeds), duration_s=job.duration_s,
                         bag=str(work_dir / f"{name}_bag"), log_dir=str(work_dir / f"{name}_logs"),
