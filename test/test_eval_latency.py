@@ -194,7 +194,7 @@ def test_the_delay_sweep_prints_sr_jerk_and_rho_against_delay(tmp_path):
     js, md, png = write_sweep(rows, {"nominal_latency_ms": 90.0}, tmp_path)
     assert json.loads(js.read_text())["rows"] == json.loads(json.dumps(rows))
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
-    assert md.read_text().count("\n| ") == 4
+    assert md.read_text().count("\n| ") == 5  # header, rule, three rows
     # and the single report shows the latency beside SR
     head = markdown(runs[1][2]).splitlines()
     assert "injected delay 100 ms" in head[2]

@@ -140,7 +140,7 @@ def summarize(results: list[EpisodeResult]) -> dict:
         "per_task": {task: {episodes, successes, success_rate, success_ci95, stage_rates}},
         "length_s": {...}, "metrics": {name: {median, q25, q75, mean, n}},
         "jerk_by_outcome": {"success"|"failure": {"cmd": {...}, "meas": {...}}},
-        "latency": latency_summary(...)}``.
+        "latency": latency_summary(...)}`` (``latency`` only when an episode has some).
 
     Raises:
         ValueError: no results.
@@ -151,9 +151,13 @@ def summarize(results: list[EpisodeResult]) -> dict:
         sel = [r for r in results if r.success == want]
         by_outcome[outcome] = {"cmd": _stats([r.jerk_rms_cmd for r in sel]),
                                "meas": _stats([r.jerk_rms_meas for r in sel])}
-    return {
+    out = {
         **overall, "per_task": per_task(results),
         "length_s": _stats([r.length_s for r in results]),
         "metrics": {m: _stats([getattr(r, m) for r in results]) for m in METRICS},
-        "jerk_by_outcome": by_outcome, "latency": latency_summary(results),
+        "jerk_by_outcome": by_outcome,
     }
+    latency = latency_summary(results)
+    if latency:  # the stack protocol's episodes carry it; a sync report stays as it was
+        out["latency"] = latency
+    return out
