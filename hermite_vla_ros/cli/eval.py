@@ -310,7 +310,7 @@ def _sweep(args, path: str, cfg, seeds: list[int], duration: float, checkpoints:
             if not nominal:
                 return _fail("--delay-sweep: no latency measured at delay 0 (no chunk in the "
                              "bag); give --delay-ms explicitly", 1)
-            todo = [DelaySpec(float(round(m * nominal))) for m in SWEEP_MULTIPLES]
+            todo = [DelaySpec(float(max(1, round(m * nominal)))) for m in SWEEP_MULTIPLES]
     rows = sweep_rows(runs)
     meta = {"protocol": "stack", "config": path, "seeds": seeds, "duration_s": duration,
             "blend": blend, "rtc": args.rtc or cfg.policy.rtc,
@@ -318,7 +318,7 @@ def _sweep(args, path: str, cfg, seeds: list[int], duration: float, checkpoints:
             "nominal_latency_ms": nominal, "commit": _commit()}
     js, md, png = write_sweep(rows, meta, out)
     if args.json:
-        print_json({**meta, "rows": rows}, allow_nan=False)
+        print_json(json.loads(js.read_text()), allow_nan=False)
     else:
         print(sweep_markdown(rows).rstrip())
         print(f"\nsweep: {js}, {md} and {png}")
