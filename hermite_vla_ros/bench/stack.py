@@ -268,7 +268,7 @@ def startup_figures(backend: str, startups: list[dict[str, float]]) -> list[Figu
         weights = s["policy_s"] - s["text_s"]
         rest = s["ready_s"] - weights
         figs.append(Figure("startup", f"policy_node {backend} {label}: ready", s["ready_s"],
-                           "s", "issue: 11-16 s before"))
+                           "s", "11-16 s before the start-up work (docs/performance.md)"))
         figs.append(Figure("startup", f"policy_node {backend} {label}: ready - weights",
                            rest, "s", "", "<= 3 s", at_most(rest, 3.0),
                            f"weights (torch import + load + warm-up) {weights:.2f} s; text encoder "
