@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import platform
+import subprocess
 import time
 from dataclasses import asdict, dataclass
 from typing import Any, Sequence
@@ -43,6 +44,16 @@ class Figure:
         d = asdict(self)
         d["value"] = None if not np.isfinite(self.value) else float(self.value)
         return d
+
+
+def stop_process(proc: subprocess.Popen, timeout_s: float = 10.0) -> None:
+    """SIGTERM ``proc``, wait up to ``timeout_s`` s for it to exit, then SIGKILL it."""
+    proc.terminate()
+    try:
+        proc.wait(timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
 
 
 def at_most(value: float, bound: float) -> bool | None:

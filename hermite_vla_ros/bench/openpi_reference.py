@@ -27,6 +27,8 @@ from typing import Any, Iterator
 
 import numpy as np
 
+from hermite_vla_ros.bench.common import stop_process
+
 OPENPI_CLIENT = ("openpi-client==0.1.2", "typing_extensions")
 """What the reference environment installs: the official client (with its msgpack_numpy),
 and ``typing_extensions``, which its ``websocket_client_policy`` imports without declaring."""
@@ -112,12 +114,7 @@ def _listening(argv: list[str], pattern: str, what: str, timeout_s: float,
                 raise TimeoutError(f"{what} not listening within {timeout_s:g} s")
         yield m.group(1)
     finally:
-        proc.terminate()
-        try:
-            proc.wait(10.0)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        stop_process(proc)
         err.close()
 
 

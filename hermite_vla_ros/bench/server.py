@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from hermite_vla_ros.bench.common import Figure, at_most
+from hermite_vla_ros.bench.common import Figure, at_most, stop_process
 
 OLD_OPENPI_NOTE = "openpi ~1.2 ms p50 (a constant the report once used as its anchor)"
 
@@ -76,12 +76,7 @@ def served(checkpoint, config: str, timeout_s: float = 120.0):
                 raise TimeoutError(f"hermite-vla serve not listening within {timeout_s:g} s")
         yield url
     finally:
-        proc.terminate()
-        try:
-            proc.wait(10.0)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        stop_process(proc)
 
 
 _INSTANT_SERVER = """
