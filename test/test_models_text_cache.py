@@ -141,3 +141,20 @@ def test_broken_or_foreign_files_only_cost_speed(tmp_path, fresh_cache):
     assert text_cache.use_checkpoint(tmp_path) == 0
     (tmp_path / CACHE_FILE).write_bytes(b"not an npz")
     assert text_cache.use_checkpoint(tmp_path) == 0
+
+
+def test_the_batchers_prompt_memo_keeps_only_the_recent_prompts():
+    import torch
+
+    from policy_server.models.inputs import PROMPT_MEMO_ENTRIES, ObservationBatcher
+    from test_models_fixtures import SPEC, tiny_model
+
+    batcher = ObservationBatcher(SPEC, tiny_model("flow"), None, torch.device("cpu"))
+    first = batcher.prompt("pick up the block").copy()
+    for i in range(3 * PROMPT_MEMO_ENTRIES):
+        batcher.prompt(f"prompt number {i} " + "x" * 500)
+        batcher.prompt("pick up the block")  # the robot's own prompt, used all along
+    assert len(batcher._prompts) == PROMPT_MEMO_ENTRIES
+    assert "pick up the block" in batcher._prompts
+    assert "prompt number 0 " + "x" * 500 not in batcher._prompts
+    np.testing.assert_array_equal(batcher.prompt("pick up the block"), first)

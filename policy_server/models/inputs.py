@@ -11,6 +11,7 @@ observation carries ``objects`` (float32 ``7 * len(model.objects)``, layout in
 """
 from __future__ import annotations
 
+from collections import OrderedDict
 from typing import Any
 
 import numpy as np
@@ -117,23 +118,33 @@ def check_observation(obs: Any, spec: ChunkSpec, cfg: ModelConfig) -> None:
                                f"{type(obs['prompt']).__name__}")
 
 
+PROMPT_MEMO_ENTRIES = 64
+"""Prompts whose features a batcher keeps at hand (least recently used dropped first). The
+bounded embedding cache (:mod:`policy_server.models.text_cache`) holds the rest, so this memo
+only saves its lookups on the prompts a robot repeats (at most about 0.1 MB of embeddings)."""
+
+
 class ObservationBatcher:
-    """Validates observations and stacks them into model inputs (token ids cached per prompt)."""
+    """Validates observations and stacks them into model inputs (prompt features memoised for
+    the :data:`PROMPT_MEMO_ENTRIES` most recent prompts)."""
 
     def __init__(self, spec: ChunkSpec, cfg: ModelConfig, state_norm: QuantileNormalizer,
                  device: torch.device) -> None:
         self.spec, self.cfg, self.state_norm, self.device = spec, cfg, state_norm, device
-        self._prompts: dict[str, np.ndarray] = {}
+        self._prompts: OrderedDict[str, np.ndarray] = OrderedDict()
 
     def prompt(self, prompt: str) -> np.ndarray:
-        """Prompt features, computed once per distinct prompt (ids or sentence embedding)."""
-        if prompt not in self._prompts:
-            if len(self._prompts) > 4096:
-                self._prompts.clear()
-            self._prompts[prompt] = prompt_features(prompt, self.cfg.text_encoder,
-                                                    self.cfg.vocab_size,
-                                                    self.cfg.max_prompt_tokens)
-        return self._prompts[prompt]
+        """Prompt features (ids or sentence embedding), from the memo or the text cache."""
+        features = self._prompts.get(prompt)
+        if features is None:
+            features = prompt_features(prompt, self.cfg.text_encoder, self.cfg.vocab_size,
+                                       self.cfg.max_prompt_tokens)
+            self._prompts[prompt] = features
+            if len(self._prompts) > PROMPT_MEMO_ENTRIES:
+                self._prompts.popitem(last=False)
+        else:
+            self._prompts.move_to_end(prompt)
+        return features
 
     def __call__(self, observations: list[dict[str, Any]]):
         """Return ``(images {cam: (B, 3, h, w)}, state (B, S), prompt features)`` on device
