@@ -125,7 +125,7 @@ class RosSession:
         return node
 
     def node(self, name: str, **kwargs: Any) -> Node:
-        """A plain rclpy node in this session's context (test probes and clients)."""
+        """A plain rclpy node in the ``RosSession``'s context (test probes and clients)."""
         import rclpy
 
         return self.add(rclpy.create_node(name, context=self.context, **kwargs))
@@ -214,7 +214,7 @@ def values_of(status) -> dict[str, str]:
 
 def call_service(client, request=None, timeout: float = DEFAULT_TIMEOUT_S):
     """Call an rclpy service ``client`` (a std_srvs/Trigger request when ``request`` is None)
-    from a test thread while the session spins; returns the response."""
+    from a test thread while the ``ros`` fixture spins; returns the response."""
     if request is None:
         from std_srvs.srv import Trigger
 
@@ -229,7 +229,7 @@ def call_service(client, request=None, timeout: float = DEFAULT_TIMEOUT_S):
 class TargetStreamer:
     """A test client for driver_node: streams ``target`` (a Pose, or None for nothing) on
     ``/<arm>/ee_command`` at ``rate_hz`` (wall clock), records ``/<arm>/ee_pose`` and
-    ``/diagnostics``. ``node`` is registered with the session ``ros``."""
+    ``/diagnostics``. ``node`` is registered with the ``ros`` fixture."""
 
     def __init__(self, ros: RosSession, name: str, arm: str = "arm", rate_hz: float = 30.0) -> None:
         from diagnostic_msgs.msg import DiagnosticArray

@@ -113,7 +113,7 @@ class Harness(Node):
 
 @pytest.fixture
 def ros_exec(ros):
-    """``make(spec, **executor_params)``: chunk_executor_node + harness on the session."""
+    """``make(spec, **executor_params)``: chunk_executor_node + harness on the ``ros`` fixture."""
 
     def make(spec: ChunkSpec, **executor_params):
         params = {"use_sim_time": True, "chunk.T": spec.T, "chunk.W": spec.W,

@@ -35,7 +35,7 @@ from property_streams import (Stream, _report, _tail, clock_problems, limit_viol
 SCALE = float(os.environ.get("HERMITE_PROPERTY_EXAMPLES_SCALE", "1"))
 EXAMPLES_LIMITS, EXAMPLES_STOP, EXAMPLES_CLOCK, EXAMPLES_KHZ = (
     max(1, int(n * SCALE)) for n in (2000, 300, 60, 40))
-"""Generated streams per strategy for each property (CI sizing: see the report in issue 12);
+"""Generated streams per strategy for each property (sized so the property tests fit CI's time on two cores);
 ``HERMITE_PROPERTY_EXAMPLES_SCALE=10`` runs ten times as many for a long local run."""
 
 

@@ -1,4 +1,4 @@
-"""Executor core: clock jumps, stops from over-limit states, planned moves (issue 12 items 2, 4, 6).
+"""Executor core: clock jumps, stops from over-limit states, planned moves.
 
 Each of these fails on the executor before the final limiter / motion clock: a backward tick
 froze the command, a forward one stepped it; ``note_clock_jump`` and ``move_to`` did not

@@ -1,5 +1,5 @@
-"""Node start-up imports: scipy (0.3-2.6 s here) stays out of every node's import path until a
-function that needs it runs (issue 15, policy_node ready <= 3 s apart from the weights)."""
+"""Node start-up imports: scipy stays out of every node's import path until a function that
+needs it runs, so policy_node is ready within 3 s apart from the weights (docs/performance.md)."""
 from __future__ import annotations
 
 import os

@@ -54,7 +54,7 @@ class GatedPolicy:
 
 class Harness:
     """policy_node plus a test I/O node (sensor publishers, chunk and diagnostics recorders),
-    spun by the session. ``max_age`` is generous except where staleness is the point."""
+    spun by the ``ros`` fixture. ``max_age`` is generous except where staleness is the point."""
 
     def __init__(self, ros, checkpoint, policy=None, max_age=30.0):
         self.node = ros.make(PolicyNode, CFG, policy=policy, params={

@@ -35,7 +35,7 @@ pytestmark = [
     pytest.mark.skipif(
         importlib.util.find_spec("hermite_vla_ros.nodes.chunk_executor_node") is None
         or importlib.util.find_spec("hermite_vla_ros.nodes.driver_node") is None,
-        reason="chunk_executor_node / driver_node not in the tree yet (issues 3 and 7)"),
+        reason="chunk_executor_node / driver_node not in the tree"),
 ]
 
 

@@ -1,6 +1,5 @@
-"""Validation faults (issue 12 item 5 and the stamp part of item 4): chunks with non-real
-dtypes or per-step rotations of 2 pi are refused, NaN / inf / negative stamps are counted as
-``bad_stamp`` without an exception, and non-finite or extreme values never become a chunk:
+"""Validation faults: chunks with non-real dtypes or per-step rotations of 2 pi are refused,
+NaN / inf / negative stamps are counted as ``bad_stamp`` without an exception, and non-finite or extreme values never become a chunk:
 the policy server answers an error (real websocket server and clients, in-process), the
 observation schema refuses states beyond its documented bound, and the policy node's
 inference worker refuses non-finite or complex actions from a local or a remote backend."""
