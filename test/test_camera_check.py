@@ -77,3 +77,10 @@ def test_a_camera_mapped_to_an_external_stream_is_not_the_drivers(tmp_path, imag
         unmapped_small.policy, camera_map=("wrist=usb_wrist",)))
     with pytest.raises(ValueError, match=r"scene is 96x64"):
         check_checkpoint(mapped_small, image_checkpoint)  # the driver's own camera still is
+
+
+def test_a_real_arm_is_not_checked_and_no_driver_is_made(image_checkpoint):
+    cfg = load_config(CONFIG)
+    for backend in ("ros2_control", "franka"):  # ros2_control's driver needs a node to exist
+        real = dataclasses.replace(cfg, driver=dataclasses.replace(cfg.driver, backend=backend))
+        check_checkpoint(real, image_checkpoint)  # its cameras are other nodes' streams

@@ -1,14 +1,14 @@
 """Refuse, at start-up, a policy whose cameras the configured driver does not publish. No rclpy.
 
 An image policy's ``observation_spec`` names the cameras it needs and their frame size
-(``images: {name: {"shape": [H, W, 3]}}``). The configured driver publishes
-``/camera/<name>/image_raw`` for its own cameras (:meth:`robot_drivers.base.Driver.camera_names`,
-read from the config without connecting) at the size of its config (the stand-in:
-``driver.mujoco.camera_height`` x ``camera_width``). A policy camera is fed by the driver camera
-``policy.camera_map`` maps it to (:meth:`PolicyNodeConfig.camera_source`).
+(``images: {name: {"shape": [H, W, 3]}}``). The MuJoCo stand-in publishes
+``/camera/<name>/image_raw`` for the cameras of its config
+(:meth:`MujocoConfig.camera_names`) at ``driver.mujoco.camera_height`` x ``camera_width``. A
+policy camera is fed by the driver camera ``policy.camera_map`` maps it to
+(:meth:`PolicyNodeConfig.camera_source`).
 
-A driver that names no cameras (a real arm's cameras are published by their own nodes) is not
-checked: the stack cannot know them before they publish. Likewise a policy camera that
+A real arm is not checked (its cameras are published by their own nodes): the stack cannot
+know them before they publish. Likewise a policy camera that
 ``policy.camera_map`` maps to a name the driver does not have is taken as an external camera
 node's stream (``/camera/<name>/image_raw`` from another process) and is not checked.
 """
@@ -27,15 +27,13 @@ def needed_cameras(metadata: dict) -> dict[str, tuple[int, int]]:
 
 
 def published_cameras(cfg: StackConfig) -> dict[str, tuple[int, int] | None]:
-    """Driver camera name -> (height, width) px it publishes (None: size not in the config);
-    empty when the driver names no cameras."""
-    from robot_drivers.registry import create_driver
-
-    names = create_driver(cfg.driver, cfg.chunk.arms).camera_names()
-    if cfg.driver.backend == "mujoco":
-        mj = cfg.driver.mujoco
-        return {n: (int(mj.camera_height), int(mj.camera_width)) for n in names}
-    return {n: None for n in names}
+    """Stand-in camera name -> (height, width) px it publishes, read from the config (no
+    driver is made); empty for a real arm, whose cameras are other nodes' streams."""
+    if cfg.driver.backend != "mujoco":
+        return {}
+    mj = cfg.driver.mujoco
+    return {n: (int(mj.camera_height), int(mj.camera_width))
+            for n in mj.camera_names(tuple(cfg.chunk.arms))}
 
 
 def _fmt(size: tuple[int, int] | None) -> str:

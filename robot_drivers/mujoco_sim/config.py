@@ -88,3 +88,15 @@ class MujocoConfig:
     def substeps(self) -> int:
         """Physics steps per control period."""
         return int(round(self.physics_hz / self.control_hz))
+
+    def camera_names(self, arms: tuple[str, ...]) -> tuple[str, ...]:
+        """The camera streams the stand-in publishes for ``arms``: each of ``cameras``, with
+        ``wrist`` one per arm (``<arm>_wrist``) when there are several arms."""
+        out: list[str] = []
+        for c in self.cameras:
+            if c == "wrist" and len(arms) > 1:
+                out += [f"{a}_wrist" for a in arms]
+            else:
+                out.append(c)
+        return tuple(out)
+

@@ -157,13 +157,7 @@ class MujocoDriver(SimulatedDriver):
             if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, c) >= 0)
 
     def _camera_list(self) -> tuple[str, ...]:
-        out: list[str] = []
-        for c in self.mj.cameras:
-            if c == "wrist" and len(self.arms) > 1:
-                out += [f"{a}_wrist" for a in self.arms]
-            else:
-                out.append(c)
-        return tuple(out)
+        return self.mj.camera_names(tuple(self.arms))
 
     def close(self) -> None:
         """Release the renderer and the model (idempotent)."""
