@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -140,6 +141,36 @@ def test_the_worker_publishes_only_once_the_node_clock_passed_the_delay():
         worker.close()
     (t_pub, res), = got
     assert t_pub >= 100.2 and res.delay_ms == 200.0 and res.actions.shape == (10, 7)
+
+
+def test_a_chunk_of_the_last_episode_neither_takes_a_draw_nor_is_published():
+    """A request held across an episode start: dropped, and the new episode's first request
+    gets the new episode's first draw (draws are made at submit, per episode)."""
+    from test_server_helpers import TinyTorchPolicy, make_obs
+
+    spec = DelaySpec(60.0, "uniform", 20.0)
+    clock, got, done = _Clock(), [], threading.Event()
+    worker = InferenceWorker(TinyTorchPolicy(), (10, 7), lambda r: (got.append(r), done.set()),
+                             lambda req, exc: done.set(), None,
+                             DelayInjector(spec, seed=3), clock)
+    try:
+        worker.submit(InferenceRequest(make_obs(TinyTorchPolicy(), 0), 99.9, 0.0, 100.0,
+                                       clock()))
+        time.sleep(0.5)  # inferred, now held on the node clock
+        worker.new_episode()
+        worker.submit(InferenceRequest(make_obs(TinyTorchPolicy(), 1), 100.0, 0.0, 100.0,
+                                       clock()))
+        for _ in range(30):  # 300 ms of node clock: both delays passed
+            clock.advance(0.010)
+        assert done.wait(10.0), "the new episode's chunk was never published"
+        time.sleep(0.3)
+    finally:
+        worker.close()
+    fresh = DelayInjector(spec, seed=3)
+    fresh.new_episode()
+    assert [r.request.episode for r in got] == [1], "a chunk of the last episode was published"
+    assert got[0].delay_ms == pytest.approx(fresh.draw_s() * 1e3)
+    assert worker.dropped_old_episode == 1
 
 
 # ---------------------------------------------------------------- latency from a bag

@@ -149,7 +149,7 @@ class PolicyNode(Node):
     def _episode_cb(self, msg: String) -> None:
         if msg.data.startswith("start"):
             self.policy.reset()
-            self.delay.new_episode()
+            self.worker.new_episode()  # reseeds the delay; drops chunks of the last episode
             if self.rtc is not None:
                 self.rtc.clear()
 
@@ -187,6 +187,7 @@ class PolicyNode(Node):
             ("rtc_frozen_steps", res.prefix.frozen_steps if res.prefix is not None else -1),
             ("rtc_prefix_steps", res.prefix.length if res.prefix is not None else 0),
             ("inject_delay_ms", f"{res.delay_ms:.1f}"), ("inject_overruns", self.delay.overruns),
+            ("dropped_old_episode", self.worker.dropped_old_episode),
         ])
 
     def _on_error(self, req: InferenceRequest, exc: Exception) -> None:

@@ -13,8 +13,8 @@ on a fast machine or a loaded one alike. Two modes:
 - ``add``: D is added after inference finishes (latency = natural + D; the natural part still
   depends on load).
 
-Distributions (D in ms, drawn per inference from a generator seeded by ``policy.seed`` and
-the episode number, so a run is reproducible): ``fixed`` (D = ``inject_delay_ms``),
+Distributions (D in ms, drawn per request when it arrives, from a generator seeded by
+``policy.seed`` and the episode number, so a run is reproducible): ``fixed`` (D = ``inject_delay_ms``),
 ``uniform`` (``inject_delay_ms`` +- ``inject_delay_spread_ms``), ``normal`` (mean
 ``inject_delay_ms``, standard deviation ``inject_delay_spread_ms``, clipped at 0).
 

@@ -13,13 +13,19 @@ remote backends both read.
 Injected delay (``policy.inject_delay_*``, :mod:`~hermite_vla_ros.policy.delay`): with a
 ``delay`` injector and the node ``clock``, a computed chunk is held on the worker thread until
 the node clock (sim time under ``use_sim_time``) reaches its release time, then handed on; a
-request arriving meanwhile waits in the mailbox as it would behind a slow inference.
+request arriving meanwhile waits in the mailbox as it would behind a slow inference. The delay
+of a request is drawn in ``submit`` (the caller's thread, where episodes start), so the draws of
+an episode are the same whatever inference of the previous one is still running.
+
+Episodes: ``new_episode`` (called on an episode start) numbers the requests submitted after it;
+a chunk of an earlier episode that is still computed or held is never handed on (counted in
+``dropped_old_episode``), nor is a request of an earlier episode still waiting.
 """
 from __future__ import annotations
 
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable
 
 import numpy as np
@@ -36,13 +42,16 @@ HOLD_POLL_S = 0.001  # wall s between node-clock checks while an injected delay 
 @dataclass(frozen=True)
 class InferenceRequest:
     """One chunk to compute: the observation, its stamp (s, node clock), and when the
-    request arrived (``received_wall``, ``time.perf_counter()`` seconds)."""
+    request arrived (``received_wall``, ``time.perf_counter()`` seconds). ``delay_s`` (the
+    injected delay, s) and ``episode`` are filled in by :meth:`InferenceWorker.submit`."""
 
     observation: dict[str, Any]
     obs_stamp: float
     received_wall: float
     request_stamp: float = 0.0
     received_clock: float = 0.0  # node clock (s) at arrival: an injected delay counts from it
+    delay_s: float = 0.0
+    episode: int = 0
 
 
 @dataclass(frozen=True)
@@ -101,6 +110,8 @@ class InferenceWorker:
         self.completed = 0
         self.failed = 0
         self.bad_actions = 0  # chunks refused for their dtype, shape or non-finite values
+        self.dropped_old_episode = 0  # chunks (and waiting requests) of an earlier episode
+        self.episode = 0
         self._cv = threading.Condition()
         self._pending: InferenceRequest | None = None
         self._busy = False
@@ -115,12 +126,26 @@ class InferenceWorker:
             return self._busy or self._pending is not None
 
     def submit(self, request: InferenceRequest) -> None:
-        """Hand a request to the worker (never blocks)."""
+        """Hand a request to the worker (never blocks); it belongs to the current episode and
+        its injected delay is drawn now."""
         with self._cv:
+            delay_s = self.delay.draw_s() if self.delay is not None else 0.0
+            request = replace(request, delay_s=delay_s, episode=self.episode)
             if self._pending is not None:
                 self.superseded += 1
             self._pending = request
             self._cv.notify()
+
+    def new_episode(self) -> None:
+        """An episode starts: the injected delay is reseeded for it, and no chunk of an earlier
+        episode is handed on any more (a waiting request of one is dropped)."""
+        with self._cv:
+            self.episode += 1
+            if self.delay is not None:
+                self.delay.new_episode()
+            if self._pending is not None:
+                self._pending = None
+                self.dropped_old_episode += 1
 
     def close(self, timeout_s: float = 10.0) -> None:
         """Stop after the chunk in progress (a pending one is dropped)."""
@@ -161,15 +186,18 @@ class InferenceWorker:
             self.on_error(req, exc)
             return
         t1 = time.perf_counter()
-        delay_s = 0.0
         if self.delay is not None:
-            delay_s = self.delay.draw_s()
-            if not self._hold(self.delay.release_at(delay_s, req.received_clock, self.clock())):
+            if not self._hold(self.delay.release_at(req.delay_s, req.received_clock, self.clock())):
                 return  # closed while holding
-        self.completed += 1
-        self.on_result(InferenceResult(req, actions, (t1 - t0) * 1e3, (t0 - req.received_wall) * 1e3,
-                                       self.completed, dict(out.get("policy_timing", {})),
-                                       prefix, delay_s * 1e3))
+        with self._cv:  # held through on_result: an episode cannot start in between
+            if req.episode != self.episode:
+                self.dropped_old_episode += 1
+                return
+            self.completed += 1
+            self.on_result(InferenceResult(req, actions, (t1 - t0) * 1e3,
+                                           (t0 - req.received_wall) * 1e3, self.completed,
+                                           dict(out.get("policy_timing", {})), prefix,
+                                           req.delay_s * 1e3))
 
     def _hold(self, release_s: float) -> bool:
         """Wait until the node clock reaches ``release_s`` (polled every ``HOLD_POLL_S`` wall
