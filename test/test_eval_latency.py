@@ -173,6 +173,19 @@ def test_a_chunk_of_the_last_episode_neither_takes_a_draw_nor_is_published():
     assert worker.dropped_old_episode == 1
 
 
+def test_a_delayed_worker_refuses_a_request_without_its_arrival_time():
+    from test_server_helpers import TinyTorchPolicy, make_obs
+
+    worker = InferenceWorker(TinyTorchPolicy(), (10, 7), lambda r: None, lambda req, exc: None,
+                             None, DelayInjector(DelaySpec(200.0)), _Clock())
+    try:
+        with pytest.raises(ValueError, match="received_clock .* is required with an injected"):
+            worker.submit(InferenceRequest(make_obs(TinyTorchPolicy(), 0), 99.9, 0.0, 100.0))
+        assert not worker.busy
+    finally:
+        worker.close()
+
+
 # ---------------------------------------------------------------- latency from a bag
 def test_latency_and_chunk_age_are_read_from_the_bag(tmp_path):
     """Two episodes of a synthetic recording with known chunk stamps, arrivals and seams."""

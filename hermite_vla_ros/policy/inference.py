@@ -49,7 +49,8 @@ class InferenceRequest:
     obs_stamp: float
     received_wall: float
     request_stamp: float = 0.0
-    received_clock: float = 0.0  # node clock (s) at arrival: an injected delay counts from it
+    received_clock: float | None = None  # node clock (s) at arrival; an injected delay counts
+    # from it, so a worker with one refuses a request without it
     delay_s: float = 0.0
     episode: int = 0
 
@@ -127,7 +128,15 @@ class InferenceWorker:
 
     def submit(self, request: InferenceRequest) -> None:
         """Hand a request to the worker (never blocks); it belongs to the current episode and
-        its injected delay is drawn now."""
+        its injected delay is drawn now.
+
+        Raises:
+            ValueError: an injected delay is active and the request has no ``received_clock``
+                (its release time would be the delay past clock zero, i.e. no delay at all).
+        """
+        if self.delay is not None and request.received_clock is None:
+            raise ValueError("InferenceRequest.received_clock (node clock s at arrival) is "
+                             "required with an injected delay: it is where the delay counts from")
         with self._cv:
             delay_s = self.delay.draw_s() if self.delay is not None else 0.0
             request = replace(request, delay_s=delay_s, episode=self.episode)
