@@ -186,6 +186,68 @@ def test_a_delayed_worker_refuses_a_request_without_its_arrival_time():
         worker.close()
 
 
+class _CountingClock(_Clock):
+    """A still node clock that counts how often it is read."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.reads = 0
+
+    def __call__(self) -> float:
+        self.reads += 1
+        return super().__call__()
+
+
+def _held_worker(clock: _Clock, delay_ms: float, got: list, done: threading.Event):
+    from test_server_helpers import TinyTorchPolicy, make_obs
+
+    worker = InferenceWorker(TinyTorchPolicy(), (10, 7), lambda r: (got.append(r), done.set()),
+                             lambda req, exc: done.set(), None,
+                             DelayInjector(DelaySpec(delay_ms)), clock)
+    worker.submit(InferenceRequest(make_obs(TinyTorchPolicy(), 0), 99.9, 0.0, 100.0, clock()))
+    return worker
+
+
+def test_a_held_chunk_sleeps_instead_of_polling_the_clock():
+    """A 500 ms hold on a clock that does not move: the worker reads the clock about once per
+    remaining-time wait, not once per wall millisecond."""
+    clock, got, done = _CountingClock(), [], threading.Event()
+    worker = _held_worker(clock, 500.0, got, done)
+    try:
+        time.sleep(0.5)  # inferred, now held
+        before = clock.reads
+        assert not done.wait(1.0)
+        assert clock.reads - before <= 10, f"{clock.reads - before} clock reads in 1 s held"
+    finally:
+        worker.close()
+    assert not got
+
+
+def test_a_sim_clock_tick_past_the_release_ends_a_long_hold():
+    clock, got, done = _Clock(), [], threading.Event()
+    worker = _held_worker(clock, 60_000.0, got, done)  # 60 s: a timed wait alone would sleep 60 s
+    try:
+        time.sleep(0.5)
+        clock.advance(30.0)
+        worker.clock_advanced()
+        assert not done.wait(0.5), "released before the node clock reached the delay"
+        clock.advance(30.1)
+        worker.clock_advanced()
+        assert done.wait(10.0), "the tick past the release did not end the hold"
+    finally:
+        worker.close()
+    assert len(got) == 1 and got[0].delay_ms == 60_000.0
+
+
+def test_closing_the_worker_ends_a_hold_at_once():
+    clock, got, done = _Clock(), [], threading.Event()
+    worker = _held_worker(clock, 60_000.0, got, done)
+    time.sleep(0.5)
+    worker.close(timeout_s=10.0)  # well under the 60 s hold
+    assert not worker._thread.is_alive(), "close waited out the hold"
+    assert not got, "a held chunk was published after close"
+
+
 # ---------------------------------------------------------------- latency from a bag
 def test_latency_and_chunk_age_are_read_from_the_bag(tmp_path):
     """Two episodes of a synthetic recording with known chunk stamps, arrivals and seams."""

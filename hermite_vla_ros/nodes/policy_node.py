@@ -22,6 +22,8 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.clock import JumpThreshold
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from sensor_msgs.msg import Image
@@ -74,6 +76,12 @@ class PolicyNode(Node):
         self.worker = InferenceWorker(policy, (self.spec.T, self.spec.D), self._on_chunk, self._on_error,
                                       self._prefix_for if self.rtc is not None else None,
                                       self.delay, self._now)
+        # a held chunk sleeps for the node-clock time left; under sim time the clock may run
+        # ahead of wall time, so each clock jump (a /clock tick) may end the hold early
+        self._clock_jumps = self.get_clock().create_jump_callback(
+            JumpThreshold(min_forward=Duration(nanoseconds=1), min_backward=None,
+                          on_clock_change=True),
+            post_callback=lambda _jump: self.worker.clock_advanced()) if self.delay.active else None
         self.requests = 0
         self.published = 0
         self.stale = 0
@@ -204,7 +212,9 @@ class PolicyNode(Node):
                                                values, self.get_clock().now().to_msg()))
 
     def destroy_node(self) -> None:
-        self.worker.close(timeout_s=2.0)
+        if self._clock_jumps is not None:
+            self._clock_jumps.unregister()
+        self.worker.close(timeout_s=2.0)  # ends a held chunk at once
         super().destroy_node()
 
 

@@ -13,7 +13,11 @@ remote backends both read.
 Injected delay (``policy.inject_delay_*``, :mod:`~hermite_vla_ros.policy.delay`): with a
 ``delay`` injector and the node ``clock``, a computed chunk is held on the worker thread until
 the node clock (sim time under ``use_sim_time``) reaches its release time, then handed on; a
-request arriving meanwhile waits in the mailbox as it would behind a slow inference. The delay
+request arriving meanwhile waits in the mailbox as it would behind a slow inference. The hold
+sleeps (no polling): a timed wait of the node-clock time left, as wall s (exact when the node
+clock is wall time), woken early by :meth:`InferenceWorker.clock_advanced` (the node calls it
+when a sim clock moves, so a sim clock running ahead of wall time releases on time) and by
+``close``, which ends a hold at once. The delay
 of a request is drawn in ``submit`` (the caller's thread, where episodes start), so the draws of
 an episode are the same whatever inference of the previous one is still running.
 
@@ -35,8 +39,6 @@ from policy_server.server.engine import check_actions
 from policy_server.server.errors import PolicyOutputError
 from vla_contracts.action_prefix import PREFIX_KEY, ActionPrefix
 from hermite_vla_ros.policy.delay import DelayInjector
-
-HOLD_POLL_S = 0.001  # wall s between node-clock checks while an injected delay holds a chunk
 
 
 @dataclass(frozen=True)
@@ -117,6 +119,7 @@ class InferenceWorker:
         self._pending: InferenceRequest | None = None
         self._busy = False
         self._stop = False
+        self._release_s: float | None = None  # node-clock release time of the chunk held
         self._thread = threading.Thread(target=self._run, name="policy-inference", daemon=True)
         self._thread.start()
 
@@ -156,8 +159,16 @@ class InferenceWorker:
                 self._pending = None
                 self.dropped_old_episode += 1
 
+    def clock_advanced(self) -> None:
+        """The node clock moved (a sim clock's tick): wake a held chunk whose release time has
+        come. Cheap when nothing is held."""
+        with self._cv:
+            if self._release_s is not None and self.clock() >= self._release_s:
+                self._cv.notify_all()
+
     def close(self, timeout_s: float = 10.0) -> None:
-        """Stop after the chunk in progress (a pending one is dropped)."""
+        """Stop after the chunk in progress (a pending one is dropped; a held one is not
+        published)."""
         with self._cv:
             self._stop = True
             self._pending = None
@@ -209,12 +220,20 @@ class InferenceWorker:
                                            req.delay_s * 1e3))
 
     def _hold(self, release_s: float) -> bool:
-        """Wait until the node clock reaches ``release_s`` (polled every ``HOLD_POLL_S`` wall
-        s: a sim clock advances in ticks); False when the worker is closed meanwhile."""
+        """Sleep until the node clock reaches ``release_s`` (s): each wait lasts the node-clock
+        time left, in wall s, or ends early on :meth:`clock_advanced` past the release or on
+        ``close``. False when the worker is closed meanwhile."""
         with self._cv:
-            while not self._stop and self.clock() < release_s:
-                self._cv.wait(HOLD_POLL_S)
-            return not self._stop
+            self._release_s = release_s
+            try:
+                while not self._stop:
+                    left_s = release_s - self.clock()
+                    if left_s <= 0:
+                        return True
+                    self._cv.wait(left_s)
+                return False
+            finally:
+                self._release_s = None
 
     def _checked(self, raw: object) -> np.ndarray:
         """The backend's actions as float64, or :class:`PolicyOutputError` (dtype and
