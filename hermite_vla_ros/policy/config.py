@@ -52,7 +52,7 @@ class PolicyNodeConfig:
             lock-step): the fixed value, uniform centre or normal mean; 0 = none
             (:mod:`hermite_vla_ros.policy.delay`; ``hermite-vla eval --delay-ms``).
         inject_delay_dist: ``fixed``, ``uniform`` (``inject_delay_ms`` +- spread) or
-            ``normal`` (std = spread, clipped at 0); drawn per inference, seeded by ``seed``
+            ``normal`` (std = spread, clipped at 0); drawn per request, seeded by ``seed``
             and the episode number.
         inject_delay_spread_ms: uniform half-width or normal standard deviation, ms (0 for
             ``fixed``).
