@@ -156,8 +156,9 @@ class PolicyNode(Node):
 
     def _episode_cb(self, msg: String) -> None:
         if msg.data.startswith("start"):
-            self.policy.reset()
+            # first: no chunk of the last episode is published once the policy and RTC reset
             self.worker.new_episode()  # reseeds the delay; drops chunks of the last episode
+            self.policy.reset()
             if self.rtc is not None:
                 self.rtc.clear()
 
