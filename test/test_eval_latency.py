@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -140,6 +141,111 @@ def test_the_worker_publishes_only_once_the_node_clock_passed_the_delay():
         worker.close()
     (t_pub, res), = got
     assert t_pub >= 100.2 and res.delay_ms == 200.0 and res.actions.shape == (10, 7)
+
+
+def test_a_chunk_of_the_last_episode_neither_takes_a_draw_nor_is_published():
+    """A request held across an episode start: dropped, and the new episode's first request
+    gets the new episode's first draw (draws are made at submit, per episode)."""
+    from test_server_helpers import TinyTorchPolicy, make_obs
+
+    spec = DelaySpec(60.0, "uniform", 20.0)
+    clock, got, done = _Clock(), [], threading.Event()
+    worker = InferenceWorker(TinyTorchPolicy(), (10, 7), lambda r: (got.append(r), done.set()),
+                             lambda req, exc: done.set(), None,
+                             DelayInjector(spec, seed=3), clock)
+    try:
+        worker.submit(InferenceRequest(make_obs(TinyTorchPolicy(), 0), 99.9, 0.0, 100.0,
+                                       clock()))
+        time.sleep(0.5)  # inferred, now held on the node clock
+        worker.new_episode()
+        worker.submit(InferenceRequest(make_obs(TinyTorchPolicy(), 1), 100.0, 0.0, 100.0,
+                                       clock()))
+        for _ in range(30):  # 300 ms of node clock: both delays passed
+            clock.advance(0.010)
+        assert done.wait(10.0), "the new episode's chunk was never published"
+        time.sleep(0.3)
+    finally:
+        worker.close()
+    fresh = DelayInjector(spec, seed=3)
+    fresh.new_episode()
+    assert [r.request.episode for r in got] == [1], "a chunk of the last episode was published"
+    assert got[0].delay_ms == pytest.approx(fresh.draw_s() * 1e3)
+    assert worker.dropped_old_episode == 1
+
+
+def test_a_delayed_worker_refuses_a_request_without_its_arrival_time():
+    from test_server_helpers import TinyTorchPolicy, make_obs
+
+    worker = InferenceWorker(TinyTorchPolicy(), (10, 7), lambda r: None, lambda req, exc: None,
+                             None, DelayInjector(DelaySpec(200.0)), _Clock())
+    try:
+        with pytest.raises(ValueError, match="received_clock .* is required with an injected"):
+            worker.submit(InferenceRequest(make_obs(TinyTorchPolicy(), 0), 99.9, 0.0, 100.0))
+        assert not worker.busy
+    finally:
+        worker.close()
+
+
+class _CountingClock(_Clock):
+    """A still node clock that counts how often it is read."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.reads = 0
+
+    def __call__(self) -> float:
+        self.reads += 1
+        return super().__call__()
+
+
+def _held_worker(clock: _Clock, delay_ms: float, got: list, done: threading.Event):
+    from test_server_helpers import TinyTorchPolicy, make_obs
+
+    worker = InferenceWorker(TinyTorchPolicy(), (10, 7), lambda r: (got.append(r), done.set()),
+                             lambda req, exc: done.set(), None,
+                             DelayInjector(DelaySpec(delay_ms)), clock)
+    worker.submit(InferenceRequest(make_obs(TinyTorchPolicy(), 0), 99.9, 0.0, 100.0, clock()))
+    return worker
+
+
+def test_a_held_chunk_sleeps_instead_of_polling_the_clock():
+    """A 500 ms hold on a clock that does not move: the worker reads the clock about once per
+    remaining-time wait, not once per wall millisecond."""
+    clock, got, done = _CountingClock(), [], threading.Event()
+    worker = _held_worker(clock, 500.0, got, done)
+    try:
+        time.sleep(0.5)  # inferred, now held
+        before = clock.reads
+        assert not done.wait(1.0)
+        assert clock.reads - before <= 10, f"{clock.reads - before} clock reads in 1 s held"
+    finally:
+        worker.close()
+    assert not got
+
+
+def test_a_sim_clock_tick_past_the_release_ends_a_long_hold():
+    clock, got, done = _Clock(), [], threading.Event()
+    worker = _held_worker(clock, 60_000.0, got, done)  # 60 s: a timed wait alone would sleep 60 s
+    try:
+        time.sleep(0.5)
+        clock.advance(30.0)
+        worker.clock_advanced()
+        assert not done.wait(0.5), "released before the node clock reached the delay"
+        clock.advance(30.1)
+        worker.clock_advanced()
+        assert done.wait(10.0), "the tick past the release did not end the hold"
+    finally:
+        worker.close()
+    assert len(got) == 1 and got[0].delay_ms == 60_000.0
+
+
+def test_closing_the_worker_ends_a_hold_at_once():
+    clock, got, done = _Clock(), [], threading.Event()
+    worker = _held_worker(clock, 60_000.0, got, done)
+    time.sleep(0.5)
+    worker.close(timeout_s=10.0)  # well under the 60 s hold
+    assert not worker._thread.is_alive(), "close waited out the hold"
+    assert not got, "a held chunk was published after close"
 
 
 # ---------------------------------------------------------------- latency from a bag
