@@ -15,6 +15,7 @@ from websockets.exceptions import InvalidStatus
 from openpi_style_client import OpenpiStyleClient, packb
 from policy_server.server.config import ServerConfig
 from policy_server.server.server import PolicyServer, ServerThread
+from policy_server.server.slots import Slot, admit
 from test_server_helpers import TinyTorchPolicy, make_obs
 
 pytestmark = pytest.mark.timeout(60)
@@ -178,3 +179,18 @@ def test_a_wrong_key_is_refused_even_with_a_reserved_key_configured():
 def test_the_reserved_key_must_differ_from_the_api_key():
     with pytest.raises(ValueError, match="reserved key .* must differ from the API key"):
         PolicyServer(TinyTorchPolicy(), _cfg(), api_key=KEY, reserved_key=KEY)
+
+
+def test_connections_admitted_but_not_yet_registered_hold_their_slots():
+    # two newcomers arriving close together: the first has passed the handshake checks but
+    # its handler has not registered it yet; the second must still see the slot as taken
+    pending = [Slot()]
+    assert admit([], False, max_clients=2, reserved_slots=1, evict_idle_after_s=EVICT_S,
+                 pending=pending).ok
+    refused = admit([], False, max_clients=1, reserved_slots=1, evict_idle_after_s=EVICT_S,
+                    pending=pending)
+    assert not refused.ok and "1 clients connected" in refused.refusal, refused
+    robot_pending = [Slot(robot=True, reserved=True)]
+    late_robot = admit([], True, max_clients=1, reserved_slots=1, evict_idle_after_s=EVICT_S,
+                       pending=robot_pending)
+    assert late_robot.ok and not late_robot.reserved  # the reserved slot is taken already

@@ -228,7 +228,7 @@ class PolicyServer:
                                       "'Authorization: Api-Key <key>'\n")
         decision = admit(self._sessions.values(), robot, self._cfg.max_clients,
                          self._cfg.reserved_slots if self._reserved_key else 0,
-                         self._cfg.evict_idle_after_s)
+                         self._cfg.evict_idle_after_s, pending=list(self._admitted.values()))
         if not decision.ok:
             return connection.respond(http.HTTPStatus.SERVICE_UNAVAILABLE,
                                       decision.refusal + "\n")

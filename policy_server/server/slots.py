@@ -55,7 +55,8 @@ class SlotDecision:
 
 
 def admit(sessions: Iterable[Any], robot: bool, max_clients: int, reserved_slots: int,
-          evict_idle_after_s: float, now: float | None = None) -> SlotDecision:
+          evict_idle_after_s: float, now: float | None = None,
+          pending: Iterable[Slot] = ()) -> SlotDecision:
     """Decide on a newcomer.
 
     Args:
@@ -65,18 +66,25 @@ def admit(sessions: Iterable[Any], robot: bool, max_clients: int, reserved_slots
         reserved_slots: slots for the reserved key only (0: no reserved key configured).
         evict_idle_after_s: how long a client must have been idle to lose its slot, s.
         now: ``time.monotonic()`` (default: now).
+        pending: slots of connections admitted but not registered as sessions yet (their
+            websocket handshake is still under way); they count as taken and are never
+            evicted.
     """
     now = time.monotonic() if now is None else now
     sessions = list(sessions)
-    if robot and sum(s.slot.reserved for s in sessions) < reserved_slots:
+    pending = list(pending)
+    taken_reserved = (sum(s.slot.reserved for s in sessions)
+                      + sum(p.reserved for p in pending))
+    if robot and taken_reserved < reserved_slots:
         return SlotDecision(True, reserved=True)
     shared = [s for s in sessions if not s.slot.reserved]
-    if len(shared) < max_clients:
+    n_shared = len(shared) + sum(not p.reserved for p in pending)
+    if n_shared < max_clients:
         return SlotDecision(True)
     candidates = [s for s in shared if not s.slot.robot
                   and s.slot.idle_s(now) > evict_idle_after_s]
     if candidates:
         return SlotDecision(True, evict=max(candidates, key=lambda s: s.slot.idle_s(now)))
     return SlotDecision(False, refusal=(
-        f"server busy: {len(shared)} clients connected (max_clients={max_clients}), none "
+        f"server busy: {n_shared} clients connected (max_clients={max_clients}), none "
         f"idle for more than evict_idle_after_s={evict_idle_after_s:g} s; retry later"))
