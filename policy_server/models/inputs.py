@@ -11,6 +11,7 @@ observation carries ``objects`` (float32 ``7 * len(model.objects)``, layout in
 """
 from __future__ import annotations
 
+import threading
 from collections import OrderedDict
 from typing import Any
 
@@ -126,24 +127,37 @@ only saves its lookups on the prompts a robot repeats (at most about 0.1 MB of e
 
 class ObservationBatcher:
     """Validates observations and stacks them into model inputs (prompt features memoised for
-    the :data:`PROMPT_MEMO_ENTRIES` most recent prompts)."""
+    the :data:`PROMPT_MEMO_ENTRIES` most recent prompts). Thread-safe: a server may run
+    inference on several threads and fill the memo from its prompt worker."""
 
     def __init__(self, spec: ChunkSpec, cfg: ModelConfig, state_norm: QuantileNormalizer,
                  device: torch.device) -> None:
         self.spec, self.cfg, self.state_norm, self.device = spec, cfg, state_norm, device
         self._prompts: OrderedDict[str, np.ndarray] = OrderedDict()
+        self._memo_lock = threading.Lock()
+
+    def memoised(self, prompt: str) -> bool:
+        """True when ``prompt``'s features are in the memo (no lookup, no encoder run)."""
+        with self._memo_lock:
+            return prompt in self._prompts
 
     def prompt(self, prompt: str) -> np.ndarray:
-        """Prompt features (ids or sentence embedding), from the memo or the text cache."""
-        features = self._prompts.get(prompt)
-        if features is None:
-            features = prompt_features(prompt, self.cfg.text_encoder, self.cfg.vocab_size,
-                                       self.cfg.max_prompt_tokens)
+        """Prompt features (ids or sentence embedding), from the memo or the text cache.
+
+        The memo is read and updated under a lock; the features are computed outside it
+        (the text encoder may take seconds, and other prompts must not wait for it)."""
+        with self._memo_lock:
+            features = self._prompts.get(prompt)
+            if features is not None:
+                self._prompts.move_to_end(prompt)
+                return features
+        features = prompt_features(prompt, self.cfg.text_encoder, self.cfg.vocab_size,
+                                   self.cfg.max_prompt_tokens)
+        with self._memo_lock:
             self._prompts[prompt] = features
-            if len(self._prompts) > PROMPT_MEMO_ENTRIES:
-                self._prompts.popitem(last=False)
-        else:
             self._prompts.move_to_end(prompt)
+            while len(self._prompts) > PROMPT_MEMO_ENTRIES:
+                self._prompts.popitem(last=False)
         return features
 
     def __call__(self, observations: list[dict[str, Any]]):
