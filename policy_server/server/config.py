@@ -31,6 +31,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from vla_contracts.param_schema import ParamError, check_params, param
+
+_SECONDS = "> 0 s and finite"
+
 
 @dataclass(frozen=True)
 class ClientConfig:
@@ -59,27 +63,23 @@ class ClientConfig:
     url: str = "ws://127.0.0.1:8000"
     ca_file: str = ""
     api_key_env: str = "HERMITE_VLA_API_KEY"
-    connect_timeout_s: float = 5.0
-    connect_retries: int = 5
-    backoff_s: float = 0.1
-    backoff_max_s: float = 2.0
-    request_timeout_s: float = 5.0
+    connect_timeout_s: float = param(5.0, gt=0, allowed=_SECONDS)
+    connect_retries: int = param(5, ge=0)
+    backoff_s: float = param(0.1, ge=0)
+    backoff_max_s: float = param(2.0, ge=0)
+    request_timeout_s: float = param(5.0, gt=0, allowed=_SECONDS)
     key_map: tuple[str, ...] = ()
     action_key: str = "actions"
 
     def __post_init__(self) -> None:
-        for name in ("connect_timeout_s", "request_timeout_s"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"client.{name} must be > 0 s, got {getattr(self, name)}")
-        if self.connect_retries < 0:
-            raise ValueError(f"client.connect_retries must be >= 0, got {self.connect_retries}")
-        if not 0 <= self.backoff_s <= self.backoff_max_s:
-            raise ValueError(f"client.backoff_s must be in [0, backoff_max_s="
+        check_params(self, "client")
+        if not self.backoff_s <= self.backoff_max_s:
+            raise ParamError(f"client.backoff_s must be in [0, backoff_max_s="
                              f"{self.backoff_max_s}] s, got {self.backoff_s}")
         for entry in self.key_map:
             ours, sep, theirs = entry.partition("=")
             if not sep or not ours.strip() or not theirs.strip():
-                raise ValueError(f"client.key_map entry {entry!r} must look like "
+                raise ParamError(f"client.key_map entry {entry!r} must look like "
                                  f"'images/scene=observation/image'")
 
 
@@ -144,58 +144,39 @@ class ServerConfig:
     """
 
     host: str = "127.0.0.1"
-    port: int = 8000
+    port: int = param(8000, ge=0, le=65535)
     api_key_env: str = "HERMITE_VLA_API_KEY"
-    max_frame_bytes: int = 8 * 1024 * 1024
-    max_clients: int = 8
-    max_batch: int = 1
-    max_wait_ms: float = 2.0
-    inference_threads: int = 1
+    max_frame_bytes: int = param(8 * 1024 * 1024, ge=1024)
+    max_clients: int = param(8, ge=1)
+    max_batch: int = param(1, ge=1)
+    max_wait_ms: float = param(2.0, ge=0, le=1000)
+    inference_threads: int = param(1, ge=1)
     allow_extra_keys: bool = False
     reject_nonfinite: bool = True
-    idle_timeout_s: float = 30.0
-    evict_idle_after_s: float = 10.0
+    idle_timeout_s: float = param(30.0, gt=0, allowed=_SECONDS)
+    evict_idle_after_s: float = param(10.0, gt=0, allowed=_SECONDS)
     reserved_key_env: str = "HERMITE_VLA_ROBOT_KEY"
-    reserved_slots: int = 1
-    max_prompt_chars: int = 2048
-    prompt_cache_entries: int = 1000
-    prompt_cache_bytes: int = 10_000_000
+    reserved_slots: int = param(1, ge=1)
+    max_prompt_chars: int = param(2048, ge=1)
+    prompt_cache_entries: int = param(1000, ge=1)
+    prompt_cache_bytes: int = param(10_000_000, ge=4096)
     persist_prompts: tuple[str, ...] = ()
-    handshake_timeout_s: float = 10.0
-    send_timeout_s: float = 5.0
+    handshake_timeout_s: float = param(10.0, gt=0, allowed=_SECONDS)
+    send_timeout_s: float = param(5.0, gt=0, allowed=_SECONDS)
     tls_cert_file: str = ""
     tls_key_file: str = ""
     client: ClientConfig = field(default_factory=ClientConfig)
 
     def __post_init__(self) -> None:
-        if not 0 <= self.port <= 65535:
-            raise ValueError(f"server.port must be in [0, 65535], got {self.port}")
-        if self.max_frame_bytes < 1024:
-            raise ValueError(f"server.max_frame_bytes must be >= 1024 bytes, got "
-                             f"{self.max_frame_bytes}")
-        for name in ("max_clients", "max_batch", "inference_threads", "reserved_slots",
-                     "max_prompt_chars", "prompt_cache_entries"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"server.{name} must be >= 1, got {getattr(self, name)}")
-        if not 0 <= self.max_wait_ms <= 1000:
-            raise ValueError(f"server.max_wait_ms must be in [0, 1000] ms, got "
-                             f"{self.max_wait_ms}")
-        for name in ("idle_timeout_s", "evict_idle_after_s", "handshake_timeout_s",
-                     "send_timeout_s"):
-            if not 0 < getattr(self, name) < float("inf"):
-                raise ValueError(f"server.{name} must be > 0 s and finite, got "
-                                 f"{getattr(self, name)}")
-        if self.prompt_cache_bytes < 4096:
-            raise ValueError(f"server.prompt_cache_bytes must be >= 4096 bytes (one "
-                             f"embedding is 1536), got {self.prompt_cache_bytes}")
+        check_params(self, "server")
         for i, prompt in enumerate(self.persist_prompts):
             if not isinstance(prompt, str) or not prompt or len(prompt) > self.max_prompt_chars:
-                raise ValueError(f"server.persist_prompts[{i}] must be a non-empty string of "
+                raise ParamError(f"server.persist_prompts[{i}] must be a non-empty string of "
                                  f"at most max_prompt_chars={self.max_prompt_chars} "
                                  f"characters, got {str(prompt)[:40]!r}")
         if bool(self.tls_cert_file) != bool(self.tls_key_file):
             given = "tls_cert_file" if self.tls_cert_file else "tls_key_file"
-            raise ValueError(f"server.tls_cert_file and server.tls_key_file (serve --tls-cert "
+            raise ParamError(f"server.tls_cert_file and server.tls_key_file (serve --tls-cert "
                              f"/ --tls-key) must be set together; only {given} is set")
 
     @property
