@@ -21,7 +21,7 @@ from policy_server.models.inputs import ObservationBatcher, observation_spec
 from policy_server.models.nets import PolicyNet
 from policy_server.models.heads.registry import rtc_head_names
 from policy_server.models.rtc import PrefixGuidance
-from policy_server.models.text import prompt_features, prompt_ready
+from policy_server.models.text import ready_features
 from policy_server.normalization import Stats
 from vla_contracts.action_prefix import (PREFIX_KEY, RTC_MODES, ActionPrefix, PrefixError,
                                          check_head, soft_weights)
@@ -133,14 +133,23 @@ class LocalPolicy:
         self.reset()
 
     def prompt_ready(self, prompt: str) -> bool:
-        """True when inference on ``prompt`` will not run the text encoder."""
-        return prompt_ready(prompt, self.model.text_encoder)
+        """True when inference on ``prompt`` will not run the text encoder (its features are
+        in the batcher's memo or the embedding cache)."""
+        if self._batcher.memoised(prompt):
+            return True
+        features = ready_features(prompt, self.model.text_encoder, self.model.vocab_size,
+                                  self.model.max_prompt_tokens)
+        if features is None:
+            return False
+        self._batcher.remember(prompt, features)  # held for inference, whatever the cache does
+        return True
 
     def prepare_prompt(self, prompt: str) -> None:
-        """Compute and cache ``prompt``'s features ahead of inference (the server calls this
-        on its prompt worker, so an unseen prompt never holds the inference thread)."""
-        prompt_features(prompt, self.model.text_encoder, self.model.vocab_size,
-                        self.model.max_prompt_tokens)
+        """Compute ``prompt``'s features ahead of inference and hand them to the batcher's
+        memo, where inference finds them whatever the embedding cache has evicted since
+        (the server calls this on its prompt worker, so an unseen prompt never holds the
+        inference thread)."""
+        self._batcher.prompt(prompt)
 
     def reset(self) -> None:
         """Reseed the sampler's noise generator (no other per-episode state)."""

@@ -87,3 +87,31 @@ def test_the_encoder_child_process_gives_the_same_embedding_and_spares_the_paren
     assert out.stdout.split() == ["True", "False", "True", "False"], out.stdout
     np.testing.assert_allclose(np.load(tmp_path / "e.npy"), minilm_embedding("grab the red cube"),
                                rtol=1e-5, atol=1e-6)
+
+
+def test_a_prepared_prompt_the_cache_cannot_hold_never_runs_the_encoder_in_inference(
+        tmp_path, monkeypatch):
+    """The server embeds an unseen prompt on its prompt worker (``prepare_prompt``); inference
+    must then find its features even when the bounded embedding cache could not keep it."""
+    from policy_server.models import text, text_cache
+
+    cfg = tiny_model("reg", text_encoder="minilm")
+    create_untrained_checkpoint(tmp_path, SPEC, cfg, seed=1)
+    p = LocalPolicy.from_checkpoint(tmp_path)
+    prompt = "\u6293\u4f4f\u7ea2\u8272\u65b9\u5757" * 341  # 2,046 CJK characters: ~5.7 KB
+    text_cache.configure(1000, 4096)  # smaller than that one entry
+    try:
+        assert not p.prompt_ready(prompt)
+        p.prepare_prompt(prompt)
+        assert text_cache.lookup(prompt) is None  # the cache could not keep it
+        assert p.prompt_ready(prompt)
+
+        def no_encoder(prompt: str) -> np.ndarray:
+            raise AssertionError("the text encoder ran during inference")
+
+        monkeypatch.setattr(text, "_encode_here", no_encoder)
+        monkeypatch.setattr(text, "_encode_in_child", no_encoder)
+        assert p.infer({**p.dummy_observation(), "prompt": prompt})["actions"].shape == \
+            (SPEC.T, SPEC.D)
+    finally:
+        text_cache.configure()

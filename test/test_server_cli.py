@@ -80,6 +80,8 @@ def test_serve_refuses_bad_idle_timeout(tmp_path, capsys):
     (["--evict-idle-after", "inf"], "evict_idle_after_s must be > 0 s and finite"),
     (["--prompt-cache-entries", "0"], "prompt_cache_entries must be >= 1"),
     (["--prompt-cache-bytes", "100"], "prompt_cache_bytes must be >= 4096"),
+    (["--prompt-cache-bytes", "8000"],  # below one 2,048-character prompt's entry
+     "prompt_cache_bytes must be >= 9804 bytes (one cached prompt of max_prompt_chars=2048"),
     (["--persist-prompt", ""], "persist_prompts[0] must be a non-empty string"),
     (["--max-prompt-chars", "4", "--persist-prompt", "pick up"],
      "persist_prompts[0] must be a non-empty string of at most max_prompt_chars=4"),

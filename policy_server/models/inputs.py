@@ -153,12 +153,16 @@ class ObservationBatcher:
                 return features
         features = prompt_features(prompt, self.cfg.text_encoder, self.cfg.vocab_size,
                                    self.cfg.max_prompt_tokens)
+        self.remember(prompt, features)
+        return features
+
+    def remember(self, prompt: str, features: np.ndarray) -> None:
+        """Put ``prompt``'s features in the memo as its most recent entry."""
         with self._memo_lock:
             self._prompts[prompt] = features
             self._prompts.move_to_end(prompt)
             while len(self._prompts) > PROMPT_MEMO_ENTRIES:
                 self._prompts.popitem(last=False)
-        return features
 
     def __call__(self, observations: list[dict[str, Any]]):
         """Return ``(images {cam: (B, 3, h, w)}, state (B, S), prompt features)`` on device

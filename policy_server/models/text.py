@@ -161,6 +161,15 @@ def prompt_ready(prompt: str, kind: str) -> bool:
     return True
 
 
+def ready_features(prompt: str, kind: str, vocab_size: int,
+                   max_tokens: int) -> np.ndarray | None:
+    """:func:`prompt_features` of ``prompt`` when they need no encoder run (``hashed``
+    always; ``minilm`` when the embedding is cached, a use of the cache entry), else None."""
+    if kind == "minilm":
+        return text_cache.lookup(prompt)
+    return prompt_features(prompt, kind, vocab_size, max_tokens)
+
+
 def prompt_features(prompt: str, kind: str, vocab_size: int, max_tokens: int) -> np.ndarray:
     """Network input for one prompt: int64 ids (hashed) or float32 (384,) (minilm)."""
     if kind == "hashed":

@@ -47,6 +47,7 @@ import numpy as np
 
 CACHE_FILE = "prompt_embeddings.npz"
 ENCODER_NAME = "all-MiniLM-L6-v2"
+EMBEDDING_DIM = 384
 DEFAULT_MAX_ENTRIES = 1000
 DEFAULT_MAX_BYTES = 10_000_000
 _LOCK = threading.Lock()  # the memory cache
@@ -58,6 +59,13 @@ def entry_bytes(prompt: str, embedding: np.ndarray) -> int:
     """Memory one cache entry holds, bytes: the prompt as Python stores it plus the
     embedding's array data."""
     return sys.getsizeof(prompt) + int(embedding.nbytes)
+
+
+def largest_entry_bytes(max_chars: int) -> int:
+    """Bytes of the largest cache entry a prompt of at most ``max_chars`` characters makes
+    (:func:`entry_bytes` of characters beyond the Basic Multilingual Plane, which Python
+    stores in 4 bytes each, plus a float32 embedding)."""
+    return entry_bytes("\U0001F916" * int(max_chars), np.zeros(EMBEDDING_DIM, np.float32))
 
 
 @dataclass(frozen=True)

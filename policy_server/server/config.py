@@ -31,6 +31,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from policy_server.models.text_cache import largest_entry_bytes
 from vla_contracts.param_schema import ParamError, check_params, param
 
 _SECONDS = "> 0 s and finite"
@@ -128,7 +129,9 @@ class ServerConfig:
             stays open for the next request.
         prompt_cache_entries: most prompt embeddings kept in memory for client prompts (a
             least-recently-used cache; :mod:`policy_server.models.text_cache`).
-        prompt_cache_bytes: most bytes those entries may hold (prompt text + embedding).
+        prompt_cache_bytes: most bytes those entries may hold (prompt text + embedding); at
+            least one entry of a ``max_prompt_chars`` prompt (about 4 bytes a character plus
+            1,536), so a prompt embedded ahead of inference is still cached when it runs.
         persist_prompts: prompts the operator names: embedded at start-up, kept in memory
             for good and written to the user's prompt cache file. Besides these only the
             checkpoint's own instructions are ever read from disk; client prompts stay in
@@ -169,6 +172,11 @@ class ServerConfig:
 
     def __post_init__(self) -> None:
         check_params(self, "server")
+        floor = largest_entry_bytes(self.max_prompt_chars)
+        if self.prompt_cache_bytes < floor:
+            raise ParamError(f"server.prompt_cache_bytes must be >= {floor} bytes (one cached "
+                             f"prompt of max_prompt_chars={self.max_prompt_chars} characters "
+                             f"with its embedding), got {self.prompt_cache_bytes}")
         for i, prompt in enumerate(self.persist_prompts):
             if not isinstance(prompt, str) or not prompt or len(prompt) > self.max_prompt_chars:
                 raise ParamError(f"server.persist_prompts[{i}] must be a non-empty string of "
