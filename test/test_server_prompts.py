@@ -125,3 +125,28 @@ def test_the_remote_backend_refuses_a_long_prompt_before_sending_it():
         assert client.infer(make_obs(policy, 0))["actions"].shape == (10, 7)
         assert client.reconnects == 0
         client.close()
+
+
+def test_the_server_applies_its_prompt_cache_settings_itself(tmp_path, monkeypatch):
+    import numpy as np
+
+    from policy_server.models import text_cache
+
+    monkeypatch.setenv("HERMITE_PROMPT_CACHE", str(tmp_path))
+    policy = SlowPromptPolicy()
+    policy.gate.set()  # embedding returns at once
+    cfg = ServerConfig(port=0, prompt_cache_entries=3, persist_prompts=("pour the water",))
+    text_cache.clear_memory()
+    try:
+        with ServerThread(policy, cfg) as srv:
+            assert policy.embed_threads and "pour the water" in policy.known  # before serving
+            client = OpenpiStyleClient(srv.url)
+            assert client.infer(make_obs(policy, 0, prompt="pour the water"))["actions"].shape \
+                == (policy.T, policy.D)
+            client.close()
+        for i in range(5):
+            text_cache.store(f"client prompt {i}", np.full(384, 0.05, np.float32))
+        assert text_cache.cache_stats().entries == 3  # the server's bound, not the default
+    finally:
+        text_cache.clear_memory()
+        text_cache.configure()

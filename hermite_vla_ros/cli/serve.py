@@ -203,8 +203,8 @@ def run(args: argparse.Namespace) -> int:
     if args.replicas is not None or args.autoscale is not None or args.num_gpus_per_replica:
         return _fail("--replicas, --autoscale and --num-gpus-per-replica need --ray")
     from policy_server.models import text, text_cache
+    from policy_server.server.prompts import apply_prompt_settings
 
-    text_cache.configure(cfg.prompt_cache_entries, cfg.prompt_cache_bytes)
     text_cache.persist_prompts(cfg.persist_prompts)  # before reading the files: kept
     text_cache.use_checkpoint(args.checkpoint)  # cached prompt embeddings: no text encoder
     text.encode_in_subprocess()  # unseen prompts: a child at lower priority, its own GIL
@@ -212,8 +212,7 @@ def run(args: argparse.Namespace) -> int:
         try:
             policy = LocalPolicy.from_checkpoint(args.checkpoint, device=args.device,
                                                  seed=args.seed)
-            for prompt in text_cache.persist_prompts(cfg.persist_prompts):  # not embedded yet
-                policy.prepare_prompt(prompt)
+            apply_prompt_settings(policy, cfg)  # cache bounds; embeds the persist_prompts
         except (CheckpointError, ValueError, FileNotFoundError) as exc:
             return _fail(f"cannot load checkpoint {args.checkpoint!r}: {exc}")
         except RuntimeError as exc:  # the text encoder's packages are missing

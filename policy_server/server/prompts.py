@@ -12,6 +12,10 @@ is not ready, before the request joins the inference queue. A request with a kno
 never waits for it: only the request with the unseen prompt waits for its embedding (and
 unseen prompts of several clients wait for each other, one at a time). A policy without the
 methods (a Ray fleet, a test policy) is served as before.
+
+:func:`apply_prompt_settings` applies the server's prompt-cache settings
+(``prompt_cache_entries``, ``prompt_cache_bytes``, ``persist_prompts``) to the process's
+embedding cache (:mod:`policy_server.models.text_cache`); the server does so when built.
 """
 from __future__ import annotations
 
@@ -21,10 +25,31 @@ from collections.abc import Mapping
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
+from policy_server.models import text_cache
 from policy_server.policy import Policy
+from policy_server.server.config import ServerConfig
 from policy_server.server.schema import leaf_paths
 
-__all__ = ["PromptWorker", "text_paths", "text_values", "too_long"]
+__all__ = ["PromptWorker", "apply_prompt_settings", "text_paths", "text_values", "too_long"]
+
+
+def apply_prompt_settings(policy: Policy, cfg: ServerConfig) -> int:
+    """Bound the embedding cache by ``cfg.prompt_cache_entries`` / ``prompt_cache_bytes``,
+    keep the ``persist_prompts`` for good and embed those not embedded yet (with the
+    policy's ``prepare_prompt``, when it has one). Idempotent; returns how many prompts it
+    embedded.
+
+    Raises:
+        RuntimeError: the policy's text encoder cannot be loaded (its packages missing).
+    """
+    text_cache.configure(cfg.prompt_cache_entries, cfg.prompt_cache_bytes)
+    missing = text_cache.persist_prompts(cfg.persist_prompts)
+    prepare = getattr(policy, "prepare_prompt", None)
+    if not callable(prepare):
+        return 0
+    for prompt in missing:
+        prepare(prompt)
+    return len(missing)
 
 
 def text_paths(spec: Mapping[str, Any]) -> list[tuple[str, ...]]:

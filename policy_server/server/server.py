@@ -55,7 +55,8 @@ from policy_server.server.codec import packb, unpackb
 from policy_server.server.config import ServerConfig
 from policy_server.server.engine import InferenceEngine
 from policy_server.server.errors import CodecError, SchemaError
-from policy_server.server.prompts import PromptWorker, text_paths, text_values, too_long
+from policy_server.server.prompts import (PromptWorker, apply_prompt_settings, text_paths,
+                                          text_values, too_long)
 from policy_server.server.schema import check_observation, validate_spec, with_text_forms
 from policy_server.server.slots import Slot, admit
 from policy_server.server.tls import server_context
@@ -106,7 +107,9 @@ class PolicyServer:
 
     Args:
         policy: the policy; its ``metadata`` must carry an ``observation_spec``.
-        config: limits, batching, timeouts, TLS and binding (``host`` defaults to 127.0.0.1).
+        config: limits, batching, timeouts, TLS and binding (``host`` defaults to 127.0.0.1);
+            its prompt-cache settings are applied to this process's embedding cache, and
+            the ``persist_prompts`` not embedded yet are embedded here (before serving).
         api_key: key clients must present (None: no authentication).
         reserved_key: the robot's key (None: no reserved slot): accepted in place of the API
             key, it gets one of ``reserved_slots`` slots and is never evicted.
@@ -116,6 +119,7 @@ class PolicyServer:
         SchemaError: the policy's ``observation_spec`` is missing or malformed.
         policy_server.server.tls.TLSFileError: a TLS certificate or key file is missing or
             unusable (checked here, before anything starts).
+        RuntimeError: the policy's text encoder cannot embed the ``persist_prompts``.
     """
 
     def __init__(self, policy: Policy, config: ServerConfig | None = None,
@@ -154,6 +158,7 @@ class PolicyServer:
         self._engine = InferenceEngine(policy, self._cfg.inference_threads, self._cfg.max_batch,
                                        self._cfg.max_wait_ms / 1e3,
                                        max_waiting=lambda: len(self._sessions))
+        apply_prompt_settings(policy, self._cfg)
         self._prompts = PromptWorker(policy)
         # handshake decisions, read by the handler (weak: a failed handshake leaves nothing)
         self._admitted: weakref.WeakKeyDictionary[ServerConnection, Slot] = \
