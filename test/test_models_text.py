@@ -75,7 +75,7 @@ def test_the_encoder_child_process_gives_the_same_embedding_and_spares_the_paren
         "from policy_server.models import text\n"
         "text.encode_in_subprocess()\n"
         "e = text.minilm_embedding('grab the red cube')\n"
-        "child = text._CHILD[0]\n"
+        "child = text._CHILD.pool\n"
         "pids = [p.pid for p in child._processes.values()]\n"
         "np.save(sys.argv[1], e)\n"
         "print(text._MINILM is None, 'sentence_transformers' in sys.modules, "
@@ -110,8 +110,53 @@ def test_a_prepared_prompt_the_cache_cannot_hold_never_runs_the_encoder_in_infer
             raise AssertionError("the text encoder ran during inference")
 
         monkeypatch.setattr(text, "_encode_here", no_encoder)
-        monkeypatch.setattr(text, "_encode_in_child", no_encoder)
         assert p.infer({**p.dummy_observation(), "prompt": prompt})["actions"].shape == \
             (SPEC.T, SPEC.D)
     finally:
         text_cache.configure()
+
+
+def test_a_prompt_arriving_while_the_encoder_child_is_switched_never_encodes_in_the_parent(
+        monkeypatch):
+    """``encode_in_subprocess`` replaces the child in one step: a prompt embedded while the
+    old child shuts down goes to the new child, never to an encoder loaded in the parent.
+    The child is a stand-in pool here (it records the submission); the parent's encoder is
+    replaced by one that records that it ran."""
+    from concurrent.futures import Future
+
+    from policy_server.models import text, text_cache
+
+    where: list[str] = []
+
+    class RecordingPool:
+        first = [True]  # only the first child's shutdown sees a prompt arrive
+
+        def __init__(self, *args, **kwargs) -> None:
+            self.closed, self.first_child = False, self.first.pop() if self.first else False
+
+        def submit(self, fn, prompt):
+            where.append(f"child:{prompt}")
+            done: Future = Future()
+            done.set_result(np.zeros(text.MINILM_DIM, np.float32))
+            return done
+
+        def shutdown(self, wait: bool = True, cancel_futures: bool = False) -> None:
+            if self.first_child and not self.closed:  # a prompt arrives while it shuts down
+                self.closed = True
+                text.minilm_embedding("arrives during the switch")
+
+    def parent_encoder(prompt: str) -> np.ndarray:
+        where.append(f"parent:{prompt}")
+        return np.zeros(text.MINILM_DIM, np.float32)
+
+    monkeypatch.setattr(text, "ProcessPoolExecutor", RecordingPool)
+    monkeypatch.setattr(text, "_encode_here", parent_encoder)
+    text_cache.clear_memory()
+    try:
+        text.encode_in_subprocess(True)
+        text.minilm_embedding("starts the first child")
+        text.encode_in_subprocess(True, nice=5)  # replaces the child
+        assert where == ["child:starts the first child", "child:arrives during the switch"]
+    finally:
+        text.encode_in_subprocess(False)
+        text_cache.clear_memory()

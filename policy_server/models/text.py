@@ -25,6 +25,7 @@ import threading
 import time
 import zlib
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
 from concurrent.futures.process import BrokenProcessPool
 
 import numpy as np
@@ -38,7 +39,27 @@ MINILM_DIM = 384
 TEXT_ENCODERS = ("minilm", "hashed")
 _LOCK = threading.Lock()
 _MINILM = None
-_CHILD: list = [None, (10, 1)]  # [ProcessPoolExecutor or None, (nice, torch threads)]
+
+
+@dataclass
+class _ChildState:
+    """Where unseen minilm prompts are embedded (read and changed under ``_CHILD_LOCK``).
+
+    Attributes:
+        enabled: in a child process (:func:`encode_in_subprocess`), else in this one.
+        nice: the child's ``os.nice`` increment.
+        threads: the child's torch intra-op threads.
+        pool: the child, once started (lazily, on the first prompt); None before.
+    """
+
+    enabled: bool = False
+    nice: int = 10
+    threads: int = 1
+    pool: ProcessPoolExecutor | None = None
+
+
+_CHILD = _ChildState()
+_CHILD_LOCK = threading.Lock()
 
 
 def tokenize(prompt: str, vocab_size: int, max_tokens: int) -> list[int]:
@@ -102,30 +123,37 @@ def encode_in_subprocess(enabled: bool = True, nice: int = 10, threads: int = 1)
         nice: how much lower the child's CPU priority is (``os.nice`` increment, >= 0).
         threads: torch intra-op threads of the child (>= 1).
     """
-    with _LOCK:
-        child, _CHILD[0] = _CHILD[0], None
-        _CHILD[1] = (int(nice), int(threads))
-    if isinstance(child, ProcessPoolExecutor):  # not "pending" (never started)
-        child.shutdown(wait=True, cancel_futures=True)
-    if enabled:
-        with _LOCK:
-            _CHILD[0] = "pending"
+    with _CHILD_LOCK:  # one switch: no call sees a state between the old and the new
+        old, _CHILD.pool = _CHILD.pool, None
+        _CHILD.enabled, _CHILD.nice, _CHILD.threads = bool(enabled), int(nice), int(threads)
+    if old is not None:
+        old.shutdown(wait=True, cancel_futures=True)
 
 
-def _encode_in_child(prompt: str) -> np.ndarray:
+def _child_pool() -> ProcessPoolExecutor | None:
+    """The encoder's child (started now if needed), or None when encoding in-process."""
+    with _CHILD_LOCK:
+        if not _CHILD.enabled:
+            return None
+        if _CHILD.pool is None:
+            _CHILD.pool = ProcessPoolExecutor(
+                max_workers=1, mp_context=multiprocessing.get_context("spawn"),
+                initializer=_child_init, initargs=(_CHILD.nice, _CHILD.threads))
+        return _CHILD.pool
+
+
+def _encode(prompt: str) -> np.ndarray:
+    """Embed ``prompt`` in the child when enabled (one new child if it died), else here."""
     for attempt in (0, 1):
-        with _LOCK:
-            if _CHILD[0] == "pending" or _CHILD[0] is None:
-                _CHILD[0] = ProcessPoolExecutor(
-                    max_workers=1, mp_context=multiprocessing.get_context("spawn"),
-                    initializer=_child_init, initargs=_CHILD[1])
-            pool = _CHILD[0]
+        pool = _child_pool()
+        if pool is None:
+            return _encode_here(prompt)
         try:
             return pool.submit(_encode_here, prompt).result()
         except BrokenProcessPool:  # the child died (killed, out of memory): one new child
-            with _LOCK:
-                if _CHILD[0] is pool:
-                    _CHILD[0] = None
+            with _CHILD_LOCK:
+                if _CHILD.pool is pool:
+                    _CHILD.pool = None
             if attempt:
                 raise RuntimeError("the text encoder's child process died twice") from None
     raise AssertionError("unreachable")
@@ -145,7 +173,7 @@ def minilm_embedding(prompt: str) -> np.ndarray:
     if cached is not None:
         return cached
     t0 = time.perf_counter()
-    out = _encode_in_child(prompt) if _CHILD[0] is not None else _encode_here(prompt)
+    out = _encode(prompt)
     out.setflags(write=False)
     text_cache.add_seconds(time.perf_counter() - t0)
     text_cache.store(prompt, out)
