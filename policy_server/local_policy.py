@@ -70,7 +70,6 @@ class LocalPolicy:
         self._batcher = ObservationBatcher(spec, model, stats.state, self.device)
         self._sample = torch.compile(self.net.sample_actions) if compile \
             else self.net.sample_actions
-        self._rtc_heads = rtc_head_names()
         self._generator = torch.Generator(device="cpu")
         self._generator.manual_seed(self.seed)
         self._metadata = {
@@ -86,7 +85,7 @@ class LocalPolicy:
             "checkpoint": str(checkpoint) if checkpoint is not None else None,
             "num_parameters": sum(p.numel() for p in self.net.parameters()),
             "rtc": {"modes": list(RTC_MODES) if self.net.supports_rtc else [],
-                    "key": PREFIX_KEY, "heads": list(self._rtc_heads)},
+                    "key": PREFIX_KEY, "heads": list(rtc_head_names())},  # for messages
         }
 
     @classmethod
@@ -183,7 +182,9 @@ class LocalPolicy:
                 out.append(None)
                 continue
             p = ActionPrefix.from_wire(raw)
-            check_head(self.model.variant, p.mode, self._rtc_heads)
+            if not self.net.supports_rtc:  # the network decides; the refusal names the heads
+                check_head(self.model.variant, p.mode, [h for h in self._metadata["rtc"]["heads"]
+                                                        if h != self.model.variant])
             if p.actions.shape[1] != self.spec.D or p.length > self.spec.T:
                 raise PrefixError(f"{PREFIX_KEY}.actions has shape {list(p.actions.shape)}; "
                                   f"this policy needs (P <= T = {self.spec.T}, D = "

@@ -109,6 +109,19 @@ def test_dh_refuses_a_prefix_naming_the_heads_that_support_it(tmp_path):
     assert pol.infer(obs)["actions"].shape == (10, 7)  # without a prefix it still serves
 
 
+def test_the_network_not_its_head_name_decides_whether_a_prefix_is_taken(tmp_path):
+    from policy_server.checkpoint import create_untrained_checkpoint, load_checkpoint
+
+    path = create_untrained_checkpoint(tmp_path / "flow", SPEC, tiny_model("flow"), seed=0)
+    ck = load_checkpoint(path, "cpu")
+    ck.net.supports_rtc = False  # a network built under the name of a flow head, without RTC
+    pol = LocalPolicy(ck.net, ck.spec, ck.model, ck.stats)
+    assert pol.metadata["rtc"]["modes"] == []
+    obs = _obs(synthetic_episodes(1)[0], 0)
+    with pytest.raises(PrefixError, match=r"flow-based head \['reg', 'ch'\].*'flow'"):
+        pol.infer(obs, ActionPrefix(np.zeros((4, 7), np.float32), 2, "hard"))
+
+
 def test_a_prefix_of_the_wrong_width_or_length_is_refused(trained):
     policies, eps = trained
     pol = policies["flow"]
