@@ -236,3 +236,23 @@ def test_key_map_talks_to_openpi_style_server():
         assert len(srv.requests) == 2
         assert "prev_total_ms" in client.last_timing["server"]
         client.close()
+
+
+def test_a_refusal_of_one_request_keeps_the_connection_and_bytes_prompts_are_checked():
+    policy = TinyTorchPolicy()
+    with ServerThread(policy, ServerConfig(port=0, max_prompt_chars=16)) as srv:
+        client = _client(srv.url)
+        obs = make_obs(policy, 0)
+        for form in ("y" * 17, b"y" * 17):  # the text forms this codec sends
+            with pytest.raises(ValueError, match="prompt of 17 characters is over the limit"):
+                client.infer(dict(obs, prompt=form))  # refused here, in every text form
+        assert srv.server.refusals == 0
+        # a server refusal that is not followed by a close (as from a server that does not
+        # advertise its limit, so the client cannot check first) keeps the connection
+        del client.metadata["server"]["max_prompt_chars"]
+        with pytest.raises(RemotePolicyError, match="over the limit of 16") as info:
+            client.infer(dict(obs, prompt="y" * 17))
+        assert info.value.code is None and srv.server.refusals == 1
+        np.testing.assert_array_equal(client.infer(obs)["actions"], policy.infer(obs)["actions"])
+        assert client.reconnects == 0 and srv.server.accepted == 1
+        client.close()

@@ -21,7 +21,7 @@ import logging
 import ssl
 import threading
 import time
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 import websockets
@@ -36,6 +36,7 @@ from policy_server.server.errors import (AuthError, RemotePolicyError, RequestTi
                                          ServerUnavailableError)
 from policy_server.server.keymap import KeyMap
 from policy_server.server.prompts import text_paths, too_long
+from policy_server.server.schema import text_value
 from policy_server.server.tls import CertificateError, client_context
 
 __all__ = ["WebsocketClientPolicy", "normalize_url"]
@@ -45,6 +46,7 @@ logger = logging.getLogger("policy_server.client")
 # close codes after which the server has refused *this request*: do not resend it
 _REFUSAL_CODES = {1003, 1007, 1008, 1009, 1011}
 _MAX_REPLY_BYTES = 64 * 1024 * 1024
+_CLOSE_AFTER_TEXT_S = 0.25  # how long a text reply waits to see whether a close follows
 _OURS = "openpi-msgpack-numpy/1"
 
 
@@ -95,6 +97,7 @@ class WebsocketClientPolicy:
         self._keymap = KeyMap.parse(self._cfg.key_map)
         self._ws: ClientConnection | None = None
         self._metadata: dict[str, Any] | None = None
+        self._text_paths: list[tuple[str, ...]] = []  # the spec's prompts (from metadata)
         self._lock = threading.Lock()
         self.reconnects = 0  # connections lost mid-session and re-opened
         self.connect_failures = 0  # failed connection attempts (each followed by back-off)
@@ -131,10 +134,9 @@ class WebsocketClientPolicy:
                 mapped = self._keymap.apply(observation)
             except KeyError as exc:
                 raise ValueError(str(exc.args[0])) from None
-            self._check_prompts(mapped)
             payload = packb(mapped)
             encode_ms = (time.perf_counter() - t0) * 1e3
-            reply, rtt_ms = self._round_trip(payload)
+            reply, rtt_ms = self._round_trip(payload, mapped)
             t1 = time.perf_counter()
             result = self._decode_reply(reply)
             decode_ms = (time.perf_counter() - t1) * 1e3
@@ -240,25 +242,30 @@ class WebsocketClientPolicy:
                 f"no policy server at {self._url} after {attempts} attempts "
                 f"(connect_retries={self._cfg.connect_retries}); last error: {last}")
         self._check_same_policy(meta)
-        self._ws, self._metadata = ws, meta
+        spec = meta.get("observation_spec")
+        try:  # the prompts' key paths, once per connection (the spec is fixed)
+            paths = text_paths(spec) if isinstance(spec, dict) else []
+        except (ValueError, KeyError, TypeError):  # a spec this client cannot read
+            paths = []
+        self._ws, self._metadata, self._text_paths = ws, meta, paths
         return ws
 
     def _check_prompts(self, obs: dict[str, Any]) -> None:
         """Refuse, before sending, a prompt over the server's ``max_prompt_chars`` (the
-        server would refuse it with the same line)."""
-        self._ensure_connected()
-        meta = self._metadata or {}
-        limit = meta.get("server", {}).get("max_prompt_chars")
-        spec = meta.get("observation_spec")
-        if limit is None or not isinstance(spec, dict):
+        server would refuse it with the same line), in any text form the server accepts."""
+        limit = (self._metadata or {}).get("server", {}).get("max_prompt_chars")
+        if limit is None or not self._text_paths:
             return
         texts = []
-        for path in text_paths(spec):
+        for path in self._text_paths:
             node: Any = obs
             for key in path:
                 node = node.get(key) if isinstance(node, dict) else None
-            if isinstance(node, str):
-                texts.append(("/".join(path), node))
+            name = "/".join(path)
+            try:
+                texts.append((name, text_value(name, node)))
+            except ValueError:  # missing or not text: the server names what is wrong
+                pass
         refusal = too_long(texts, limit)
         if refusal is not None:
             raise ValueError(refusal)
@@ -271,13 +278,19 @@ class WebsocketClientPolicy:
                 raise RemotePolicyError(f"the server came back with a different {key} "
                                         f"(another checkpoint?); refusing to mix chunks")
 
-    def _round_trip(self, payload: bytes) -> tuple[bytes, float]:
+    def _round_trip(self, payload: bytes, obs: dict[str, Any] | None = None
+                    ) -> tuple[bytes, float]:
+        """Send one frame and return the binary reply and the round trip, ms. Before
+        sending, the frame is checked against the server's ``max_frame_bytes`` and the
+        observation ``obs`` (if given) against its ``max_prompt_chars`` (ValueError)."""
         for attempt in (0, 1):
             ws = self._ensure_connected()
             limit = (self._metadata or {}).get("server", {}).get("max_frame_bytes")
             if limit is not None and len(payload) > limit:
                 raise ValueError(f"observation frame is {len(payload)} bytes, over the "
                                  f"server's max_frame_bytes={limit}; send smaller images")
+            if obs is not None:
+                self._check_prompts(obs)
             t0 = time.perf_counter()
             try:
                 ws.send(payload)
@@ -305,10 +318,24 @@ class WebsocketClientPolicy:
                 raise ServerUnavailableError(f"{self._url}: {exc}") from None
             rtt_ms = (time.perf_counter() - t0) * 1e3
             if isinstance(reply, str):
-                self._drop()  # the server closes after a text frame
-                raise RemotePolicyError(reply, 1011)
+                self._refused(ws, reply)
             return reply, rtt_ms
         raise AssertionError("unreachable")
+
+    def _refused(self, ws: ClientConnection, reason: str) -> NoReturn:
+        """A text reply is a refusal: raise it. The connection is dropped only when the
+        server closes it after the text (a fatal refusal); a refusal of this one request
+        (e.g. a prompt over ``max_prompt_chars``) keeps it open for the next request."""
+        try:
+            extra = ws.recv(timeout=_CLOSE_AFTER_TEXT_S)
+        except TimeoutError:  # nothing follows: the connection stays open
+            raise RemotePolicyError(reason) from None
+        except websockets.ConnectionClosed as exc:
+            self._drop()
+            raise RemotePolicyError(reason, exc.rcvd.code if exc.rcvd is not None
+                                    else None) from None
+        self._drop()  # a frame nobody asked for: the conversation is out of step
+        raise RemotePolicyError(f"{reason} (then an unexpected {type(extra).__name__} frame)")
 
     def _decode_reply(self, reply: bytes) -> dict[str, Any]:
         result = unpackb(reply)

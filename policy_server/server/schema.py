@@ -101,7 +101,7 @@ def with_text_forms(spec: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _text_value(path: str, value: Any) -> str:
+def text_value(path: str, value: Any) -> str:
     """One of :data:`TEXT_FORMS` -> ``str``; anything else is a SchemaError naming the forms."""
     if isinstance(value, np.ndarray) and value.dtype.kind in "US" and value.size == 1:
         value = value.reshape(()).item()
@@ -155,7 +155,7 @@ def _check_leaf(path: str, value: Any, leaf: Mapping[str, Any], reject_nonfinite
     """Check one leaf; returns the value (text leaves as ``str``)."""
     want_dtype, want_shape = leaf["dtype"], list(leaf["shape"])
     if want_dtype == "str":
-        return _text_value(path, value)
+        return text_value(path, value)
     if not isinstance(value, np.ndarray):
         raise SchemaError(f"observation key {path!r}: expected a {want_dtype} array of shape "
                           f"{_fmt_shape(want_shape)}, got {type(value).__name__}")
