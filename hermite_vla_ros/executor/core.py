@@ -127,6 +127,11 @@ class ChunkExecutor:
         self.latency = LatencyEstimator(config.latency_initial_s, config.latency_window,
                                         config.latency_quantile, config.latency_warmup_samples)
         self._handover = Handover(spec, config, self.control_period, self.latency, self.limiter)
+        self._seam_s = self._handover.seam_duration(config)
+        """Length (s) of a seam transition under ``cfg`` (refreshed by :meth:`reconfigure`)."""
+        # the limiter's call-backs, bound once: a tick at up to 1 kHz allocates none
+        self._can_replan = self._replan_allowed
+        self._replan = self._replan_onto_reference
         self._stops = StopPlanner(self.limiter)
         self._history = PoseHistory(max(config.history_s, config.max_chunk_age_s + spec.T * spec.dt))
         self.stats = ExecutorStats()
@@ -231,6 +236,7 @@ class ChunkExecutor:
                 self._reference = seam  # otherwise the old reference runs to the next handover
             self._seam = seam
         self.cfg = new
+        self._seam_s = self._handover.seam_duration(new)
 
     @property
     def state(self) -> ExecutorState:
@@ -440,8 +446,7 @@ class ChunkExecutor:
         """Nothing left to run: the strategy says so, or the newest chunk ended more than one
         seam (plus two ticks) ago, whatever transition is still going on."""
         active = self._active
-        if active is None or now > active.end_time + self._handover.seam_duration(self.cfg) \
-                + 2 * self.control_period:
+        if active is None or now > active.end_time + self._seam_s + 2 * self.control_period:
             return True
         return self._seam.exhausted(now, active, self._transition is not None)
 
@@ -490,9 +495,12 @@ class ChunkExecutor:
         tr = self._transition if self._transition is not None else self._finished
         return self.limiter.limit(
             self._last, desired, now, running=self._state == "running", planned=tr,
-            can_replan=lambda: self._state == "running" and self._active is not None,
-            replan_spacing_s=self._handover.seam_duration(self.cfg),
-            replan=self._replan_onto_reference, stats=self.stats)
+            can_replan=self._can_replan, replan_spacing_s=self._seam_s, replan=self._replan,
+            stats=self.stats)
+
+    def _replan_allowed(self) -> bool:
+        """Whether the limiter may re-plan onto the reference: a chunk is running."""
+        return self._state == "running" and self._active is not None
 
     def _replan_onto_reference(self, start: MotionState) -> Transition | None:
         """A Ruckig transition from ``start`` onto the reference (or the hold pose)."""
@@ -500,7 +508,7 @@ class ChunkExecutor:
             else HoldPath(start.pose())
         try:
             self._transition = self.limiter.transition_onto(
-                start, ref, self._handover.seam_duration(self.cfg), self.control_period)
+                start, ref, self._seam_s, self.control_period)
         except BlendError as exc:
             self._ruckig_failed(exc, start)
         return self._transition
