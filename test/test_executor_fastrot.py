@@ -1,11 +1,10 @@
-"""The executor's per-tick rotation rows (executor/rotation_rows.py) and chunk integration
+"""The per-tick rotation rows (vla_contracts/rotations.py, ``*_f``) and chunk integration
 give the shared implementations' results bit for bit (recorded bags replay exactly only
 then)."""
 from __future__ import annotations
 
 import numpy as np
 
-from hermite_vla_ros.executor import rotation_rows as F
 from vla_contracts import rotations as R
 from vla_contracts.deltas import integrate_chunk
 
@@ -27,18 +26,18 @@ def test_rotation_rows_bit_exact():
             b = R.quat_normalize(rng.normal(size=(n, 4)))
             r = rng.normal(0, 1.0, (n, 3)) * 10.0 ** rng.integers(-14, 1)
             tiny = R.quat_normalize(np.concatenate([r * 1e-9, np.ones((n, 1))], axis=1))
-            assert _eq(R.quat_mul(a, b), np.array([F.qmul_f(x, y) for x, y in
+            assert _eq(R.quat_mul(a, b), np.array([R.qmul_f(x, y) for x, y in
                                                    zip(_rows(a), _rows(b))]))
-            assert _eq(R.quat_to_rotvec(a), np.array(F.to_rotvecs_f(_rows(a))))
-            assert _eq(R.quat_to_rotvec(tiny), np.array(F.to_rotvecs_f(_rows(tiny))))
-            assert _eq(R.quat_from_rotvec(r), np.array(F.from_rotvecs_f(_rows(r))))
-            assert _eq(R.rel_rotvec(a, b), np.array(F.rel_rotvecs_f(list(zip(_rows(a),
+            assert _eq(R.quat_to_rotvec(a), np.array(R.to_rotvecs_f(_rows(a))))
+            assert _eq(R.quat_to_rotvec(tiny), np.array(R.to_rotvecs_f(_rows(tiny))))
+            assert _eq(R.quat_from_rotvec(r), np.array(R.from_rotvecs_f(_rows(r))))
+            assert _eq(R.rel_rotvec(a, b), np.array(R.rel_rotvecs_f(list(zip(_rows(a),
                                                                              _rows(b))))))
         for q in ([0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0, -1.0], [0.0, 1.0, 0.0, 0.0]):
             qq = np.tile(q, (n, 1))
-            assert _eq(R.quat_to_rotvec(qq), np.array(F.to_rotvecs_f(_rows(qq))))
+            assert _eq(R.quat_to_rotvec(qq), np.array(R.to_rotvecs_f(_rows(qq))))
         z = np.zeros((n, 3))
-        assert _eq(R.quat_from_rotvec(z), np.array(F.from_rotvecs_f(_rows(z))))
+        assert _eq(R.quat_from_rotvec(z), np.array(R.from_rotvecs_f(_rows(z))))
 
 
 def test_chunk_integration_bit_exact():

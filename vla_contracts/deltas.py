@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from vla_contracts.poses import Pose
-from vla_contracts.rotations import euler_xyz_to_quat, quat_normalize
+from vla_contracts.rotations import euler_xyz_to_quat, qmul_f, quat_normalize
 
 __all__ = ["apply_delta", "deltas_from_targets", "integrate_chunk", "integrate_deltas",
            "rotation_delta_euler"]
@@ -44,19 +44,14 @@ def integrate_chunk(anchor_pos: np.ndarray, anchor_quat: np.ndarray, d_pos: np.n
     quats = np.empty((T + 1,) + anchor_quat.shape)
     quats[0] = anchor_quat
     # the sequential composition quats[i + 1] = quat_mul(step_q[i], quats[i]) in plain floats
-    # (the same products in the same order: the same bits; one small numpy call per step costs
-    # ~15x more, and the executor integrates every chunk it accepts)
+    # (qmul_f: the same products in the same order, the same bits; one small numpy call per
+    # step costs ~15x more, and the executor integrates every chunk it accepts)
     steps = step_q.tolist()
     for arm, q in enumerate(np.asarray(anchor_quat, dtype=np.float64).tolist()):
-        bx, by, bz, bw = q
         rows = [q]
         for i in range(T):
-            ax, ay, az, aw = steps[i][arm]
-            bx, by, bz, bw = (aw * bx + ax * bw + ay * bz - az * by,
-                              aw * by - ax * bz + ay * bw + az * bx,
-                              aw * bz + ax * by - ay * bx + az * bw,
-                              aw * bw - ax * bx - ay * by - az * bz)
-            rows.append((bx, by, bz, bw))
+            q = qmul_f(steps[i][arm], q)
+            rows.append(q)
         quats[:, arm] = rows
     return positions, quats, step_q
 

@@ -23,12 +23,12 @@ from __future__ import annotations
 import numpy as np
 import ruckig
 
-from hermite_vla_ros.executor.rotation_rows import from_rotvecs_f, qmul_f, rel_rotvecs_f
 from hermite_vla_ros.executor.motion import MotionState, Path, floats
 from hermite_vla_ros.executor.path import PoseSample, velocity_f
 from hermite_vla_ros.executor.seam_error import (WIDEN, add_error, const_floats, fill_input,
                                                  min_acceleration_limits, on_path_errors,
                                                  planner, start_error)
+from vla_contracts.rotations import from_rotvecs_f, qmul_f, rel_rotvecs_f
 
 
 PATH_SHARE = 0.9

@@ -6,7 +6,7 @@ from collections import deque
 
 import numpy as np
 
-from hermite_vla_ros.executor.rotation_rows import from_rotvecs_f, qmul_f, rel_rotvecs_f
+from vla_contracts.rotations import from_rotvecs_f, qmul_f, rel_rotvecs_f
 
 
 class PoseHistory:
@@ -54,7 +54,7 @@ class PoseHistory:
         t0, t1 = ts[k - 1], ts[k]
         f = (t - t0) / (t1 - t0) if t1 > t0 else 1.0
         # the numpy form p0 + f (p1 - p0), exp(f log(q1 q0*)) q0 in plain floats, element for
-        # element (rotation_rows): a chunk's submission pays a few numpy calls instead of thirty
+        # element (rotations' *_f rows): a chunk's submission pays a few numpy calls instead of thirty
         p0, p1 = self._p[k - 1].tolist(), self._p[k].tolist()
         q0, q1 = self._q[k - 1].tolist(), self._q[k].tolist()
         p = [[a + f * (b - a) for a, b in zip(ra, rb)] for ra, rb in zip(p0, p1)]

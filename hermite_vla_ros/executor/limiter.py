@@ -44,9 +44,9 @@ from typing import NamedTuple
 import numpy as np
 
 from hermite_vla_ros.executor.braking import brake_phases, extent, reach, reach_bound, sample
-from hermite_vla_ros.executor.rotation_rows import from_rotvecs_f, qmul_f, rel_rotvecs_f
 from hermite_vla_ros.executor.limiter_types import (BOX_MARGIN_M, SHRINK, GuardReport, Limits,
                                                     _per_limits)
+from vla_contracts.rotations import from_rotvecs_f, qmul_f, rel_rotvecs_f
 
 __all__ = ["Guarded", "guard", "BOX_SEARCH_ITERATIONS"]
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from hermite_vla_ros.executor.rotation_rows import rel_rotvecs_f
+from vla_contracts.rotations import rel_rotvecs_f
 
 LIMIT_TOL = 1e-3
 """Relative slack on the checks (sampling round-off of trajectories planned at the limits)."""

@@ -11,7 +11,8 @@ is the anchor, after the last step the last pose. Shapes use ``n`` = number of a
 
 Every path also answers in plain floats (:meth:`ChunkPath.samples_f`, :func:`samples_f`,
 :func:`velocity_f`: per instant one row per arm, several instants per call, sin/cos from
-:mod:`hermite_vla_ros.executor.rotation_rows`): the seam planner's path samples make no numpy calls.
+the ``*_f`` row functions of :mod:`vla_contracts.rotations`): the seam planner's path samples
+make no numpy calls.
 The numpy methods (``sample``, ``velocity``) are built on them, with the arithmetic of the
 former numpy implementations element for element (bit for bit:
 test/test_executor_fastpath.py).
@@ -24,9 +25,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hermite_vla_ros.executor.rotation_rows import Row, from_rotvecs_f, qmul_f, rel_rotvecs_f
 from vla_contracts.deltas import integrate_chunk
-from vla_contracts.rotations import quat_to_rotvec
+from vla_contracts.rotations import Row, from_rotvecs_f, qmul_f, quat_to_rotvec, rel_rotvecs_f
 
 
 @dataclass

@@ -16,9 +16,9 @@ import threading
 import numpy as np
 import ruckig
 
-from hermite_vla_ros.executor.rotation_rows import from_rotvecs_f, qmul_f, rel_rotvecs_f
 from hermite_vla_ros.executor.motion import MotionState, Path, floats
 from hermite_vla_ros.executor.path import PoseSample, gripper_of, samples_f
+from vla_contracts.rotations import from_rotvecs_f, qmul_f, rel_rotvecs_f
 
 _CONST: dict[int, tuple[np.ndarray, list[float]]] = {}
 

@@ -33,11 +33,11 @@ import math
 import numpy as np
 
 from hermite_vla_ros.executor.blend import BlendError, continues
-from hermite_vla_ros.executor.rotation_rows import from_rotvecs_f, qmul_f, rel_rotvecs_f
 from hermite_vla_ros.executor.path import PoseSample
 from hermite_vla_ros.executor.seams.base import SeamStrategy, Takeover, Transition
 from hermite_vla_ros.executor.seams.ahead import plan_key, same_key
 from hermite_vla_ros.executor.seams.landing import LandingBlend
+from vla_contracts.rotations import from_rotvecs_f, qmul_f, rel_rotvecs_f
 
 ON_PATH_TOL = 1e-7
 """Position (m) and per-tick velocity error (m) under which the command is on the old chunk."""

@@ -10,7 +10,7 @@ import numpy as np
 from hermite_vla_ros.executor.motion import Path
 from hermite_vla_ros.executor.path import ChunkPath, HoldPath, PoseSample
 from hermite_vla_ros.executor.seams.base import SeamStrategy, Takeover, Transition
-from hermite_vla_ros.executor.rotation_rows import from_rotvecs_f, qmul_f, rel_rotvecs_f
+from vla_contracts.rotations import from_rotvecs_f, qmul_f, rel_rotvecs_f
 
 if TYPE_CHECKING:
     from hermite_vla_ros.executor.config import ExecutorConfig

@@ -9,10 +9,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from hermite_vla_ros.executor.rotation_rows import from_rotvecs_f, qmul_f, rel_rotvecs_f
 from hermite_vla_ros.executor.blend import RuckigBlend
 from hermite_vla_ros.executor.path import FloatSample, PoseSample, gripper_of, samples_f
 from hermite_vla_ros.executor.seams.base import Takeover
+from vla_contracts.rotations import from_rotvecs_f, qmul_f, rel_rotvecs_f
 
 if TYPE_CHECKING:
     from hermite_vla_ros.executor.path import ChunkPath, FunctionPath, HoldPath
