@@ -226,8 +226,9 @@ class ChunkExecutor:
         return self._stops.move_time_after(stop, last.t)
 
     def reconfigure(self, **changes: object) -> None:
-        """Change seam parameters (``config.RUNTIME_KEYS``) while running; they apply from the
-        next handover. Raises ConfigError naming a fixed/unknown key or a bad value."""
+        """Change seam parameters (:data:`~hermite_vla_ros.executor.config.RUNTIME_KEYS`, through
+        :meth:`ExecutorConfig.with_runtime_changes`) while running; they apply from the next
+        handover. Raises ConfigError naming a fixed/unknown key or a bad value."""
         new = self.cfg.with_runtime_changes(**changes)
         if new.blend != self.cfg.blend:
             seam = registry.create(new.blend)

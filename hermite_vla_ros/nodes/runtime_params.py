@@ -1,9 +1,10 @@
 """Run-time ``ros2 param set`` of the chunk executor node's seam settings (no node state).
 
-Which parameters may change is the node's schema (:mod:`hermite_vla_ros.node_params`: the
-``executor.*`` fields marked ``runtime=True``); every other parameter is declared read-only,
-and rclpy refuses a set of it before this callback runs. The values are validated by the
-executor's own config (they apply from the next handover).
+Which parameters may change is the executor's :data:`~hermite_vla_ros.executor.config.
+RUNTIME_KEYS` (its fields marked ``runtime=True``; the node's schema,
+:mod:`hermite_vla_ros.node_params`, declares every other parameter read-only from the same
+marks, and rclpy refuses a set of one before this callback runs). The values are validated by
+the executor's own config (they apply from the next handover).
 """
 from __future__ import annotations
 
@@ -13,10 +14,10 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.parameter import Parameter
 
 from hermite_vla_ros.config import ConfigError
+from hermite_vla_ros.executor.config import RUNTIME_KEYS
 from hermite_vla_ros.executor.core import ChunkExecutor
-from hermite_vla_ros.node_params import NODE_SCHEMAS
 
-RUNTIME = frozenset(NODE_SCHEMAS["chunk_executor_node"].runtime_keys())
+RUNTIME = frozenset(f"executor.{k}" for k in RUNTIME_KEYS)
 """The dotted keys the chunk executor node lets change while it runs."""
 
 
