@@ -5,6 +5,7 @@ built by driver_node's factory; capabilities are declared by the driver class.""
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -64,13 +65,26 @@ def test_every_entry_names_the_driver_config_section_of_its_settings_class():
         assert hints[name] is registry.entry(name).config_class, name
 
 
+def _driver_class(name: str) -> type:
+    """The class backend ``name``'s factory returns (its return annotation, resolved in the
+    factory's module: importing it needs no hardware nor vendor SDK)."""
+    factory = registry.entry(name).load()
+    ann, ns = inspect.signature(factory).return_annotation, vars(sys.modules[factory.__module__])
+    while isinstance(ann, str):  # postponed annotations, possibly quoted once more
+        ann = eval(ann, ns)  # noqa: S307 - the module's own annotation
+    return ann
+
+
 def test_the_simulated_flag_matches_the_driver_class():
     from robot_drivers.base import SimulatedDriver
 
+    classes = {n: _driver_class(n) for n in ("mujoco", "franka", "arx", "ros2_control")}
+    assert all(issubclass(c, Driver) for c in classes.values()), classes
+    for name, cls in classes.items():
+        assert registry.entry(name).simulated == issubclass(cls, SimulatedDriver), (name, cls)
+    assert registry.entry("mujoco").simulated  # the one simulator among them
     cfg = load_config("franka_sim")
-    assert registry.entry("mujoco").simulated
-    assert isinstance(registry.create_driver(cfg.driver, ("arm",)), SimulatedDriver)
-    assert not any(registry.entry(n).simulated for n in ("franka", "arx", "ros2_control"))
+    assert isinstance(registry.create_driver(cfg.driver, ("arm",)), classes["mujoco"])
 
 
 def test_ros2_control_is_registered_by_hermite_vla_ros_and_needs_the_node():
