@@ -122,15 +122,12 @@ class Ros2ControlBridge(Driver):
                 f"'{{arm}}' for arms {list(self.arms)} (one controller per arm)")
         self.workspace = WorkspaceBox.from_driver_config(self.config)
 
-    @property
-    def joint_states_topic(self) -> str:
+    def joint_states_source(self) -> str:
         """Topic the arm's own driver publishes joint states on (driver_node does not echo it)."""
         return self.config.ros2_control.joint_states_topic
 
-    def joint_states_source(self) -> str:
-        return self.joint_states_topic
-
     def use_command_stamps(self, newest_stamp: Callable[[], float]) -> None:
+        """Pace the output by ``newest_stamp`` (read by :meth:`command`: ``command_stamp``)."""
         self.command_stamp = newest_stamp
 
     def _prefix(self, arm: str) -> str:
