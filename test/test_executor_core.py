@@ -1,6 +1,8 @@
 """Chunk executor core on a fake clock: integration, horizon, latency alignment, seams."""
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -278,6 +280,30 @@ def test_strategy_switch_at_run_time(order):
         ex.reconfigure(control_rate_hz=250.0)
     with pytest.raises(ValueError, match="must be one of"):
         ex.reconfigure(blend="smooth")
+
+
+def test_reconfigured_blend_steps_run_as_if_built_with_them():
+    """``reconfigure(blend_steps=...)`` changes every use of the seam length (re-plans after
+    the final limiter, the end-of-stream check): the commands equal, bit for bit, those of an
+    executor built with that value (1 kHz, low velocity limits, so the limiter re-plans)."""
+    from hermite_vla_ros.bench.fake_clock import fake_clock
+    from hermite_vla_ros.bench.synthetic import FlatSource
+
+    spec = ChunkSpec(T=50, W=20, rate_hz=30.0)
+    cfg = ExecutorConfig(blend="ruckig", blend_steps=2, control_rate_hz=1000.0,
+                         max_velocity=(0.05, 0.05, 0.05, 0.3, 0.3, 0.3))
+    runs = []
+    for built_with in (2, 8):
+        ex = ChunkExecutor(spec, dataclasses.replace(cfg, blend_steps=built_with))
+        ex.reconfigure(blend_steps=2)
+        ex.reset({"arm": HOME}, {"arm": 0.0}, 0.0)
+        ex.start(0.0)
+        ticks = fake_clock(ex, (i * 1e-3 for i in range(1, 1501)),
+                           FlatSource(FlatPolicy(), spec, 0.1))
+        runs.append((np.array([t.cmd.targets["arm"].pose.position for t in ticks]),
+                     ex.stats.replans))
+    assert runs[0][1] > 0  # the limiter re-planned: the seam length was used
+    assert np.array_equal(runs[0][0], runs[1][0]) and runs[0][1] == runs[1][1]
 
 
 def test_cubic_interpolation_is_exact_at_steps_and_smooth_between():
