@@ -88,7 +88,6 @@ def test_saved_frames_reach_training_samples_at_their_steps(rendered, tmp_path):
         seen = np.stack([frames[cam][1] for _, frames in log.calls])
         want = torch.from_numpy(seen).permute(0, 3, 1, 2).float() / 127.5 - 1.0
         assert torch.equal(batch["images"][cam], want), cam
-        assert np.allclose(data.frame_age[cam], rec.frame_age[cam])
 
 
 def test_store_reads_from_disk_and_refuses_a_truncated_file(tmp_path):

@@ -144,11 +144,9 @@ class ChunkDataset:
         self.frames = frames
         states, chunks, tokens = [], [], []
         rows: dict[str, list[np.ndarray]] = {c: [] for c in cams}
-        ages: dict[str, list[np.ndarray]] = {c: [] for c in cams}
         for ep in episodes:
             for cam in cams:
                 rows[cam].append(ep.frame_index[cam])
-                ages[cam].append(ep.frame_age[cam])
             states.append(stats.state.normalize(model_state(ep.state, ep.objects, cfg)))
             cut = np.stack([sample_chunk(ep, i, spec) for i in range(ep.length)])
             chunks.append(stats.action.normalize(cut.astype(np.float64)).astype(np.float32))
@@ -157,8 +155,6 @@ class ChunkDataset:
             tokens += [feats] * ep.length
         self.frame_rows = {c: np.concatenate(v) for c, v in rows.items()}
         """camera -> int64 (n_samples,) store row of the frame each sample sees."""
-        self.frame_age = {c: np.concatenate(v) for c, v in ages.items()}
-        """camera -> float32 (n_samples,) age of that frame at the sample's step (s)."""
         self.state = torch.as_tensor(np.concatenate(states), dtype=torch.float32)
         self.actions = torch.as_tensor(np.concatenate(chunks), dtype=torch.float32)
         self.tokens = torch.as_tensor(np.stack(tokens))

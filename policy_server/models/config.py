@@ -17,7 +17,6 @@ BasisName = Literal["hermite", "poly", "bernstein", "bspline"]
 TextEncoderName = Literal["minilm", "hashed"]
 ObservationMode = Literal["images", "state"]
 ImagePool = Literal["spatial_softmax", "avg"]
-IMAGE_POOLS: tuple[str, ...] = ("spatial_softmax", "avg")
 LEGACY_MODEL_VALUES: dict[str, Any] = {"image_pool": "avg", "language_film": False}
 """Values of model keys that checkpoints written before the key existed were trained with
 (:meth:`ModelConfig.from_dict` fills them in when a stored config lacks the key)."""
