@@ -15,6 +15,7 @@ from policy_server.data.chunks import ChunkDataset, compute_stats
 from policy_server.data.episodes import Episode, EpisodeFormatError, load_episode, save_episode
 from policy_server.data.frame_store import FrameStore, build_frame_store
 from policy_server.models.config import ModelConfig
+from policy_server.training.trainer import Trainer
 from robot_drivers.registry import create_driver
 from test_models_fixtures import SPEC, synthetic_episodes, tiny_model
 
@@ -142,13 +143,32 @@ def test_random_shift_moves_images_by_at_most_pad_pixels():
 
 
 def test_training_batches_are_shifted_only_in_training(tmp_path):
-    eps = synthetic_episodes(2, steps=8)
+    """Drives Trainer.run with validation: every image the model sees while validating is a
+    row of the unshifted validation set, while training images are shifted."""
+    eps = synthetic_episodes(4, steps=8)
     rng = np.random.default_rng(0)
     for e in eps:  # texture, so that a shift shows
         e.images["scene"] = rng.integers(0, 256, e.images["scene"].shape, dtype=np.uint8)
-    cfg = tiny_model("flow")
-    data = ChunkDataset(eps, SPEC, cfg, compute_stats(eps, SPEC, cfg))
-    idx = np.arange(len(data))
-    plain = data.batch(idx)["images"]["scene"]
-    assert not torch.equal(data.batch(idx, shift_px=2)["images"]["scene"], plain)
-    assert torch.equal(data.batch(idx)["images"]["scene"], plain)
+    train = dataclasses.replace(tiny_model("flow").train, steps=2, val_fraction=0.5,
+                                val_every=1, random_shift_px=2)
+    trainer = Trainer(SPEC, tiny_model("flow", train=train), eps, tmp_path, progress=False,
+                      log=lambda _: None)
+    seen: list[tuple[bool, torch.Tensor]] = []
+    loss = trainer.model.loss
+
+    def recording_loss(batch):
+        seen.append((trainer.model.training, batch["images"]["scene"].clone()))
+        return loss(batch)
+
+    trainer.model.loss = recording_loss
+    trainer.run()
+
+    def rows_of(data):
+        return {r.numpy().tobytes() for r in data.batch(np.arange(len(data)))["images"]["scene"]}
+
+    plain_val, plain_train = rows_of(trainer.val_set), rows_of(trainer.train_set)
+    val = [x for training, x in seen if not training]
+    fit = [x for training, x in seen if training]
+    assert len(val) >= 2 and len(fit) == 2
+    assert all(r.numpy().tobytes() in plain_val for x in val for r in x)
+    assert any(r.numpy().tobytes() not in plain_train for x in fit for r in x)
