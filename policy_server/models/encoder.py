@@ -32,21 +32,36 @@ INSTRUCTION_TOKEN = -1
 class SpatialSoftmax(nn.Module):
     """Feature maps (B, C, h, w) -> a 1x1 conv to ``keypoints`` maps, a softmax over each
     map's pixels, and the expected (x, y) position in [-1, 1] of each: (B, 2 * keypoints)
-    (Levine et al. 2016; robomimic's and diffusion policy's image encoders)."""
+    (Levine et al. 2016; robomimic's and diffusion policy's image encoders).
 
-    def __init__(self, channels: int, keypoints: int) -> None:
+    ``size`` is the (h, w) of the maps it will see: their pixel positions are built once, as
+    a buffer that moves with the module and is not saved in checkpoints; maps of another size
+    get positions built for them on the call.
+    """
+
+    def __init__(self, channels: int, keypoints: int, size: tuple[int, int]) -> None:
         super().__init__()
         self.to_maps = nn.Conv2d(channels, keypoints, 1)
         self.log_temperature = nn.Parameter(torch.zeros(()))
+        self.size = (int(size[0]), int(size[1]))
+        self.register_buffer("positions", self.pixel_positions(*self.size), persistent=False)
+
+    @staticmethod
+    def pixel_positions(h: int, w: int, device: torch.device | str | None = None,
+                        dtype: torch.dtype = torch.float32) -> torch.Tensor:
+        """(h * w, 2) (x, y) of each pixel in [-1, 1], row-major."""
+        ys = torch.linspace(-1.0, 1.0, h, device=device, dtype=dtype)
+        xs = torch.linspace(-1.0, 1.0, w, device=device, dtype=dtype)
+        grid_y, grid_x = torch.meshgrid(ys, xs, indexing="ij")
+        return torch.stack([grid_x.flatten(), grid_y.flatten()], -1)
 
     def forward(self, f: torch.Tensor) -> torch.Tensor:
         maps = self.to_maps(f)
         b, k, h, w = maps.shape
         attn = torch.softmax(maps.flatten(2) / self.log_temperature.exp(), -1)  # (B, k, h*w)
-        ys = torch.linspace(-1.0, 1.0, h, device=f.device, dtype=f.dtype)
-        xs = torch.linspace(-1.0, 1.0, w, device=f.device, dtype=f.dtype)
-        grid_y, grid_x = torch.meshgrid(ys, xs, indexing="ij")
-        pos = torch.stack([grid_x.flatten(), grid_y.flatten()], -1)  # (h*w, 2)
+        pos = self.positions
+        if (h, w) != self.size or pos.dtype != f.dtype or pos.device != f.device:
+            pos = self.pixel_positions(h, w, f.device, f.dtype)
         return (attn @ pos).flatten(1)
 
 
@@ -56,11 +71,13 @@ class ImageEncoder(nn.Module):
 
     With ``film_dim`` set, :meth:`forward` takes a conditioning vector (B, film_dim) (the
     instruction) that scales and shifts every stage's normalised channels: ``x * (1 + gamma)
-    + beta`` (FiLM, Perez et al. 2018).
+    + beta`` (FiLM, Perez et al. 2018). ``image_size`` is the (H, W) of the images it is
+    built for (the spatial softmax's pixel positions are built for its maps once).
     """
 
     def __init__(self, channels: tuple[int, ...], grid: int, d_model: int,
-                 pool: str = "avg", keypoints: int = 32, film_dim: int | None = None) -> None:
+                 pool: str = "avg", keypoints: int = 32, film_dim: int | None = None,
+                 image_size: tuple[int, int] = (96, 96)) -> None:
         super().__init__()
         layers: list[nn.Module] = []  # conv, norm, act per stage (checkpoint keys conv.<n>)
         c_in = 3
@@ -74,7 +91,9 @@ class ImageEncoder(nn.Module):
         self.film = nn.Linear(film_dim, 2 * sum(channels)) if film_dim else None
         self.grid, self.d_model, self.pool_kind = grid, d_model, pool
         if pool == "spatial_softmax":
-            self.keypoints = SpatialSoftmax(c_in, keypoints)
+            with torch.no_grad():  # the size of the last stage's maps
+                size = tuple(self.conv(torch.zeros(1, 3, *image_size)).shape[2:])
+            self.keypoints = SpatialSoftmax(c_in, keypoints, size)
             self.proj = nn.Linear(2 * keypoints, grid * grid * d_model)
         else:
             self.pool = nn.AdaptiveAvgPool2d(grid)
@@ -133,7 +152,8 @@ class ObservationEncoder(nn.Module):
         self.cameras = tuple(cfg.cameras)
         self.image = ImageEncoder(tuple(cfg.cnn_channels), cfg.image_tokens, cfg.d_model,
                                   cfg.image_pool, cfg.keypoints,
-                                  cfg.d_model if cfg.language_film else None)
+                                  cfg.d_model if cfg.language_film else None,
+                                  tuple(cfg.image_size))
         self.camera_embed = nn.Parameter(torch.zeros(len(self.cameras), 1, cfg.d_model))
         self.state = nn.Sequential(nn.Linear(state_dim, cfg.d_model), nn.GELU(),
                                    nn.Linear(cfg.d_model, cfg.d_model))
