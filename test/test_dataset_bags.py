@@ -13,6 +13,7 @@ from scipy.spatial.transform import Rotation
 from vla_contracts import topics
 from policy_server.data.bags import BagReadWarning, episodes_from_bag
 from policy_server.data.episodes import EpisodeFormatError
+from vla_contracts.bags.streams import TopicStream
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 M = TS.types
@@ -198,3 +199,10 @@ def test_bag_images_are_stored_once_with_their_age(tmp_path):
         fine.step_frames("scene")[::4])])
     age = fine.frame_age["scene"]
     assert age.min() >= 0 and age.max() < 0.05 and len(np.unique(np.round(age, 4))) == 2
+
+
+def test_stream_indices_are_the_latest_at_or_before_each_time():
+    s = TopicStream([10, 20, 20, 30], ["a", "b", "c", "d"])
+    times = [5, 10, 15, 20, 25, 30, 35]
+    assert s.indices_at(np.array(times)).tolist() == [-1, 0, 0, 2, 2, 3, 3]
+    assert [s.at(t) for t in times] == [None, "a", "a", "c", "c", "d", "d"]

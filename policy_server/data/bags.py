@@ -50,13 +50,14 @@ def _expected(arms: Sequence[str], cameras: Sequence[str]) -> dict[str, str]:
 
 
 def _sample(s: TopicStream, grid: np.ndarray) -> list:
-    return [s.at(int(t)) for t in grid]
+    """The latest value of ``s`` at each grid time (``None`` before its first)."""
+    return [s.values[i] if i >= 0 else None for i in s.indices_at(grid)]
 
 
 def _latest_frames(s: TopicStream, grid: np.ndarray):
     """The images received by each grid time, each stored once: ``(frames (M, H, W, 3),
     frame_index (N,), frame_age (N,) s since the frame was received)``."""
-    got = np.searchsorted(np.asarray(s.log_ns, dtype=np.int64), grid, side="right") - 1
+    got = s.indices_at(grid)
     used, index = np.unique(got, return_inverse=True)
     frames = np.stack([s.values[int(i)] for i in used])
     age = (grid - np.asarray(s.log_ns, dtype=np.int64)[got]) * 1e-9

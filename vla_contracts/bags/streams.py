@@ -9,7 +9,6 @@ quaternion xyzw, ``Float64`` -> float, ``String`` -> str, ``Header`` -> stamp ns
 """
 from __future__ import annotations
 
-from bisect import bisect_right
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -47,9 +46,15 @@ class TopicStream:
     def __len__(self) -> int:
         return len(self.log_ns)
 
+    def indices_at(self, t_ns: np.ndarray | list[int]) -> np.ndarray:
+        """int64 index of the latest value received at or before each time of ``t_ns`` (int
+        ns), -1 for times before the first one."""
+        log = np.asarray(self.log_ns, dtype=np.int64)
+        return np.searchsorted(log, np.asarray(t_ns, dtype=np.int64), side="right") - 1
+
     def at(self, t_ns: int) -> Any:
         """Latest value received at or before ``t_ns`` (``None`` before the first one)."""
-        i = bisect_right(self.log_ns, t_ns) - 1
+        i = int(self.indices_at([t_ns])[0])
         return self.values[i] if i >= 0 else None
 
 
