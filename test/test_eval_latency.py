@@ -21,6 +21,7 @@ from hermite_vla_ros.evaluation.summary import EpisodeResult
 from hermite_vla_ros.policy.config import PolicyNodeConfig
 from hermite_vla_ros.policy.delay import DelayInjector, DelaySpec, parse_delay
 from hermite_vla_ros.policy.inference import InferenceRequest, InferenceWorker
+from vla_contracts.bags.source import ReadNotes
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = "config/franka_sim.yaml"
@@ -156,14 +157,28 @@ def test_latency_and_chunk_age_are_read_from_the_bag(tmp_path):
                     chunks=chunks, episodes=[(0, "start 0"), (int(ticks[149]), "end 0 failure"),
                                              (int(ticks[150]), "start 1"),
                                              (int(ticks[-1]), "end 1 failure")])
-    lat = episode_latency(write_bag(tmp_path / "bag", rec))
+    notes = ReadNotes()
+    lat = episode_latency(write_bag(tmp_path / "bag", rec), notes)
     assert sorted(lat) == [0, 1]
+    assert any("bag" in f for f in notes.files) and notes.messages == []
     assert lat[0]["latency_sim_ms"]["p50"] == pytest.approx(200.0)
     assert lat[1]["latency_sim_ms"]["p50"] == pytest.approx(400.0)
     assert lat[0]["chunk_age_ms"]["p50"] == pytest.approx(230.0)
     assert lat[1]["chunk_age_ms"]["p99"] == pytest.approx(430.0)
     assert lat[0]["latency_sim_ms"]["n"] + lat[1]["latency_sim_ms"]["n"] == len(chunks)
     assert lat[0]["latency_wall_ms"]["n"] == 0  # no policy_node diagnostics in this bag
+
+
+def test_latency_keeps_the_notes_of_unpaired_episode_events(tmp_path):
+    ticks = np.arange(0, 60) * 33 * MS
+    rec = Recording("arm", ticks, np.zeros((len(ticks), 3)), seam_ns=np.array([ticks[20]]),
+                    chunks=[(int(ticks[10]), int(ticks[12]), np.zeros((10, 7)))],
+                    episodes=[(0, "start 0"), (int(ticks[30]), "end 5 success"),
+                              (int(ticks[-1]), "end 0 failure")])
+    notes = ReadNotes()
+    lat = episode_latency(write_bag(tmp_path / "bag", rec), notes)
+    assert sorted(lat) == [0] and lat[0]["latency_sim_ms"]["n"] == 1
+    assert notes.messages == ["/episode 'end 5 success' without a matching 'start 5'; ignored"]
 
 
 # ---------------------------------------------------------------- the sweep table and plot

@@ -25,9 +25,10 @@ from pathlib import Path
 import numpy as np
 
 from vla_contracts import topics as T
-from vla_contracts.bags.cdr_fast import decode_header
 from vla_contracts.bags.episodes import parse_episodes
-from vla_contracts.bags.source import UNDECODABLE, iter_raw, list_topics
+from vla_contracts.bags.reader import decode_stamp
+from vla_contracts.bags.source import (UNDECODABLE, ReadNotes, SkippedMessages, iter_raw,
+                                       list_topics)
 
 __all__ = ["LATENCY_KEYS", "LATENCY_UNITS", "episode_latency", "percentiles"]
 
@@ -51,17 +52,6 @@ def percentiles(values) -> dict[str, float | int | None]:
             "max": float(v.max()), "n": int(v.size)}
 
 
-def _stamp_ns(data: bytes, decode) -> int:
-    """Header stamp (ns) of a payload that starts with a std_msgs/Header (Header itself or
-    JointTrajectory)."""
-    h = decode_header(data)
-    if h is not None:
-        return h[0]
-    m = decode(data)
-    st = getattr(m, "header", m).stamp
-    return st.sec * 1_000_000_000 + st.nanosec
-
-
 def _policy_values(msg) -> dict[str, str] | None:
     for st in msg.status:
         if st.name == POLICY_STATUS and st.message.startswith("chunk "):
@@ -76,40 +66,49 @@ def _float(d: dict[str, str], key: str) -> float | None:
         return None
 
 
-def episode_latency(bag: str | Path) -> dict[int, dict[str, dict]]:
+def episode_latency(bag: str | Path, notes: ReadNotes | None = None
+                    ) -> dict[int, dict[str, dict]]:
     """``/episode`` index -> ``{key: percentiles(...)}`` for every key of
     :data:`LATENCY_KEYS` (module docstring), from the bag ``bag``.
+
+    Args:
+        notes: collects what the reader recovered from a damaged bag, the messages it
+            skipped because they do not decode, and ``/episode`` events that pair into no
+            episode.
 
     Raises:
         vla_contracts.bags.source.BagError: the bag cannot be read.
     """
-    topics = list_topics(bag)
+    notes = notes if notes is not None else ReadNotes()
+    topics = list_topics(bag, notes)
     want = {T.ACTION_CHUNK, T.SEAM, T.EPISODE, T.DIAGNOSTICS} & set(topics)
     chunks: list[tuple[int, int]] = []  # (log_ns, obs stamp ns)
     seams: list[tuple[int, int]] = []  # (log_ns, stamp ns)
     events: list[tuple[int, str]] = []
     diag: list[tuple[int, dict[str, str]]] = []
-    for raw in iter_raw(bag, want):
+    skipped = SkippedMessages()
+    for raw in iter_raw(bag, want, notes):
         try:
             if raw.topic == T.ACTION_CHUNK:
-                chunks.append((raw.log_ns, _stamp_ns(raw.data, raw.decode)))
+                chunks.append((raw.log_ns, decode_stamp(raw.data, raw.decode)[0]))
             elif raw.topic == T.SEAM:
-                seams.append((raw.log_ns, _stamp_ns(raw.data, raw.decode)))
+                seams.append((raw.log_ns, decode_stamp(raw.data, raw.decode)[0]))
             elif raw.topic == T.EPISODE:
                 events.append((raw.log_ns, str(raw.decode(raw.data).data)))
             elif raw.topic == T.DIAGNOSTICS:
                 vals = _policy_values(raw.decode(raw.data))
                 if vals is not None:
                     diag.append((raw.log_ns, vals))
-        except UNDECODABLE:  # a damaged payload: left out
-            continue
+        except UNDECODABLE as exc:  # a damaged payload: left out, and said where
+            skipped.add(raw, exc)
+    skipped.note(notes)
     chunks.sort()
     seams.sort()
     events.sort(key=lambda e: e[0])
     logs = [c[0] for c in chunks] + [s[0] for s in seams] + [d[0] for d in diag]
     if not logs:
         return {}
-    episodes = parse_episodes(events, min(logs), max(logs), [])
+    episodes = parse_episodes(events, min(logs), max(logs), notes.messages)
     c_log = np.array([c[0] for c in chunks], dtype=np.int64)
     c_obs = np.array([c[1] for c in chunks], dtype=np.int64)
     out: dict[int, dict[str, dict]] = {}

@@ -30,6 +30,7 @@ from tqdm import tqdm
 from hermite_vla_ros.config import load_config, resolve_config_path
 from hermite_vla_ros.evaluation.bag_metrics import episode_metrics
 from hermite_vla_ros.evaluation.latency import episode_latency
+from vla_contracts.bags.source import ReadNotes
 from hermite_vla_ros.evaluation.summary import EpisodeResult
 from hermite_vla_ros.policy.delay import DelaySpec
 
@@ -152,7 +153,10 @@ def _run_batch(job: StackJob, seeds: list[int], work: str, domain_id: int | None
     from robot_drivers.mujoco_sim.tasks import task_for_seed
 
     metrics = episode_metrics(result.bag, cfg.chunk.arms[0])
-    latency = episode_latency(result.bag)
+    read = ReadNotes()
+    latency = episode_latency(result.bag, read)
+    for line in read.messages:  # damage or unpaired /episode events: said, not hidden
+        print(f"[eval] {result.bag}: {line}", file=sys.stderr, flush=True)
     out = []
     for seed, rec in zip(seeds, result.episodes):
         task = task_for_seed(cfg.driver.mujoco.tasks, seed)

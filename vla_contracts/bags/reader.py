@@ -133,10 +133,13 @@ def decode_pose(data: bytes, decode: Callable[[bytes], Any]
 
 
 def decode_stamp(data: bytes, decode: Callable[[bytes], Any]) -> tuple[int, str]:
-    """A std_msgs/Header payload -> ``(stamp_ns, frame_id)``; fast path, else generic."""
+    """A payload that starts with a std_msgs/Header (the Header itself, or a message whose
+    first field is its ``header``, e.g. JointTrajectory) -> ``(stamp_ns, frame_id)``; fast
+    path, else the channel's generic ``decode``."""
     h = decode_header(data)
     if h is None:
         m = decode(data)
+        m = getattr(m, "header", m)
         h = (m.stamp.sec * 1_000_000_000 + m.stamp.nanosec, m.frame_id)
     return h
 
