@@ -28,6 +28,18 @@ def test_targets_and_stats():
     assert stats([])["n"] == 0 and np.isnan(stats([])["p50"])
 
 
+def test_every_percentile_summary_gives_the_same_numbers_under_its_own_keys():
+    from hermite_vla_ros.bench import server_timing
+    from hermite_vla_ros.evaluation.latency import percentiles
+
+    ms = [1.0, 2.0, 3.0, 100.0]  # p99 by linear interpolation: 3 + 0.97 * 97
+    assert stats(ms) == {"p50": 2.5, "p99": pytest.approx(97.09), "mean": 26.5, "n": 4}
+    assert server_timing.stats(ms) == {"p50_ms": 2.5, "p99_ms": pytest.approx(97.09), "n": 4}
+    assert percentiles(ms + [None, float("nan")]) == {"p50": 2.5, "p99": pytest.approx(97.09),
+                                                      "max": 100.0, "n": 4}
+    assert percentiles([None]) == {"p50": None, "p99": None, "max": None, "n": 0}
+
+
 def test_table_marks_missed_targets_and_missing_values(tmp_path):
     figs = [Figure("server", "round trip - infer, p50", 2.4, "ms", "openpi: ~1.2 ms", "<= 1.0 ms",
                    at_most(2.4, 1.0)),

@@ -128,6 +128,18 @@ def summary(values: np.ndarray) -> dict[str, float]:
             "max": float(v.max()), "n": int(v.size)}
 
 
+def tail_summary(values) -> dict[str, float | int]:
+    """p50, p99, max, mean and count of ``values`` (in their own unit; NaN when empty): the
+    one percentile summary of benchmark timings and recorded latencies."""
+    v = np.asarray(values, dtype=np.float64)
+    if v.size == 0:
+        nan = float("nan")
+        return {"p50": nan, "p99": nan, "max": nan, "mean": nan, "n": 0}
+    p50, p99 = np.percentile(v, [50, 99])
+    return {"p50": float(p50), "p99": float(p99), "max": float(v.max()),
+            "mean": float(v.mean()), "n": int(v.size)}
+
+
 def rho(seam_values: np.ndarray, interior_values: np.ndarray) -> float:
     """``median seam / median interior``; NaN without seams, inf for a zero interior median
     with non-zero seams, 1 when both are zero."""

@@ -15,6 +15,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from hermite_vla_ros.analysis.metrics import tail_summary
+
 
 @dataclass
 class Figure:
@@ -73,12 +75,10 @@ def pct(values: Sequence[float], q: float) -> float:
 
 
 def stats(values: Sequence[float]) -> dict[str, float]:
-    """p50 / p99 / mean / n of ``values`` (in their own unit)."""
-    a = np.asarray(values, dtype=float)
-    if not a.size:
-        return {"p50": float("nan"), "p99": float("nan"), "mean": float("nan"), "n": 0}
-    return {"p50": float(np.median(a)), "p99": float(np.percentile(a, 99)),
-            "mean": float(a.mean()), "n": int(a.size)}
+    """p50 / p99 / mean / n of ``values`` (in their own unit;
+    :func:`~hermite_vla_ros.analysis.metrics.tail_summary`)."""
+    s = tail_summary(values)
+    return {k: s[k] for k in ("p50", "p99", "mean", "n")}
 
 
 def load_average() -> tuple[float, float, float]:

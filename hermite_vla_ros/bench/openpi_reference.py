@@ -28,6 +28,7 @@ from typing import Any, Iterator
 import numpy as np
 
 from hermite_vla_ros.bench.common import stop_process
+from hermite_vla_ros.bench.server_timing import stats
 
 OPENPI_CLIENT = ("openpi-client==0.1.2", "typing_extensions")
 """What the reference environment installs: the official client (with its msgpack_numpy),
@@ -159,11 +160,9 @@ def ratios(rounds: list[dict[str, Any]], server: str,
     each round's p50 / p99 (ms) of both and their ratios, and the medians of the ratios."""
     per_round = []
     for r in rounds:
-        ours, ref = np.asarray(r[server]["overhead_ms"]), np.asarray(r[reference]["overhead_ms"])
-        row = {"ours_p50_ms": float(np.percentile(ours, 50)),
-               "ours_p99_ms": float(np.percentile(ours, 99)),
-               "ref_p50_ms": float(np.percentile(ref, 50)),
-               "ref_p99_ms": float(np.percentile(ref, 99)),
+        ours, ref = stats(r[server]["overhead_ms"]), stats(r[reference]["overhead_ms"])
+        row = {"ours_p50_ms": ours["p50_ms"], "ours_p99_ms": ours["p99_ms"],
+               "ref_p50_ms": ref["p50_ms"], "ref_p99_ms": ref["p99_ms"],
                "answered": int(r[server]["answered"]), "ref_answered": int(r[reference]["answered"])}
         row["p50_ratio"] = row["ours_p50_ms"] / row["ref_p50_ms"]
         row["p99_ratio"] = row["ours_p99_ms"] / row["ref_p99_ms"]

@@ -15,12 +15,13 @@ from typing import Any
 
 import numpy as np
 
+from hermite_vla_ros.analysis.metrics import tail_summary
+
 
 def stats(ms: list[float]) -> dict[str, float]:
-    """p50 / p99 (ms) and the sample count of ``ms``."""
-    a = np.asarray(ms)
-    return {"p50_ms": float(np.percentile(a, 50)), "p99_ms": float(np.percentile(a, 99)),
-            "n": int(a.size)}
+    """p50 / p99 (ms) and the sample count of ``ms`` (:func:`~.metrics.tail_summary`)."""
+    s = tail_summary(ms)
+    return {"p50_ms": s["p50"], "p99_ms": s["p99"], "n": s["n"]}
 
 
 def make_checkpoint(config: str, tmp: str | Path, image_size: int = 224,

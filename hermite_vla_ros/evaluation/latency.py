@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hermite_vla_ros.analysis.metrics import tail_summary
 from vla_contracts import topics as T
 from vla_contracts.bags.episodes import parse_episodes
 from vla_contracts.bags.reader import decode_stamp
@@ -45,11 +46,10 @@ LATENCY_KEYS = tuple(LATENCY_UNITS)
 
 def percentiles(values) -> dict[str, float | int | None]:
     """``{"p50", "p99", "max", "n"}`` of ``values`` (ms); None entries when empty."""
-    v = np.asarray([x for x in values if x is not None and np.isfinite(x)], dtype=np.float64)
-    if v.size == 0:
+    s = tail_summary([x for x in values if x is not None and np.isfinite(x)])
+    if s["n"] == 0:
         return {"p50": None, "p99": None, "max": None, "n": 0}
-    return {"p50": float(np.percentile(v, 50)), "p99": float(np.percentile(v, 99)),
-            "max": float(v.max()), "n": int(v.size)}
+    return {k: s[k] for k in ("p50", "p99", "max", "n")}
 
 
 def _policy_values(msg) -> dict[str, str] | None:
