@@ -206,6 +206,9 @@ def test_the_delay_sweep_prints_sr_jerk_and_rho_against_delay(tmp_path):
     assert table[2].startswith("| 0 | `ck` | 4 | 4/4 = 100 % [")
     assert "| 120/150 | 140 | 3.0 | 1.50 |" in table[3]
     assert table[4].startswith("| 200 | `ck` | 4 | 1/4 = 25 % [")
+    lo, hi = rows[1]["success_ci95"]  # the same SR cell as the single report's
+    cell = f"3/4 = 75 % [{100 * lo:.0f} %, {100 * hi:.0f} %]"
+    assert f"| {cell} |" in table[3] and f"| {cell} |" in markdown(runs[1][2])
     js, md, png = write_sweep(rows, {"nominal_latency_ms": 90.0}, tmp_path)
     assert json.loads(js.read_text())["rows"] == json.loads(json.dumps(rows))
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000

@@ -14,6 +14,7 @@ import math
 from pathlib import Path
 
 from hermite_vla_ros.analysis.analyze import _clean
+from hermite_vla_ros.evaluation.report import _f, sr_cell
 
 __all__ = ["sweep_rows", "sweep_markdown", "plot_delay_sweep", "write_sweep",
            "SWEEP_MULTIPLES"]
@@ -43,21 +44,15 @@ def sweep_rows(runs: list[tuple[str, float, dict]]) -> list[dict]:
     return rows
 
 
-def _f(x, fmt: str) -> str:
-    return "n/a" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, fmt)
-
-
 def sweep_markdown(rows: list[dict]) -> str:
     """The sweep as a Markdown table (one line per row)."""
     lines = ["| delay ms | checkpoint | n | SR (95 % Wilson CI) | latency sim ms p50/p99 | "
              "chunk age ms p50 | jerk cmd m/s^3 | rho |",
              "| --- | --- | ---: | --- | ---: | ---: | ---: | ---: |"]
     for r in rows:
-        lo, hi = r["success_ci95"]
         lines.append(
             f"| {r['delay']} | `{Path(r['checkpoint']).name}` | {r['episodes']} | "
-            f"{r['successes']}/{r['episodes']} = {100 * r['success_rate']:.0f} % "
-            f"[{100 * lo:.0f}, {100 * hi:.0f}] | {_f(r['latency_sim_p50_ms'], '.0f')}/"
+            f"{sr_cell(r)} | {_f(r['latency_sim_p50_ms'], '.0f')}/"
             f"{_f(r['latency_sim_p99_ms'], '.0f')} | {_f(r['chunk_age_p50_ms'], '.0f')} | "
             f"{_f(r['jerk_rms_cmd'], '.1f')} | {_f(r['rho'], '.2f')} |")
     return "\n".join(lines) + "\n"

@@ -39,6 +39,15 @@ def _pct(x) -> str:
     return "n/a" if x is None else f"{100 * x:.0f} %"
 
 
+def sr_cell(s: dict) -> str:
+    """``<successes>/<episodes> = <SR> % [<lo> %, <hi> %]`` of a summary (or anything with
+    ``successes``, ``episodes``, ``success_rate`` and ``success_ci95``, the Wilson 95 %
+    interval)."""
+    lo, hi = s["success_ci95"]
+    return (f"{s['successes']}/{s['episodes']} = {_pct(s['success_rate'])} "
+            f"[{_pct(lo)}, {_pct(hi)}]")
+
+
 LATENCY_COLUMNS = (("latency_sim_ms", "latency sim ms p50/p99"),
                    ("latency_wall_ms", "latency wall ms p50/p99"),
                    ("chunk_age_ms", "chunk age ms p50/p99"))
@@ -70,11 +79,9 @@ def markdown(report: dict) -> str:
              + "---: | ---: | ---: | ---: | ---: | --- |"]
     for c in report["checkpoints"]:
         s, m = c["summary"], c["summary"]["metrics"]
-        lo, hi = s["success_ci95"]
         bo = s["jerk_by_outcome"]
         lines.append(
-            f"| `{c['checkpoint']}` | {s['episodes']} | {s['successes']}/{s['episodes']} = "
-            f"{_pct(s['success_rate'])} [{_pct(lo)}, {_pct(hi)}] | "
+            f"| `{c['checkpoint']}` | {s['episodes']} | {sr_cell(s)} | "
             f"{_pct(s['stage_rates']['S1'])} | {_pct(s['stage_rates']['S2'])} | "
             f"{_pct(s['stage_rates']['SR'])} | "
             + "".join(f"{_p(s.get('latency', {}).get(k))} | " for k, _ in LATENCY_COLUMNS if lat)
@@ -88,10 +95,8 @@ def markdown(report: dict) -> str:
         lines += ["", "| checkpoint | task | instruction | n | success (95 % Wilson CI) | S1 | S2 |",
                   "| --- | --- | --- | ---: | --- | ---: | ---: |"]
         for ck, t, v in rows:
-            lo, hi = v["success_ci95"]
             lines.append(f"| `{ck}` | {t} | {_instruction(t)} | {v['episodes']} | "
-                         f"{v['successes']}/{v['episodes']} = {_pct(v['success_rate'])} "
-                         f"[{_pct(lo)}, {_pct(hi)}] | {_pct(v['stage_rates']['S1'])} | "
+                         f"{sr_cell(v)} | {_pct(v['stage_rates']['S1'])} | "
                          f"{_pct(v['stage_rates']['S2'])} |")
     lines += ["", "Stage rates are cumulative (stages done >= 1, >= 2; SR = success; the original "
               "task's stages: S1 lid off, S2 block in); "
