@@ -81,6 +81,21 @@ def test_the_cli_refuses_bad_delays_before_any_run(args, message, tmp_path, caps
     assert len(err.strip().splitlines()) == 1 and not (tmp_path / "ev").exists()
 
 
+@pytest.mark.parametrize("done", ["delay_0", "delay_91"])
+def test_a_delay_sweep_refuses_an_out_holding_any_of_its_runs(done, tmp_path, capsys):
+    """--delay-sweep alone runs delay 0 and then delays measured from it: a directory that
+    already holds delay 0's or a later delay's episodes is refused before any run."""
+    from hermite_vla_ros.cli.main import main
+
+    out = tmp_path / "ev"
+    (out / done / "stack" / "0_ck").mkdir(parents=True)
+    assert main(["eval", "--protocol", "stack", "--delay-sweep", "--checkpoint", "ck",
+                 "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "already holds this evaluation's output" in err and done in err
+    assert sorted(p.name for p in out.iterdir()) == [done]
+
+
 def test_draws_are_seeded_per_episode_and_in_range():
     def draws(spec, seed, episodes=2, n=50):
         inj = DelayInjector(spec, seed=seed)

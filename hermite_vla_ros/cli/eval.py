@@ -196,7 +196,14 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out or Path("runs") / "eval" /
                f"{args.protocol}_{time.strftime('%Y%m%d_%H%M%S', time.gmtime())}")
     sweep = args.delay_sweep or len(delays) > 1
-    runs_out = [out / _delay_dir(d) for d in delays] if sweep else [out]
+    if not sweep:
+        runs_out = [out]
+    elif delays:
+        runs_out = [out / _delay_dir(d) for d in delays]
+    else:  # --delay-sweep alone: delay 0, then delays only known once 0 has run: any of them
+        from hermite_vla_ros.policy.delay import DelaySpec
+
+        runs_out = [out / _delay_dir(DelaySpec(0.0))] + sorted(out.glob("delay_*"))
     taken = [t for o in runs_out for t in
              (_target(o, args.protocol, c, i) for i, c in enumerate(checkpoints)) if t.exists()]
     if sweep and (out / "delay_sweep.json").exists():
