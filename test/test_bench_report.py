@@ -144,3 +144,28 @@ def test_cached_prompt_does_not_load_the_text_encoder(tmp_path, fresh_cache):
     not_loaded, imported, seconds, first = out.stdout.split()
     assert not_loaded == "True" and imported == "False" and float(seconds) == 0.0
     assert float(first) == pytest.approx(float(emb[0]))
+
+
+def test_a_started_server_is_waited_for_with_a_deadline_even_when_silent():
+    """bench.common.listening: the URL line is found among others; a child that prints
+    nothing times out on time; one that exits is named with its last stderr line."""
+    import sys
+    import time
+
+    from hermite_vla_ros.bench.common import listening
+
+    talk = ("import time\nprint('loading', flush=True)\n"
+            "print('serving on ws://127.0.0.1:5', flush=True)\ntime.sleep(20)")
+    with listening([sys.executable, "-c", talk], r"^serving.*on (ws://\S+)", "talker",
+                   20.0) as url:
+        assert url == "ws://127.0.0.1:5"
+    t0 = time.monotonic()
+    with pytest.raises(TimeoutError, match="silent not listening within 1 s"):
+        with listening([sys.executable, "-c", "import time; time.sleep(20)"], "on (ws://\\S+)",
+                       "silent", 1.0):
+            pass
+    assert time.monotonic() - t0 < 15  # the deadline, then at most the SIGTERM wait
+    die = "import sys; print('bad config', file=sys.stderr); sys.exit(3)"
+    with pytest.raises(RuntimeError, match="dies exited with code 3: bad config"):
+        with listening([sys.executable, "-c", die], "on (ws://\\S+)", "dies", 20.0):
+            pass

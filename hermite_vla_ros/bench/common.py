@@ -8,10 +8,15 @@ from __future__ import annotations
 
 import os
 import platform
+import queue
+import re
 import subprocess
+import tempfile
+import threading
 import time
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
-from typing import Any, Sequence
+from typing import Any, Iterator, Sequence
 
 import numpy as np
 
@@ -56,6 +61,63 @@ def stop_process(proc: subprocess.Popen, timeout_s: float = 10.0) -> None:
     except subprocess.TimeoutExpired:
         proc.kill()
         proc.wait()
+
+
+def output_tail(text: str) -> str:
+    """The last non-empty line of a process's output (200 characters at most), or
+    ``no output``."""
+    lines = [line for line in text.strip().splitlines() if line.strip()]
+    return lines[-1][:200] if lines else "no output"
+
+
+@contextmanager
+def listening(argv: list[str], pattern: str, what: str, timeout_s: float,
+              env: dict[str, str] | None = None) -> Iterator[str]:
+    """Start ``argv``; yield group 1 of the first stdout line matching ``pattern`` (its URL);
+    stop it on exit (:func:`stop_process`).
+
+    Its stdout is read by a thread, so the ``timeout_s`` (s) deadline holds even when the
+    child prints nothing; the thread keeps draining the pipe while the child runs. Its
+    stderr goes to a file, whose last line the errors quote.
+
+    Raises:
+        RuntimeError: the child exited before printing such a line (``what`` names it).
+        TimeoutError: no such line within ``timeout_s``.
+    """
+    err = tempfile.TemporaryFile("w+")  # a file, not a pipe: a chatty child never blocks
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=err, text=True, env=env)
+    lines: queue.Queue[str | None] = queue.Queue()
+
+    def pump() -> None:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            lines.put(line)
+        lines.put(None)  # end of output
+
+    threading.Thread(target=pump, name=f"stdout of {what}", daemon=True).start()
+    try:
+        end = time.monotonic() + timeout_s
+        while True:
+            try:
+                line = lines.get(timeout=max(0.0, end - time.monotonic()))
+            except queue.Empty:
+                raise TimeoutError(f"{what} not listening within {timeout_s:g} s") from None
+            if line is None:  # output closed: it has exited (or is about to)
+                try:
+                    proc.wait(max(0.0, end - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    raise TimeoutError(f"{what} not listening within {timeout_s:g} s "
+                                       "(it closed its output)") from None
+                err.seek(0)
+                raise RuntimeError(f"{what} exited with code {proc.returncode}: "
+                                   f"{output_tail(err.read())}")
+            m = re.search(pattern, line)
+            if m:
+                break
+        yield m.group(1)
+    finally:
+        stop_process(proc)
+        err.close()
 
 
 def at_most(value: float, bound: float) -> bool | None:

@@ -16,18 +16,15 @@ from __future__ import annotations
 
 import json
 import os
-import re
 import subprocess
 import sys
 import tempfile
-import time
-from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 
-from hermite_vla_ros.bench.common import stop_process
+from hermite_vla_ros.bench.common import listening, output_tail
 from hermite_vla_ros.bench.server_timing import stats
 
 OPENPI_CLIENT = ("openpi-client==0.1.2", "typing_extensions")
@@ -52,11 +49,6 @@ def venv_dir() -> Path:
 def _clean_env() -> dict[str, str]:
     """This environment without ``PYTHONPATH`` (the reference imports nothing of ours)."""
     return {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-
-
-def _tail(text: str) -> str:
-    lines = [line for line in text.strip().splitlines() if line.strip()]
-    return lines[-1][:200] if lines else "no output"
 
 
 def reference_python(create: bool = True, timeout_s: float = 600.0) -> Path:
@@ -89,41 +81,16 @@ def reference_python(create: bool = True, timeout_s: float = 600.0) -> Path:
         if proc.returncode != 0:
             raise ReferenceUnavailable(f"cannot make the openpi reference environment at "
                                        f"{root}: {' '.join(argv[1:4])} failed: "
-                                       f"{_tail(proc.stderr or proc.stdout)}")
+                                       f"{output_tail(proc.stderr or proc.stdout)}")
     marker.write_text(" ".join(OPENPI_CLIENT) + "\n")
     return py
-
-
-@contextmanager
-def _listening(argv: list[str], pattern: str, what: str, timeout_s: float,
-               env: dict[str, str] | None = None) -> Iterator[str]:
-    """Start ``argv``; yield the URL its first line matching ``pattern`` names; stop it."""
-    err = tempfile.TemporaryFile("w+")  # a file, not a pipe: a chatty child never blocks
-    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=err, text=True, env=env)
-    try:
-        end = time.monotonic() + timeout_s
-        while True:
-            line = proc.stdout.readline()
-            m = re.search(pattern, line)
-            if m:
-                break
-            if not line and proc.poll() is not None:
-                err.seek(0)
-                raise RuntimeError(f"{what} exited with code {proc.returncode}: "
-                                   f"{_tail(err.read())}")
-            if time.monotonic() > end:
-                raise TimeoutError(f"{what} not listening within {timeout_s:g} s")
-        yield m.group(1)
-    finally:
-        stop_process(proc)
-        err.close()
 
 
 def served_reference(python: Path, action_spec: dict, timeout_s: float = 60.0):
     """The reference server (instant policy answering zeros of ``action_spec``'s T x D) in
     the reference environment; a context manager yielding its ``ws://`` URL."""
     layout = {"T": int(action_spec["T"]), "D": int(action_spec["D"])}
-    return _listening([str(python), str(_HERE / "openpi_ref_server.py"), json.dumps(layout)],
+    return listening([str(python), str(_HERE / "openpi_ref_server.py"), json.dumps(layout)],
                       r"reference serving on (ws://[0-9.]+:[0-9]+)", "the openpi reference "
                       "server", timeout_s, _clean_env())
 
@@ -150,7 +117,7 @@ def side_by_side(python: Path, servers: dict[str, str], observations: dict[str, 
                               capture_output=True, text=True, timeout=timeout_s,
                               env=_clean_env())
     if proc.returncode != 0:
-        raise RuntimeError(f"the openpi client driver failed: {_tail(proc.stderr)}")
+        raise RuntimeError(f"the openpi client driver failed: {output_tail(proc.stderr)}")
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 

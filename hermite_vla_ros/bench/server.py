@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import json
 import os
-import re
 import subprocess
 import sys
 import tempfile
@@ -34,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from hermite_vla_ros.bench.common import Figure, at_most, stop_process
+from hermite_vla_ros.bench.common import Figure, at_most, listening
 
 OLD_OPENPI_NOTE = "openpi ~1.2 ms p50 (a constant the report once used as its anchor)"
 
@@ -61,22 +60,9 @@ def served(checkpoint, config: str, timeout_s: float = 120.0):
     # one torch thread, as policy.torch_threads in the platform configs: idle OpenMP workers
     # spin after each forward pass and would take the event loop's core on a small machine
     env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
-    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
-                            env=env)
-    try:
-        end = time.monotonic() + timeout_s
-        url = None
-        while url is None:
-            line = proc.stdout.readline()
-            if not line and proc.poll() is not None:
-                raise RuntimeError(f"hermite-vla serve exited with code {proc.returncode}")
-            m = re.search(r"on (wss?://[0-9.]+:[0-9]+)", line)
-            url = m.group(1) if m and line.startswith("serving") else None
-            if time.monotonic() > end:
-                raise TimeoutError(f"hermite-vla serve not listening within {timeout_s:g} s")
+    with listening(argv, r"^serving.*on (wss?://[0-9.]+:[0-9]+)", "hermite-vla serve",
+                   timeout_s, env) as url:
         yield url
-    finally:
-        stop_process(proc)
 
 
 _INSTANT_SERVER = """
@@ -108,22 +94,10 @@ def served_instant(metadata: dict, timeout_s: float = 60.0, pythonpath: str | No
     source tree instead of this one (a before/after comparison)."""
     meta = {k: metadata[k] for k in ("variant", "action_spec", "observation_spec")}
     env = dict(os.environ, **({"PYTHONPATH": pythonpath} if pythonpath else {}))
-    proc = subprocess.Popen([sys.executable, "-c", _INSTANT_SERVER, json.dumps(meta)],
-                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
-                            env=env)
-    try:
-        end = time.monotonic() + timeout_s
-        while True:
-            line = proc.stdout.readline()
-            m = re.search(r"on (ws://[0-9.]+:[0-9]+)", line)
-            if m:
-                break
-            if (not line and proc.poll() is not None) or time.monotonic() > end:
-                raise RuntimeError("the instant policy server did not start")
-        yield m.group(1)
-    finally:
-        proc.terminate()
-        proc.wait(10.0)
+    with listening([sys.executable, "-c", _INSTANT_SERVER, json.dumps(meta)],
+                   r"on (ws://[0-9.]+:[0-9]+)", "the instant policy server", timeout_s,
+                   env) as url:
+        yield url
 
 
 def remote_latency(policy, obs: dict, url: str, n: int, warmup: int = 5,
