@@ -28,6 +28,18 @@ def test_targets_and_stats():
     assert stats([])["n"] == 0 and np.isnan(stats([])["p50"])
 
 
+def test_every_percentile_summary_gives_the_same_numbers_under_its_own_keys():
+    from hermite_vla_ros.bench import server_timing
+    from hermite_vla_ros.evaluation.latency import percentiles
+
+    ms = [1.0, 2.0, 3.0, 100.0]  # p99 by linear interpolation: 3 + 0.97 * 97
+    assert stats(ms) == {"p50": 2.5, "p99": pytest.approx(97.09), "mean": 26.5, "n": 4}
+    assert server_timing.stats(ms) == {"p50_ms": 2.5, "p99_ms": pytest.approx(97.09), "n": 4}
+    assert percentiles(ms + [None, float("nan")]) == {"p50": 2.5, "p99": pytest.approx(97.09),
+                                                      "max": 100.0, "n": 4}
+    assert percentiles([None]) == {"p50": None, "p99": None, "max": None, "n": 0}
+
+
 def test_table_marks_missed_targets_and_missing_values(tmp_path):
     figs = [Figure("server", "round trip - infer, p50", 2.4, "ms", "openpi: ~1.2 ms", "<= 1.0 ms",
                    at_most(2.4, 1.0)),
@@ -132,3 +144,28 @@ def test_cached_prompt_does_not_load_the_text_encoder(tmp_path, fresh_cache):
     not_loaded, imported, seconds, first = out.stdout.split()
     assert not_loaded == "True" and imported == "False" and float(seconds) == 0.0
     assert float(first) == pytest.approx(float(emb[0]))
+
+
+def test_a_started_server_is_waited_for_with_a_deadline_even_when_silent():
+    """bench.common.listening: the URL line is found among others; a child that prints
+    nothing times out on time; one that exits is named with its last stderr line."""
+    import sys
+    import time
+
+    from hermite_vla_ros.bench.common import listening
+
+    talk = ("import time\nprint('loading', flush=True)\n"
+            "print('serving on ws://127.0.0.1:5', flush=True)\ntime.sleep(20)")
+    with listening([sys.executable, "-c", talk], r"^serving.*on (ws://\S+)", "talker",
+                   20.0) as url:
+        assert url == "ws://127.0.0.1:5"
+    t0 = time.monotonic()
+    with pytest.raises(TimeoutError, match="silent not listening within 1 s"):
+        with listening([sys.executable, "-c", "import time; time.sleep(20)"], "on (ws://\\S+)",
+                       "silent", 1.0):
+            pass
+    assert time.monotonic() - t0 < 15  # the deadline, then at most the SIGTERM wait
+    die = "import sys; print('bad config', file=sys.stderr); sys.exit(3)"
+    with pytest.raises(RuntimeError, match="dies exited with code 3: bad config"):
+        with listening([sys.executable, "-c", die], "on (ws://\\S+)", "dies", 20.0):
+            pass

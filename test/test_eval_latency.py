@@ -22,6 +22,7 @@ from hermite_vla_ros.evaluation.summary import EpisodeResult
 from hermite_vla_ros.policy.config import PolicyNodeConfig
 from hermite_vla_ros.policy.delay import DelayInjector, DelaySpec, parse_delay
 from hermite_vla_ros.policy.inference import InferenceRequest, InferenceWorker
+from vla_contracts.bags.source import ReadNotes
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = "config/franka_sim.yaml"
@@ -79,6 +80,21 @@ def test_the_cli_refuses_bad_delays_before_any_run(args, message, tmp_path, caps
     err = capsys.readouterr().err
     assert err.startswith("hermite-vla eval: error:") and message in err
     assert len(err.strip().splitlines()) == 1 and not (tmp_path / "ev").exists()
+
+
+@pytest.mark.parametrize("done", ["delay_0", "delay_91"])
+def test_a_delay_sweep_refuses_an_out_holding_any_of_its_runs(done, tmp_path, capsys):
+    """--delay-sweep alone runs delay 0 and then delays measured from it: a directory that
+    already holds delay 0's or a later delay's episodes is refused before any run."""
+    from hermite_vla_ros.cli.main import main
+
+    out = tmp_path / "ev"
+    (out / done / "stack" / "0_ck").mkdir(parents=True)
+    assert main(["eval", "--protocol", "stack", "--delay-sweep", "--checkpoint", "ck",
+                 "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "already holds this evaluation's output" in err and done in err
+    assert sorted(p.name for p in out.iterdir()) == [done]
 
 
 def test_draws_are_seeded_per_episode_and_in_range():
@@ -262,14 +278,28 @@ def test_latency_and_chunk_age_are_read_from_the_bag(tmp_path):
                     chunks=chunks, episodes=[(0, "start 0"), (int(ticks[149]), "end 0 failure"),
                                              (int(ticks[150]), "start 1"),
                                              (int(ticks[-1]), "end 1 failure")])
-    lat = episode_latency(write_bag(tmp_path / "bag", rec))
+    notes = ReadNotes()
+    lat = episode_latency(write_bag(tmp_path / "bag", rec), notes)
     assert sorted(lat) == [0, 1]
+    assert any("bag" in f for f in notes.files) and notes.messages == []
     assert lat[0]["latency_sim_ms"]["p50"] == pytest.approx(200.0)
     assert lat[1]["latency_sim_ms"]["p50"] == pytest.approx(400.0)
     assert lat[0]["chunk_age_ms"]["p50"] == pytest.approx(230.0)
     assert lat[1]["chunk_age_ms"]["p99"] == pytest.approx(430.0)
     assert lat[0]["latency_sim_ms"]["n"] + lat[1]["latency_sim_ms"]["n"] == len(chunks)
     assert lat[0]["latency_wall_ms"]["n"] == 0  # no policy_node diagnostics in this bag
+
+
+def test_latency_keeps_the_notes_of_unpaired_episode_events(tmp_path):
+    ticks = np.arange(0, 60) * 33 * MS
+    rec = Recording("arm", ticks, np.zeros((len(ticks), 3)), seam_ns=np.array([ticks[20]]),
+                    chunks=[(int(ticks[10]), int(ticks[12]), np.zeros((10, 7)))],
+                    episodes=[(0, "start 0"), (int(ticks[30]), "end 5 success"),
+                              (int(ticks[-1]), "end 0 failure")])
+    notes = ReadNotes()
+    lat = episode_latency(write_bag(tmp_path / "bag", rec), notes)
+    assert sorted(lat) == [0] and lat[0]["latency_sim_ms"]["n"] == 1
+    assert notes.messages == ["/episode 'end 5 success' without a matching 'start 5'; ignored"]
 
 
 # ---------------------------------------------------------------- the sweep table and plot
@@ -297,6 +327,9 @@ def test_the_delay_sweep_prints_sr_jerk_and_rho_against_delay(tmp_path):
     assert table[2].startswith("| 0 | `ck` | 4 | 4/4 = 100 % [")
     assert "| 120/150 | 140 | 3.0 | 1.50 |" in table[3]
     assert table[4].startswith("| 200 | `ck` | 4 | 1/4 = 25 % [")
+    lo, hi = rows[1]["success_ci95"]  # the same SR cell as the single report's
+    cell = f"3/4 = 75 % [{100 * lo:.0f} %, {100 * hi:.0f} %]"
+    assert f"| {cell} |" in table[3] and f"| {cell} |" in markdown(runs[1][2])
     js, md, png = write_sweep(rows, {"nominal_latency_ms": 90.0}, tmp_path)
     assert json.loads(js.read_text())["rows"] == json.loads(json.dumps(rows))
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
