@@ -84,3 +84,24 @@ def test_a_real_arm_is_not_checked_and_no_driver_is_made(image_checkpoint):
     for backend in ("ros2_control", "franka"):  # ros2_control's driver needs a node to exist
         real = dataclasses.replace(cfg, driver=dataclasses.replace(cfg.driver, backend=backend))
         check_checkpoint(real, image_checkpoint)  # its cameras are other nodes' streams
+
+
+def test_stack_refuses_a_policy_server_whose_cameras_are_not_published(tmp_path, capsys,
+                                                                       image_checkpoint):
+    """The remote backend's preflight makes the same camera check as a checkpoint's."""
+    from policy_server.local_policy import LocalPolicy
+    from policy_server.server.config import ServerConfig
+    from policy_server.server.server import ServerThread
+
+    path = _scene_only_yaml(tmp_path)
+    text, n = re.subn(r"(\n {6}backend: )local", r"\1remote", path.read_text())
+    assert n == 1
+    policy = LocalPolicy.from_checkpoint(image_checkpoint, warmup=False)
+    with ServerThread(policy, ServerConfig(port=0)) as srv:
+        path.write_text(text.replace("url: ws://127.0.0.1:8000", f"url: {srv.url}"))
+        rc = main(["stack", "--config", str(path)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2
+    assert len(err.splitlines()) == 1, err
+    assert f"policy server {srv.url} needs cameras scene 96x96, wrist 96x96" in err
+    assert "not published: wrist" in err and "scene is 96x64" in err

@@ -112,8 +112,7 @@ def create_policy(cfg: StackConfig) -> tuple[Policy, str]:
 
         use_checkpoint(ckpt)  # prompt embeddings cached with the checkpoint (no text encoder)
         policy = LocalPolicy.from_checkpoint(ckpt, device=pc.device, seed=pc.seed)
-        check_policy_layout(policy.metadata, cfg, f"checkpoint {ckpt}")
-        check_cameras(policy.metadata, cfg, f"checkpoint {ckpt}")
+        check_policy_metadata(policy.metadata, cfg, f"checkpoint {ckpt}")
         for prompt in expected_instructions(cfg):  # embed now, not at the first chunk
             if not policy.prompt_ready(prompt):
                 policy.prepare_prompt(prompt)
@@ -123,8 +122,7 @@ def create_policy(cfg: StackConfig) -> tuple[Policy, str]:
 
         client_cfg = remote_client_config(cfg)
         policy = WebsocketClientPolicy(client_cfg)
-        check_policy_layout(policy.metadata, cfg, f"policy server {client_cfg.url}")
-        check_cameras(policy.metadata, cfg, f"policy server {client_cfg.url}")
+        check_policy_metadata(policy.metadata, cfg, f"policy server {client_cfg.url}")
         return policy, f"remote policy server {client_cfg.url}"
     raise ValueError(f"policy.backend = {pc.backend!r}: must be one of {list(BACKENDS)}")
 
@@ -171,9 +169,33 @@ def check_checkpoint(cfg: StackConfig, path: str | Path) -> dict:
     resolve_device(cfg.policy.device)
     ckpt = resolve_checkpoint(path)
     policy = LocalPolicy.from_checkpoint(ckpt, device="cpu", warmup=False, seed=cfg.policy.seed)
-    check_policy_layout(policy.metadata, cfg, f"checkpoint {ckpt}")
-    check_cameras(policy.metadata, cfg, f"checkpoint {ckpt}")
+    check_policy_metadata(policy.metadata, cfg, f"checkpoint {ckpt}")
     return policy.metadata
+
+
+def check_policy_metadata(metadata: dict, cfg: StackConfig, where: str) -> None:
+    """Refuse a policy that does not fit the platform, the one check of :func:`create_policy`,
+    :func:`check_checkpoint` and the launcher's preflight: its chunk layout
+    (:func:`check_policy_layout`), the cameras it needs against those the driver publishes
+    (:func:`check_cameras`) and the cameras the remote key map renames
+    (:func:`policy_cameras`).
+
+    Object poses are checked by the launcher's preflight only
+    (:func:`hermite_vla_ros.stack.policy_checks.check_object_poses`): a pose nobody publishes
+    is reported at run time by policy_node's readiness diagnostics when the launcher is
+    bypassed.
+
+    Args:
+        metadata: the policy's metadata (``action_spec``, ``chunk``, ``observation_spec``).
+        cfg: the stack config.
+        where: names the policy in the message (``checkpoint <path>``, ``policy server <url>``).
+
+    Raises:
+        ValueError: one line naming ``where``, what the policy needs and what to change.
+    """
+    check_policy_layout(metadata, cfg, where)
+    check_cameras(metadata, cfg, where)
+    policy_cameras(metadata, cfg)
 
 
 def policy_cameras(metadata: dict, cfg: StackConfig) -> tuple[str, ...]:

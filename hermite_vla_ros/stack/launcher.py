@@ -113,8 +113,8 @@ def preflight(cfg: StackConfig, opts: StackOptions, policy: bool = True) -> None
         rclpy.try_shutdown(context=ctx)
     if not policy:
         return
-    from hermite_vla_ros.policy.backend import (check_checkpoint, check_policy_layout,
-                                                policy_cameras, remote_client_config)
+    from hermite_vla_ros.policy.backend import (check_checkpoint, check_policy_metadata,
+                                                remote_client_config)
     from hermite_vla_ros.stack.policy_checks import check_object_poses, check_remote_policy
 
     checkpoint = opts.checkpoint or cfg.policy.checkpoint
@@ -123,8 +123,7 @@ def preflight(cfg: StackConfig, opts: StackOptions, policy: bool = True) -> None
     elif cfg.policy.backend == "remote":
         metadata = check_remote_policy(cfg)
         where = f"policy server {remote_client_config(cfg).url}"
-        check_policy_layout(metadata, cfg, where)
-        policy_cameras(metadata, cfg)
+        check_policy_metadata(metadata, cfg, where)
     else:
         return
     check_object_poses(cfg, metadata, where)
