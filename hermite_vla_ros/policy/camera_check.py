@@ -15,6 +15,7 @@ node's stream (``/camera/<name>/image_raw`` from another process) and is not che
 from __future__ import annotations
 
 from hermite_vla_ros.config import StackConfig
+from robot_drivers import registry as driver_registry
 
 __all__ = ["check_cameras", "needed_cameras", "published_cameras"]
 
@@ -28,8 +29,9 @@ def needed_cameras(metadata: dict) -> dict[str, tuple[int, int]]:
 
 def published_cameras(cfg: StackConfig) -> dict[str, tuple[int, int] | None]:
     """Stand-in camera name -> (height, width) px it publishes, read from the config (no
-    driver is made); empty for a real arm, whose cameras are other nodes' streams."""
-    if cfg.driver.backend != "mujoco":
+    driver is made); empty for a real arm (a backend the driver registry does not mark
+    ``simulated``), whose cameras are other nodes' streams."""
+    if not driver_registry.entry(cfg.driver.backend).simulated:
         return {}
     mj = cfg.driver.mujoco
     return {n: (int(mj.camera_height), int(mj.camera_width))

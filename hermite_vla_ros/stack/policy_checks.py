@@ -4,8 +4,9 @@ any node starts (no rclpy).
 - :func:`check_remote_policy`: a ``remote`` backend's server is reachable and accepts the
   API key; its metadata is returned for the checks policy_node would make later.
 - :func:`check_object_poses`: a ``state``-mode policy (privileged simulator object poses)
-  needs a driver that publishes ``/sim/objects/<name>/pose``: only the simulated backend
-  does, and only for its scene's objects (``TASK_OBJECTS``).
+  needs a driver that publishes ``/sim/objects/<name>/pose``: only a simulated backend
+  (the driver registry's ``simulated`` entries) does, and only for its scene's objects
+  (``TASK_OBJECTS``).
 
 Each failure is a :class:`StartupError` (a ``ValueError``) with one line naming what was
 wrong and what is allowed.
@@ -15,9 +16,7 @@ from __future__ import annotations
 from vla_contracts import topics as T
 from hermite_vla_ros.config import StackConfig
 from policy_server.data.objects import TASK_OBJECTS
-
-OBJECT_POSE_BACKENDS = ("mujoco",)
-"""Driver backends that publish the scene objects' poses (privileged simulator state)."""
+from robot_drivers import registry as driver_registry
 
 
 class StartupError(ValueError):
@@ -41,11 +40,13 @@ def check_object_poses(cfg: StackConfig, metadata: dict, where: str) -> tuple[st
     from hermite_vla_ros.policy.backend import policy_objects
 
     objects = policy_objects(metadata, cfg)
-    if objects and cfg.driver.backend not in OBJECT_POSE_BACKENDS:
+    if objects and not driver_registry.entry(cfg.driver.backend).simulated:
         topics = [T.object_pose(name) for name in objects]
+        simulated = [n for n in driver_registry.known_backends()
+                     if driver_registry.entry(n).simulated]
         raise StartupError(
             f"{where} observes privileged simulator object poses {topics}, which driver.backend "
-            f"{cfg.driver.backend!r} does not publish (only {list(OBJECT_POSE_BACKENDS)} does); "
+            f"{cfg.driver.backend!r} does not publish (only the simulated {simulated} do); "
             "use an image checkpoint (model.observation: images) on a real arm")
     unknown = [name for name in objects if name not in TASK_OBJECTS]
     if unknown:
