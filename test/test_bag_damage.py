@@ -112,7 +112,16 @@ def test_analyze_and_replay_print_the_damage_note(command, tmp_path, clean):
     assert proc.returncode == 0 and "Traceback" not in out, out
     notes = [line for line in out.splitlines() if line.startswith("note: hole.mcap: bytes ")]
     assert len(notes) == 1, out
-    assert "and 2 more damaged range(s)" in notes[0] or "more damaged" in notes[0], notes[0]
+    note = notes[0]
+    found = re.fullmatch(r"note: hole\.mcap: bytes (\d+)\.\.(\d+) unreadable \(.+\), and (\d+) "
+                         r"more damaged range\(s\) up to byte (\d+); recovered (\d+) wanted "
+                         r"messages of (\d+) \((\d+) skipped\)", note)
+    assert found, note
+    first_start, first_end, more, last_end, recovered, wanted, skipped = map(int, found.groups())
+    assert first_start <= 30000 and first_end >= 30064, note  # the flipped bytes
+    assert more == 2, note  # the flip and the hole: three ranges in all
+    assert 320_480 <= last_end < 330_000, note  # the hole ends at byte 320480
+    assert recovered + skipped == wanted == {"analyze": 3387, "replay": 3423}[command], note
 
 
 DAMAGE = st.one_of(
