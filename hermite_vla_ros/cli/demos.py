@@ -74,15 +74,12 @@ def run(args: argparse.Namespace) -> int:
         return 2
     mj = dataclasses.replace(cfg.driver.mujoco, clock="lockstep")
     if args.tasks:
-        from robot_drivers.mujoco_sim.tasks import check_task_names
-
         names = tuple(t.strip() for t in args.tasks.split(","))
         try:
-            check_task_names(names)
+            mj = dataclasses.replace(mj, tasks=names)  # the config's own check of the names
         except ValueError as exc:
             print(f"error: --tasks: {exc}")
             return 2
-        mj = dataclasses.replace(mj, tasks=names)
     cameras = bool(mj.cameras) and not args.no_cameras
     human = HumanLike() if args.human else None
     driver = create_driver(dataclasses.replace(cfg.driver, mujoco=mj), cfg.chunk.arms)

@@ -45,6 +45,7 @@ seeds). Every worker needs the project installed and the checkpoint at the same 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import subprocess
 import sys
@@ -141,14 +142,15 @@ def run(args: argparse.Namespace) -> int:
     from hermite_vla_ros.config import load_config, resolve_config_path
     from hermite_vla_ros.executor.seams.registry import names as blend_names
 
-    from robot_drivers.mujoco_sim.tasks import check_task_names
-
     try:
         path = str(resolve_config_path(args.config))
         cfg = load_config(path)
         tasks = tuple(t.strip() for t in args.tasks.split(",")) if args.tasks else ()
-        if tasks:
-            check_task_names(tasks)
+        if tasks:  # the config's own check of the names: known, at least one, no repeats
+            try:
+                dataclasses.replace(cfg.driver.mujoco, tasks=tasks)
+            except ValueError as exc:
+                return _fail(f"--tasks: {exc}")
         seeds = _select_seeds(args, len(tasks or cfg.driver.mujoco.tasks))
     except ValueError as exc:
         return _fail(exc)

@@ -4,10 +4,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+from robot_drivers.mujoco_sim.tasks import TASKS
 from vla_contracts.param_schema import check_params, param
 
 CAMERA_NAMES: tuple[str, ...] = ("scene", "wrist")
-TaskName = Literal["open_pot", "block_on_lid", "block_in_pot"]  # robot_drivers.mujoco_sim.tasks
+TaskName = Literal[tuple(TASKS)]  # type: ignore[valid-type]  # the task table's names
 
 
 @dataclass(frozen=True)

@@ -32,7 +32,7 @@ from robot_drivers.base import TaskStatus
 from robot_drivers.mujoco_sim import task as G
 
 __all__ = ["Scene", "TaskDef", "TASKS", "DEFAULT_TASK", "LID_STATES", "BLOCK_STATES",
-           "classify", "goal_reached", "get_task", "task_for_seed", "check_task_names",
+           "classify", "goal_reached", "get_task", "task_for_seed",
            "StageDetector"]
 
 # "open the pot" goal must last this long (s of sim time): the original task's scripted expert
@@ -167,17 +167,11 @@ def get_task(name: str) -> TaskDef:
         raise ValueError(f"unknown task {name!r}; tasks: {list(TASKS)}") from None
 
 
-def check_task_names(names: tuple[str, ...]) -> None:
-    """ValueError unless ``names`` is a non-empty list of known tasks without repeats."""
-    bad = [n for n in names if n not in TASKS]
-    if not names or bad or len(set(names)) != len(names):
-        raise ValueError(f"mujoco.tasks {list(names)}: give one or more of {list(TASKS)}, no "
-                         "repeats")
-
-
 def task_for_seed(names: tuple[str, ...], seed: int) -> TaskDef:
-    """The task of the episode with scene seed ``seed``: ``names[seed mod len(names)]``."""
-    check_task_names(tuple(names))
+    """The task of the episode with scene seed ``seed``: ``names[seed mod len(names)]``.
+
+    ``names`` is a validated ``driver.mujoco.tasks`` (:class:`MujocoConfig` checks them:
+    known tasks, at least one, no repeats)."""
     return TASKS[names[int(seed) % len(names)]]
 
 
