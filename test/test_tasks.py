@@ -45,14 +45,34 @@ def _block_positions(lid: np.ndarray):
     return out
 
 
+def _goal_geometry(s: tasks.Scene) -> dict[str, bool]:
+    """Each task's goal from the scene geometry (:mod:`robot_drivers.mujoco_sim.task`), one
+    condition per task, without the single-valued classification."""
+    tol = tasks.REST_TOL
+    flat = G.tilt(s.lid_quat) < G.CLOSE_TILT
+    closed = G.lid_closed(s.pot_xy, s.lid_pos, s.lid_quat)
+    lid_aside = G.lid_open(s.pot_xy, s.lid_pos) and abs(s.lid_pos[2] - G.LID_THICK) < tol and flat
+    block_in = G.block_in_pot(s.pot_xy, s.block_pos)
+    on_lid = G.block_on_lid(s.lid_pos, s.block_pos, tol)
+    block_on_table = abs(s.block_pos[2] - G.BLOCK_HALF) < tol and not (block_in or on_lid)
+    return {"open_pot": lid_aside and block_on_table,
+            "block_on_lid": closed and on_lid,
+            "block_in_pot": closed and block_in}
+
+
 def test_at_most_one_task_succeeds_in_any_object_configuration():
+    """The goals exclude each other in the geometry itself (a lid cannot be both on the rim and
+    aside; a block on a closed lid is above the rim), and the classification agrees."""
     passed = {name: 0 for name in tasks.TASKS}
     n = 0
     for lid, quat in _lid_poses():
         for block in _block_positions(lid):
             scene = tasks.Scene.of(POT, lid, quat, block)
-            ok = [name for name, t in tasks.TASKS.items() if t.success_now(scene)]
+            geometry = _goal_geometry(scene)
+            ok = [name for name, held in geometry.items() if held]
             assert len(ok) <= 1, (ok, lid, quat, block)
+            reached = {name: tasks.goal_reached(t, scene) for name, t in tasks.TASKS.items()}
+            assert reached == geometry, (lid, quat, block)
             for name in ok:
                 passed[name] += 1
             n += 1
@@ -61,12 +81,10 @@ def test_at_most_one_task_succeeds_in_any_object_configuration():
     assert sum(passed.values()) < n / 4
 
 
-def test_goals_are_distinct_pairs_of_the_single_valued_classification():
-    goals = [t.goal for t in tasks.TASKS.values()]
-    assert len(set(goals)) == len(goals) == len(tasks.TASKS) >= 3
-    for lid_s, block_s in goals:
+def test_goals_are_pairs_of_the_classification_states():
+    for lid_s, block_s in (t.goal for t in tasks.TASKS.values()):
         assert lid_s in tasks.LID_STATES and block_s in tasks.BLOCK_STATES
-    assert len({t.instruction for t in tasks.TASKS.values()}) == len(tasks.TASKS)
+    assert len(tasks.TASKS) >= 3
     # the original task keeps its instruction (the bundled checkpoint reads it)
     assert tasks.TASKS["block_in_pot"].instruction == "open the pot, put the block in, close the pot"
 

@@ -60,6 +60,14 @@ def block_in_pot(pot_xy: np.ndarray, block_pos: np.ndarray) -> bool:
     return bool(np.all(d < POT_INNER) and block_pos[2] < POT_HEIGHT)
 
 
+def block_on_lid(lid_pos: np.ndarray, block_pos: np.ndarray, tol: float) -> bool:
+    """The block's centre is over the lid plate and the block rests on the plate's top (its
+    centre within ``tol`` m of a block's half edge above the plate)."""
+    rest = lid_pos[2] + LID_THICK + BLOCK_HALF
+    return bool(np.all(np.abs(block_pos[:2] - lid_pos[:2]) < LID_HALF)
+                and abs(block_pos[2] - rest) < tol)
+
+
 def lid_closed(pot_xy: np.ndarray, lid_pos: np.ndarray, lid_quat_wxyz: np.ndarray) -> bool:
     """The lid rests centred and flat on the rim."""
     return bool(np.linalg.norm(lid_pos[:2] - pot_xy) < CLOSE_TOL

@@ -75,10 +75,8 @@ def lid_state(s: Scene) -> str:
 
 
 def block_on_lid(s: Scene) -> bool:
-    """The block's centre is over the lid plate and the block rests on the plate's top."""
-    rest = s.lid_pos[2] + G.LID_THICK + G.BLOCK_HALF
-    return bool(np.all(np.abs(s.block_pos[:2] - s.lid_pos[:2]) < G.LID_HALF)
-                and abs(s.block_pos[2] - rest) < REST_TOL)
+    """The block rests on the lid plate (:func:`task.block_on_lid`, to ``REST_TOL``)."""
+    return G.block_on_lid(s.lid_pos, s.block_pos, REST_TOL)
 
 
 def block_state(s: Scene) -> str:
@@ -131,13 +129,10 @@ class TaskDef:
     goal: tuple[str, str]
     hold_s: float
 
-    def success_now(self, s: Scene) -> bool:
-        """The scene is in this task's goal state (no hold, no stage history)."""
-        return goal_reached(self, s)
-
 
 def goal_reached(t: TaskDef, s: Scene) -> bool:
-    """``classify(s) == t.goal``."""
+    """The scene is in the task's goal state, ``classify(s) == t.goal`` (no hold, no stage
+    history)."""
     return classify(s) == t.goal
 
 
