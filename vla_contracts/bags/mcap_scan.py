@@ -195,31 +195,46 @@ def _parse(op: int, buf, start: int, end: int, ctx: _Context):
     return None
 
 
-def _valid_at(buf, pos: int, end: int, ctx: _Context, inside_chunk: bool) -> bool:
-    """A record that parses starts at ``pos`` and the record after it (if any) has a valid
-    header: the test for "the data resumes here" after damage."""
+_Step = tuple[int, int, object, "bytes | None", str]
+"""One record tried at an offset: (body start, body end, the parsed record or None, a chunk's
+decompressed records or None, why it is damaged or "")."""
+
+
+def _try_record(buf, pos: int, end: int, ctx: _Context, inside_chunk: bool,
+                wanted: Callable[[int], bool] | None = None) -> _Step:
+    """Read the record at ``pos`` (a chunk's records decompressed). A valid message of a
+    channel ``wanted`` refuses, and a record kind the reader does not need, give no record and
+    no reason; ``wanted=None`` parses every message in full."""
     head = _header(buf, pos, end)
     if head is None:
-        return False
+        return 0, 0, None, None, ("bad record header" if pos + _HEAD.size <= end
+                                  else "incomplete record")
     op, start, stop = head
     if inside_chunk and op not in (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE):
-        return False
+        return start, stop, None, None, f"opcode {op:#04x} inside a chunk"
+    if wanted is not None and op == Opcode.MESSAGE and stop - start >= _MSG_FIXED and \
+            _unwanted(_MSG.unpack_from(buf, start), ctx, wanted):
+        return start, stop, None, None, ""  # valid, of a channel nobody asked for: not copied
     try:
         record = _parse(op, buf, start, stop, ctx)
-        if isinstance(record, Chunk):
-            _chunk_data(record)
-    except _PARSE_ERRORS:
-        return False
-    return stop == end or _header(buf, stop, end) is not None
+        data = _chunk_data(record) if isinstance(record, Chunk) else None
+    except _PARSE_ERRORS as exc:
+        return start, stop, None, None, f"{type(exc).__name__}: {exc}"
+    return start, stop, record, data, ""
 
 
-def _resync(buf, pos: int, end: int, ctx: _Context, inside_chunk: bool) -> int | None:
-    """The first offset after ``pos`` where valid records resume, or None."""
+def _resync(buf, pos: int, end: int, ctx: _Context,
+            inside_chunk: bool) -> tuple[int, _Step] | None:
+    """The first offset after ``pos`` where valid records resume, with the record read there,
+    or None. The data resumes where a record parses and the record after it (if any) has a
+    valid header."""
     pattern = _CHUNK_CANDIDATES if inside_chunk else _TOP_CANDIDATES
     m = pattern.search(buf, pos, end)
     while m is not None:
-        if _valid_at(buf, m.start(), end, ctx, inside_chunk):
-            return m.start()
+        step = _try_record(buf, m.start(), end, ctx, inside_chunk)
+        stop = step[1]
+        if not step[4] and (stop == end or _header(buf, stop, end) is not None):
+            return m.start(), step
         m = pattern.search(buf, m.start() + 1, end)
     return None
 
@@ -232,32 +247,17 @@ def _records(buf, pos: int, end: int, ctx: _Context, wanted: Callable[[int], boo
     else it is one chunk's records."""
     inside_chunk = not top
     where = (lambda p: base + p) if base is not None else (lambda p: chunk_offset)
+    step: _Step | None = None  # the record at pos, when the resync has read it already
     while pos < end:
-        head = _header(buf, pos, end)
-        record, why = None, ""
-        if head is None:
-            why = "bad record header" if pos + _HEAD.size <= end else "incomplete record"
-        else:
-            op, start, stop = head
-            if inside_chunk and op not in (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE):
-                why = f"opcode {op:#04x} inside a chunk"
-            elif op == Opcode.MESSAGE and stop - start >= _MSG_FIXED and \
-                    _unwanted(_MSG.unpack_from(buf, start), ctx, wanted):
-                pos = stop  # a valid message of a channel nobody asked for: not copied
-                continue
-            else:
-                try:
-                    record = _parse(op, buf, start, stop, ctx)
-                    if isinstance(record, Chunk):
-                        data = _chunk_data(record)
-                except _PARSE_ERRORS as exc:
-                    why = f"{type(exc).__name__}: {exc}"
+        start, stop, record, data, why = step or _try_record(buf, pos, end, ctx, inside_chunk,
+                                                              wanted)
+        step = None
         if why:
-            nxt = _resync(buf, pos + 1, end, ctx, inside_chunk)
-            ctx.damage.add(where(pos), where(end if nxt is None else nxt), why)
-            if nxt is None:
+            resumed = _resync(buf, pos + 1, end, ctx, inside_chunk)
+            ctx.damage.add(where(pos), where(end if resumed is None else resumed[0]), why)
+            if resumed is None:
                 return
-            pos = nxt
+            pos, step = resumed
             continue
         pos = stop
         if isinstance(record, Message):
