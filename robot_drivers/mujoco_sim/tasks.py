@@ -32,7 +32,7 @@ from robot_drivers.base import TaskStatus
 from robot_drivers.mujoco_sim import task as G
 
 __all__ = ["Scene", "TaskDef", "TASKS", "DEFAULT_TASK", "LID_STATES", "BLOCK_STATES",
-           "classify", "goal_reached", "get_task", "task_for_seed", "check_task_names",
+           "classify", "goal_reached", "get_task", "task_for_seed",
            "StageDetector"]
 
 # "open the pot" goal must last this long (s of sim time): the original task's scripted expert
@@ -75,10 +75,8 @@ def lid_state(s: Scene) -> str:
 
 
 def block_on_lid(s: Scene) -> bool:
-    """The block's centre is over the lid plate and the block rests on the plate's top."""
-    rest = s.lid_pos[2] + G.LID_THICK + G.BLOCK_HALF
-    return bool(np.all(np.abs(s.block_pos[:2] - s.lid_pos[:2]) < G.LID_HALF)
-                and abs(s.block_pos[2] - rest) < REST_TOL)
+    """The block rests on the lid plate (:func:`task.block_on_lid`, to ``REST_TOL``)."""
+    return G.block_on_lid(s.lid_pos, s.block_pos, REST_TOL)
 
 
 def block_state(s: Scene) -> str:
@@ -131,13 +129,10 @@ class TaskDef:
     goal: tuple[str, str]
     hold_s: float
 
-    def success_now(self, s: Scene) -> bool:
-        """The scene is in this task's goal state (no hold, no stage history)."""
-        return goal_reached(self, s)
-
 
 def goal_reached(t: TaskDef, s: Scene) -> bool:
-    """``classify(s) == t.goal``."""
+    """The scene is in the task's goal state, ``classify(s) == t.goal`` (no hold, no stage
+    history)."""
     return classify(s) == t.goal
 
 
@@ -167,17 +162,11 @@ def get_task(name: str) -> TaskDef:
         raise ValueError(f"unknown task {name!r}; tasks: {list(TASKS)}") from None
 
 
-def check_task_names(names: tuple[str, ...]) -> None:
-    """ValueError unless ``names`` is a non-empty list of known tasks without repeats."""
-    bad = [n for n in names if n not in TASKS]
-    if not names or bad or len(set(names)) != len(names):
-        raise ValueError(f"mujoco.tasks {list(names)}: give one or more of {list(TASKS)}, no "
-                         "repeats")
-
-
 def task_for_seed(names: tuple[str, ...], seed: int) -> TaskDef:
-    """The task of the episode with scene seed ``seed``: ``names[seed mod len(names)]``."""
-    check_task_names(tuple(names))
+    """The task of the episode with scene seed ``seed``: ``names[seed mod len(names)]``.
+
+    ``names`` is a validated ``driver.mujoco.tasks`` (:class:`MujocoConfig` checks them:
+    known tasks, at least one, no repeats)."""
     return TASKS[names[int(seed) % len(names)]]
 
 
