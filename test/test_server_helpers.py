@@ -87,3 +87,11 @@ def make_obs(policy: TinyTorchPolicy, seed: int, prompt: str = "stack the cubes"
     return {"images": {c: rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
                        for c in policy.cameras},
             "state": rng.uniform(-1, 1, 8).astype(np.float32), "prompt": prompt}
+
+
+def wait_until(pred, timeout: float = 10.0, poll_s: float = 0.01) -> None:
+    """Poll ``pred`` every ``poll_s`` s until it is truthy; fail the test after ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while not pred():
+        assert time.monotonic() < deadline, "condition not reached"
+        time.sleep(poll_s)

@@ -22,7 +22,7 @@ from openpi_style_client import OpenpiStyleClient, packb
 from policy_server.server.client import WebsocketClientPolicy
 from policy_server.server.config import ClientConfig, ServerConfig
 from policy_server.server.server import ServerThread
-from test_server_helpers import TinyTorchPolicy, make_obs
+from test_server_helpers import TinyTorchPolicy, make_obs, wait_until
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -33,13 +33,6 @@ IDLE_S = 0.4
 def _cfg(**kw) -> ServerConfig:
     kw.setdefault("idle_timeout_s", IDLE_S)
     return ServerConfig(port=0, **kw)
-
-
-def _wait_until(pred, timeout: float = 10.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not pred():
-        assert time.monotonic() < deadline, "condition not reached"
-        time.sleep(0.01)
 
 
 class BigReplyPolicy(TinyTorchPolicy):
@@ -73,7 +66,7 @@ class RawClient:
 
     def _upgrade(self, port: int, api_key: str | None) -> None:
         key = base64.b64encode(os.urandom(16)).decode()
-        lines = [f"GET / HTTP/1.1", f"Host: 127.0.0.1:{port}", "Upgrade: websocket",
+        lines = ["GET / HTTP/1.1", f"Host: 127.0.0.1:{port}", "Upgrade: websocket",
                  "Connection: Upgrade", f"Sec-WebSocket-Key: {key}",
                  "Sec-WebSocket-Version: 13"]
         if api_key:
@@ -139,7 +132,7 @@ def test_eight_idle_clients_do_not_lock_out_a_ninth():
     policy = TinyTorchPolicy()
     with ServerThread(policy, _cfg(max_clients=8), api_key=KEY) as srv:
         idle = [OpenpiStyleClient(srv.url, api_key=KEY) for _ in range(8)]
-        _wait_until(lambda: len(srv.server.sessions) == 8)
+        wait_until(lambda: len(srv.server.sessions) == 8)
         # within the grace period the slots are theirs
         with pytest.raises(InvalidStatus) as info:
             OpenpiStyleClient(srv.url, api_key=KEY)
@@ -148,7 +141,7 @@ def test_eight_idle_clients_do_not_lock_out_a_ninth():
         for client in idle:
             code, reason = _close_of(client)
             assert code == 1000 and "idle" in reason and "idle_timeout_s" in reason, reason
-        _wait_until(lambda: len(srv.server.sessions) == 0, timeout=5)
+        wait_until(lambda: len(srv.server.sessions) == 0, timeout=5)
         ninth = OpenpiStyleClient(srv.url, api_key=KEY)
         reply = ninth.infer(make_obs(policy, 9))
         assert reply["actions"].shape == (policy.T, policy.D)
@@ -190,7 +183,7 @@ def test_remote_backend_reconnects_after_an_idle_close():
                                        api_key=KEY)
         first = client.infer(make_obs(policy, 1))
         time.sleep(IDLE_S * 2.5)  # the server closes the session meanwhile
-        _wait_until(lambda: len(srv.server.sessions) == 0, timeout=5)
+        wait_until(lambda: len(srv.server.sessions) == 0, timeout=5)
         second = client.infer(make_obs(policy, 1))
         assert client.reconnects == 1
         np.testing.assert_array_equal(first["actions"], second["actions"])
@@ -220,7 +213,7 @@ def test_trickled_frame_is_cut_after_the_timeout_and_others_are_served():
         code, reason = raw.read_close()
         assert code == 1000 and "idle" in reason
         assert time.monotonic() - t0 < 3.0
-        _wait_until(lambda: len(srv.server.sessions) == 1, timeout=5)
+        wait_until(lambda: len(srv.server.sessions) == 1, timeout=5)
         raw.close()
         other.ws.close()
 
@@ -237,9 +230,9 @@ def test_client_that_never_reads_replies_is_dropped_and_frees_its_slot():
                 raw.sock.sendall(frame)
         except (BrokenPipeError, ConnectionResetError, TimeoutError):
             pass
-        _wait_until(lambda: policy.batch_sizes, timeout=5)
+        wait_until(lambda: policy.batch_sizes, timeout=5)
         # the server is stuck writing to this client until send_timeout_s, then drops it
-        _wait_until(lambda: len(srv.server.sessions) == 0, timeout=8)
+        wait_until(lambda: len(srv.server.sessions) == 0, timeout=8)
         assert time.monotonic() - t0 < 8
         other = OpenpiStyleClient(srv.url, api_key=KEY)
         assert other.infer(make_obs(policy, 1))["actions"].shape == (10, 7)

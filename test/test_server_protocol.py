@@ -8,7 +8,6 @@ the event loop, several clients at once, micro-batching and per-client session s
 from __future__ import annotations
 
 import threading
-import time
 import urllib.request
 
 import msgpack
@@ -21,7 +20,7 @@ from openpi_style_client import OpenpiStyleClient, packb
 from policy_server.server.config import ServerConfig
 from policy_server.server.schema import TEXT_FORMS, example_observation, with_text_forms
 from policy_server.server.server import ServerThread
-from test_server_helpers import TinyTorchPolicy, make_obs
+from test_server_helpers import TinyTorchPolicy, make_obs, wait_until
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -56,13 +55,6 @@ class ExplodingPolicy(TinyTorchPolicy):
 
 def _cfg(**kw) -> ServerConfig:
     return ServerConfig(port=0, **kw)
-
-
-def _wait_until(pred, timeout: float = 10.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not pred():
-        assert time.monotonic() < deadline, "condition not reached"
-        time.sleep(0.005)
 
 
 def _closed_code(client: OpenpiStyleClient) -> tuple[int, str]:
@@ -206,7 +198,7 @@ def test_micro_batching_one_forward_pass_each_client_gets_its_own_chunk():
         policy.wait_inside(1)  # batch [0] runs; the next three must queue behind it
         for t in threads[1:]:
             t.start()
-        _wait_until(lambda: srv.server.engine.pending == 3)
+        wait_until(lambda: srv.server.engine.pending == 3, poll_s=0.005)
         policy.gate.set()
         for t in threads:
             t.join(10)
@@ -247,7 +239,7 @@ def test_max_clients_refused_at_handshake():
         assert info.value.response.status_code == 503
         assert b"max_clients=1" in info.value.response.body
         first.close()
-        _wait_until(lambda: not srv.server.sessions)
+        wait_until(lambda: not srv.server.sessions, poll_s=0.005)
         OpenpiStyleClient(srv.url).close()
 
 
@@ -273,7 +265,7 @@ def test_batch_failure_refuses_only_the_culprit():
         threads.append(threading.Thread(target=lambda: replies.__setitem__("c", c.infer(obs_c))))
         for t in threads[1:]:
             t.start()
-        _wait_until(lambda: srv.server.engine.pending == 2)
+        wait_until(lambda: srv.server.engine.pending == 2, poll_s=0.005)
         policy.gate.set()
         for t in threads:
             t.join(10)

@@ -16,7 +16,7 @@ from openpi_style_client import OpenpiStyleClient, packb
 from policy_server.server.config import ServerConfig
 from policy_server.server.server import PolicyServer, ServerThread
 from policy_server.server.slots import Slot, admit
-from test_server_helpers import TinyTorchPolicy, make_obs
+from test_server_helpers import TinyTorchPolicy, make_obs, wait_until
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -29,13 +29,6 @@ def _cfg(**kw) -> ServerConfig:
     kw.setdefault("evict_idle_after_s", EVICT_S)
     kw.setdefault("idle_timeout_s", 30.0)
     return ServerConfig(port=0, **kw)
-
-
-def _wait_until(pred, timeout: float = 10.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not pred():
-        assert time.monotonic() < deadline, "condition not reached"
-        time.sleep(0.01)
 
 
 def _close_of(client: OpenpiStyleClient) -> tuple[int, str]:
@@ -116,7 +109,7 @@ def test_control_frames_alone_do_not_keep_a_connection_past_the_idle_timeout():
                 time.sleep(0.1)
         assert 0.5 <= time.monotonic() - t0 < 2.0
         assert info.value.rcvd is not None and "idle_timeout_s" in info.value.rcvd.reason
-        _wait_until(lambda: not srv.server.sessions)
+        wait_until(lambda: not srv.server.sessions)
 
 
 def test_an_active_client_is_never_evicted():

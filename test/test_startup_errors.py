@@ -267,11 +267,24 @@ LAUNCH = """
 import json, sys
 from hermite_vla_ros.config import load_config
 from hermite_vla_ros.stack.launcher import StackOptions, run_stack
-path, ckpt, bag, logs = sys.argv[1:5]
-opts = StackOptions(config_path=path, checkpoint=ckpt, bag=bag, log_dir=logs, episodes=1)
+path, ckpt, bag, logs, extra = sys.argv[1:6]
+opts = StackOptions(config_path=path, checkpoint=ckpt, bag=bag, log_dir=logs, episodes=1,
+                    **json.loads(extra))
 result = run_stack(load_config(path), opts, log=lambda line: None)
 print("RESULT " + json.dumps(result.as_dict()))
 """
+
+
+def _launch(tmp_path: Path, domain: int, config: Path, checkpoint: Path, **options) -> dict:
+    """Run the stack launcher alone (no CLI pre-check) in a child process for one episode
+    (``options``: more :class:`StackOptions` fields); returns its result as a dict."""
+    cmd = [sys.executable, "-c", LAUNCH, str(config), str(checkpoint), str(tmp_path / "bag"),
+           str(tmp_path / "logs"), json.dumps(options)]
+    proc = subprocess.run(cmd, env=_env(domain, tmp_path), cwd=tmp_path,
+                          capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    line = next(x for x in proc.stdout.splitlines() if x.startswith("RESULT "))
+    return json.loads(line.removeprefix("RESULT "))
 
 
 def _live_children(ros_log_dir: Path) -> list[int]:
@@ -292,13 +305,8 @@ def _live_children(ros_log_dir: Path) -> list[int]:
 def test_a_node_that_fails_to_start_stops_the_others_cleanly(tmp_path, ros_domain):
     """The launcher itself (no CLI pre-check): policy_node cannot load its checkpoint."""
     logs = tmp_path / "logs"
-    cmd = [sys.executable, "-c", LAUNCH, str(CONFIG_DIR / "franka_sim.yaml"),
-           str(tmp_path / "no_such_ckpt"), str(tmp_path / "bag"), str(logs)]
-    proc = subprocess.run(cmd, env=_env(ros_domain[1], tmp_path), cwd=tmp_path,
-                          capture_output=True, text=True, timeout=240)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    line = next(x for x in proc.stdout.splitlines() if x.startswith("RESULT "))
-    result = json.loads(line.removeprefix("RESULT "))
+    result = _launch(tmp_path, ros_domain[1], CONFIG_DIR / "franka_sim.yaml",
+                     tmp_path / "no_such_ckpt")
     error = result["error"]
     assert "\n" not in error and "Traceback" not in error, error
     assert error.startswith("policy_node failed to start (exit code 1): "), error
@@ -313,31 +321,13 @@ def test_a_node_that_fails_to_start_stops_the_others_cleanly(tmp_path, ros_domai
         assert "Traceback" not in text, f"{name}:\n{text}"
 
 
-NO_CHUNK_LAUNCH = """
-import json, sys
-from hermite_vla_ros.config import load_config
-from hermite_vla_ros.stack.launcher import StackOptions, run_stack
-path, ckpt, bag, logs = sys.argv[1:5]
-opts = StackOptions(config_path=path, checkpoint=ckpt, bag=bag, log_dir=logs, episodes=1,
-                    duration_s=3.0, record=False)
-result = run_stack(load_config(path), opts, log=lambda line: None)
-print("RESULT " + json.dumps(result.as_dict()))
-"""
-
-
 def test_an_object_pose_never_published_is_an_error_not_a_quiet_failure(tmp_path, ros_domain):
     """The launcher itself (no CLI pre-check, which refuses this config): policy_node waits
     for /sim/objects/mug/pose, which nobody publishes. The run must end with one line naming
     the reason, not as an ordinary failed episode with 0 chunks."""
     params = _params(tmp_path, "    policy: {objects: [pot, lid, mug]}\n"
                                "    run: {episode_timeout_s: 3.0}\n")
-    cmd = [sys.executable, "-c", NO_CHUNK_LAUNCH, str(params), str(BUNDLED),
-           str(tmp_path / "bag"), str(tmp_path / "logs")]
-    proc = subprocess.run(cmd, env=_env(ros_domain[1], tmp_path), cwd=tmp_path,
-                          capture_output=True, text=True, timeout=240)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    line = next(x for x in proc.stdout.splitlines() if x.startswith("RESULT "))
-    result = json.loads(line.removeprefix("RESULT "))
+    result = _launch(tmp_path, ros_domain[1], params, BUNDLED, duration_s=3.0, record=False)
     error = result["error"]
     assert "\n" not in error, error
     assert error.startswith("episode 0: policy_node published no action chunk"), result
