@@ -72,3 +72,74 @@ def test_bad_window_or_lead_is_refused(k, lead):
     pos, seams = _stream(2)
     with pytest.raises(ValueError, match="deviation_bound"):
         deviation_bound(pos, seams, k, lead=lead)
+
+
+# --- every seam bounded: the least windowed seam where the targets are infeasible ------------
+
+def _dd(pos_mm: np.ndarray) -> np.ndarray:
+    """dd[u] = ||p_u - 2 p_(u-1) + p_(u-2)|| (NaN for u < 2)."""
+    return np.r_[np.nan, np.nan, np.linalg.norm(np.diff(pos_mm, n=2, axis=0), axis=1)]
+
+
+def _check_own_blend(bound, pos: np.ndarray, k: int) -> None:
+    """The bound's own blend meets what it claims: the targets at feasible seams, its least
+    windowed seam at the others, and it is the none stream outside the windows."""
+    dd = _dd(bound.blend * 1e3)
+    inside = np.zeros(len(pos), bool)
+    for s, ok, least in zip(bound.seam_ticks, bound.feasible, bound.least_windowed):
+        inside[s:s + k] = True
+        win = dd[s:s + k + 2]
+        if ok:
+            assert win[0] <= bound.first_limit_mm * (1 + 1e-5) + 1e-9
+            assert win.max() <= bound.window_limit_mm * (1 + 1e-5) + 1e-9
+        assert win.max() == pytest.approx(least * bound.interior_mm, rel=1e-6)
+    np.testing.assert_allclose(bound.blend[~inside], pos[~inside], rtol=0, atol=1e-15)
+    dev = np.sum((bound.blend - pos) ** 2) * 1e6
+    assert dev == pytest.approx(bound.per_seam_mm2.sum(), rel=1e-9, abs=1e-12)
+
+
+def test_every_seam_is_bounded_and_infeasible_ones_at_their_least_windowed_seam():
+    pos, seams = _stream()
+    k = 2  # too short a window for a 3 mm jump at the default targets
+    bound = deviation_bound(pos, seams, k)
+    assert bound.n_seams == len(seams) and bound.infeasible == len(seams)
+    assert bound.binding == ("window",) * len(seams) and bound.unsolved == 0
+    target = bound.window_limit_mm / bound.interior_mm
+    assert (bound.least_windowed > target).all()  # else the targets would have been feasible
+    _check_own_blend(bound, pos, k)
+    # least: a smoothstep fade over the same window is rougher
+    blend = _smoothstep_blend(pos, seams, k)
+    dd = _dd(blend * 1e3)
+    for s, least in zip(bound.seam_ticks, bound.least_windowed):
+        assert least * bound.interior_mm <= dd[s:s + k + 2].max() * (1 + 1e-6)
+    # and the seams that are feasible at a longer window keep today's problem
+    mixed = deviation_bound(pos, seams, K)
+    assert mixed.infeasible == 0 and mixed.binding == ("",) * len(seams)
+    _check_own_blend(mixed, pos, K)
+
+
+def test_an_executor_limit_that_binds_is_named_and_met_by_the_bound_blend():
+    from hermite_vla_ros.analysis.seam_bound import KinematicLimits
+
+    pos, seams = _stream()
+    k = 2
+    free = deviation_bound(pos, seams, k)
+    inf3 = np.full(3, np.inf)
+    # per-axis velocity above the stream's own outside the seams (0.5 mm/tick along x, 0.13
+    # mm/tick of wiggle) and below the 1.5 mm/tick the free least-windowed blend takes in y
+    v = np.array([0.6, 1.2, 0.6])
+    lim = KinematicLimits(v, inf3, inf3, np.inf, -inf3, inf3)
+    slow = deviation_bound(pos, seams, k, limits=lim)
+    assert slow.binding == ("velocity",) * len(seams)
+    assert (slow.least_windowed > free.least_windowed * 1.01).all()
+    for s in slow.seam_ticks:
+        step = np.abs(np.diff(slow.blend[s - 1:s + k + 1] * 1e3, axis=0))
+        assert (step <= v * (1 + 1e-5)).all(), step.max(axis=0)
+    _check_own_blend(slow, pos, k)
+    box = KinematicLimits(inf3, inf3, inf3, np.inf, np.array([-np.inf, -1e3, -np.inf]),
+                          np.array([np.inf, 1e3 * pos[:, 1].max() - 1.0, np.inf]))
+    boxed = deviation_bound(pos, seams, k, limits=box)
+    hit = [b for b, s in zip(boxed.binding, boxed.seam_ticks) if pos[s, 1] == pos[:, 1].max()]
+    assert hit and set(hit) == {"box"}
+    assert (boxed.blend[:, 1] * 1e3 <= 1e3 * pos[:, 1].max() - 1.0 + 1e-6)[
+        np.concatenate([np.arange(s, s + k) for s in boxed.seam_ticks])].all()

@@ -16,6 +16,12 @@ The windowed seam (:mod:`hermite_vla_ros.analysis.seam_window`) of every row use
 own blend length as its window, and each row also carries ``none``'s windowed seam over that
 same window, so ``windowed_vs_none`` compares like with like. ``ensemble`` has no blend
 length: it runs once (its row has ``blend_steps`` None).
+
+A replay sweep also carries, per row, the deviation bound over the row's window ``k``
+(:func:`hermite_vla_ros.analysis.seam_bound.stream_bound`, windows as early as the stream's
+chunk arrivals allow): ``bound_rms_mm``, the least RMS deviation from the ``none`` replay any
+blend can have at per-seam rho <= 1.1 and windowed seam <= 1/3 of none's where those are
+feasible (the least windowed seam elsewhere), over the same ticks as ``deviation_rms_mm``.
 """
 from __future__ import annotations
 
@@ -52,18 +58,32 @@ def _row(blend: str, steps: int | None, rho: float, window: dict, none_window: d
 
 def replay_sweep(bag: str | Path, strategies: Sequence[str], steps: Sequence[int] = DEFAULT_STEPS,
                  *, config: ExecutorConfig | None = None, overrides: dict[str, str] | None = None,
-                 W: int | None = None, arm: str | None = None) -> list[dict]:
-    """Replay ``bag`` with every strategy at every ``blend_steps`` (see module docstring).
+                 W: int | None = None, arm: str | None = None,
+                 bound: bool = True) -> list[dict]:
+    """Replay ``bag`` with every strategy at every ``blend_steps`` (see module docstring);
+    ``bound``: add each row's ``bound_rms_mm`` / ``bound_feasible_seams`` / ``bound_seams``.
 
     Raises:
         ReplayError, BagError: the bag cannot be replayed.
     """
     from hermite_vla_ros.analysis.analyze import analyze
-    from hermite_vla_ros.analysis.replay import replay
+    from hermite_vla_ros.analysis.replay import executor_config, replay
+    from hermite_vla_ros.analysis.seam_bound import stream_bound
 
     over = dict(overrides or {})
     none = replay(bag, "none", arm=arm, config=config, overrides=over, W=W)
     ref = none.data.command.pos
+    bounds: dict[int, dict] = {}
+
+    def bound_of(k: int) -> dict:
+        if k not in bounds:
+            b = stream_bound(none, k, "stream", cfg=executor_config(config, "none", over, 1.0, 1.0)) \
+                if k >= 2 else None
+            bounds[k] = {"bound_rms_mm": b.rms_mm if b else None,
+                         "bound_feasible_seams": int(b.feasible.sum()) if b else None,
+                         "bound_seams": b.n_seams if b else None}
+        return bounds[k]
+
     rows = []
     for blend in strategies:
         for b in ([None] if blend in NO_BLEND_LENGTH else steps):
@@ -77,8 +97,8 @@ def replay_sweep(bag: str | Path, strategies: Sequence[str], steps: Sequence[int
             mask = none.replayed if none.replayed is not None else slice(None)
             dev = np.linalg.norm(r.data.command.pos - ref, axis=1)[mask]
             own = np.linalg.norm(r.data.command.pos - r.unblended, axis=1)[mask]
-            rows.append(_row(blend, b, r.report["rho"], r.report["window"], nw, dev,
-                             _concat_deviation(own)))
+            extra = _concat_deviation(own) | (bound_of(k) if bound else {})
+            rows.append(_row(blend, b, r.report["rho"], r.report["window"], nw, dev, extra))
     return rows
 
 
@@ -131,7 +151,7 @@ def print_sweep(rows: list[dict], title: str) -> None:
     print(title)
     print(f"{'strategy':<10} {'steps':>5} {'k':>3} {'rho':>6} {'win/int':>7} {'vs none':>7} "
           f"{'floor':>6} {'win jerk m/s^3':>14} {'dev RMS mm':>10} {'dev max mm':>10} "
-          f"{'concat RMS':>10} {'concat max':>10}")
+          f"{'concat RMS':>10} {'concat max':>10} {'bound RMS':>9}")
     for r in rows:
         print(f"{r['blend']:<10} {_fmt(r['blend_steps'], '5d'):>5} {_fmt(r['k'], '3d'):>3} "
               f"{_fmt(r['rho'], '6.2f')} {_fmt(r['windowed_rho'], '7.2f')} "
@@ -139,7 +159,8 @@ def print_sweep(rows: list[dict], title: str) -> None:
               f"{_fmt(r['window_jerk_rms_si'], '14.1f')} {_fmt(r['deviation_rms_mm'], '10.3f')} "
               f"{_fmt(r['deviation_max_mm'], '10.2f')} "
               f"{_fmt(r.get('concat_deviation_rms_mm'), '10.3f')} "
-              f"{_fmt(r.get('concat_deviation_max_mm'), '10.2f')}")
+              f"{_fmt(r.get('concat_deviation_max_mm'), '10.2f')} "
+              f"{_fmt(r.get('bound_rms_mm'), '9.3f')}")
 
 
 def plot_sweep(panels: dict[str, list[dict]], out: str | Path) -> Path:

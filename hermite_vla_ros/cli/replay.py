@@ -23,16 +23,19 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sweep", action="store_true",
                         help="replay every strategy of --strategies over --steps blend_steps "
                              "and print (and with --plot draw) windowed seam vs deviation "
-                             "from the un-blended (none) path")
+                             "from the un-blended (none) path, beside each row's --bound "
+                             "figure (windows as early as the chunk arrivals allow)")
     parser.add_argument("--strategies", nargs="+", default=list(registry.names()),
                         choices=list(registry.names()), help="strategies of --sweep")
     parser.add_argument("--steps", type=int, nargs="+", default=None,
                         help="blend_steps values of --sweep (default 1 2 3 4 5 6 8 10)")
     parser.add_argument("--bound", action="store_true",
-                        help="print the least RMS deviation from the none replay that any blend "
-                             "of each --steps length can have with per-seam rho <= 1.1 and a "
-                             "windowed seam <= 1/3 of none's (analysis/seam_bound.py), for a "
-                             "blend starting at the handover and one centred on it")
+                        help="print the least RMS deviation from the none replay over all "
+                             "ticks that any blend of each --steps length can have with "
+                             "per-seam rho <= 1.1 and a windowed seam <= 1/3 of none's where "
+                             "those are feasible, and the least windowed seam the executor "
+                             "limits allow where not (analysis/seam_bound.py); windows at the "
+                             "handover, as early as the chunk arrivals allow, and centred")
     parser.add_argument("--plot", default=None, metavar="PNG",
                         help="with --sweep: write the trade-off curve as a PNG")
     parser.add_argument("--config", default=None,
@@ -87,13 +90,19 @@ def _bound(args: argparse.Namespace, cfg) -> int:
     if args.json:
         print_json({"bag": args.bag, "bound": rows})
         return 0
-    print(f"least RMS deviation from the none replay of {args.bag} at per-seam rho <= 1.1 and "
-          f"windowed seam <= 1/3 of none's (lead: window ticks before the handover)")
-    print(f"{'steps':>5s} {'k':>3s} {'lead':>4s} {'bound mm':>9s} {'seams':>6s} "
-          f"{'no blend fits':>13s}")
+    print(f"least RMS deviation from the none replay of {args.bag} over all ticks: per-seam "
+          f"rho <= 1.1 and windowed seam <= 1/3 of none's where feasible, the least windowed "
+          f"seam the limits allow elsewhere (lead: median window ticks before the handover)")
+    print(f"{'steps':>5s} {'k':>3s} {'window':>7s} {'lead':>4s} {'bound mm':>9s} "
+          f"{'seams':>6s} {'feasible':>8s} {'least win':>9s}  binding limits (infeasible)")
     for r in rows:
-        print(f"{r['blend_steps']:5d} {r['k']:3d} {r['lead']:4d} {r['bound_rms_mm']:9.3f} "
-              f"{r['n_seams']:6d} {r['infeasible']:13d}")
+        least = r["least_windowed_infeasible_median"]
+        binding = ", ".join(f"{b} {n}" for b, n in r["binding"].items()) or "-"
+        print(f"{r['blend_steps']:5d} {r['k']:3d} {r['lead_mode']:>7s} {r['lead']:4.0f} "
+              f"{r['bound_rms_mm']:9.3f} {r['n_seams']:6d} {r['feasible_seams']:8d} "
+              f"{'-' if least is None else format(least, '9.2f'):>9s}  {binding}")
+    print("least win: median largest dd in the bound's window at infeasible seams, in "
+          "interior medians")
     return 0
 
 
