@@ -104,8 +104,9 @@ def test_every_seam_is_bounded_and_infeasible_ones_at_their_least_windowed_seam(
     bound = deviation_bound(pos, seams, k)
     assert bound.n_seams == len(seams) and bound.infeasible == len(seams)
     assert bound.binding == ("window",) * len(seams) and bound.unsolved == 0
-    target = bound.window_limit_mm / bound.interior_mm
-    assert (bound.least_windowed > target).all()  # else the targets would have been feasible
+    # a window at or under the tighter target on every tick would have met both
+    tight = min(bound.first_limit_mm, bound.window_limit_mm) / bound.interior_mm
+    assert (bound.least_windowed > tight).all()
     _check_own_blend(bound, pos, k)
     # least: a smoothstep fade over the same window is rougher
     blend = _smoothstep_blend(pos, seams, k)
