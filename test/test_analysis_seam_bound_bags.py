@@ -28,14 +28,20 @@ def none_run():
     return replay(BAG, "none", config=CFG)
 
 
+@pytest.fixture(scope="module")
+def start_bound(none_run):
+    """The bound at the targets, windows starting at the handover (solved once)."""
+    return SB.stream_bound(none_run, K, "start", cfg=CFG)
+
+
 def _seams(run) -> np.ndarray:
     return match_seams(np.asarray(run.data.command.stamp_ns),
                        np.asarray(run.data.seam_stamp_ns), [])
 
 
-def test_every_seam_of_the_sample_bag_is_bounded_within_the_limits(none_run):
+def test_every_seam_of_the_sample_bag_is_bounded_within_the_limits(none_run, start_bound):
     seams = _seams(none_run)
-    b = SB.stream_bound(none_run, K, "start", cfg=CFG)
+    b = start_bound
     # all but those within a window of an episode's ends (two episodes)
     assert len(seams) - 4 <= b.n_seams == len(b.seam_ticks) and b.n_seams > 20
     assert b.unsolved == 0
@@ -55,9 +61,10 @@ def test_every_seam_of_the_sample_bag_is_bounded_within_the_limits(none_run):
         assert (j <= lim.jerk * (1 + 1e-5)).all()
         assert (np.linalg.norm(np.diff(seg, axis=0)[2:K + 3], axis=1) <= lim.step * (1 + 1e-5)).all()
         assert ((p[s:s + K] >= lim.box_min - 1e-6) & (p[s:s + K] <= lim.box_max + 1e-6)).all()
-    # windows placed earlier (as arrivals allow, or centred) can only lower it
+    # windows placed earlier (as arrivals allow, or centred) lower it; a centred window also
+    # fits a handover whose start window would run into the end of its episode
     centred = SB.stream_bound(none_run, K, "centred", cfg=CFG)
-    assert centred.n_seams == b.n_seams and centred.rms_mm < b.rms_mm
+    assert centred.n_seams >= b.n_seams and centred.rms_mm < b.rms_mm
 
 
 def _own_smoothness(q_mm: np.ndarray, seams: np.ndarray, k: int, lead: np.ndarray) -> tuple:
@@ -73,7 +80,7 @@ def _own_smoothness(q_mm: np.ndarray, seams: np.ndarray, k: int, lead: np.ndarra
 
 
 @pytest.mark.parametrize("blend", registry.names())
-def test_no_strategy_beats_the_bound_at_its_own_smoothness(none_run, blend):
+def test_no_strategy_beats_the_bound_at_its_own_smoothness(none_run, start_bound, blend):
     """The bound at the smoothness a strategy reaches on every seam is at most that
     strategy's RMS deviation from the none replay, over the same ticks."""
     run = none_run if blend == "none" else replay(BAG, blend, config=CFG)
@@ -91,7 +98,7 @@ def test_no_strategy_beats_the_bound_at_its_own_smoothness(none_run, blend):
                            limits=SB.KinematicLimits.from_config(CFG, 1 / 30))
     assert b.rms_mm <= dev + 1e-6, (blend, b.rms_mm, dev, b.infeasible)
     # and at the targets: a strategy that deviates less must be rougher somewhere
-    at = SB.stream_bound(none_run, K, "start", cfg=CFG)
+    at = start_bound
     if dev < at.rms_mm:
         q = run.data.command.pos * 1e3
         dd = np.r_[np.nan, np.nan, np.linalg.norm(np.diff(q, n=2, axis=0), axis=1)]
@@ -102,7 +109,7 @@ def test_no_strategy_beats_the_bound_at_its_own_smoothness(none_run, blend):
         assert any(rough), blend
 
 
-def test_replay_bound_and_sweep_print_the_bound(capsys):
+def test_replay_bound_and_sweep_print_the_bound(capsys, monkeypatch):
     cfg = str(ROOT / "bags" / "sample_none.config.yaml")
     assert main(["replay", str(BAG), "--config", cfg, "--bound", "--steps", str(K),
                  "--json"]) == 0
@@ -111,9 +118,13 @@ def test_replay_bound_and_sweep_print_the_bound(capsys):
     for r in rows:
         assert r["n_seams"] == r["feasible_seams"] + r["infeasible"] > 20
         assert sum(r["binding"].values()) == r["infeasible"] and r["unsolved"] == 0
+    # the text view of the same rows (solved once above, not again)
+    monkeypatch.setattr(SB, "replay_bounds", lambda *a, **kw: rows)
     assert main(["replay", str(BAG), "--config", cfg, "--bound", "--steps", str(K)]) == 0
     out = capsys.readouterr().out
     assert "binding limits" in out and "stream" in out
+    assert f"{rows[0]['bound_rms_mm']:9.3f}" in out
+    monkeypatch.undo()
     assert main(["replay", str(BAG), "--config", cfg, "--sweep", "--strategies", "none",
                  "ruckig", "--steps", str(K), "--json"]) == 0
     sweep = json.loads(capsys.readouterr().out)["sweep"]

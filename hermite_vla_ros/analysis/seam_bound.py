@@ -87,12 +87,20 @@ cannot take the handover more smoothly, whatever the limits."""
 
 class _Window:
     """The ticks around one window: ``x`` (k, 3) mm replaces ticks ``s .. s+k-1`` of ``p``;
-    up to three fixed ticks either side carry the differences that involve ``x``."""
+    up to three fixed ticks either side carry the differences that involve ``x``. Every
+    difference is affine in ``x``: :meth:`diff` and the exact Jacobians come from the same
+    matrices (:meth:`affine`), so the solver needs no finite differences."""
 
     def __init__(self, p: np.ndarray, s: int, k: int):
         self.lo, self.hi = max(s - 3, 0), min(s + k + 3, len(p))
         self.head, self.tail, self.ref = p[self.lo:s], p[s + k:self.hi], p[s:s + k]
         self.off, self.k = s - self.lo, k
+        fixed = self.full(np.zeros((k, 3)))
+        self._maps = {}
+        for order in (1, 2, 3):
+            d = np.diff(np.eye(self.hi - self.lo), n=order, axis=0)[self.rows(order)]
+            self._maps[order] = (d[:, self.off:self.off + k], d @ fixed)
+        self._jacs = {order: np.kron(a, np.eye(3)) for order, (a, _) in self._maps.items()}
 
     def full(self, x: np.ndarray) -> np.ndarray:
         return np.vstack([self.head, x.reshape(self.k, 3), self.tail])
@@ -101,32 +109,66 @@ class _Window:
         """Rows of the ``order``-th difference of :meth:`full` that involve ``x``."""
         return slice(max(self.off - order, 0), self.off + self.k)
 
+    def affine(self, order: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(A (r, k), b (r, 3))`` with :meth:`diff` ``= A @ x + b``."""
+        return self._maps[order]
+
     def diff(self, x: np.ndarray, order: int) -> np.ndarray:
-        return np.diff(self.full(x), n=order, axis=0)[self.rows(order)]
+        a, b = self._maps[order]
+        return a @ x.reshape(self.k, 3) + b
+
+    def linear_jac(self, order: int) -> np.ndarray:
+        """Jacobian (3r, 3k) of ``diff(x, order).ravel()`` with respect to ``x.ravel()``."""
+        return self._jacs[order]
+
+    def squares(self, x: np.ndarray, order: int) -> tuple[np.ndarray, np.ndarray]:
+        """Per row, ``||diff||^2`` (r,) and its Jacobian (r, 3k)."""
+        a, _ = self._maps[order]
+        d = self.diff(x, order)
+        return np.einsum("ij,ij->i", d, d), 2.0 * (a[:, :, None] * d[:, None, :]).reshape(
+            len(a), 3 * self.k)
 
 
-def _limit_slacks(win: _Window, x: np.ndarray, lim: KinematicLimits) -> dict[str, np.ndarray]:
+_BIG = 1e9  # an infinite limit, as a finite number the solver can divide by
+
+
+def _slack_values(win: _Window, x: np.ndarray, lim: KinematicLimits) -> dict[str, np.ndarray]:
     """Each executor limit's slack at ``x`` (>= 0 where met): divided by the limit for the
-    rates and the step, in mm for the box (an infinite limit counts as 1e9)."""
-    big = 1e9
-    v, a, j = (win.diff(x, n) for n in (1, 2, 3))
-    xx = x.reshape(win.k, 3)
-    return {"velocity": (1 - np.abs(v) / np.minimum(lim.velocity, big)).ravel(),
-            "acceleration": (1 - np.abs(a) / np.minimum(lim.acceleration, big)).ravel(),
-            "jerk": (1 - np.abs(j) / np.minimum(lim.jerk, big)).ravel(),
-            "step": 1 - np.einsum("ij,ij->i", v, v) / min(lim.step, big) ** 2,
-            "box": np.concatenate([(xx - np.maximum(lim.box_min, -big)).ravel(),
-                                   (np.minimum(lim.box_max, big) - xx).ravel()])}
+    rates (both signs) and the step, in mm for the box."""
+    out = {}
+    for name, order, bound in (("velocity", 1, lim.velocity), ("acceleration", 2,
+                                lim.acceleration), ("jerk", 3, lim.jerk)):
+        v = (win.diff(x, order) / np.minimum(bound, _BIG)).ravel()
+        out[name] = np.r_[1 - v, 1 + v]
+    d = win.diff(x, 1)
+    out["step"] = 1 - np.einsum("ij,ij->i", d, d) / min(lim.step, _BIG) ** 2
+    out["box"] = np.r_[x - np.tile(np.maximum(lim.box_min, -_BIG), win.k),
+                       np.tile(np.minimum(lim.box_max, _BIG), win.k) - x]
+    return out
+
+
+def _slack_jacobians(win: _Window, lim: KinematicLimits, x: np.ndarray) -> np.ndarray:
+    """Jacobian of the concatenated :func:`_slack_values` at ``x`` (rows in the same order);
+    only the step's rows depend on ``x``, the others are the affine maps' constant parts."""
+    rows = []
+    for order, bound in ((1, lim.velocity), (2, lim.acceleration), (3, lim.jerk)):
+        jac = win.linear_jac(order) * np.tile(1.0 / np.minimum(bound, _BIG),
+                                              win.affine(order)[0].shape[0])[:, None]
+        rows += [-jac, jac]
+    rows.append(-win.squares(x, 1)[1] / min(lim.step, _BIG) ** 2)
+    eye = np.eye(3 * win.k)
+    return np.vstack(rows + [eye, -eye])
 
 
 def _limited_seam(p: np.ndarray, s: int, k: int, lim: KinematicLimits
-                  ) -> tuple[float, float, str, np.ndarray]:
+                  ) -> tuple[float, float, str, np.ndarray, bool]:
     """An infeasible seam: the least windowed seam (max ``dd`` over the ``k + 2`` ticks the
     window touches, mm/tick^2) that a window meeting the executor's limits can have, then the
     least sum of squared deviations (mm^2) at that windowed seam.
 
-    Two SLSQP solves: minimise ``tau >= ||dd_u||^2``, then minimise the deviation with
-    ``||dd_u||^2 <= tau* (1 + 1e-6)``; both under the limits (linear, and the step norm).
+    Two SLSQP solves with exact Jacobians: minimise ``tau >= ||dd_u||^2``, then minimise the
+    deviation with ``||dd_u||^2 <= tau* (1 + 1e-6)``; both under the limits (linear, and the
+    step norm).
 
     Returns:
         ``(cost mm^2, least windowed seam mm/tick^2, binding label, window x (k, 3) mm,
@@ -138,36 +180,49 @@ def _limited_seam(p: np.ndarray, s: int, k: int, lim: KinematicLimits
     win = _Window(p, s, k)
     n = 3 * k
 
-    def dd2(x: np.ndarray) -> np.ndarray:
-        d = win.diff(x, 2)[-(k + 2):]
-        return np.einsum("ij,ij->i", d, d)
+    def dd2(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        v, jac = win.squares(x, 2)
+        return v[-(k + 2):], jac[-(k + 2):]
 
     def limits(x: np.ndarray) -> np.ndarray:
-        return np.concatenate(list(_limit_slacks(win, x, lim).values()))
+        return np.concatenate(list(_slack_values(win, x, lim).values()))
+
+    def limits_jac(x: np.ndarray) -> np.ndarray:
+        return _slack_jacobians(win, lim, x)
 
     def obj(x: np.ndarray) -> float:
         d = x.reshape(k, 3) - win.ref
         return float(np.einsum("ij,ij->", d, d))
 
+    def tau_cons(y: np.ndarray) -> np.ndarray:
+        return y[-1] - dd2(y[:-1])[0]
+
+    def tau_jac(y: np.ndarray) -> np.ndarray:
+        jac = dd2(y[:-1])[1]
+        return np.hstack([-jac, np.ones((len(jac), 1))])
+
     x0 = win.ref.ravel().copy()
-    y0 = np.r_[x0, dd2(x0).max()]
+    y0 = np.r_[x0, dd2(x0)[0].max()]
+    zero = np.zeros((len(limits(x0)), 1))  # the limits do not involve tau
     res = minimize(lambda y: y[-1], y0, jac=lambda y: np.r_[np.zeros(n), 1.0], method="SLSQP",
-                   constraints=[{"type": "ineq", "fun": lambda y: y[-1] - dd2(y[:-1])},
-                                {"type": "ineq", "fun": lambda y: limits(y[:-1])}],
+                   constraints=[{"type": "ineq", "fun": tau_cons, "jac": tau_jac},
+                                {"type": "ineq", "fun": lambda y: limits(y[:-1]),
+                                 "jac": lambda y: np.hstack([limits_jac(y[:-1]), zero])}],
                    options={"maxiter": 500, "ftol": 1e-14})
     xs = res.x[:-1]
-    tau = float(dd2(xs).max())
-    slack = {name: float(v.min()) for name, v in _limit_slacks(win, xs, lim).items()}
+    tau = float(dd2(xs)[0].max())
+    slack = {name: float(v.min()) for name, v in _slack_values(win, xs, lim).items()}
     active = min(slack, key=slack.get)
     binding = active if slack[active] < 1e-4 else "window"
     cap = tau * (1 + 1e-6) + 1e-12
     res = minimize(obj, xs, jac=lambda x: 2.0 * (x.reshape(k, 3) - win.ref).ravel(),
                    method="SLSQP", options={"maxiter": 500, "ftol": 1e-12},
-                   constraints=[{"type": "ineq", "fun": lambda x: cap - dd2(x)},
-                                {"type": "ineq", "fun": limits}])
-    ok = np.min(cap - dd2(res.x)) >= -1e-6 * cap and limits(res.x).min() >= -1e-6
+                   constraints=[{"type": "ineq", "fun": lambda x: cap - dd2(x)[0],
+                                 "jac": lambda x: -dd2(x)[1]},
+                                {"type": "ineq", "fun": limits, "jac": limits_jac}])
+    ok = np.min(cap - dd2(res.x)[0]) >= -1e-6 * cap and limits(res.x).min() >= -1e-6
     x = res.x if ok else xs  # SLSQP lost feasibility: keep the least-windowed window
-    return obj(x), float(np.sqrt(dd2(x).max())), binding, x.reshape(k, 3), bool(ok)
+    return obj(x), float(np.sqrt(dd2(x)[0].max())), binding, x.reshape(k, 3), bool(ok)
 
 
 @dataclass(frozen=True)
@@ -227,17 +282,16 @@ def _one_seam(pos: np.ndarray, s: int, k: int, first: float, window: float
     SLSQP ended inside the limits (the seam's targets are *feasible*), and the window (k, 3)."""
     from scipy.optimize import minimize  # lazy: scipy is heavy and only this tool needs it
 
-    ref = pos[s:s + k]
-    head, tail = pos[s - 2:s], pos[s + k:s + k + 2]
+    win = _Window(pos, s, k)
+    ref = win.ref
     lim2 = np.full(k + 2, window ** 2)
     lim2[0] = min(first, window) ** 2
 
-    def full(x: np.ndarray) -> np.ndarray:
-        return np.vstack([head, x.reshape(k, 3), tail])
-
     def cons(x: np.ndarray) -> np.ndarray:
-        d2 = np.diff(full(x), n=2, axis=0)
-        return lim2 - np.einsum("ij,ij->i", d2, d2)
+        return lim2 - win.squares(x, 2)[0]
+
+    def cons_jac(x: np.ndarray) -> np.ndarray:
+        return -win.squares(x, 2)[1]
 
     def obj(x: np.ndarray) -> float:
         d = x.reshape(k, 3) - ref
@@ -249,7 +303,8 @@ def _one_seam(pos: np.ndarray, s: int, k: int, first: float, window: float
     w = (np.arange(1, k + 1) / (k + 1))[:, None]  # start: a linear fade from the old motion
     ext = pos[s - 1] + np.arange(1, k + 1)[:, None] * (pos[s - 1] - pos[s - 2])
     x0 = ((1 - w) * ext + w * ref).ravel()
-    res = minimize(obj, x0, jac=jac, constraints=[{"type": "ineq", "fun": cons}],
+    res = minimize(obj, x0, jac=jac, constraints=[{"type": "ineq", "fun": cons,
+                                                    "jac": cons_jac}],
                    method="SLSQP", options={"maxiter": 500, "ftol": 1e-12})
     ok = bool(np.min(cons(res.x)) >= -1e-6 * max(window ** 2, 1e-12))
     return float(obj(res.x)), ok, res.x.reshape(k, 3)
@@ -375,6 +430,11 @@ def stream_bound(none, k: int, lead_mode: str = "stream", *, cfg=None, **targets
     replayed = np.ones(len(ns), bool) if none.replayed is None else np.asarray(none.replayed, bool)
     mask = replayed.copy()
     mask[1:] &= np.diff(ns) < 1.5 * period  # the first tick after a gap (a new episode)
+    # a step over the final limiter's per-tick translation is the reset onto a new episode's
+    # first pose (the limiter passes none within an episode): no handover spans it
+    cfg = cfg or ExecutorConfig()
+    step = np.linalg.norm(np.diff(np.asarray(cmd.pos, np.float64), axis=0), axis=1)
+    mask[1:] &= step <= cfg.max_step_translation_m * (1 + 1e-6)
     if lead_mode == "start":
         lead: int | np.ndarray = 0
     elif lead_mode == "centred":
@@ -382,7 +442,7 @@ def stream_bound(none, k: int, lead_mode: str = "stream", *, cfg=None, **targets
     else:
         arrival = exec_time(cmd, np.array([c.log_ns for c in none.data.chunks], np.int64))
         lead = stream_leads(ns, seams, arrival, k // 2)
-    lim = KinematicLimits.from_config(cfg or ExecutorConfig(), period * 1e-9)
+    lim = KinematicLimits.from_config(cfg, period * 1e-9)
     return deviation_bound(cmd.pos, seams, k, lead=lead, tick_mask=mask, limits=lim,
                            rms_ticks=int(replayed.sum()), **targets)
 
