@@ -29,8 +29,8 @@ from hermite_vla_ros.executor.config import ExecutorConfig
 from hermite_vla_ros.executor.seams import registry
 from motion_checks import Limits, check_commands
 from property_examples import examples as quick_or_full
-from property_streams import (Stream, _report, _tail, clock_problems, limit_violations,
-                              run_stream, stop_problems, streams)
+from property_streams import (ChunkEvent, Stream, _report, _tail, clock_problems,
+                              limit_violations, run_stream, stop_problems, streams)
 
 SCALE = float(os.environ.get("HERMITE_PROPERTY_EXAMPLES_SCALE", "1"))
 EXAMPLES_LIMITS, EXAMPLES_STOP, EXAMPLES_CLOCK, EXAMPLES_KHZ = (
@@ -92,6 +92,21 @@ def test_stop_always_happens_within_the_bound_and_then_holds(blend):
         found = limit_violations(run, NOMINAL)
         assert not found, _report("limit violations up to rest", s, found)
     prop()
+
+
+@pytest.mark.parametrize("blend", BLENDS)
+def test_a_late_tick_past_the_horizon_stops_the_executor(blend):
+    """A case hypothesis found: two chunks of 14 steps at 15 Hz, then one tick four periods
+    late, after the stream's horizon. The late tick used to rejoin the ended chunk and stay
+    ``running`` past the horizon; it must begin the stop like any tick past it."""
+    chunk = [ChunkEvent(0.0, 0.0, "random", 0)] * 4 + [ChunkEvent(1 / 15, 0.0, "random", 0)]
+    s = Stream(blend=blend, T=14, W=1, rate_hz=15.0, control_rate_hz=0.0, blend_steps=1,
+               arms=("arm",), interpolation="cubic", start=((0.0,) * 6,), chunks=tuple(chunk),
+               stop_at_s=None, switch=None, faults=(), jitter=0.0, late=((1.0, 4.0),),
+               tick_seed=0)
+    run = run_stream(s, tail_s=_tail(s, NOMINAL))
+    stop = stop_problems(run, NOMINAL)
+    assert not stop, _report("stop problems", s, stop)
 
 
 @pytest.mark.parametrize("blend", BLENDS)

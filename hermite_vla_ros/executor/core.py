@@ -362,8 +362,9 @@ class ChunkExecutor:
         time): the driver has held the last command over the gap, so send it again and resume
         from rest there. What was planned from the moving command is dropped: a running
         chunk is rejoined by a jerk-limited transition from rest (its schedule goes on in
-        time: the gap's steps are skipped, as latency alignment skips steps), a stop is over,
-        a move is planned again from here."""
+        time: the gap's steps are skipped, as latency alignment skips steps) unless the gap
+        outlasted it (then the executor stops, as a plain tick past the horizon would), a stop
+        is over, a move is planned again from here."""
         last = self._last
         moving = self._state != "holding" or not last.at_rest()
         if moving:
@@ -380,7 +381,9 @@ class ChunkExecutor:
         self._history.add(t, held.position, held.quat)
         self._stops.settling = False
         tr, self._transition, self._finished = self._transition, None, None
-        if self._state == "running" and self._active is not None:
+        if self._started and self._state == "running" and self._exhausted(t):
+            self._begin_stop(watchdog=True, start=held)  # the gap outlasted the stream: rest
+        elif self._state == "running" and self._active is not None:
             self._replan_onto_reference(held)
         elif self._state == "moving" and isinstance(tr, MoveTrajectory):
             self._stops.move_target, self._state = tr.target, "holding"  # planned again from rest
