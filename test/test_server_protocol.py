@@ -182,9 +182,12 @@ def test_inference_off_event_loop_two_clients_at_once():
             c.close()
 
 
-def test_micro_batching_one_forward_pass_each_client_gets_its_own_chunk():
+@pytest.mark.parametrize("max_wait_ms", [5.0, 0.0])
+def test_micro_batching_one_forward_pass_each_client_gets_its_own_chunk(max_wait_ms):
+    """Requests already queued join the batch whatever the wait left (0 ms, or a loop that
+    was descheduled past the deadline): only new arrivals are waited for."""
     policy = GatedPolicy()
-    cfg = _cfg(max_batch=4, max_wait_ms=5.0)
+    cfg = _cfg(max_batch=4, max_wait_ms=max_wait_ms)
     with ServerThread(policy, cfg) as srv:
         clients = [OpenpiStyleClient(srv.url) for _ in range(4)]
         obs = [make_obs(policy, 20 + i, prompt="p" * (i + 1)) for i in range(4)]

@@ -193,6 +193,9 @@ class InferenceEngine:
             while len(batch) < self._max_batch:
                 if self._max_waiting is not None and len(batch) >= self._max_waiting():
                     break  # everyone who could send a request already has
+                if not self._queue.empty():  # already waiting: joins even past the deadline
+                    batch.append(self._queue.get_nowait())
+                    continue
                 remaining = deadline - loop.time()
                 if remaining <= 0:
                     break
