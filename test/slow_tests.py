@@ -18,6 +18,9 @@ SLOW: dict[str, frozenset[str]] = {m: frozenset(names.split()) for m, names in {
     "test_analysis_cli": "test_analyze_text_and_out_report test_compare_ratios_and_mann_whitney",
     "test_analysis_seam_bound": "test_a_centred_window_has_a_lower_bound_and_tight_limits_a_higher_one "
                                 "test_the_bound_is_feasible_and_below_a_blend_meeting_the_same_limits",
+    "test_analysis_seam_bound_bags": "test_replay_bound_and_sweep_print_the_bound "
+                                     "test_no_strategy_beats_the_bound_at_its_own_smoothness "
+                                     "test_every_seam_of_the_sample_bag_is_bounded_within_the_limits",
     "test_analysis_sweep": "test_replay_sweep_rows_and_plot",
     "test_bag_reader": "test_truncated_file_recovers_what_is_readable",
     "test_bench_report": "test_bench_cli_quick_section_json_and_markdown "
@@ -34,7 +37,8 @@ SLOW: dict[str, frozenset[str]] = {m: frozenset(names.split()) for m, names in {
     "test_eval_ray": "test_ray_is_refused_for_the_stack_protocol",
     "test_eval_report": "test_cli_json_stdout_is_one_json_object test_cli_refuses_bad_options",
     "test_eval_sync": "test_expert_as_policy_reaches_sr_serial_and_parallel "
-                      "test_bundled_checkpoint_two_episodes_and_rho_equals_analyze",
+                      "test_bundled_checkpoint_two_episodes_and_rho_equals_analyze "
+                      "test_state_observation_checkpoint_runs_without_cameras",
     "test_executor_after_tick": "test_after_tick_changes_no_command "
                                 "test_seam_plans_leave_the_seam_tick",
     "test_executor_core": "test_seam_ratio_and_deviation_on_jumping_stream",
@@ -47,6 +51,8 @@ SLOW: dict[str, frozenset[str]] = {m: frozenset(names.split()) for m, names in {
     # every test on the franky_sim server: run back to back without the others between
     # (as the quick tier would), the workspace and planner tests crash in franky_sim's close
     # about every other run (SIGSEGV, FrankaDriver.close)
+    "test_heads_legacy_outputs": "test_old_checkpoints_give_bit_identical_outputs",
+    "test_models_text": "test_the_encoder_child_process_gives_the_same_embedding_and_spares_the_parent",
     "test_franka_driver": "test_streams_a_circle test_cartesian_path_reaches_pose "
                           "test_gripper_closes_and_opens "
                           "test_workspace_violation_faults_then_recovery_resumes "
@@ -57,6 +63,8 @@ SLOW: dict[str, frozenset[str]] = {m: frozenset(names.split()) for m, names in {
     "test_server_client": "test_client_reconnects_after_server_killed",
     "test_server_idle": "test_active_client_is_not_cut_even_when_inference_is_slower_than_the_timeout",
     "test_server_tls": "test_serve_cli_serves_wss_and_stops_cleanly",
+    "test_task_experts": "test_each_task_expert_succeeds_19_of_20_in_sync "
+                         "test_one_behaviour_passes_at_most_one_task_in_n",
     "test_train_ddp": "test_ddp_two_processes_match_single_process_and_resume_bit_exact",
     "test_training": "test_every_head_decreases_its_loss_and_overfits",
 }.items()}
