@@ -1,6 +1,7 @@
 """Can a hostile client starve the robot? Three measurements against a real policy server.
 
-1. Prompt flood: a robot client at 10 Hz (the checkpoint's own instruction) runs throughout
+1. Prompt flood: a robot client at 10 Hz (the checkpoint's own instruction, holding the
+   server's reserved key, so its requests have their own inference worker) runs throughout
    while a client sends ever-new long prompts (``--flood-chars`` characters, each one unseen,
    so each is embedded by the text encoder) interleaved with huge ones (``--huge-chars``,
    refused by ``max_prompt_chars``). The flood is switched off and on in alternating windows
@@ -53,9 +54,15 @@ def _merge(runs: list[dict]) -> dict:
             "window_p99_ms": [round(r["p99_ms"], 1) for r in runs]}
 
 
+ROBOT_KEY_ENV = "BENCH_STARVATION_ROBOT_KEY"
+"""The robot client's key (the server's reserved key), set by :func:`main`."""
+
+
 def _robot(url: str, obs: dict, seconds: float, stop=None) -> dict:
-    """10 Hz requests for ``seconds`` (or until ``stop``); round trips in ms and errors."""
-    client = WebsocketClientPolicy(ClientConfig(url=url, api_key_env="", request_timeout_s=10))
+    """10 Hz requests for ``seconds`` (or until ``stop``), holding the robot's reserved key;
+    round trips in ms and errors."""
+    client = WebsocketClientPolicy(ClientConfig(url=url, api_key_env=ROBOT_KEY_ENV,
+                                                request_timeout_s=10))
     rtts, errors = [], []
     t_next = time.monotonic()
     t_end = t_next + seconds
@@ -113,7 +120,8 @@ def _flood(url: str, obs: dict, n_prompts: int, chars: int, huge: int, stop, sta
 
 def prompt_flood(policy: LocalPolicy, args: argparse.Namespace) -> dict:
     obs = policy.dummy_observation()  # "warm up": the checkpoint's own instruction
-    with ServerThread(policy, ServerConfig(port=0)) as srv:
+    with ServerThread(policy, ServerConfig(port=0),
+                      reserved_key=os.environ[ROBOT_KEY_ENV]) as srv:
         ctx = multiprocessing.get_context("spawn")
         stop, started, on = ctx.Event(), ctx.Event(), ctx.Event()
         flood_out = ctx.Manager().dict()
@@ -197,6 +205,7 @@ def main() -> int:
     parser.add_argument("--json", default=None, help="also write the result here")
     args = parser.parse_args()
     os.environ.setdefault("HERMITE_PROMPT_CACHE", str(Path("/tmp") / "bench_prompt_cache"))
+    os.environ[ROBOT_KEY_ENV] = "bench-robot-key"  # the robot holds the reserved slot
     if not args.encode_in_process:
         text.encode_in_subprocess()  # as `hermite-vla serve` does
     text_cache.use_checkpoint(args.checkpoint)

@@ -6,8 +6,10 @@ fraction of a second so the file runs in seconds.
 """
 from __future__ import annotations
 
+import threading
 import time
 
+import numpy as np
 import pytest
 import websockets
 from websockets.exceptions import InvalidStatus
@@ -187,3 +189,47 @@ def test_connections_admitted_but_not_yet_registered_hold_their_slots():
     late_robot = admit([], True, max_clients=1, reserved_slots=1, evict_idle_after_s=EVICT_S,
                        pending=robot_pending)
     assert late_robot.ok and not late_robot.reserved  # the reserved slot is taken already
+
+
+class _HeldForOthers(TinyTorchPolicy):
+    """Holds every inference whose prompt is ``held`` inside the policy until ``gate`` opens
+    (a key holder's slow request); others run at once."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.gate, self.holding = threading.Event(), threading.Event()
+
+    def infer(self, obs):
+        if obs.get("prompt") == "held":
+            self.holding.set()
+            self.gate.wait(20)
+        return super().infer(obs)
+
+
+@pytest.mark.parametrize("inference_threads", [1, 2])
+def test_the_robot_is_answered_while_another_clients_inference_runs(inference_threads):
+    """The robot's requests have a worker of their own: with the one inference thread held by
+    a key holder's request (and with two, both held), the robot still gets its chunks."""
+    policy = _HeldForOthers()
+    cfg = _cfg(inference_threads=inference_threads)
+    with ServerThread(policy, cfg, api_key=KEY, reserved_key=ROBOT) as srv:
+        others = [OpenpiStyleClient(srv.url, api_key=KEY) for _ in range(inference_threads)]
+        robot = OpenpiStyleClient(srv.url, api_key=ROBOT)
+        waiting = [threading.Thread(target=c.infer, args=(make_obs(policy, 9, "held"),))
+                   for c in others]
+        for t in waiting:
+            t.start()
+        assert policy.holding.wait(10)
+        time.sleep(0.1)  # every inference thread is taken
+        for i in range(3):
+            obs = make_obs(policy, i)
+            got = robot.infer(obs)
+            np.testing.assert_allclose(got["actions"], TinyTorchPolicy().infer(obs)["actions"],
+                                       rtol=1e-6, atol=1e-7)
+        assert [t.is_alive() for t in waiting] == [True] * inference_threads
+        policy.gate.set()
+        for t in waiting:
+            t.join(10)
+        robot.close()
+        for c in others:
+            c.close()

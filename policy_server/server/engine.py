@@ -89,17 +89,23 @@ class InferenceEngine:
         max_waiting: how many requests can be outstanding at most (the server passes its
             number of connected clients: each has at most one request in flight); a batch
             that already holds that many starts without waiting out ``max_wait_s``.
+        robot_lane: give the reserved-slot clients (the robot) a worker thread of their own,
+            outside the batches: ``infer(obs, robot=True)`` never waits behind another
+            client's inference, only shares the CPU / GPU with it.
     """
 
     def __init__(self, policy: Policy, threads: int = 1, max_batch: int = 1,
                  max_wait_s: float = 0.002,
-                 max_waiting: Callable[[], int] | None = None) -> None:
+                 max_waiting: Callable[[], int] | None = None,
+                 robot_lane: bool = False) -> None:
         self._policy = policy
         self._max_waiting = max_waiting
         self._threads = threads
         self._max_batch = max_batch
         self._max_wait_s = max_wait_s
         self._pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="policy-infer")
+        self._robot_pool = (ThreadPoolExecutor(max_workers=1, thread_name_prefix="policy-robot")
+                            if robot_lane else None)
         self._queue: asyncio.Queue | None = None
         self._collectors: list[asyncio.Task] = []
         self.batches_run = 0
@@ -130,6 +136,8 @@ class InferenceEngine:
                 pass
         self._collectors = []
         self._pool.shutdown(wait=True, cancel_futures=True)
+        if self._robot_pool is not None:
+            self._robot_pool.shutdown(wait=True, cancel_futures=True)
 
     def _run_one(self, obs: Observation) -> tuple[dict[str, Any], float]:
         t0 = time.perf_counter()
@@ -162,8 +170,10 @@ class InferenceEngine:
                 results = self._run_each(batch)
         return results, (time.perf_counter() - t0) * 1e3
 
-    async def infer(self, obs: Observation) -> tuple[dict[str, Any], InferTiming]:
-        """Infer one observation; the policy's exceptions propagate to the caller.
+    async def infer(self, obs: Observation, robot: bool = False
+                    ) -> tuple[dict[str, Any], InferTiming]:
+        """Infer one observation (``robot``: on the robot lane when there is one); the
+        policy's exceptions propagate to the caller.
 
         Raises:
             PolicyOutputError: the result's ``actions`` are not real and finite
@@ -171,8 +181,9 @@ class InferenceEngine:
         """
         loop = asyncio.get_running_loop()
         t_enq = time.perf_counter()
-        if not self.batching:
-            result, infer_ms = await loop.run_in_executor(self._pool, self._run_one, obs)
+        pool = self._robot_pool if robot and self._robot_pool is not None else None
+        if pool is not None or not self.batching:
+            result, infer_ms = await loop.run_in_executor(pool or self._pool, self._run_one, obs)
             total_ms = (time.perf_counter() - t_enq) * 1e3
             answer = result, InferTiming(max(total_ms - infer_ms, 0.0), infer_ms, 1)
         else:

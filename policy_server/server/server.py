@@ -157,7 +157,8 @@ class PolicyServer:
         self._sessions: dict[int, ClientSession] = {}
         self._engine = InferenceEngine(policy, self._cfg.inference_threads, self._cfg.max_batch,
                                        self._cfg.max_wait_ms / 1e3,
-                                       max_waiting=lambda: len(self._sessions))
+                                       max_waiting=lambda: len(self._sessions),
+                                       robot_lane=self._reserved_key is not None)
         apply_prompt_settings(policy, self._cfg)
         self._prompts = PromptWorker(policy)
         # handshake decisions, read by the handler (weak: a failed handshake leaves nothing)
@@ -378,7 +379,7 @@ class PolicyServer:
             logger.error("client %d: prompt encoding failed", session.client_id, exc_info=True)
             return Refusal(f"prompt encoding failed ({type(exc).__name__})")
         try:
-            result, timing = await self._engine.infer(obs)
+            result, timing = await self._engine.infer(obs, robot=session.slot.robot)
         except Exception as exc:  # the policy's failure: log it here, tell the client briefly
             logger.error("client %d: inference failed", session.client_id, exc_info=True)
             return Refusal(f"inference failed ({type(exc).__name__})")
