@@ -28,6 +28,7 @@ SLOW: dict[str, frozenset[str]] = {m: frozenset(names.split()) for m, names in {
                          "test_recorder_section_counts_what_it_fed",
     "test_braking": "test_reach_bounds_every_viable_braking",
     "test_checkpoint": "test_reg_training_checkpoint_keeps_aux_outside_the_inference_weights",
+    "test_checkpoint_img_lang": "test_every_stand_in_instruction_is_served_from_the_checkpoints_embeddings",
     "test_checkpoint_bundled": "test_bundled_checkpoint_is_an_inference_export_for_franka_sim",
     "test_cli_spectrum": "test_spectrum_text_and_bad_input",
     "test_config_fuzz": "test_out_of_range_is_refused_naming_the_key",
