@@ -52,13 +52,13 @@ SLOW: dict[str, frozenset[str]] = {m: frozenset(names.split()) for m, names in {
     # every test on the franky_sim server: run back to back without the others between
     # (as the quick tier would), the workspace and planner tests crash in franky_sim's close
     # about every other run (SIGSEGV, FrankaDriver.close)
-    "test_heads_legacy_outputs": "test_old_checkpoints_give_bit_identical_outputs",
-    "test_models_text": "test_the_encoder_child_process_gives_the_same_embedding_and_spares_the_parent",
     "test_franka_driver": "test_streams_a_circle test_cartesian_path_reaches_pose "
                           "test_gripper_closes_and_opens "
                           "test_workspace_violation_faults_then_recovery_resumes "
                           "test_planner_rejection_becomes_fault_and_recovery_resumes",
     "test_franka_streaming": "test_default_stream_tracks_the_fast_circle_better_without_more_jerk",
+    "test_heads_legacy_outputs": "test_old_checkpoints_give_bit_identical_outputs",
+    "test_models_text": "test_the_encoder_child_process_gives_the_same_embedding_and_spares_the_parent",
     "test_package_layout": "test_ament_index_resolves_executables_like_ros2_run",
     "test_ray_serve": "test_autoscale_and_cli_argument_errors",
     "test_server_client": "test_client_reconnects_after_server_killed",

@@ -197,11 +197,12 @@ class _HeldForOthers(TinyTorchPolicy):
 
     def __init__(self) -> None:
         super().__init__()
-        self.gate, self.holding = threading.Event(), threading.Event()
+        self.gate, self.inside, self._lock = threading.Event(), 0, threading.Lock()
 
     def infer(self, obs):
         if obs.get("prompt") == "held":
-            self.holding.set()
+            with self._lock:
+                self.inside += 1
             self.gate.wait(20)
         return super().infer(obs)
 
@@ -219,8 +220,7 @@ def test_the_robot_is_answered_while_another_clients_inference_runs(inference_th
                    for c in others]
         for t in waiting:
             t.start()
-        assert policy.holding.wait(10)
-        time.sleep(0.1)  # every inference thread is taken
+        wait_until(lambda: policy.inside == inference_threads)  # every shared thread is held
         for i in range(3):
             obs = make_obs(policy, i)
             got = robot.infer(obs)

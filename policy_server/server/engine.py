@@ -181,9 +181,10 @@ class InferenceEngine:
         """
         loop = asyncio.get_running_loop()
         t_enq = time.perf_counter()
-        pool = self._robot_pool if robot and self._robot_pool is not None else None
-        if pool is not None or not self.batching:
-            result, infer_ms = await loop.run_in_executor(pool or self._pool, self._run_one, obs)
+        lane = self._robot_pool if robot and self._robot_pool is not None else (
+            None if self.batching else self._pool)
+        if lane is not None:  # the robot's own worker, or the shared ones without batching
+            result, infer_ms = await loop.run_in_executor(lane, self._run_one, obs)
             total_ms = (time.perf_counter() - t_enq) * 1e3
             answer = result, InferTiming(max(total_ms - infer_ms, 0.0), infer_ms, 1)
         else:
